@@ -9,11 +9,15 @@ process (so the peak memory is that size's alone), best of ``repeats``:
 * pattern (once per load step): gimpx ``StencilAssembler`` (numbering + COO preallocation)
   against DOLFINx ``create_matrix`` (sparsity pattern + preallocation); gimpx's locate/weigh
   (``build_stencil``) is reported beside it;
-* matrix values (once per Newton iteration): gimpx ``group_stiffness`` + ``assemble_matrix``
-  (setValuesCOO) against DOLFINx ``zeroEntries`` + ``assemble_matrix`` + ``Mat.assemble``;
-* residual (once per Newton iteration): gimpx ``particle_force`` + ``assemble_vector`` against
-  DOLFINx ``assemble_vector`` of the residual form (which also evaluates grad u and sigma in
-  its kernel; gimpx's strain-at-points and stress update are reported as "residual_inclusive").
+* matrix values (once per Newton iteration): gimpx ``group_stiffness`` (the group sums written
+  straight onto the unique node pairs of the COO value array) + ``assemble_matrix`` (the
+  diagonal, setValuesCOO) against DOLFINx ``zeroEntries`` + ``assemble_matrix`` +
+  ``Mat.assemble``;
+* residual (once per Newton iteration): gimpx ``particle_force`` + ``assemble_vector`` (the
+  solver's calls) against DOLFINx ``assemble_vector`` of the residual form (which also
+  evaluates grad u and sigma in its kernel; gimpx's strain-at-points and stress update are
+  reported as "residual_inclusive"); the fused ``StencilAssembler.internal_force`` (the same
+  sum in one pass) as "residual_fused".
 
 MPM has 2^d-node stencils (the Q1 element's own), uGIMP 3^d-node stencils.
 """
@@ -176,6 +180,9 @@ def measure(spec: dict) -> dict:
         return asm.assemble_vector(particle_force(stencil.gradients, stress, volume))
 
     timed(g, "residual", gimpx_residual)
+    if hasattr(asm, "internal_force"):
+        timed(g, "residual_fused",
+              lambda: asm.internal_force(stencil.gradients, stress, volume))
 
     def gimpx_residual_inclusive():
         gr = stencil.gradient(du)
@@ -218,7 +225,8 @@ def main(argv: list[str] | None = None) -> dict:
                 print(f"{dim}D {scheme:5s} N = {r['points']:8d}: per iteration "
                       f"{q['per_iteration']:.2f}x DOLFINx (CPU {q['cpu_per_iteration']:.2f}x; "
                       f"matrix {q['matrix']:.2f}x, {q['matrix_per_nonzero']:.2f}x per nonzero, "
-                      f"residual {q['residual']:.2f}x), pattern {q['pattern']:.1f}x (+ locate "
+                      f"residual {q['residual']:.2f}x; fused residual {q['residual_fused']:.2f}x "
+                      f"-> {q['per_iteration_fused']:.2f}x), pattern {q['pattern']:.1f}x (+ locate "
                       f"{r['gimpx']['locate_basis']:.3f} s), nonzeros {q['nonzeros']:.2f}x, "
                       f"peak {r['peak_rss_mib']:.0f} MiB")
     summary = _summary(rows)
@@ -238,8 +246,11 @@ def _ratios(r: dict) -> None:
     g, d = r["gimpx"], r["dolfinx"]
     per_it_g = g["matrix"] + g["residual"]
     per_it_d = d["matrix"] + d["residual"]
+    fused = g.get("residual_fused", g["residual"])
     r["ratio"] = {
         "matrix": g["matrix"] / d["matrix"],
+        "residual_fused": fused / d["residual"],
+        "per_iteration_fused": (g["matrix"] + fused) / per_it_d,
         "residual": g["residual"] / d["residual"],
         "residual_inclusive": g["residual_inclusive"] / d["residual"],
         "per_iteration": per_it_g / per_it_d,
@@ -276,6 +287,7 @@ def _summary(rows: list[dict]) -> dict:
             entry = {
                 "dim": dim, "scheme": scheme, "largest_points": big["points"],
                 "per_iteration_ratio": big["ratio"]["per_iteration"],
+                "per_iteration_fused_ratio": big["ratio"]["per_iteration_fused"],
                 "matrix_ratio": big["ratio"]["matrix"],
                 "residual_ratio": big["ratio"]["residual"],
                 "pattern_ratio": big["ratio"]["pattern"],
@@ -284,6 +296,7 @@ def _summary(rows: list[dict]) -> dict:
                 "nonzeros_ratio": big["ratio"]["nonzeros"],
                 "seconds": {"gimpx_matrix": big["gimpx"]["matrix"],
                             "gimpx_residual": big["gimpx"]["residual"],
+                            "gimpx_residual_fused": big["gimpx"].get("residual_fused"),
                             "gimpx_pattern": big["gimpx"]["pattern"],
                             "gimpx_locate_basis": big["gimpx"]["locate_basis"],
                             "dolfinx_matrix": big["dolfinx"]["matrix"],
@@ -300,7 +313,8 @@ def _summary(rows: list[dict]) -> dict:
                 f"{dim}D {scheme:5s} at N = {big['points']}: per Newton iteration "
                 f"{entry['per_iteration_ratio']:.2f}x DOLFINx (CPU time "
                 f"{entry['cpu_per_iteration_ratio']:.2f}x; target <= {target:.1f}x: "
-                f"{'met' if entry['met'] else 'NOT met'}); pattern per load step "
+                f"{'met' if entry['met'] else 'NOT met'}; with the fused residual "
+                f"{entry['per_iteration_fused_ratio']:.2f}x); pattern per load step "
                 f"{entry['pattern_ratio']:.2f}x")
     return {"table": table, "lines": lines}
 

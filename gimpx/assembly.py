@@ -7,23 +7,25 @@ inserts values (``setValuesCOO``), which PETSc sums, including rows owned by oth
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import numpy.typing as npt
 
-from gimpx._dolfinx import PETSc, dolfinx
+from gimpx._dolfinx import MPI, PETSc, dolfinx
+from gimpx.errors import GimpxError
 from gimpx.grid import BackgroundGrid
-from gimpx.kernels import grouped_stiffness
+from gimpx.kernels import dof_vector, force_vector, pair_stiffness, sum_pairs
+from gimpx.kernels import particle_force as _particle_force
 from gimpx.stencil import Stencil
 
 
-def particle_force(gradients, stress, volume) -> npt.NDArray[np.float64]:
-    """Internal force per particle and stencil dof: v_p sigma_ij dS_a/dx_j -> (N, nn*d)."""
-    n, nn, d = gradients.shape
-    f = np.zeros((n, nn, d))
-    for i in range(d):  # d^2 fused multiply-adds over (N, nn): ~10x an einsum here
-        for j in range(d):
-            f[:, :, i] += gradients[:, :, j] * (stress[:, i, j] * volume)[:, None]
-    return f.reshape(n, -1)
+def particle_force(gradients, stress, volume,
+                   compiled: bool | None = None) -> npt.NDArray[np.float64]:
+    """Internal force per particle and stencil dof (eq 13): v_p sigma_ij dS_a/dx_j ->
+    (N, nn*d); compiled (numba, parallel over points) from ``gimpx.kernels.SMALL`` points
+    on, else the numpy reference ``gimpx.kernels.particle_force_numpy``."""
+    return _particle_force(gradients, stress, volume, compiled)
 
 
 def particle_stiffness(gradients, tangent, volume) -> npt.NDArray[np.float64]:
@@ -91,22 +93,29 @@ def bbar_stiffness(gradients, mean_gradients, tangent, volume, order, starts,
 
 
 def coupled_blocks(gradients, volume, h, lap_h, stress_kappa, yield_strain, yield_kappa, c,
-                   grad_h=None):
+                   grad_h=None, h_mean=None, yield_kappa_mean=None):
     """Particle blocks of the coupled system (seed eqs 30-32):
     K_ul = v G_aj S_ij h_b, K_lu = -v h_b F_kl G_al, K_ll = -v h_b (f_k h_c + c p_c),
     with S = dsigma/dkappa, F = df/deps, f_k = df/dkappa and c (scalar or per point: zero at
-    elastic points); shapes (N, ne, nh), (N, nh, ne), (N, nh, nh)."""
+    elastic points); shapes (N, ne, nh), (N, nh, ne), (N, nh, nh). With the cell-mean plastic
+    strain in the elastic law (``h_mean``: the cell mean of h, ``yield_kappa_mean`` = df/d
+    mean kappa; gimpx.gradient.cell_mean) K_ul = v G S h_mean and K_ll gains
+    -v h_b f_km h_mean_c."""
     n, nn, d = gradients.shape
     gs = np.einsum("paj,pij->pai", gradients, stress_kappa).reshape(n, nn * d)
     fg = np.einsum("pkl,pal->pak", yield_strain, gradients).reshape(n, nn * d)
     hv = h * volume[:, None]
-    k_ul = gs[:, :, None] * hv[:, None, :]
+    hm = h if h_mean is None else h_mean
+    k_ul = gs[:, :, None] * (hm * volume[:, None])[:, None, :]
     k_lu = -hv[:, :, None] * fg[:, None, :]
     c = np.broadcast_to(np.asarray(c, dtype=float), (n,))
+    dk_terms = yield_kappa[:, None] * h
+    if yield_kappa_mean is not None:
+        dk_terms = dk_terms + yield_kappa_mean[:, None] * hm
     if grad_h is None:  # the Laplacian form: K_ll = -v h (f_k h + c p)
-        k_ll = -np.einsum("pb,pc->pbc", h, yield_kappa[:, None] * h + c[:, None] * lap_h)
+        k_ll = -np.einsum("pb,pc->pbc", h, dk_terms + c[:, None] * lap_h)
     else:  # integrated by parts: K_ll = v (-f_k h h + c grad h . grad h)
-        k_ll = -np.einsum("pb,pc->pbc", h, yield_kappa[:, None] * h)
+        k_ll = -np.einsum("pb,pc->pbc", h, dk_terms)
         k_ll += c[:, None, None] * np.einsum("pbj,pcj->pbc", grad_h, grad_h)
     k_ll *= volume[:, None, None]
     return k_ul, k_lu, k_ll
@@ -135,14 +144,25 @@ def _combined_numbering(comm, index_maps, block_sizes):
     return out, total_owned, n_global
 
 
+@dataclass
+class PairBlocks:
+    """The displacement block already summed onto the unique node pairs (n_pairs, d, d), in
+    place in the matrix's COO values (what :meth:`StencilAssembler.group_stiffness` returns);
+    valid until the next call of ``group_stiffness`` (``generation`` tells)."""
+
+    values: npt.NDArray[np.float64]
+    generation: int
+
+
 class NodePairPattern:
     """The unique node couplings of the stencil groups, found by lattice arithmetic.
 
     Two nodes couple when some group's stencil holds both; their lattice offset is then one of
-    the (2w - 1)^d differences of stencil offsets. For each difference the coupled nodes are
-    marked on the lattice and numbered, so that ``position[g, a, b]`` says where the (a, b)
-    node block of group g lands among the unique pairs (``rows``, ``cols``: lattice indices).
-    PETSc then receives each nonzero once instead of once per group.
+    the (2w - 1)^d differences of stencil offsets. Each node is marked with the differences it
+    couples through and the marks are numbered row by row, so that ``position[g, a, b]`` says
+    where the (a, b) node block of group g lands among the unique pairs (``rows``, ``cols``:
+    lattice indices). PETSc then receives each nonzero once instead of once per group.
+    ``slabs`` orders the groups for the compiled kernels (two phases without write conflicts).
     """
 
     def __init__(self, grid: BackgroundGrid, starts: npt.NDArray[np.int64],
@@ -150,7 +170,6 @@ class NodePairPattern:
         from gimpx.basis.gimp import stencil_offsets
 
         nodes_per_axis = grid.nodes_per_axis
-        n_lattice = int(np.prod(nodes_per_axis))
         start_ijk = np.stack(np.unravel_index(starts, tuple(nodes_per_axis[::-1]))[::-1], -1)
         offsets = stencil_offsets(widths)  # (nn, d)
         nn = offsets.shape[0]
@@ -159,36 +178,61 @@ class NodePairPattern:
         pair_delta = pair_delta.reshape(nn, nn)
         stride = np.cumprod(np.r_[1, nodes_per_axis[:-1]])
         flat_delta = unique @ stride
+        by_delta = np.argsort(flat_delta)  # a row's pairs in increasing column
+        flat_delta = flat_delta[by_delta]
+        pair_delta = np.argsort(by_delta)[pair_delta]
         node_of = grid.lattice_flat(start_ijk[:, None, :] + offsets[None, :, :])  # (G, nn)
-        self.position = np.empty((starts.size, nn, nn), dtype=np.int64)
-        rows, cols, base = [], [], 0
-        for t in range(unique.shape[0]):
-            a_idx, b_idx = np.nonzero(pair_delta == t)
-            marked = np.zeros(n_lattice, dtype=bool)
-            marked[node_of[:, a_idx].ravel()] = True
-            row_nodes = np.flatnonzero(marked)
-            number = np.full(n_lattice, -1, dtype=np.int64)
-            number[row_nodes] = base + np.arange(row_nodes.size)
-            self.position[:, a_idx, b_idx] = number[node_of[:, a_idx]]
-            rows.append(row_nodes)
-            cols.append(row_nodes + flat_delta[t])
-            base += row_nodes.size
-        self.rows = np.concatenate(rows)
-        self.cols = np.concatenate(cols)
-        self.size = base
+        # mark[n, t]: lattice node first + n couples to lattice node first + n + flat_delta[t].
+        # Pairs are numbered row by row in lattice order, so that the blocks of neighbouring
+        # groups (the kernels' order) lie next to each other in memory.
+        first = int(node_of.min(initial=0))
+        row_key = node_of - first
+        mark = np.zeros((int(row_key.max(initial=-1)) + 1, flat_delta.size), dtype=bool)
+        mark[row_key[:, :, None], pair_delta[None, :, :]] = True
+        number = np.cumsum(mark.ravel(), dtype=np.int64).reshape(mark.shape) - 1
+        self.position = number[row_key[:, :, None], pair_delta[None, :, :]]
+        if number.size < 2**31:  # half the memory traffic in the kernels
+            self.position = self.position.astype(np.int32)
+        del number, row_key
+        row_idx, t_idx = np.nonzero(mark)
+        self.rows = row_idx + first
+        self.cols = self.rows + flat_delta[t_idx]
+        self.size = int(row_idx.size)
+        # slabs of groups along the slowest lattice axis, ``widths[-1] - 1`` start layers thick:
+        # two slabs of the same parity share no node, so each parity runs its slabs in parallel.
+        # Slab s (even) also zeroes the pairs whose rows lie in lattice layers [s t, (s + 2) t),
+        # which are all its groups touch; the even slabs' ranges cover every pair.
+        if starts.size > 1 and np.any(np.diff(starts) <= 0):
+            raise GimpxError("NodePairPattern needs the group start nodes in increasing order "
+                             "(sort the groups by their first stencil node).")
+        thick = max(widths[-1] - 1, 1)
+        slab_of_group = start_ijk[:, -1] // thick
+        row_layer = self.rows // int(stride[-1])
+        n_slabs = int(row_layer.max(initial=0)) // thick + 2
+        ids = np.arange(n_slabs + 1)
+        group_ptr = np.searchsorted(slab_of_group, ids)
+        zero_ptr = np.searchsorted(row_layer, np.minimum(ids + 2, n_slabs + 1) * thick)
+        zero_lo = np.searchsorted(row_layer, ids[:-1] * thick)
+        even = ids[:-1] % 2 == 0
+        self.slabs = np.stack([group_ptr[:-1], group_ptr[1:], np.where(even, zero_lo, 0),
+                               np.where(even, zero_ptr[:-1], 0)], axis=-1).astype(np.int64)
 
-    def sum_blocks(self, k_groups: npt.NDArray[np.float64], dim: int) -> npt.NDArray[np.float64]:
+    def sum_blocks(self, k_groups: npt.NDArray[np.float64], dim: int,
+                   out: npt.NDArray[np.float64] | None = None,
+                   compiled: bool | None = None) -> npt.NDArray[np.float64]:
         """Group matrices (G, nn*d, nn*d) summed onto the unique pairs: (n_pairs, d, d)."""
-        g, ne, _ = k_groups.shape
-        nn = ne // dim
-        blocks = k_groups.reshape(g, nn, dim, nn, dim).transpose(0, 1, 3, 2, 4)
-        out = np.empty((self.size, dim, dim))
-        where = self.position.ravel()
-        for i in range(dim):
-            for k in range(dim):
-                out[:, i, k] = np.bincount(where, weights=blocks[..., i, k].ravel(),
-                                           minlength=self.size)
-        return out
+        out = np.empty((self.size, dim, dim)) if out is None else out
+        return sum_pairs(k_groups, self.position, self.slabs, out, compiled)
+
+    def stiffness(self, gradients, tangent, volume, order, starts,
+                  out: npt.NDArray[np.float64] | None = None,
+                  compiled: bool | None = None) -> npt.NDArray[np.float64]:
+        """The particle stiffness (eq 14) of the groups (``order`` split at ``starts``) summed
+        straight onto the unique pairs: (n_pairs, d, d) (:func:`gimpx.kernels.pair_stiffness`)."""
+        d = gradients.shape[2]
+        out = np.empty((self.size, d, d)) if out is None else out
+        return pair_stiffness(gradients, tangent, volume, order, starts, self.position,
+                              self.slabs, out, compiled)
 
 
 class StencilAssembler:
@@ -197,12 +241,17 @@ class StencilAssembler:
     The unknowns are the grid displacement (DOLFINx's vector P1 index map) and, with gradient
     plasticity, the Hermite multiplier field (its own DOLFINx index map); both share one
     monolithic PETSc layout (``_combined_numbering``). Without a multiplier field nothing of it
-    is built.
+    is built. With one, the coupled blocks are summed per group of points that share their
+    stencil and their Hermite cell (:meth:`coupled_group_blocks`, gimpx.coupled_kernels), and
+    the pattern holds the groups of ``coupled_points`` (the plastic points of the last
+    converged step) and of the cells around them; it is rebuilt, with the new groups and their
+    neighbours added, only when a plastic point falls outside it.
     """
 
     def __init__(self, grid: BackgroundGrid, stencil: Stencil, hermite=None,
                  hermite_dofs: npt.NDArray[np.int64] | None = None,
-                 extra: tuple[npt.NDArray, npt.NDArray] | None = None) -> None:
+                 extra: tuple[npt.NDArray, npt.NDArray] | None = None,
+                 coupled_points: npt.NDArray[np.int64] | None = None) -> None:
         imap = grid.space.dofmap.index_map
         d = grid.dim
         self.dim = d
@@ -245,13 +294,57 @@ class StencilAssembler:
         self._rhs = PETSc.Vec().createMPI((self.n_local_rows, self.n_global_rows),
                                           comm=grid.comm)
         self.matrix = None
-        self.plastic = None
-        self._create_matrix(np.zeros(0, dtype=np.int64))
+        self.coupled_pattern = np.zeros(0, dtype=np.int64)
+        if hermite is not None:
+            self._coupled_groups(stencil.lattice[:, 0])
+            if coupled_points is not None and coupled_points.size:
+                self.coupled_pattern = self._reserve(self.coupled_group_of[coupled_points])
+        self._create_matrix(self.coupled_pattern)
+
+    # -- coupled blocks (gradient plasticity) ---------------------------------------------------
+    def _coupled_groups(self, start: npt.NDArray[np.int64]) -> None:
+        """Group the points that share their displacement stencil (its start node) and their
+        Hermite cell: their coupled blocks have the same rows and columns."""
+        cell = self.hermite_dofs[:, 0] + 1  # the value dof of the cell's lower vertex (+1: >= 0)
+        key = start.astype(np.int64) * (int(cell.max(initial=0)) + 1) + cell
+        _, first, self.coupled_group_of = np.unique(key, return_index=True, return_inverse=True)
+        self.coupled_group_of = self.coupled_group_of.ravel()
+        self.coupled_u = self.global_dofs[self.local_dofs[first]]  # (G, ne) global rows
+        self.coupled_l_local = self.hermite_dofs[first]  # (G, nh) local multiplier dofs
+        self.coupled_l = self.l_global[self.coupled_l_local]  # (G, nh) global rows
+        self.coupled_slot = np.full(first.size, -1, dtype=np.int64)
+
+    def _reserve(self, groups: npt.NDArray[np.int64]) -> npt.NDArray[np.int64]:
+        """The groups to preallocate when ``groups`` hold plastic points: these, the groups
+        sharing a multiplier dof with them (the cells around, where the zone grows next) and
+        those already in the pattern, so the pattern is rebuilt rarely within a step."""
+        marked = np.zeros(self.n_l, dtype=bool)
+        marked[self.coupled_l_local[groups].ravel()] = True
+        near = np.flatnonzero(np.any(marked[self.coupled_l_local], axis=1))
+        return np.union1d(self.coupled_pattern, near)
+
+    def coupled_group_blocks(self, points: npt.NDArray[np.int64], gradients, volume, h, lap_h,
+                             stress_kappa, yield_strain, yield_kappa, c, grad_h=None,
+                             h_mean=None, yield_kappa_mean=None):
+        """The coupled blocks (seed eqs 30-32, :func:`coupled_blocks`) of the plastic
+        ``points`` summed per group: the groups (G,) and K_ul (G, ne, nh), K_lu (G, nh, ne),
+        K_ll (G, nh, nh). The arrays are of all points; ``grad_h`` None: Laplacian form."""
+        from gimpx.coupled_kernels import grouped_coupled
+
+        g = self.coupled_group_of[points]
+        sort = np.argsort(g, kind="stable")
+        order, g = points[sort], g[sort]
+        first = np.r_[0, np.flatnonzero(np.diff(g)) + 1] if g.size else np.zeros(0, np.int64)
+        starts = np.r_[first, g.size].astype(np.int64)
+        blocks = grouped_coupled(gradients, volume, h, lap_h, stress_kappa, yield_strain,
+                                 yield_kappa, c, grad_h, order, starts, h_mean,
+                                 yield_kappa_mean)
+        return g[first], blocks
 
     # -- matrix -------------------------------------------------------------------------------
-    def _create_matrix(self, plastic: npt.NDArray[np.int64]) -> None:
-        """COO pattern: every particle's displacement block, the coupled blocks of the plastic
-        particles, and the diagonal of every owned row."""
+    def _create_matrix(self, coupled: npt.NDArray[np.int64]) -> None:
+        """COO pattern: every particle's displacement block, the coupled blocks of the groups
+        ``coupled`` (:meth:`_coupled_groups`), and the diagonal of every owned row."""
         d = self.dim
         comp = np.arange(d)
         row_nodes = self.node_of_lattice[self.pairs.rows]
@@ -266,9 +359,8 @@ class StencilAssembler:
             m = ge.shape[1]
             rows.append(np.repeat(ge, m, axis=1).ravel())
             cols.append(np.tile(ge, (1, m)).ravel())
-        if self.hermite is not None and plastic.size:
-            gu = self.global_dofs[self.local_dofs[plastic]]
-            gl = self.l_global[self.hermite_dofs[plastic]]
+        if self.hermite is not None and coupled.size:
+            gu, gl = self.coupled_u[coupled], self.coupled_l[coupled]
             nh = gl.shape[1]
             rows += [np.repeat(gu, nh, axis=1).ravel(), np.repeat(gl, ne, axis=1).ravel(),
                      np.repeat(gl, nh, axis=1).ravel()]
@@ -288,16 +380,27 @@ class StencilAssembler:
         self.matrix.setType(PETSc.Mat.Type.AIJ)
         self.matrix.setPreallocationCOO(rows, cols)
         self._values = np.empty(rows.size)
-        self.plastic = plastic
+        if self.hermite is not None:
+            self.coupled_pattern = coupled
+            self.coupled_slot[:] = -1
+            self.coupled_slot[coupled] = np.arange(coupled.size)
+            ne, nh = self.coupled_u.shape[1], self.coupled_l.shape[1]
+            self._coupled_size = coupled.size * (2 * ne * nh + nh * nh)
 
     def group_stiffness(self, gradients, tangent, volume,
-                        mean_gradients=None) -> npt.NDArray[np.float64]:
-        """The displacement block summed per stencil group (eq 14): (n_groups, ne, ne); with
-        ``mean_gradients`` the B-bar strain operator and a full 3D tangent."""
+                        mean_gradients=None) -> PairBlocks | npt.NDArray[np.float64]:
+        """The displacement block (eq 14) summed per stencil group and onto the unique node
+        pairs, written in place into the matrix's COO values: a :class:`PairBlocks` for
+        :meth:`assemble_matrix`, valid until the next call. With ``mean_gradients`` the B-bar
+        strain operator and a full 3D tangent, as group matrices (n_groups, ne, ne)."""
         if mean_gradients is not None:
             return bbar_stiffness(gradients, mean_gradients, tangent, volume, self.order,
                                   self.group_starts)
-        return grouped_stiffness(gradients, tangent, volume, self.order, self.group_starts)
+        d, size = self.dim, self.pairs.size
+        head = self._values[: size * d * d].reshape(size, d, d)
+        self.pairs.stiffness(gradients, tangent, volume, self.order, self.group_starts, head)
+        self._pair_generation = getattr(self, "_pair_generation", 0) + 1
+        return PairBlocks(head, self._pair_generation)
 
     def group_mean(self, values: npt.NDArray[np.float64],
                    weights: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
@@ -311,31 +414,58 @@ class StencilAssembler:
         out[order] = np.repeat(mean, np.diff(starts), axis=0)
         return out
 
-    def assemble_matrix(self, local: npt.NDArray[np.float64], diagonal: npt.NDArray[np.float64],
-                        coupled=None, plastic=None) -> PETSc.Mat:
-        """Insert the group matrices of the displacement block (:meth:`group_stiffness`), the
-        coupled blocks of the plastic particles (k_ul, k_lu, k_ll), and an added diagonal over
-        the owned rows."""
+    def assemble_matrix(self, local: PairBlocks | npt.NDArray[np.float64],
+                        diagonal: npt.NDArray[np.float64], coupled=None,
+                        groups=None) -> PETSc.Mat:
+        """Insert the displacement block (:meth:`group_stiffness`: pair blocks, or group
+        matrices (n_groups, ne, ne) that are summed onto the pairs here), the
+        coupled blocks of the groups ``groups`` (k_ul, k_lu, k_ll from
+        :meth:`coupled_group_blocks`; zeros in the other preallocated groups), and an added
+        diagonal over the owned rows. A group outside the pattern rebuilds it."""
         if self.hermite is not None:
-            plastic = np.zeros(0, np.int64) if plastic is None else plastic
-            if self.plastic.shape != plastic.shape or np.any(self.plastic != plastic):
-                self._create_matrix(plastic)
-        parts = [self.pairs.sum_blocks(local, self.dim).ravel()]
+            groups = np.zeros(0, np.int64) if groups is None else groups
+            rebuild = bool(np.any(self.coupled_slot[groups] < 0))
+            if self.comm.size > 1:  # the pattern is collective: rebuild on every rank or none
+                rebuild = self.comm.allreduce(rebuild, op=MPI.LOR)
+            if rebuild:
+                self._create_matrix(self._reserve(groups))
+        d, size = self.dim, self.pairs.size
+        head = self._values[: size * d * d].reshape(size, d, d)
+        if isinstance(local, PairBlocks):
+            if local.generation != getattr(self, "_pair_generation", 0):
+                raise GimpxError("these pair blocks were overwritten by a later "
+                                 "group_stiffness call: assemble each one before the next.")
+            if not np.may_share_memory(local.values, self._values):  # the pattern was rebuilt
+                head[...] = local.values
+        else:
+            self.pairs.sum_blocks(local, d, out=head)
+        parts = []
         if self.extra_dofs is not None:
             parts.append(self.extra_values.ravel())
-        if coupled is not None and plastic.size:
-            parts += [c.ravel() for c in coupled]
+        if self.hermite is not None and self.coupled_pattern.size:
+            slots = self.coupled_slot[groups]
+            for block in coupled if coupled is not None else ():
+                full = np.zeros((self.coupled_pattern.size, *block.shape[1:]))
+                full[slots] = block
+                parts.append(full.ravel())
+            if coupled is None:
+                parts.append(np.zeros(self._coupled_size))
         parts.append(diagonal)
-        np.concatenate(parts, out=self._values)
+        np.concatenate(parts, out=self._values[size * d * d:])
         self.matrix.setValuesCOO(self._values, addv=PETSc.InsertMode.INSERT_VALUES)
         return self.matrix
 
     # -- vectors ------------------------------------------------------------------------------
     def assemble_vector(self, local: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
         """Sum particle vectors (N, ne) into nodal values (n_nodes, d), ghosts included."""
-        values = np.bincount(
-            self.local_dofs.ravel(), weights=local.ravel(), minlength=self.n_nodes * self.dim
-        )
+        values = dof_vector(local, self.local_dofs, self.n_nodes * self.dim)
+        return self.nodal_sum(values.reshape(self.n_nodes, self.dim))
+
+    def internal_force(self, gradients, stress, volume) -> npt.NDArray[np.float64]:
+        """The nodal internal force (eq 13), ghosts included: ``assemble_vector(particle_force(
+        gradients, stress, volume))`` in one compiled pass (:func:`gimpx.kernels.force_vector`)."""
+        values = force_vector(gradients, stress, volume, self.local_dofs,
+                              self.n_nodes * self.dim)
         return self.nodal_sum(values.reshape(self.n_nodes, self.dim))
 
     def nodal_sum(self, nodal: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:

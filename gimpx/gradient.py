@@ -28,8 +28,23 @@ Two forms of the gradient term (``GradientPlasticity(c, form=...)``): "laplacian
 as written, sum v h c lap(kappa); "gradient" (the default) integrates it by parts,
 -sum v c grad h . grad kappa, whose boundary term vanishes because the multiplier dofs on the
 zone boundary are fixed (see below): K_ll = sum v h (f_s^T D f_s + H) h^T + c grad h grad h^T,
-symmetric, and more accurate on the softening bar (1.7% against 2.3% at 32 cells per band
-width, tests/test_gradient_plasticity.py). The particles carry kappa, grad kappa and lap kappa.
+symmetric. On the softening bar the Laplacian form converges at order 2 in h; the gradient
+form keeps the particle-quadrature error of the integration by parts (0.25% of sigma_y with
+4 points per cell, falling with the points per cell, not with h); in 2D only the gradient
+form gets through the forming of a shear band. The particles carry kappa, grad kappa and
+lap kappa.
+
+Plastic strain in the elastic law (``GradientPlasticity(c, plastic_strain=...)``): the GIMP
+strain of a point is (nearly) constant over its cell, the cubic multiplier is not. With the
+point value ("point") the elastic strain takes the difference E (Delta kappa - its cell mean),
+which in the weak consistency condition acts as an extra gradient coefficient of about
+E h^2 / 12: the 1D zone responds as if w sqrt(1 + E h^2 / (12 c)) wide (1.12 w at 16 cells per
+w). The default "cell" puts the volume mean of Delta kappa over the plastic points of the cell
+(:func:`cell_mean`) in the elastic law, Delta eps_p = mean(Delta kappa) m, and keeps the point
+value for kappa in sigma_y(kappa): the stress can then be uniform where the strain is, and the
+bar matches its closed form to 0.015% (Laplacian form) at 16 cells per w. The blocks change
+accordingly: K_ul uses the cell mean of h, and K_ll = sum v h (H h^T + f_s^T D f_s h_mean^T)
++ c grad h grad h^T (``coupled_blocks``).
 
 Plastic set (Kuhn-Tucker, eq 21): an elastic particle becomes plastic in an iteration when its
 trial yield function (elastic trial stress, committed kappa, committed plus current lap(kappa))
@@ -67,16 +82,20 @@ class GradientPlasticity(Effect):
 
     ``c`` is the gradient coefficient (stress x length^2); for linear softening H < 0 a 1D
     plastic zone is ``2 pi sqrt(-c/H)`` wide (:meth:`band_width`). Needs a
-    :class:`gimpx.VonMises` material at small strain.
+    :class:`gimpx.VonMises` material at small strain. ``form``: "gradient" (the gradient term
+    integrated by parts) or "laplacian" (eq 32 as written); ``plastic_strain``: "cell" (the
+    cell mean of Delta kappa in the elastic law) or "point" (module docstring).
     """
 
     name = "gradient_plasticity"
 
     FORMS = ("gradient", "laplacian")
+    PLASTIC_STRAINS = ("cell", "point")
 
-    def __init__(self, c: float, form: str = "gradient") -> None:
+    def __init__(self, c: float, form: str = "gradient", plastic_strain: str = "cell") -> None:
         self.c = float(c)
         self.form = form
+        self.plastic_strain = plastic_strain
 
     @classmethod
     def from_band_width(cls, width: float, hardening: float) -> GradientPlasticity:
@@ -96,6 +115,9 @@ class GradientPlasticity(Effect):
         if self.form not in self.FORMS:
             raise GimpxError(f"gradient_plasticity form '{self.form}' unknown; use one of "
                              f"{self.FORMS}.")
+        if self.plastic_strain not in self.PLASTIC_STRAINS:
+            raise GimpxError(f"gradient_plasticity plastic_strain '{self.plastic_strain}' "
+                             f"unknown; use one of {self.PLASTIC_STRAINS}.")
         if not isinstance(scene.material, VonMises):
             raise GimpxError(
                 "gradient_plasticity regularises the von Mises material: use type 'von_mises'."
@@ -131,6 +153,8 @@ class GradientResponse:
     state: dict[str, Array]
     strain: Array
     local_yield: Array | None = None  # (N,): f without the gradient term (plastic points)
+    #: (N,): df/d(cell mean of Delta kappa) when the stress uses the cell mean (else zeros)
+    yield_kappa_mean: Array | None = None
 
 
 def initial_gradient_state(n: int) -> dict[str, Array]:
@@ -154,6 +178,22 @@ def plastic_set(material, strain, state, dkappa, lap_dkappa, c: float, dim: int,
     return previous | yields
 
 
+def cell_mean(values: Array, cell: npt.NDArray[np.int64], volume: Array,
+              plastic: npt.NDArray[np.bool_]) -> Array:
+    """The volume mean of ``values`` (N,) or (N, k) over the plastic points of each point's
+    cell, at the plastic points (zero at the elastic ones): the projection of the multiplier
+    onto the cellwise constants, the space of the GIMP strains of a cell."""
+    w = np.where(plastic, volume, 0.0)
+    n_cells = int(cell.max(initial=-1)) + 1
+    total = np.bincount(cell, weights=w, minlength=n_cells)
+    scale = np.where(plastic, 1.0 / np.where(total > 0, total, 1.0)[cell], 0.0)
+    columns = values.reshape(values.shape[0], -1)
+    out = np.empty_like(columns)
+    for k in range(columns.shape[1]):
+        out[:, k] = np.bincount(cell, weights=w * columns[:, k], minlength=n_cells)[cell]
+    return (out * scale[:, None]).reshape(values.shape)
+
+
 def _trial(material, strain, state, dim):
     eps_e = strain - state["plastic_strain"]
     if dim == 1:
@@ -170,15 +210,21 @@ def _trial(material, strain, state, dim):
 def gradient_update(
     material, strain: Array, state: dict[str, Array], dkappa: Array, lap_dkappa: Array,
     plastic: npt.NDArray[np.bool_], c: float, dim: int, grad_dkappa: Array | None = None,
+    dkappa_stress: Array | None = None,
 ) -> GradientResponse:
     """Stress and derivatives at the points for trial strain and multiplier increment
     (eqs 22, 25 and the yield function with the gradient term); ``plastic`` selects the points
-    where the multiplier acts."""
+    where the multiplier acts. ``dkappa_stress``: the increment of the plastic strain in the
+    elastic law, when it differs from the point value ``dkappa`` that sets kappa (the cell mean
+    of :func:`cell_mean`; module docstring); ``stress_kappa`` and ``yield_kappa_mean`` are then
+    derivatives with respect to it and ``yield_kappa`` the one with respect to ``dkappa``."""
     n = strain.shape[0]
     q_tr, s_tr, norm, pressure = _trial(material, strain, state, dim)
     kappa_n = state["eq_plastic_strain"]
-    dk = np.where(plastic, dkappa, 0.0)
-    kappa = kappa_n + dk
+    dk_point = np.where(plastic, dkappa, 0.0)
+    projected = dkappa_stress is not None
+    dk = np.where(plastic, dkappa_stress, 0.0) if projected else dk_point  # in the elastic law
+    kappa = kappa_n + dk_point
     sigma_y = material.yield_stress(kappa, state["sigma_y0"])
     floored = material.hardening * kappa + state["sigma_y0"] < material.residual_yield
     h_loc = np.where(floored, 0.0, material.hardening)
@@ -222,7 +268,8 @@ def gradient_update(
         plastic_strain += (np.sqrt(1.5) * dk)[:, None, None] * N
     f = np.where(plastic, q - sigma_y + c * lap, 0.0)
     local = np.where(plastic, q - sigma_y, 0.0)
-    yield_kappa = np.where(plastic, -stiffness - h_loc, 0.0)
+    yield_kappa = np.where(plastic, -h_loc - (0.0 if projected else stiffness), 0.0)
+    yield_kappa_mean = np.where(plastic, -stiffness, 0.0) if projected else np.zeros(n)
     new_state = dict(state)
     new_state["plastic_strain"] = plastic_strain
     new_state["eq_plastic_strain"] = kappa
@@ -232,4 +279,4 @@ def gradient_update(
         grad[:, :dim] += np.where(plastic[:, None], grad_dkappa, 0.0)
         new_state["grad_kappa"] = grad
     return GradientResponse(stress, tangent, stress_kappa, f, yield_strain, yield_kappa,
-                            plastic, new_state, strain, local)
+                            plastic, new_state, strain, local, yield_kappa_mean)

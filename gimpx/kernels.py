@@ -1,13 +1,18 @@
-"""Compiled kernels for the hot path: group-summed particle stiffness (eq 14).
+"""Compiled kernels for the hot path of a Newton iteration: stiffness values and residual.
 
-Particles whose stencils start at the same grid node share all their dofs, so their matrices
-can be summed before PETSc sees them: the COO pattern then has one block per group (about one
-per cell) instead of one per particle, and no (N, ne, ne) array is ever formed. With numba the
-sum runs as one compiled pass, parallel over groups; without numba the same sum is done with
-numpy in chunks (the readable reference, :func:`grouped_stiffness_numpy`).
+Particles whose stencils start at the same grid node share all their dofs ("groups", about one
+per cell). :func:`pair_stiffness` sums the particle stiffness (eq 14) over each group and adds
+it straight onto the unique node pairs of the matrix's COO value array, in one pass without any
+(N, ne, ne) or (G, ne, ne) array; :func:`force_vector` sums the internal force (eq 13) onto the
+dofs in one pass. Each compiled kernel has a readable numpy reference that the tests compare it
+with (:func:`grouped_stiffness_numpy` + :func:`sum_pairs_numpy`, :func:`particle_force_numpy`,
+:func:`dof_vector_numpy`); the numpy path also serves problems below ``SMALL`` points and
+installations without numba.
 """
 
 from __future__ import annotations
+
+from contextlib import contextmanager
 
 import numpy as np
 import numpy.typing as npt
@@ -18,7 +23,10 @@ except ImportError:  # pragma: no cover - numba is a dependency; the fallback st
     numba = None
 
 CHUNK = 65536
-SMALL = 2000  # below this many points numpy beats the parallel kernel's start-up
+SMALL = 2000  # below this many points numpy beats the compiled kernels' call overhead
+# below this many points the compiled kernels run on one thread: a parallel region costs
+# 10-100 us on an idle machine and 5-30 ms when other work keeps the cores busy
+PARALLEL = 100_000
 
 
 def grouped_stiffness_numpy(gradients, tangent, volume, order, starts, chunk: int = CHUNK):
@@ -40,38 +48,426 @@ def grouped_stiffness_numpy(gradients, tangent, volume, order, starts, chunk: in
     return out
 
 
+# -- group sums scattered straight onto the unique node pairs ----------------------------------
+#
+# Groups are processed in slabs along the slowest lattice axis (two groups whose start nodes
+# lie in different slabs of the same parity share no node, so no node pair): each phase (even
+# slabs, which first zero the pairs they touch, then odd slabs) runs its slabs in parallel
+# without write conflicts. Per group the stiffness is formed in a small buffer laid out
+# (a, i, k, b), b contiguous, then added onto its pairs.
+
+
+def shared_tangent_entries(tangent) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.float64],
+                                             bool]:
+    """The nonzero entries (m, 4), their values (m,) and the major symmetry
+    (A_ijkl = A_klij) of a tangent shared by all points, shape (1, d, d, d, d)."""
+    a = np.asarray(tangent[0], dtype=float)
+    index = np.argwhere(a != 0.0).astype(np.int64)
+    return np.ascontiguousarray(index), a[tuple(index.T)].copy(), bool(
+        np.array_equal(a, a.transpose(2, 3, 0, 1)))
+
+
 if numba is not None:
 
-    @numba.njit(parallel=True, cache=True, fastmath=False)
-    def _grouped_stiffness(gradients, tangent, volume, order, starts, out):  # pragma: no cover
-        n_groups = starts.size - 1
+    @numba.njit(cache=True, fastmath=False)
+    def _symmetric_group(tangent, order, lo, hi):  # pragma: no cover - compiled
+        """Whether every point of order[lo:hi] has a major-symmetric tangent."""
+        d = tangent.shape[1]
+        for q in range(lo, hi):
+            p = order[q]
+            for i in range(d):
+                for j in range(d):
+                    for k in range(d):
+                        for l in range(d):
+                            if tangent[p, i, j, k, l] != tangent[p, k, l, i, j]:
+                                return False
+        return True
+
+    @numba.njit(cache=True, fastmath=False)
+    def _block_per_point(gradients, tangent, volume, order, lo, hi, sym, gt, buf):
+        """buf[a, i, k, b] = sum_p v_p G_paj A_pijkl G_pbl over order[lo:hi] (eq 14); with
+        ``sym`` only b >= a (the rest follows from A_ijkl = A_klij)."""  # pragma: no cover
         nn, d = gradients.shape[1], gradients.shape[2]
-        shared = tangent.shape[0] == 1
-        for g in numba.prange(n_groups):
-            for q in range(starts[g], starts[g + 1]):
-                p = order[q]
-                tp = 0 if shared else p
+        buf[:] = 0.0
+        for q in range(lo, hi):
+            p = order[q]
+            v = volume[p]
+            for b in range(nn):
+                for l in range(d):
+                    gt[l, b] = gradients[p, b, l]
+            if d == 2:  # the l terms of a row in one loop over b
+                for a in range(nn):
+                    b0 = a if sym else 0
+                    ga0, ga1 = v * gradients[p, a, 0], v * gradients[p, a, 1]
+                    g0, g1 = gt[0, b0:], gt[1, b0:]
+                    for i in range(2):
+                        for k in range(2):
+                            t0 = ga0 * tangent[p, i, 0, k, 0] + ga1 * tangent[p, i, 1, k, 0]
+                            t1 = ga0 * tangent[p, i, 0, k, 1] + ga1 * tangent[p, i, 1, k, 1]
+                            row = buf[a, i, k, b0:]
+                            for b in range(nn - b0):
+                                row[b] += t0 * g0[b] + t1 * g1[b]
+                continue
+            if d == 3:
+                for a in range(nn):
+                    b0 = a if sym else 0
+                    ga0, ga1 = v * gradients[p, a, 0], v * gradients[p, a, 1]
+                    ga2 = v * gradients[p, a, 2]
+                    g0, g1, g2 = gt[0, b0:], gt[1, b0:], gt[2, b0:]
+                    for i in range(3):
+                        for k in range(3):
+                            t0 = (ga0 * tangent[p, i, 0, k, 0] + ga1 * tangent[p, i, 1, k, 0]
+                                  + ga2 * tangent[p, i, 2, k, 0])
+                            t1 = (ga0 * tangent[p, i, 0, k, 1] + ga1 * tangent[p, i, 1, k, 1]
+                                  + ga2 * tangent[p, i, 2, k, 1])
+                            t2 = (ga0 * tangent[p, i, 0, k, 2] + ga1 * tangent[p, i, 1, k, 2]
+                                  + ga2 * tangent[p, i, 2, k, 2])
+                            row = buf[a, i, k, b0:]
+                            for b in range(nn - b0):
+                                row[b] += t0 * g0[b] + t1 * g1[b] + t2 * g2[b]
+                continue
+            for a in range(nn):
+                b0 = a if sym else 0
+                m = nn - b0  # (views from b0 and a loop from 0: numba then vectorises it)
+                for i in range(d):
+                    for k in range(d):
+                        row = buf[a, i, k, b0:]
+                        for l in range(d):
+                            s = 0.0
+                            for j in range(d):
+                                s += gradients[p, a, j] * tangent[p, i, j, k, l]
+                            s *= v
+                            if s == 0.0:
+                                continue
+                            g = gt[l, b0:]
+                            for b in range(m):
+                                row[b] += s * g[b]
+
+    @numba.njit(cache=True, fastmath=False)
+    def _block_shared(gradients, volume, order, lo, hi, nz_index, nz_value, sym, gt, mom,
+                      buf):  # pragma: no cover - compiled
+        """The same sum for a tangent shared by the group: first the moments
+        mom[a, j, l, b] = sum_p v_p G_paj G_pbl, then buf = A_ijkl mom over A's nonzeros."""
+        nn, d = gradients.shape[1], gradients.shape[2]
+        mom[:] = 0.0
+        for q in range(lo, hi):
+            p = order[q]
+            v = volume[p]
+            for b in range(nn):
+                for l in range(d):
+                    gt[l, b] = gradients[p, b, l]
+            if d == 2:  # the d x d rows of a in one loop over b
+                for a in range(nn):
+                    b0 = a if sym else 0
+                    s0, s1 = v * gradients[p, a, 0], v * gradients[p, a, 1]
+                    g0, g1 = gt[0, b0:], gt[1, b0:]
+                    m00, m01 = mom[a, 0, 0, b0:], mom[a, 0, 1, b0:]
+                    m10, m11 = mom[a, 1, 0, b0:], mom[a, 1, 1, b0:]
+                    for b in range(nn - b0):
+                        m00[b] += s0 * g0[b]
+                        m01[b] += s0 * g1[b]
+                        m10[b] += s1 * g0[b]
+                        m11[b] += s1 * g1[b]
+                continue
+            for a in range(nn):
+                b0 = a if sym else 0
+                m = nn - b0
+                for j in range(d):
+                    s = v * gradients[p, a, j]
+                    if s == 0.0:
+                        continue
+                    for l in range(d):
+                        row = mom[a, j, l, b0:]
+                        g = gt[l, b0:]
+                        for b in range(m):
+                            row[b] += s * g[b]
+        buf[:] = 0.0
+        for e in range(nz_index.shape[0]):
+            i, j, k, l = nz_index[e, 0], nz_index[e, 1], nz_index[e, 2], nz_index[e, 3]
+            c = nz_value[e]
+            for a in range(nn):
+                b0 = a if sym else 0
+                row = buf[a, i, k, b0:]
+                src = mom[a, j, l, b0:]
+                for b in range(nn - b0):
+                    row[b] += c * src[b]
+
+    @numba.njit(cache=True, fastmath=False)
+    def _scatter_block(position, g, buf, sym, out):  # pragma: no cover - compiled
+        """Add a group's buffer onto its node pairs out[position[g, a, b], i, k] (the d x d
+        block written out for d = 2 and 3: half the time of the loops)."""
+        nn, d = buf.shape[0], buf.shape[1]
+        if d == 2:
+            for a in range(nn):
+                for b in range(a if sym else 0, nn):
+                    r = position[g, a, b]
+                    out[r, 0, 0] += buf[a, 0, 0, b]
+                    out[r, 0, 1] += buf[a, 0, 1, b]
+                    out[r, 1, 0] += buf[a, 1, 0, b]
+                    out[r, 1, 1] += buf[a, 1, 1, b]
+                    if sym and b > a:
+                        r = position[g, b, a]
+                        out[r, 0, 0] += buf[a, 0, 0, b]
+                        out[r, 1, 0] += buf[a, 0, 1, b]
+                        out[r, 0, 1] += buf[a, 1, 0, b]
+                        out[r, 1, 1] += buf[a, 1, 1, b]
+            return
+        if d == 3:
+            for a in range(nn):
+                for b in range(a if sym else 0, nn):
+                    r = position[g, a, b]
+                    out[r, 0, 0] += buf[a, 0, 0, b]
+                    out[r, 0, 1] += buf[a, 0, 1, b]
+                    out[r, 0, 2] += buf[a, 0, 2, b]
+                    out[r, 1, 0] += buf[a, 1, 0, b]
+                    out[r, 1, 1] += buf[a, 1, 1, b]
+                    out[r, 1, 2] += buf[a, 1, 2, b]
+                    out[r, 2, 0] += buf[a, 2, 0, b]
+                    out[r, 2, 1] += buf[a, 2, 1, b]
+                    out[r, 2, 2] += buf[a, 2, 2, b]
+                    if sym and b > a:
+                        r = position[g, b, a]
+                        out[r, 0, 0] += buf[a, 0, 0, b]
+                        out[r, 1, 0] += buf[a, 0, 1, b]
+                        out[r, 2, 0] += buf[a, 0, 2, b]
+                        out[r, 0, 1] += buf[a, 1, 0, b]
+                        out[r, 1, 1] += buf[a, 1, 1, b]
+                        out[r, 2, 1] += buf[a, 1, 2, b]
+                        out[r, 0, 2] += buf[a, 2, 0, b]
+                        out[r, 1, 2] += buf[a, 2, 1, b]
+                        out[r, 2, 2] += buf[a, 2, 2, b]
+            return
+        for a in range(nn):
+            for b in range(a if sym else 0, nn):
+                r = position[g, a, b]
+                for i in range(d):
+                    for k in range(d):
+                        out[r, i, k] += buf[a, i, k, b]
+                if sym and b > a:
+                    r = position[g, b, a]
+                    for i in range(d):
+                        for k in range(d):
+                            out[r, k, i] += buf[a, i, k, b]
+
+    @numba.njit(parallel=True, cache=True, fastmath=False)
+    def _pair_stiffness(gradients, tangent, volume, order, starts, position, slabs,
+                        nz_index, nz_value, shared, sym, out):  # pragma: no cover - compiled
+        nn, d = gradients.shape[1], gradients.shape[2]
+        for phase in range(2):
+            for u in numba.prange((slabs.shape[0] - phase + 1) // 2):
+                s = 2 * u + phase
+                out[slabs[s, 2]:slabs[s, 3]] = 0.0
+                gt = np.empty((d, nn))
+                mom = np.empty((nn, d, d, nn))
+                buf = np.empty((nn, d, d, nn))
+                for g in range(slabs[s, 0], slabs[s, 1]):
+                    if shared:
+                        _block_shared(gradients, volume, order, starts[g], starts[g + 1],
+                                      nz_index, nz_value, sym, gt, mom, buf)
+                        _scatter_block(position, g, buf, sym, out)
+                    else:
+                        sym_g = sym and _symmetric_group(tangent, order, starts[g],
+                                                         starts[g + 1])
+                        _block_per_point(gradients, tangent, volume, order, starts[g],
+                                         starts[g + 1], sym_g, gt, buf)
+                        _scatter_block(position, g, buf, sym_g, out)
+
+    @numba.njit(parallel=True, cache=True, fastmath=False)
+    def _scatter_groups(k_groups, position, slabs, out):  # pragma: no cover - compiled
+        """Group matrices (G, nn*d, nn*d) added onto the unique pairs (n_pairs, d, d)."""
+        nn, d = position.shape[1], out.shape[1]
+        for phase in range(2):
+            for u in numba.prange((slabs.shape[0] - phase + 1) // 2):
+                s = 2 * u + phase
+                out[slabs[s, 2]:slabs[s, 3]] = 0.0
+                for g in range(slabs[s, 0], slabs[s, 1]):
+                    for a in range(nn):
+                        for b in range(nn):
+                            r = position[g, a, b]
+                            for i in range(d):
+                                for k in range(d):
+                                    out[r, i, k] += k_groups[g, a * d + i, b * d + k]
+
+    @numba.njit(parallel=True, cache=True, fastmath=False)
+    def _particle_force(gradients, stress, volume, out):  # pragma: no cover - compiled
+        n, nn, d = gradients.shape
+        for p in numba.prange(n):
+            v = volume[p]
+            for a in range(nn):
+                for i in range(d):
+                    s = 0.0
+                    for j in range(d):
+                        s += gradients[p, a, j] * (stress[p, i, j] * v)
+                    out[p, a * d + i] = s
+
+    @numba.njit(parallel=True, cache=True, fastmath=False)
+    def _dof_vector(local, dofs, buffers, out):  # pragma: no cover - compiled
+        """out[dofs[p, e]] += local[p, e] over all p: points split into one contiguous chunk
+        per row of ``buffers`` (per thread), summed at the end."""
+        n, m = local.shape
+        chunks, n_dofs = buffers.shape
+        for c in numba.prange(chunks):
+            for r in range(n_dofs):
+                buffers[c, r] = 0.0
+            for p in range(c * n // chunks, (c + 1) * n // chunks):
+                for e in range(m):
+                    buffers[c, dofs[p, e]] += local[p, e]
+        for r in numba.prange(n_dofs):
+            s = 0.0
+            for c in range(chunks):
+                s += buffers[c, r]
+            out[r] = s
+
+    @numba.njit(parallel=True, cache=True, fastmath=False)
+    def _force_vector(gradients, stress, volume, dofs, buffers, out):  # pragma: no cover
+        """The internal force (eq 13) of each point summed straight onto its dofs, in one pass:
+        out[dofs[p, a d + i]] += v_p sigma_ij G_paj (chunks as in :func:`_dof_vector`)."""
+        n, nn, d = gradients.shape
+        chunks, n_dofs = buffers.shape
+        for c in numba.prange(chunks):
+            for r in range(n_dofs):
+                buffers[c, r] = 0.0
+            for p in range(c * n // chunks, (c + 1) * n // chunks):
                 v = volume[p]
                 for a in range(nn):
                     for i in range(d):
-                        for k in range(d):
-                            for l in range(d):
-                                s = 0.0
-                                for j in range(d):
-                                    s += gradients[p, a, j] * tangent[tp, i, j, k, l]
-                                s *= v
-                                if s == 0.0:
-                                    continue
-                                for b in range(nn):
-                                    out[g, a * d + i, b * d + k] += s * gradients[p, b, l]
+                        s = 0.0
+                        for j in range(d):
+                            s += gradients[p, a, j] * (stress[p, i, j] * v)
+                        buffers[c, dofs[p, a * d + i]] += s
+        for r in numba.prange(n_dofs):
+            s = 0.0
+            for c in range(chunks):
+                s += buffers[c, r]
+            out[r] = s
 
 
-def grouped_stiffness(gradients, tangent, volume, order, starts) -> npt.NDArray[np.float64]:
-    """Group sums of the particle stiffness (N particles -> (n_groups, ne, ne))."""
-    if numba is None or gradients.shape[0] < SMALL:
-        return grouped_stiffness_numpy(gradients, tangent, volume, order, starts)
+
+@contextmanager
+def _threads_for(n: int):
+    """numba's threads for a kernel over ``n`` points: one below ``PARALLEL``."""
+    threads = numba.get_num_threads()
+    if n >= PARALLEL or threads == 1:
+        yield threads
+        return
+    numba.set_num_threads(1)
+    try:
+        yield 1
+    finally:
+        numba.set_num_threads(threads)
+
+
+def _use_compiled(n: int, compiled: bool | None) -> bool:
+    if compiled is None:
+        return numba is not None and n >= SMALL
+    if compiled and numba is None:  # pragma: no cover
+        raise ImportError("the compiled kernels need numba (pip install numba)")
+    return compiled
+
+
+def sum_pairs_numpy(k_groups, position, out) -> npt.NDArray[np.float64]:
+    """Group matrices (G, nn*d, nn*d) summed onto the unique pairs: out[position[g, a, b]]
+    (n_pairs, d, d) = sum of the (a, b) node blocks (one ``bincount`` per component)."""
+    g, ne, _ = k_groups.shape
+    nn = position.shape[1]
+    d = ne // nn
+    blocks = k_groups.reshape(g, nn, d, nn, d)
+    where = position.ravel()
+    for i in range(d):
+        for k in range(d):
+            out[:, i, k] = np.bincount(where, weights=blocks[:, :, i, :, k].ravel(),
+                                       minlength=out.shape[0])
+    return out
+
+
+def sum_pairs(k_groups, position, slabs, out,
+              compiled: bool | None = None) -> npt.NDArray[np.float64]:
+    """:func:`sum_pairs_numpy`, compiled (slab-parallel) for large problems."""
+    if not _use_compiled(k_groups.shape[0] * 4, compiled):
+        return sum_pairs_numpy(k_groups, position, out)
+    with _threads_for(k_groups.shape[0] * 4):
+        _scatter_groups(np.ascontiguousarray(k_groups), position, slabs, out)
+    return out
+
+
+def pair_stiffness(gradients, tangent, volume, order, starts, position, slabs, out,
+                   compiled: bool | None = None) -> npt.NDArray[np.float64]:
+    """The particle stiffness (eq 14) summed over each group and onto the unique node pairs,
+    written into ``out`` (n_pairs, d, d) in one pass.
+
+    ``position[g, a, b]`` is the pair of group g's node block (a, b); ``slabs`` (S, 4) holds
+    per slab its group range and the pair range it zeroes (:class:`NodePairPattern`): the even
+    slabs run in parallel, then the odd ones.
+    A shared tangent (1, d, d, d, d) is contracted once per group with the group's
+    moments sum_p v_p G_paj G_pbl, over its nonzero entries only; with A_ijkl = A_klij (per
+    group, for a per-point tangent) only the blocks b >= a are formed and the rest mirrored.
+    Without numba, or below ``SMALL`` points, the numpy reference
+    (:func:`grouped_stiffness_numpy` + :func:`sum_pairs_numpy`) does the same."""
+    if not _use_compiled(gradients.shape[0], compiled):
+        k = grouped_stiffness_numpy(gradients, tangent, volume, order, starts)
+        return sum_pairs_numpy(k, position, out)
+    tangent = np.ascontiguousarray(tangent, dtype=float)
+    shared = tangent.shape[0] == 1
+    if shared:
+        nz_index, nz_value, sym = shared_tangent_entries(tangent)
+    else:
+        nz_index, nz_value, sym = np.zeros((0, 4), np.int64), np.zeros(0), True
+    with _threads_for(gradients.shape[0]):
+        _pair_stiffness(np.ascontiguousarray(gradients), tangent, np.ascontiguousarray(volume),
+                        order, starts, position, slabs, nz_index, nz_value, shared, sym, out)
+    return out
+
+
+def particle_force_numpy(gradients, stress, volume) -> npt.NDArray[np.float64]:
+    """Internal force per particle and stencil dof: v_p sigma_ij dS_a/dx_j -> (N, nn*d)."""
     n, nn, d = gradients.shape
-    out = np.zeros((starts.size - 1, nn * d, nn * d))
-    _grouped_stiffness(np.ascontiguousarray(gradients), np.ascontiguousarray(tangent),
-                       np.ascontiguousarray(volume), order, starts, out)
+    f = np.zeros((n, nn, d))
+    for i in range(d):  # d^2 fused multiply-adds over (N, nn): ~10x an einsum here
+        for j in range(d):
+            f[:, :, i] += gradients[:, :, j] * (stress[:, i, j] * volume)[:, None]
+    return f.reshape(n, -1)
+
+
+def particle_force(gradients, stress, volume,
+                   compiled: bool | None = None) -> npt.NDArray[np.float64]:
+    """:func:`particle_force_numpy` as one compiled, parallel pass for large problems."""
+    if not _use_compiled(gradients.shape[0], compiled):
+        return particle_force_numpy(gradients, stress, volume)
+    n, nn, d = gradients.shape
+    out = np.empty((n, nn * d))
+    with _threads_for(n):
+        _particle_force(np.ascontiguousarray(gradients), np.ascontiguousarray(stress),
+                        np.ascontiguousarray(volume), out)
+    return out
+
+
+def dof_vector_numpy(local, dofs, n_dofs: int) -> npt.NDArray[np.float64]:
+    """Particle vectors (N, ne) summed onto their dofs ``dofs`` (N, ne): one ``bincount``."""
+    return np.bincount(dofs.ravel(), weights=local.ravel(), minlength=n_dofs)
+
+
+def dof_vector(local, dofs, n_dofs: int, compiled: bool | None = None) -> npt.NDArray[np.float64]:
+    """:func:`dof_vector_numpy`, compiled: the points in one contiguous chunk per thread,
+    each summed into its own nodal buffer, then the buffers added."""
+    if not _use_compiled(local.shape[0], compiled):
+        return dof_vector_numpy(local, dofs, n_dofs)
+    out = np.empty(n_dofs)
+    with _threads_for(local.shape[0]) as threads:
+        buffers = np.empty((threads, n_dofs))
+        _dof_vector(np.ascontiguousarray(local, dtype=float), np.ascontiguousarray(dofs),
+                    buffers, out)
+    return out
+
+
+def force_vector(gradients, stress, volume, dofs, n_dofs: int,
+                 compiled: bool | None = None) -> npt.NDArray[np.float64]:
+    """The internal force (eq 13) summed onto the dofs (n_dofs,): :func:`particle_force`
+    then :func:`dof_vector` fused into one compiled pass, without the (N, nn*d) array."""
+    if not _use_compiled(gradients.shape[0], compiled):
+        return dof_vector_numpy(particle_force_numpy(gradients, stress, volume), dofs, n_dofs)
+    out = np.empty(n_dofs)
+    with _threads_for(gradients.shape[0]) as threads:
+        buffers = np.empty((threads, n_dofs))
+        _force_vector(np.ascontiguousarray(gradients), np.ascontiguousarray(stress),
+                      np.ascontiguousarray(volume), np.ascontiguousarray(dofs), buffers, out)
     return out

@@ -60,7 +60,10 @@ def column_error(scene_or_points, height=None, density=None, g=None) -> float:
     d = points.dim - 1
     exact = column_stress_exact(points, height, density, g)
     err = np.abs(points.stress[:, d, d] - exact)
-    return float(np.sum(err * points.volume) / np.sum(points.volume) / (density * g * height))
+    sums = np.array([np.sum(err * points.volume), np.sum(points.volume)])
+    if isinstance(scene_or_points, Scene) and scene_or_points.grid.comm.size > 1:
+        sums = scene_or_points.grid.comm.allreduce(sums)  # over the points of every rank
+    return float(sums[0] / sums[1] / (density * g * height))
 
 
 def softening_bar(
@@ -76,12 +79,15 @@ def softening_bar(
     end_displacement: float = 0.0125,
     steps: int = 25,
     scheme: str = "ugimp",
+    gradient_form: str = "gradient",
+    plastic_strain: str = "cell",
 ) -> Scene:
     """A 1D bar (uniaxial stress) fixed at x = 0 and compressed by a prescribed displacement at
     x = L, with a weak zone of width ``weak_width`` in the middle (lower sigma_y) and linear
     softening. With ``gradient_c`` the gradient-plasticity effect is on (points fixed: the
     small-strain theory); ``GradientPlasticity.from_band_width(weak_width, H)`` gives the c for
-    which the analytical plastic zone is exactly the weak zone.
+    which the analytical plastic zone is exactly the weak zone; ``gradient_form`` and
+    ``plastic_strain`` are its ``form`` and ``plastic_strain`` options.
     """
     from gimpx.gradient import GradientPlasticity
     from gimpx.materials import VonMises
@@ -95,7 +101,7 @@ def softening_bar(
     effects = [Dirichlet(0, 0.0, "fixed"),
                Dirichlet(0, length, "displacement", components=[0], value=-end_displacement)]
     if gradient_c is not None:
-        effects.append(GradientPlasticity(gradient_c))
+        effects.append(GradientPlasticity(gradient_c, gradient_form, plastic_strain))
     scene = Scene(grid=grid, points=points, material=material, effects=effects, scheme=scheme,
                   move_points=False, loading=Loading(steps=steps), name="softening_bar")
     scene.bar = {"length": length, "E": E, "sigma_y_weak": sigma_y_weak, "H": hardening,

@@ -20,14 +20,13 @@ from gimpx._dolfinx import MPI, PETSc, dolfinx
 from gimpx.assembly import (
     StencilAssembler,
     bbar_force,
-    coupled_blocks,
-    particle_force,
 )
 from gimpx.effects.bbar import BBar
 from gimpx.errors import ConvergenceError, GimpxError, as_float, as_int
 from gimpx.finite_strain import hencky_update
 from gimpx.gradient import (
     GradientPlasticity,
+    cell_mean,
     gradient_update,
     initial_gradient_state,
     plastic_set,
@@ -281,10 +280,15 @@ class Solver:
                 if blocks:
                     extra = (np.concatenate([b[0] for b in blocks]),
                              np.concatenate([b[1] for b in blocks]))
+            expected_plastic = None  # the coupled pattern starts from the last converged set
+            if hermite is not None and "plastic_zone" in points.state:
+                expected_plastic = np.flatnonzero(points.state["plastic_zone"] > 0.5)
             asm = StencilAssembler(grid, stencil, self.hermite,
-                                   None if hermite is None else hermite.dofs, extra)
+                                   None if hermite is None else hermite.dofs, extra,
+                                   coupled_points=expected_plastic)
             f_unit = self.scene.external_force(stencil)
-            f_unit = asm.nodal_sum(f_unit) if f_unit.any() else f_unit
+            if comm.size > 1 or f_unit.any():  # collective in parallel
+                f_unit = asm.nodal_sum(f_unit)
         if control is None:
             lam = path
             dofs, target = self.scene.constrained_dofs(stencil, path_n, path)
@@ -321,12 +325,10 @@ class Solver:
                                            released)
                 with self.timer("assembly"):
                     if trial.mean_gradients is not None:
-                        local_force = bbar_force(trial.gradients, trial.mean_gradients,
-                                                 trial.stress, trial.volume)
-                    else:
-                        local_force = particle_force(trial.gradients, trial.stress,
-                                                     trial.volume)
-                    f_int = asm.assemble_vector(local_force)
+                        f_int = asm.assemble_vector(bbar_force(
+                            trial.gradients, trial.mean_gradients, trial.stress, trial.volume))
+                    else:  # fused: particle forces summed straight into the nodes
+                        f_int = asm.internal_force(trial.gradients, trial.stress, trial.volume)
                     f_ext = lam * f_unit
                     r = f_int - f_ext
                     stabilisation = asm.extra_force(du)
@@ -359,7 +361,8 @@ class Solver:
                     # Kuhn-Tucker (eq 21): plastic points whose multiplier went negative unload;
                     # they leave the plastic set for the rest of the step and Newton goes on
                     dk = hermite.field(dl)[0]
-                    unloading = trial.plastic & (dk < -UNLOADING * max(dk.max(), 0.0))
+                    dk_max = comm.allreduce(float(dk.max(initial=0.0)), op=MPI.MAX)
+                    unloading = trial.plastic & (dk < -UNLOADING * max(dk_max, 0.0))
                     unloading &= dk < -1e-14
                     if comm.allreduce(int(unloading.sum())) > 0:
                         released |= unloading
@@ -375,19 +378,21 @@ class Solver:
                 with self.timer("assembly"):
                     k_local = asm.group_stiffness(trial.gradients, trial.tangent, trial.volume,
                                                   trial.mean_gradients)
-                    coupled, plastic_idx, diagonal = None, None, inactive_dofs
+                    coupled, groups, diagonal = None, None, inactive_dofs
                     if hermite is not None:
-                        plastic_idx = np.flatnonzero(trial.plastic)
                         g = trial.gradient_response
-                        coupled = coupled_blocks(
-                            trial.gradients[plastic_idx], trial.volume[plastic_idx],
-                            hermite.values[plastic_idx], hermite.laplacians[plastic_idx],
-                            g.stress_kappa[plastic_idx], g.yield_strain[plastic_idx],
-                            g.yield_kappa[plastic_idx], self.gradient.c,
-                            hermite.gradients[plastic_idx]
-                            if self.gradient.form == "gradient" else None)
+                        h_mean = None
+                        if self.gradient.plastic_strain == "cell":
+                            h_mean = cell_mean(hermite.values, hermite.cell_index, trial.volume,
+                                               trial.plastic)
+                        groups, coupled = asm.coupled_group_blocks(
+                            np.flatnonzero(trial.plastic), trial.gradients, trial.volume,
+                            hermite.values, hermite.laplacians, g.stress_kappa,
+                            g.yield_strain, g.yield_kappa, self.gradient.c,
+                            hermite.gradients if self.gradient.form == "gradient" else None,
+                            h_mean, g.yield_kappa_mean)
                         diagonal = np.concatenate([inactive_dofs, np.zeros(asm.n_l_owned)])
-                    matrix = asm.assemble_matrix(k_local, diagonal, coupled, plastic_idx)
+                    matrix = asm.assemble_matrix(k_local, diagonal, coupled, groups)
                 with self.timer("solve"):
                     asm.pack(rhs, -r, None if r_l is None else -r_l)
                     rows = bc_rows if l_fixed_rows is None else np.concatenate(
@@ -414,10 +419,11 @@ class Solver:
         finally:
             for v in (x_bc, solution, rhs):
                 v.destroy()
+        n_owned_dofs = asm.n_owned_nodes * dim  # each node's force counted by its owner
         reactions = {
             name: comm.allreduce(
-                np.bincount(g % dim, weights=f_int.ravel()[g], minlength=dim)
-                if g.size else np.zeros(dim)
+                np.bincount(g[g < n_owned_dofs] % dim, weights=f_int.ravel()[g[g < n_owned_dofs]],
+                            minlength=dim)
             )
             for name, g in self.scene.reaction_groups(stencil)
         }
@@ -491,8 +497,11 @@ class Solver:
                                       plastic_before)
                 if released is not None:
                     plastic &= ~released
+                dk_stress = None  # the elastic law takes the cell mean (GradientPlasticity)
+                if self.gradient.plastic_strain == "cell":
+                    dk_stress = cell_mean(dkappa, hermite.cell_index, points.volume, plastic)
                 g = gradient_update(self.material, strain, points.state, dkappa, lap, plastic,
-                                    c, dim, grad_dkappa)
+                                    c, dim, grad_dkappa, dk_stress)
                 g.state["plastic_zone"] = plastic.astype(float)
                 trial = TrialState(g.stress, g.tangent, stencil.gradients, points.volume,
                                    g.state, strain, F, None, plastic, g)
@@ -513,6 +522,8 @@ class Solver:
                                    points.volume, response.state, strain, F, None)
         finite = np.all(np.isfinite(trial.stress)) and np.all(np.isfinite(trial.tangent))
         finite = finite and all(np.all(np.isfinite(v)) for v in trial.state.values())
+        if self.grid.comm.size > 1:
+            finite = self.grid.comm.allreduce(bool(finite), op=MPI.LAND)
         if not finite:
             raise ConvergenceError("the material update returned NaN or Inf (stress, tangent "
                                    "or internal state)")
@@ -555,8 +566,9 @@ class Solver:
             return
         x = points.x + stencil.interpolate(du)
         J = np.linalg.det(trial.F)
-        if np.any(J <= 0.0):
-            raise ConvergenceError(f"{int((J <= 0).sum())} points inverted (det F <= 0)")
+        inverted = self.grid.comm.allreduce(int(np.sum(J <= 0.0)))
+        if inverted:
+            raise ConvergenceError(f"{inverted} points inverted (det F <= 0)")
         half_width = points.half_width
         if self.scene.scheme == "cpgimp":
             half_width = points.half_width0 * right_stretch_diagonal(trial.F, dim)
@@ -570,3 +582,7 @@ class Solver:
         if trial.state:
             points.state = trial.state
         self.increment.x.array[:] = du.ravel()
+        if self.grid.comm.size > 1:  # particles that left this rank's cells go to their owner
+            from gimpx.parallel import migrate
+
+            self.points = self.scene.points = migrate(self.grid, points)

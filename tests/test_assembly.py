@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 import gimpx
+from gimpx._dolfinx import PETSc
 from gimpx.assembly import StencilAssembler, particle_stiffness
 from gimpx.kernels import grouped_stiffness_numpy
 
@@ -22,18 +23,24 @@ def test_grouped_pattern_equals_the_particle_sum(rng, cells, max_half_width):
     stencil = gimpx.build_stencil(grid, points, "ugimp")
     tangent = rng.uniform(-1, 1, (n, dim, dim, dim, dim))
     asm = StencilAssembler(grid, stencil)
-    groups = asm.group_stiffness(stencil.gradients, tangent, points.volume)
-    reference_groups = grouped_stiffness_numpy(stencil.gradients, tangent, points.volume,
-                                               asm.order, asm.group_starts, chunk=37)
-    assert np.abs(groups - reference_groups).max() < 1e-13 * np.abs(groups).max()
-    matrix = asm.assemble_matrix(groups, np.zeros(asm.n_owned_nodes * dim))
-    matrix.assemble()
-    dense = matrix.convert("dense").getDenseArray()
     k = particle_stiffness(stencil.gradients, tangent, points.volume)
-    reference = np.zeros_like(dense)
+    reference = np.zeros((asm.n_nodes * dim,) * 2)
     for p in range(n):
         reference[np.ix_(asm.local_dofs[p], asm.local_dofs[p])] += k[p]
-    assert np.abs(dense - reference).max() < 1e-13 * np.abs(reference).max()
+    diagonal = np.zeros(asm.n_owned_nodes * dim)
+    # the group matrices (as the B-bar path gives them), chunked differently ...
+    groups = grouped_stiffness_numpy(stencil.gradients, tangent, points.volume, asm.order,
+                                     asm.group_starts, chunk=37)
+    # ... and the pair blocks written in place by group_stiffness give the particle sum
+    for local in (groups, asm.group_stiffness(stencil.gradients, tangent, points.volume)):
+        matrix = asm.assemble_matrix(local, diagonal)
+        matrix.assemble()
+        dense = matrix.convert("dense", PETSc.Mat()).getDenseArray()  # a copy, not in place
+        assert np.abs(dense - reference).max() < 1e-13 * np.abs(reference).max()
+    blocks = asm.group_stiffness(stencil.gradients, tangent, points.volume)
+    asm.group_stiffness(stencil.gradients, 2.0 * tangent, points.volume)
+    with pytest.raises(gimpx.GimpxError, match="overwritten by a later group_stiffness"):
+        asm.assemble_matrix(blocks, diagonal)
     # each nonzero reaches PETSc once
     assert asm.pairs.size == len(set(zip(asm.pairs.rows.tolist(), asm.pairs.cols.tolist(),
                                          strict=True)))

@@ -12,12 +12,15 @@ from gimpx.solver import UNLOADING, Solver, convergence_rate
 demo = load_demo("shear_band")
 
 CELLS = 10  # the demo's coarsest grid: 10 x 20 cells, 1800 points; the imperfection is a cell
-STEPS = 11  # the demo's first 11 steps, to a top displacement of 3.0e-3 (peak at 2.28e-3)
+STEPS = 11  # the demo's first 11 steps, to a top displacement of 3.0e-3
+#: the band width of the gradient model here: 6 cells, as w = 0.3 on the demo's 20 x 40 grid
+#: (with w / h = 3 the band-forming step does not converge: docs/gradient_plasticity.md)
+WIDTH = 2 * demo.BAND_WIDTH
 
 
 def run_coarse(gradient: bool):
     """The demo's block and loading on the coarse grid."""
-    scene = demo.build_scene(CELLS, gradient=gradient,
+    scene = demo.build_scene(CELLS, gradient=gradient, width=WIDTH,
                              displacements=demo.DISPLACEMENTS[:STEPS])
     scene.validate()
     solver = Solver(scene)
@@ -55,12 +58,13 @@ def local_run():
 def test_coupled_newton_converges_at_second_order_on_softening_steps(gradient_run):
     """Past the peak the monolithic [u, kappa] Newton converges at second order: the observed
     order of the last three residuals above round-off of each Newton pass with a fixed plastic
-    set (measured on the first pass of the 6 softening steps: 1.87 to 3.1, median 1.98). After
-    points unload (they leave the set and Newton goes on) a pass starts from a residual of
-    ~1e-2 and its last three residuals give 1.48 to 1.83: reported, checked >= 1.3."""
+    set (measured on the first pass of the 7 softening steps: 1.80 to 2.05 and one 22.6, median
+    2.01). After points unload (they leave the set and Newton goes on) a pass starts from a
+    residual of ~1e-3 and its last three residuals give 1.61 to 1.73: reported, checked
+    >= 1.3."""
     solver, _, kappas, forces = gradient_run
     peak = int(np.argmax(forces))
-    assert peak <= STEPS - 5 and forces[-1] < 0.97 * forces[peak]  # softening (measured -4.2 %)
+    assert peak <= STEPS - 5 and forces[-1] < 0.97 * forces[peak]  # softening (measured -4.7 %)
     first, last = [], []
     for record, kappa in zip(solver.history[peak + 1:], kappas[peak + 1:], strict=True):
         assert np.any(kappa != 0.0)
@@ -95,7 +99,7 @@ def test_gradient_multiplier_satisfies_kuhn_tucker(gradient_run):
     """kappa never decreases (eq 21, Delta kappa >= 0) beyond the solver's tolerance: plastic
     points whose multiplier goes negative unload, but a point stays plastic while its increment
     is above -UNLOADING times the step's largest one (gimpx.solver.UNLOADING), so a point at
-    kappa = 0 can end slightly below (measured -1.8e-7, with a largest kappa of 4.1e-3)."""
+    kappa = 0 could end slightly below (measured: none below 0, the largest kappa 4.7e-3)."""
     _, _, kappas, _ = gradient_run
     zero = np.zeros_like(kappas[0])
     for before, after in zip([zero] + kappas[:-1], kappas, strict=True):
@@ -106,26 +110,30 @@ def test_gradient_multiplier_satisfies_kuhn_tucker(gradient_run):
 
 @pytest.mark.slow
 def test_band_width_under_refinement(tmp_path):
-    """The demo on 10 x 20, 20 x 40 and 30 x 60 cells (about 6.5 minutes). Measured widths
-    (2 x FWHM normal to the band): gradient 0.418, 0.354 on the two finer grids
-    (2 pi l = 0.3; on 10 x 20 the band forms at the opposite corner instead), local 0.655,
-    0.321, 0.213 (about 6.5 h); angles 42.5-43.3 degrees; end force of the gradient model
-    1.028, 0.909, 0.864, of the local one 0.982, 0.764, 0.498."""
+    """The demo on 10 x 20 to 40 x 80 cells (about 9.5 minutes on 2 shared cores). Measured
+    widths (2 x FWHM normal to the band): gradient 0.381, 0.335, 0.311 on 20 x 40, 30 x 60,
+    40 x 80 (2 pi l = 0.3; on 10 x 20, w / h = 3, the band-forming step 4 does not converge),
+    local 0.655, 0.321, 0.213, 0.187 (6.4 to 7.5 h); angles 42.4-43.1 degrees; end force of the
+    gradient model 0.857, 0.813, 0.795, of the local one 0.982, 0.764, 0.498, 0.403."""
     results = demo.main(out=tmp_path, screenshot=False)
+    grids = demo.GRIDS
     g = results["gradient"]["width_half_by_grid"]
     loc = results["local"]["width_half_by_grid"]
-    for model, grids in (("gradient", demo.GRIDS[1:]), ("local", demo.GRIDS)):
-        for cells in grids:
+    for model, on in (("gradient", grids[1:]), ("local", grids)):
+        for cells in on:
             band = results[model][str(cells)]["band"]
+            assert results[model][str(cells)]["failure"] is None, (model, cells)
             assert abs(band["angle"] - 45.0) < 6.0, (model, cells, band)
             assert abs(band["intercept"]) < 0.1, (model, cells, band)  # from the imperfection
     # the local band narrows in proportion to h
-    assert loc[0] / loc[-1] > 0.6 * demo.GRIDS[-1] / demo.GRIDS[0]
-    # the gradient band tends to 2 pi l and is the wider one on the finer grids
-    assert g[1] > g[2] > demo.BAND_WIDTH
-    assert g[2] / demo.BAND_WIDTH - 1.0 < 0.25
-    assert g[1] > loc[1] and g[2] > loc[2]
-    # load-displacement: the gradient curves approach each other, the local ones do not
-    fg, fl = ([results[m][str(n)]["force"][-1] for n in demo.GRIDS] for m in ("gradient", "local"))
-    assert abs(fg[2] - fg[1]) < 0.6 * abs(fg[1] - fg[0])
+    assert loc[0] / loc[-1] > 0.6 * grids[-1] / grids[0]
+    # the gradient band tends to 2 pi l from above and is the wider one on the finer grids
+    assert g[1] > g[2] > g[3] > demo.BAND_WIDTH
+    assert g[3] / demo.BAND_WIDTH - 1.0 < 0.08
+    assert all(g[k] > loc[k] for k in (1, 2, 3))
+    # load-displacement: the gradient curves approach each other (differences 0.044, 0.018),
+    # the local ones do not (0.218, 0.266 on the three coarse grids; then 0.095, with the
+    # local band's core far past the yield-stress floor at kappa = 0.02: kappa up to 0.042)
+    fg, fl = ([results[m][str(n)]["force"][-1] for n in grids] for m in ("gradient", "local"))
+    assert abs(fg[3] - fg[2]) < 0.6 * abs(fg[2] - fg[1])
     assert abs(fl[2] - fl[1]) > abs(fl[1] - fl[0])

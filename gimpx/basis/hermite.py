@@ -189,13 +189,15 @@ class HermiteValues:
     """Hermite functions of the cell holding each point: ``dofs`` (N, 4^d) local dof indices
     (-1 where the vertex is not on this process), ``values`` (N, 4^d) = {h} of seed eq 27,
     ``gradients`` (N, 4^d, d), ``laplacians`` (N, 4^d) = {p} of seed eq 32, all physical;
-    ``cells`` (N, d) the lattice cell of each point."""
+    ``cells`` (N, d) the lattice cell of each point, ``cell_index`` (N,) its flat index
+    (axis 0 fastest)."""
 
     dofs: npt.NDArray[np.int64]
     values: npt.NDArray[np.float64]
     gradients: npt.NDArray[np.float64]
     laplacians: npt.NDArray[np.float64]
     cells: npt.NDArray[np.int64]
+    cell_index: npt.NDArray[np.int64] | None = None
 
     def field(self, coefficients: npt.NDArray) -> tuple[npt.NDArray, npt.NDArray, npt.NDArray]:
         """Value (N,), gradient (N, d) and Laplacian (N,) of the field with local dof values
@@ -307,7 +309,8 @@ class HermiteSpace:
         values, gradients, laplacians = bfs_basis(xi, grid.spacing)
         vertices = cells[:, None, :] + cell_vertex_offsets(grid.dim)[None, :, :]
         dofs = self.dofs_of_lattice[grid.lattice_flat(vertices)].reshape(x.shape[0], -1)
-        return HermiteValues(dofs, values, gradients, laplacians, cells)
+        flat = np.ravel_multi_index(tuple(cells.T), tuple(grid.cells), order="F")
+        return HermiteValues(dofs, values, gradients, laplacians, cells, flat)
 
     # -- functions ------------------------------------------------------------------------------
     def create_function(self, name: str = "plastic_multiplier") -> dolfinx.fem.Function:

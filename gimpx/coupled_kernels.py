@@ -1,0 +1,118 @@
+"""Group sums of the coupled blocks of gradient plasticity (seed eqs 30-32).
+
+Particles whose displacement stencils start at the same grid node and that lie in the same
+cell of the Hermite field share all their dofs, the ne displacement dofs and the nh = 4^d
+multiplier dofs, so their blocks K_ul (ne, nh), K_lu (nh, ne) and K_ll (nh, nh) can be summed
+before PETSc sees them: one block per group (about one per cell) instead of one per particle.
+With numba the sums run as one compiled pass, parallel over groups, and no per-particle
+(N, ne, nh) array is formed; without numba the same sums are done with numpy
+(:func:`grouped_coupled_numpy`, the readable reference built on
+:func:`gimpx.assembly.coupled_blocks`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import numpy.typing as npt
+
+try:
+    import numba
+except ImportError:  # pragma: no cover - numba is a dependency; the fallback stays tested
+    numba = None
+
+Array = npt.NDArray[np.float64]
+
+
+def grouped_coupled_numpy(gradients, volume, h, lap_h, stress_kappa, yield_strain,
+                          yield_kappa, c, grad_h, order, starts, h_mean=None,
+                          yield_kappa_mean=None) -> tuple[Array, Array, Array]:
+    """Sums over each group (``order`` split at ``starts``) of the particle blocks of
+    :func:`gimpx.assembly.coupled_blocks` (``grad_h`` None: the Laplacian form)."""
+    from gimpx.assembly import coupled_blocks
+
+    c = np.broadcast_to(np.asarray(c, dtype=float), volume.shape)
+
+    def pick(a):
+        return None if a is None else a[order]
+
+    blocks = coupled_blocks(gradients[order], volume[order], h[order], lap_h[order],
+                            stress_kappa[order], yield_strain[order], yield_kappa[order],
+                            c[order], pick(grad_h), pick(h_mean), pick(yield_kappa_mean))
+    first = starts[:-1]
+    return tuple(np.add.reduceat(b, first, axis=0) for b in blocks)
+
+
+if numba is not None:
+
+    @numba.njit(parallel=True, cache=True, fastmath=False)
+    def _grouped_coupled(gradients, volume, h, lap_h, stress_kappa, yield_strain, yield_kappa,
+                         c, grad_h, by_parts, h_mean, yield_kappa_mean, order, starts, k_ul,
+                         k_lu, k_ll):  # pragma: no cover - compiled; checked against numpy
+        n_groups = starts.size - 1
+        nn, d = gradients.shape[1], gradients.shape[2]
+        nh = h.shape[1]
+        ne = nn * d
+        for g in numba.prange(n_groups):
+            gs = np.empty(ne)
+            fg = np.empty(ne)
+            for q in range(starts[g], starts[g + 1]):
+                p = order[q]
+                v = volume[p]
+                for a in range(nn):
+                    for i in range(d):
+                        s, f = 0.0, 0.0
+                        for j in range(d):
+                            s += gradients[p, a, j] * stress_kappa[p, i, j]
+                            f += yield_strain[p, i, j] * gradients[p, a, j]
+                        gs[a * d + i] = s * v
+                        fg[a * d + i] = f * v
+                fk, fkm, cp = yield_kappa[p], yield_kappa_mean[p], c[p]
+                for b in range(nh):
+                    hb, hmb = h[p, b], h_mean[p, b]
+                    for e in range(ne):
+                        k_ul[g, e, b] += gs[e] * hmb
+                        k_lu[g, b, e] -= hb * fg[e]
+                    for e in range(nh):
+                        dk = fk * h[p, e] + fkm * h_mean[p, e]
+                        if by_parts:
+                            s = 0.0
+                            for j in range(d):
+                                s += grad_h[p, b, j] * grad_h[p, e, j]
+                            k_ll[g, b, e] += v * (cp * s - hb * dk)
+                        else:
+                            k_ll[g, b, e] -= v * hb * (dk + cp * lap_h[p, e])
+
+
+def grouped_coupled(gradients, volume, h, lap_h, stress_kappa, yield_strain, yield_kappa, c,
+                    grad_h, order, starts, h_mean=None, yield_kappa_mean=None
+                    ) -> tuple[Array, Array, Array]:
+    """Group sums of K_ul, K_lu, K_ll (eqs 30-32) over the particles ``order`` split into
+    groups at ``starts``: (n_groups, ne, nh), (n_groups, nh, ne), (n_groups, nh, nh).
+    ``c`` is a scalar or per point; ``grad_h`` None selects the Laplacian form of K_ll;
+    ``h_mean``, ``yield_kappa_mean``: the cell-mean terms of :func:`coupled_blocks`."""
+    n_groups = starts.size - 1
+    if numba is None:
+        return grouped_coupled_numpy(gradients, volume, h, lap_h, stress_kappa, yield_strain,
+                                     yield_kappa, c, grad_h, order, starts, h_mean,
+                                     yield_kappa_mean)
+    nn, d = gradients.shape[1], gradients.shape[2]
+    nh = h.shape[1]
+    ne = nn * d
+    k_ul = np.zeros((n_groups, ne, nh))
+    k_lu = np.zeros((n_groups, nh, ne))
+    k_ll = np.zeros((n_groups, nh, nh))
+    if n_groups == 0:
+        return k_ul, k_lu, k_ll
+    by_parts = grad_h is not None
+    grad = np.ascontiguousarray(grad_h if by_parts else np.zeros((1, nh, d)))
+    c = np.ascontiguousarray(np.broadcast_to(np.asarray(c, dtype=float), volume.shape))
+    _grouped_coupled(np.ascontiguousarray(gradients), np.ascontiguousarray(volume),
+                     np.ascontiguousarray(h), np.ascontiguousarray(lap_h),
+                     np.ascontiguousarray(stress_kappa), np.ascontiguousarray(yield_strain),
+                     np.ascontiguousarray(yield_kappa), c, grad, by_parts,
+                     np.ascontiguousarray(h if h_mean is None else h_mean),
+                     np.ascontiguousarray(np.zeros(volume.shape) if yield_kappa_mean is None
+                                          else yield_kappa_mean),
+                     np.ascontiguousarray(order, dtype=np.int64),
+                     np.ascontiguousarray(starts, dtype=np.int64), k_ul, k_lu, k_ll)
+    return k_ul, k_lu, k_ll
