@@ -9,6 +9,9 @@ step (seed sec. 2.2), so nothing on the grid carries over from one step to the n
 Layout, in ``DIR/checkpoint/``::
 
     points_00007.npz       particle arrays after step 7 (``points_00007.r1.npz`` ... per MPI rank)
+
+A checkpoint written on N ranks resumes on any number of ranks: every rank reads all the
+particle files and keeps the particles in the cells it owns.
     checkpoint.json        step index, load factor, history, PVD entries, file names and SHA-256
 
 Writing is crash-safe: each file is written under a temporary name, flushed to disk and renamed
@@ -212,9 +215,9 @@ def write_checkpoint(
 def read_checkpoint(directory: str | Path, comm=None) -> Checkpoint:
     """Read the checkpoint of an output directory (or of a checkpoint folder).
 
-    Raises GimpxError when there is none, when it is not a gimpx checkpoint, when it was
-    written by a different number of MPI ranks, or when a particle file is missing or does not
-    match its SHA-256 (a damaged checkpoint).
+    Raises GimpxError when there is none, when it is not a gimpx checkpoint, or when a particle
+    file is missing or does not match its SHA-256 (a damaged checkpoint). The particles of every
+    rank that wrote it are returned, sorted by id (whatever the number of ranks reading it).
     """
     if comm is None:
         from gimpx._dolfinx import MPI
@@ -244,28 +247,15 @@ def read_checkpoint(directory: str | Path, comm=None) -> Checkpoint:
     if missing:
         raise GimpxError(f"{index_path} is incomplete (it lacks {missing}); restart the run "
                          "without --resume.")
-    files = index["files"]
-    if len(files) != comm.size:
-        raise GimpxError(
-            f"the checkpoint in {folder} was written by {len(files)} MPI process(es); resume it "
-            f"with the same number (running on {comm.size})."
-        )
-    entry = files[comm.rank]
-    npz = folder / entry["name"]
-    try:
-        payload = npz.read_bytes()
-    except OSError as exc:
-        raise GimpxError(f"the checkpoint file {npz} is missing: {exc}") from exc
-    if hashlib.sha256(payload).hexdigest() != entry["sha256"]:
-        raise GimpxError(
-            f"the checkpoint file {npz} is damaged (its SHA-256 does not match "
-            f"{index_path}); restart the run without --resume."
-        )
-    with np.load(io.BytesIO(payload), allow_pickle=False) as data:
-        loaded = {k: data[k] for k in data.files}
-    missing = [name for name in index["arrays"] if name not in loaded]
-    if missing:
-        raise GimpxError(f"the checkpoint file {npz} lacks the particle arrays {missing}.")
+    pieces = [_read_points_file(folder / entry["name"], entry, index, index_path)
+              for entry in index["files"]]
+    keys = pieces[0].keys()
+    if any(piece.keys() != keys for piece in pieces):
+        raise GimpxError(f"the particle files of {index_path} hold different arrays; restart "
+                         "the run without --resume.")
+    loaded = {k: np.concatenate([piece[k] for piece in pieces]) for k in keys}
+    order = np.argsort(loaded["ids"], kind="stable")
+    loaded = {k: v[order] for k, v in loaded.items()}
     arrays = {k: v for k, v in loaded.items() if not k.startswith(_STATE_PREFIX)}
     state = {k[len(_STATE_PREFIX):]: v for k, v in loaded.items() if k.startswith(_STATE_PREFIX)}
     names = {f.name for f in dataclasses.fields(StepRecord)}
@@ -285,6 +275,25 @@ def read_checkpoint(directory: str | Path, comm=None) -> Checkpoint:
         resumed_from=[int(k) for k in index.get("resumed_from", [])],
         meta=index.get("scene") or {},
     )
+
+
+def _read_points_file(npz: Path, entry: dict, index: dict, index_path: Path) -> dict:
+    """The arrays of one rank's particle file, its SHA-256 checked."""
+    try:
+        payload = npz.read_bytes()
+    except OSError as exc:
+        raise GimpxError(f"the checkpoint file {npz} is missing: {exc}") from exc
+    if hashlib.sha256(payload).hexdigest() != entry["sha256"]:
+        raise GimpxError(
+            f"the checkpoint file {npz} is damaged (its SHA-256 does not match "
+            f"{index_path}); restart the run without --resume."
+        )
+    with np.load(io.BytesIO(payload), allow_pickle=False) as data:
+        loaded = {k: data[k] for k in data.files}
+    missing = [name for name in index["arrays"] if name not in loaded]
+    if missing:
+        raise GimpxError(f"the checkpoint file {npz} lacks the particle arrays {missing}.")
+    return loaded
 
 
 def check_compatible(scene, checkpoint: Checkpoint) -> None:
@@ -321,11 +330,17 @@ def check_compatible(scene, checkpoint: Checkpoint) -> None:
         if meta.get(key) != ours:
             raise refuse(f"its {key} is {meta.get(key)!r}, the scene's {ours!r}")
     points, arrays = scene.points, checkpoint.arrays
-    if arrays["ids"].shape != points.ids.shape or not np.array_equal(arrays["ids"], points.ids):
-        raise refuse(f"it holds {arrays['ids'].size} points, the scene {points.count} (or "
+    ids = np.sort(getattr(scene, "global_ids", points.ids))
+    if arrays["ids"].shape != ids.shape or not np.array_equal(arrays["ids"], ids):
+        raise refuse(f"it holds {arrays['ids'].size} points, the scene {ids.size} (or "
                      "other point ids)")
-    if arrays["x0"].shape != points.x0.shape or not np.allclose(
-            arrays["x0"], points.x0, rtol=0.0, atol=1e-12 * float(np.max(grid.spacing))):
+    mine = np.searchsorted(arrays["ids"], points.ids)  # this rank's points in the checkpoint
+    if not np.allclose(arrays["x0"][mine], points.x0, rtol=0.0,
+                       atol=1e-12 * float(np.max(grid.spacing))):
+        bad = 1
+    else:
+        bad = 0
+    if grid.comm.allreduce(bad):
         raise refuse("the reference positions X0 of its points differ from the scene's")
     factors = scene.loading.factors()
     done = checkpoint.step_index
@@ -339,11 +354,15 @@ def check_compatible(scene, checkpoint: Checkpoint) -> None:
 
 
 def restore(solver: Solver, checkpoint: Checkpoint) -> Solver:
-    """Put the checkpoint's state into ``solver`` (built on the same scene); returns it."""
-    points = solver.points
-    for name in MaterialPoints.ARRAYS:
-        setattr(points, name, np.array(checkpoint.arrays[name], copy=True))
-    points.state = {k: np.array(v, copy=True) for k, v in checkpoint.state.items()}
+    """Put the checkpoint's state into ``solver`` (built on the same scene); returns it. Each
+    rank keeps the checkpoint's particles in the cells it owns."""
+    grid = solver.grid
+    arrays = checkpoint.arrays
+    mine = grid.owner_of(arrays["x"]) == grid.comm.rank
+    points = MaterialPoints(**{name: np.array(arrays[name][mine], copy=True)
+                               for name in MaterialPoints.ARRAYS})
+    points.state = {k: np.array(v[mine], copy=True) for k, v in checkpoint.state.items()}
+    solver.points = solver.scene.points = points
     solver.step_index = checkpoint.step_index
     solver.load_factor = checkpoint.load_factor
     solver.path = checkpoint.path

@@ -80,6 +80,18 @@ class StepProgress:
 
 
 # -- gimpx run ------------------------------------------------------------------------------------
+def _rank() -> int:
+    """This process's MPI rank (0 in serial); messages and pictures come from rank 0 only."""
+    from gimpx._dolfinx import MPI
+
+    return MPI.COMM_WORLD.rank
+
+
+def _say(message: str, stream: TextIO | None = None) -> None:
+    if _rank() == 0:
+        print(message, file=sys.stderr if stream is None else stream)
+
+
 def _import_plot():
     try:
         from gimpx import plot
@@ -115,13 +127,14 @@ def _run_resumed(scene, path: Path, out: Path, progress: StepProgress, n_steps: 
     """Continue the run in ``out`` from its checkpoint (the last written step)."""
     from gimpx.checkpoint import read_checkpoint, resume
     from gimpx.io import OutputWriter
+    from gimpx.parallel import global_count
 
     read_checkpoint(out, scene.grid.comm)  # no checkpoint: fail before anything is written
     scene.output.directory = str(out)
     writer = OutputWriter(scene)
     solver = resume(scene, out, writer=writer, progress=progress)
-    print(f"gimpx: resuming {path} at step {solver.step_index}/{n_steps} "
-          f"({scene.points.count} points) -> {out}", file=sys.stderr)
+    _say(f"gimpx: resuming {path} at step {solver.step_index}/{n_steps} "
+         f"({global_count(scene.grid.comm, scene.points)} points) -> {out}")
     progress.start(n_steps)
     progress.done = solver.step_index
     try:
@@ -133,6 +146,7 @@ def _run_resumed(scene, path: Path, out: Path, progress: StepProgress, n_steps: 
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    from gimpx.parallel import gather_points, global_count
     from gimpx.scene import Scene
 
     path = Path(args.scene)
@@ -147,29 +161,32 @@ def cmd_run(args: argparse.Namespace) -> int:
         plot = _import_plot()
         _check_field(plot, scene, args.field)
     out = Path(args.out)
-    progress = StepProgress()
+    progress = StepProgress() if _rank() == 0 else StepProgress(stream=open(os.devnull, "w"))
     n_steps = len(scene.loading.factors())
     t0 = time.perf_counter()
     if args.resume:
         solver = _run_resumed(scene, path, out, progress, n_steps)
     else:
-        print(f"gimpx: running {path} ({scene.points.count} points, {n_steps} load steps) -> "
-              f"{out}", file=sys.stderr)
+        _say(f"gimpx: running {path} ({global_count(scene.grid.comm, scene.points)} points, "
+             f"{n_steps} load steps) -> {out}")
         progress.start(n_steps)
         try:
             solver = scene.run(directory=out, progress=progress)
         finally:
             progress.close()
-    print(f"gimpx: {len(solver.history)} load steps completed in "
-          f"{time.perf_counter() - t0:.2f} s", file=sys.stderr)
-    print(out / "particles.pvd")
-    print(out / "summary.json")
+    _say(f"gimpx: {len(solver.history)} load steps completed in "
+         f"{time.perf_counter() - t0:.2f} s")
+    _say(str(out / "particles.pvd"), sys.stdout)
+    _say(str(out / "summary.json"), sys.stdout)
     if plot is not None:
-        png = out / "particles.png"
-        plotter = plot.plot_points(solver.points, field=args.field, screenshot=png,
-                                   title=f"{scene.name}: {args.field}", show_grid=scene.grid)
-        plotter.close()
-        print(png)
+        everyone = gather_points(scene.grid.comm, solver.points)
+        if _rank() == 0:
+            png = out / "particles.png"
+            plotter = plot.plot_points(everyone, field=args.field, screenshot=png,
+                                       title=f"{scene.name}: {args.field}",
+                                       show_grid=scene.grid)
+            plotter.close()
+            print(png)
     return EXIT_OK
 
 
@@ -289,7 +306,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return args.func(args)
     except (GimpxError, ConvergenceError) as exc:
-        print(f"gimpx: error: {exc}", file=sys.stderr)
+        _say(f"gimpx: error: {exc}")
         return EXIT_ERROR
     except KeyboardInterrupt:
         print("gimpx: interrupted", file=sys.stderr)

@@ -36,7 +36,7 @@ class IndirectControl:
         ids = np.asarray(self.ids, dtype=np.int64)
         if ids.size == 0 or len(self.signs) != ids.size:
             raise GimpxError("indirect control needs one sign per point id (and >= 1 point).")
-        missing = ~np.isin(ids, scene.points.ids)
+        missing = ~np.isin(ids, getattr(scene, "global_ids", scene.points.ids))
         if np.any(missing):
             raise GimpxError(f"indirect control point ids {ids[missing].tolist()} do not exist.")
         if not 0 <= self.component < scene.grid.dim:

@@ -3,6 +3,12 @@
 Point location is arithmetic on the lattice (no search). The displacement lives in DOLFINx's
 vector P1 Lagrange space on the mesh; ``node_of_lattice`` maps a lattice vertex to the local
 node (dof block) of that space, so PETSc sees DOLFINx's own index map, owned and ghost dofs.
+
+In parallel the grid is split into blocks of cells, one per rank (:func:`block_owners`), and
+each rank also holds ``ghost_layers`` layers of its neighbours' cells, face, edge and vertex
+neighbours alike, through DOLFINx's own ghosting (a custom cell partitioner): a GIMP stencil
+reaches the vertices of the cells next to a particle's cell, so those vertices must be in the
+rank's index map.
 """
 
 from __future__ import annotations
@@ -37,6 +43,8 @@ class BackgroundGrid:
     cells: npt.NDArray[np.int64]
     space: dolfinx.fem.FunctionSpace = field(repr=False)
     node_of_lattice: npt.NDArray[np.int64] = field(repr=False)
+    cell_owner: npt.NDArray[np.int32] = field(repr=False, default=None)  # type: ignore
+    ghost_layers: int = 0
 
     # -- construction -------------------------------------------------------------------------
     @classmethod
@@ -46,8 +54,16 @@ class BackgroundGrid:
         upper: Sequence[float],
         cells: Sequence[int],
         comm: MPI.Comm = MPI.COMM_WORLD,
+        ghost_layers: int = 1,
+        cell_weights: npt.NDArray[np.float64] | None = None,
     ) -> BackgroundGrid:
-        """A grid of ``cells`` (per axis) over the box [lower, upper], in 1, 2 or 3 dimensions."""
+        """A grid of ``cells`` (per axis) over the box [lower, upper], in 1, 2 or 3 dimensions.
+
+        In parallel each rank owns a block of cells and holds ``ghost_layers`` layers of cells
+        around it (1 suffices while particle domains stay within half a cell of their cell;
+        stretched cpGIMP domains under finite strain may need 2 or more). ``cell_weights``
+        (one per cell, axis 0 fastest; e.g. the particle count of each cell) balances the blocks
+        by weight instead of by cell count."""
         lower = as_vector(lower, "grid lower")
         upper = as_vector(upper, "grid upper")
         try:
@@ -65,6 +81,16 @@ class BackgroundGrid:
         if np.any(cells < 1) or not np.all(np.equal(np.mod(cells, 1), 0)):
             raise GimpxError(f"grid cells must be positive integers (got {cells.tolist()}).")
         cells = cells.astype(np.int64)
+        try:
+            ghost_layers = as_int(ghost_layers, "grid ghost_layers", 1)
+        except GimpxError:
+            raise GimpxError(
+                f"grid ghost_layers must be a positive integer (got {ghost_layers!r})."
+            ) from None
+        if comm.size > 1:
+            owners = block_owners(cells, comm.size, cell_weights)
+            mesh = _partitioned_lattice_mesh(comm, lower, upper, cells, ghost_layers, owners)
+            return cls.from_mesh(mesh, ghost_layers=ghost_layers)
         if dim == 1:
             mesh = dolfinx.mesh.create_interval(comm, int(cells[0]), [lower[0], upper[0]])
         elif dim == 2:
@@ -76,8 +102,12 @@ class BackgroundGrid:
         return cls.from_mesh(mesh)
 
     @classmethod
-    def from_mesh(cls, mesh: dolfinx.mesh.Mesh, rtol: float = 1e-9) -> BackgroundGrid:
-        """Wrap a DOLFINx mesh, checking that it is a uniform axis-aligned grid."""
+    def from_mesh(cls, mesh: dolfinx.mesh.Mesh, rtol: float = 1e-9,
+                  ghost_layers: int = 0) -> BackgroundGrid:
+        """Wrap a DOLFINx mesh, checking that it is a uniform axis-aligned grid.
+
+        ``ghost_layers``: how many layers of neighbour cells each rank holds (0 for a mesh
+        partitioned without ghosts; only matters in parallel, for the error messages)."""
         dim = mesh.topology.dim
         if _CELL_TYPES.get(dim) != mesh.topology.cell_type:
             raise GimpxError(
@@ -119,7 +149,17 @@ class BackgroundGrid:
         ijk = np.rint((node_x - lower) / spacing).astype(np.int64)
         node_of_lattice = np.full(int(np.prod(cells + 1)), -1, dtype=np.int64)
         node_of_lattice[_flat_index(ijk, cells + 1)] = np.arange(node_x.shape[0])
-        return cls(mesh, lower, spacing, cells, space, node_of_lattice)
+        # the owner of every cell of the lattice (by the cell's lattice index)
+        n_owned = mesh.topology.index_map(dim).size_local
+        owned_x = cell_x[:n_owned].mean(axis=1) if n_owned else np.zeros((0, dim))
+        owned_flat = _flat_index(np.floor((owned_x - lower) / spacing).astype(np.int64), cells)
+        cell_owner = np.zeros(int(np.prod(cells)), dtype=np.int32)
+        if comm.size > 1:
+            flat_parts = comm.allgather(owned_flat)
+            for rank, part in enumerate(flat_parts):
+                cell_owner[part] = rank
+        return cls(mesh, lower, spacing, cells, space, node_of_lattice, cell_owner,
+                   int(ghost_layers) if comm.size > 1 else 0)
 
     # -- geometry -----------------------------------------------------------------------------
     @property
@@ -148,6 +188,27 @@ class BackgroundGrid:
         ijk = np.floor(self.to_grid_units(x)).astype(np.int64)
         return np.clip(ijk, 0, self.cells - 1)
 
+    def node_sum(self, values: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+        """Values per local node (n_nodes,) or (n_nodes, k), summed over the ranks sharing each
+        node (ghost contributions added to the owner, then copied back): the global sum."""
+        if self.comm.size == 1:
+            return values
+        imap = self.space.dofmap.index_map
+        bs = 1 if values.ndim == 1 else int(values.shape[1])
+        vector = dolfinx.la.vector(imap, bs)
+        vector.array[:] = values.ravel()
+        vector.scatter_reverse(dolfinx.la.InsertMode.add)
+        vector.scatter_forward()
+        return vector.array.reshape(values.shape).copy()
+
+    def flat_cell_of(self, x: npt.NDArray) -> npt.NDArray[np.int64]:
+        """Flat lattice index of the cell holding each point (axis 0 fastest)."""
+        return _flat_index(self.cell_of(x), self.cells)
+
+    def owner_of(self, x: npt.NDArray) -> npt.NDArray[np.int32]:
+        """The rank owning the cell that holds each point (all 0 in serial)."""
+        return self.cell_owner[self.flat_cell_of(x)]
+
     def lattice_flat(self, ijk: npt.NDArray) -> npt.NDArray[np.int64]:
         """Flat lattice vertex index, axis 0 fastest."""
         return _flat_index(ijk, self.nodes_per_axis)
@@ -175,6 +236,136 @@ class BackgroundGrid:
         ranges[axis] = np.array([k])
         mesh_ijk = np.stack(np.meshgrid(*ranges, indexing="ij"), axis=-1).reshape(-1, self.dim)
         return self.lattice_flat(mesh_ijk)
+
+
+def process_grid(cells: npt.NDArray[np.int64], parts: int) -> npt.NDArray[np.int64]:
+    """Blocks per axis (product ``parts``) that cut the fewest cell faces: the process grid of
+    :func:`block_owners` (like MPI_Dims_create, weighted by the lattice's shape)."""
+    dim = cells.size
+    best, best_cost = None, np.inf
+
+    def factorisations(n: int, k: int):
+        if k == 1:
+            yield (n,)
+            return
+        for f in range(1, n + 1):
+            if n % f == 0:
+                for rest in factorisations(n // f, k - 1):
+                    yield (f, *rest)
+
+    total = float(np.prod(cells))
+    for dims in factorisations(parts, dim):
+        dims_arr = np.array(dims)
+        if np.any(dims_arr > cells):
+            continue
+        cost = float(np.sum((dims_arr - 1) * total / cells))
+        if cost < best_cost:
+            best, best_cost = dims_arr, cost
+    if best is None:
+        raise GimpxError(
+            f"a grid of {cells.tolist()} cells cannot be split among {parts} MPI ranks (each "
+            "rank needs at least one cell): use fewer ranks or more cells."
+        )
+    return best
+
+
+def block_owners(cells: npt.NDArray[np.int64], parts: int,
+                 weights: npt.NDArray[np.float64] | None = None) -> npt.NDArray[np.int32]:
+    """Owning rank of every lattice cell (flat, axis 0 fastest): the lattice cut into
+    ``process_grid`` blocks, ranks numbered axis 0 fastest. Without ``weights`` the blocks hold
+    equal numbers of cells (within one per axis); with them (one per cell) each axis is cut at
+    equal shares of its marginal weight, every block keeping at least one cell."""
+    dims = process_grid(cells, parts)
+    n = int(np.prod(cells))
+    ijk = np.stack(np.unravel_index(np.arange(n), tuple(cells[::-1]))[::-1], axis=-1)
+    if weights is None:
+        block = ((2 * ijk + 1) * dims) // (2 * cells)  # block sizes differ by at most one
+        return _flat_index(block, dims).astype(np.int32)
+    weights = np.asarray(weights, dtype=float)
+    if weights.shape != (n,) or not np.all(np.isfinite(weights)) or np.any(weights < 0):
+        raise GimpxError(f"cell_weights must hold {n} finite values >= 0, one per cell.")
+    shaped = weights.reshape(tuple(cells[::-1]))
+    block = np.empty_like(ijk)
+    for axis in range(cells.size):
+        others = tuple(a for a in range(cells.size) if a != cells.size - 1 - axis)
+        marginal = shaped.sum(axis=others) if others else shaped
+        marginal = marginal + 1e-9 * max(float(marginal.sum()), 1.0) / marginal.size
+        cumulative = np.cumsum(marginal)
+        shares = cumulative[-1] * np.arange(1, dims[axis]) / dims[axis]
+        # the first cell of the next block: the first whose weight is mostly past the share
+        cuts = np.searchsorted(cumulative - 0.5 * marginal, shares, side="left")
+        cuts = np.maximum(cuts, np.arange(1, dims[axis]))  # at least one cell per block
+        cuts = np.minimum(cuts, cells[axis] - dims[axis] + np.arange(1, dims[axis]))
+        cuts = np.maximum.accumulate(cuts) if cuts.size else cuts
+        block[:, axis] = np.searchsorted(cuts, ijk[:, axis], side="right")
+    return _flat_index(block, dims).astype(np.int32)
+
+
+def ghost_destinations(cells: npt.NDArray[np.int64], owners: npt.NDArray[np.int32],
+                       layers: int) -> tuple[npt.NDArray[np.int32], npt.NDArray[np.int32]]:
+    """Per lattice cell: its owner first, then every other rank owning a cell within
+    ``layers`` cells of it (Chebyshev distance), as an adjacency list (data, offsets)."""
+    dim = cells.size
+    shape = tuple(cells[::-1])  # numpy order: last axis is lattice axis 0
+    grid_owner = owners.reshape(shape)
+    padded = np.pad(grid_owner, layers, constant_values=-1)
+    flat = np.arange(owners.size).reshape(shape)
+    pairs = []
+    for shift in np.ndindex(*([2 * layers + 1] * dim)):
+        window = tuple(slice(s, s + n) for s, n in zip(shift, shape, strict=True))
+        neighbour = padded[window]
+        keep = (neighbour >= 0) & (neighbour != grid_owner)
+        pairs.append(np.stack([flat[keep], neighbour[keep]], axis=-1))
+    pairs = np.unique(np.concatenate(pairs), axis=0)
+    counts = np.bincount(pairs[:, 0], minlength=owners.size) + 1
+    offsets = np.r_[0, np.cumsum(counts)].astype(np.int32)
+    data = np.empty(offsets[-1], dtype=np.int32)
+    data[offsets[:-1]] = owners
+    fill = offsets[:-1] + 1  # next free slot of each cell
+    order = np.argsort(pairs[:, 0], kind="stable")
+    cell_of_pair = pairs[order, 0]
+    rank_in_cell = np.arange(order.size) - np.searchsorted(cell_of_pair, cell_of_pair)
+    data[fill[cell_of_pair] + rank_in_cell] = pairs[order, 1]
+    return data, offsets
+
+
+def _partitioned_lattice_mesh(comm: MPI.Comm, lower, upper, cells: npt.NDArray[np.int64],
+                              layers: int, owners: npt.NDArray[np.int32]) -> dolfinx.mesh.Mesh:
+    """The lattice mesh distributed by :func:`block_owners` with ``layers`` ghost layers.
+
+    Rank 0 builds the cells in lattice order with create_rectangle's vertex order, so the
+    partitioner can read each cell's lattice position from its index; every rank gets its
+    block plus the ghost cells (DOLFINx builds the index maps)."""
+    import basix.ufl
+    import ufl
+
+    dim = cells.size
+    nodes = cells + 1
+    if comm.rank == 0:
+        axes = [np.linspace(lower[a], upper[a], int(nodes[a])) for a in range(dim)]
+        x = np.stack(np.meshgrid(*axes, indexing="ij"), -1).transpose(
+            *range(dim - 1, -1, -1), dim).reshape(-1, dim)
+        ijk = np.stack(np.unravel_index(np.arange(int(np.prod(cells))), tuple(cells[::-1]))[::-1],
+                       axis=-1)
+        corners = np.array(list(np.ndindex(*([2] * dim))))  # last axis fastest
+        if dim == 3:
+            corners = corners[:, ::-1]  # create_box: axis 0 fastest
+        topology = _flat_index(ijk[:, None, :] + corners[None, :, :], nodes)
+    else:
+        x = np.zeros((0, dim))
+        topology = np.zeros((0, 2 ** dim), dtype=np.int64)
+
+    def partition(comm_, n_parts, cell_types, local_cells):
+        n_local = np.asarray(local_cells[0]).size // (2 ** dim)
+        if n_local == 0:
+            return dolfinx.graph.adjacencylist(np.zeros(0, np.int32),
+                                               np.zeros(1, np.int32))._cpp_object
+        data, offsets = ghost_destinations(cells, owners, layers)
+        return dolfinx.graph.adjacencylist(data, offsets)._cpp_object
+
+    name = {1: "interval", 2: "quadrilateral", 3: "hexahedron"}[dim]
+    element = ufl.Mesh(basix.ufl.element("Lagrange", name, 1, shape=(dim,)))
+    return dolfinx.mesh.create_mesh(comm, topology.astype(np.int64), element, x, partition)
 
 
 def _allreduce(comm, values: npt.NDArray, op) -> npt.NDArray[np.float64]:

@@ -1,5 +1,10 @@
 """Output: particles as VTP files with a PVD series, grid fields through DOLFINx (VTX),
-and ``summary.json`` (per-step load factor, residuals, iterations, wall time; totals)."""
+and ``summary.json`` (per-step load factor, residuals, iterations, wall time; totals).
+
+Under MPI every rank writes its particles as one piece (``step_NNNNN_rR.vtp``) and rank 0 the
+index ``step_NNNNN.pvtp`` that ParaView opens as one data set; the PVD series lists the
+indices. The grid fields go through DOLFINx's parallel VTX writer; ``summary.json`` is written
+once, by rank 0, with global counts."""
 
 from __future__ import annotations
 
@@ -102,6 +107,48 @@ def write_vtp(path: str | Path, x: npt.NDArray, arrays: dict[str, npt.NDArray]) 
     tmp.replace(path)  # a reader never sees a half-written file
 
 
+def write_pvtp(path: str | Path, pieces: list[str], arrays: dict[str, npt.NDArray]) -> None:
+    """The parallel index of VTP pieces (file names relative to ``path``) with the layout of
+    ``arrays`` (the point arrays every piece holds)."""
+
+    def header(name: str | None, values: npt.NDArray) -> str:
+        vtype = "Int64" if values.dtype.kind in "iu" else "Float64"
+        ncomp = 1 if values.ndim == 1 else values.shape[1]
+        label = "" if name is None else f" Name={quoteattr(name)}"
+        return f'<PDataArray type="{vtype}"{label} NumberOfComponents="{ncomp}"/>'
+
+    lines = [
+        '<?xml version="1.0"?>',
+        '<VTKFile type="PPolyData" version="1.0" byte_order="LittleEndian" '
+        'header_type="UInt64">',
+        '<PPolyData GhostLevel="0">',
+        "<PPointData>",
+        *(header(k, v) for k, v in arrays.items()),
+        "</PPointData>",
+        "<PPoints>",
+        header(None, np.zeros((0, 3))),
+        "</PPoints>",
+        *(f"<Piece Source={quoteattr(p)}/>" for p in pieces),
+        "</PPolyData>",
+        "</VTKFile>",
+    ]
+    tmp = Path(str(path) + ".tmp")
+    tmp.write_text("\n".join(lines))
+    tmp.replace(path)
+
+
+def read_particles(path: str | Path) -> dict[str, npt.NDArray]:
+    """The arrays of a particle file: a ``.vtp`` or a ``.pvtp`` (its pieces concatenated)."""
+    import re
+
+    path = Path(path)
+    if path.suffix != ".pvtp":
+        return read_vtp_arrays(path)
+    sources = re.findall(r'<Piece Source="([^"]+)"/>', path.read_text())
+    pieces = [read_vtp_arrays(path.parent / source) for source in sources]
+    return {k: np.concatenate([p[k] for p in pieces]) for k in pieces[0]}
+
+
 def write_pvd(path: str | Path, entries: list[tuple[float, str]]) -> None:
     """A ParaView collection of (time, file) entries."""
     lines = ['<?xml version="1.0"?>', '<VTKFile type="Collection" version="1.0">',
@@ -157,8 +204,12 @@ class OutputWriter:
     def __init__(self, scene, checkpoint: bool = True, durable: bool = True) -> None:
         self.scene = scene
         self.directory = Path(scene.output.directory)
-        self.directory.mkdir(parents=True, exist_ok=True)
-        (self.directory / "particles").mkdir(exist_ok=True)
+        self.comm = scene.grid.comm
+        self.rank0 = self.comm.rank == 0
+        if self.rank0:
+            self.directory.mkdir(parents=True, exist_ok=True)
+            (self.directory / "particles").mkdir(exist_ok=True)
+        self.comm.barrier()
         self.entries: list[tuple[float, str]] = []
         self.t_start = time.perf_counter()
         self.checkpoint = checkpoint
@@ -181,12 +232,13 @@ class OutputWriter:
         self.entries = list(checkpoint.pvd_entries)
         self.t_start = time.perf_counter() - float(checkpoint.wall_time_total)
         self.resumed_from = [*checkpoint.resumed_from, step]
-        listed = {name for _, name in self.entries}
-        for path in (self.directory / "particles").glob("step_*.vtp*"):
-            name = f"particles/{path.name}"
-            if path.suffix == ".tmp" or name not in listed:
-                path.unlink(missing_ok=True)
-        write_pvd(self.directory / "particles.pvd", self.entries)
+        listed = {Path(name).stem for _, name in self.entries}  # step_NNNNN
+        if self.rank0:
+            for path in (self.directory / "particles").glob("step_*.*vtp*"):
+                if path.suffix == ".tmp" or path.name.split(".")[0][:10] not in listed:
+                    path.unlink(missing_ok=True)
+            write_pvd(self.directory / "particles.pvd", self.entries)
+        self.comm.barrier()
         if step > 0:
             self.vtx_name = f"grid_increment_from_step_{step + 1:05d}.bp"
 
@@ -195,10 +247,20 @@ class OutputWriter:
         last = step == len(self.scene.loading.factors())
         if step % self.scene.output.every and not last:
             return
-        name = f"particles/step_{step:05d}.vtp"
-        write_vtp(self.directory / name, solver.points.x, point_arrays(solver.points))
+        arrays = point_arrays(solver.points)
+        if self.comm.size == 1:
+            name = f"particles/step_{step:05d}.vtp"
+            write_vtp(self.directory / name, solver.points.x, arrays)
+        else:
+            name = f"particles/step_{step:05d}.pvtp"
+            piece = f"step_{step:05d}_r{self.comm.rank}.vtp"
+            write_vtp(self.directory / "particles" / piece, solver.points.x, arrays)
+            pieces = self.comm.gather(piece, root=0)
+            if self.rank0:
+                write_pvtp(self.directory / name, pieces, arrays)
         self.entries.append((float(record.load_factor), name))
-        write_pvd(self.directory / "particles.pvd", self.entries)
+        if self.rank0:
+            write_pvd(self.directory / "particles.pvd", self.entries)
         if self.scene.output.grid_fields:
             if self._vtx is None:
                 self._vtx = dolfinx.io.VTXWriter(
@@ -213,7 +275,11 @@ class OutputWriter:
                              self.resumed_from, durable=self.durable)
 
     def write_summary(self, solver, status: str = "running", error: str | None = None) -> None:
+        """Write summary.json (collective: rank 0 writes it, with global counts)."""
         scene = self.scene
+        n_points = int(self.comm.allreduce(solver.points.count))
+        if not self.rank0:
+            return
         summary = {
             "scene": scene.name,
             "status": status,
@@ -221,7 +287,8 @@ class OutputWriter:
             "scheme": scene.scheme,
             "material": type(scene.material).__name__,
             "effects": [type(e).__name__ for e in scene.effects],
-            "points": solver.points.count,
+            "points": n_points,
+            "ranks": int(self.comm.size),
             "grid_cells": scene.grid.cells.tolist(),
             "dofs": int(scene.grid.space.dofmap.index_map.size_global * scene.grid.dim),
             "steps": [

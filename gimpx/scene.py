@@ -34,7 +34,7 @@ from gimpx.grid import BackgroundGrid
 from gimpx.materials import LinearElastic, Material, VonMises
 from gimpx.points import MaterialPoints
 from gimpx.solver import Solver, SolverSettings
-from gimpx.stencil import Stencil, build_stencil
+from gimpx.stencil import Stencil, build_stencil, check_points_in_grid
 
 MATERIALS: dict[str, type] = {"linear_elastic": LinearElastic, "von_mises": VonMises}
 EFFECTS: dict[str, type] = {
@@ -129,7 +129,32 @@ class Scene:
 
     # -- validation ----------------------------------------------------------------------------
     def validate(self) -> Scene:
-        """Check every part of the scene; raise GimpxError naming the problem and the fix."""
+        """Check every part of the scene; raise GimpxError naming the problem and the fix.
+
+        In parallel the checks run collectively (every rank raises the same error) and the
+        points end up distributed: each rank keeps those in the cells it owns."""
+        from gimpx.parallel import collectively, distribute
+
+        comm = self.grid.comm
+        with collectively(comm):
+            self._check_settings()
+        check_points_in_grid(self.grid, self.points)
+        self.points = distribute(self.grid, self.points)
+        with collectively(comm):
+            self._check_points()
+        self.global_ids = (np.concatenate(comm.allgather(self.points.ids)) if comm.size > 1
+                           else self.points.ids)
+        for effect in self.effects:
+            with collectively(comm):
+                effect.check(self)
+        if self.loading.control is not None:
+            with collectively(comm):
+                self.loading.control.check(self)
+        stencil = build_stencil(self.grid, self.points, self.scheme)
+        self._check_rigid_body_modes(stencil)
+        return self
+
+    def _check_settings(self) -> None:
         if not isinstance(self.move_points, bool):
             raise GimpxError(f"move_points must be true or false (got {self.move_points!r}).")
         if self.finite_strain and not self.move_points:
@@ -142,6 +167,12 @@ class Scene:
             raise GimpxError(
                 f"points are {self.points.dim}D but the grid is {self.grid.dim}D."
             )
+        self.material.check()
+        self.loading.check()
+        self.solver.check()
+        self.output.check()
+
+    def _check_points(self) -> None:
         for name in ("volume", "mass"):
             values = getattr(self.points, name)
             bad = ~np.isfinite(values) | (values <= 0.0 if name == "volume" else values < 0.0)
@@ -156,17 +187,6 @@ class Scene:
                 "GIMP points need positive domain half-widths; use scheme 'mpm' for points "
                 "without a domain."
             )
-        self.material.check()
-        self.loading.check()
-        self.solver.check()
-        self.output.check()
-        for effect in self.effects:
-            effect.check(self)
-        if self.loading.control is not None:
-            self.loading.control.check(self)
-        stencil = build_stencil(self.grid, self.points, self.scheme)
-        self._check_rigid_body_modes(stencil)
-        return self
 
     def _check_rigid_body_modes(self, stencil: Stencil) -> None:
         """Every connected piece of material must be held: the constrained dofs of each piece
@@ -292,9 +312,12 @@ class Scene:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> Scene:
         _check_keys("the scene", data, SCENE_KEYS, required=("grid", "material", "body"))
-        grid_cfg = _section(data, "grid", ("lower", "upper", "cells"), ("lower", "upper", "cells"))
-        grid = BackgroundGrid.box(grid_cfg["lower"], grid_cfg["upper"], grid_cfg["cells"])
+        grid_cfg = _section(data, "grid", ("lower", "upper", "cells", "ghost_layers"),
+                            ("lower", "upper", "cells"))
         bodies = data["body"] if isinstance(data["body"], list) else [data["body"]]
+        grid = BackgroundGrid.box(grid_cfg["lower"], grid_cfg["upper"], grid_cfg["cells"],
+                                  ghost_layers=grid_cfg.get("ghost_layers", 1),
+                                  cell_weights=_particle_weights(grid_cfg, bodies))
         if not bodies:
             raise GimpxError("the scene needs at least one [[body]] of material points.")
         parts = []
@@ -332,6 +355,38 @@ class Scene:
             solver=SolverSettings(**solver),
             output=OutputSettings(**output),
         )
+
+
+def _particle_weights(grid_cfg: dict, bodies: list) -> npt.NDArray[np.float64] | None:
+    """Under MPI: the number of particles the bodies will seed in each cell, so that the ranks
+    get equal shares of particles rather than of cells (None in serial, or when the input is
+    invalid: the grid and the bodies then report their own errors)."""
+    from types import SimpleNamespace
+
+    from gimpx._dolfinx import MPI
+
+    if MPI.COMM_WORLD.size == 1:
+        return None
+    try:
+        lower = np.asarray(grid_cfg["lower"], dtype=float)
+        cells = np.asarray(grid_cfg["cells"], dtype=np.int64)
+        spacing = (np.asarray(grid_cfg["upper"], dtype=float) - lower) / cells
+        lattice = SimpleNamespace(lower=lower, spacing=spacing, cells=cells, dim=lower.size)
+        counts = np.zeros(int(np.prod(cells)))
+        for body in bodies:
+            box = body.get("box")
+            box = None if box is None else (box["lower"], box["upper"])
+            x = MaterialPoints.seed(lattice, body["points_per_cell"], body["density"], box=box).x
+            ijk = np.clip(np.floor((x - lower) / spacing).astype(np.int64), 0, cells - 1)
+            flat = np.zeros(x.shape[0], dtype=np.int64)
+            stride = 1
+            for axis in range(lower.size):
+                flat += ijk[:, axis] * stride
+                stride *= int(cells[axis])
+            counts += np.bincount(flat, minlength=counts.size)
+    except Exception:  # noqa: BLE001 - invalid input is reported by the grid and the bodies
+        return None
+    return counts if counts.sum() > 0 else None
 
 
 SCENE_KEYS = ("grid", "body", "material", "effects", "method", "loading", "solver", "output")

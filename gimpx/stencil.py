@@ -34,7 +34,8 @@ class Stencil:
     nodes: npt.NDArray[np.int64]
     weights: npt.NDArray[np.float64]
     gradients: npt.NDArray[np.float64]
-    node_volume: npt.NDArray[np.float64]
+    node_volume: npt.NDArray[np.float64]  # sum_p S_vp v_p over all ranks
+    comm: object = None
 
     @property
     def nodes_per_point(self) -> int:
@@ -48,6 +49,10 @@ class Stencil:
         row would make the stiffness singular to the Newton tolerance. With the ghost penalty
         every supported node is kept (rtol = 0)."""
         scale = self.node_volume.max(initial=0.0)
+        if self.comm is not None and self.comm.size > 1:
+            from gimpx._dolfinx import MPI
+
+            scale = self.comm.allreduce(float(scale), op=MPI.MAX)
         return self.node_volume > rtol * scale
 
     def interpolate(self, nodal: npt.NDArray) -> npt.NDArray:
@@ -61,7 +66,14 @@ class Stencil:
 
 def check_points_in_grid(grid: BackgroundGrid, points: MaterialPoints, step: int | None = None):
     """Raise a GimpxError when a particle centre lies outside the grid (domains are cut to
-    the grid, eq 1)."""
+    the grid, eq 1). Collective: every rank raises when any rank finds one."""
+    from gimpx.parallel import collectively
+
+    with collectively(grid.comm):
+        _check_points_in_grid(grid, points, step)
+
+
+def _check_points_in_grid(grid: BackgroundGrid, points: MaterialPoints, step: int | None):
     tol = 1e-12 * grid.spacing
     out = np.any((points.x < grid.lower - tol) | (points.x > grid.upper + tol), axis=1)
     out |= ~np.all(np.isfinite(points.x), axis=1)
@@ -77,13 +89,29 @@ def check_points_in_grid(grid: BackgroundGrid, points: MaterialPoints, step: int
 
 
 def build_stencil(grid: BackgroundGrid, points: MaterialPoints, scheme: str) -> Stencil:
-    """Locate the points and compute their weights and gradients (seed eqs 1-5)."""
+    """Locate the points and compute their weights and gradients (seed eqs 1-5). Collective
+    in parallel (the node volumes are summed over the ranks)."""
+    from gimpx.parallel import collectively
+
+    check_points_in_grid(grid, points)
+    with collectively(grid.comm):
+        stencil = _local_stencil(grid, points, scheme)
+    stencil.node_volume = grid.node_sum(stencil.node_volume)
+    stencil.comm = grid.comm
+    return stencil
+
+
+def _local_stencil(grid: BackgroundGrid, points: MaterialPoints, scheme: str) -> Stencil:
     if scheme not in SCHEMES:
         raise GimpxError(f"unknown scheme '{scheme}'; use one of {', '.join(SCHEMES)}.")
-    check_points_in_grid(grid, points)
     s = grid.to_grid_units(points.x)
     a = points.half_width / grid.spacing
-    width = stencil_width(scheme, float(a.max(initial=0.0)))
+    a_max = float(a.max(initial=0.0))
+    if grid.comm.size > 1:  # one stencil width on every rank
+        from gimpx._dolfinx import MPI
+
+        a_max = grid.comm.allreduce(a_max, op=MPI.MAX)
+    width = stencil_width(scheme, a_max)
     if scheme != "mpm" and np.any(a <= 0.0):
         raise GimpxError("GIMP needs positive domain half-widths; use scheme 'mpm' for points.")
     widths = [min(width, int(n) + 1) for n in grid.cells]
@@ -103,9 +131,12 @@ def build_stencil(grid: BackgroundGrid, points: MaterialPoints, scheme: str) -> 
     lattice = grid.lattice_flat(ijk)
     nodes = grid.node_of_lattice[lattice]
     if np.any(nodes < 0):
+        layers = grid.ghost_layers
         raise GimpxError(
-            "a particle stencil reaches grid nodes this process does not hold; "
-            "run in serial or with the MPI layer."
+            f"a particle stencil reaches grid nodes beyond this rank's {layers} ghost layer(s) "
+            "of cells (particle domains larger than the ghost layers, or a mesh partitioned "
+            "without ghost cells): build the grid with BackgroundGrid.box(..., ghost_layers="
+            f"{layers + 1}) (TOML: grid.ghost_layers = {layers + 1})."
         )
     n_nodes = grid.space.dofmap.index_map.size_local + grid.space.dofmap.index_map.num_ghosts
     node_volume = np.bincount(

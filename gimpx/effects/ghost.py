@@ -87,6 +87,11 @@ class GhostPenalty(Effect):
             stride *= int(grid.cells[a])
         n_cells = int(np.prod(grid.cells))
         filled = np.bincount(flat_cell, weights=points.volume, minlength=n_cells)
+        comm = grid.comm
+        if comm.size > 1:  # every rank needs the fill of its neighbours' cells
+            from gimpx._dolfinx import MPI
+
+            comm.Allreduce(MPI.IN_PLACE, filled, op=MPI.SUM)
         fraction = filled / float(np.prod(grid.spacing))
         active_nodes = stencil.active_nodes(0.0)
         node_block, matrices = [], []
@@ -109,6 +114,8 @@ class GhostPenalty(Effect):
             f_lo = fraction[_flat(lower, grid.cells)]
             f_hi = fraction[_flat(upper, grid.cells)]
             cut = ((f_lo > 0) & (f_lo < 1 - 1e-9)) | ((f_hi > 0) & (f_hi < 1 - 1e-9))
+            if comm.size > 1:  # each face once: by the owner of its lower cell
+                cut &= grid.cell_owner[_flat(lower, grid.cells)] == comm.rank
             lattice = grid.lattice_flat(lower[cut][:, None, :] + offsets[None, :, :])
             nodes = grid.node_of_lattice[lattice]
             ok = np.all(nodes >= 0, axis=1)

@@ -75,19 +75,27 @@ class PointLoad(Effect):
         if self.near is not None and self.near.size != dim:
             raise GimpxError(f"point_load 'near' must have {dim} coordinates.")
         if self.ids is not None:
-            known = np.isin(self.ids, scene.points.ids)
+            known = np.isin(self.ids, getattr(scene, "global_ids", scene.points.ids))
             if not np.all(known):
                 raise GimpxError(f"point_load ids {self.ids[~known].tolist()} do not exist.")
 
-    def selected(self, points) -> npt.NDArray[np.bool_]:
+    def selected(self, points, comm=None) -> npt.NDArray[np.bool_]:
+        """The loaded points on this rank; ``near`` picks the point nearest to it in the
+        reference configuration over all ranks (collective; ties go to the smallest id)."""
         if self.ids is not None:
             return np.isin(points.ids, self.ids)
-        nearest = np.argmin(np.linalg.norm(points.x0 - self.near, axis=1))
-        return points.ids == points.ids[nearest]
+        distance = np.linalg.norm(points.x0 - self.near, axis=1)
+        best = (np.inf, -1)
+        if points.count:
+            k = int(np.argmin(distance))
+            best = (float(distance[k]), int(points.ids[k]))
+        if comm is not None and comm.size > 1:
+            best = min(comm.allgather(best))
+        return points.ids == best[1]
 
     def external_force(self, grid, points, stencil):
         forces = np.zeros((points.count, grid.dim))
-        forces[self.selected(points)] = self.force
+        forces[self.selected(points, grid.comm)] = self.force
         return map_point_forces(stencil, forces, stencil.node_volume.size)
 
 
@@ -131,6 +139,7 @@ class Traction(Effect):
                 interior = (ijk[:, a] > 0) & (ijk[:, a] < grid.cells[a])
                 area *= np.where(edge & interior, 0.5, 1.0)
         out = np.zeros((stencil.node_volume.size, grid.dim))
-        here = nodes >= 0
+        # owned nodes only: the solver sums nodal forces over the ranks sharing a node
+        here = (nodes >= 0) & (nodes < grid.space.dofmap.index_map.size_local)
         np.add.at(out, nodes[here], area[here, None] * self.traction[None, :])
         return out

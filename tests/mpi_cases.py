@@ -1,0 +1,112 @@
+"""Scenes run on 1, 2 and 3 MPI ranks by tests/test_mpi.py (``mpiexec -n N python THIS OUT``).
+
+Each case runs a scene, gathers the points on rank 0 (sorted by their ids, which survive
+migration) and writes their arrays, with the reactions and Newton iteration counts, to
+``OUT/CASE.npz``. Run directly: ``mpiexec -n 2 python tests/mpi_cases.py /tmp/out [CASE ...]``.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from gimpx import Dirichlet, FiniteStrain, Gravity, Loading, Scene, VonMises
+from gimpx._dolfinx import MPI
+from gimpx.grid import BackgroundGrid
+from gimpx.parallel import gather_points
+from gimpx.points import MaterialPoints
+from gimpx.problems import self_weight_column, softening_bar
+
+
+def column_finite_strain() -> Scene:
+    """A soft cpGIMP column settling ~12% under self-weight: points cross rank boundaries."""
+    scene = self_weight_column(2, 12, E=2e4, steps=4, scheme="cpgimp")
+    scene.effects.append(FiniteStrain())
+    return scene
+
+
+def column_cg_gamg() -> Scene:
+    """The 2D column (uGIMP, 3 steps) solved by CG + GAMG instead of the direct solver."""
+    from gimpx.solver import SolverSettings
+
+    scene = self_weight_column(2, 16, steps=3)
+    scene.solver = SolverSettings(rtol=1e-10, petsc_options={
+        "ksp_type": "cg", "pc_type": "gamg", "ksp_rtol": 1e-13})
+    return scene
+
+
+def plastic_block() -> Scene:
+    """A von Mises block under gravity with a weak yield stress (plastic flow at the base),
+    finite strain, 2 x 2 points per cell: plastic state travels with migrating points."""
+    grid = BackgroundGrid.box([0.0, 0.0], [1.0, 2.5], [4, 10])
+    points = MaterialPoints.seed(grid, 2, 1.0, box=([0.0, 0.0], [1.0, 2.0]))
+    material = VonMises(200.0, 0.3, 1.2, hardening=20.0)
+    effects = [Gravity([0.0, -10.0]), Dirichlet(0, 0.0, "roller"), Dirichlet(0, 1.0, "roller"),
+               Dirichlet(1, 0.0, "fixed"), FiniteStrain()]
+    return Scene(grid=grid, points=points, material=material, effects=effects,
+                 scheme="ugimp", loading=Loading(steps=4), name="plastic_block")
+
+
+def gradient_bar() -> Scene:
+    """The 1D gradient-plasticity softening bar past its peak (coupled [u, kappa] system)."""
+    from gimpx.gradient import GradientPlasticity
+
+    c = GradientPlasticity.from_band_width(1.0, -50.0).c
+    return softening_bar(40, points_per_cell=4, gradient_c=c, steps=10)
+
+
+def gradient_block() -> Scene:
+    """Plane-strain compression of a softening von Mises block with a weak corner and the 2D
+    gradient model (C1 Bogner-Fox-Schmit multiplier field across the partition)."""
+    from gimpx.gradient import GradientPlasticity
+
+    grid = BackgroundGrid.box([0.0, 0.0], [1.0, 2.0], [6, 12])
+    points = MaterialPoints.seed(grid, 3, 0.0)
+    material = VonMises(1000.0, 0.3, 1.0, hardening=-50.0)
+    points.state = material.initial_state(points.count)
+    weak = (points.x[:, 0] < 0.34) & (points.x[:, 1] < 0.34)
+    points.state["sigma_y0"][weak] = 0.9
+    effects = [Dirichlet(1, 0.0, "roller"), Dirichlet(0, 0.0, "roller"),
+               Dirichlet(1, 2.0, "displacement", components=[1], value=-2.6e-3),
+               GradientPlasticity.from_band_width(0.6, -50.0)]
+    factors = [0.7, 0.8, 0.85, 0.9, 0.95]
+    return Scene(grid=grid, points=points, material=material, effects=effects,
+                 move_points=False, loading=Loading(factors_=factors), name="gradient_block")
+
+
+CASES = {"column_finite_strain": column_finite_strain, "column_cg_gamg": column_cg_gamg,
+         "plastic_block": plastic_block,
+         "gradient_bar": gradient_bar, "gradient_block": gradient_block}
+
+
+def run_case(name: str, out: Path) -> None:
+    comm = MPI.COMM_WORLD
+    scene = CASES[name]()
+    start_owner = None
+    solver = scene.run()
+    points = gather_points(comm, solver.points)
+    start_owner = scene.grid.owner_of(points.x0) if points is not None else start_owner
+    if comm.rank != 0:
+        return
+    arrays = {k: getattr(points, k) for k in MaterialPoints.ARRAYS}
+    arrays.update({f"state_{k}": v for k, v in points.state.items()})
+    reactions = np.array([np.concatenate([np.ravel(v) for v in h.reactions.values()])
+                          for h in solver.history])
+    arrays["reactions"] = reactions
+    arrays["iterations"] = np.array([h.iterations for h in solver.history])
+    arrays["load_factor"] = np.array([h.load_factor for h in solver.history])
+    arrays["crossed"] = np.array(int(np.sum(scene.grid.owner_of(points.x) != start_owner)))
+    np.savez(out / f"{name}.npz", **arrays)
+
+
+def main(argv: list[str]) -> None:
+    out = Path(argv[0])
+    out.mkdir(parents=True, exist_ok=True)
+    for name in argv[1:] or list(CASES):
+        run_case(name, out)
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
