@@ -13,7 +13,8 @@ import time
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-BENCHMARKS = ("accuracy_vs_time", "physics_cost", "throughput_vs_dolfinx", "scaling")
+BENCHMARKS = ("accuracy_vs_time", "physics_cost", "throughput_vs_dolfinx", "scaling",
+              "strong_scaling")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -22,7 +22,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import block_scene, machine_info, parser, plt, save  # noqa: E402
 
 NAME = "strong_scaling"
-FULL = [(2, 256), (2, 512), (3, 32)]
+FULL = [(2, 256), (2, 512), (3, 24)]
 QUICK = [(2, 64), (3, 10)]
 SOLVERS = {"mumps": {}, "cg_gamg": {"ksp_type": "cg", "pc_type": "gamg", "ksp_rtol": 1e-10}}
 
