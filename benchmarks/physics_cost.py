@@ -50,7 +50,7 @@ H, WIDTH, PEAK = -50.0, 1.0, 0.9
 ACCURACY = 0.02
 PERTURBATION = 1e-3  # relative weakening of one cell next to the centre of the bar
 FULL = {"bar_cells": (80, 160, 320, 480, 640, 960), "column_cells": 40, "block_cells": 128,
-        "block_steps": 5, "effects_cells": 192}
+        "block_steps": 5, "effects_cells": 128}
 QUICK = {"bar_cells": (80, 160, 320), "column_cells": 20, "block_cells": 24,
          "block_steps": 3, "effects_cells": 40}
 
@@ -219,12 +219,14 @@ def column_study(column_cells: int, block_cells: int, block_steps: int) -> dict:
 def effects_study(cells: int) -> dict:
     E, nu = 1e6, 0.3
     c = GradientPlasticity.from_band_width(WIDTH, H).c
+    # 3 x 3 points per cell in all three: what the gradient effect needs (GradientPlasticity.check)
     variants = {
-        "elastic": lambda: block_scene(2, cells, E=E, nu=nu),
+        "elastic": lambda: block_scene(2, cells, points_per_cell=3, E=E, nu=nu),
         "von_mises_never_yields": lambda: block_scene(
-            2, cells, material=gimpx.VonMises(E, nu, sigma_y=1e12)),
+            2, cells, points_per_cell=3, material=gimpx.VonMises(E, nu, sigma_y=1e12)),
         "von_mises_gradient_never_yields": lambda: block_scene(
-            2, cells, material=gimpx.VonMises(E, nu, sigma_y=1e12, hardening=H),
+            2, cells, points_per_cell=3, material=gimpx.VonMises(E, nu, sigma_y=1e12,
+                                                                 hardening=H),
             effects=[GradientPlasticity(c)]),
     }
     out = {}
