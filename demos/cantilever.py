@@ -33,10 +33,11 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import plt, prepare, save_results  # noqa: E402
+from _common import gathered, is_root, plt, prepare, rank_sum, save_results, say  # noqa: E402
 
 import gimpx  # noqa: E402
 from gimpx.analytical import elastica_shape, elastica_tip  # noqa: E402
+from gimpx.parallel import global_count  # noqa: E402
 from gimpx.solver import convergence_rate  # noqa: E402
 
 L, T, E = 10.0, 1.0, 1.0e5
@@ -93,17 +94,19 @@ def run_cantilever(**kwargs) -> dict:
     Returns k (= P L^2 / EI at each step), dv, dh (tip deflections / X*), the elastica's
     dv_ref, dh_ref (for k* = k (X*/L)^2, in units of X*), relative errors, Newton iterations
     and observed orders, cuts, wall time, and ``failed_at`` (the load factor where a step did
-    not converge: the last converged k, or None) with the error message.
+    not converge: the last converged k, or None) with the error message. In parallel every
+    rank returns the same numbers (the tip is averaged over the loaded points of all ranks).
     """
     scene, info = cantilever_scene(**kwargs)
-    loaded = np.isin(scene.points.ids, info["ids"])
+    comm = scene.grid.comm
     x_star, length = info["X_load"], info["length"]
     out = {key: [] for key in ("k", "dv", "dh", "dv_ref", "dh_ref", "iterations", "rates",
                                "cuts")}
 
     def record(step, n_steps):
-        p = scene.points
-        d = (p.x - p.x0)[loaded].mean(axis=0)
+        p = scene.points  # this rank's points: they migrate, so select the loaded by id
+        loaded = np.isin(p.ids, info["ids"])
+        d = rank_sum(comm, (p.x - p.x0)[loaded].sum(axis=0)) / rank_sum(comm, int(loaded.sum()))
         k = step.load_factor * info["k_max"]
         dv_ref, dh_ref, _ = elastica_tip(k * (x_star / length) ** 2)
         out["k"].append(float(k))
@@ -132,7 +135,7 @@ def run_cantilever(**kwargs) -> dict:
     out["dv_error"] = [a / b - 1.0 for a, b in zip(out["dv"], out["dv_ref"], strict=True)]
     out["dh_error"] = [a / b - 1.0 for a, b in zip(out["dh"], out["dh_ref"], strict=True)]
     out.update({k: v for k, v in kwargs.items()})
-    out["X_load"], out["points"], out["h"] = x_star, scene.points.count, info["h"]
+    out["X_load"], out["points"], out["h"] = x_star, global_count(comm, scene.points), info["h"]
     out["grid_cells"] = scene.grid.cells.tolist()
     out["scene"] = scene
     return out
@@ -179,7 +182,10 @@ def main(out: str | Path = "results/cantilever", screenshot: bool = True) -> dic
             status = "no step converged"
         if r["failed_at"] is not None:
             status += f"; stopped after k = {r['failed_at']:.3g}: {r['message'][:90]}"
-        print(f"{_label(run):20s} {r['time']:5.1f} s  {status}")
+        say(f"{_label(run):20s} {r['time']:5.1f} s  {status}")
+    pictured = gathered(scenes[_label(RUNS[0])]) if screenshot else None  # on rank 0
+    if not is_root():
+        return {}
 
     # %% [markdown]
     # ## Load-deflection curves and errors
@@ -190,7 +196,7 @@ def main(out: str | Path = "results/cantilever", screenshot: bool = True) -> dic
     fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(11, 4.3))
     ax0.plot(dv_e, k_fine, "k-", lw=1.5, label="elastica, vertical")
     ax0.plot(dh_e, k_fine, "k--", lw=1.5, label="elastica, horizontal")
-    for r, marker in zip(results["runs"], "osd^v", strict=True):
+    for r, marker in zip(results["runs"], "osd^v<>", strict=True):
         if not r["k"]:
             continue
         label = _label(r)
@@ -218,8 +224,7 @@ def main(out: str | Path = "results/cantilever", screenshot: bool = True) -> dic
 
         from gimpx.plot import plot_points
 
-        scene = scenes[_label(RUNS[0])]
-        plotter = plot_points(scene.points, "von_mises", show_grid=scene.grid,
+        plotter = plot_points(pictured, "von_mises", show_grid=scenes[_label(RUNS[0])].grid,
                               title="cpGIMP, P L^2/EI = 10; red: elastica centreline",
                               window_size=(900, 900))
         x_star = results["runs"][0]["X_load"]

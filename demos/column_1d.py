@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import plt, prepare, save_results  # noqa: E402
+from _common import is_root, plt, prepare, save_results, say  # noqa: E402
 
 from gimpx.problems import column_error, self_weight_column  # noqa: E402
 
@@ -34,8 +34,10 @@ def main(out: str | Path = "results/column_1d", screenshot: bool = True) -> dict
             errors.append(column_error(scene))
         orders = np.log2(np.array(errors[:-1]) / np.array(errors[1:])).tolist()
         results[scheme] = {"cells": list(GRIDS), "error": errors, "order": orders}
-        print(f"column_1d {scheme}: errors {np.round(errors, 6).tolist()}, orders "
-              f"{np.round(orders, 3).tolist()}")
+        say(f"column_1d {scheme}: errors {np.round(errors, 6).tolist()}, orders "
+            f"{np.round(orders, 3).tolist()}")
+    if not is_root():
+        return {}
     fig, ax = plt.subplots(figsize=(5, 4))
     for scheme, r in results.items():
         ax.loglog(10.0 / np.array(r["cells"]), r["error"], "o-", label=scheme)

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import plt, prepare, save_results  # noqa: E402
+from _common import gathered, plt, prepare, save_results, say  # noqa: E402
 
 from gimpx.problems import column_error, column_stress_exact, self_weight_column  # noqa: E402
 
@@ -39,8 +39,10 @@ def main(out: str | Path = "results/column_2d", screenshot: bool = True) -> dict
     out = prepare(out)
     scene = build_scene()
     solver = scene.run(out, progress=_print_step)
-    points = solver.points
     error = column_error(scene)
+    points = gathered(solver)  # all the points on rank 0, None on the others
+    if points is None:
+        return {}
     exact = column_stress_exact(points, **scene.column)
     print(f"column_2d: {points.count} points, error {error:.3e} (normalised by rho g l0)")
 
@@ -70,8 +72,8 @@ def main(out: str | Path = "results/column_2d", screenshot: bool = True) -> dict
 
 
 def _print_step(record, total):
-    print(f"  step {record.step}/{total}  load factor {record.load_factor:.2f}  "
-          f"Newton iterations {record.iterations}  residual {record.residuals[-1]:.1e}")
+    say(f"  step {record.step}/{total}  load factor {record.load_factor:.2f}  "
+        f"Newton iterations {record.iterations}  residual {record.residuals[-1]:.1e}")
 
 
 if __name__ == "__main__":

@@ -13,7 +13,7 @@ import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import prepare, save_results  # noqa: E402
+from _common import gathered, prepare, save_results  # noqa: E402
 
 from gimpx.problems import column_error, self_weight_column  # noqa: E402
 
@@ -23,13 +23,16 @@ def main(out: str | Path = "results/column_3d", screenshot: bool = True) -> dict
     scene = self_weight_column(3, 10, steps=2)
     solver = scene.run(out)
     error = column_error(scene)
-    print(f"column_3d: {solver.points.count} points, error {error:.3e}")
+    points = gathered(solver)  # all the points on rank 0, None on the others
+    if points is None:
+        return {}
+    print(f"column_3d: {points.count} points, error {error:.3e}")
     if screenshot:
         from gimpx.plot import plot_points
 
-        plot_points(solver.points, field="stress_zz", screenshot=out / "particles.png",
+        plot_points(points, field="stress_zz", screenshot=out / "particles.png",
                     title="sigma_zz (Pa)")
-    results = {"points": solver.points.count, "error": error}
+    results = {"points": points.count, "error": error}
     save_results(out, "column_3d", results)
     return results
 

@@ -57,7 +57,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import plt, prepare, save_results  # noqa: E402
+from _common import gathered, is_root, plt, prepare, save_results  # noqa: E402
 
 import gimpx  # noqa: E402
 from gimpx.solver import Solver, convergence_rate  # noqa: E402
@@ -142,7 +142,8 @@ def build_bar_scene(E: float = 1e8, sigma_y: float = 1.0, hardening: float = 1e7
 
 
 def run(scene: gimpx.Scene) -> tuple[Solver, dict]:
-    """Run step by step; per step the platen stress |R_y|/W and the particle stresses."""
+    """Run step by step; per step the platen stress |R_y|/W and the particle stresses (of
+    all the points: in parallel the particle rows are filled on rank 0 only)."""
     scene.validate()
     solver = Solver(scene)
     width = scene.block["width"]
@@ -151,10 +152,13 @@ def run(scene: gimpx.Scene) -> tuple[Solver, dict]:
                                              "sigma_eq_mean", "residuals")}
     for k, lam in enumerate(scene.loading.factors(), start=1):
         record = solver.advance(float(lam), k)
-        p = solver.points
-        syy = -p.stress[:, 1, 1]
         rows["factor"].append(float(lam))
         rows["reaction_stress"].append(-record.reactions[f"dirichlet_{TOP}"][1] / width)
+        rows["residuals"].append(record.residuals)
+        p = gathered(solver)  # all the points on rank 0, None on the others
+        if p is None:
+            continue
+        syy = -p.stress[:, 1, 1]
         rows["syy_mean"].append(float(np.sum(syy * p.volume) / np.sum(p.volume)))
         rows["syy_min"].append(float(syy.min()))
         rows["syy_max"].append(float(syy.max()))
@@ -162,7 +166,6 @@ def run(scene: gimpx.Scene) -> tuple[Solver, dict]:
         rows["eq_plastic_strain"].append(float(p.state["eq_plastic_strain"].max()))
         rows["sigma_eq_mean"].append(float(np.mean(
             scene.material.equivalent_stress(p.stress, 2))))
-        rows["residuals"].append(record.residuals)
     return solver, rows
 
 
@@ -207,6 +210,8 @@ def main(out: str | Path = "results/compression_block", screenshot: bool = True,
                              ("mpm_E1e3", "mpm", 1e3), ("ugimp_E1e3", "ugimp", 1e3)):
         scene = build_scene(scheme, E=E)
         _, rows = run(scene)
+        if not is_root():
+            continue
         results[label] = measure(scene, rows)
         curves[label] = rows
         r = results[label]
@@ -227,6 +232,10 @@ def main(out: str | Path = "results/compression_block", screenshot: bool = True,
     E, nu, H = 1e8, 0.3, 1e7
     scene = build_scene("mpm", E=E, nu=nu, hardening=H, factors=np.arange(1.0, 31.0))
     _, rows = run(scene)
+    bar = build_bar_scene(E=E, hardening=H)
+    bar_solver = bar.run()
+    if not is_root():
+        return {}
     d = np.array(rows["factor"]) * scene.block["delta_y"]
     slopes = np.diff(rows["syy_mean"]) / np.diff(d)
     slopes_r = np.diff(rows["reaction_stress"]) / np.diff(d)
@@ -236,8 +245,6 @@ def main(out: str | Path = "results/compression_block", screenshot: bool = True,
                             "slope_reaction_error": float(slopes_r[-1] / exact - 1.0),
                             "slope_error_by_step": (slopes / exact - 1.0).tolist()}
     curves["hardening"] = rows
-    bar = build_bar_scene(E=E, hardening=H)
-    bar_solver = bar.run()
     force = [rec.reactions["dirichlet_1"][0] for rec in bar_solver.history]
     u = bar.loading.factors() * 1.0 / E
     bar_slope = np.diff(force[1:]) / np.diff(u[1:])  # steps past yield (factor >= 1)

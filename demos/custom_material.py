@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import prepare, save_results  # noqa: E402
+from _common import is_root, prepare, rank_sum, save_results, say  # noqa: E402
 
 import gimpx  # noqa: E402
 from gimpx.problems import self_weight_column  # noqa: E402
@@ -66,12 +66,14 @@ def main(out: str | Path = "results/custom_material", screenshot: bool = True) -
     scene.material = StiffeningElastic(E=1e5, nu=0.0, beta=2e3)
     solver = scene.run(out)
     for r in solver.history:
-        print(f"step {r.step}: relative residuals " +
-              " ".join(f"{x:.1e}" for x in r.residuals))
-    # post-process the last step's grid displacement increment with UFL
+        say(f"step {r.step}: relative residuals " + " ".join(f"{x:.1e}" for x in r.residuals))
+    # post-process the last step's grid displacement increment with UFL; in parallel each
+    # rank integrates over the cells it owns and the sum is over the ranks
     u = solver.increment
     dx = ufl.Measure("dx", domain=u.function_space.mesh)
-    mean_uy = dolfinx.fem.assemble_scalar(dolfinx.fem.form(u[1] * dx))
+    mean_uy = rank_sum(scene.grid.comm, dolfinx.fem.assemble_scalar(dolfinx.fem.form(u[1] * dx)))
+    if not is_root():
+        return {}
     print(f"integral of the last increment's u_y over the grid: {mean_uy:.4e} m^2")
     results = {"iterations": [r.iterations for r in solver.history],
                "residuals": [r.residuals for r in solver.history],

@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import plt, prepare, save_results  # noqa: E402
+from _common import gathered, is_root, plt, prepare, save_results, say  # noqa: E402
 
 import gimpx  # noqa: E402
 from gimpx.analytical import (  # noqa: E402
@@ -75,7 +75,7 @@ def main(out: str | Path = "results/large_strain_column", screenshot: bool = Tru
     settlement = hencky_column_settlement(L0, E, RHO, G)
     results: dict = {"E": E, "rho": RHO, "g": G, "l0": L0, "steps": STEPS,
                      "settlement_exact": settlement, "settlement_ratio": settlement / L0}
-    print(f"exact settlement {settlement:.5f} m = {100 * settlement / L0:.2f} % of l0")
+    say(f"exact settlement {settlement:.5f} m = {100 * settlement / L0:.2f} % of l0")
     profiles = {}
     pictured = {}
     for scheme in SCHEMES:
@@ -85,16 +85,20 @@ def main(out: str | Path = "results/large_strain_column", screenshot: bool = Tru
             t0 = time.perf_counter()
             solver = scene.run()
             times.append(time.perf_counter() - t0)
-            p = scene.points
             e_s.append(column_error(scene))
+            rates.append(float(np.min(newton_rates(solver))))
+            p = gathered(scene)  # all the points on rank 0, None on the others
+            if p is None:
+                continue
             e_u.append(hencky_column_displacement_error(p, L0, E, RHO, G))
             top = np.argmax(p.x0[:, 1])
             tops.append(float(-p.displacement[top, 1]))
-            rates.append(float(np.min(newton_rates(solver))))
             if cells == 40:
                 profiles[scheme] = p.copy()
             if cells == 20:
-                pictured[scheme] = scene
+                pictured[scheme] = (p, scene.grid)
+        if not is_root():
+            continue
         order_s = np.log2(np.array(e_s[:-1]) / np.array(e_s[1:])).tolist()
         order_u = np.log2(np.array(e_u[:-1]) / np.array(e_u[1:])).tolist()
         results[scheme] = {"cells": list(GRIDS), "stress_error": e_s, "stress_order": order_s,
@@ -106,6 +110,8 @@ def main(out: str | Path = "results/large_strain_column", screenshot: bool = Tru
         print(f"{'':7s} e_u     {np.format_float_scientific(e_u[0], 2)} .. "
               f"{np.format_float_scientific(e_u[-1], 2)} orders {np.round(order_u, 2).tolist()}"
               f"  min Newton rate {min(rates):.2f}")
+    if not is_root():
+        return {}
 
     # %% [markdown]
     # ## Pictures: error under refinement, profiles, the deformed column
@@ -151,8 +157,8 @@ def main(out: str | Path = "results/large_strain_column", screenshot: bool = Tru
     if screenshot:
         from gimpx.plot import plot_points
 
-        scene = pictured["cpgimp"]
-        plotter = plot_points(scene.points, "stress_yy", show_grid=scene.grid,
+        points, grid = pictured["cpgimp"]
+        plotter = plot_points(points, "stress_yy", show_grid=grid,
                               screenshot=out / "large_strain_column_points.png",
                               title=f"cpGIMP, 20 cells: top settles\n"
                                     f"{100 * settlement / L0:.1f} % of l0 (initial top y = 10)",
@@ -169,15 +175,20 @@ def main(out: str | Path = "results/large_strain_column", screenshot: bool = Tru
 
 # %%
 def steps_study(grids=(20, 40, 80, 160), steps=(10, 20, 40, 80), scheme="cpgimp") -> dict:
-    """e_sigma and e_u of ``scheme`` for every pair (cells, load steps)."""
+    """e_sigma and e_u of ``scheme`` for every pair (cells, load steps) (on rank 0; {} on
+    the other ranks)."""
     table = {}
     for cells in grids:
         row = []
         for n in steps:
             scene = large_strain_column(cells, scheme, steps=n)
             scene.run()
-            row.append((column_error(scene),
-                        hencky_column_displacement_error(scene.points, L0, E, RHO, G)))
+            e_s = column_error(scene)
+            p = gathered(scene)  # all the points on rank 0, None on the others
+            if p is not None:
+                row.append((e_s, hencky_column_displacement_error(p, L0, E, RHO, G)))
+        if not is_root():
+            continue
         table[cells] = row
         print(f"{cells:4d} cells: " + "  ".join(f"{n} steps {a:.2e}/{b:.2e}"
                                                  for n, (a, b) in zip(steps, row, strict=True)))

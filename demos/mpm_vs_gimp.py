@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import plt, prepare, save_results  # noqa: E402
+from _common import gathered, is_root, plt, prepare, save_results, say  # noqa: E402
 
 from gimpx.problems import column_error, column_stress_exact, self_weight_column  # noqa: E402
 
@@ -41,15 +41,17 @@ def main(out: str | Path = "results/mpm_vs_gimp", screenshot: bool = True) -> di
             scene.run()
             times.append(time.perf_counter() - t0)
             errors.append(column_error(scene))
-            if cells == 40:
-                p = scene.points
+            p = gathered(scene) if cells == 40 else None  # all the points, on rank 0
+            if p is not None:
                 profiles[scheme] = (p.x0[:, 1].copy(), p.stress[:, 1, 1].copy(),
                                     column_stress_exact(p, **scene.column))
         orders = np.log2(np.array(errors[:-1]) / np.array(errors[1:])).tolist()
         results[scheme] = {"cells": list(GRIDS), "error": errors, "order": orders,
                            "time": times}
-        print(f"{scheme:7s} errors {np.round(errors, 5).tolist()} orders "
-              f"{np.round(orders, 2).tolist()}")
+        say(f"{scheme:7s} errors {np.round(errors, 5).tolist()} orders "
+            f"{np.round(orders, 2).tolist()}")
+    if not is_root():
+        return {}
     fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(10, 4.2))
     for scheme in SCHEMES:
         r = results[scheme]

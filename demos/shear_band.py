@@ -42,13 +42,13 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import plt, prepare, save_results  # noqa: E402
+from _common import gathered, gathered_values, is_root, plt, prepare, rank_sum, save_results  # noqa: E402
 
 import gimpx  # noqa: E402
 from gimpx.gradient import GradientPlasticity  # noqa: E402
 from gimpx.solver import Solver, convergence_rate  # noqa: E402
 
-GRIDS = (10, 20, 30)  # cells across the width (the height has twice as many)
+GRIDS = (10, 20, 30, 40)  # cells across the width (the height has twice as many)
 BAND_WIDTH = 0.3  # w = 2 pi l of the gradient model
 H = -50.0
 IMPERFECTION = 0.1  # side of the weak square at the corner
@@ -103,20 +103,23 @@ def run(scene: gimpx.Scene) -> dict:
     total = float(max(DISPLACEMENTS))
     rows: dict[str, list] = {k: [] for k in ("u", "force", "iterations", "cuts", "rate",
                                              "step_time", "plastic_points")}
+    comm = scene.grid.comm
     kappa_before = solver.points.state["eq_plastic_strain"].copy()
-    previous = kappa_before
+    previous, previous_ids = kappa_before, solver.points.ids.copy()
     failure = None
     t0 = time.perf_counter()
     for k, lam in enumerate(scene.loading.factors(), start=1):
         previous = solver.points.state["eq_plastic_strain"].copy()
+        previous_ids = solver.points.ids.copy()
         try:
             record = solver.advance(float(lam), k)
         except gimpx.ConvergenceError as exc:
             failure = {"step": k, "u": float(lam * total), "reason": str(exc)}
             break
-        kappa = solver.points.state["eq_plastic_strain"]
+        plastic_points = int(rank_sum(comm, np.count_nonzero(
+            solver.points.state["eq_plastic_strain"])))  # over all the ranks
         try:
-            rate = convergence_rate(record.residuals) if np.any(kappa != 0) else None
+            rate = convergence_rate(record.residuals) if plastic_points else None
         except ValueError:
             rate = None
         rows["u"].append(float(lam * total))
@@ -125,8 +128,11 @@ def run(scene: gimpx.Scene) -> dict:
         rows["cuts"].append(record.cuts)
         rows["rate"].append(rate)
         rows["step_time"].append(record.wall_time)
-        rows["plastic_points"].append(int(np.count_nonzero(kappa)))
-    p = solver.points
+        rows["plastic_points"].append(plastic_points)
+    p = gathered(solver)  # all the points on rank 0, None on the others
+    previous = gathered_values(comm, previous_ids, previous)  # in the order of p
+    if p is None:  # the other ranks: the load-displacement rows only
+        return {"rows": rows, "failure": failure, "time": time.perf_counter() - t0}
     kappa = p.state["eq_plastic_strain"].copy()
     return {"rows": rows, "failure": failure, "time": time.perf_counter() - t0,
             "x": p.x.copy(), "kappa": kappa, "increment": kappa - previous,
@@ -213,6 +219,36 @@ def normal_profile(x: np.ndarray, kappa: np.ndarray, geometry: dict, rows=ROWS):
     return d, kappa[on] / peak
 
 
+def summarise(r: dict, cells: int, model: str) -> dict:
+    """The numbers of one run (band geometry, kappa, Newton, time), printed in one line."""
+    band = band_geometry(r["x"], r["kappa"])
+    active = band_geometry(r["x"], r["increment"])
+    plastic = r["kappa"] != 0
+    first = int(np.flatnonzero(np.array(r["rows"]["plastic_points"]) > 0)[0]) \
+        if any(r["rows"]["plastic_points"]) else None
+    rates = [q for q in r["rows"]["rate"] if q is not None]
+    entry = {"cells": [cells, 2 * cells], "points": int(r["x"].shape[0]),
+             "time": r["time"], "phases": r["phases"], "failure": r["failure"],
+             **r["rows"], "band": band, "active_band": active,
+             "kappa_max": float(r["kappa"].max()),
+             "kappa_max_at": r["x"][int(np.argmax(r["kappa"]))].tolist(),
+             "kappa_min": float(r["kappa"].min()),
+             "negative_kappa_points": int(np.count_nonzero(r["kappa"] < 0)),
+             "plastic_set": r["plastic_set"],
+             "plastic_points": int(np.count_nonzero(plastic)),
+             "first_plastic_step": None if first is None else first + 1,
+             "rate_min": min(rates) if rates else None,
+             "rate_median": float(np.median(rates)) if rates else None}
+    failed = "" if r["failure"] is None else f", fails at step {r['failure']['step']}"
+    print(f"{model:8s} {cells:3d} x {2 * cells:3d}: {len(r['rows']['u'])} steps{failed}"
+          f" in {r['time']:.0f} s; angle {band['angle']:.1f} deg, width (2 FWHM) "
+          f"{band['width_half']:.3f}, support {band['width_support']:.3f}, active "
+          f"{active['width_half']:.3f}; kappa in [{entry['kappa_min']:.2e}, "
+          f"{entry['kappa_max']:.2e}], {entry['negative_kappa_points']} points < 0; "
+          f"Newton order min {entry['rate_min'] or np.nan:.2f}", flush=True)
+    return entry
+
+
 # %% [markdown]
 # ## Run, measure, picture
 
@@ -231,32 +267,10 @@ def main(out: str | Path = "results/shear_band", screenshot: bool = True,
         for cells in grids:
             r = run(build_scene(cells, gradient=model == "gradient"))
             runs[model][cells] = r
-            band = band_geometry(r["x"], r["kappa"])
-            active = band_geometry(r["x"], r["increment"])
-            plastic = r["kappa"] != 0
-            first = int(np.flatnonzero(np.array(r["rows"]["plastic_points"]) > 0)[0]) \
-                if any(r["rows"]["plastic_points"]) else None
-            rates = [q for q in r["rows"]["rate"] if q is not None]
-            entry = {"cells": [cells, 2 * cells], "points": int(r["x"].shape[0]),
-                     "time": r["time"], "phases": r["phases"], "failure": r["failure"],
-                     **r["rows"], "band": band, "active_band": active,
-                     "kappa_max": float(r["kappa"].max()),
-                     "kappa_max_at": r["x"][int(np.argmax(r["kappa"]))].tolist(),
-                     "kappa_min": float(r["kappa"].min()),
-                     "negative_kappa_points": int(np.count_nonzero(r["kappa"] < 0)),
-                     "plastic_set": r["plastic_set"],
-                     "plastic_points": int(np.count_nonzero(plastic)),
-                     "first_plastic_step": None if first is None else first + 1,
-                     "rate_min": min(rates) if rates else None,
-                     "rate_median": float(np.median(rates)) if rates else None}
-            results[model][str(cells)] = entry
-            failed = "" if r["failure"] is None else f", fails at step {r['failure']['step']}"
-            print(f"{model:8s} {cells:3d} x {2 * cells:3d}: {len(r['rows']['u'])} steps{failed}"
-                  f" in {r['time']:.0f} s; angle {band['angle']:.1f} deg, width (2 FWHM) "
-                  f"{band['width_half']:.3f}, support {band['width_support']:.3f}, active "
-                  f"{active['width_half']:.3f}; kappa in [{entry['kappa_min']:.2e}, "
-                  f"{entry['kappa_max']:.2e}], {entry['negative_kappa_points']} points < 0; "
-                  f"Newton order min {entry['rate_min'] or np.nan:.2f}", flush=True)
+            if is_root():
+                results[model][str(cells)] = summarise(r, cells, model)
+    if not is_root():
+        return {}
     for model in ("gradient", "local"):
         widths = [results[model][str(n)]["band"]["width_half"] for n in grids]
         results[model]["width_half_by_grid"] = widths
@@ -323,10 +337,13 @@ def _figure(runs: dict, results: dict, path: Path, grids) -> None:
     a0.legend(fontsize=7)
     h = 1.0 / np.array(grids)
     for model, style in (("gradient", "o-"), ("local", "s--")):
-        a1.plot(h, [results[model][str(n)]["band"]["width_half"] for n in grids], style,
-                label=f"{model}: 2 FWHM")
-        a1.plot(h, [results[model][str(n)]["band"]["width_support"] for n in grids],
-                style[0] + ":", label=f"{model}: kappa > 0")
+        def width(n, key, model=model):  # a failed run ends before the last step: none
+            entry = results[model][str(n)]
+            return np.nan if entry["failure"] is not None else entry["band"][key]
+
+        a1.plot(h, [width(n, "width_half") for n in grids], style, label=f"{model}: 2 FWHM")
+        a1.plot(h, [width(n, "width_support") for n in grids], style[0] + ":",
+                label=f"{model}: kappa > 0")
     a1.axhline(BAND_WIDTH, color="k", lw=0.8, label="2 pi l")
     a1.set_xscale("log")
     a1.set_xlabel("cell size h")
@@ -348,4 +365,13 @@ def _figure(runs: dict, results: dict, path: Path, grids) -> None:
 
 
 if __name__ == "__main__":
-    main(images=Path(__file__).resolve().parents[1] / "docs" / "images")
+    import argparse
+
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--grids", type=int, nargs="+", default=list(GRIDS),
+                        help="cells across the width, one run per value and model "
+                             f"(default {' '.join(map(str, GRIDS))})")
+    parser.add_argument("--out", default="results/shear_band")
+    args = parser.parse_args()
+    main(out=args.out, grids=tuple(args.grids),
+         images=Path(__file__).resolve().parents[1] / "docs" / "images")

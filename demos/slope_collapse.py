@@ -48,9 +48,10 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import failure_reason, plt, prepare, save_results  # noqa: E402
+from _common import failure_reason, gathered, is_root, plt, prepare, rank_sum, save_results  # noqa: E402
 
 import gimpx  # noqa: E402
+from gimpx.parallel import global_count  # noqa: E402
 from gimpx.solver import Solver  # noqa: E402
 
 N_MAX = 5.0  # gamma H / c_u at load factor 1
@@ -93,25 +94,32 @@ def build_scene(cells_per_height: int = 10, points_per_cell: int = 1, scheme: st
 
 
 def run(scene: gimpx.Scene) -> tuple[Solver, dict]:
-    """Load until Newton fails; the last converged gamma H / c_u is the collapse estimate."""
+    """Load until Newton fails; the last converged gamma H / c_u is the collapse estimate
+    (in parallel the maxima over the particles are on rank 0 only)."""
+    # the crest point, by id (in parallel each rank keeps only its points after validate)
+    crest = scene.points.ids[int(np.argmin(np.linalg.norm(
+        scene.points.x0 - [scene.cut["face"], scene.cut["height"]], axis=1)))]
     scene.validate()
     solver = Solver(scene)
+    comm = scene.grid.comm
     rows: dict = {"N": [0.0], "crest_settlement": [0.0], "failure": None}
-    crest = int(np.argmin(np.linalg.norm(
-        scene.points.x0 - [scene.cut["face"], scene.cut["height"]], axis=1)))
     t0 = time.perf_counter()
     try:
         for k, lam in enumerate(scene.loading.factors(), start=1):
             solver.advance(float(lam), k)
             rows["N"].append(float(lam) * N_MAX)
-            rows["crest_settlement"].append(-float(solver.points.displacement[crest, 1]))
+            on_crest = solver.points.ids == crest  # on the rank that holds it
+            rows["crest_settlement"].append(
+                -float(rank_sum(comm, float(solver.points.displacement[on_crest, 1].sum()))))
     except (gimpx.ConvergenceError, gimpx.GimpxError) as exc:
         rows["failure"] = failure_reason(exc)
     rows["time"] = time.perf_counter() - t0
     rows["collapse"] = solver.load_factor * N_MAX
-    rows["max_displacement"] = float(np.abs(solver.points.displacement).max())
-    rows["max_eq_plastic_strain"] = float(solver.points.state["eq_plastic_strain"].max())
-    rows["points"] = solver.points.count
+    p = gathered(solver)  # all the points on rank 0, None on the others
+    if p is not None:
+        rows["max_displacement"] = float(np.abs(p.displacement).max())
+        rows["max_eq_plastic_strain"] = float(p.state["eq_plastic_strain"].max())
+    rows["points"] = global_count(comm, solver.points)
     return solver, rows
 
 
@@ -132,12 +140,16 @@ def main(out: str | Path = "results/slope_collapse", screenshot: bool = True,
     for label, n, E, finite in cases:
         scene = build_scene(n, E=E, finite_strain=finite)
         solver, rows = run(scene)
+        if n == 20 and screenshot:
+            pictures[label] = (gathered(solver), scene.grid)  # the points on rank 0
+        if not is_root():
+            continue
         results[label] = rows
         print(f"{label:16s} h = H/{n}: collapse gamma H / c_u = {rows['collapse']:.3f} "
               f"({100 * (rows['collapse'] / EXACT_BRACKET - 1):+.1f} % vs 3.78), max |u| = "
               f"{rows['max_displacement']:.3g} H, {rows['time']:.0f} s")
-        if n == 20:
-            pictures[label] = (solver.points, scene.grid)
+    if not is_root():
+        return {}
     _curves(results, out / "collapse_curves.png")
     names = ["collapse_curves.png"]
     if screenshot:

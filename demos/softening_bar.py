@@ -16,7 +16,11 @@
 #     softening:  u = sigma L / E + w (sigma - 0.9) / H,   d sigma / d u = 1 / (L/E + w/H),
 #     profile:    kappa(x) = A (1 + cos(2 pi (x - L/2) / w)),   A = (sigma - 0.9) / H,
 #
-# the same on every grid: the curves must converge to it.
+# the same on every grid: the curves must converge to it. The plastic strain in the elastic law
+# is the cell mean of kappa (``plastic_strain="cell"``, the default; docs/gradient_plasticity.md):
+# the GIMP strain is constant in a cell, and a plastic strain varying inside it would act as an
+# extra gradient term E h^2 / 12. The default form of the gradient term ("gradient", integrated
+# by parts) is run, and the Laplacian form of eq (32) as written (``gradient_laplacian``).
 #
 # **The local model** (no gradient term) has no length scale. In the symmetric bar every point
 # of the weak zone has the same stress, and Newton follows the branch on which the whole weak
@@ -47,7 +51,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import plt, prepare, save_results  # noqa: E402
+from _common import gathered, is_root, plt, prepare, save_results  # noqa: E402
 
 import gimpx  # noqa: E402
 from gimpx import problems  # noqa: E402
@@ -57,7 +61,7 @@ from gimpx.solver import Solver  # noqa: E402
 GRIDS = (80, 160, 320, 640)
 WIDTH, H = 1.0, -50.0  # the band width of the gradient model and the softening modulus
 PERTURBATION = 1e-3  # relative weakening of the cell [L/2, L/2 + h]
-MODELS = ("gradient", "gradient_perturbed", "local", "local_perturbed")
+MODELS = ("gradient", "gradient_laplacian", "gradient_perturbed", "local", "local_perturbed")
 
 
 # %% [markdown]
@@ -68,9 +72,10 @@ MODELS = ("gradient", "gradient_perturbed", "local", "local_perturbed")
 # what converged before is kept.
 
 # %%
-def run_bar(cells: int, gradient_c: float | None, perturbed: bool = False) -> dict:
+def run_bar(cells: int, gradient_c: float | None, perturbed: bool = False,
+            form: str = "gradient") -> dict:
     """Run the bar on ``cells`` cells; returns u, |sigma|, the final kappa and the failure."""
-    scene = problems.softening_bar(cells, gradient_c=gradient_c, hardening=H)
+    scene = problems.softening_bar(cells, gradient_c=gradient_c, hardening=H, gradient_form=form)
     b = scene.bar
     if perturbed:
         h = b["length"] / cells
@@ -89,9 +94,10 @@ def run_bar(cells: int, gradient_c: float | None, perturbed: bool = False) -> di
             break
         u.append(float(lam * b["end_displacement"]))
         sigma.append(float(-record.reactions["dirichlet_1"][0]))
-    p = solver.points
+    p = gathered(solver)  # all the points on rank 0; None on the others: no x, kappa there
     return {"scene": scene, "u": np.array(u), "sigma": np.array(sigma),
-            "x": p.x0[:, 0].copy(), "kappa": p.state["eq_plastic_strain"].copy(),
+            "x": None if p is None else p.x0[:, 0].copy(),
+            "kappa": None if p is None else p.state["eq_plastic_strain"].copy(),
             "failure": failure, "iterations": [r.iterations for r in solver.history],
             "time": time.perf_counter() - t0}
 
@@ -152,8 +158,11 @@ def main(out: str | Path = "results/softening_bar", screenshot: bool = True,
         results[model] = {}
         for cells in GRIDS:
             run = run_bar(cells, c if model.startswith("gradient") else None,
-                          perturbed=model.endswith("perturbed"))
+                          perturbed=model.endswith("perturbed"),
+                          form="laplacian" if model.endswith("laplacian") else "gradient")
             runs[model][cells] = run
+            if not is_root():
+                continue
             entry = {"time": run["time"], "steps_converged": int(run["u"].size),
                      "failure": run["failure"], "u": run["u"].tolist(),
                      "sigma": run["sigma"].tolist(), "iterations": run["iterations"],
@@ -164,12 +173,16 @@ def main(out: str | Path = "results/softening_bar", screenshot: bool = True,
             print(f"{model:18s} {cells:4d} cells: {run['u'].size} steps{failed}, plastic zone "
                   f"{entry.get('zone_width', 0):.3f}, curve error "
                   f"{entry.get('curve_error', np.nan):.2e}, {run['time']:.1f} s")
+    if not is_root():
+        return {}
     g = results["gradient"]
-    for key in ("curve_error", "profile_error"):
-        values = [g[str(n)][key] for n in GRIDS]
-        results[f"{key}_orders"] = orders(values)
-        print(f"gradient {key}: {np.round(values, 5).tolist()}, orders "
-              f"{np.round(results[f'{key}_orders'], 2).tolist()}")
+    for model in ("gradient", "gradient_laplacian"):
+        for key in ("curve_error", "profile_error"):
+            values = [results[model][str(n)][key] for n in GRIDS]
+            name = f"{key}_orders" if model == "gradient" else f"{key}_orders_laplacian"
+            results[name] = orders(values)
+            print(f"{model} {key}: {np.round(values, 6).tolist()}, orders "
+                  f"{np.round(results[name], 2).tolist()}")
     results["gradient_perturbation_effect"] = [
         float(np.abs(np.array(results["gradient_perturbed"][str(n)]["sigma"])
                      - np.array(g[str(n)]["sigma"])).max()) for n in GRIDS]
@@ -236,9 +249,13 @@ def _figure(runs: dict, results: dict, path: Path) -> None:
     a1.set_title(f"kappa at u = {b['end_displacement'] * 1e3:g}e-3")
     h = L / np.array(GRIDS)
     g = results["gradient"]
-    a2.loglog(h, [g[str(n)]["curve_error"] for n in GRIDS], "o-", label="curve error")
-    a2.loglog(h, [g[str(n)]["profile_error"] for n in GRIDS], "s-", label="profile error")
-    a2.loglog(h, (h / h[-1]) ** 2 * g[str(GRIDS[-1])]["curve_error"], "k:", label="order 2")
+    a2.loglog(h, [g[str(n)]["curve_error"] for n in GRIDS], "o-", label="curve, gradient form")
+    a2.loglog(h, [g[str(n)]["profile_error"] for n in GRIDS], "s-", label="profile, gradient form")
+    gl = results["gradient_laplacian"]
+    a2.loglog(h, [gl[str(n)]["curve_error"] for n in GRIDS], "o--", label="curve, Laplacian form")
+    a2.loglog(h, [gl[str(n)]["profile_error"] for n in GRIDS], "s--",
+              label="profile, Laplacian form")
+    a2.loglog(h, (h / h[-1]) ** 2 * gl[str(GRIDS[-1])]["curve_error"], "k:", label="order 2")
     a2.set_xlabel("cell size h")
     a2.set_ylabel("error")
     a2.set_title("gradient model: errors under refinement")

@@ -38,7 +38,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import plt, prepare, save_results  # noqa: E402
+from _common import gathered, is_root, plt, prepare, save_results  # noqa: E402
 
 import gimpx  # noqa: E402
 from gimpx.solver import Solver  # noqa: E402
@@ -103,7 +103,8 @@ def build_scene(cells: int, points_per_cell: int = 2, scheme: str = "ugimp",
 
 
 def run(scene: gimpx.Scene) -> tuple[Solver, dict]:
-    """Run until the end or the first failed step; force (stress) against displacement."""
+    """Run until the end or the first failed step; force (stress) against displacement (in
+    parallel the final plastic strain profile, from the particles, is on rank 0 only)."""
     scene.validate()
     solver = Solver(scene)
     u_end = scene.bar["u_end"]
@@ -124,11 +125,14 @@ def run(scene: gimpx.Scene) -> tuple[Solver, dict]:
         work = float(np.sum(0.5 * (s[1:] + s[:-1]) * np.diff(u)))
         rows["dissipated"] = work - s[-1] ** 2 * LENGTH / (2.0 * E)
         rows["dissipated_exact"] = dissipated_energy(scene.bar["h"], rows["peak"], s[-1])
-    x = solver.points.x0[:, 0]
+    p = gathered(solver)  # all the points on rank 0, None on the others
+    if p is None:
+        return solver, rows
+    x = p.x0[:, 0]
     order = np.argsort(x)
     rows["x"] = x[order].tolist()
-    rows["eq_plastic_strain"] = solver.points.state["eq_plastic_strain"][order].tolist()
-    rows["plastic_points"] = int(np.count_nonzero(solver.points.state["eq_plastic_strain"]))
+    rows["eq_plastic_strain"] = p.state["eq_plastic_strain"][order].tolist()
+    rows["plastic_points"] = int(np.count_nonzero(p.state["eq_plastic_strain"]))
     return solver, rows
 
 
@@ -143,6 +147,8 @@ def main(out: str | Path = "results/softening_bar_local", screenshot: bool = Tru
     for cells in (*GRIDS, SNAP_BACK_GRID):
         scene = build_scene(cells)
         _, rows = run(scene)
+        if not is_root():
+            continue
         rows["h"] = scene.bar["h"]
         rows["slope_exact"] = scene.bar["slope"]
         results[str(cells)] = rows
@@ -154,6 +160,8 @@ def main(out: str | Path = "results/softening_bar_local", screenshot: bool = Tru
         else:
             print(f"{cells:3d} cells: snap-back (closed-form slope {rows['slope_exact'] / E:+.2f}"
                   f" E > 0): displacement control stops at {rows['failure']}")
+    if not is_root():
+        return {}
     _figure(results, out / "softening_bar_local.png")
     save_results(out, "softening_bar_local", results)
     if images is not None:

@@ -51,9 +51,10 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import failure_reason, plt, prepare, save_results  # noqa: E402
+from _common import failure_reason, gathered, is_root, plt, prepare, save_results  # noqa: E402
 
 import gimpx  # noqa: E402
+from gimpx.parallel import global_count  # noqa: E402
 from gimpx.solver import Solver, convergence_rate  # noqa: E402
 
 PRANDTL = 2.0 + np.pi
@@ -101,7 +102,8 @@ def build_scene(cells_per_half_width: int = 4, points_per_cell: int = 1, scheme:
 
 def run(scene: gimpx.Scene) -> tuple[Solver, dict]:
     """Run until the last step or the first step that does not converge (then stop, keeping
-    the last converged state). Returns q / c_u against settlement / B."""
+    the last converged state). Returns q / c_u against settlement / B (in parallel
+    ``max_displacement_over_h``, from the particles, on rank 0 only)."""
     scene.validate()
     solver = Solver(scene)
     f = scene.footing
@@ -121,9 +123,10 @@ def run(scene: gimpx.Scene) -> tuple[Solver, dict]:
     rows["time"] = time.perf_counter() - t0
     rows["peak"] = float(max(rows["q"]))
     rows["error"] = rows["peak"] / PRANDTL - 1.0
-    rows["points"] = scene.points.count
-    rows["max_displacement_over_h"] = float(
-        np.abs(solver.points.displacement).max() / f["h"])
+    rows["points"] = global_count(scene.grid.comm, scene.points)
+    p = gathered(solver)  # all the points on rank 0, None on the others
+    if p is not None:
+        rows["max_displacement_over_h"] = float(np.abs(p.displacement).max() / f["h"])
     return solver, rows
 
 
@@ -144,6 +147,10 @@ def main(out: str | Path = "results/strip_footing", screenshot: bool = True,
         scene = build_scene(n, ppc, scheme)
         solver, rows = run(scene)
         label = f"{scheme}_{ppc}x{ppc}_n{n}"
+        if ppc == 1 and n == max(grids):
+            finest = (solver, scene, label)
+        if not is_root():
+            continue
         results[label] = {k: rows[k] for k in ("settlement", "q", "peak", "error", "failure",
                                                "points", "time", "iterations",
                                                "max_displacement_over_h")}
@@ -152,8 +159,6 @@ def main(out: str | Path = "results/strip_footing", screenshot: bool = True,
               f"{rows['peak']:.4f} c_u, error {100 * rows['error']:+.1f} %, "
               f"{rows['time']:.1f} s" + (f" (stopped: {rows['failure']})"
                                          if rows["failure"] else ""))
-        if ppc == 1 and n == max(grids):
-            finest = (solver, scene, label)
         if ppc == 1 and n == min(grids):
             # plastic steps: three Newton iterates above round-off after the first solve
             newton = [r[1:] for r in rows["residuals"]
@@ -163,15 +168,18 @@ def main(out: str | Path = "results/strip_footing", screenshot: bool = True,
             results["newton_residuals_first_plastic_step"] = newton[0]
             print(f"Newton order, first 4 plastic steps at h = B/{2 * n}: "
                   f"{', '.join(f'{r:.2f}' for r in rates)}")
+    pictured = gathered(finest[0]) if screenshot and finest is not None else None
+    if not is_root():
+        return {}
     _curves(results, grids, locking_grids, out / "footing_curves.png")
     names = ["footing_curves.png"]
-    if screenshot and finest is not None:
+    if pictured is not None:
         from gimpx.plot import plot_points
 
-        solver, scene, label = finest
+        label = finest[2]
         for field, name in (("eq_plastic_strain", "footing_plastic_strain.png"),
                             ("displacement_magnitude", "footing_displacement.png")):
-            plotter = plot_points(solver.points, field=field, screenshot=out / name,
+            plotter = plot_points(pictured, field=field, screenshot=out / name,
                                   title=f"{field}, {label}", cmap="magma",
                                   window_size=(1000, 800))
             plotter.close()
