@@ -266,6 +266,8 @@ class StencilAssembler:
         self.order = np.argsort(key, kind="stable")
         sorted_key = key[self.order]
         self.group_starts = np.r_[0, np.flatnonzero(np.diff(sorted_key)) + 1, n].astype(np.int64)
+        if n == 0:  # a rank that holds no particles (MPI): no groups
+            self.group_starts = np.zeros(1, dtype=np.int64)
         self.pairs = NodePairPattern(grid, key[self.order[self.group_starts[:-1]]],
                                      stencil.widths)
         self.node_of_lattice = grid.node_of_lattice
@@ -276,6 +278,10 @@ class StencilAssembler:
             m = nodes.shape[1]
             self.extra_dofs = (nodes[:, :, None] * d + np.arange(d)).reshape(-1, m * d)
             self.extra_values = np.ascontiguousarray(values)
+        # whether any rank has stabilising blocks: their application is collective
+        self.any_extra = self.extra_dofs is not None
+        if self.comm.size > 1:
+            self.any_extra = self.comm.allreduce(self.any_extra, op=MPI.LOR)
         maps, sizes = [imap], [d]
         self.hermite = hermite
         if hermite is not None:
@@ -477,8 +483,10 @@ class StencilAssembler:
 
     def extra_force(self, nodal: npt.NDArray[np.float64]) -> npt.NDArray[np.float64] | None:
         """The stabilising blocks applied to a nodal field: K_extra u (nodal, ghosts summed)."""
-        if self.extra_dofs is None:
+        if not self.any_extra:
             return None
+        if self.extra_dofs is None:  # none here, but other ranks add theirs (collective)
+            return self.nodal_sum(np.zeros((self.n_nodes, self.dim)))
         u = nodal.ravel()[self.extra_dofs]
         f = np.einsum("fij,fj->fi", self.extra_values, u)
         values = np.bincount(self.extra_dofs.ravel(), weights=f.ravel(),

@@ -311,6 +311,15 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("gimpx: interrupted", file=sys.stderr)
         return 130
+    except Exception:  # a bug on one rank: abort them all rather than leave the others waiting
+        from gimpx._dolfinx import MPI
+
+        if MPI.COMM_WORLD.size > 1:
+            import traceback
+
+            traceback.print_exc()
+            MPI.COMM_WORLD.Abort(1)
+        raise
 
 
 if __name__ == "__main__":

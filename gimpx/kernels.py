@@ -425,7 +425,7 @@ def particle_force_numpy(gradients, stress, volume) -> npt.NDArray[np.float64]:
     for i in range(d):  # d^2 fused multiply-adds over (N, nn): ~10x an einsum here
         for j in range(d):
             f[:, :, i] += gradients[:, :, j] * (stress[:, i, j] * volume)[:, None]
-    return f.reshape(n, -1)
+    return f.reshape(n, nn * d)
 
 
 def particle_force(gradients, stress, volume,

@@ -31,6 +31,7 @@ from gimpx.gradient import (
     initial_gradient_state,
     plastic_set,
 )
+from gimpx.parallel import collectively, migrate
 from gimpx.points import MaterialPoints
 from gimpx.stencil import Stencil, build_stencil, check_points_in_grid
 
@@ -483,8 +484,9 @@ class Solver:
         points, dim = self.points, self.grid.dim
         grad = stencil.gradient(du)
         if self.finite_strain:
-            fs = hencky_update(self.material, grad, stencil.gradients, points.F, points.be,
-                               points.volume, points.state, dim)
+            with collectively(self.grid.comm):  # an inverted point on one rank stops all
+                fs = hencky_update(self.material, grad, stencil.gradients, points.F, points.be,
+                                   points.volume, points.state, dim)
             trial = TrialState(fs.stress, fs.tangent, fs.gradients, fs.volume, fs.state,
                                fs.elastic_strain, fs.F, fs.be)
         else:
@@ -583,6 +585,4 @@ class Solver:
             points.state = trial.state
         self.increment.x.array[:] = du.ravel()
         if self.grid.comm.size > 1:  # particles that left this rank's cells go to their owner
-            from gimpx.parallel import migrate
-
             self.points = self.scene.points = migrate(self.grid, points)

@@ -49,6 +49,19 @@ def plastic_block() -> Scene:
                  scheme="ugimp", loading=Loading(steps=4), name="plastic_block")
 
 
+def ghost_penalty_empty_rank() -> Scene:
+    """A column whose top cell is cut (ghost penalty on its faces), on a grid tall enough that
+    with 3 ranks the top rank owns no particle and rank 0 no penalised face."""
+    from gimpx import GhostPenalty, LinearElastic
+
+    grid = BackgroundGrid.box([0.0, 0.0], [0.5, 4.5], [1, 9])
+    points = MaterialPoints.seed(grid, 4, 80.0, box=([0.0, 0.0], [0.5, 2.3]))
+    effects = [Gravity([0.0, -10.0]), Dirichlet(0, 0.0, "roller"), Dirichlet(0, 0.5, "roller"),
+               Dirichlet(1, 0.0, "roller"), GhostPenalty()]
+    return Scene(grid=grid, points=points, material=LinearElastic(1e6, 0.0), effects=effects,
+                 loading=Loading(steps=2), name="ghost_penalty_empty_rank")
+
+
 def gradient_bar() -> Scene:
     """The 1D gradient-plasticity softening bar past its peak (coupled [u, kappa] system)."""
     from gimpx.gradient import GradientPlasticity
@@ -77,7 +90,7 @@ def gradient_block() -> Scene:
 
 
 CASES = {"column_finite_strain": column_finite_strain, "column_cg_gamg": column_cg_gamg,
-         "plastic_block": plastic_block,
+         "plastic_block": plastic_block, "ghost_penalty_empty_rank": ghost_penalty_empty_rank,
          "gradient_bar": gradient_bar, "gradient_block": gradient_block}
 
 
