@@ -94,23 +94,26 @@ def build_stencil(grid: BackgroundGrid, points: MaterialPoints, scheme: str) -> 
     from gimpx.parallel import collectively
 
     check_points_in_grid(grid, points)
-    with collectively(grid.comm):
-        stencil = _local_stencil(grid, points, scheme)
+    a_max = float((points.half_width / grid.spacing).max(initial=0.0))
+    if grid.comm.size > 1:  # one stencil width on every rank
+        from gimpx._dolfinx import MPI
+
+        a_max = grid.comm.allreduce(a_max, op=MPI.MAX)
+    with collectively(grid.comm):  # no collective calls inside
+        stencil = _local_stencil(grid, points, scheme, a_max)
     stencil.node_volume = grid.node_sum(stencil.node_volume)
     stencil.comm = grid.comm
     return stencil
 
 
-def _local_stencil(grid: BackgroundGrid, points: MaterialPoints, scheme: str) -> Stencil:
+def _local_stencil(grid: BackgroundGrid, points: MaterialPoints, scheme: str,
+                   a_max: float) -> Stencil:
+    """The stencils of this rank's points; ``a_max``: the largest domain half-width in cells
+    over all ranks (it sets the stencil width)."""
     if scheme not in SCHEMES:
         raise GimpxError(f"unknown scheme '{scheme}'; use one of {', '.join(SCHEMES)}.")
     s = grid.to_grid_units(points.x)
     a = points.half_width / grid.spacing
-    a_max = float(a.max(initial=0.0))
-    if grid.comm.size > 1:  # one stencil width on every rank
-        from gimpx._dolfinx import MPI
-
-        a_max = grid.comm.allreduce(a_max, op=MPI.MAX)
     width = stencil_width(scheme, a_max)
     if scheme != "mpm" and np.any(a <= 0.0):
         raise GimpxError("GIMP needs positive domain half-widths; use scheme 'mpm' for points.")

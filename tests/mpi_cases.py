@@ -97,12 +97,11 @@ CASES = {"column_finite_strain": column_finite_strain, "column_cg_gamg": column_
 def run_case(name: str, out: Path) -> None:
     comm = MPI.COMM_WORLD
     scene = CASES[name]()
-    start_owner = None
     solver = scene.run()
     points = gather_points(comm, solver.points)
-    start_owner = scene.grid.owner_of(points.x0) if points is not None else start_owner
     if comm.rank != 0:
         return
+    start_owner = scene.grid.owner_of(points.x0)  # the owner at the start of the run
     arrays = {k: getattr(points, k) for k in MaterialPoints.ARRAYS}
     arrays.update({f"state_{k}": v for k, v in points.state.items()})
     reactions = np.array([np.concatenate([np.ravel(v) for v in h.reactions.values()])
