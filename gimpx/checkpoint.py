@@ -9,10 +9,10 @@ step (seed sec. 2.2), so nothing on the grid carries over from one step to the n
 Layout, in ``DIR/checkpoint/``::
 
     points_00007.npz       particle arrays after step 7 (``points_00007.r1.npz`` ... per MPI rank)
+    checkpoint.json        step index, load factor, history, PVD entries, file names and SHA-256
 
 A checkpoint written on N ranks resumes on any number of ranks: every rank reads all the
 particle files and keeps the particles in the cells it owns.
-    checkpoint.json        step index, load factor, history, PVD entries, file names and SHA-256
 
 Writing is crash-safe: each file is written under a temporary name, flushed to disk and renamed
 over its final name (``os.replace`` is atomic on POSIX). ``checkpoint.json`` is renamed last and
@@ -335,12 +335,9 @@ def check_compatible(scene, checkpoint: Checkpoint) -> None:
         raise refuse(f"it holds {arrays['ids'].size} points, the scene {ids.size} (or "
                      "other point ids)")
     mine = np.searchsorted(arrays["ids"], points.ids)  # this rank's points in the checkpoint
-    if not np.allclose(arrays["x0"][mine], points.x0, rtol=0.0,
-                       atol=1e-12 * float(np.max(grid.spacing))):
-        bad = 1
-    else:
-        bad = 0
-    if grid.comm.allreduce(bad):
+    differ = not np.allclose(arrays["x0"][mine], points.x0, rtol=0.0,
+                             atol=1e-12 * float(np.max(grid.spacing)))
+    if grid.comm.allreduce(int(differ)):
         raise refuse("the reference positions X0 of its points differ from the scene's")
     factors = scene.loading.factors()
     done = checkpoint.step_index
