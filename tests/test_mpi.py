@@ -126,6 +126,12 @@ def test_cli_output_and_checkpoint_resumed_on_another_rank_count(tmp_path):
     assert summary["points"] == json.loads((serial / "summary.json").read_text())["points"]
     pvd = (parallel / "particles.pvd").read_text()
     assert "step_00004.pvtp" in pvd and "step_00002.pvtp" in pvd
+    vtk = pytest.importorskip("vtk")  # ParaView's reader of the parallel index
+    reader = vtk.vtkXMLPPolyDataReader()
+    reader.SetFileName(str(parallel / "particles" / "step_00004.pvtp"))
+    reader.Update()
+    assert reader.GetOutput().GetNumberOfPoints() == summary["points"]
+    assert reader.GetOutput().GetPointData().GetArray("stress") is not None
     a = read_particles(serial / "particles" / "step_00004.vtp")
     b = read_particles(parallel / "particles" / "step_00004.pvtp")
     order_a, order_b = np.argsort(a["id"]), np.argsort(b["id"])
