@@ -46,7 +46,7 @@ NAME = "accuracy_vs_time"
 SCHEMES = ("mpm", "ugimp", "cpgimp")
 PHASES = ("locate_basis", "material", "assembly", "solve", "output")
 FULL = {"column_cells": (10, 20, 40, 80, 160), "ppc": (1, 2, 3, 4),
-        "bar_cells": (40, 80, 160, 320, 640), "bar_ppc": (2, 4)}
+        "bar_cells": (40, 80, 160, 320, 640), "bar_ppc": (4, 8)}
 QUICK = {"column_cells": (10, 20, 40), "ppc": (1, 2),
          "bar_cells": (40, 80, 160), "bar_ppc": (4,)}
 LARGE = {"E": 2.5e4, "steps": 20, "height": 10.0, "density": 80.0, "g": 10.0}
@@ -197,7 +197,7 @@ def _pareto_figure(runs, fronts, path: Path) -> None:
     titles = {"column_small": "elastic column, small strain (1 step)",
               "column_large": "column, finite strain (E = 25 kPa, 20 steps)",
               "bar": "gradient softening bar, uGIMP (25 steps)"}
-    markers = {1: "v", 2: "o", 3: "s", 4: "D"}
+    markers = {1: "v", 2: "o", 3: "s", 4: "D", 8: "^"}
     colors = {"mpm": "C0", "ugimp": "C1", "cpgimp": "C2"}
     fig, axes = plt.subplots(1, 3, figsize=(16, 4.8))
     for ax, problem in zip(axes, titles, strict=True):
