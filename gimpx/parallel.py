@@ -66,21 +66,23 @@ def migrate(grid: BackgroundGrid, points: MaterialPoints) -> MaterialPoints:
         if not mask.any():
             outgoing.append(None)
             continue
-        part = points.select(mask)
-        outgoing.append(({k: getattr(part, k) for k in MaterialPoints.ARRAYS},
-                         {k: part.state[k] for k in keys}))
+        outgoing.append(_message(points.select(mask), keys))
     incoming = comm.alltoall(outgoing)
-    parts = [points.select(~leaving)]
-    for message in incoming:
-        if message is None:
-            continue
-        arrays, state = message
-        part = MaterialPoints(**arrays)
-        part.state = state
-        parts.append(part)
-    out = MaterialPoints(**{k: np.concatenate([getattr(p, k) for p in parts])
+    kept = _message(points.select(~leaving), keys)
+    return _join([kept, *(m for m in incoming if m is not None)], keys)
+
+
+def _message(points: MaterialPoints, keys: list[str]) -> tuple[dict, dict]:
+    """A point set as plain arrays (what MPI sends): (particle arrays, state)."""
+    return ({k: getattr(points, k) for k in MaterialPoints.ARRAYS},
+            {k: points.state[k] for k in keys})
+
+
+def _join(messages: list[tuple[dict, dict]], keys: list[str]) -> MaterialPoints:
+    """One point set from several messages, ids kept, sorted by id."""
+    out = MaterialPoints(**{k: np.concatenate([m[0][k] for m in messages])
                             for k in MaterialPoints.ARRAYS})
-    out.state = {k: np.concatenate([p.state[k] for p in parts]) for k in keys}
+    out.state = {k: np.concatenate([m[1][k] for m in messages]) for k in keys}
     return _sorted(out)
 
 
@@ -103,15 +105,8 @@ def gather_points(comm, points: MaterialPoints, root: int = 0) -> MaterialPoints
     if comm.size == 1:
         return points
     keys = sorted(points.state)
-    message = ({k: getattr(points, k) for k in MaterialPoints.ARRAYS},
-               {k: points.state[k] for k in keys})
-    parts = comm.gather(message, root=root)
-    if comm.rank != root:
-        return None
-    out = MaterialPoints(**{k: np.concatenate([p[0][k] for p in parts])
-                            for k in MaterialPoints.ARRAYS})
-    out.state = {k: np.concatenate([p[1][k] for p in parts]) for k in keys}
-    return _sorted(out)
+    messages = comm.gather(_message(points, keys), root=root)
+    return _join(messages, keys) if comm.rank == root else None
 
 
 def agree(comm, error: Exception | None) -> None:
