@@ -148,11 +148,11 @@ class BackgroundGrid:
         node_x = space.tabulate_dof_coordinates()[:, :dim]
         ijk = np.rint((node_x - lower) / spacing).astype(np.int64)
         node_of_lattice = np.full(int(np.prod(cells + 1)), -1, dtype=np.int64)
-        node_of_lattice[_flat_index(ijk, cells + 1)] = np.arange(node_x.shape[0])
+        node_of_lattice[flat_index(ijk, cells + 1)] = np.arange(node_x.shape[0])
         # the owner of every cell of the lattice (by the cell's lattice index)
         n_owned = mesh.topology.index_map(dim).size_local
         owned_x = cell_x[:n_owned].mean(axis=1) if n_owned else np.zeros((0, dim))
-        owned_flat = _flat_index(np.floor((owned_x - lower) / spacing).astype(np.int64), cells)
+        owned_flat = flat_index(np.floor((owned_x - lower) / spacing).astype(np.int64), cells)
         cell_owner = np.zeros(int(np.prod(cells)), dtype=np.int32)
         if comm.size > 1:
             flat_parts = comm.allgather(owned_flat)
@@ -203,7 +203,7 @@ class BackgroundGrid:
 
     def flat_cell_of(self, x: npt.NDArray) -> npt.NDArray[np.int64]:
         """Flat lattice index of the cell holding each point (axis 0 fastest)."""
-        return _flat_index(self.cell_of(x), self.cells)
+        return flat_index(self.cell_of(x), self.cells)
 
     def owner_of(self, x: npt.NDArray) -> npt.NDArray[np.int32]:
         """The rank owning the cell that holds each point (all 0 in serial)."""
@@ -211,7 +211,7 @@ class BackgroundGrid:
 
     def lattice_flat(self, ijk: npt.NDArray) -> npt.NDArray[np.int64]:
         """Flat lattice vertex index, axis 0 fastest."""
-        return _flat_index(ijk, self.nodes_per_axis)
+        return flat_index(ijk, self.nodes_per_axis)
 
     def lattice_coordinates(self, flat: npt.NDArray) -> npt.NDArray[np.float64]:
         """Physical coordinates of flat lattice vertex indices."""
@@ -280,7 +280,7 @@ def block_owners(cells: npt.NDArray[np.int64], parts: int,
     ijk = np.stack(np.unravel_index(np.arange(n), tuple(cells[::-1]))[::-1], axis=-1)
     if weights is None:
         block = ((2 * ijk + 1) * dims) // (2 * cells)  # block sizes differ by at most one
-        return _flat_index(block, dims).astype(np.int32)
+        return flat_index(block, dims).astype(np.int32)
     weights = np.asarray(weights, dtype=float)
     if weights.shape != (n,) or not np.all(np.isfinite(weights)) or np.any(weights < 0):
         raise GimpxError(f"cell_weights must hold {n} finite values >= 0, one per cell.")
@@ -298,7 +298,7 @@ def block_owners(cells: npt.NDArray[np.int64], parts: int,
         cuts = np.minimum(cuts, cells[axis] - dims[axis] + np.arange(1, dims[axis]))
         cuts = np.maximum.accumulate(cuts) if cuts.size else cuts
         block[:, axis] = np.searchsorted(cuts, ijk[:, axis], side="right")
-    return _flat_index(block, dims).astype(np.int32)
+    return flat_index(block, dims).astype(np.int32)
 
 
 def ghost_destinations(cells: npt.NDArray[np.int64], owners: npt.NDArray[np.int32],
@@ -350,7 +350,7 @@ def _partitioned_lattice_mesh(comm: MPI.Comm, lower, upper, cells: npt.NDArray[n
         corners = np.array(list(np.ndindex(*([2] * dim))))  # last axis fastest
         if dim == 3:
             corners = corners[:, ::-1]  # create_box: axis 0 fastest
-        topology = _flat_index(ijk[:, None, :] + corners[None, :, :], nodes)
+        topology = flat_index(ijk[:, None, :] + corners[None, :, :], nodes)
     else:
         x = np.zeros((0, dim))
         topology = np.zeros((0, 2 ** dim), dtype=np.int64)
@@ -375,7 +375,9 @@ def _allreduce(comm, values: npt.NDArray, op) -> npt.NDArray[np.float64]:
     return out
 
 
-def _flat_index(ijk: npt.NDArray, nodes_per_axis: npt.NDArray) -> npt.NDArray[np.int64]:
+def flat_index(ijk: npt.NDArray, nodes_per_axis: npt.NDArray) -> npt.NDArray[np.int64]:
+    """Flat index of lattice positions ``ijk`` (..., d) on a lattice of ``nodes_per_axis``
+    points per axis (axis 0 fastest): vertices with cells + 1, cells with cells."""
     flat = np.zeros(ijk.shape[:-1], dtype=np.int64)
     stride = 1
     for axis in range(ijk.shape[-1]):

@@ -30,7 +30,7 @@ from gimpx.effects import (
 )
 from gimpx.errors import ConvergenceError, GimpxError, as_int, as_vector, unknown_key_error
 from gimpx.gradient import GradientPlasticity
-from gimpx.grid import BackgroundGrid
+from gimpx.grid import BackgroundGrid, flat_index
 from gimpx.materials import LinearElastic, Material, VonMises
 from gimpx.points import MaterialPoints
 from gimpx.solver import Solver, SolverSettings
@@ -378,12 +378,7 @@ def _particle_weights(grid_cfg: dict, bodies: list) -> npt.NDArray[np.float64] |
             box = None if box is None else (box["lower"], box["upper"])
             x = MaterialPoints.seed(lattice, body["points_per_cell"], body["density"], box=box).x
             ijk = np.clip(np.floor((x - lower) / spacing).astype(np.int64), 0, cells - 1)
-            flat = np.zeros(x.shape[0], dtype=np.int64)
-            stride = 1
-            for axis in range(lower.size):
-                flat += ijk[:, axis] * stride
-                stride *= int(cells[axis])
-            counts += np.bincount(flat, minlength=counts.size)
+            counts += np.bincount(flat_index(ijk, cells), minlength=counts.size)
     except Exception:  # noqa: BLE001 - invalid input is reported by the grid and the bodies
         return None
     return counts if counts.sum() > 0 else None

@@ -20,6 +20,7 @@ import numpy.typing as npt
 
 from gimpx.effects.base import Effect
 from gimpx.errors import GimpxError
+from gimpx.grid import flat_index
 
 
 def face_jump_matrix(spacing: npt.NDArray, axis: int) -> npt.NDArray[np.float64]:
@@ -79,14 +80,9 @@ class GhostPenalty(Effect):
         """Per penalised face: its node block (local node indices, (M, m)) and the d-blocked
         matrix (M, m*d, m*d)."""
         dim = grid.dim
-        cells = grid.cell_of(points.x)
-        flat_cell = np.zeros(points.count, dtype=np.int64)
-        stride = 1
-        for a in range(dim):
-            flat_cell += cells[:, a] * stride
-            stride *= int(grid.cells[a])
         n_cells = int(np.prod(grid.cells))
-        filled = np.bincount(flat_cell, weights=points.volume, minlength=n_cells)
+        filled = np.bincount(grid.flat_cell_of(points.x), weights=points.volume,
+                             minlength=n_cells)
         comm = grid.comm
         if comm.size > 1:  # every rank needs the fill of its neighbours' cells
             from gimpx._dolfinx import MPI
@@ -111,11 +107,11 @@ class GhostPenalty(Effect):
                 continue
             upper = lower.copy()
             upper[:, axis] += 1
-            f_lo = fraction[_flat(lower, grid.cells)]
-            f_hi = fraction[_flat(upper, grid.cells)]
+            f_lo = fraction[flat_index(lower, grid.cells)]
+            f_hi = fraction[flat_index(upper, grid.cells)]
             cut = ((f_lo > 0) & (f_lo < 1 - 1e-9)) | ((f_hi > 0) & (f_hi < 1 - 1e-9))
             if comm.size > 1:  # each face once: by the owner of its lower cell
-                cut &= grid.cell_owner[_flat(lower, grid.cells)] == comm.rank
+                cut &= grid.cell_owner[flat_index(lower, grid.cells)] == comm.rank
             lattice = grid.lattice_flat(lower[cut][:, None, :] + offsets[None, :, :])
             nodes = grid.node_of_lattice[lattice]
             ok = np.all(nodes >= 0, axis=1)
@@ -133,12 +129,3 @@ class GhostPenalty(Effect):
         if any(b.shape[1] != m for b in node_block):  # pragma: no cover - same m per axis
             raise RuntimeError("ghost penalty face blocks of unequal size")
         return np.concatenate(node_block), np.concatenate(matrices)
-
-
-def _flat(ijk, cells) -> npt.NDArray[np.int64]:
-    flat = np.zeros(ijk.shape[0], dtype=np.int64)
-    stride = 1
-    for a in range(ijk.shape[1]):
-        flat += ijk[:, a] * stride
-        stride *= int(cells[a])
-    return flat
