@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import compressed_block_toml
 
 import gimpx
 import gimpx.checkpoint as checkpoint_module
@@ -191,48 +192,7 @@ def test_cli_resume_without_checkpoint_fails_cleanly(tmp_path, capsys):
 
 # -- a real kill ----------------------------------------------------------------------------------
 BLOCK_STEPS = 40
-BLOCK = f"""
-# plane-strain von Mises block compressed by a platen (hardening)
-[grid]
-lower = [0.0, 0.0]
-upper = [1.0, 1.5]
-cells = [4, 6]
-
-[[body]]
-points_per_cell = 2
-density = 0.0
-box = {{ lower = [0.0, 0.0], upper = [1.0, 1.0] }}
-
-[material]
-type = "von_mises"
-E = 1.0e4
-nu = 0.3
-sigma_y = 10.0
-hardening = 100.0
-
-[[effects]]
-type = "dirichlet"
-axis = 1
-position = 0.0
-kind = "roller"
-
-[[effects]]
-type = "dirichlet"
-axis = 0
-position = 0.0
-kind = "roller"
-
-[[effects]]
-type = "dirichlet"
-axis = 1
-position = 1.0
-kind = "displacement"
-components = [1]
-value = -0.05
-
-[loading]
-steps = {BLOCK_STEPS}
-"""
+BLOCK = compressed_block_toml((4, 6), 0.05, BLOCK_STEPS)
 
 
 def _checkpoint_step(out: Path) -> int:

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import compressed_block_toml
 
 import gimpx
 from gimpx._dolfinx import PETSc
@@ -202,51 +203,8 @@ def test_solver_options_do_not_leak_into_the_next_scene():
 
 
 # -- (d) the output of a failing CLI run ----------------------------------------------------------
-BLOCK = """
-[grid]
-lower = [0.0, 0.0]
-upper = [1.0, 1.5]
-cells = [2, 3]
-
-[[body]]
-points_per_cell = 2
-density = 0.0
-box = { lower = [0.0, 0.0], upper = [1.0, 1.0] }
-
-[material]
-type = "von_mises"
-E = 1.0e4
-nu = 0.3
-sigma_y = 10.0
-hardening = 100.0
-
-[[effects]]
-type = "dirichlet"
-axis = 1
-position = 0.0
-kind = "roller"
-
-[[effects]]
-type = "dirichlet"
-axis = 0
-position = 0.0
-kind = "roller"
-
-[[effects]]
-type = "dirichlet"
-axis = 1
-position = 1.0
-kind = "displacement"
-components = [1]
-value = -0.0024
-
-[loading]
-steps = 6
-
-[solver]
-max_iterations = MAXIT
-max_cuts = 1
-"""
+BLOCK = compressed_block_toml((2, 3), 0.0024, 6,
+                              "\n[solver]\nmax_iterations = MAXIT\nmax_cuts = 1\n")
 
 
 def test_failing_cli_run_keeps_every_converged_step_readable(tmp_path, capsys):
