@@ -69,7 +69,7 @@ def bar_error(scene: gimpx.Scene, solver: gimpx.Solver) -> float:
     """max over the steps of |sigma - sigma_exact| (end reaction against the closed form)."""
     b = scene.bar
     u = np.array([r.load_factor for r in solver.history]) * b["end_displacement"]
-    sigma = np.array([-r.reactions["dirichlet_1"][0] for r in solver.history])
+    sigma = np.array([-r.reactions["end"][0] for r in solver.history])
     exact = problems.softening_bar_stress(u, b["length"], b["E"], b["sigma_y_weak"], b["H"],
                                           b["w"])
     return float(np.abs(sigma - exact).max())

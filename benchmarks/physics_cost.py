@@ -107,7 +107,7 @@ def step_bar(cells: int, gradient_c: float | None, perturbed: bool = False) -> d
         step_times.append(time.perf_counter() - t0)
         converged_phases = _phases(solver)
         u.append(float(lam * b["end_displacement"]))
-        sigma.append(float(-record.reactions["dirichlet_1"][0]))
+        sigma.append(float(-record.reactions["end"][0]))
     total = time.perf_counter() - t_start
     exact = problems.softening_bar_stress(np.array(u), b["length"], b["E"], b["sigma_y_weak"],
                                           b["H"], b["w"])

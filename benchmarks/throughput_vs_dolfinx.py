@@ -64,9 +64,9 @@ def measure(spec: dict) -> dict:
     from gimpx._dolfinx import PETSc, dolfinx
     from gimpx.assembly import StencilAssembler, particle_force
     from gimpx.grid import BackgroundGrid
+    from gimpx.kinematics import pad3
     from gimpx.materials import LinearElastic
     from gimpx.points import MaterialPoints
-    from gimpx.solver import pad3
     from gimpx.stencil import build_stencil
 
     dim, cells, ppc, repeats = spec["dim"], spec["cells"], spec["ppc"], spec["repeats"]

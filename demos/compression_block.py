@@ -65,7 +65,7 @@ from gimpx.solver import Solver, convergence_rate  # noqa: E402
 #: load factors = delta / delta_y: a bracket of first yield at 1 -+ 1e-7, then the plastic branch
 FACTORS = (0.5, 1.0 - 1e-7, 1.0 + 1e-7, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0, 12.0, 16.0, 24.0, 32.0,
            40.0)
-TOP = 2  # index of the platen in the effects: its reaction is "dirichlet_2"
+TOP = "platen"  # the name of the platen condition: its reaction is reported under it
 
 
 # %% [markdown]
@@ -118,7 +118,7 @@ def build_scene(scheme: str = "mpm", E: float = 1e8, nu: float = 0.3, sigma_y: f
     effects = [
         gimpx.Dirichlet(0, 0.0, "roller"),
         gimpx.Dirichlet(1, 0.0, "roller"),
-        gimpx.Dirichlet(1, height, "displacement", components=[1], value=-delta_y),
+        gimpx.Dirichlet(1, height, "displacement", components=[1], value=-delta_y, name=TOP),
     ]
     scene = gimpx.Scene(grid=grid, points=points, material=material, effects=effects,
                         scheme=scheme, loading=gimpx.Loading(factors_=list(factors)),
@@ -134,7 +134,8 @@ def build_bar_scene(E: float = 1e8, sigma_y: float = 1.0, hardening: float = 1e7
     grid = gimpx.BackgroundGrid.box([0.0], [1.0], [cells])
     points = gimpx.MaterialPoints.seed(grid, 2, 0.0)
     effects = [gimpx.Dirichlet(0, 0.0, "fixed"),
-               gimpx.Dirichlet(0, 1.0, "displacement", components=[0], value=sigma_y / E)]
+               gimpx.Dirichlet(0, 1.0, "displacement", components=[0], value=sigma_y / E,
+                               name="end")]
     return gimpx.Scene(grid=grid, points=points,
                        material=gimpx.VonMises(E, 0.0, sigma_y, hardening=hardening),
                        effects=effects, loading=gimpx.Loading(factors_=list(factors)),
@@ -153,7 +154,7 @@ def run(scene: gimpx.Scene) -> tuple[Solver, dict]:
     for k, lam in enumerate(scene.loading.factors(), start=1):
         record = solver.advance(float(lam), k)
         rows["factor"].append(float(lam))
-        rows["reaction_stress"].append(-record.reactions[f"dirichlet_{TOP}"][1] / width)
+        rows["reaction_stress"].append(-record.reactions[TOP][1] / width)
         rows["residuals"].append(record.residuals)
         p = gathered(solver)  # all the points on rank 0, None on the others
         if p is None:
@@ -245,7 +246,7 @@ def main(out: str | Path = "results/compression_block", screenshot: bool = True,
                             "slope_reaction_error": float(slopes_r[-1] / exact - 1.0),
                             "slope_error_by_step": (slopes / exact - 1.0).tolist()}
     curves["hardening"] = rows
-    force = [rec.reactions["dirichlet_1"][0] for rec in bar_solver.history]
+    force = [rec.reactions["end"][0] for rec in bar_solver.history]
     u = bar.loading.factors() * 1.0 / E
     bar_slope = np.diff(force[1:]) / np.diff(u[1:])  # steps past yield (factor >= 1)
     results["bar_hardening"] = {

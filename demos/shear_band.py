@@ -57,7 +57,7 @@ POINTS_PER_CELL = 3
 DISPLACEMENTS = tuple(np.round(np.concatenate([[1.8e-3], 1.8e-3 + 1.2e-4 * np.arange(1, 16)]),
                                10))
 ROWS = (0.3, 0.75)  # the rows of points where the band is measured
-TOP = 2  # index of the platen effect: its reaction is "dirichlet_2"
+TOP = "platen"  # the name of the platen condition: its reaction is reported under it
 
 
 # %% [markdown]
@@ -79,7 +79,7 @@ def build_scene(cells: int, gradient: bool, width: float = BAND_WIDTH,
     points.state["sigma_y0"][weak] = 0.9
     total = float(max(displacements))
     effects = [gimpx.Dirichlet(1, 0.0, "roller"), gimpx.Dirichlet(0, 0.0, "roller"),
-               gimpx.Dirichlet(1, 2.0, "displacement", components=[1], value=-total)]
+               gimpx.Dirichlet(1, 2.0, "displacement", components=[1], value=-total, name=TOP)]
     if gradient:
         effects.append(GradientPlasticity.from_band_width(width, hardening))
     factors = [float(u) / total for u in displacements]
@@ -123,7 +123,7 @@ def run(scene: gimpx.Scene) -> dict:
         except ValueError:
             rate = None
         rows["u"].append(float(lam * total))
-        rows["force"].append(float(-record.reactions[f"dirichlet_{TOP}"][1]))
+        rows["force"].append(float(-record.reactions[TOP][1]))
         rows["iterations"].append(record.iterations)
         rows["cuts"].append(record.cuts)
         rows["rate"].append(rate)

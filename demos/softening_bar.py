@@ -93,7 +93,7 @@ def run_bar(cells: int, gradient_c: float | None, perturbed: bool = False,
             failure = {"step": k, "u": float(lam * b["end_displacement"]), "reason": str(exc)}
             break
         u.append(float(lam * b["end_displacement"]))
-        sigma.append(float(-record.reactions["dirichlet_1"][0]))
+        sigma.append(float(-record.reactions["end"][0]))
     p = gathered(solver)  # all the points on rank 0; None on the others: no x, kappa there
     return {"scene": scene, "u": np.array(u), "sigma": np.array(sigma),
             "x": None if p is None else p.x0[:, 0].copy(),

@@ -93,7 +93,8 @@ def build_scene(cells: int, points_per_cell: int = 2, scheme: str = "ugimp",
     u = np.concatenate([np.arange(1, steps_to_peak + 1) * du,
                         u_peak + np.arange(1, post + 1) * (u_end - u_peak) / post])
     effects = [gimpx.Dirichlet(0, 0.0, "fixed"),
-               gimpx.Dirichlet(0, LENGTH, "displacement", components=[0], value=u_end)]
+               gimpx.Dirichlet(0, LENGTH, "displacement", components=[0], value=u_end,
+                               name="end")]
     scene = gimpx.Scene(grid=grid, points=points, material=material, effects=effects,
                         scheme=scheme, loading=gimpx.Loading(factors_=list(u / u_end)),
                         name=f"softening_bar_{cells}")
@@ -113,7 +114,7 @@ def run(scene: gimpx.Scene) -> tuple[Solver, dict]:
         for k, lam in enumerate(scene.loading.factors(), start=1):
             record = solver.advance(float(lam), k)
             rows["u"].append(float(lam) * u_end)
-            rows["sigma"].append(record.reactions["dirichlet_1"][0])
+            rows["sigma"].append(record.reactions["end"][0])
     except gimpx.ConvergenceError:
         rows["failure"] = f"u / u_peak = {solver.load_factor * u_end / scene.bar['u_peak']:.3f}"
     u, s = np.array(rows["u"]), np.array(rows["sigma"])

@@ -58,7 +58,7 @@ from gimpx.parallel import global_count  # noqa: E402
 from gimpx.solver import Solver, convergence_rate  # noqa: E402
 
 PRANDTL = 2.0 + np.pi
-FOOTING = 3  # index of the footing in the effects: its reaction is "dirichlet_3"
+FOOTING = "footing"  # the name of the footing condition: its reaction is reported under it
 
 
 # %% [markdown]
@@ -86,10 +86,10 @@ def build_scene(cells_per_half_width: int = 4, points_per_cell: int = 1, scheme:
         footing = gimpx.Dirichlet(
             1, 0.0, "displacement", components=[0, 1],
             value=lambda x: np.column_stack([np.zeros(len(x)), np.full(len(x), -s)]),
-            within=([0.0, 0.0], [0.5 * B, 0.0]))
+            within=([0.0, 0.0], [0.5 * B, 0.0]), name=FOOTING)
     else:
         footing = gimpx.Dirichlet(1, 0.0, "displacement", components=[1], value=-s,
-                                  within=([0.0, 0.0], [0.5 * B, 0.0]))
+                                  within=([0.0, 0.0], [0.5 * B, 0.0]), name=FOOTING)
     effects = [gimpx.Dirichlet(0, 0.0, "roller"), gimpx.Dirichlet(0, lx, "roller"),
                gimpx.Dirichlet(1, -ly, "roller"), footing]
     scene = gimpx.Scene(grid=grid, points=points, material=material, effects=effects,
@@ -113,7 +113,7 @@ def run(scene: gimpx.Scene) -> tuple[Solver, dict]:
     try:
         for k, lam in enumerate(scene.loading.factors(), start=1):
             record = solver.advance(float(lam), k)
-            reaction = -record.reactions[f"dirichlet_{FOOTING}"][1]
+            reaction = -record.reactions[FOOTING][1]
             rows["settlement"].append(float(lam) * f["settlement"] / f["B"])
             rows["q"].append(reaction / (0.5 * f["B"]) / f["c_u"])
             rows["iterations"].append(record.iterations)

@@ -6,25 +6,16 @@ implicit load-step loop.
 """
 
 from gimpx import _dolfinx  # noqa: F401  (clear message when DOLFINx is missing)
-from gimpx.control import IndirectControl
-from gimpx.effects import (
-    BBar,
-    Dirichlet,
-    Effect,
-    FiniteStrain,
-    GhostPenalty,
-    Gravity,
-    PointLoad,
-    Traction,
-)
 from gimpx.errors import ConvergenceError, GimpxError
 from gimpx.gradient import GradientPlasticity
 from gimpx.grid import BackgroundGrid
+from gimpx.kinematics import BBar, FiniteStrain
 from gimpx.materials import LinearElastic, Material, MaterialResponse, VonMises
 from gimpx.points import MaterialPoints
 from gimpx.scene import Loading, OutputSettings, Scene, register_effect, register_material
-from gimpx.solver import Solver, SolverSettings
+from gimpx.solver import IndirectControl, Solver, SolverSettings
 from gimpx.stencil import Stencil, build_stencil
+from gimpx.terms import Dirichlet, Effect, GhostPenalty, Gravity, PointLoad, Term, Traction
 
 __version__ = "0.1.0"
 
@@ -50,9 +41,10 @@ __all__ = [
     "Scene",
     "Solver",
     "SolverSettings",
-    "VonMises",
     "Stencil",
+    "Term",
     "Traction",
+    "VonMises",
     "build_stencil",
     "register_effect",
     "register_material",

@@ -24,7 +24,7 @@ from gimpx.points import MaterialPoints
 
 def hencky_strain(F: npt.NDArray) -> npt.NDArray:
     """Total logarithmic strain ln V = 1/2 ln(F F^T) (N, 3, 3)."""
-    from gimpx.finite_strain import sym_log
+    from gimpx.kinematics.hencky import sym_log
 
     return 0.5 * sym_log(np.einsum("pij,pkj->pik", F, F))
 

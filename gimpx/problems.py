@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from gimpx.effects import Dirichlet, Gravity
 from gimpx.grid import BackgroundGrid
 from gimpx.materials import LinearElastic
 from gimpx.points import MaterialPoints
-from gimpx.scene import Loading, Scene
+from gimpx.scene import Loading, PreparedScene, Scene
+from gimpx.terms import Dirichlet, Gravity
 
 
 def self_weight_column(
@@ -51,8 +51,9 @@ def column_stress_exact(points: MaterialPoints, height: float, density: float, g
 
 def column_error(scene_or_points, height=None, density=None, g=None) -> float:
     """Volume-weighted error of sigma_yy normalised by rho g l0 (the usual column measure)."""
-    if isinstance(scene_or_points, Scene):
-        c = scene_or_points.column
+    if isinstance(scene_or_points, Scene | PreparedScene):
+        source = getattr(scene_or_points, "source", scene_or_points)
+        c = source.column
         points = scene_or_points.points
         height, density, g = c["height"], c["density"], c["g"]
     else:
@@ -61,7 +62,8 @@ def column_error(scene_or_points, height=None, density=None, g=None) -> float:
     exact = column_stress_exact(points, height, density, g)
     err = np.abs(points.stress[:, d, d] - exact)
     sums = np.array([np.sum(err * points.volume), np.sum(points.volume)])
-    if isinstance(scene_or_points, Scene) and scene_or_points.grid.comm.size > 1:
+    if isinstance(scene_or_points, Scene | PreparedScene) and \
+            scene_or_points.grid.comm.size > 1:
         sums = scene_or_points.grid.comm.allreduce(sums)  # over the points of every rank
     return float(sums[0] / sums[1] / (density * g * height))
 
@@ -99,7 +101,8 @@ def softening_bar(
     weak = np.abs(points.x[:, 0] - 0.5 * length) < 0.5 * weak_width
     points.state["sigma_y0"][weak] = sigma_y_weak
     effects = [Dirichlet(0, 0.0, "fixed"),
-               Dirichlet(0, length, "displacement", components=[0], value=-end_displacement)]
+               Dirichlet(0, length, "displacement", components=[0], value=-end_displacement,
+                         name="end")]
     if gradient_c is not None:
         effects.append(GradientPlasticity(gradient_c, gradient_form, plastic_strain))
     scene = Scene(grid=grid, points=points, material=material, effects=effects, scheme=scheme,

@@ -6,7 +6,7 @@ import pytest
 import gimpx
 from gimpx._dolfinx import PETSc
 from gimpx.assembly import StencilAssembler, particle_stiffness
-from gimpx.kernels import grouped_stiffness_numpy
+from gimpx.assembly.kernels import grouped_stiffness_numpy
 
 
 @pytest.mark.parametrize(

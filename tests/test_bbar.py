@@ -60,7 +60,7 @@ def test_bbar_unlocks_near_incompressible_elasticity():
         if bbar:
             scene.effects.append(gimpx.BBar())
         solver = scene.run()
-        return -solver.history[-1].reactions[f"dirichlet_{footing.FOOTING}"][1]
+        return -solver.history[-1].reactions[footing.FOOTING][1]
 
     reference = stiffness(1, False)
     locked = stiffness(2, False) / reference

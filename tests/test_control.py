@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import gimpx
-from gimpx.control import IndirectControl
+from gimpx.solver import IndirectControl
 
 E, SIGMA_Y, SIGMA_WEAK, H = 1000.0, 1.0, 0.9, -100.0
 

@@ -9,7 +9,7 @@ import pytest
 
 from gimpx.assembly import particle_force, particle_stiffness
 from gimpx.errors import ConvergenceError, GimpxError
-from gimpx.finite_strain import (
+from gimpx.kinematics.hencky import (
     dlog_db,
     hencky_update,
     increment_gradient,

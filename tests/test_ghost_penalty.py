@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 import gimpx
-from gimpx.effects.ghost import face_jump_matrix
 from gimpx.problems import self_weight_column
 from gimpx.solver import Solver
+from gimpx.terms.ghost import face_jump_matrix
 
 
 def test_face_jump_vanishes_for_fields_linear_across_the_face():
@@ -44,10 +44,10 @@ def column_with_a_sliver(delta: float, ghost: bool, cells: int = 10):
 
 
 def condition_number_and_stress(scene):
-    import gimpx.solver as solver_module
+    from gimpx.solver.newton import LinearSolver
 
     conditions = []
-    original = solver_module.Solver._solve
+    original = LinearSolver.solve
 
     def spy(self, asm, matrix, dofs, remaining, rows, *args):
         copy = matrix.copy()
@@ -56,12 +56,12 @@ def condition_number_and_stress(scene):
         conditions.append(s.max() / s.min())
         return original(self, asm, matrix, dofs, remaining, rows, *args)
 
-    solver_module.Solver._solve = spy
+    LinearSolver.solve = spy
     try:
         solver = Solver(scene.validate())
         solver.run()
     finally:
-        solver_module.Solver._solve = original
+        LinearSolver.solve = original
     return conditions[0], float(np.mean(solver.points.stress[:, 1, 1]))
 
 

@@ -6,9 +6,10 @@ import pytest
 
 import gimpx
 from gimpx import problems
-from gimpx.assembly import coupled_blocks, particle_force, particle_stiffness
+from gimpx.assembly import particle_force, particle_stiffness
 from gimpx.basis.hermite import HermiteSpace
 from gimpx.gradient import GradientPlasticity, cell_mean, gradient_update
+from gimpx.gradient.kernels import coupled_blocks
 
 
 def random_state(rng, material, n, dim):
@@ -172,7 +173,7 @@ def random_blocks_input(rng, n, nn, d, nh):
 def test_grouped_coupled_blocks_are_the_sums_of_the_particle_blocks(rng, form):
     """The compiled group sums of K_ul, K_lu, K_ll equal the sums of coupled_blocks over the
     points of each group, to round-off (groups of 0 to 5 points, in any order)."""
-    from gimpx.coupled_kernels import grouped_coupled, grouped_coupled_numpy
+    from gimpx.gradient.kernels import grouped_coupled, grouped_coupled_numpy
 
     args = random_blocks_input(rng, 40, 9, 2, 16)
     if form == "laplacian":
@@ -233,7 +234,7 @@ def run_bar(cells, **kwargs):
     solver = scene.run()
     b = scene.bar
     u = scene.loading.factors() * b["end_displacement"]
-    sigma = np.array([-r.reactions["dirichlet_1"][0] for r in solver.history])
+    sigma = np.array([-r.reactions["end"][0] for r in solver.history])
     exact = problems.softening_bar_stress(u, b["length"], b["E"], b["sigma_y_weak"], b["H"],
                                           b["w"])
     return scene, solver, sigma, exact
@@ -322,12 +323,12 @@ def test_homogeneous_hardening_equals_the_local_model_for_any_c():
         scene = problems.softening_bar(40, gradient_c=c, hardening=100.0, sigma_y_weak=1.0,
                                        end_displacement=0.03, steps=10)
         solver = scene.run()
-        return np.array([r.reactions["dirichlet_1"][0] for r in solver.history]), solver
+        return np.array([r.reactions["end"][0] for r in solver.history]), solver
 
     local_scene = problems.softening_bar(40, hardening=100.0, sigma_y_weak=1.0,
                                          end_displacement=0.03, steps=10)
     local = local_scene.run()
-    local_force = np.array([r.reactions["dirichlet_1"][0] for r in local.history])
+    local_force = np.array([r.reactions["end"][0] for r in local.history])
     for c in (0.0, 0.1, 10.0):
         force, solver = bar(c)
         assert np.allclose(force, local_force, rtol=1e-9)
@@ -344,7 +345,7 @@ def test_small_c_approaches_the_local_model():
     def force(cells, c):
         scene = problems.softening_bar(cells, gradient_c=c, hardening=50.0,
                                        end_displacement=0.0098, steps=10)
-        return -scene.run().history[-1].reactions["dirichlet_1"][0]
+        return -scene.run().history[-1].reactions["end"][0]
 
     local = force(80, None)
     by_c = [abs(force(80, c) - local) for c in (1e-1, 1e-2, 1e-4)]
@@ -365,7 +366,7 @@ def test_laplacian_and_gradient_forms_agree_as_the_grid_is_refined():
         scene = problems.softening_bar(640, gradient_c=c, gradient_form=form,
                                        plastic_strain="point")
         solver = scene.run()
-        ends[form] = -solver.history[-1].reactions["dirichlet_1"][0]
+        ends[form] = -solver.history[-1].reactions["end"][0]
     b = scene.bar
     exact = problems.softening_bar_stress(b["end_displacement"], b["length"], b["E"],
                                           b["sigma_y_weak"], b["H"], b["w"])

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import gimpx
-import gimpx.kernels as kernels
+import gimpx.assembly.kernels as kernels
 from gimpx._dolfinx import PETSc
 from gimpx.assembly import StencilAssembler, particle_stiffness
 

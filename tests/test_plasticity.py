@@ -93,7 +93,7 @@ def test_bar_hardening_slope_is_eh_over_e_plus_h(block):
     volume update at strain 4e-8)."""
     E, H = 1e8, 1e7
     solver = block.build_bar_scene(E=E, hardening=H).run()
-    force = np.array([rec.reactions["dirichlet_1"][0] for rec in solver.history])
+    force = np.array([rec.reactions["end"][0] for rec in solver.history])
     u = np.array([0.5, 1.0, 2.0, 3.0, 4.0]) / E
     assert force[0] == pytest.approx(0.5, rel=1e-9)  # elastic
     slope = np.diff(force[1:]) / np.diff(u[1:])

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 from conftest import load_demo
 
-from gimpx.solver import UNLOADING, Solver, convergence_rate
+from gimpx.gradient import UNLOADING
+from gimpx.solver import Solver, convergence_rate
 
 demo = load_demo("shear_band")
 
@@ -29,7 +30,7 @@ def run_coarse(gradient: bool):
     for k, lam in enumerate(scene.loading.factors(), start=1):
         record = solver.advance(float(lam), k)
         kappas.append(solver.points.state["eq_plastic_strain"].copy())
-        forces.append(-record.reactions[f"dirichlet_{demo.TOP}"][1])
+        forces.append(-record.reactions[demo.TOP][1])
     return solver, weak, kappas, np.array(forces)
 
 
@@ -98,7 +99,7 @@ def test_local_band_is_at_45_degrees_from_the_imperfection(local_run):
 def test_gradient_multiplier_satisfies_kuhn_tucker(gradient_run):
     """kappa never decreases (eq 21, Delta kappa >= 0) beyond the solver's tolerance: plastic
     points whose multiplier goes negative unload, but a point stays plastic while its increment
-    is above -UNLOADING times the step's largest one (gimpx.solver.UNLOADING), so a point at
+    is above -UNLOADING times the step's largest one (gimpx.gradient.UNLOADING), so a point at
     kappa = 0 could end slightly below (measured: none below 0, the largest kappa 4.7e-3)."""
     _, _, kappas, _ = gradient_run
     zero = np.zeros_like(kappas[0])

@@ -7,8 +7,8 @@ from collections.abc import Sequence
 import numpy as np
 import numpy.typing as npt
 
-from gimpx.effects.base import Effect
 from gimpx.errors import GimpxError, as_int, as_vector
+from gimpx.terms.base import StepData, Term
 
 
 def map_point_forces(stencil, forces: npt.NDArray, n_nodes: int) -> npt.NDArray[np.float64]:
@@ -23,11 +23,26 @@ def map_point_forces(stencil, forces: npt.NDArray, n_nodes: int) -> npt.NDArray[
     return out
 
 
-class Gravity(Effect):
+class Load(Term):
+    """A term that applies external forces proportional to the load factor.
+
+    Subclasses implement ``external_force(grid, points, stencil)``: the nodal force
+    (n_nodes, d) at load factor 1.
+    """
+
+    applies_loads = True
+
+    def external_force(self, grid, points, stencil) -> npt.NDArray[np.float64]:
+        raise NotImplementedError
+
+    def unit_load(self, step: StepData) -> npt.NDArray[np.float64]:
+        return self.external_force(step.grid, step.points, step.stencil)
+
+
+class Gravity(Load):
     """Body force m_p g on every particle (mass is constant, so it follows the particles)."""
 
     name = "gravity"
-    forces = True
 
     def __init__(self, g: Sequence[float]) -> None:
         self.g = as_vector(g, "gravity g")
@@ -44,14 +59,13 @@ class Gravity(Effect):
         return map_point_forces(stencil, points.mass[:, None] * self.g[None, :], n_nodes)
 
 
-class PointLoad(Effect):
+class PointLoad(Load):
     """A force applied to chosen particles (each gets ``force``), following them.
 
     Choose the particles by ``ids`` or as the one nearest to ``near`` (reference position).
     """
 
     name = "point_load"
-    forces = True
 
     def __init__(
         self,
@@ -99,17 +113,16 @@ class PointLoad(Effect):
         return map_point_forces(stencil, forces, stencil.node_volume.size)
 
 
-class Traction(Effect):
+class Traction(Load):
     """A uniform traction (force per area, a vector) on a grid plane x[axis] = position, where
     the material's boundary lies on that plane: nodal forces t * int_F N_v dA (the tributary
     area of each plane vertex); ``within`` = (lower, upper) limits it to part of the plane."""
 
     name = "traction"
-    forces = True
 
     def __init__(self, axis: int, position: float, traction: Sequence[float],
                  within: tuple[Sequence[float], Sequence[float]] | None = None) -> None:
-        from gimpx.effects.dirichlet import Dirichlet
+        from gimpx.terms.dirichlet import Dirichlet
 
         self.traction = as_vector(traction, "traction")
         # the plane (and its check) as a Dirichlet plane would select it

@@ -16,7 +16,8 @@ The internal force and tangent are those of the current configuration (updated L
     f_ai = v sigma_ij G_aj,    K_ai,bk = v G_aj A_ijkl G_bl,
     G = G_n dF^-1 (current basis gradients),   v = det(dF) v_n (current volume),
 
-so :func:`gimpx.assembly.particle_force` and :func:`gimpx.assembly.particle_stiffness` apply
+so :func:`gimpx.assembly.kernels.particle_force` and
+:func:`gimpx.assembly.kernels.particle_stiffness` apply
 unchanged with ``G``, ``A`` and ``v`` of a :class:`FiniteStrainResponse`.
 """
 
@@ -29,6 +30,7 @@ import numpy.typing as npt
 
 from gimpx.errors import ConvergenceError, GimpxError
 from gimpx.materials.base import Material
+from gimpx.terms.base import PointResponse
 
 Array = npt.NDArray[np.float64]
 
@@ -238,3 +240,28 @@ def hencky_update(
         kirchhoff=tau,
         elastic_strain=np.asarray(eps_e, dtype=float),
     )
+
+
+class Hencky:
+    """Updated-Lagrangian finite strain, Hencky elasticity (:func:`hencky_update`).
+
+    The material law runs in logarithmic strain through ``material.update_elastic`` (3D); the
+    internal force uses the current gradients and volumes the update returns, with the
+    standard strain operator.
+    """
+
+    name = "hencky"
+    finite = True
+
+    def evaluate(self, law, operator, step, it) -> PointResponse:
+        """The points' trial response to the iterate (collective: an inverted point on one
+        rank stops every rank)."""
+        from gimpx.parallel import collectively
+
+        points = step.points
+        grad = step.stencil.gradient(it.du)
+        with collectively(step.grid.comm):
+            fs = hencky_update(law.material, grad, step.stencil.gradients, points.F,
+                               points.be, points.volume, points.state, step.grid.dim)
+        return PointResponse(fs.stress, fs.tangent, fs.gradients, fs.volume, fs.state,
+                             fs.elastic_strain, fs.F, fs.be)

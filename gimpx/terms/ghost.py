@@ -18,9 +18,9 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-from gimpx.effects.base import Effect
 from gimpx.errors import GimpxError
 from gimpx.grid import flat_index
+from gimpx.terms.base import StepData, Term
 
 
 def face_jump_matrix(spacing: npt.NDArray, axis: int) -> npt.NDArray[np.float64]:
@@ -56,7 +56,7 @@ def face_jump_matrix(spacing: npt.NDArray, axis: int) -> npt.NDArray[np.float64]
     return out
 
 
-class GhostPenalty(Effect):
+class GhostPenalty(Term):
     """Face ghost penalty on the faces of cut cells (see the module docstring).
 
     ``gamma``: the dimensionless coefficient (default 0.1); the stiffness scale is the
@@ -64,7 +64,7 @@ class GhostPenalty(Effect):
     """
 
     name = "ghost_penalty"
-    stiffens = True
+    keeps_small_supports = True
 
     def __init__(self, gamma: float = 0.1) -> None:
         self.gamma = float(gamma)
@@ -75,6 +75,11 @@ class GhostPenalty(Effect):
         if not hasattr(scene.material, "E"):
             raise GimpxError("ghost_penalty scales with the material's E: this material has "
                              "none (give the material an attribute E).")
+
+    def constant_blocks(self, step: StepData) -> tuple[npt.NDArray, npt.NDArray] | None:
+        """The face blocks of the step (:meth:`blocks`), or None when no face is cut."""
+        nodes, matrices = self.blocks(step.grid, step.points, step.stencil, step.material)
+        return (nodes, matrices) if nodes.size else None
 
     def blocks(self, grid, points, stencil, material) -> tuple[npt.NDArray, npt.NDArray]:
         """Per penalised face: its node block (local node indices, (M, m)) and the d-blocked

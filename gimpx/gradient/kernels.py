@@ -7,7 +7,7 @@ before PETSc sees them: one block per group (about one per cell) instead of one 
 With numba the sums run as one compiled pass, parallel over groups, and no per-particle
 (N, ne, nh) array is formed; without numba the same sums are done with numpy
 (:func:`grouped_coupled_numpy`, the readable reference built on
-:func:`gimpx.assembly.coupled_blocks`).
+:func:`coupled_blocks`).
 """
 
 from __future__ import annotations
@@ -23,13 +23,40 @@ except ImportError:  # pragma: no cover - numba is a dependency; the fallback st
 Array = npt.NDArray[np.float64]
 
 
+def coupled_blocks(gradients, volume, h, lap_h, stress_kappa, yield_strain, yield_kappa, c,
+                   grad_h=None, h_mean=None, yield_kappa_mean=None):
+    """Particle blocks of the coupled system (seed eqs 30-32):
+    K_ul = v G_aj S_ij h_b, K_lu = -v h_b F_kl G_al, K_ll = -v h_b (f_k h_c + c p_c),
+    with S = dsigma/dkappa, F = df/deps, f_k = df/dkappa and c (scalar or per point: zero at
+    elastic points); shapes (N, ne, nh), (N, nh, ne), (N, nh, nh). With the cell-mean plastic
+    strain in the elastic law (``h_mean``: the cell mean of h, ``yield_kappa_mean`` = df/d
+    mean kappa; gimpx.gradient.cell_mean) K_ul = v G S h_mean and K_ll gains
+    -v h_b f_km h_mean_c."""
+    n, nn, d = gradients.shape
+    gs = np.einsum("paj,pij->pai", gradients, stress_kappa).reshape(n, nn * d)
+    fg = np.einsum("pkl,pal->pak", yield_strain, gradients).reshape(n, nn * d)
+    hv = h * volume[:, None]
+    hm = h if h_mean is None else h_mean
+    k_ul = gs[:, :, None] * (hm * volume[:, None])[:, None, :]
+    k_lu = -hv[:, :, None] * fg[:, None, :]
+    c = np.broadcast_to(np.asarray(c, dtype=float), (n,))
+    dk_terms = yield_kappa[:, None] * h
+    if yield_kappa_mean is not None:
+        dk_terms = dk_terms + yield_kappa_mean[:, None] * hm
+    if grad_h is None:  # the Laplacian form: K_ll = -v h (f_k h + c p)
+        k_ll = -np.einsum("pb,pc->pbc", h, dk_terms + c[:, None] * lap_h)
+    else:  # integrated by parts: K_ll = v (-f_k h h + c grad h . grad h)
+        k_ll = -np.einsum("pb,pc->pbc", h, dk_terms)
+        k_ll += c[:, None, None] * np.einsum("pbj,pcj->pbc", grad_h, grad_h)
+    k_ll *= volume[:, None, None]
+    return k_ul, k_lu, k_ll
+
+
 def grouped_coupled_numpy(gradients, volume, h, lap_h, stress_kappa, yield_strain,
                           yield_kappa, c, grad_h, order, starts, h_mean=None,
                           yield_kappa_mean=None) -> tuple[Array, Array, Array]:
     """Sums over each group (``order`` split at ``starts``) of the particle blocks of
-    :func:`gimpx.assembly.coupled_blocks` (``grad_h`` None: the Laplacian form)."""
-    from gimpx.assembly import coupled_blocks
-
+    :func:`coupled_blocks` (``grad_h`` None: the Laplacian form)."""
     c = np.broadcast_to(np.asarray(c, dtype=float), volume.shape)
 
     def pick(a):

@@ -1,238 +1,22 @@
 """Assembly of particle contributions into PETSc objects on DOLFINx's index map (eqs 13-14).
 
-The COO pattern of a load step (every particle's stencil dofs, plus the diagonal of every
-owned dof) is given to PETSc once (``setPreallocationCOO``); each Newton iteration only
-inserts values (``setValuesCOO``), which PETSc sums, including rows owned by other ranks.
+The COO pattern of a load step (every particle's stencil dofs, the constant blocks of
+stabilising terms, the coupled blocks of a second field, and the diagonal of every owned dof)
+is given to PETSc once (``setPreallocationCOO``); each Newton iteration only inserts values
+(``setValuesCOO``), which PETSc sums, including rows owned by other ranks.
 """
 
 from __future__ import annotations
-
-from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
 
 from gimpx._dolfinx import MPI, PETSc, dolfinx
+from gimpx.assembly.kernels import dof_vector, force_vector
+from gimpx.assembly.pattern import NodePairPattern, PairBlocks, combined_numbering
 from gimpx.errors import GimpxError
 from gimpx.grid import BackgroundGrid
-from gimpx.kernels import dof_vector, force_vector, pair_stiffness, sum_pairs
-from gimpx.kernels import particle_force as _particle_force
 from gimpx.stencil import Stencil
-
-
-def particle_force(gradients, stress, volume,
-                   compiled: bool | None = None) -> npt.NDArray[np.float64]:
-    """Internal force per particle and stencil dof (eq 13): v_p sigma_ij dS_a/dx_j ->
-    (N, nn*d); compiled (numba, parallel over points) from ``gimpx.kernels.SMALL`` points
-    on, else the numpy reference ``gimpx.kernels.particle_force_numpy``."""
-    return _particle_force(gradients, stress, volume, compiled)
-
-
-def particle_stiffness(gradients, tangent, volume) -> npt.NDArray[np.float64]:
-    """Particle stiffness (eq 14): v_p dS_a/dx_j A_ijkl dS_b/dx_l -> (N, nn*d, nn*d).
-
-    Two batched matrix products (BLAS) instead of one five-index einsum; a tangent shared by
-    all points (shape (1, d, d, d, d), e.g. linear elasticity) is contracted once as a matrix.
-    """
-    n, nn, d = gradients.shape
-    if tangent.shape[0] == 1:
-        # T[p, a, (i, k, l)] = sum_j G[p, a, j] A[i, j, k, l]
-        a_j = np.ascontiguousarray(tangent[0].transpose(1, 0, 2, 3)).reshape(d, d * d * d)
-        t = (gradients.reshape(n * nn, d) @ a_j).reshape(n, nn * d * d, d)
-    else:
-        t = np.einsum("paj,pijkl->paikl", gradients, tangent, optimize=True)
-        t = t.reshape(n, nn * d * d, d)
-    k = t @ gradients.transpose(0, 2, 1)  # (p, (a, i, k), b)
-    k = k.reshape(n, nn, d, d, nn).transpose(0, 1, 2, 4, 3)  # (p, a, i, b, k)
-    return (k * volume[:, None, None, None, None]).reshape(n, nn * d, nn * d)
-
-
-def bbar_operator(gradients, mean_gradients) -> npt.NDArray[np.float64]:
-    """d eps_bar_mn / d u_ai (N, nn, d, 3, 3): sym(G) with the volumetric part replaced by that
-    of the group-mean gradients (B-bar, gimpx.effects.bbar)."""
-    n, nn, d = gradients.shape
-    op = np.zeros((n, nn, d, 3, 3))
-    for i in range(d):
-        op[:, :, i, i, :d] += 0.5 * gradients
-        op[:, :, i, :d, i] += 0.5 * gradients
-    correction = (mean_gradients - gradients) / 3.0  # (N, nn, d)
-    for m in range(3):
-        op[:, :, :, m, m] += correction
-    return op
-
-
-def bbar_force(gradients, mean_gradients, stress, volume) -> npt.NDArray[np.float64]:
-    """Internal force with the B-bar strain: v (sigma_ij G_aj + tr(sigma)/3 (Gbar - G)_ai)."""
-    d = gradients.shape[2]
-    f = np.einsum("paj,pij->pai", gradients, stress[:, :d, :d])
-    trace = np.trace(stress, axis1=1, axis2=2)
-    f += trace[:, None, None] / 3.0 * (mean_gradients - gradients)
-    f *= volume[:, None, None]
-    return f.reshape(f.shape[0], -1)
-
-
-def bbar_stiffness(gradients, mean_gradients, tangent, volume, order, starts,
-                   chunk: int = 16384) -> npt.NDArray[np.float64]:
-    """Group sums of v B_bar^T A B_bar with the full 3D tangent A (N or 1, 3, 3, 3, 3)."""
-    n, nn, d = gradients.shape
-    n_groups = starts.size - 1
-    group_of = np.repeat(np.arange(n_groups), np.diff(starts))
-    out = np.zeros((n_groups, nn * d, nn * d))
-    for lo in range(0, n, chunk):
-        idx = order[lo:lo + chunk]
-        op = bbar_operator(gradients[idx], mean_gradients[idx])
-        a = tangent if tangent.shape[0] == 1 else tangent[idx]
-        t = np.einsum("paimn,pmnrs->pairs", op, np.broadcast_to(a, (idx.size, 3, 3, 3, 3)),
-                      optimize=True)
-        k = np.einsum("pairs,pbkrs->paibk", t, op, optimize=True)
-        k = (k * volume[idx][:, None, None, None, None]).reshape(idx.size, nn * d, nn * d)
-        g = group_of[lo:lo + chunk]
-        first = np.flatnonzero(np.r_[True, g[1:] != g[:-1]])
-        out[g[first]] += np.add.reduceat(k, first, axis=0)
-    return out
-
-
-def coupled_blocks(gradients, volume, h, lap_h, stress_kappa, yield_strain, yield_kappa, c,
-                   grad_h=None, h_mean=None, yield_kappa_mean=None):
-    """Particle blocks of the coupled system (seed eqs 30-32):
-    K_ul = v G_aj S_ij h_b, K_lu = -v h_b F_kl G_al, K_ll = -v h_b (f_k h_c + c p_c),
-    with S = dsigma/dkappa, F = df/deps, f_k = df/dkappa and c (scalar or per point: zero at
-    elastic points); shapes (N, ne, nh), (N, nh, ne), (N, nh, nh). With the cell-mean plastic
-    strain in the elastic law (``h_mean``: the cell mean of h, ``yield_kappa_mean`` = df/d
-    mean kappa; gimpx.gradient.cell_mean) K_ul = v G S h_mean and K_ll gains
-    -v h_b f_km h_mean_c."""
-    n, nn, d = gradients.shape
-    gs = np.einsum("paj,pij->pai", gradients, stress_kappa).reshape(n, nn * d)
-    fg = np.einsum("pkl,pal->pak", yield_strain, gradients).reshape(n, nn * d)
-    hv = h * volume[:, None]
-    hm = h if h_mean is None else h_mean
-    k_ul = gs[:, :, None] * (hm * volume[:, None])[:, None, :]
-    k_lu = -hv[:, :, None] * fg[:, None, :]
-    c = np.broadcast_to(np.asarray(c, dtype=float), (n,))
-    dk_terms = yield_kappa[:, None] * h
-    if yield_kappa_mean is not None:
-        dk_terms = dk_terms + yield_kappa_mean[:, None] * hm
-    if grad_h is None:  # the Laplacian form: K_ll = -v h (f_k h + c p)
-        k_ll = -np.einsum("pb,pc->pbc", h, dk_terms + c[:, None] * lap_h)
-    else:  # integrated by parts: K_ll = v (-f_k h h + c grad h . grad h)
-        k_ll = -np.einsum("pb,pc->pbc", h, dk_terms)
-        k_ll += c[:, None, None] * np.einsum("pbj,pcj->pbc", grad_h, grad_h)
-    k_ll *= volume[:, None, None]
-    return k_ul, k_lu, k_ll
-
-
-def _combined_numbering(comm, index_maps, block_sizes):
-    """Global indices of a monolithic system of several fields on one process layout: each rank
-    owns one contiguous range holding its owned dofs of every field in turn. Returns, per field,
-    the global index of each local (owned + ghost) dof, and the local/global sizes."""
-    owned = [im.size_local * bs for im, bs in zip(index_maps, block_sizes, strict=True)]
-    total_owned = sum(owned)
-    offset = comm.exscan(total_owned) or 0
-    all_offsets = np.array(comm.allgather(offset))
-    all_owned = np.array(comm.allgather(owned))  # (ranks, fields)
-    rank = comm.rank
-    out = []
-    for f, (im, bs) in enumerate(zip(index_maps, block_sizes, strict=True)):
-        n_local = im.size_local + im.num_ghosts
-        starts = np.array(comm.allgather(im.local_range[0]))
-        owners = np.concatenate([np.full(im.size_local, rank), im.owners]).astype(np.int64)
-        g = im.local_to_global(np.arange(n_local, dtype=np.int32)).astype(np.int64)
-        before = all_owned[:, :f].sum(axis=1)  # dofs of earlier fields on each owner
-        base = all_offsets[owners] + before[owners] + (g - starts[owners]) * bs
-        out.append((base[:, None] + np.arange(bs)).ravel())
-    n_global = comm.allreduce(total_owned)
-    return out, total_owned, n_global
-
-
-@dataclass
-class PairBlocks:
-    """The displacement block already summed onto the unique node pairs (n_pairs, d, d), in
-    place in the matrix's COO values (what :meth:`StencilAssembler.group_stiffness` returns);
-    valid until the next call of ``group_stiffness`` (``generation`` tells)."""
-
-    values: npt.NDArray[np.float64]
-    generation: int
-
-
-class NodePairPattern:
-    """The unique node couplings of the stencil groups, found by lattice arithmetic.
-
-    Two nodes couple when some group's stencil holds both; their lattice offset is then one of
-    the (2w - 1)^d differences of stencil offsets. Each node is marked with the differences it
-    couples through and the marks are numbered row by row, so that ``position[g, a, b]`` says
-    where the (a, b) node block of group g lands among the unique pairs (``rows``, ``cols``:
-    lattice indices). PETSc then receives each nonzero once instead of once per group.
-    ``slabs`` orders the groups for the compiled kernels (two phases without write conflicts).
-    """
-
-    def __init__(self, grid: BackgroundGrid, starts: npt.NDArray[np.int64],
-                 widths: list[int]) -> None:
-        from gimpx.basis.gimp import stencil_offsets
-
-        nodes_per_axis = grid.nodes_per_axis
-        start_ijk = np.stack(np.unravel_index(starts, tuple(nodes_per_axis[::-1]))[::-1], -1)
-        offsets = stencil_offsets(widths)  # (nn, d)
-        nn = offsets.shape[0]
-        deltas = offsets[None, :, :] - offsets[:, None, :]  # (a, b, d): o_b - o_a
-        unique, pair_delta = np.unique(deltas.reshape(-1, grid.dim), axis=0, return_inverse=True)
-        pair_delta = pair_delta.reshape(nn, nn)
-        stride = np.cumprod(np.r_[1, nodes_per_axis[:-1]])
-        flat_delta = unique @ stride
-        by_delta = np.argsort(flat_delta)  # a row's pairs in increasing column
-        flat_delta = flat_delta[by_delta]
-        pair_delta = np.argsort(by_delta)[pair_delta]
-        node_of = grid.lattice_flat(start_ijk[:, None, :] + offsets[None, :, :])  # (G, nn)
-        # mark[n, t]: lattice node first + n couples to lattice node first + n + flat_delta[t].
-        # Pairs are numbered row by row in lattice order, so that the blocks of neighbouring
-        # groups (the kernels' order) lie next to each other in memory.
-        first = int(node_of.min(initial=0))
-        row_key = node_of - first
-        mark = np.zeros((int(row_key.max(initial=-1)) + 1, flat_delta.size), dtype=bool)
-        mark[row_key[:, :, None], pair_delta[None, :, :]] = True
-        number = np.cumsum(mark.ravel(), dtype=np.int64).reshape(mark.shape) - 1
-        self.position = number[row_key[:, :, None], pair_delta[None, :, :]]
-        if number.size < 2**31:  # half the memory traffic in the kernels
-            self.position = self.position.astype(np.int32)
-        del number, row_key
-        row_idx, t_idx = np.nonzero(mark)
-        self.rows = row_idx + first
-        self.cols = self.rows + flat_delta[t_idx]
-        self.size = int(row_idx.size)
-        # slabs of groups along the slowest lattice axis, ``widths[-1] - 1`` start layers thick:
-        # two slabs of the same parity share no node, so each parity runs its slabs in parallel.
-        # Slab s (even) also zeroes the pairs whose rows lie in lattice layers [s t, (s + 2) t),
-        # which are all its groups touch; the even slabs' ranges cover every pair.
-        if starts.size > 1 and np.any(np.diff(starts) <= 0):
-            raise GimpxError("NodePairPattern needs the group start nodes in increasing order "
-                             "(sort the groups by their first stencil node).")
-        thick = max(widths[-1] - 1, 1)
-        slab_of_group = start_ijk[:, -1] // thick
-        row_layer = self.rows // int(stride[-1])
-        n_slabs = int(row_layer.max(initial=0)) // thick + 2
-        ids = np.arange(n_slabs + 1)
-        group_ptr = np.searchsorted(slab_of_group, ids)
-        zero_ptr = np.searchsorted(row_layer, np.minimum(ids + 2, n_slabs + 1) * thick)
-        zero_lo = np.searchsorted(row_layer, ids[:-1] * thick)
-        even = ids[:-1] % 2 == 0
-        self.slabs = np.stack([group_ptr[:-1], group_ptr[1:], np.where(even, zero_lo, 0),
-                               np.where(even, zero_ptr[:-1], 0)], axis=-1).astype(np.int64)
-
-    def sum_blocks(self, k_groups: npt.NDArray[np.float64], dim: int,
-                   out: npt.NDArray[np.float64] | None = None,
-                   compiled: bool | None = None) -> npt.NDArray[np.float64]:
-        """Group matrices (G, nn*d, nn*d) summed onto the unique pairs: (n_pairs, d, d)."""
-        out = np.empty((self.size, dim, dim)) if out is None else out
-        return sum_pairs(k_groups, self.position, self.slabs, out, compiled)
-
-    def stiffness(self, gradients, tangent, volume, order, starts,
-                  out: npt.NDArray[np.float64] | None = None,
-                  compiled: bool | None = None) -> npt.NDArray[np.float64]:
-        """The particle stiffness (eq 14) of the groups (``order`` split at ``starts``) summed
-        straight onto the unique pairs: (n_pairs, d, d) (:func:`gimpx.kernels.pair_stiffness`)."""
-        d = gradients.shape[2]
-        out = np.empty((self.size, d, d)) if out is None else out
-        return pair_stiffness(gradients, tangent, volume, order, starts, self.position,
-                              self.slabs, out, compiled)
 
 
 class StencilAssembler:
@@ -240,9 +24,10 @@ class StencilAssembler:
 
     The unknowns are the grid displacement (DOLFINx's vector P1 index map) and, with gradient
     plasticity, the Hermite multiplier field (its own DOLFINx index map); both share one
-    monolithic PETSc layout (``_combined_numbering``). Without a multiplier field nothing of it
-    is built. With one, the coupled blocks are summed per group of points that share their
-    stencil and their Hermite cell (:meth:`coupled_group_blocks`, gimpx.coupled_kernels), and
+    monolithic PETSc layout (:func:`gimpx.assembly.pattern.combined_numbering`). Without a
+    multiplier field nothing of it is built. With one, the coupled blocks are summed per group
+    of points that share their stencil and their Hermite cell (:meth:`coupled_group_blocks`,
+    :func:`gimpx.gradient.kernels.grouped_coupled`), and
     the pattern holds the groups of ``coupled_points`` (the plastic points of the last
     converged step) and of the cells around them; it is rebuilt, with the new groups and their
     neighbours added, only when a plastic point falls outside it.
@@ -292,7 +77,7 @@ class StencilAssembler:
             maps.append(self.l_map)
             sizes.append(1)
             self.l_vector = dolfinx.la.vector(self.l_map, 1)
-        numbering, self.n_local_rows, self.n_global_rows = _combined_numbering(
+        numbering, self.n_local_rows, self.n_global_rows = combined_numbering(
             grid.comm, maps, sizes)
         self.global_dofs = numbering[0].astype(PETSc.IntType)
         self.l_global = numbering[1].astype(PETSc.IntType) if hermite is not None else None
@@ -335,7 +120,7 @@ class StencilAssembler:
         """The coupled blocks (seed eqs 30-32, :func:`coupled_blocks`) of the plastic
         ``points`` summed per group: the groups (G,) and K_ul (G, ne, nh), K_lu (G, nh, ne),
         K_ll (G, nh, nh). The arrays are of all points; ``grad_h`` None: Laplacian form."""
-        from gimpx.coupled_kernels import grouped_coupled
+        from gimpx.gradient.kernels import grouped_coupled
 
         g = self.coupled_group_of[points]
         sort = np.argsort(g, kind="stable")
@@ -393,15 +178,18 @@ class StencilAssembler:
             ne, nh = self.coupled_u.shape[1], self.coupled_l.shape[1]
             self._coupled_size = coupled.size * (2 * ne * nh + nh * nh)
 
-    def group_stiffness(self, gradients, tangent, volume,
-                        mean_gradients=None) -> PairBlocks | npt.NDArray[np.float64]:
+    def group_stiffness(self, gradients, tangent, volume) -> PairBlocks:
         """The displacement block (eq 14) summed per stencil group and onto the unique node
-        pairs, written in place into the matrix's COO values: a :class:`PairBlocks` for
-        :meth:`assemble_matrix`, valid until the next call. With ``mean_gradients`` the B-bar
-        strain operator and a full 3D tangent, as group matrices (n_groups, ne, ne)."""
-        if mean_gradients is not None:
-            return bbar_stiffness(gradients, mean_gradients, tangent, volume, self.order,
-                                  self.group_starts)
+        pairs, written in place into the matrix's COO values.
+
+        Args:
+            gradients: basis gradients at the points (N, nn, d).
+            tangent: dsigma/deps (N or 1, d, d, d, d).
+            volume: point volumes (N,).
+
+        Returns:
+            A :class:`PairBlocks` for :meth:`assemble_matrix`, valid until the next call.
+        """
         d, size = self.dim, self.pairs.size
         head = self._values[: size * d * d].reshape(size, d, d)
         self.pairs.stiffness(gradients, tangent, volume, self.order, self.group_starts, head)
@@ -469,7 +257,8 @@ class StencilAssembler:
 
     def internal_force(self, gradients, stress, volume) -> npt.NDArray[np.float64]:
         """The nodal internal force (eq 13), ghosts included: ``assemble_vector(particle_force(
-        gradients, stress, volume))`` in one compiled pass (:func:`gimpx.kernels.force_vector`)."""
+        gradients, stress, volume))`` in one compiled pass
+        (:func:`gimpx.assembly.kernels.force_vector`)."""
         values = force_vector(gradients, stress, volume, self.local_dofs,
                               self.n_nodes * self.dim)
         return self.nodal_sum(values.reshape(self.n_nodes, self.dim))
@@ -538,5 +327,8 @@ class StencilAssembler:
         return float(comm.allreduce(float(np.sum(a[:n] * b[:n]))))
 
     def destroy(self) -> None:
+        """Destroy the PETSc matrix and vector template of the step."""
         self.matrix.destroy()
         self._rhs.destroy()
+
+    close = destroy  # so that ``contextlib.closing(assembler)`` destroys it on every path

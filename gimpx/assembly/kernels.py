@@ -29,10 +29,27 @@ SMALL = 2000  # below this many points numpy beats the compiled kernels' call ov
 PARALLEL = 100_000
 
 
+def particle_stiffness(gradients, tangent, volume) -> npt.NDArray[np.float64]:
+    """Particle stiffness (eq 14): v_p dS_a/dx_j A_ijkl dS_b/dx_l -> (N, nn*d, nn*d).
+
+    Two batched matrix products (BLAS) instead of one five-index einsum; a tangent shared by
+    all points (shape (1, d, d, d, d), e.g. linear elasticity) is contracted once as a matrix.
+    """
+    n, nn, d = gradients.shape
+    if tangent.shape[0] == 1:
+        # T[p, a, (i, k, l)] = sum_j G[p, a, j] A[i, j, k, l]
+        a_j = np.ascontiguousarray(tangent[0].transpose(1, 0, 2, 3)).reshape(d, d * d * d)
+        t = (gradients.reshape(n * nn, d) @ a_j).reshape(n, nn * d * d, d)
+    else:
+        t = np.einsum("paj,pijkl->paikl", gradients, tangent, optimize=True)
+        t = t.reshape(n, nn * d * d, d)
+    k = t @ gradients.transpose(0, 2, 1)  # (p, (a, i, k), b)
+    k = k.reshape(n, nn, d, d, nn).transpose(0, 1, 2, 4, 3)  # (p, a, i, b, k)
+    return (k * volume[:, None, None, None, None]).reshape(n, nn * d, nn * d)
+
+
 def grouped_stiffness_numpy(gradients, tangent, volume, order, starts, chunk: int = CHUNK):
     """sum over each group of v_p G_aj A_ijkl G_bl (groups: ``order`` split at ``starts``)."""
-    from gimpx.assembly import particle_stiffness
-
     n, nn, d = gradients.shape
     n_groups = starts.size - 1
     group_of = np.repeat(np.arange(n_groups), np.diff(starts))  # group of order[i]

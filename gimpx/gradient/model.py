@@ -52,7 +52,7 @@ is positive; a plastic particle stays plastic while the iterations of the step g
 set of the last converged step is where the next one starts). The consistency condition holds
 in the weak sense of eq (24), not point by point, so the set is not decided by point values of
 f at plastic particles. When Newton has converged, plastic particles whose multiplier is
-negative (below -1e-2 of the step's largest, ``solver.UNLOADING``) unload: they leave the set
+negative (below -1e-2 of the step's largest, ``UNLOADING``) unload: they leave the set
 for the rest of the step and the iterations go on.
 
 Free multiplier dofs: a Hermite dof is free when every particle its function reaches is
@@ -70,14 +70,19 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from gimpx.effects.base import Effect
+from gimpx._dolfinx import MPI
 from gimpx.errors import GimpxError
+from gimpx.terms.base import FieldSpace, Iterate, LawResponse, Residual, StepData, Tangent, Term
 
 SQRT6 = np.sqrt(6.0)
+#: a multiplier below -UNLOADING * its largest value in the step counts as unloading
+UNLOADING = 1e-2
+#: the name of the multiplier field among the step's unknowns
+FIELD = "multiplier"
 Array = npt.NDArray[np.float64]
 
 
-class GradientPlasticity(Effect):
+class GradientPlasticity(Term):
     """Regularise von Mises plasticity with the Laplacian of the equivalent plastic strain.
 
     ``c`` is the gradient coefficient (stress x length^2); for linear softening H < 0 a 1D
@@ -137,6 +142,141 @@ class GradientPlasticity(Effect):
                 f"per cell in {grid.dim}D) to integrate the C1 multiplier field, which has "
                 f"2^d dofs per vertex; the cells hold {median:g} (median). Seed with "
                 "points_per_cell >= 3 (4 in 1D is what the validation uses).")
+
+    # -- the term: the multiplier field, its residual, coupled blocks and Kuhn-Tucker --------
+    def field(self, grid) -> FieldSpace:
+        """The Hermite (BFS) multiplier field on the grid (one per run)."""
+        from gimpx.basis.hermite import HermiteSpace
+
+        self.space = HermiteSpace(grid)
+        self.multiplier_increment = self.space.create_function("multiplier_increment")
+        return FieldSpace(FIELD, self.space)
+
+    def initial_state(self, n: int) -> dict[str, Array]:
+        return initial_gradient_state(n)
+
+    def point_law(self, material):
+        """The stress follows from the strain and the multiplier (eq 25): this term owns the
+        point update."""
+        self.material = material
+        return self._law
+
+    def begin_step(self, step: StepData) -> None:
+        """Evaluate the Hermite functions at the points; the plastic set of the last
+        converged step is where this one starts; nobody has unloaded yet."""
+        points = step.points
+        step.field_data[FIELD] = self.space.evaluate(points.x)
+        zone = points.state.get("plastic_zone")
+        self._plastic_before = None if zone is None else zone > 0.5
+        self._released = np.zeros(points.count, dtype=bool)
+        self._converged = True
+
+    def pattern_points(self, step: StepData) -> npt.NDArray[np.int64] | None:
+        """The coupled pattern starts from the plastic points of the last converged step."""
+        zone = step.points.state.get("plastic_zone")
+        return None if zone is None else np.flatnonzero(zone > 0.5)
+
+    def _law(self, strain, state, dim: int, step: StepData, it: Iterate) -> LawResponse:
+        """Stress, tangent and state for the strain and the multiplier increment at the points
+        (:func:`plastic_set`, :func:`gradient_update`)."""
+        hermite = step.field_data[FIELD]
+        dkappa, grad_dkappa, lap = hermite.field(it.fields[FIELD])
+        plastic = plastic_set(self.material, strain, state, dkappa, lap, self.c, dim,
+                              self._plastic_before)
+        plastic &= ~self._released
+        dk_stress = None  # the elastic law takes the cell mean (module docstring)
+        if self.plastic_strain == "cell":
+            dk_stress = cell_mean(dkappa, hermite.cell_index, step.points.volume, plastic)
+        g = gradient_update(self.material, strain, state, dkappa, lap, plastic, self.c, dim,
+                            grad_dkappa, dk_stress)
+        g.state["plastic_zone"] = plastic.astype(float)
+        return LawResponse(g.stress, g.tangent, g.state, {"gradient": g})
+
+    def residual(self, step: StepData, it: Iterate, r: Residual) -> None:
+        """R_l = -sum_p v h f over the plastic particles (eqs 29-30, second row), its free
+        dofs and whether it and the plastic set have converged.
+
+        A multiplier dof is free when every particle its function reaches is plastic; the
+        others are fixed to zero. So the field and its gradient vanish on the boundary of the
+        plastic zone, the boundary conditions of the gradient model (de Borst & Muehlhaus
+        1992).
+        """
+        asm, hermite, trial = step.assembler, step.field_data[FIELD], it.trial
+        comm = step.grid.comm
+        g = trial.extras["gradient"]
+        plastic = g.plastic
+        previous = self._plastic_before if it.iteration else None
+        p = np.flatnonzero(plastic)
+        weights = trial.volume[p][:, None] * hermite.values[p]
+        if self.form == "gradient":
+            # integrated by parts: -sum v (h f_local - c grad h . grad kappa); the boundary term
+            # vanishes because h and its gradient are zero on the zone boundary (fixed dofs)
+            d = step.grid.dim
+            grad_kappa = g.state["grad_kappa"][p, :d]
+            local = (-weights * g.local_yield[p][:, None]
+                     + self.c * trial.volume[p][:, None]
+                     * np.einsum("pbj,pj->pb", hermite.gradients[p], grad_kappa))
+        else:
+            local = -weights * g.yield_value[p][:, None]
+        r_l = asm.assemble_multiplier(local, hermite.dofs[p])
+        ones = np.ones(hermite.dofs.shape)
+        seen_plastic = asm.assemble_multiplier(ones[p], hermite.dofs[p]) > 0.0
+        seen_elastic = asm.assemble_multiplier(ones[~plastic], hermite.dofs[~plastic]) > 0.0
+        free = seen_plastic & ~seen_elastic
+        r_l[~free] = 0.0
+        yield_stress = self.material.yield_stress(step.points.state["eq_plastic_strain"][p],
+                                                  step.points.state["sigma_y0"][p])
+        scale = asm.assemble_multiplier(np.abs(weights) * yield_stress[:, None],
+                                        hermite.dofs[p])
+        owned = slice(0, asm.n_l_owned)
+        r_norm = np.sqrt(comm.allreduce(float(np.sum(r_l[owned] ** 2))))
+        reference = np.sqrt(comm.allreduce(float(np.sum(scale[owned] ** 2))))
+        same_set = previous is not None and np.array_equal(previous, plastic)
+        same_set = comm.allreduce(int(same_set), op=MPI.MIN) == 1
+        self._converged = bool(same_set and r_norm <= step.rtol * max(reference, 1e-300))
+        self._plastic_before = plastic
+        it.fields[FIELD][~free] = 0.0  # fixed multiplier dofs
+        r.fields[FIELD] = r_l
+        r.free[FIELD] = free
+
+    def tangent(self, step: StepData, it: Iterate, k: Tangent) -> None:
+        """The coupled blocks K_ul, K_lu, K_ll (eqs 30-32) summed per group of points."""
+        asm, hermite, trial = step.assembler, step.field_data[FIELD], it.trial
+        g = trial.extras["gradient"]
+        h_mean = None
+        if self.plastic_strain == "cell":
+            h_mean = cell_mean(hermite.values, hermite.cell_index, trial.volume, g.plastic)
+        k.coupled = asm.coupled_group_blocks(
+            np.flatnonzero(g.plastic), trial.gradients, trial.volume, hermite.values,
+            hermite.laplacians, g.stress_kappa, g.yield_strain, g.yield_kappa, self.c,
+            hermite.gradients if self.form == "gradient" else None, h_mean,
+            g.yield_kappa_mean)
+
+    def converged(self, step: StepData, it: Iterate, rest: bool) -> str | None:
+        """Kuhn-Tucker (eq 21) once everything else has converged: plastic points whose
+        multiplier went negative unload; they leave the plastic set for the rest of the step
+        and Newton goes on."""
+        if not self._converged:
+            return "the plastic set of the gradient model still changing"
+        if not rest:
+            return None
+        comm = step.grid.comm
+        dk = step.field_data[FIELD].field(it.fields[FIELD])[0]
+        dk_max = comm.allreduce(float(dk.max(initial=0.0)), op=MPI.MAX)
+        unloading = it.trial.extras["gradient"].plastic & (
+            dk < -UNLOADING * max(dk_max, 0.0))
+        unloading &= dk < -1e-14
+        if comm.allreduce(int(unloading.sum())) > 0:
+            self._released |= unloading
+            self._converged = False
+            return "the plastic set of the gradient model still changing"
+        return None
+
+    def commit(self, step: StepData, it: Iterate) -> None:
+        self.multiplier_increment.x.array[:] = it.fields[FIELD]
+
+    def outputs(self) -> list:
+        return [self.multiplier_increment]
 
 
 @dataclass

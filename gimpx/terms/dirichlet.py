@@ -5,14 +5,15 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 
 import numpy as np
+import numpy.typing as npt
 
-from gimpx.effects.base import Constraint, Effect
 from gimpx.errors import GimpxError, as_float, as_int, as_vector
+from gimpx.terms.base import Constraint, Term
 
 KINDS = ("fixed", "roller", "displacement")
 
 
-class Dirichlet(Effect):
+class Dirichlet(Term):
     """Constrain grid vertices on the plane x[axis] = position.
 
     ``kind``: "fixed" (all components 0), "roller" (normal component 0, tangential free) or
@@ -22,11 +23,11 @@ class Dirichlet(Effect):
     the load factor (a large rotation) give ``increment(x, lam_n, lam)`` instead: the
     displacement increment of the step at the grid vertices x (n, dim) -> (n, n_components).
     ``within`` = (lower, upper) restricts the condition to the vertices of the plane inside that
-    box (a rigid footing, a platen).
+    box (a rigid footing, a platen). ``name`` labels the reaction of the condition in the
+    results (default: the kind, axis and position, e.g. ``fixed_y=0``).
     """
 
     name = "dirichlet"
-    constrains = True
 
     def __init__(
         self,
@@ -37,7 +38,11 @@ class Dirichlet(Effect):
         value: float | Callable = 0.0,
         within: tuple[Sequence[float], Sequence[float]] | None = None,
         increment: Callable | None = None,
+        name: str | None = None,
     ) -> None:
+        if name is not None and (not isinstance(name, str) or not name):
+            raise GimpxError(f"dirichlet name must be a non-empty string (got {name!r}).")
+        self.label = name
         self.axis = as_int(axis, "dirichlet axis", 0)
         self.position = as_float(position, "dirichlet position")
         self.kind = kind
@@ -117,3 +122,64 @@ class Dirichlet(Effect):
                 f" for n = {shape[0]} vertices; got {value.shape}."
             )
         return value
+
+    def reaction_label(self) -> str:
+        """The given name, else kind, axis and position (``fixed_y=0``)."""
+        return self.label or f"{self.kind}_{'xyz'[self.axis]}={self.position:g}"
+
+
+def constraint_dofs(grid, term: Term, lam_n: float = 0.0, lam: float = 0.0):
+    """Local dofs constrained by one term (on this process) and their increments.
+
+    Args:
+        grid: the background grid.
+        term: any term (its ``constraints`` hook).
+        lam_n, lam: load factors at the start and end of the step.
+
+    Returns:
+        Lists of dof arrays and value arrays (one pair per constraint).
+    """
+    dim = grid.dim
+    dofs, values = [], []
+    for c in term.constraints(grid, lam_n, lam):
+        nodes = grid.node_of_lattice[c.lattice]
+        here = nodes >= 0
+        dofs.append(nodes[here] * dim + c.component)
+        values.append(c.value[here])
+    return dofs, values
+
+
+def constrained_dofs(grid, terms, lam_n: float, lam: float
+                     ) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.float64]]:
+    """Local constrained dofs of all terms and their prescribed increments from lam_n to lam.
+
+    A dof named twice keeps its last value (terms in order).
+
+    Returns:
+        dofs (n,) sorted, increments (n,).
+    """
+    dof_list, value_list = [], []
+    for term in terms:
+        dofs, values = constraint_dofs(grid, term, lam_n, lam)
+        dof_list += dofs
+        value_list += values
+    if not dof_list:
+        return np.zeros(0, np.int64), np.zeros(0)
+    dofs = np.concatenate(dof_list)
+    values = np.concatenate(value_list)
+    unique, last = np.unique(dofs[::-1], return_index=True)
+    return unique, values[::-1][last]
+
+
+def reaction_labels(terms) -> list[tuple[str, Term]]:
+    """(label, term) of every constraining term: its ``label`` when named, else its default
+    label, made unique with a suffix when two coincide."""
+    out, seen = [], {}
+    for term in terms:
+        if type(term).constraints is Term.constraints:
+            continue
+        label = term.reaction_label()
+        count = seen.get(label, 0)
+        seen[label] = count + 1
+        out.append((label if count == 0 else f"{label}_{count + 1}", term))
+    return out

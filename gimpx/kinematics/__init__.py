@@ -1,0 +1,20 @@
+"""Kinematics strategies (small strain, updated-Lagrangian Hencky) and strain operators
+(standard, B-bar). A scene chooses one kinematics; the internal-force term uses it."""
+
+from gimpx.kinematics.bbar import BBar, BBarOperator
+from gimpx.kinematics.hencky import Hencky, hencky_update
+from gimpx.kinematics.small import FiniteStrain, SmallStrain, StandardOperator, pad3
+
+KINEMATICS = {"small": SmallStrain, "hencky": Hencky}
+
+__all__ = [
+    "KINEMATICS",
+    "BBar",
+    "BBarOperator",
+    "FiniteStrain",
+    "Hencky",
+    "SmallStrain",
+    "StandardOperator",
+    "hencky_update",
+    "pad3",
+]

@@ -1,0 +1,113 @@
+"""B-bar: volumetric strain averaged over the particles of a stencil group (anti-locking).
+
+Isochoric plastic flow and near-incompressible elasticity lock with Q1 grids and several points
+per cell: every point imposes its own volume constraint. The B-bar method (Hughes 1980; for
+MPM Coombs et al. 2018) replaces the volumetric part of each point's strain by its average over
+a patch:
+
+    eps_bar = eps - (tr(eps) - theta_bar) I / 3,     theta_bar = sum_q v_q tr(eps_q) / sum_q v_q,
+
+which relaxes the constraints to one per patch. gimpx averages over the points of a stencil
+group (points whose weights reach the same grid nodes, about the points of one cell): the
+averaged strain then lives on each point's own stencil, so the assembly pattern is unchanged.
+Small strain only. The strain operator and its stiffness are in
+:func:`bbar_force` and :func:`bbar_stiffness` below.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import numpy.typing as npt
+
+from gimpx.errors import GimpxError
+from gimpx.kinematics.small import StandardOperator, pad3
+from gimpx.terms.base import StepData, Term
+
+
+class BBar(Term):
+    """Average the volumetric strain over stencil groups (see the module docstring)."""
+
+    name = "bbar"
+
+    def check(self, scene) -> None:
+        if scene.grid.dim == 1:
+            raise GimpxError("bbar has no meaning in 1D (uniaxial stress): remove it.")
+        if scene.finite_strain:
+            raise GimpxError("bbar is the small-strain anti-locking method; F-bar for finite "
+                             "strain is not implemented: remove 'bbar' or 'finite_strain'.")
+        if any(e.point_law(scene.material) is not None for e in scene.effects):
+            raise GimpxError("bbar is not combined with a term that owns the point update "
+                             "(gradient_plasticity): remove one.")
+
+    def strain_operator(self) -> BBarOperator:
+        return BBarOperator()
+
+
+class BBarOperator(StandardOperator):
+    """The B-bar strain operator: the volumetric strain increment of each point is the
+    volume mean over its stencil group; the material law sees the full 3D strain."""
+
+    name = "bbar"
+
+    def strain(self, step: StepData, grad: npt.NDArray) -> tuple[npt.NDArray, int, dict]:
+        asm, points = step.assembler, step.points
+        trace = np.trace(grad, axis1=1, axis2=2)
+        mean_trace = asm.group_mean(trace, points.volume)
+        d_strain = pad3(0.5 * (grad + grad.transpose(0, 2, 1)))
+        d_strain += ((mean_trace - trace) / 3.0)[:, None, None] * np.eye(3)
+        mean_gradients = asm.group_mean(step.stencil.gradients, points.volume)
+        return points.strain + d_strain, 3, {"mean_gradients": mean_gradients}
+
+    def force(self, step: StepData, trial) -> npt.NDArray:
+        return step.assembler.assemble_vector(bbar_force(
+            trial.gradients, trial.extras["mean_gradients"], trial.stress, trial.volume))
+
+    def stiffness(self, step: StepData, trial) -> npt.NDArray:
+        asm = step.assembler
+        return bbar_stiffness(trial.gradients, trial.extras["mean_gradients"], trial.tangent,
+                              trial.volume, asm.order, asm.group_starts)
+
+
+def bbar_operator(gradients, mean_gradients) -> npt.NDArray[np.float64]:
+    """d eps_bar_mn / d u_ai (N, nn, d, 3, 3): sym(G) with the volumetric part replaced by that
+    of the group-mean gradients (B-bar, the module docstring)."""
+    n, nn, d = gradients.shape
+    op = np.zeros((n, nn, d, 3, 3))
+    for i in range(d):
+        op[:, :, i, i, :d] += 0.5 * gradients
+        op[:, :, i, :d, i] += 0.5 * gradients
+    correction = (mean_gradients - gradients) / 3.0  # (N, nn, d)
+    for m in range(3):
+        op[:, :, :, m, m] += correction
+    return op
+
+
+def bbar_force(gradients, mean_gradients, stress, volume) -> npt.NDArray[np.float64]:
+    """Internal force with the B-bar strain: v (sigma_ij G_aj + tr(sigma)/3 (Gbar - G)_ai)."""
+    d = gradients.shape[2]
+    f = np.einsum("paj,pij->pai", gradients, stress[:, :d, :d])
+    trace = np.trace(stress, axis1=1, axis2=2)
+    f += trace[:, None, None] / 3.0 * (mean_gradients - gradients)
+    f *= volume[:, None, None]
+    return f.reshape(f.shape[0], -1)
+
+
+def bbar_stiffness(gradients, mean_gradients, tangent, volume, order, starts,
+                   chunk: int = 16384) -> npt.NDArray[np.float64]:
+    """Group sums of v B_bar^T A B_bar with the full 3D tangent A (N or 1, 3, 3, 3, 3)."""
+    n, nn, d = gradients.shape
+    n_groups = starts.size - 1
+    group_of = np.repeat(np.arange(n_groups), np.diff(starts))
+    out = np.zeros((n_groups, nn * d, nn * d))
+    for lo in range(0, n, chunk):
+        idx = order[lo:lo + chunk]
+        op = bbar_operator(gradients[idx], mean_gradients[idx])
+        a = tangent if tangent.shape[0] == 1 else tangent[idx]
+        t = np.einsum("paimn,pmnrs->pairs", op, np.broadcast_to(a, (idx.size, 3, 3, 3, 3)),
+                      optimize=True)
+        k = np.einsum("pairs,pbkrs->paibk", t, op, optimize=True)
+        k = (k * volume[idx][:, None, None, None, None]).reshape(idx.size, nn * d, nn * d)
+        g = group_of[lo:lo + chunk]
+        first = np.flatnonzero(np.r_[True, g[1:] != g[:-1]])
+        out[g[first]] += np.add.reduceat(k, first, axis=0)
+    return out

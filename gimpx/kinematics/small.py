@@ -1,0 +1,85 @@
+"""Kinematics strategies: small strain (the default) and the choice of finite strain.
+
+A kinematics strategy turns the grid increment of a load step into the points' trial response
+(stress, tangent, state, and the current gradients and volumes the internal force uses). The
+scene chooses one (``Scene(kinematics=...)`` or the ``finite_strain`` effect); terms never
+test which one runs.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import numpy.typing as npt
+
+from gimpx.errors import GimpxError
+from gimpx.terms.base import Iterate, PointResponse, StepData, Term
+
+Array = npt.NDArray[np.float64]
+
+
+def pad3(a: Array) -> Array:
+    """Embed (N, d, d) tensors in (N, 3, 3) with zeros (plane strain / uniaxial)."""
+    out = np.zeros((a.shape[0], 3, 3))
+    d = a.shape[1]
+    out[:, :d, :d] = a
+    return out
+
+
+class StandardOperator:
+    """The GIMP strain operator: eps = sym(sum_a du_a (x) G_a), force and stiffness by the
+    compiled kernels (eqs 13-14)."""
+
+    name = "standard"
+
+    def strain(self, step: StepData, grad: Array) -> tuple[Array, int, dict]:
+        """Trial total strain (N, 3, 3), the dimension the material law sees, extras."""
+        strain = step.points.strain + pad3(0.5 * (grad + grad.transpose(0, 2, 1)))
+        return strain, step.grid.dim, {}
+
+    def force(self, step: StepData, trial) -> Array:
+        """The nodal internal force (n_nodes, d), fused over the points."""
+        return step.assembler.internal_force(trial.gradients, trial.stress, trial.volume)
+
+    def stiffness(self, step: StepData, trial):
+        """The displacement block summed onto the node pairs (PairBlocks)."""
+        return step.assembler.group_stiffness(trial.gradients, trial.tangent, trial.volume)
+
+
+class SmallStrain:
+    """Small strain: the points stay the quadrature points of their stencils; the strain is
+    the sum of the step increments' symmetric gradients (eps = eps_n + sym grad du)."""
+
+    name = "small"
+    finite = False
+
+    def evaluate(self, law, operator, step: StepData, it: Iterate):
+        """The points' trial response to the iterate (a PointResponse)."""
+        points = step.points
+        grad = step.stencil.gradient(it.du)
+        strain, law_dim, extras = operator.strain(step, grad)
+        F = np.einsum("pij,pjk->pik", pad3(grad) + np.eye(3), points.F)
+        response = law(strain, points.state, law_dim, step, it)
+        return PointResponse(response.stress, response.tangent, step.stencil.gradients,
+                             points.volume, response.state, strain, F, None,
+                             extras={**extras, **response.extras})
+
+
+class FiniteStrain(Term):
+    """Turn on updated-Lagrangian finite strain with Hencky elasticity (multiplicative split).
+
+    Any small-strain material then acts in logarithmic strain space (see
+    :func:`gimpx.kinematics.hencky.hencky_update`); gradients and volumes are those of the
+    current configuration, and the geometric stiffness is part of the tangent. Listing this
+    effect selects the :class:`gimpx.kinematics.hencky.Hencky` strategy.
+    """
+
+    name = "finite_strain"
+
+    def check(self, scene) -> None:
+        if scene.grid.dim == 1:
+            raise GimpxError("finite strain needs a 2D or 3D grid; remove 'finite_strain' in 1D.")
+
+    def kinematics(self):
+        from gimpx.kinematics.hencky import Hencky
+
+        return Hencky()

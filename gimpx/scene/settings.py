@@ -1,0 +1,67 @@
+"""The settings of a scene: loading (load factors or indirect control) and output."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from gimpx.errors import GimpxError, as_int, as_vector
+from gimpx.solver.control import IndirectControl
+
+
+@dataclass
+class Loading:
+    """Load factors of the steps: ``steps`` equal increments to 1, or explicit ``factors``.
+
+    With ``control`` (:class:`gimpx.IndirectControl`) the steps prescribe the controlled
+    displacement measure instead (``steps`` equal increments to ``control.total``) and the load
+    factor is solved for.
+    """
+
+    steps: int = 1
+    factors_: Sequence[float] | None = None
+    control: IndirectControl | None = None
+
+    def factors(self) -> npt.NDArray[np.float64]:
+        """The path parameter at the end of each step (load factor, or controlled measure)."""
+        if self.factors_ is not None:
+            return np.asarray(self.factors_, dtype=float)
+        end = 1.0 if self.control is None else self.control.total
+        return np.linspace(0.0, end, self.steps + 1)[1:]
+
+    def check(self) -> None:
+        if self.factors_ is None:
+            try:
+                as_int(self.steps, "loading steps", 1)
+            except GimpxError:
+                raise GimpxError(
+                    f"loading steps must be a positive integer (got {self.steps!r})."
+                ) from None
+        elif isinstance(self.factors_, str) or np.ndim(self.factors_) != 1:
+            raise GimpxError(f"loading factors must be a list of numbers (got {self.factors_!r}).")
+        f = as_vector(self.factors(), "loading factors")
+        if f.size == 0:
+            raise GimpxError("loading factors must be a non-empty list of finite numbers.")
+
+
+@dataclass
+class OutputSettings:
+    """Where and how often to write (``directory`` None: no files)."""
+
+    directory: str | None = None
+    every: int = 1
+    grid_fields: bool = True
+    checkpoint: bool = True
+
+    def check(self) -> None:
+        try:
+            as_int(self.every, "output every", 1)
+        except GimpxError:
+            raise GimpxError(
+                f"output every must be a positive integer (got {self.every!r})."
+            ) from None
+        if not isinstance(self.grid_fields, bool) or not isinstance(self.checkpoint, bool):
+            raise GimpxError("output grid_fields and checkpoint must be true or false.")

@@ -1,0 +1,186 @@
+"""Scenes from TOML: the schema, the registries of material and effect names, the parsing.
+
+Every table and key is checked by name before anything is built, with a close-match
+suggestion for a misspelt one (:func:`gimpx.errors.unknown_key_error`).
+"""
+
+from __future__ import annotations
+
+import tomllib
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from gimpx.errors import GimpxError, unknown_key_error
+from gimpx.gradient import GradientPlasticity
+from gimpx.grid import BackgroundGrid, flat_index
+from gimpx.kinematics import BBar, FiniteStrain
+from gimpx.materials import LinearElastic, VonMises
+from gimpx.points import MaterialPoints
+from gimpx.scene.settings import Loading, OutputSettings
+from gimpx.solver import SolverSettings
+from gimpx.solver.control import IndirectControl
+from gimpx.terms import Dirichlet, GhostPenalty, Gravity, PointLoad, Traction
+
+MATERIALS: dict[str, type] = {"linear_elastic": LinearElastic, "von_mises": VonMises}
+EFFECTS: dict[str, type] = {
+    "gravity": Gravity,
+    "point_load": PointLoad,
+    "dirichlet": Dirichlet,
+    "finite_strain": FiniteStrain,
+    "gradient_plasticity": GradientPlasticity,
+    "ghost_penalty": GhostPenalty,
+    "bbar": BBar,
+    "traction": Traction,
+}
+
+
+def register_material(name: str, cls: type) -> None:
+    """Make a material class available to TOML scenes as ``type = name``."""
+    MATERIALS[name] = cls
+
+
+def register_effect(name: str, cls: type) -> None:
+    """Make an effect (a :class:`gimpx.Term`) available to TOML scenes as ``type = name``."""
+    EFFECTS[name] = cls
+
+
+def read_toml(path: str | Path) -> dict[str, Any]:
+    """The TOML table of a scene file (GimpxError when it is not valid TOML)."""
+    with open(path, "rb") as fh:
+        try:
+            return tomllib.load(fh)
+        except tomllib.TOMLDecodeError as exc:
+            raise GimpxError(f"{path}: not valid TOML: {exc}") from exc
+
+
+def scene_arguments(data: dict[str, Any]) -> dict[str, Any]:
+    """The keyword arguments of :class:`gimpx.Scene` described by a TOML table.
+
+    Every key is checked by name (close matches suggested); the grid is built and the bodies
+    are seeded here.
+
+    Args:
+        data: the parsed TOML table of a scene.
+
+    Returns:
+        grid, points, material, effects, scheme, kinematics, move_points, loading, solver and
+        output, as :class:`gimpx.Scene` takes them.
+    """
+    _check_keys("the scene", data, SCENE_KEYS, required=("grid", "material", "body"))
+    grid_cfg = _section(data, "grid", ("lower", "upper", "cells", "ghost_layers"),
+                        ("lower", "upper", "cells"))
+    bodies = data["body"] if isinstance(data["body"], list) else [data["body"]]
+    grid = BackgroundGrid.box(grid_cfg["lower"], grid_cfg["upper"], grid_cfg["cells"],
+                              ghost_layers=grid_cfg.get("ghost_layers", 1),
+                              cell_weights=_particle_weights(grid_cfg, bodies))
+    if not bodies:
+        raise GimpxError("the scene needs at least one [[body]] of material points.")
+    parts = []
+    for i, body in enumerate(bodies):
+        _check_keys(f"[[body]] {i + 1}", body, ("points_per_cell", "density", "box"),
+                    required=("points_per_cell", "density"))
+        box = body.get("box")
+        if box is not None:
+            _check_keys(f"[[body]] {i + 1} box", box, ("lower", "upper"),
+                        required=("lower", "upper"))
+            box = (box["lower"], box["upper"])
+        parts.append(MaterialPoints.seed(grid, body["points_per_cell"], body["density"],
+                                         box=box))
+    points = parts[0] if len(parts) == 1 else MaterialPoints.concatenate(parts)
+    material = _build("material", data["material"], MATERIALS)
+    effects = [_build("effects", e, EFFECTS) for e in data.get("effects", [])]
+    method = _section(data, "method", ("scheme", "move_points", "kinematics"))
+    loading = _section(data, "loading", ("steps", "factors", "control"))
+    control = loading.get("control")
+    if control is not None:
+        _check_keys("[loading] control", control, ("ids", "signs", "component", "total"),
+                    required=("ids", "signs", "component", "total"))
+        control = IndirectControl(**control)
+    solver = _section(data, "solver", ("rtol", "max_iterations", "max_cuts", "petsc_options"))
+    output = _section(data, "output", ("directory", "every", "grid_fields", "checkpoint"))
+    return dict(
+        grid=grid,
+        points=points,
+        material=material,
+        effects=effects,
+        scheme=method.get("scheme", "ugimp"),
+    kinematics=method.get("kinematics"),
+        move_points=method.get("move_points", True),
+        loading=Loading(steps=loading.get("steps", 1), factors_=loading.get("factors"),
+                        control=control),
+        solver=SolverSettings(**solver),
+        output=OutputSettings(**output),
+    )
+
+
+def _particle_weights(grid_cfg: dict, bodies: list) -> npt.NDArray[np.float64] | None:
+    """Under MPI: the number of particles the bodies will seed in each cell, so that the ranks
+    get equal shares of particles rather than of cells (None in serial, or when the input is
+    invalid: the grid and the bodies then report their own errors)."""
+    from types import SimpleNamespace
+
+    from gimpx._dolfinx import MPI
+
+    if MPI.COMM_WORLD.size == 1:
+        return None
+    try:
+        lower = np.asarray(grid_cfg["lower"], dtype=float)
+        cells = np.asarray(grid_cfg["cells"], dtype=np.int64)
+        spacing = (np.asarray(grid_cfg["upper"], dtype=float) - lower) / cells
+        lattice = SimpleNamespace(lower=lower, spacing=spacing, cells=cells, dim=lower.size)
+        counts = np.zeros(int(np.prod(cells)))
+        for body in bodies:
+            box = body.get("box")
+            box = None if box is None else (box["lower"], box["upper"])
+            x = MaterialPoints.seed(lattice, body["points_per_cell"], body["density"], box=box).x
+            ijk = np.clip(np.floor((x - lower) / spacing).astype(np.int64), 0, cells - 1)
+            counts += np.bincount(flat_index(ijk, cells), minlength=counts.size)
+    except Exception:  # noqa: BLE001 - invalid input is reported by the grid and the bodies
+        return None
+    return counts if counts.sum() > 0 else None
+
+
+SCENE_KEYS = ("grid", "body", "material", "effects", "method", "loading", "solver", "output")
+
+
+def _check_keys(where: str, data: Any, allowed: Sequence[str], required: Sequence[str] = ()):
+    if not isinstance(data, dict):
+        raise GimpxError(f"{where} must be a table (got {type(data).__name__}).")
+    for key in data:
+        if key not in allowed:
+            raise unknown_key_error(where, key, allowed)
+    for key in required:
+        if key not in data:
+            raise GimpxError(f"{where} needs the key '{key}'.")
+
+
+def _section(data, name, allowed, required=()) -> dict:
+    section = data.get(name, {})
+    _check_keys(f"[{name}]", section, allowed, required)
+    return dict(section)
+
+
+def _build(where: str, cfg: dict, registry: dict[str, type]):
+    """Instantiate ``registry[cfg['type']]`` with the other keys, checking them by name."""
+    import inspect
+
+    if not isinstance(cfg, dict) or "type" not in cfg:
+        raise GimpxError(f"each [{where}] entry needs a 'type' (one of {sorted(registry)}).")
+    kind = cfg["type"]
+    if not isinstance(kind, str):
+        raise GimpxError(f"[{where}] type must be a name, one of {sorted(registry)} "
+                         f"(got {kind!r}).")
+    if kind not in registry:
+        raise unknown_key_error(f"[{where}] type", kind, registry)
+    cls = registry[kind]
+    params = {k: v for k, v in cfg.items() if k != "type"}
+    allowed = [p for p in inspect.signature(cls.__init__).parameters if p != "self"]
+    _check_keys(f"[{where}] type '{kind}'", params, allowed)
+    try:
+        return cls(**params)
+    except (TypeError, ValueError) as exc:
+        raise GimpxError(f"[{where}] type '{kind}': bad parameter value ({exc}).") from exc

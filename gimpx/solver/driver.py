@@ -1,0 +1,326 @@
+"""The load-step driver: steps, cuts, commit and migration (seed sec. 2.2).
+
+One load step: locate the particles and weigh them (stencil), let the terms prepare the step,
+build the COO pattern, solve with Newton (:func:`gimpx.solver.newton.newton`), then move the
+particles, update their domains and volumes, commit stress and state, and discard the grid
+increment (grid reset). A step that does not converge is cut in halves; the last converged
+state is never touched by a failed attempt. The driver loops over the run's terms and names no
+physics.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import defaultdict
+from contextlib import closing
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+
+from gimpx._dolfinx import dolfinx
+from gimpx.assembly import StencilAssembler
+from gimpx.errors import ConvergenceError, GimpxError, as_float, as_int
+from gimpx.parallel import migrate
+from gimpx.points import MaterialPoints
+from gimpx.solver.control import LoadControl
+from gimpx.solver.newton import LinearSolver, NewtonResult, NewtonSystem, newton, reactions
+from gimpx.stencil import build_stencil, check_points_in_grid
+from gimpx.terms.base import StepData
+
+
+@dataclass
+class SolverSettings:
+    """Newton and linear-solver settings (``petsc_options`` use the prefix ``gimpx_``)."""
+
+    rtol: float = 1e-9
+    max_iterations: int = 25
+    max_cuts: int = 6
+    petsc_options: dict = field(default_factory=dict)
+
+    def check(self) -> None:
+        rtol = as_float(self.rtol, "solver rtol")
+        if not 0.0 < rtol < 1.0:
+            raise GimpxError(f"solver rtol must lie in (0, 1) (got {self.rtol}).")
+        self.max_iterations = as_int(self.max_iterations, "solver max_iterations", 1)
+        self.max_cuts = as_int(self.max_cuts, "solver max_cuts", 0)
+        if not isinstance(self.petsc_options, dict):
+            raise GimpxError(
+                "solver petsc_options must be a table of PETSc options, e.g. "
+                f"{{ksp_type = \"cg\", pc_type = \"gamg\"}} (got {self.petsc_options!r})."
+            )
+
+
+@dataclass
+class StepRecord:
+    step: int
+    load_factor: float
+    iterations: int
+    residuals: list[float]
+    cuts: int
+    wall_time: float
+    active_nodes: int
+    reactions: dict = field(default_factory=dict)
+    path: float = 0.0
+
+
+class PhaseTimer:
+    """Wall time accumulated by phase (locate_basis, material, assembly, solve, output)."""
+
+    def __init__(self) -> None:
+        self.totals: dict[str, float] = defaultdict(float)
+
+    def __call__(self, phase: str):
+        timer = self
+
+        class _Span:
+            def __enter__(self):
+                self.t0 = time.perf_counter()
+
+            def __exit__(self, *exc):
+                timer.totals[phase] += time.perf_counter() - self.t0
+
+        return _Span()
+
+
+def convergence_rate(residuals: list[float], floor: float = 1e-13) -> float:
+    """Observed Newton order from the last three relative residuals above round-off (``floor``:
+    a residual at the round-off level of ~1e-15 no longer measures the rate):
+    p = log(r_k+1 / r_k) / log(r_k / r_k-1) (2 for quadratic convergence)."""
+    r = [x for x in residuals if x > floor]
+    if len(r) < 3:
+        raise ValueError(f"need three residuals above {floor:g} to estimate a rate, got {r}")
+    r0, r1, r2 = r[-3:]
+    return float(np.log(r2 / r1) / np.log(r1 / r0))
+
+
+def right_stretch_diagonal(F: npt.NDArray, dim: int) -> npt.NDArray:
+    """Diagonal of U = sqrt(F^T F) on the grid axes (N, dim), for cpGIMP domains."""
+    f = F[:, :dim, :dim]
+    c = np.einsum("pki,pkj->pij", f, f)
+    lam, q = np.linalg.eigh(c)
+    u = np.einsum("pik,pk,pjk->pij", q, np.sqrt(np.maximum(lam, 0.0)), q)
+    return np.diagonal(u, axis1=1, axis2=2).copy()
+
+
+class Solver:
+    """Runs a scene: ``run()`` goes through every load step.
+
+    Args:
+        scene: a :class:`gimpx.Scene` (validated here) or its prepared form
+            (``scene.validate()``).
+        writer: an output writer (:class:`gimpx.io.OutputWriter`) or None.
+        progress: a callable ``progress(record, n_steps)`` after each step, or None.
+
+    The solver owns a PETSc KSP; :meth:`close` (or ``with Solver(...) as solver``) destroys
+    it, and it is created again if the solver is used after that.
+    """
+
+    def __init__(self, scene, writer=None, progress=None) -> None:
+        run = scene.validate()  # a prepared scene is its own validation
+        self.scene = run
+        self.grid = run.grid
+        run.points = run.points  # the run advances the scene's points (this rank's, in MPI)
+        self.points: MaterialPoints = run.points
+        self.material = run.material
+        self.settings: SolverSettings = run.solver
+        self.terms = run.terms
+        self.control = run.loading.control or LoadControl()
+        self.writer = writer
+        self.progress = progress
+        self.timer = PhaseTimer()
+        self.history: list[StepRecord] = []
+        self.load_factor = 0.0
+        self.path = 0.0  # load factor, or the controlled measure under indirect control
+        self._path_name = self.control.name
+        self.step_index = 0
+        self.increment = dolfinx.fem.Function(self.grid.space, name="displacement_increment")
+        self.reactions: dict[str, npt.NDArray[np.float64]] = {}
+        self._linear: LinearSolver | None = None
+        self._ksp = self.linear.ksp
+        if not self.points.state:
+            self.points.state = self.material.initial_state(self.points.count)
+        self.fields = {}
+        for term in self.terms:
+            for key, value in term.initial_state(self.points.count).items():
+                self.points.state.setdefault(key, value)
+            space = term.field(self.grid)
+            if space is not None:
+                self.fields[space.name] = space
+        if len(self.fields) > 1:
+            raise GimpxError(f"a run holds one extra unknown field; these terms bring "
+                             f"{sorted(self.fields)}: list one of them.")
+
+    # -- PETSc objects ------------------------------------------------------------------------
+    @property
+    def linear(self) -> LinearSolver:
+        """The run's linear solver (created on first use, again after :meth:`close`)."""
+        if self._linear is None:
+            self._linear = LinearSolver(self.grid.comm, self.settings.petsc_options)
+            self._ksp = self._linear.ksp
+        return self._linear
+
+    def close(self) -> None:
+        """Destroy the PETSc objects the solver owns."""
+        if self._linear is not None:
+            self._linear.destroy()
+            self._linear = None
+
+    def __enter__(self) -> Solver:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # -- the load-step loop --------------------------------------------------------------------
+    def run(self) -> list[StepRecord]:
+        factors = self.scene.loading.factors()
+        done = self.step_index
+        for k, target in enumerate(factors[done:], start=done + 1):
+            record = self.advance(target, step=k)
+            if self.writer is not None:
+                with self.timer("output"):
+                    self.writer.write_step(self, record)
+            if self.progress is not None:
+                self.progress(record, len(factors))
+        return self.history
+
+    def advance(self, target: float, step: int) -> StepRecord:
+        """Go from the current path parameter to ``target``, cutting the increment on failure."""
+        t0 = time.perf_counter()
+        start = self.path
+        pending = [target]
+        cuts, iterations, residuals = 0, 0, []
+        active = 0
+        while pending:
+            goal = pending[-1]
+            try:
+                result = self._load_step(self.path, goal, step)
+            except ConvergenceError as exc:
+                if cuts >= self.settings.max_cuts:
+                    error = ConvergenceError(
+                        f"load step {step} ({self._path_name} {start:g} -> {target:g}) did not "
+                        f"converge after {cuts} cuts of the increment: {exc}. The last "
+                        f"converged state ({self._converged_at()}) is kept; try more load "
+                        "steps, a looser rtol or more max_iterations."
+                    )
+                    error.cause = str(exc)  # the reason of the last attempt, without advice
+                    raise error from exc
+                cuts += 1
+                pending.append(0.5 * (self.path + goal))
+                continue
+            pending.pop()
+            iterations += result[0]
+            residuals.extend(result[1])
+            active = result[2]
+        self.step_index = step
+        record = StepRecord(step, self.load_factor, iterations, residuals, cuts,
+                            time.perf_counter() - t0, active,
+                            {k: v.tolist() for k, v in self.reactions.items()}, target)
+        self.history.append(record)
+        return record
+
+    def _converged_at(self) -> str:
+        if self.scene.loading.control is None:
+            return f"load factor {self.load_factor:g}"
+        return f"control {self.path:g}, load factor {self.load_factor:g}"
+
+    def _load_step(self, path_n: float, path: float, step: int) -> tuple[int, list[float], int]:
+        """One attempt at the step from path parameter path_n to path; commits on success.
+
+        The path parameter is the load factor (load control) or the controlled displacement
+        measure (indirect control, where the load factor is an unknown of the step).
+        """
+        grid, comm = self.grid, self.grid.comm
+        with self.timer("locate_basis"):
+            stencil = build_stencil(grid, self.points, self.scene.scheme)
+            active = stencil.active_nodes(self.scene.active_tolerance)
+            data = StepData(step, grid, self.points, stencil, active, self.material,
+                            rtol=self.settings.rtol)
+            for term in self.terms:
+                term.begin_step(data)
+        with self.timer("assembly"):
+            data.assembler = self._assembler(data)
+        with closing(data.assembler) as asm:  # the matrix and vectors go on every path
+            with self.timer("assembly"):
+                unit_load = self._unit_load(data)
+            lam, dofs, target = self.control.begin(grid, self.terms, self.load_factor,
+                                                   path_n, path)
+            self.control.prepare(data, self.points, stencil, path_n, path)
+            system = NewtonSystem(data, dofs, target, unit_load)
+            result = newton(self.terms, data, system, self.control, self.settings,
+                            self.linear, self.timer, lam)
+            forces = reactions(grid, self.scene.reaction_labels, result.residual)
+            self._commit(data, result)
+            n_active = int(comm.allreduce(int(active[: asm.n_owned_nodes].sum())))
+        self.reactions = forces
+        self.load_factor = result.load_factor
+        self.path = path
+        return result.iterations, result.residuals, n_active
+
+    def _assembler(self, data: StepData) -> StencilAssembler:
+        """The step's matrix and vectors: the stencil pattern, the terms' constant blocks,
+        the extra field and the points whose coupled blocks the pattern starts with."""
+        blocks = [b for b in (t.constant_blocks(data) for t in self.terms) if b is not None]
+        extra = None
+        if blocks:
+            extra = (np.concatenate([b[0] for b in blocks]),
+                     np.concatenate([b[1] for b in blocks]))
+        coupled = None
+        for term in self.terms:
+            points = term.pattern_points(data)
+            coupled = points if points is not None else coupled
+        space = next(iter(self.fields.values()), None)
+        if space is None:
+            return StencilAssembler(self.grid, data.stencil, None, None, extra)
+        return StencilAssembler(self.grid, data.stencil, space.space,
+                                data.field_data[space.name].dofs, extra,
+                                coupled_points=coupled)
+
+    def _unit_load(self, data: StepData) -> npt.NDArray[np.float64]:
+        """The terms' external force at load factor 1, summed over the ranks."""
+        total = np.zeros((data.stencil.node_volume.size, self.grid.dim))
+        for term in self.terms:
+            force = term.unit_load(data)
+            if force is not None:
+                total += force
+        if self.grid.comm.size > 1 or total.any():  # collective in parallel
+            total = data.assembler.nodal_sum(total)
+        return total
+
+    def _commit(self, data: StepData, result: NewtonResult) -> None:
+        """Move the points (unless the scene keeps them fixed: a small-strain analysis with the
+        points as fixed quadrature points), update domains and volumes, commit the state and
+        let every term keep its converged iterate."""
+        points, dim, step, stencil = self.points, self.grid.dim, data.step, data.stencil
+        du, trial = result.iterate.du, result.iterate.trial
+        if not self.scene.move_points:
+            points.F, points.stress, points.strain = trial.F, trial.stress, trial.strain
+            if trial.state:
+                points.state = trial.state
+            self.increment.x.array[:] = du.ravel()
+            for term in self.terms:
+                term.commit(data, result.iterate)
+            return
+        x = points.x + stencil.interpolate(du)
+        J = np.linalg.det(trial.F)
+        inverted = self.grid.comm.allreduce(int(np.sum(J <= 0.0)))
+        if inverted:
+            raise ConvergenceError(f"{inverted} points inverted (det F <= 0)")
+        half_width = points.half_width
+        if self.scene.scheme == "cpgimp":
+            half_width = points.half_width0 * right_stretch_diagonal(trial.F, dim)
+        moved = MaterialPoints(x=x, half_width=half_width, volume=points.volume0 * J,
+                               mass=points.mass, x0=points.x0, ids=points.ids)
+        check_points_in_grid(self.grid, moved, step)
+        points.x, points.half_width, points.volume = x, half_width, moved.volume
+        points.F, points.stress, points.strain = trial.F, trial.stress, trial.strain
+        if trial.be is not None:
+            points.be = trial.be
+        if trial.state:
+            points.state = trial.state
+        self.increment.x.array[:] = du.ravel()
+        if self.grid.comm.size > 1:  # particles that left this rank's cells go to their owner
+            self.points = self.scene.points = migrate(self.grid, points)
+        for term in self.terms:
+            term.commit(data, result.iterate)

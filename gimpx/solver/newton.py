@@ -1,0 +1,283 @@
+"""Newton on the background grid, generic over the terms of a run.
+
+One load step's nonlinear solve: every iteration evaluates the terms at the iterate, sums
+their residuals (plus the proportional external load -lambda f_hat and the constant blocks),
+tests convergence, sums their tangent blocks, lifts the prescribed increments and solves.
+The path control (load control, or indirect displacement control with its bordered solve) is
+a strategy with three hooks (``begin``, ``satisfied``, ``correct``). Nothing here names a
+physics; the order of the arithmetic is that of the seed's algorithm (eqs 10-14).
+
+PETSc objects are owned: :class:`LinearSolver` holds the KSP and is destroyed by its owner
+(:meth:`gimpx.Solver.close`), the vectors of a solve are destroyed on every path.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from gimpx._dolfinx import PETSc
+from gimpx.errors import ConvergenceError, GimpxError
+from gimpx.terms.base import Iterate, Residual, StepData, Tangent
+from gimpx.terms.dirichlet import constraint_dofs
+
+DEFAULT_PETSC_OPTIONS = {
+    "ksp_type": "preonly",
+    "pc_type": "lu",
+    "pc_factor_mat_solver_type": "mumps",
+}
+
+
+class LinearSolver:
+    """The PETSc KSP of a run (options prefix ``gimpx_``) and the solve with lifting.
+
+    Args:
+        comm: the grid's communicator.
+        petsc_options: the scene's PETSc options (without the prefix).
+    """
+
+    prefix = "gimpx_"
+
+    def __init__(self, comm, petsc_options: dict) -> None:
+        options = PETSc.Options()
+        user = dict(petsc_options)
+        # the MUMPS default only when the user picks no preconditioner of their own
+        defaults = DEFAULT_PETSC_OPTIONS if "pc_type" not in user else {}
+        merged = {**defaults, **user}
+        for key, value in merged.items():
+            options[self.prefix + key] = value
+        self.ksp = PETSc.KSP().create(comm)
+        self.ksp.setOptionsPrefix(self.prefix)
+        try:
+            self.ksp.setFromOptions()
+            self.ksp.getPC().setFromOptions()
+        except PETSc.Error as exc:
+            self.ksp.destroy()
+            raise GimpxError(
+                f"PETSc refused the solver options {merged}: {exc}. Check the names against "
+                "the PETSc manual (e.g. ksp_type cg/gmres/preonly, pc_type gamg/lu/jacobi)."
+            ) from exc
+        finally:
+            for key in merged:  # the options live in this KSP now, not in the global database
+                options.delValue(self.prefix + key)
+
+    def solve(self, asm, matrix, dofs, remaining, bc_rows, x_bc, rhs, solution):
+        """Lift the prescribed increments (MatZeroRowsColumns), solve, unpack the fields.
+
+        Args:
+            asm: the step's assembler.
+            matrix: the assembled tangent (PETSc Mat).
+            dofs: local constrained displacement dofs (n_c,).
+            remaining: their remaining prescribed increments (n_c,).
+            bc_rows: global rows to zero (constrained owned dofs and fixed field dofs).
+            x_bc, rhs, solution: work vectors of the step's layout.
+
+        Returns:
+            The displacement correction (n_nodes, d) and the field correction (or None).
+        """
+        n_u = asm.n_owned_nodes * asm.dim
+        values = np.zeros((asm.n_nodes, asm.dim))
+        owned = dofs < n_u
+        values.ravel()[dofs[owned]] = remaining[owned]
+        asm.pack(x_bc, values)
+        matrix.zeroRowsColumns(bc_rows, 1.0, x_bc, rhs)
+        self.ksp.setOperators(matrix)
+        self.ksp.solve(rhs, solution)
+        reason = self.ksp.getConvergedReason()
+        if reason < 0:
+            raise ConvergenceError(f"the linear solver failed (PETSc KSP reason {reason})")
+        if not np.all(np.isfinite(solution.getArray(readonly=True))):
+            raise ConvergenceError("the linear solve returned NaN or Inf")
+        return asm.unpack(solution)
+
+    def solve_again(self, asm, rhs, solution):
+        """Solve with the last operator (and factorisation) for another right-hand side whose
+        constrained rows are zero."""
+        self.ksp.solve(rhs, solution)
+        if self.ksp.getConvergedReason() < 0:
+            raise ConvergenceError("the linear solver failed on the control solve")
+        return asm.unpack(solution)
+
+    def destroy(self) -> None:
+        self.ksp.destroy()
+
+
+@contextmanager
+def work_vectors(asm, count: int = 3) -> Iterator[list[PETSc.Vec]]:
+    """``count`` vectors of the step's layout, destroyed on every path."""
+    vectors = [asm.create_vector() for _ in range(count)]
+    try:
+        yield vectors
+    finally:
+        for v in vectors:
+            v.destroy()
+
+
+@dataclass
+class NewtonResult:
+    """A converged Newton solve of a load step.
+
+    Attributes:
+        iterations: Newton iterations taken.
+        residuals: relative residual of each iteration.
+        load_factor: the load factor at convergence.
+        iterate: the converged iterate (increments and the points' trial response).
+        residual: the residual of the last iteration (its parts give the reactions).
+    """
+
+    iterations: int
+    residuals: list[float]
+    load_factor: float
+    iterate: Iterate
+    residual: Residual
+
+
+class NewtonSystem:
+    """What Newton needs of a step besides the terms: constraints, free dofs, loads.
+
+    Args:
+        step: the step's data (assembler built).
+        dofs: local constrained displacement dofs (n_c,) and ``target`` their increments.
+        unit_load: the nodal external force at load factor 1 (n_nodes, d), ghosts summed.
+    """
+
+    def __init__(self, step: StepData, dofs: npt.NDArray[np.int64], target, unit_load) -> None:
+        asm, dim = step.assembler, step.grid.dim
+        self.dofs, self.target, self.unit_load = dofs, target, unit_load
+        self.inactive = np.repeat(~step.active[: asm.n_owned_nodes], dim).astype(float)
+        free = np.ones(asm.n_nodes * dim, dtype=bool)
+        free[dofs] = False
+        free &= np.repeat(step.active, dim)
+        self.free = free.reshape(asm.n_nodes, dim)
+        self.bc_rows = asm.global_dofs[dofs[dofs < asm.n_owned_nodes * dim]]
+
+
+def newton(terms, step: StepData, system: NewtonSystem, control, settings,
+           linear: LinearSolver, timer, lam: float) -> NewtonResult:
+    """Solve one load step: iterate until the residual, the constraints and every term's own
+    conditions are satisfied.
+
+    Args:
+        terms: the run's terms, in order.
+        step: the step's data (assembler built, ``field_data`` filled by the terms).
+        system: constraints, free dofs and the unit load of the step.
+        control: the path control (``satisfied``, ``correct``).
+        settings: rtol and max_iterations.
+        linear: the run's linear solver.
+        timer: a phase timer (``timer(phase)`` is a context manager).
+        lam: the load factor at the start of the iterations.
+
+    Returns:
+        The converged :class:`NewtonResult`.
+
+    Raises:
+        ConvergenceError: no convergence within ``settings.max_iterations`` (with the reason),
+            a NaN residual, or a failed linear solve.
+    """
+    asm, comm, dim = step.assembler, step.grid.comm, step.grid.dim
+    fields = list(step.field_data)
+    it = Iterate(np.zeros((asm.n_nodes, dim)), {name: np.zeros(asm.n_l) for name in fields})
+    residuals: list[float] = []
+    reference = 0.0
+
+    def norm(values):
+        return asm.owned_norm(values, comm)
+
+    with work_vectors(asm) as (x_bc, solution, rhs):
+        for iteration in range(settings.max_iterations + 1):
+            it.iteration = iteration
+            with timer("material"):
+                for term in terms:
+                    term.evaluate(step, it)
+            with timer("assembly"):
+                r = assemble_residual(terms, step, it, system, lam, norm)
+                r_norm = norm(np.where(system.free, r.u, 0.0))
+                reference = max(reference, *r.scales)
+            remaining = system.target - it.du.ravel()[system.dofs]
+            constraint_done = control.satisfied(step, it, remaining)
+            residuals.append(r_norm / reference if reference > 0 else 0.0)
+            if not np.isfinite(r_norm):
+                raise ConvergenceError("the residual is NaN or Inf")
+            converged = constraint_done and r_norm <= settings.rtol * reference
+            pending = [why for why in (t.converged(step, it, converged) for t in terms) if why]
+            if converged and not pending:
+                return NewtonResult(iteration, residuals, lam, it, r)
+            if iteration == settings.max_iterations:
+                why = (f"relative residual {residuals[-1]:.3e} > rtol {settings.rtol:g}"
+                       if residuals[-1] > settings.rtol else
+                       pending[0] if pending else "the prescribed increments not reached")
+                raise ConvergenceError(f"Newton reached {iteration} iterations with {why}")
+            with timer("assembly"):
+                matrix = assemble_tangent(terms, step, it, system, fields)
+            with timer("solve"):
+                asm.pack(rhs, -r.u, -r.fields[fields[0]] if fields else None)
+                rows = system.bc_rows
+                if fields:
+                    fixed = ~r.free[fields[0]][: asm.n_l_owned]
+                    rows = np.concatenate([rows, asm.l_global[np.flatnonzero(fixed)]]).astype(
+                        PETSc.IntType)
+                a, a_f = linear.solve(asm, matrix, system.dofs, remaining, rows, x_bc, rhs,
+                                      solution)
+                a, a_f, lam = control.correct(step, it, system, linear, rhs, solution, a, a_f,
+                                              lam)
+                it.du += a
+                it.du.ravel()[system.dofs] = system.target  # exact, not target - du + du
+                if fields:
+                    it.fields[fields[0]] += a_f
+    raise AssertionError("unreachable")  # pragma: no cover
+
+
+def assemble_residual(terms, step: StepData, it: Iterate, system: NewtonSystem, lam: float,
+                      norm) -> Residual:
+    """The residual of the iterate: the terms' contributions, minus lambda f_hat, plus the
+    constant blocks' K du (:meth:`gimpx.assembly.StencilAssembler.extra_force`)."""
+    asm = step.assembler
+    r = Residual(asm.n_nodes, step.grid.dim, norm)
+    for term in terms:
+        term.residual(step, it, r)
+    r.add(lam * system.unit_load, "external_load", scale=True, sign=-1.0)
+    constant = asm.extra_force(it.du)
+    if constant is not None:
+        r.add(constant, "constant_blocks")
+    return r
+
+
+def assemble_tangent(terms, step: StepData, it: Iterate, system: NewtonSystem, fields):
+    """The tangent matrix of the iterate: the terms' blocks, the constant blocks (in the
+    pattern) and ones on the diagonal of inactive displacement dofs."""
+    asm = step.assembler
+    k = Tangent()
+    for term in terms:
+        term.tangent(step, it, k)
+    diagonal = system.inactive
+    if fields:
+        diagonal = np.concatenate([system.inactive, np.zeros(asm.n_l_owned)])
+    groups, coupled = k.coupled if k.coupled is not None else (None, None)
+    return asm.assemble_matrix(k.displacement, diagonal, coupled, groups)
+
+
+def reactions(grid, labelled, r: Residual) -> dict[str, npt.NDArray[np.float64]]:
+    """The force each constraint takes: the reacting parts of the residual summed over its
+    dofs, per component (every rank gets the global sums).
+
+    Args:
+        grid: the background grid.
+        labelled: (label, term) of the constraining terms.
+        r: the converged residual.
+    """
+    dim, comm = grid.dim, grid.comm
+    force = r.parts[r.reacting[0]]
+    for name in r.reacting[1:]:
+        force = force + r.parts[name]
+    n_owned_dofs = grid.space.dofmap.index_map.size_local * dim
+    out = {}
+    for label, term in labelled:
+        g = np.concatenate(constraint_dofs(grid, term)[0])
+        g = g[g < n_owned_dofs]  # each node's force counted by its owner
+        out[label] = comm.allreduce(np.bincount(g % dim, weights=force.ravel()[g],
+                                                minlength=dim))
+    return out

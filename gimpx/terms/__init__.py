@@ -1,0 +1,44 @@
+"""Terms: every piece of physics a load step assembles (:mod:`~gimpx.terms.base` holds the
+protocol). Loads, Dirichlet constraints, the ghost penalty and the material's internal force
+live here; B-bar and finite strain in :mod:`gimpx.kinematics`, gradient plasticity in
+:mod:`gimpx.gradient`."""
+
+from gimpx.terms.base import (
+    Constraint,
+    Effect,
+    FieldSpace,
+    Iterate,
+    LawResponse,
+    PointResponse,
+    Residual,
+    StepData,
+    Tangent,
+    Term,
+)
+from gimpx.terms.dirichlet import Dirichlet, constrained_dofs, reaction_labels
+from gimpx.terms.ghost import GhostPenalty
+from gimpx.terms.internal import InternalForce, MaterialLaw
+from gimpx.terms.loads import Gravity, Load, PointLoad, Traction
+
+__all__ = [
+    "Constraint",
+    "Dirichlet",
+    "Effect",
+    "FieldSpace",
+    "GhostPenalty",
+    "Gravity",
+    "InternalForce",
+    "Iterate",
+    "LawResponse",
+    "Load",
+    "MaterialLaw",
+    "PointLoad",
+    "PointResponse",
+    "Residual",
+    "StepData",
+    "Tangent",
+    "Term",
+    "Traction",
+    "constrained_dofs",
+    "reaction_labels",
+]

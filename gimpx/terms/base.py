@@ -1,0 +1,304 @@
+"""The term protocol: how every piece of physics plugs into a gimpx load step.
+
+A scene lists *effects*; each effect is a :class:`Term`, and the material's internal force is
+one more term that the scene always has (:class:`gimpx.terms.internal.InternalForce`). The
+load-step driver and Newton (:mod:`gimpx.solver`) only ever call the hooks below, in this
+order, on every term of the run; they name no physics. A term implements the hooks that apply
+to it and inherits the empty defaults for the rest.
+
+Declared once, before the run (:mod:`gimpx.scene.validate`):
+
+* ``check(scene)``: raise :class:`gimpx.GimpxError` for bad parameters or combinations;
+* ``kinematics()``: a kinematics strategy (:mod:`gimpx.kinematics`) the term selects, or None;
+* ``strain_operator()``: a strain operator for the internal force (B-bar), or None;
+* ``point_law(material)``: the constitutive update at the points, when the term owns it
+  (gradient plasticity: the stress follows from the strain and the nodal multiplier), or None;
+* ``field(grid)``: an extra unknown field (:class:`FieldSpace`, e.g. the Hermite multiplier);
+* ``initial_state(n)``: extra per-point state arrays the term carries.
+* ``keeps_small_supports``: True when the term stabilises nodes with a sliver of support, so
+  that every supported node stays active.
+
+Per load step (``StepData``: stencil, assembler, load factors):
+
+* ``begin_step(step)``: per-step evaluations (basis values at the points);
+* ``constant_blocks(step)``: a constant stiffness (node blocks, matrices) whose force K du is
+  added to the residual (the ghost penalty);
+* ``unit_load(step)``: the external force at load factor 1 (loads scaled by the load factor);
+* ``constraints(grid, lam_n, lam)``: prescribed increments of grid dofs (Dirichlet);
+* ``pattern_points(step)``: points whose coupled blocks the matrix pattern should hold.
+
+Per Newton iteration (``Iterate``: the unknown increments and the points' trial response):
+
+* ``evaluate(step, it)``: the points' response to the iterate (writes ``it.trial``);
+* ``residual(step, it, r)``: add contributions to the residual ``r`` (:class:`Residual`);
+* ``tangent(step, it, k)``: add blocks to the tangent ``k`` (:class:`Tangent`);
+* ``converged(step, it, rest)``: None when the term's own conditions hold (``rest``: whether
+  everything else has converged), else the reason it has not (complementarity: Kuhn-Tucker
+  unloading of the gradient model);
+
+On convergence: ``commit(step, it)``; for output: ``outputs()`` (DOLFINx functions).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+Array = npt.NDArray[np.float64]
+
+
+@dataclass
+class Constraint:
+    """Prescribed displacement increment of one component at lattice vertices.
+
+    Attributes:
+        lattice: flat lattice indices of the vertices (n,).
+        component: the displacement component (0 .. d-1).
+        value: the increment of the step at each vertex (n,).
+    """
+
+    lattice: npt.NDArray[np.int64]
+    component: int
+    value: Array
+
+
+@dataclass
+class LawResponse:
+    """What a constitutive update at the points returns.
+
+    Attributes:
+        stress: Cauchy stress (N, 3, 3).
+        tangent: dsigma/deps (N or 1, d, d, d, d), d the dimension the law was called with.
+        state: the trial internal state (name -> (N, ...)).
+        extras: whatever else the law's term needs later in the iteration.
+    """
+
+    stress: Array
+    tangent: Array
+    state: dict[str, Array]
+    extras: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class PointResponse:
+    """The points' response to a trial iterate (committed only on convergence).
+
+    Attributes:
+        stress: Cauchy stress (N, 3, 3).
+        tangent: spatial tangent (N or 1, k, k, k, k) (k = d, or 3 for B-bar).
+        gradients: basis gradients the internal force uses (N, nn, d) (current ones at
+            finite strain).
+        volume: point volumes the internal force uses (N,).
+        state: trial internal state.
+        strain: trial total (small) or elastic logarithmic (finite) strain (N, 3, 3).
+        F: trial deformation gradient (N, 3, 3).
+        be: trial elastic left Cauchy-Green tensor (N, 3, 3), finite strain only.
+        extras: data of the strain operator and of the law (e.g. group-mean gradients).
+    """
+
+    stress: Array
+    tangent: Array
+    gradients: Array
+    volume: Array
+    state: dict[str, Array]
+    strain: Array
+    F: Array
+    be: Array | None
+    extras: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class FieldSpace:
+    """An extra unknown field a term brings: a DOLFINx space and where the points sit in it.
+
+    Attributes:
+        name: the field's name (the key of its increment in :attr:`Iterate.fields`).
+        space: an object with ``index_map`` (DOLFINx) and ``evaluate(x)`` returning per-point
+            basis data with ``dofs`` (N, nh) local dofs of each point's cell.
+    """
+
+    name: str
+    space: Any
+
+
+@dataclass
+class StepData:
+    """What the terms see of one load step, built by the driver before Newton.
+
+    Attributes:
+        step: the load-step index (1-based).
+        grid: the :class:`gimpx.BackgroundGrid`.
+        points: the :class:`gimpx.MaterialPoints` at the start of the step.
+        stencil: the :class:`gimpx.Stencil` of the step (GIMP weights and gradients).
+        active: active grid nodes (n_nodes,) bool.
+        material: the scene's material.
+        field_data: per-step evaluations of the extra fields, by field name.
+        assembler: the step's :class:`gimpx.assembly.StencilAssembler` (set once built).
+        rtol: the relative tolerance of Newton (terms with residuals of their own use it).
+    """
+
+    step: int
+    grid: Any
+    points: Any
+    stencil: Any
+    active: npt.NDArray[np.bool_]
+    material: Any
+    field_data: dict[str, Any] = field(default_factory=dict)
+    assembler: Any = None
+    rtol: float = 1e-9
+
+
+@dataclass
+class Iterate:
+    """The Newton iterate of a load step and the points' response to it.
+
+    Attributes:
+        du: grid displacement increment of the step (n_nodes, d), ghosts included.
+        fields: increments of the extra fields by name (local arrays, ghosts included).
+        iteration: the Newton iteration (0 for the first evaluation).
+        trial: the points' trial response (:class:`gimpx.terms.internal.PointResponse`).
+    """
+
+    du: Array
+    fields: dict[str, Array] = field(default_factory=dict)
+    iteration: int = 0
+    trial: Any = None
+
+
+class Residual:
+    """The residual of one iteration, accumulated term by term, field by field.
+
+    The displacement part ``u`` (n_nodes, d) starts at zero; each term adds its contribution
+    with :meth:`add`. Contributions added with ``scale=True`` (internal and external forces)
+    also set the force scale the convergence test is relative to: the largest norm seen in
+    the step, so that a stress-free solution (a rigid motion) does not make it vanish.
+    Other fields (``fields[name]``) carry their own residual, the term's free dofs
+    (``free[name]``) and their convergence flag (``field_converged[name]``).
+    """
+
+    def __init__(self, n_nodes: int, dim: int, norm) -> None:
+        self.u = np.zeros((n_nodes, dim))
+        self._norm = norm
+        self.scales: list[float] = []
+        self.parts: dict[str, Array] = {}
+        self.fields: dict[str, Array] = {}
+        self.free: dict[str, npt.NDArray[np.bool_]] = {}
+        self.field_converged: dict[str, bool] = {}
+        #: names of the parts whose sum is the force the constraints react to
+        self.reacting: list[str] = []
+
+    def add(self, values: Array, name: str, scale: bool = False, sign: float = 1.0) -> None:
+        """Add ``sign * values`` (n_nodes, d) to the displacement residual.
+
+        Args:
+            values: nodal values (n_nodes, d), ghosts summed.
+            name: the contribution's name (kept in :attr:`parts`, e.g. for reactions).
+            scale: whether the contribution's norm sets the force scale.
+            sign: +1 (a force the grid resists, e.g. internal) or -1 (an applied load).
+        """
+        self.u = self.u + values if sign > 0 else self.u - values
+        self.parts[name] = values
+        if scale:
+            self.scales.append(self._norm(values))
+
+
+class Tangent:
+    """The tangent of one iteration as the pieces the assembler inserts.
+
+    Attributes:
+        displacement: the displacement block (PairBlocks, or group matrices (G, ne, ne)).
+        coupled: coupled blocks with a second field: (groups (G,), (K_uf, K_fu, K_ff)).
+    """
+
+    def __init__(self) -> None:
+        self.displacement: Any = None
+        self.coupled: tuple[Any, Any] | None = None
+
+
+class Term:
+    """A piece of physics of a scene (see the module docstring for the protocol)."""
+
+    name = "term"
+    #: the name the results use for this term (reactions of a constraint); None: a default
+    label: str | None = None
+    #: the term applies external loads (``unit_load``), which the load factor scales
+    applies_loads = False
+    #: the term stabilises nodes with a sliver of support: keep every supported node active
+    keeps_small_supports = False
+
+    # -- declarations -------------------------------------------------------------------------
+    def check(self, scene) -> None:  # noqa: B027 - optional hook
+        """Raise GimpxError for bad parameters (called before the run)."""
+
+    def kinematics(self):
+        """The kinematics strategy this term selects (None: no choice)."""
+        return None
+
+    def strain_operator(self):
+        """A strain operator for the internal force (None: the standard one)."""
+        return None
+
+    def point_law(self, material):
+        """The constitutive update at the points when this term owns it (None: the
+        material's own)."""
+        return None
+
+    def field(self, grid) -> FieldSpace | None:
+        """The extra unknown field this term brings (None: none)."""
+        return None
+
+    def initial_state(self, n: int) -> dict[str, Array]:
+        """Extra per-point state arrays (name -> (n, ...)) this term carries."""
+        return {}
+
+    # -- per load step ------------------------------------------------------------------------
+    def begin_step(self, step: StepData) -> None:  # noqa: B027 - optional hook
+        """Per-step evaluations, after the points are located and weighed."""
+
+    def constant_blocks(self, step: StepData) -> tuple[npt.NDArray, Array] | None:
+        """A constant stiffness as node blocks (M, m) and matrices (M, m d, m d), or None."""
+        return None
+
+    def unit_load(self, step: StepData) -> Array | None:
+        """The nodal external force (n_nodes, d) at load factor 1, or None."""
+        return None
+
+    def constraints(self, grid, lam_n: float = 0.0, lam: float = 0.0) -> list[Constraint]:
+        """The prescribed increments of the step from load factor lam_n to lam."""
+        return []
+
+    def pattern_points(self, step: StepData) -> npt.NDArray[np.int64] | None:
+        """Points whose coupled blocks the step's matrix pattern should hold, or None."""
+        return None
+
+    # -- per Newton iteration -----------------------------------------------------------------
+    def evaluate(self, step: StepData, it: Iterate) -> None:  # noqa: B027 - optional hook
+        """The points' response to the iterate (writes ``it.trial``)."""
+
+    def residual(self, step: StepData, it: Iterate, r: Residual) -> None:  # noqa: B027
+        """Add this term's residual contributions to ``r``."""
+
+    def tangent(self, step: StepData, it: Iterate, k: Tangent) -> None:  # noqa: B027
+        """Add this term's tangent blocks to ``k``."""
+
+    def converged(self, step: StepData, it: Iterate, rest: bool) -> str | None:
+        """None when this term's own conditions hold, else the reason they do not."""
+        return None
+
+    def commit(self, step: StepData, it: Iterate) -> None:  # noqa: B027 - optional hook
+        """Keep the converged iterate (called once, after convergence)."""
+
+    def reaction_label(self) -> str:
+        """The label of this term's reaction in the results."""
+        return self.label or self.name
+
+    def outputs(self) -> list:
+        """DOLFINx functions this term writes with the grid fields."""
+        return []
+
+
+#: the name scenes and TOML use for terms they list
+Effect = Term

@@ -1,0 +1,63 @@
+"""The internal force of the material: the term every scene has (seed eqs 13-14).
+
+Per iteration the points' response follows from three strategies chosen before the run: the
+kinematics (small strain or Hencky finite strain, :mod:`gimpx.kinematics`), the strain
+operator (standard, or B-bar) and the point law (the material's own update, or one owned by
+another term such as gradient plasticity). The term then adds f_int = sum_p v_p sigma_p G_p
+to the residual and the stiffness sum_p v_p G_p A_p G_p to the tangent.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from gimpx._dolfinx import MPI
+from gimpx.errors import ConvergenceError
+from gimpx.terms.base import Iterate, LawResponse, Residual, StepData, Tangent, Term
+
+
+class MaterialLaw:
+    """The material's own small-strain update: ``material.update(strain, state, dim)``."""
+
+    def __init__(self, material) -> None:
+        self.material = material
+
+    def __call__(self, strain, state, dim: int, step: StepData, it: Iterate) -> LawResponse:
+        response = self.material.update(strain, state, dim)
+        return LawResponse(response.stress, response.tangent, response.state)
+
+
+class InternalForce(Term):
+    """The material's internal force and stiffness at the points.
+
+    Args:
+        kinematics: a kinematics strategy (``evaluate(law, operator, step, it)``).
+        operator: a strain operator (``strain``, ``force``, ``stiffness``).
+        law: the point law (``law(strain, state, dim, step, it) -> LawResponse``).
+    """
+
+    name = "internal_force"
+
+    def __init__(self, kinematics, operator, law) -> None:
+        self.kinematics = kinematics
+        self.operator = operator
+        self.law = law
+
+    def evaluate(self, step: StepData, it: Iterate) -> None:
+        trial = self.kinematics.evaluate(self.law, self.operator, step, it)
+        finite = np.all(np.isfinite(trial.stress)) and np.all(np.isfinite(trial.tangent))
+        finite = finite and all(np.all(np.isfinite(v)) for v in trial.state.values())
+        comm = step.grid.comm
+        if comm.size > 1:
+            finite = comm.allreduce(bool(finite), op=MPI.LAND)
+        if not finite:
+            raise ConvergenceError("the material update returned NaN or Inf (stress, tangent "
+                                   "or internal state)")
+        it.trial = trial
+
+    def residual(self, step: StepData, it: Iterate, r: Residual) -> None:
+        r.add(self.operator.force(step, it.trial), self.name, scale=True)
+        r.reacting.append(self.name)
+
+    def tangent(self, step: StepData, it: Iterate, k: Tangent) -> None:
+        k.displacement = self.operator.stiffness(step, it.trial)
