@@ -13,6 +13,8 @@ rank's index map.
 
 from __future__ import annotations
 
+import math
+import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -21,6 +23,10 @@ import numpy.typing as npt
 
 from gimpx._dolfinx import MPI, dolfinx
 from gimpx.errors import GimpxError, as_float, as_int, as_vector
+
+# peak memory of BackgroundGrid.box per cell, by dimension: VmHWM - VmRSS measured on 1e6-cell
+# serial grids (1D 230 B, 2D 420 B, 3D 1000 B per cell), rounded up
+GRID_BYTES_PER_CELL = {1: 300, 2: 500, 3: 1200}
 
 _CELL_TYPES = {
     1: dolfinx.mesh.CellType.interval,
@@ -67,9 +73,11 @@ class BackgroundGrid:
         lower = as_vector(lower, "grid lower")
         upper = as_vector(upper, "grid upper")
         try:
-            cells = np.array([as_int(c, "grid cells", 1) for c in as_vector(cells, "grid cells")])
+            counts = [as_int(c, "grid cells", 1) for c in as_vector(cells, "grid cells")]
         except GimpxError:
             raise GimpxError(f"grid cells must be positive integers (got {cells!r}).") from None
+        check_grid_size(counts, comm)
+        cells = np.array(counts, dtype=np.int64)
         dim = lower.size
         if dim not in (1, 2, 3) or upper.size != dim or cells.size != dim:
             raise GimpxError(
@@ -236,6 +244,78 @@ class BackgroundGrid:
         ranges[axis] = np.array([k])
         mesh_ijk = np.stack(np.meshgrid(*ranges, indexing="ij"), axis=-1).reshape(-1, self.dim)
         return self.lattice_flat(mesh_ijk)
+
+
+def available_memory() -> int | None:
+    """Bytes of memory the machine can give a new allocation (``MemAvailable`` of
+    /proc/meminfo, else the free physical pages), or None when unknown."""
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return int(os.sysconf("SC_AVPHYS_PAGES")) * int(os.sysconf("SC_PAGE_SIZE"))
+    except (AttributeError, ValueError, OSError):
+        return None
+
+
+def grid_memory_estimate(cells: Sequence[int]) -> int:
+    """Estimated peak bytes of :meth:`BackgroundGrid.box` for ``cells`` (per axis): the mesh,
+    the vector P1 space and the lattice maps (:data:`GRID_BYTES_PER_CELL` per cell).
+
+    Args:
+        cells: cells per axis (1, 2 or 3 Python ints; any size, no overflow).
+
+    Returns:
+        The estimate in bytes.
+    """
+    per_cell = GRID_BYTES_PER_CELL.get(len(cells), GRID_BYTES_PER_CELL[3])
+    return per_cell * math.prod(int(c) for c in cells)
+
+
+def check_grid_size(cells: Sequence[int], comm: MPI.Comm = MPI.COMM_WORLD,
+                    available: int | None = None) -> None:
+    """Refuse a grid whose construction would not fit in memory, before DOLFINx allocates it.
+
+    Collective: rank 0 reads the available memory and decides for all ranks (in parallel
+    rank 0 builds the whole lattice before it is distributed).
+
+    Args:
+        cells: cells per axis (positive Python ints).
+        comm: the grid's communicator.
+        available: bytes available (default: :func:`available_memory`; no check if unknown).
+
+    Raises:
+        GimpxError: the estimate exceeds the available memory, with both and the fix.
+    """
+    if available is None:
+        available = available_memory() if comm.rank == 0 else None
+        if comm.size > 1:
+            available = comm.bcast(available, root=0)
+    if available is None:
+        return
+    estimate = grid_memory_estimate(cells)
+    if estimate > available:
+        total = math.prod(int(c) for c in cells)
+        fit = max(int(available // GRID_BYTES_PER_CELL.get(len(cells), GRID_BYTES_PER_CELL[3])),
+                  1)
+        raise GimpxError(
+            f"a grid of {[int(c) for c in cells]} cells ({total:.3g} cells) needs about "
+            f"{_bytes(estimate)} to build, but this machine has {_bytes(available)} available: "
+            f"use fewer cells (at most about {fit:.3g} in total here, i.e. coarser cells or a "
+            "smaller grid) or run on a machine with more memory."
+        )
+
+
+def _bytes(n: float) -> str:
+    for unit in ("B", "KiB", "MiB", "GiB", "TiB", "PiB"):
+        if n < 1024.0 or unit == "PiB":
+            return f"{n:.3g} {unit}"
+        n /= 1024.0
+    return f"{n:.3g} PiB"  # pragma: no cover
 
 
 def process_grid(cells: npt.NDArray[np.int64], parts: int) -> npt.NDArray[np.int64]:

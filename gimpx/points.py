@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
@@ -10,6 +11,8 @@ import numpy.typing as npt
 
 from gimpx.errors import GimpxError, as_float, as_int, as_vector
 from gimpx.grid import BackgroundGrid
+
+LOGGER = logging.getLogger("gimpx")
 
 Region = Callable[[npt.NDArray[np.float64]], npt.NDArray[np.bool_]]
 
@@ -100,12 +103,30 @@ class MaterialPoints:
         density: float,
         region: Region | None = None,
         box: tuple[Sequence[float], Sequence[float]] | None = None,
+        clip: bool = False,
     ) -> MaterialPoints:
         """n^d points per cell at the centres of an n^d sub-division of each cell.
 
         A point is kept when its centre lies in ``box`` (lower, upper) and ``region(x)`` is
         true. Each point's domain is its sub-cell, so domains of full cells tile the material
         with no gaps or overlaps (seed sec. 2.2); volume = product of domain lengths.
+
+        Args:
+            grid: the background grid (``lower``, ``spacing``, ``cells``, ``dim``).
+            points_per_cell: n, one for all axes or one per axis.
+            density: mass per unit volume (>= 0).
+            region: optional predicate on the point centres (N, d) -> (N,) bool.
+            box: optional (lower, upper) corners of the body, d entries each; it must lie in
+                the grid unless ``clip`` is true.
+            clip: keep only the part of ``box`` inside the grid instead of refusing a box
+                that reaches outside it.
+
+        Returns:
+            The seeded points.
+
+        Raises:
+            GimpxError: bad ``points_per_cell``/``density``, a box with upper <= lower, a box
+                reaching outside the grid (without ``clip``), or no point seeded.
         """
         dim = grid.dim
         counts = np.atleast_1d(np.asarray(points_per_cell, dtype=object))
@@ -130,9 +151,12 @@ class MaterialPoints:
         ]
         x = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, dim)
         keep = np.ones(x.shape[0], dtype=bool)
+        if not isinstance(clip, bool | np.bool_):
+            raise GimpxError(f"the body's clip must be true or false (got {clip!r}).")
         if box is not None:
             lo, hi = (as_vector(b, f"the body box {name}", dim)
                       for b, name in zip(box, ("lower", "upper"), strict=True))
+            _check_box(grid, lo, hi, clip)
             keep &= np.all((x >= lo) & (x <= hi), axis=1)
         if region is not None:
             inside = np.asarray(region(x), dtype=bool)
@@ -147,3 +171,31 @@ class MaterialPoints:
             raise GimpxError("the seeding region holds no points: check the box/region.")
         volume = float(np.prod(sub))
         return cls(x=x, half_width=sub / 2.0, volume=volume, mass=density * volume)
+
+
+def _check_box(grid: BackgroundGrid, lower: npt.NDArray[np.float64],
+               upper: npt.NDArray[np.float64], clip: bool) -> None:
+    """Refuse a body box (lower, upper), (d,) each, that is empty or reaches outside the grid
+    (by more than 1e-9 of a cell, for rounding); with ``clip`` only an empty box is refused
+    and the clipping is logged (INFO)."""
+    if np.any(upper <= lower):
+        raise GimpxError(
+            f"the body box upper {upper.tolist()} must exceed its lower {lower.tolist()} on "
+            "every axis: swap or fix the corners."
+        )
+    grid_lower = np.asarray(grid.lower, dtype=float)
+    grid_upper = grid_lower + np.asarray(grid.cells) * np.asarray(grid.spacing, dtype=float)
+    tol = 1e-9 * np.asarray(grid.spacing, dtype=float)
+    outside = (lower < grid_lower - tol) | (upper > grid_upper + tol)
+    if np.any(outside) and clip:
+        LOGGER.info("the body box from %s to %s is clipped to the grid from %s to %s",
+                    lower.tolist(), upper.tolist(), grid_lower.tolist(), grid_upper.tolist())
+    elif np.any(outside):
+        axes = ", ".join(str(a) for a in np.flatnonzero(outside))
+        raise GimpxError(
+            f"the body box from {lower.tolist()} to {upper.tolist()} reaches outside the grid "
+            f"from {grid_lower.tolist()} to {grid_upper.tolist()} (axis {axes}); the part "
+            "outside would be dropped. Shrink the box to the grid, enlarge the grid, or ask "
+            "for the clipping explicitly (clip = true in the [[body]], or seed(..., "
+            "clip=True))."
+        )

@@ -24,6 +24,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
+LOCKING_NU = 0.49  # Poisson's ratio from which a Q1 grid with several points per cell locks
+
 
 @dataclass
 class MaterialResponse:
@@ -59,3 +61,35 @@ class Material:
     ) -> MaterialResponse:
         """Response to the trial elastic strain (the return map)."""
         raise NotImplementedError
+
+
+def locking_warning(material: object, uses_bbar: bool, points_per_cell: float) -> str | None:
+    """The warning for a nearly incompressible material that will lock, or None.
+
+    With several points per cell every point imposes its own volume constraint on the Q1 grid
+    (volumetric locking: a much too stiff response) when Poisson's ratio approaches 0.5. The
+    B-bar effect relaxes the constraints; one point per cell has no more constraints than the
+    grid can carry.
+
+    Args:
+        material: the scene's material (its Poisson's ratio is read from ``nu``; a material
+            without ``nu`` gets no warning).
+        uses_bbar: whether the scene has the ``bbar`` effect.
+        points_per_cell: the mean number of material points per occupied cell.
+
+    Returns:
+        The message when ``nu >= LOCKING_NU``, B-bar is off and ``points_per_cell > 1``;
+        otherwise None.
+    """
+    nu = getattr(material, "nu", None)
+    if nu is None or uses_bbar or not points_per_cell > 1.0:
+        return None
+    nu = float(nu)
+    if not nu >= LOCKING_NU:
+        return None
+    return (
+        f"Poisson's ratio nu = {nu:g} >= {LOCKING_NU:g} (nearly incompressible) with "
+        f"{points_per_cell:g} points per cell and no B-bar: the grid locks volumetrically and "
+        "the response comes out far too stiff. Add the B-bar effect ([[effects]] type = "
+        "\"bbar\"), or seed one point per cell."
+    )

@@ -23,12 +23,13 @@ class LinearElastic(Material):
     """Isotropic linear elasticity with Young's modulus E and Poisson's ratio nu.
 
     1D is uniaxial stress (sigma_xx = E eps_xx, lateral strains free); 2D is plane strain.
+    Both parameters are required (no default Poisson's ratio: write ``nu = 0.0`` for none).
     """
 
     name = "linear_elastic"
     linear = True
 
-    def __init__(self, E: float, nu: float = 0.0) -> None:
+    def __init__(self, E: float, nu: float) -> None:
         self.E = float(E)
         self.nu = float(nu)
 
