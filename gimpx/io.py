@@ -1,17 +1,34 @@
-"""Output: particles as VTP files with a PVD series, grid fields through DOLFINx (VTX),
-and ``summary.json`` (per-step load factor, residuals, iterations, wall time; totals).
+"""Output: particles and grid fields as VTK XML files with PVD series, ``reactions.csv`` and
+``summary.json`` (per-step load factor, residuals, iterations, wall time; totals).
 
-Under MPI every rank writes its particles as one piece (``step_NNNNN_rR.vtp``) and rank 0 the
-index ``step_NNNNN.pvtp`` that ParaView opens as one data set; the PVD series lists the
-indices. The grid fields go through DOLFINx's parallel VTX writer; ``summary.json`` is written
-once, by rank 0, with global counts."""
+Layout of an output directory (``docs/results.md``)::
+
+    particles.pvd                the particle series, one entry per written step
+    particles/step_NNNNN.vtp     the particles after step NNNNN (serial)
+    grid.pvd                     the grid series (``output.grid_fields``)
+    grid/step_NNNNN.vtu          the grid nodes: displacement_increment, total_displacement
+    reactions.csv                step, load_factor, path, NAME_x, NAME_y, ... of every step
+    summary.json                 the run: every step's record, timings, machine
+
+The PVD ``timestep`` of an entry is the step index (unique and increasing, also when the
+loading goes back and forth); each file carries the step, its load factor and its path
+parameter as field data (``step``, ``load_factor``, ``path``).
+
+Under MPI every rank writes its particles as one piece (``step_NNNNN_rR.vtp``) and its owned
+grid cells as another (``grid/step_NNNNN_rR.vtu``); the PVD series list the pieces as the
+parts of a step (which both ParaView and ``pyvista.PVDReader`` read as one block per rank),
+and rank 0 also writes the parallel indices ``step_NNNNN.pvtp`` / ``.pvtu`` that open a single
+step as one data set. ``reactions.csv`` and ``summary.json`` are written by rank 0 alone, with
+global counts."""
 
 from __future__ import annotations
 
 import base64
 import json
 import platform
+import re
 import time
+import warnings
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
@@ -19,7 +36,12 @@ import numpy as np
 import numpy.typing as npt
 
 from gimpx._dolfinx import dolfinx
+from gimpx.errors import GimpxError
 from gimpx.points import MaterialPoints
+
+AXES = "xyz"
+VTK_CELL_TYPES = {1: 3, 2: 9, 3: 12}  # VTK_LINE, VTK_QUAD, VTK_HEXAHEDRON by dimension
+STEP_FILE = re.compile(r"step_(\d{5,})")
 
 
 def hencky_strain(F: npt.NDArray) -> npt.NDArray:
@@ -63,7 +85,9 @@ def point_arrays(points: MaterialPoints) -> dict[str, npt.NDArray]:
 
 def _data_array(name: str, values: npt.NDArray) -> str:
     values = np.ascontiguousarray(values)
-    if values.dtype.kind in "iu":
+    if values.dtype == np.uint8:
+        vtype = "UInt8"
+    elif values.dtype.kind in "iu":
         values = values.astype(np.int64)
         vtype = "Int64"
     else:
@@ -78,21 +102,58 @@ def _data_array(name: str, values: npt.NDArray) -> str:
     )
 
 
-def write_vtp(path: str | Path, x: npt.NDArray, arrays: dict[str, npt.NDArray]) -> None:
-    """Write points (N, d) with point arrays as a VTK PolyData file (one vertex per point)."""
+def _field_data(values: dict[str, float] | None) -> list[str]:
+    """The ``<FieldData>`` block of one-value arrays (a step's index, load factor, ...)."""
+    if not values:
+        return []
+    lines = ["<FieldData>"]
+    for name, value in values.items():
+        integer = isinstance(value, (int, np.integer)) and not isinstance(value, bool)
+        vtype = "Int64" if integer else "Float64"
+        text = str(int(value)) if integer else repr(float(value))
+        lines.append(f'<DataArray type="{vtype}" Name={quoteattr(name)} NumberOfTuples="1" '
+                     f'format="ascii">{text}</DataArray>')
+    return [*lines, "</FieldData>"]
+
+
+def _replace_text(path: str | Path, text: str) -> None:
+    """Write ``text`` to a temporary name and rename it: a reader never meets a half-written
+    file."""
+    tmp = Path(str(path) + ".tmp")
+    tmp.write_text(text)
+    tmp.replace(path)
+
+
+def _pad3(x: npt.NDArray) -> npt.NDArray[np.float64]:
+    x = np.asarray(x, dtype=float).reshape(len(x), -1)
+    out = np.zeros((x.shape[0], 3))
+    out[:, : x.shape[1]] = x
+    return out
+
+
+def write_vtp(path: str | Path, x: npt.NDArray, arrays: dict[str, npt.NDArray],
+              field_data: dict[str, float] | None = None) -> None:
+    """Write points (N, d) with point arrays as a VTK PolyData file (one vertex per point).
+
+    Args:
+        path: the ``.vtp`` file.
+        x: positions (N, d), d <= 3.
+        arrays: point arrays, each (N,) or (N, k).
+        field_data: one value per name for the whole file (e.g. ``{"step": 3,
+            "load_factor": 0.5}``); integers are written as Int64, the rest as Float64.
+    """
     n = x.shape[0]
-    xyz = np.zeros((n, 3))
-    xyz[:, : x.shape[1]] = x
     parts = [
         '<?xml version="1.0"?>',
         '<VTKFile type="PolyData" version="1.0" byte_order="LittleEndian" header_type="UInt64">',
         "<PolyData>",
+        *_field_data(field_data),
         f'<Piece NumberOfPoints="{n}" NumberOfVerts="{n}">',
         "<PointData>",
         *(_data_array(k, v) for k, v in arrays.items()),
         "</PointData>",
         "<Points>",
-        _data_array("Points", xyz),
+        _data_array("Points", _pad3(x)),
         "</Points>",
         "<Verts>",
         _data_array("connectivity", np.arange(n, dtype=np.int64)),
@@ -102,14 +163,53 @@ def write_vtp(path: str | Path, x: npt.NDArray, arrays: dict[str, npt.NDArray]) 
         "</PolyData>",
         "</VTKFile>",
     ]
-    tmp = Path(str(path) + ".tmp")
-    tmp.write_text("\n".join(parts))
-    tmp.replace(path)  # a reader never sees a half-written file
+    _replace_text(path, "\n".join(parts))
 
 
-def write_pvtp(path: str | Path, pieces: list[str], arrays: dict[str, npt.NDArray]) -> None:
-    """The parallel index of VTP pieces (file names relative to ``path``) with the layout of
-    ``arrays`` (the point arrays every piece holds)."""
+def write_vtu(path: str | Path, x: npt.NDArray, cells: npt.NDArray, cell_type: int,
+              arrays: dict[str, npt.NDArray],
+              field_data: dict[str, float] | None = None) -> None:
+    """Write cells of one type with point arrays as a VTK UnstructuredGrid file.
+
+    Args:
+        path: the ``.vtu`` file.
+        x: node positions (N, d), d <= 3.
+        cells: node indices of each cell (M, k) in VTK's order for ``cell_type``.
+        cell_type: the VTK cell type (3 line, 9 quad, 12 hexahedron).
+        arrays: point arrays, each (N,) or (N, k).
+        field_data: one value per name for the whole file (see :func:`write_vtp`).
+    """
+    n, m = x.shape[0], cells.shape[0]
+    k = cells.shape[1] if cells.ndim == 2 else 0
+    parts = [
+        '<?xml version="1.0"?>',
+        '<VTKFile type="UnstructuredGrid" version="1.0" byte_order="LittleEndian" '
+        'header_type="UInt64">',
+        "<UnstructuredGrid>",
+        *_field_data(field_data),
+        f'<Piece NumberOfPoints="{n}" NumberOfCells="{m}">',
+        "<PointData>",
+        *(_data_array(name, v) for name, v in arrays.items()),
+        "</PointData>",
+        "<Points>",
+        _data_array("Points", _pad3(x)),
+        "</Points>",
+        "<Cells>",
+        _data_array("connectivity", np.asarray(cells, dtype=np.int64).ravel()),
+        _data_array("offsets", np.arange(1, m + 1, dtype=np.int64) * k),
+        _data_array("types", np.full(m, cell_type, dtype=np.uint8)),
+        "</Cells>",
+        "</Piece>",
+        "</UnstructuredGrid>",
+        "</VTKFile>",
+    ]
+    _replace_text(path, "\n".join(parts))
+
+
+def _write_parallel_index(path: str | Path, kind: str, pieces: list[str],
+                          arrays: dict[str, npt.NDArray]) -> None:
+    """The parallel index (``PPolyData``, ``PUnstructuredGrid``) of pieces (file names
+    relative to ``path``) with the layout of ``arrays`` (the point arrays every piece holds)."""
 
     def header(name: str | None, values: npt.NDArray) -> str:
         vtype = "Int64" if values.dtype.kind in "iu" else "Float64"
@@ -119,9 +219,9 @@ def write_pvtp(path: str | Path, pieces: list[str], arrays: dict[str, npt.NDArra
 
     lines = [
         '<?xml version="1.0"?>',
-        '<VTKFile type="PPolyData" version="1.0" byte_order="LittleEndian" '
+        f'<VTKFile type="P{kind}" version="1.0" byte_order="LittleEndian" '
         'header_type="UInt64">',
-        '<PPolyData GhostLevel="0">',
+        f'<P{kind} GhostLevel="0">',
         "<PPointData>",
         *(header(k, v) for k, v in arrays.items()),
         "</PPointData>",
@@ -129,42 +229,89 @@ def write_pvtp(path: str | Path, pieces: list[str], arrays: dict[str, npt.NDArra
         header(None, np.zeros((0, 3))),
         "</PPoints>",
         *(f"<Piece Source={quoteattr(p)}/>" for p in pieces),
-        "</PPolyData>",
+        f"</P{kind}>",
         "</VTKFile>",
     ]
-    tmp = Path(str(path) + ".tmp")
-    tmp.write_text("\n".join(lines))
-    tmp.replace(path)
+    _replace_text(path, "\n".join(lines))
+
+
+def write_pvtp(path: str | Path, pieces: list[str], arrays: dict[str, npt.NDArray]) -> None:
+    """The parallel index of VTP pieces (file names relative to ``path``) with the layout of
+    ``arrays`` (the point arrays every piece holds)."""
+    _write_parallel_index(path, "PolyData", pieces, arrays)
+
+
+def write_pvtu(path: str | Path, pieces: list[str], arrays: dict[str, npt.NDArray]) -> None:
+    """The parallel index of VTU pieces (file names relative to ``path``), as
+    :func:`write_pvtp`."""
+    _write_parallel_index(path, "UnstructuredGrid", pieces, arrays)
+
+
+def parallel_pieces(path: str | Path) -> list[Path]:
+    """The piece files that a ``.pvtp`` / ``.pvtu`` index lists (paths next to the index)."""
+    path = Path(path)
+    return [path.parent / s for s in re.findall(r'<Piece Source="([^"]+)"/>', path.read_text())]
 
 
 def read_particles(path: str | Path) -> dict[str, npt.NDArray]:
     """The arrays of a particle file: a ``.vtp`` or a ``.pvtp`` (its pieces concatenated)."""
-    import re
-
     path = Path(path)
     if path.suffix != ".pvtp":
         return read_vtp_arrays(path)
-    sources = re.findall(r'<Piece Source="([^"]+)"/>', path.read_text())
-    pieces = [read_vtp_arrays(path.parent / source) for source in sources]
+    pieces = [read_vtp_arrays(piece) for piece in parallel_pieces(path)]
     return {k: np.concatenate([p[k] for p in pieces]) for k in pieces[0]}
 
 
 def write_pvd(path: str | Path, entries: list[tuple[float, str]]) -> None:
-    """A ParaView collection of (time, file) entries."""
+    """A ParaView collection of (time, file) entries; the files of one time are its parts
+    (numbered 0, 1, ... in the order listed), e.g. the pieces of the MPI ranks."""
     lines = ['<?xml version="1.0"?>', '<VTKFile type="Collection" version="1.0">',
              "<Collection>"]
-    lines += [f'<DataSet timestep="{t!r}" part="0" file={quoteattr(f)}/>' for t, f in entries]
+    parts: dict[float, int] = {}
+    for t, f in entries:
+        part = parts[t] = parts.get(t, -1) + 1
+        lines.append(f'<DataSet timestep="{t!r}" part="{part}" file={quoteattr(f)}/>')
     lines += ["</Collection>", "</VTKFile>"]
-    tmp = Path(str(path) + ".tmp")
-    tmp.write_text("\n".join(lines))
-    tmp.replace(path)
+    _replace_text(path, "\n".join(lines))
+
+
+def read_pvd(path: str | Path) -> list[tuple[float, str]]:
+    """The (time, file) entries of a PVD collection, in the order listed (files relative to
+    the collection's folder)."""
+    import xml.etree.ElementTree as ET
+
+    root = ET.parse(path).getroot()
+    return [(float(d.get("timestep", 0.0)), str(d.get("file"))) for d in root.iter("DataSet")]
+
+
+def read_field_data(path: str | Path) -> dict[str, float | int]:
+    """The field data (one value per name) of a file written by :func:`write_vtp` or
+    :func:`write_vtu`; empty if it has none."""
+    text = Path(path).read_text()
+    block = re.search(r"<FieldData>(.*?)</FieldData>", text, re.S)
+    out: dict[str, float | int] = {}
+    if block is not None:
+        for m in re.finditer(r'<DataArray type="(\w+)" Name="([^"]+)" NumberOfTuples="1" '
+                             r'format="ascii">([^<]*)</DataArray>', block.group(1)):
+            out[m.group(2)] = int(m.group(3)) if m.group(1) == "Int64" else float(m.group(3))
+    return out
+
+
+def step_of(name: str | Path) -> int:
+    """The step index in an output file name (``.../step_00012_r1.vtp`` -> 12)."""
+    m = STEP_FILE.search(Path(name).name)
+    if m is None:
+        raise ValueError(f"{name} is not a step file (step_NNNNN...)")
+    return int(m.group(1))
+
+
+_VTK_DTYPES = {"Int64": np.int64, "Float64": np.float64, "UInt8": np.uint8}
 
 
 def read_vtp_arrays(path: str | Path) -> dict[str, npt.NDArray]:
-    """Read back the arrays of a file written by :func:`write_vtp` (points under 'Points')."""
-    import re
-
-    text = Path(path).read_text()
+    """Read back the arrays of a file written by :func:`write_vtp` (points under 'Points')
+    or :func:`write_vtu`; the field data is left out (:func:`read_field_data`)."""
+    text = re.sub(r"<FieldData>.*?</FieldData>", "", Path(path).read_text(), flags=re.S)
     out = {}
     for m in re.finditer(
         r'<DataArray type="(\w+)" Name="([^"]+)" NumberOfComponents="(\d+)" '
@@ -172,7 +319,7 @@ def read_vtp_arrays(path: str | Path) -> dict[str, npt.NDArray]:
     ):
         vtype, name, ncomp, payload = m.group(1), m.group(2), int(m.group(3)), m.group(4)
         raw = base64.b64decode(payload)[8:]
-        arr = np.frombuffer(raw, dtype=np.int64 if vtype == "Int64" else np.float64)
+        arr = np.frombuffer(raw, dtype=_VTK_DTYPES.get(vtype, np.float64))
         out[name] = arr if ncomp == 1 else arr.reshape(-1, ncomp)
     return out
 
@@ -193,12 +340,15 @@ def dumps_lines(data: dict) -> str:
 class OutputWriter:
     """Writes each step (every ``scene.output.every``, and the last) and the summary at the end.
 
-    Every written step also writes a checkpoint (:mod:`gimpx.checkpoint`) to ``DIR/checkpoint``,
-    after the step's particle file, PVD and summary, so that a run killed at any point can be
-    continued (``gimpx run --resume``) from the last written step; ``checkpoint=False`` turns
-    that off, ``durable=False`` skips the fsyncs that make it survive a machine crash too.
-    Particle files, PVD and summary are each written to a temporary name and renamed, so a
-    reader (or a kill) never meets a half-written one.
+    A written step is the particle file(s) and ``particles.pvd``; with ``output.grid_fields``
+    the grid file(s) and ``grid.pvd``; ``summary.json``; and a checkpoint
+    (:mod:`gimpx.checkpoint`) to ``DIR/checkpoint``, written last, so that a run killed at any
+    point can be continued (``gimpx run --resume``) from the last written step;
+    ``checkpoint=False`` turns that off, ``durable=False`` skips the fsyncs that make it
+    survive a machine crash too. ``reactions.csv`` is rewritten after every step, written or
+    not, and the grid's ``total_displacement`` sums every step's increment. Every file is
+    written to a temporary name and renamed, so a reader (or a kill) never meets a
+    half-written one.
     """
 
     def __init__(self, scene, checkpoint: bool = True, durable: bool = True) -> None:
@@ -209,70 +359,166 @@ class OutputWriter:
         if self.rank0:
             self.directory.mkdir(parents=True, exist_ok=True)
             (self.directory / "particles").mkdir(exist_ok=True)
+            if scene.output.grid_fields:
+                (self.directory / "grid").mkdir(exist_ok=True)
         self.comm.barrier()
         self.entries: list[tuple[float, str]] = []
+        self.grid_entries: list[tuple[float, str]] = []
         self.t_start = time.perf_counter()
         self.checkpoint = checkpoint
         self.durable = durable
         self.resumed_from: list[int] = []
-        self.vtx_name = "grid_increment.bp"
-        self._vtx = None
+        self._total: npt.NDArray[np.float64] | None = None  # (local nodes, dim)
+        self._grid_layout: tuple | None = None
 
     def elapsed(self) -> float:
         """Wall time of the run so far (including the time before a restart)."""
         return time.perf_counter() - self.t_start
 
+    # -- restart -------------------------------------------------------------------------------
     def restore(self, checkpoint) -> None:
-        """Continue the output of a run from its checkpoint (:func:`gimpx.checkpoint.resume`):
-        the PVD series goes on from the checkpoint's entries, particle files of later steps
-        (written after the checkpoint, before an interruption) are removed, and the grid
-        fields go to a new file ``grid_increment_from_step_NNNNN.bp`` (ADIOS2 files cannot be
-        appended to), so the earlier series is kept."""
+        """Continue the output of a run from its checkpoint (:func:`gimpx.checkpoint.resume`).
+
+        The particle and grid series go on from the checkpoint's step: files of later steps
+        (written after the checkpoint, before an interruption) are removed, so are their PVD
+        entries; ``reactions.csv`` is rewritten from the checkpoint's history, and the grid's
+        ``total_displacement`` continues from the value in the grid file of the checkpoint's
+        step. Entries of outputs written before step indices were the PVD times (times that
+        were load factors, MPI entries naming the ``.pvtp`` index) are converted.
+        """
         step = int(checkpoint.step_index)
-        self.entries = list(checkpoint.pvd_entries)
+        self.entries = _step_entries(self.directory, checkpoint.pvd_entries, step)
         self.t_start = time.perf_counter() - float(checkpoint.wall_time_total)
         self.resumed_from = [*checkpoint.resumed_from, step]
-        listed = {Path(name).stem for _, name in self.entries}  # step_NNNNN
+        grid_pvd = self.directory / "grid.pvd"
+        grid_entries = []
+        if grid_pvd.is_file():
+            try:
+                grid_entries = _step_entries(self.directory, read_pvd(grid_pvd), step)
+            except Exception:  # an unreadable series: start it again from here
+                grid_entries = []
+        self.grid_entries = [(t, f) for t, f in grid_entries if (self.directory / f).is_file()]
         if self.rank0:
-            for path in (self.directory / "particles").glob("step_*.*vtp*"):
-                if path.suffix == ".tmp" or path.name.split(".")[0][:10] not in listed:
-                    path.unlink(missing_ok=True)
+            _remove_unlisted(self.directory / "particles", self.entries)
             write_pvd(self.directory / "particles.pvd", self.entries)
+            if (self.directory / "grid").is_dir():
+                _remove_unlisted(self.directory / "grid", self.grid_entries)
+            if self.grid_entries or grid_pvd.is_file():
+                write_pvd(grid_pvd, self.grid_entries)
+            write_reactions_csv(self.directory / "reactions.csv", checkpoint.history,
+                                self.scene.grid.dim)
         self.comm.barrier()
-        if step > 0:
-            self.vtx_name = f"grid_increment_from_step_{step + 1:05d}.bp"
+        self._total = None
+        if self.scene.output.grid_fields and step > 0:
+            self._total = self._read_total(step)
 
+    def _read_total(self, step: int) -> npt.NDArray[np.float64]:
+        """The total displacement at this rank's grid nodes as written with ``step`` (zero,
+        with a warning, when no grid file of that step is there)."""
+        grid = self.scene.grid
+        files = [self.directory / f for t, f in self.grid_entries if int(t) == step]
+        lattice = _node_lattice(grid)
+        total = np.zeros((lattice.size, grid.dim))
+        if not files:
+            warnings.warn(f"{self.directory}: no grid file of step {step}; the grid's "
+                          "total_displacement of the resumed run counts from there on.",
+                          stacklevel=3)
+            return total
+        by_lattice = np.full((int(np.prod(grid.nodes_per_axis)), grid.dim), np.nan)
+        for path in files:
+            arrays = read_vtp_arrays(path)
+            by_lattice[arrays["lattice"]] = arrays["total_displacement"][:, : grid.dim]
+        total[:] = by_lattice[lattice]
+        if not np.all(np.isfinite(total)):
+            raise GimpxError(f"{self.directory}: the grid files of step {step} do not cover "
+                             "the grid; remove grid.pvd and grid/ to resume without them.")
+        return total
+
+    # -- one step ------------------------------------------------------------------------------
     def write_step(self, solver, record) -> None:
+        """After every load step: ``reactions.csv``, the grid's total displacement, and on
+        the steps to write (every ``output.every`` and the last) the particle and grid files,
+        their PVD series, ``summary.json`` and the checkpoint (collective)."""
         step = record.step
+        grid_fields = self.scene.output.grid_fields
+        if grid_fields:
+            increment = self._increment(solver)
+            if self._total is None:
+                self._total = np.zeros_like(increment)
+            self._total += increment
+        if self.rank0:
+            write_reactions_csv(self.directory / "reactions.csv", solver.history,
+                                solver.grid.dim)
         last = step == len(self.scene.loading.factors())
         if step % self.scene.output.every and not last:
             return
+        field_data = {"step": int(step), "load_factor": float(record.load_factor),
+                      "path": float(record.path)}
         arrays = point_arrays(solver.points)
+        particles = self.directory / "particles"
         if self.comm.size == 1:
-            name = f"particles/step_{step:05d}.vtp"
-            write_vtp(self.directory / name, solver.points.x, arrays)
+            name = f"step_{step:05d}.vtp"
+            write_vtp(particles / name, solver.points.x, arrays, field_data)
+            names = [name]
         else:
-            name = f"particles/step_{step:05d}.pvtp"
             piece = f"step_{step:05d}_r{self.comm.rank}.vtp"
-            write_vtp(self.directory / "particles" / piece, solver.points.x, arrays)
-            pieces = self.comm.gather(piece, root=0)
+            write_vtp(particles / piece, solver.points.x, arrays, field_data)
+            names = self.comm.allgather(piece)
             if self.rank0:
-                write_pvtp(self.directory / name, pieces, arrays)
-        self.entries.append((float(record.load_factor), name))
+                write_pvtp(particles / f"step_{step:05d}.pvtp", names, arrays)
+        self.entries += [(float(step), f"particles/{n}") for n in names]
         if self.rank0:
             write_pvd(self.directory / "particles.pvd", self.entries)
-        if self.scene.output.grid_fields:
-            if self._vtx is None:
-                self._vtx = dolfinx.io.VTXWriter(
-                    solver.grid.comm, self.directory / self.vtx_name, [solver.increment]
-                )
-            self._vtx.write(float(record.load_factor))
+        if grid_fields:
+            self._write_grid(solver, step, increment, field_data)
         self.write_summary(solver)
         if self.checkpoint:
             from gimpx.checkpoint import write_checkpoint
 
             write_checkpoint(self.directory, solver, self.entries, self.elapsed(),
                              self.resumed_from, durable=self.durable)
+
+    def _increment(self, solver) -> npt.NDArray[np.float64]:
+        """The step's grid displacement increment at this rank's nodes (owned and ghost,
+        ghosts updated from their owners), (local nodes, dim). ``solver.step_increment``
+        (the sum over a cut step's sub-increments) is taken when the solver has one, else
+        ``solver.increment``."""
+        source = getattr(solver, "step_increment", None)
+        if source is None:
+            source = solver.increment
+        work = dolfinx.fem.Function(solver.grid.space)
+        work.x.array[:] = source.x.array
+        work.x.scatter_forward()
+        return work.x.array.reshape(-1, solver.grid.dim).copy()
+
+    def _write_grid(self, solver, step: int, increment: npt.NDArray,
+                    field_data: dict[str, float]) -> None:
+        """This rank's owned grid cells with the nodal fields, the parallel index and
+        ``grid.pvd`` (rank 0)."""
+        grid = solver.grid
+        if self._grid_layout is None:
+            self._grid_layout = _grid_layout(grid)
+        used, cells, cell_type, lattice, x = self._grid_layout
+        assert self._total is not None
+        arrays = {
+            "lattice": lattice,
+            "displacement_increment": _pad3(increment[used]),
+            "total_displacement": _pad3(self._total[used]),
+        }
+        folder = self.directory / "grid"
+        if self.comm.size == 1:
+            name = f"step_{step:05d}.vtu"
+            write_vtu(folder / name, x, cells, cell_type, arrays, field_data)
+            names = [name]
+        else:
+            piece = f"step_{step:05d}_r{self.comm.rank}.vtu"
+            write_vtu(folder / piece, x, cells, cell_type, arrays, field_data)
+            names = self.comm.allgather(piece)
+            if self.rank0:
+                write_pvtu(folder / f"step_{step:05d}.pvtu", names, arrays)
+        self.grid_entries += [(float(step), f"grid/{n}") for n in names]
+        if self.rank0:
+            write_pvd(self.directory / "grid.pvd", self.grid_entries)
 
     def write_summary(self, solver, status: str = "running", error: str | None = None) -> None:
         """Write summary.json (collective: rank 0 writes it, with global counts)."""
@@ -317,10 +563,79 @@ class OutputWriter:
         tmp.replace(self.directory / "summary.json")
 
     def close(self, solver, error: str | None = None) -> None:
-        """Close the grid-field file and write the final summary: status "completed" when
-        every load step ran, else "failed" (with the ``error`` message when given)."""
-        if self._vtx is not None:
-            self._vtx.close()
-            self._vtx = None
+        """Write the final summary: status "completed" when every load step ran, else
+        "failed" (with the ``error`` message when given)."""
         done = solver.step_index == len(self.scene.loading.factors())
         self.write_summary(solver, "completed" if done else "failed", error)
+
+
+def reaction_columns(names: list[str], dim: int) -> list[str]:
+    """The CSV columns of the reactions: ``NAME_x``, ``NAME_y``, ... per reaction name."""
+    return [f"{name}_{AXES[a]}" for name in names for a in range(dim)]
+
+
+def write_reactions_csv(path: str | Path, history, dim: int) -> None:
+    """The reactions of every step of ``history`` (:class:`gimpx.solver.StepRecord`) as CSV:
+    columns ``step``, ``load_factor``, ``path`` and ``NAME_x``, ``NAME_y``, ... for each
+    reaction (the force the constraint exerts on the body, summed over its nodes). A step
+    without a reaction that others have leaves its cells empty."""
+    names: list[str] = []
+    for record in history:
+        names += [n for n in record.reactions if n not in names]
+    lines = [",".join(["step", "load_factor", "path", *reaction_columns(names, dim)])]
+    for record in history:
+        row = [str(int(record.step)), repr(float(record.load_factor)), repr(float(record.path))]
+        for name in names:
+            force = record.reactions.get(name)
+            row += ([repr(float(f)) for f in force] if force is not None else [""] * dim)
+        lines.append(",".join(row))
+    _replace_text(path, "\n".join(lines) + "\n")
+
+
+def _node_lattice(grid) -> npt.NDArray[np.int64]:
+    """The flat lattice index of each of this rank's grid nodes (local node order)."""
+    node_x = grid.space.tabulate_dof_coordinates()[:, : grid.dim]
+    ijk = np.rint((node_x - grid.lower) / grid.spacing).astype(np.int64)
+    return grid.lattice_flat(ijk)
+
+
+def _grid_layout(grid) -> tuple:
+    """What this rank writes of the grid: the local nodes its owned cells use, the cells
+    (in VTK's node order, indices into those nodes), the VTK cell type, the nodes' flat
+    lattice indices and their exact lattice coordinates."""
+    from dolfinx.plot import vtk_mesh
+
+    topology, _, _ = vtk_mesh(grid.space)
+    per_cell = 2**grid.dim
+    cells = topology.reshape(-1, per_cell + 1)[:, 1:].astype(np.int64)
+    used, local_cells = np.unique(cells, return_inverse=True)
+    cells = local_cells.reshape(cells.shape)
+    lattice = _node_lattice(grid)[used]
+    return used, cells, VTK_CELL_TYPES[grid.dim], lattice, grid.lattice_coordinates(lattice)
+
+
+def _step_entries(directory: Path, entries, step: int) -> list[tuple[float, str]]:
+    """PVD entries of the steps up to ``step``, timed by their step index; an entry naming a
+    parallel index (``.pvtp`` / ``.pvtu``) is replaced by the pieces it lists."""
+    out: list[tuple[float, str]] = []
+    for _, name in entries:
+        k = step_of(name)
+        if k > step:
+            continue
+        path = directory / name
+        if path.suffix in (".pvtp", ".pvtu") and path.is_file():
+            folder = Path(name).parent
+            out += [(float(k), (folder / p.name).as_posix()) for p in parallel_pieces(path)]
+        else:
+            out.append((float(k), name))
+    return out
+
+
+def _remove_unlisted(folder: Path, entries: list[tuple[float, str]]) -> None:
+    """Remove the step files of ``folder`` whose step is not listed (and temporary files)."""
+    listed = {int(t) for t, _ in entries}
+    for path in folder.glob("step_*"):
+        if path.suffix == ".tmp" or not STEP_FILE.match(path.name):
+            path.unlink(missing_ok=True)
+        elif step_of(path) not in listed:
+            path.unlink(missing_ok=True)

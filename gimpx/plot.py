@@ -4,6 +4,7 @@
 ``"von_mises"`` into one value per point, from the arrays of :func:`gimpx.io.point_arrays`
 (or a VTP file read back with :func:`gimpx.io.read_vtp_arrays`). ``plot_points`` draws the
 points coloured by such a field, sized from the particle spacing so that a body looks filled.
+``plot_load_curve`` draws a reaction of ``reactions.csv`` against the load factor (matplotlib).
 Without a display (no ``DISPLAY``) rendering is off-screen, which is what screenshots need.
 """
 
@@ -27,8 +28,9 @@ except ImportError as exc:  # pragma: no cover - exercised with pyvista hidden
     ) from exc
 
 from gimpx.errors import GimpxError
-from gimpx.io import point_arrays, read_vtp_arrays
+from gimpx.io import parallel_pieces, point_arrays, read_pvd, read_vtp_arrays
 from gimpx.points import MaterialPoints
+from gimpx.results import Results, component_index, read_reactions_csv
 
 if not os.environ.get("DISPLAY") and sys.platform.startswith("linux"):
     pyvista.OFF_SCREEN = True
@@ -144,11 +146,16 @@ def points_polydata(points: MaterialPoints, derived: Sequence[str] = ()) -> pyvi
     return _polydata(points.x, point_arrays(points), derived)
 
 
-def _last_pvd_entry(path: Path) -> Path:
-    files = re.findall(r'file="([^"]+)"', path.read_text())
-    if not files:
+def _last_pvd_step(path: Path) -> list[Path]:
+    """The file(s) of the last time of a PVD series (one per MPI rank of the run)."""
+    try:
+        entries = read_pvd(path)
+    except (OSError, SyntaxError) as exc:
+        raise GimpxError(f"{path}: not a readable PVD collection: {exc}.") from exc
+    if not entries:
         raise GimpxError(f"{path}: the collection lists no data sets.")
-    return path.parent / files[-1]
+    last = entries[-1][0]
+    return [path.parent / f for t, f in entries if t == last]
 
 
 def _load(source: MaterialPoints | str | Path) -> tuple[npt.NDArray, dict[str, npt.NDArray], int]:
@@ -159,8 +166,13 @@ def _load(source: MaterialPoints | str | Path) -> tuple[npt.NDArray, dict[str, n
     if not path.is_file():
         raise GimpxError(f"no such file: {path} (give MaterialPoints, a .vtp or a .pvd file).")
     if path.suffix == ".pvd":
-        path = _last_pvd_entry(path)
-    arrays = {k: v for k, v in read_vtp_arrays(path).items() if k not in NOT_FIELDS}
+        files = _last_pvd_step(path)
+    elif path.suffix == ".pvtp":
+        files = parallel_pieces(path)
+    else:
+        files = [path]
+    pieces = [read_vtp_arrays(f) for f in files]
+    arrays = {k: np.concatenate([p[k] for p in pieces]) for k in pieces[0] if k not in NOT_FIELDS}
     if "Points" not in arrays:
         raise GimpxError(f"{path}: no points found; is it a particle file written by gimpx?")
     x = np.asarray(arrays.pop("Points"), dtype=float).reshape(-1, 3)
@@ -233,12 +245,13 @@ def plot_points(
 ) -> pyvista.Plotter:
     """Particles coloured by ``field`` (see :func:`field_values`) with a scalar bar.
 
-    ``points_or_vtp_path``: MaterialPoints, a particle .vtp file, or a .pvd series (its last
-    step). 2D and 1D scenes are seen along z (xy view), 3D ones in an isometric view, both with
-    parallel projection; the point size (pixels) follows from the particle spacing and the
-    camera scale so that a body looks filled, unless ``point_size`` is given. ``show_grid``: a
-    BackgroundGrid drawn as a wireframe. With ``screenshot`` the PNG is written. Returns the
-    plotter (call ``show()`` on a display, ``close()`` when done).
+    ``points_or_vtp_path``: MaterialPoints, a particle .vtp or .pvtp file, or a .pvd series
+    (its last step, all ranks' pieces). 2D and 1D scenes are seen along z (xy view), 3D ones
+    in an isometric view, both with parallel projection; the point size (pixels) follows from
+    the particle spacing and the camera scale so that a body looks filled, unless
+    ``point_size`` is given. ``show_grid``: a BackgroundGrid drawn as a wireframe. With
+    ``screenshot`` the PNG is written. Returns the plotter (call ``show()`` on a display,
+    ``close()`` when done).
     """
     x, arrays, dim = _load(points_or_vtp_path)
     values = field_values(arrays, field)
@@ -295,3 +308,95 @@ def plot_points(
         path.parent.mkdir(parents=True, exist_ok=True)
         plotter.screenshot(str(path))
     return plotter
+
+
+# -- load-displacement curves ------------------------------------------------------------------
+def load_curve(
+    source: str | Path | Results,
+    reaction: str,
+    component: str | int = "y",
+    x: str = "load_factor",
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """The points of a load curve from a run's ``reactions.csv``: ``x`` against the
+    ``component`` of reaction ``reaction`` at every step.
+
+    Args:
+        source: the output directory, its ``reactions.csv``, or :func:`gimpx.read_results`'
+            Results.
+        reaction: a reaction name (``dirichlet_3``, ...: the columns ``NAME_x``, ... of the
+            table).
+        component: "x", "y", "z" or 0, 1, 2.
+        x: the abscissa, any column of the table: "load_factor", "path" (the controlled
+            measure under indirect control), "step", or another reaction component.
+
+    Returns:
+        (x values, reaction values), each (n_steps,).
+
+    Raises:
+        GimpxError: unknown reaction, component or column (the message lists the valid ones).
+    """
+    table = read_reactions_csv(source.directory if isinstance(source, Results) else source)
+    names = sorted({c.rsplit("_", 1)[0] for c in table
+                    if c not in ("step", "load_factor", "path") and "_" in c})
+    if reaction not in names:
+        raise GimpxError(f"unknown reaction '{reaction}'; this run has: "
+                         f"{', '.join(names) or 'none (no constraints)'}.")
+    dim = sum(f"{reaction}_{a}" in table for a in AXES)
+    column = f"{reaction}_{AXES[component_index(component, dim)]}"
+    if x not in table:
+        raise GimpxError(f"unknown x '{x}'; choose a column of reactions.csv: "
+                         f"{', '.join(table)}.")
+    return table[x], table[column]
+
+
+def plot_load_curve(
+    source: str | Path | Results,
+    reaction: str,
+    component: str | int = "y",
+    x: str = "load_factor",
+    png: str | Path | None = None,
+    scale: float = 1.0,
+    title: str | None = None,
+) -> Path:
+    """A PNG of a load curve (:func:`load_curve`): ``x`` against ``scale`` times the reaction
+    component, one marker per step (matplotlib's Agg canvas, no display needed).
+
+    Args:
+        source: the output directory, its ``reactions.csv``, or Results.
+        reaction, component, x: as :func:`load_curve`.
+        png: the picture; default ``DIR/load_curve_<reaction>_<component>.png`` next to the
+            table.
+        scale: factor on the reaction (e.g. -1 for the force the body exerts on the support).
+        title: the title (default: the reaction and component).
+
+    Returns:
+        The path of the PNG.
+
+    Raises:
+        GimpxError: as :func:`load_curve`; matplotlib missing.
+    """
+    xs, ys = load_curve(source, reaction, component, x)
+    try:
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+    except ImportError as exc:  # pragma: no cover - exercised with matplotlib hidden
+        raise GimpxError("plot_load_curve needs matplotlib: pip install 'gimpx[viz]'.") from exc
+    axis = component if isinstance(component, str) else AXES[int(component)]
+    if png is None:
+        folder = source.directory if isinstance(source, Results) else Path(source)
+        folder = folder if folder.is_dir() else folder.parent
+        png = folder / f"load_curve_{reaction}_{axis}.png"
+    figure = Figure(figsize=(6.0, 4.5), dpi=100)
+    FigureCanvasAgg(figure)
+    ax = figure.add_subplot()
+    ax.plot(xs, scale * ys, marker="o", markersize=3)
+    ax.set_xlabel(x)
+    label = f"{reaction}_{axis}" if scale == 1.0 else f"{scale:g} x {reaction}_{axis}"
+    ax.set_ylabel(label)
+    ax.set_title(title if title is not None else f"reaction {reaction}, component {axis}")
+    ax.grid(True, alpha=0.3)
+    figure.tight_layout()
+    path = Path(png)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(path)
+    return path
