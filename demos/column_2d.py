@@ -66,7 +66,7 @@ def main(out: str | Path = "results/column_2d", screenshot: bool = True) -> dict
     results = {"points": points.count, "error": error,
                "iterations": [r.iterations for r in solver.history]}
     save_results(out, "column_2d", results)
-    print(f"column_2d: outputs in {out}/ (particles.pvd, grid_increment.bp, summary.json, "
+    print(f"column_2d: outputs in {out}/ (particles.pvd, grid.pvd, reactions.csv, summary.json, "
           "particles.png, stress_profile.png)")
     return results
 

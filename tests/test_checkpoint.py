@@ -89,7 +89,8 @@ def test_resumed_column_equals_uninterrupted_run(tmp_path):
     last = read_vtp_arrays(out / files[-1])
     np.testing.assert_allclose(last["stress"], point_arrays(reference.points)["stress"],
                                rtol=0, atol=TOL * np.abs(reference.points.stress).max())
-    assert (out / "grid_increment_from_step_00003.bp").exists()
+    grid = [d.get("file") for d in ET.parse(out / "grid.pvd").getroot().iter("DataSet")]
+    assert grid == [f"grid/step_{k:05d}.vtu" for k in range(1, 6)]
     assert read_checkpoint(out).step_index == 5
     assert sorted(p.name for p in (out / "checkpoint").iterdir()) == [
         "checkpoint.json", "points_00005.npz"]

@@ -125,7 +125,7 @@ def test_cli_output_and_checkpoint_resumed_on_another_rank_count(tmp_path):
     assert [s["step"] for s in summary["steps"]] == [1, 2, 3, 4]
     assert summary["points"] == json.loads((serial / "summary.json").read_text())["points"]
     pvd = (parallel / "particles.pvd").read_text()
-    assert "step_00004.pvtp" in pvd and "step_00002.pvtp" in pvd
+    assert "step_00004_r2.vtp" in pvd and "step_00002_r1.vtp" in pvd  # the pieces as parts
     vtk = pytest.importorskip("vtk")  # ParaView's reader of the parallel index
     reader = vtk.vtkXMLPPolyDataReader()
     reader.SetFileName(str(parallel / "particles" / "step_00004.pvtp"))
