@@ -370,6 +370,7 @@ class OutputWriter:
         self.resumed_from: list[int] = []
         self._total: npt.NDArray[np.float64] | None = None  # (local nodes, dim)
         self._grid_layout: tuple | None = None
+        self._warned_cuts = False
 
     def elapsed(self) -> float:
         """Wall time of the run so far (including the time before a restart)."""
@@ -486,6 +487,13 @@ class OutputWriter:
         source = getattr(solver, "step_increment", None)
         if source is None:
             source = solver.increment
+            record = solver.history[-1] if solver.history else None
+            if record is not None and record.cuts and self.rank0 and not self._warned_cuts:
+                self._warned_cuts = True
+                warnings.warn(f"step {record.step} was cut into sub-steps; the grid fields "
+                              "hold its last sub-step's increment only (the solver keeps no "
+                              "step_increment), so total_displacement misses the others.",
+                              stacklevel=3)
         work = dolfinx.fem.Function(solver.grid.space)
         work.x.array[:] = source.x.array
         work.x.scatter_forward()

@@ -136,6 +136,33 @@ def test_plot_points_3d_and_from_vtp(tmp_path):
         plot_points(tmp_path / "missing.vtp")
 
 
+def test_plot_points_reads_every_piece_of_the_last_step(tmp_path):
+    from gimpx.io import write_pvd, write_pvtp
+    from gimpx.plot import _load
+
+    grid = BackgroundGrid.box([0.0, 0.0], [1.0, 1.0], [4, 4])
+    pts = MaterialPoints.seed(grid, 2, 1.0)
+    arrays = point_arrays(pts)
+    halves = np.array_split(np.arange(pts.count), 2)
+    names = []
+    for r, part in enumerate(halves):  # the pieces of two MPI ranks
+        names.append(f"step_00002_r{r}.vtp")
+        write_vtp(tmp_path / names[-1], pts.x[part], {k: v[part] for k, v in arrays.items()})
+    write_vtp(tmp_path / "step_00001.vtp", pts.x[:3], {k: v[:3] for k, v in arrays.items()})
+    write_pvtp(tmp_path / "step_00002.pvtp", names, arrays)
+    write_pvd(tmp_path / "particles.pvd", [(1.0, "step_00001.vtp"),
+                                           (2.0, names[0]), (2.0, names[1])])
+    for source in ("particles.pvd", "step_00002.pvtp"):
+        x, loaded, dim = _load(tmp_path / source)
+        assert dim == 2
+        np.testing.assert_array_equal(np.sort(loaded["id"]), np.sort(pts.ids))
+        np.testing.assert_array_equal(x[np.argsort(loaded["id"]), :2],
+                                      pts.x[np.argsort(pts.ids)])
+    plot_points(tmp_path / "particles.pvd", "stress_yy", screenshot=tmp_path / "p.png",
+                window_size=(200, 200)).close()
+    assert (tmp_path / "p.png").stat().st_size > 500
+
+
 def test_import_without_pyvista_names_the_extra(monkeypatch):
     monkeypatch.setitem(sys.modules, "pyvista", None)
     monkeypatch.delitem(sys.modules, "gimpx.plot")

@@ -152,6 +152,23 @@ def test_hexahedra_of_a_3d_grid_are_valid_cells(tmp_path):
                                   increments[0][nodes])
 
 
+def test_a_cut_step_takes_the_solvers_step_increment_or_warns(tmp_path):
+    from gimpx._dolfinx import dolfinx
+    from gimpx.solver import StepRecord
+
+    scene = column()
+    scene.output.directory = str(tmp_path / "out")
+    writer = OutputWriter(scene)
+    solver = Solver(scene)
+    solver.increment.x.array[:] = 1.0  # the last sub-step's
+    solver.history = [StepRecord(1, 0.5, 3, [], 1, 0.0, 0)]  # one cut: two sub-steps
+    with pytest.warns(UserWarning, match="step 1 was cut into sub-steps; the grid fields"):
+        np.testing.assert_array_equal(writer._increment(solver), 1.0)
+    solver.step_increment = dolfinx.fem.Function(solver.grid.space)
+    solver.step_increment.x.array[:] = 3.0  # the sum over the sub-steps
+    np.testing.assert_array_equal(writer._increment(solver), 3.0)
+
+
 # -- 4. reactions.csv and the load curve ---------------------------------------------------------
 def test_reactions_csv_has_every_step_of_the_history(column_run):
     out, solver, _ = column_run
