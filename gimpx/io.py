@@ -125,7 +125,9 @@ def _replace_text(path: str | Path, text: str) -> None:
 
 
 def _pad3(x: npt.NDArray) -> npt.NDArray[np.float64]:
-    x = np.asarray(x, dtype=float).reshape(len(x), -1)
+    x = np.asarray(x, dtype=float)
+    if x.ndim == 1:
+        x = x[:, None]
     out = np.zeros((x.shape[0], 3))
     out[:, : x.shape[1]] = x
     return out
@@ -371,6 +373,7 @@ class OutputWriter:
         self._total: npt.NDArray[np.float64] | None = None  # (local nodes, dim)
         self._grid_layout: tuple | None = None
         self._warned_cuts = False
+        self._work = None  # a grid function for the increment with its ghosts updated
 
     def elapsed(self) -> float:
         """Wall time of the run so far (including the time before a restart)."""
@@ -494,7 +497,9 @@ class OutputWriter:
                               "hold its last sub-step's increment only (the solver keeps no "
                               "step_increment), so total_displacement misses the others.",
                               stacklevel=3)
-        work = dolfinx.fem.Function(solver.grid.space)
+        if self._work is None or self._work.function_space != solver.grid.space:
+            self._work = dolfinx.fem.Function(solver.grid.space)
+        work = self._work
         work.x.array[:] = source.x.array
         work.x.scatter_forward()
         return work.x.array.reshape(-1, solver.grid.dim).copy()

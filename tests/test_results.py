@@ -169,6 +169,42 @@ def test_a_cut_step_takes_the_solvers_step_increment_or_warns(tmp_path):
     np.testing.assert_array_equal(writer._increment(solver), 3.0)
 
 
+def test_total_displacement_counts_the_steps_not_written(tmp_path):
+    scene = column()
+    scene.output.every = 2
+    solver, increments = run_recording(scene, tmp_path / "out")
+    assert sorted(p.name for p in (tmp_path / "out" / "grid").iterdir()) == [
+        "step_00002.vtu", "step_00004.vtu"]
+    results = read_results(tmp_path / "out")
+    assert [s.step for s in results] == [2, 4] and [s.time for s in results] == [2.0, 4.0]
+    mesh = pyvista.read(tmp_path / "out" / "grid" / "step_00004.vtu")
+    nodes = _by_coordinates(solver.grid, np.asarray(mesh.points))
+    total = sum(increments)
+    np.testing.assert_allclose(np.asarray(mesh.point_data["total_displacement"])[:, :2],
+                               total[nodes], rtol=0, atol=1e-15 * np.abs(total).max())
+    assert len(read_reactions_csv(tmp_path / "out")["step"]) == 4  # every step
+
+
+def test_a_piece_without_points_reads_back(tmp_path):
+    from gimpx.io import point_arrays, write_pvd, write_vtp
+    from gimpx.points import MaterialPoints
+
+    pts = MaterialPoints(x=[[0.25, 0.5], [0.75, 0.5]], half_width=0.25, volume=0.25, mass=1.0)
+    arrays = point_arrays(pts)
+    (tmp_path / "particles").mkdir()
+    write_vtp(tmp_path / "particles" / "step_00001_r0.vtp", pts.x, arrays,
+              {"step": 1, "load_factor": 0.5, "path": 0.5})
+    write_vtp(tmp_path / "particles" / "step_00001_r1.vtp", pts.x[:0],
+              {k: v[:0] for k, v in arrays.items()}, {"step": 1, "load_factor": 0.5, "path": 0.5})
+    write_pvd(tmp_path / "particles.pvd", [(1.0, "particles/step_00001_r0.vtp"),
+                                           (1.0, "particles/step_00001_r1.vtp")])
+    blocks = pyvista.PVDReader(tmp_path / "particles.pvd").read()
+    assert [b.n_points for b in blocks] == [2, 0]
+    step = read_results(tmp_path)[0]
+    assert step.load_factor == 0.5 and step.points["stress"].shape == (2, 9)
+    np.testing.assert_array_equal(step.points["Points"][:, :2], pts.x)
+
+
 # -- 4. reactions.csv and the load curve ---------------------------------------------------------
 def test_reactions_csv_has_every_step_of_the_history(column_run):
     out, solver, _ = column_run
