@@ -140,15 +140,18 @@ def test_grid_files_hold_the_solver_increment_and_its_running_sum(column_run):
     assert np.abs(after_2 - 2.0 * increments[0]).max() <= 1e-5 * scale
 
 
-def test_hexahedra_of_a_3d_grid_are_valid_cells(tmp_path):
-    scene = self_weight_column(3, 2, E=1e9)
+@pytest.mark.parametrize("dim", [1, 3])
+def test_lines_and_hexahedra_are_valid_cells(tmp_path, dim):
+    scene = self_weight_column(dim, 2, E=1e9)
     solver, increments = run_recording(scene, tmp_path / "out")
     mesh = pyvista.read(tmp_path / "out" / "grid" / "step_00001.vtu")
-    assert set(mesh.celltypes) == {pyvista.CellType.HEXAHEDRON}
-    volumes = mesh.compute_cell_sizes(length=False, area=False)["Volume"]
-    np.testing.assert_allclose(volumes, np.prod(solver.grid.spacing), rtol=1e-12)
+    cell, size = {1: (pyvista.CellType.LINE, "Length"),
+                  3: (pyvista.CellType.HEXAHEDRON, "Volume")}[dim]
+    assert set(mesh.celltypes) == {cell}
+    sizes = mesh.compute_cell_sizes(length=dim == 1, area=False, volume=dim == 3)[size]
+    np.testing.assert_allclose(sizes, np.prod(solver.grid.spacing), rtol=1e-12)
     nodes = _by_coordinates(solver.grid, np.asarray(mesh.points))
-    np.testing.assert_array_equal(np.asarray(mesh.point_data["displacement_increment"]),
+    np.testing.assert_array_equal(np.asarray(mesh.point_data["displacement_increment"])[:, :dim],
                                   increments[0][nodes])
 
 
