@@ -395,13 +395,14 @@ class OutputWriter:
         self.t_start = time.perf_counter() - float(checkpoint.wall_time_total)
         self.resumed_from = [*checkpoint.resumed_from, step]
         grid_pvd = self.directory / "grid.pvd"
-        grid_entries = []
-        if grid_pvd.is_file():
+        grid_entries: list[tuple[float, str]] = []
+        if self.rank0 and grid_pvd.is_file():
             try:
                 grid_entries = _step_entries(self.directory, read_pvd(grid_pvd), step)
-            except Exception:  # an unreadable series: start it again from here
+            except (OSError, SyntaxError, ValueError):  # unreadable: start it again from here
                 grid_entries = []
-        self.grid_entries = [(t, f) for t, f in grid_entries if (self.directory / f).is_file()]
+            grid_entries = [(t, f) for t, f in grid_entries if (self.directory / f).is_file()]
+        self.grid_entries = self.comm.bcast(grid_entries, root=0)
         if self.rank0:
             _remove_unlisted(self.directory / "particles", self.entries)
             write_pvd(self.directory / "particles.pvd", self.entries)

@@ -338,6 +338,31 @@ def test_resumed_run_continues_both_series_and_the_total_displacement(column_run
                                read_reactions_csv(reference)["dirichlet_3_y"], rtol=1e-12)
 
 
+def test_resume_without_a_grid_file_counts_the_total_from_the_checkpoint(tmp_path):
+    out = tmp_path / "out"
+    scene = column()
+    scene.output.grid_fields = False
+    with pytest.raises(Stop):
+        run_recording(scene, out, stop_after=2)
+    assert not (out / "grid.pvd").exists()
+    scene = column()
+    scene.output.directory = str(out)
+    writer = OutputWriter(scene)
+    with pytest.warns(UserWarning, match="no grid file of step 2; the grid's total_displacement"):
+        solver = resume(scene, out, writer=writer)
+    increments = []
+    solver.progress = lambda r, n: increments.append(
+        solver.increment.x.array.reshape(-1, 2).copy())
+    solver.run()
+    writer.close(solver)
+    assert _pvd_times(out / "grid.pvd") == [3.0, 4.0]
+    mesh = pyvista.read(out / "grid" / "step_00004.vtu")
+    nodes = _by_coordinates(solver.grid, np.asarray(mesh.points))
+    total = increments[0] + increments[1]
+    np.testing.assert_allclose(np.asarray(mesh.point_data["total_displacement"])[:, :2],
+                               total[nodes], rtol=0, atol=1e-15 * np.abs(total).max())
+
+
 # -- under MPI -----------------------------------------------------------------------------------
 def _mpirun(n: int, *args: str) -> subprocess.CompletedProcess:
     env = {**os.environ, "OMP_NUM_THREADS": "1", "NUMBA_NUM_THREADS": "1",
