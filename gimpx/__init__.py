@@ -12,6 +12,7 @@ from gimpx.grid import BackgroundGrid
 from gimpx.kinematics import BBar, FiniteStrain
 from gimpx.materials import LinearElastic, Material, MaterialResponse, VonMises
 from gimpx.points import MaterialPoints
+from gimpx.results import Results, ResultStep, read_results
 from gimpx.scene import Loading, OutputSettings, Scene, register_effect, register_material
 from gimpx.solver import IndirectControl, Solver, SolverSettings
 from gimpx.stencil import Stencil, build_stencil
@@ -38,6 +39,8 @@ __all__ = [
     "MaterialResponse",
     "OutputSettings",
     "PointLoad",
+    "ResultStep",
+    "Results",
     "Scene",
     "Solver",
     "SolverSettings",
@@ -46,6 +49,7 @@ __all__ = [
     "Traction",
     "VonMises",
     "build_stencil",
+    "read_results",
     "register_effect",
     "register_material",
 ]

@@ -372,7 +372,6 @@ class OutputWriter:
         self.resumed_from: list[int] = []
         self._total: npt.NDArray[np.float64] | None = None  # (local nodes, dim)
         self._grid_layout: tuple | None = None
-        self._warned_cuts = False
         self._work = None  # a grid function for the increment with its ghosts updated
 
     def elapsed(self) -> float:
@@ -485,19 +484,9 @@ class OutputWriter:
 
     def _increment(self, solver) -> npt.NDArray[np.float64]:
         """The step's grid displacement increment at this rank's nodes (owned and ghost,
-        ghosts updated from their owners), (local nodes, dim). ``solver.step_increment``
-        (the sum over a cut step's sub-increments) is taken when the solver has one, else
-        ``solver.increment``."""
-        source = getattr(solver, "step_increment", None)
-        if source is None:
-            source = solver.increment
-            record = solver.history[-1] if solver.history else None
-            if record is not None and record.cuts and self.rank0 and not self._warned_cuts:
-                self._warned_cuts = True
-                warnings.warn(f"step {record.step} was cut into sub-steps; the grid fields "
-                              "hold its last sub-step's increment only (the solver keeps no "
-                              "step_increment), so total_displacement misses the others.",
-                              stacklevel=3)
+        ghosts updated from their owners), (local nodes, dim): ``solver.step_increment``,
+        the sum over a cut step's sub-increments."""
+        source = solver.step_increment
         if self._work is None or self._work.function_space != solver.grid.space:
             self._work = dolfinx.fem.Function(solver.grid.space)
         work = self._work
@@ -538,6 +527,7 @@ class OutputWriter:
         """Write summary.json (collective: rank 0 writes it, with global counts)."""
         scene = self.scene
         n_points = int(self.comm.allreduce(solver.points.count))
+        linear = solver.linear_solver
         if not self.rank0:
             return
         summary = {
@@ -551,6 +541,7 @@ class OutputWriter:
             "ranks": int(self.comm.size),
             "grid_cells": scene.grid.cells.tolist(),
             "dofs": int(scene.grid.space.dofmap.index_map.size_global * scene.grid.dim),
+            "linear_solver": linear,
             "steps": [
                 {
                     "step": r.step,
@@ -561,6 +552,7 @@ class OutputWriter:
                     "wall_time": r.wall_time,
                     "active_nodes": r.active_nodes,
                     "reactions": r.reactions,
+                    "linear_iterations": list(r.linear_iterations),
                 }
                 for r in solver.history
             ],

@@ -11,7 +11,7 @@ import pytest
 
 from gimpx._dolfinx import MPI, PETSc
 from gimpx.errors import GimpxError
-from gimpx.linear_solver import (
+from gimpx.solver.linear import (
     command_line_options,
     create_ksp,
     describe_ksp,
@@ -112,7 +112,7 @@ def test_real_command_line_reaches_the_ksp(tmp_path):
     script.write_text(
         "import json\n"
         "from gimpx._dolfinx import MPI\n"
-        "from gimpx.linear_solver import create_ksp, describe_ksp\n"
+        "from gimpx.solver.linear import create_ksp, describe_ksp\n"
         "ksp = create_ksp(MPI.COMM_SELF, {'ksp_type': 'gmres', 'ksp_rtol': 1e-9})\n"
         "print(json.dumps(describe_ksp(ksp)))\n"
     )

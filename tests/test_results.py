@@ -155,8 +155,7 @@ def test_lines_and_hexahedra_are_valid_cells(tmp_path, dim):
                                   increments[0][nodes])
 
 
-def test_a_cut_step_takes_the_solvers_step_increment_or_warns(tmp_path):
-    from gimpx._dolfinx import dolfinx
+def test_a_cut_step_takes_the_solvers_step_increment(tmp_path):
     from gimpx.solver import StepRecord
 
     scene = column()
@@ -165,9 +164,6 @@ def test_a_cut_step_takes_the_solvers_step_increment_or_warns(tmp_path):
     solver = Solver(scene)
     solver.increment.x.array[:] = 1.0  # the last sub-step's
     solver.history = [StepRecord(1, 0.5, 3, [], 1, 0.0, 0)]  # one cut: two sub-steps
-    with pytest.warns(UserWarning, match="step 1 was cut into sub-steps; the grid fields"):
-        np.testing.assert_array_equal(writer._increment(solver), 1.0)
-    solver.step_increment = dolfinx.fem.Function(solver.grid.space)
     solver.step_increment.x.array[:] = 3.0  # the sum over the sub-steps
     np.testing.assert_array_equal(writer._increment(solver), 3.0)
 
@@ -214,7 +210,7 @@ def test_reactions_csv_has_every_step_of_the_history(column_run):
     with open(out / "reactions.csv", newline="") as fh:
         rows = list(csv.reader(fh))
     names = list(solver.history[0].reactions)
-    assert names == ["dirichlet_1", "dirichlet_2", "dirichlet_3"]
+    assert names == ["roller_x=0", "roller_x=2.5", "roller_y=0"]  # kind, axis, position
     assert rows[0] == ["step", "load_factor", "path"] + [f"{n}_{a}" for n in names
                                                          for a in "xy"]
     assert len(rows) == 1 + len(FACTORS)
@@ -233,24 +229,24 @@ def test_load_curve_png_and_bad_names(column_run, tmp_path):
     from gimpx.plot import load_curve, plot_load_curve
 
     out, solver, _ = column_run
-    xs, ys = load_curve(out, "dirichlet_3", "y")
+    xs, ys = load_curve(out, "roller_y=0", "y")
     np.testing.assert_array_equal(xs, FACTORS)
-    np.testing.assert_array_equal(ys, [r.reactions["dirichlet_3"][1] for r in solver.history])
-    xs, _ = load_curve(read_results(out), "dirichlet_3", 1, x="step")
+    np.testing.assert_array_equal(ys, [r.reactions["roller_y=0"][1] for r in solver.history])
+    xs, _ = load_curve(read_results(out), "roller_y=0", 1, x="step")
     np.testing.assert_array_equal(xs, [1, 2, 3, 4])
-    png = plot_load_curve(out, "dirichlet_3", "y", png=tmp_path / "curve.png")
+    png = plot_load_curve(out, "roller_y=0", "y", png=tmp_path / "curve.png")
     image = imread(png)
     assert image.shape[:2] == (450, 600) and image[..., :3].std() > 0.01
     for args, message in (
-        (("nope", "y"), "unknown reaction 'nope'; this run has: dirichlet_1, dirichlet_2"),
-        (("dirichlet_3", "z"), "unknown component 'z'; use one of x, y"),
+        (("nope", "y"), "unknown reaction 'nope'; this run has: roller_x=0, roller_x=2.5"),
+        (("roller_y=0", "z"), "unknown component 'z'; use one of x, y"),
     ):
         with pytest.raises(GimpxError, match=message):
             load_curve(out, *args)
     with pytest.raises(GimpxError, match="unknown x 'time'; choose a column"):
-        load_curve(out, "dirichlet_3", "y", x="time")
+        load_curve(out, "roller_y=0", "y", x="time")
     with pytest.raises(GimpxError, match="no reactions table at"):
-        load_curve(tmp_path, "dirichlet_3")
+        load_curve(tmp_path, "roller_y=0")
 
 
 # -- 2. read_results -----------------------------------------------------------------------------
@@ -270,8 +266,8 @@ def test_read_results_gives_every_step_with_its_particles_and_reactions(column_r
         assert step.reactions.keys() == record.reactions.keys()
         for name, force in record.reactions.items():
             np.testing.assert_array_equal(step.reactions[name], force)
-    np.testing.assert_array_equal(results.reactions("dirichlet_3"),
-                                  [r.reactions["dirichlet_3"] for r in solver.history])
+    np.testing.assert_array_equal(results.reactions("roller_y=0"),
+                                  [r.reactions["roller_y=0"] for r in solver.history])
     poly = last.polydata()
     assert poly.n_points == solver.points.count and "stress" in poly.point_data
     assert last.grid["total_displacement"].shape == (int(np.prod(solver.grid.cells + 1)), 3)
@@ -334,8 +330,8 @@ def test_resumed_run_continues_both_series_and_the_total_displacement(column_run
         for name in ("displacement_increment", "total_displacement"):
             scale = np.abs(b.grid[name]).max()
             assert np.abs(a.grid[name] - b.grid[name]).max() <= 1e-12 * scale, name
-    np.testing.assert_allclose(read_reactions_csv(out)["dirichlet_3_y"],
-                               read_reactions_csv(reference)["dirichlet_3_y"], rtol=1e-12)
+    np.testing.assert_allclose(read_reactions_csv(out)["roller_y=0_y"],
+                               read_reactions_csv(reference)["roller_y=0_y"], rtol=1e-12)
 
 
 def test_resume_without_a_grid_file_counts_the_total_from_the_checkpoint(tmp_path):
@@ -416,5 +412,5 @@ def test_mpi_series_read_in_pyvista_and_resume_on_another_rank_count(tmp_path):
         for name in ("displacement_increment", "total_displacement"):
             scale = np.abs(b.grid[name]).max()
             assert np.abs(a.grid[name] - b.grid[name]).max() <= 1e-10 * scale, name
-    np.testing.assert_allclose(read_reactions_csv(parallel)["dirichlet_3_y"],
-                               read_reactions_csv(serial)["dirichlet_3_y"], rtol=1e-10)
+    np.testing.assert_allclose(read_reactions_csv(parallel)["roller_y=0_y"],
+                               read_reactions_csv(serial)["roller_y=0_y"], rtol=1e-10)

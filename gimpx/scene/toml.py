@@ -81,7 +81,7 @@ def scene_arguments(data: dict[str, Any]) -> dict[str, Any]:
         raise GimpxError("the scene needs at least one [[body]] of material points.")
     parts = []
     for i, body in enumerate(bodies):
-        _check_keys(f"[[body]] {i + 1}", body, ("points_per_cell", "density", "box"),
+        _check_keys(f"[[body]] {i + 1}", body, ("points_per_cell", "density", "box", "clip"),
                     required=("points_per_cell", "density"))
         box = body.get("box")
         if box is not None:
@@ -89,7 +89,7 @@ def scene_arguments(data: dict[str, Any]) -> dict[str, Any]:
                         required=("lower", "upper"))
             box = (box["lower"], box["upper"])
         parts.append(MaterialPoints.seed(grid, body["points_per_cell"], body["density"],
-                                         box=box))
+                                         box=box, clip=body.get("clip", False)))
     points = parts[0] if len(parts) == 1 else MaterialPoints.concatenate(parts)
     material = _build("material", data["material"], MATERIALS)
     effects = [_build("effects", e, EFFECTS) for e in data.get("effects", [])]
@@ -136,7 +136,8 @@ def _particle_weights(grid_cfg: dict, bodies: list) -> npt.NDArray[np.float64] |
         for body in bodies:
             box = body.get("box")
             box = None if box is None else (box["lower"], box["upper"])
-            x = MaterialPoints.seed(lattice, body["points_per_cell"], body["density"], box=box).x
+            x = MaterialPoints.seed(lattice, body["points_per_cell"], body["density"], box=box,
+                                   clip=body.get("clip", False)).x
             ijk = np.clip(np.floor((x - lower) / spacing).astype(np.int64), 0, cells - 1)
             counts += np.bincount(flat_index(ijk, cells), minlength=counts.size)
     except Exception:  # noqa: BLE001 - invalid input is reported by the grid and the bodies
@@ -178,8 +179,12 @@ def _build(where: str, cfg: dict, registry: dict[str, type]):
         raise unknown_key_error(f"[{where}] type", kind, registry)
     cls = registry[kind]
     params = {k: v for k, v in cfg.items() if k != "type"}
-    allowed = [p for p in inspect.signature(cls.__init__).parameters if p != "self"]
-    _check_keys(f"[{where}] type '{kind}'", params, allowed)
+    signature = inspect.signature(cls.__init__).parameters
+    allowed = [p for p in signature if p != "self"]
+    required = [name for name, p in signature.items()
+                if name != "self" and p.default is inspect.Parameter.empty
+                and p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)]
+    _check_keys(f"[{where}] type '{kind}'", params, allowed, required)
     try:
         return cls(**params)
     except (TypeError, ValueError) as exc:

@@ -19,6 +19,7 @@ import numpy.typing as npt
 from gimpx.basis.gimp import SCHEMES
 from gimpx.errors import GimpxError
 from gimpx.kinematics import KINEMATICS, SmallStrain, StandardOperator
+from gimpx.materials import locking_warning
 from gimpx.parallel import collectively, distribute
 from gimpx.stencil import Stencil, build_stencil, check_points_in_grid
 from gimpx.terms import InternalForce, MaterialLaw, Term, constrained_dofs, reaction_labels
@@ -159,7 +160,20 @@ def prepare(scene) -> PreparedScene:
     run.reaction_labels = reaction_labels(run.terms)
     stencil = build_stencil(run.grid, run.points, run.scheme)
     _check_rigid_body_modes(run, stencil)
+    _warn_locking(run)
     return run
+
+
+def _warn_locking(run: PreparedScene) -> None:
+    """Log a warning (rank 0) when a near-incompressible material runs with several points
+    per cell and no volumetric relaxation (:func:`gimpx.materials.locking_warning`)."""
+    comm = run.grid.comm
+    occupied = np.unique(run.grid.flat_cell_of(run.points.x)).size
+    n_points, n_cells = comm.allreduce(run.points.count), comm.allreduce(occupied)
+    relaxed = run.internal.operator.name != "standard"
+    message = locking_warning(run.material, relaxed, n_points / max(n_cells, 1))
+    if message is not None and comm.rank == 0:
+        LOG.warning(message)
 
 
 def _check_settings(scene, kinematics) -> None:

@@ -11,7 +11,8 @@ from gimpx.solver.driver import (
     convergence_rate,
     right_stretch_diagonal,
 )
-from gimpx.solver.newton import DEFAULT_PETSC_OPTIONS, LinearSolver, NewtonResult, newton
+from gimpx.solver.linear import DEFAULT_PETSC_OPTIONS, create_ksp, describe_ksp
+from gimpx.solver.newton import LinearSolver, NewtonResult, newton
 
 __all__ = [
     "DEFAULT_PETSC_OPTIONS",
@@ -24,6 +25,8 @@ __all__ = [
     "SolverSettings",
     "StepRecord",
     "convergence_rate",
+    "create_ksp",
+    "describe_ksp",
     "newton",
     "right_stretch_diagonal",
 ]

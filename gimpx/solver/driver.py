@@ -53,6 +53,21 @@ class SolverSettings:
 
 @dataclass
 class StepRecord:
+    """What a converged load step reports (summary.json has one entry per step).
+
+    Attributes:
+        step: the step index (1-based).
+        load_factor: the load factor at the end of the step.
+        iterations: Newton iterations, over all attempts that converged (cut sub-steps).
+        residuals: the relative residual of every iteration.
+        cuts: how often the increment was halved.
+        wall_time: seconds for the step.
+        active_nodes: grid nodes with support at the last sub-step.
+        reactions: constraint label -> force on its dofs (d components).
+        path: the path parameter at the end (load factor, or the controlled measure).
+        linear_iterations: KSP iterations of each Newton iteration (1 per solve with LU).
+    """
+
     step: int
     load_factor: float
     iterations: int
@@ -62,6 +77,7 @@ class StepRecord:
     active_nodes: int
     reactions: dict = field(default_factory=dict)
     path: float = 0.0
+    linear_iterations: list[int] = field(default_factory=list)  # KSP its per Newton iteration
 
 
 class PhaseTimer:
@@ -135,6 +151,9 @@ class Solver:
         self._path_name = self.control.name
         self.step_index = 0
         self.increment = dolfinx.fem.Function(self.grid.space, name="displacement_increment")
+        #: the grid increment of the whole step (the sum over its cut sub-steps)
+        self.step_increment = dolfinx.fem.Function(self.grid.space,
+                                                   name="step_displacement_increment")
         self.reactions: dict[str, npt.NDArray[np.float64]] = {}
         self._linear: LinearSolver | None = None
         self._ksp = self.linear.ksp
@@ -153,11 +172,17 @@ class Solver:
 
     # -- PETSc objects ------------------------------------------------------------------------
     @property
+    def linear_solver(self) -> dict:
+        """The linear solver actually used: KSP and PC types, factor package, tolerances."""
+        return self._description
+
+    @property
     def linear(self) -> LinearSolver:
         """The run's linear solver (created on first use, again after :meth:`close`)."""
         if self._linear is None:
             self._linear = LinearSolver(self.grid.comm, self.settings.petsc_options)
             self._ksp = self._linear.ksp
+            self._description = self._linear.description
         return self._linear
 
     def close(self) -> None:
@@ -190,8 +215,9 @@ class Solver:
         t0 = time.perf_counter()
         start = self.path
         pending = [target]
-        cuts, iterations, residuals = 0, 0, []
+        cuts, iterations, residuals, linear = 0, 0, [], []
         active = 0
+        self.step_increment.x.array[:] = 0.0
         while pending:
             goal = pending[-1]
             try:
@@ -213,10 +239,11 @@ class Solver:
             iterations += result[0]
             residuals.extend(result[1])
             active = result[2]
+            linear.extend(result[3])
         self.step_index = step
         record = StepRecord(step, self.load_factor, iterations, residuals, cuts,
                             time.perf_counter() - t0, active,
-                            {k: v.tolist() for k, v in self.reactions.items()}, target)
+                            {k: v.tolist() for k, v in self.reactions.items()}, target, linear)
         self.history.append(record)
         return record
 
@@ -225,13 +252,15 @@ class Solver:
             return f"load factor {self.load_factor:g}"
         return f"control {self.path:g}, load factor {self.load_factor:g}"
 
-    def _load_step(self, path_n: float, path: float, step: int) -> tuple[int, list[float], int]:
+    def _load_step(self, path_n: float, path: float, step: int
+                   ) -> tuple[int, list[float], int, list[int]]:
         """One attempt at the step from path parameter path_n to path; commits on success.
 
         The path parameter is the load factor (load control) or the controlled displacement
         measure (indirect control, where the load factor is an unknown of the step).
         """
         grid, comm = self.grid, self.grid.comm
+        self.linear.iterations = []
         with self.timer("locate_basis"):
             stencil = build_stencil(grid, self.points, self.scene.scheme)
             active = stencil.active_nodes(self.scene.active_tolerance)
@@ -256,7 +285,7 @@ class Solver:
         self.reactions = forces
         self.load_factor = result.load_factor
         self.path = path
-        return result.iterations, result.residuals, n_active
+        return result.iterations, result.residuals, n_active, self.linear.iterations
 
     def _assembler(self, data: StepData) -> StencilAssembler:
         """The step's matrix and vectors: the stencil pattern, the terms' constant blocks,
@@ -299,6 +328,7 @@ class Solver:
             if trial.state:
                 points.state = trial.state
             self.increment.x.array[:] = du.ravel()
+            self.step_increment.x.array[:] += du.ravel()
             for term in self.terms:
                 term.commit(data, result.iterate)
             return
@@ -320,6 +350,7 @@ class Solver:
         if trial.state:
             points.state = trial.state
         self.increment.x.array[:] = du.ravel()
+        self.step_increment.x.array[:] += du.ravel()
         if self.grid.comm.size > 1:  # particles that left this rank's cells go to their owner
             self.points = self.scene.points = migrate(self.grid, points)
         for term in self.terms:

@@ -21,19 +21,16 @@ import numpy as np
 import numpy.typing as npt
 
 from gimpx._dolfinx import PETSc
-from gimpx.errors import ConvergenceError, GimpxError
+from gimpx.errors import ConvergenceError
+from gimpx.solver.linear import create_ksp, describe_ksp
+from gimpx.solver.linear import solve as solve_linear
 from gimpx.terms.base import Iterate, Residual, StepData, Tangent
 from gimpx.terms.dirichlet import constraint_dofs
 
-DEFAULT_PETSC_OPTIONS = {
-    "ksp_type": "preonly",
-    "pc_type": "lu",
-    "pc_factor_mat_solver_type": "mumps",
-}
-
 
 class LinearSolver:
-    """The PETSc KSP of a run (options prefix ``gimpx_``) and the solve with lifting.
+    """The PETSc KSP of a run (options prefix ``gimpx_``, :func:`gimpx.solver.linear.create_ksp`:
+    command line > scene options > MUMPS defaults) and the solve with lifting.
 
     Args:
         comm: the grid's communicator.
@@ -43,27 +40,10 @@ class LinearSolver:
     prefix = "gimpx_"
 
     def __init__(self, comm, petsc_options: dict) -> None:
-        options = PETSc.Options()
-        user = dict(petsc_options)
-        # the MUMPS default only when the user picks no preconditioner of their own
-        defaults = DEFAULT_PETSC_OPTIONS if "pc_type" not in user else {}
-        merged = {**defaults, **user}
-        for key, value in merged.items():
-            options[self.prefix + key] = value
-        self.ksp = PETSc.KSP().create(comm)
-        self.ksp.setOptionsPrefix(self.prefix)
-        try:
-            self.ksp.setFromOptions()
-            self.ksp.getPC().setFromOptions()
-        except PETSc.Error as exc:
-            self.ksp.destroy()
-            raise GimpxError(
-                f"PETSc refused the solver options {merged}: {exc}. Check the names against "
-                "the PETSc manual (e.g. ksp_type cg/gmres/preonly, pc_type gamg/lu/jacobi)."
-            ) from exc
-        finally:
-            for key in merged:  # the options live in this KSP now, not in the global database
-                options.delValue(self.prefix + key)
+        self.ksp = create_ksp(comm, petsc_options, self.prefix)
+        self.description = describe_ksp(self.ksp)
+        #: KSP iterations of each Newton iteration of the current attempt
+        self.iterations: list[int] = []
 
     def solve(self, asm, matrix, dofs, remaining, bc_rows, x_bc, rhs, solution):
         """Lift the prescribed increments (MatZeroRowsColumns), solve, unpack the fields.
@@ -86,7 +66,7 @@ class LinearSolver:
         asm.pack(x_bc, values)
         matrix.zeroRowsColumns(bc_rows, 1.0, x_bc, rhs)
         self.ksp.setOperators(matrix)
-        self.ksp.solve(rhs, solution)
+        self.iterations.append(solve_linear(self.ksp, rhs, solution))
         reason = self.ksp.getConvergedReason()
         if reason < 0:
             raise ConvergenceError(f"the linear solver failed (PETSc KSP reason {reason})")
@@ -97,7 +77,7 @@ class LinearSolver:
     def solve_again(self, asm, rhs, solution):
         """Solve with the last operator (and factorisation) for another right-hand side whose
         constrained rows are zero."""
-        self.ksp.solve(rhs, solution)
+        self.iterations[-1] += solve_linear(self.ksp, rhs, solution)
         if self.ksp.getConvergedReason() < 0:
             raise ConvergenceError("the linear solver failed on the control solve")
         return asm.unpack(solution)

@@ -1,0 +1,65 @@
+"""The solver reports the linear solver it used and honours PETSc options given the FEniCSx
+way; TOML scenes name missing keys, clip only when asked, and warn of locking."""
+
+import logging
+
+import pytest
+
+import gimpx
+from gimpx._dolfinx import PETSc
+from gimpx.errors import GimpxError
+from gimpx.problems import self_weight_column
+
+
+@pytest.fixture
+def global_options():
+    options = PETSc.Options()
+    before = options.getAll()
+    yield options
+    for key in list(options.getAll()):
+        if key not in before:
+            options.delValue(key)
+
+
+def test_global_options_reach_the_solver(global_options):
+    global_options["gimpx_ksp_type"] = "cg"
+    global_options["gimpx_pc_type"] = "jacobi"
+    solver = self_weight_column(2, 4).run()
+    assert solver.linear_solver["ksp_type"] == "cg"  # old: preonly (MUMPS default won)
+    assert solver.linear_solver["pc_type"] == "jacobi"
+    record = solver.history[-1]
+    assert len(record.linear_iterations) == record.iterations
+    assert all(n >= 1 for n in record.linear_iterations)
+
+
+def test_misspelt_scene_option_is_refused():
+    scene = self_weight_column(2, 4)
+    scene.solver.petsc_options = {"ksp_tpye": "cg", "pc_type": "jacobi"}
+    with pytest.raises(GimpxError, match="Did you mean 'ksp_type'"):
+        scene.run()
+
+
+def test_missing_nu_in_toml_names_the_key():
+    data = {"grid": {"lower": [0, 0], "upper": [1, 1], "cells": [2, 2]},
+            "body": [{"points_per_cell": 1, "density": 1.0}],
+            "material": {"type": "linear_elastic", "E": 1e6}}
+    with pytest.raises(GimpxError, match=r"\[material\] type 'linear_elastic' needs the key 'nu'"):
+        gimpx.Scene.from_dict(data)
+
+
+def test_clip_key_in_toml():
+    body = {"points_per_cell": 1, "density": 1.0, "box": {"lower": [0, 0], "upper": [3, 1]}}
+    data = {"grid": {"lower": [0, 0], "upper": [1, 1], "cells": [2, 2]}, "body": [body],
+            "material": {"type": "linear_elastic", "E": 1e6, "nu": 0.0}}
+    with pytest.raises(GimpxError, match="reaches outside the grid"):
+        gimpx.Scene.from_dict(data)
+    body["clip"] = True
+    assert gimpx.Scene.from_dict(data).points.count == 4
+
+
+def test_validate_warns_for_locking(caplog):
+    scene = self_weight_column(2, 4)
+    scene.material = gimpx.LinearElastic(1e6, 0.495)
+    with caplog.at_level(logging.WARNING, logger="gimpx"):
+        scene.validate()
+    assert "locks volumetrically" in caplog.text and "4 points per cell" in caplog.text
