@@ -35,7 +35,7 @@ class StencilAssembler:
 
     def __init__(self, grid: BackgroundGrid, stencil: Stencil, hermite=None,
                  hermite_dofs: npt.NDArray[np.int64] | None = None,
-                 extra: tuple[npt.NDArray, npt.NDArray] | None = None,
+                 extra: tuple[npt.NDArray, npt.NDArray] | list | None = None,
                  coupled_points: npt.NDArray[np.int64] | None = None) -> None:
         imap = grid.space.dofmap.index_map
         d = grid.dim
@@ -57,14 +57,16 @@ class StencilAssembler:
                                      stencil.widths)
         self.node_of_lattice = grid.node_of_lattice
         # constant blocks of stabilising effects: (node blocks (M, m), matrices (M, md, md))
-        self.extra_dofs, self.extra_values = None, None
-        if extra is not None and extra[0].size:
-            nodes, values = extra
-            m = nodes.shape[1]
-            self.extra_dofs = (nodes[:, :, None] * d + np.arange(d)).reshape(-1, m * d)
-            self.extra_values = np.ascontiguousarray(values)
-        # whether any rank has stabilising blocks: their application is collective
-        self.any_extra = self.extra_dofs is not None
+        # constant blocks (of stabilising or elastic-support terms): a list of (node blocks
+        # (M, m), matrices (M, m d, m d)), each set with its own m
+        sets = [] if extra is None else [extra] if isinstance(extra, tuple) else list(extra)
+        self.extra_sets: list[tuple[npt.NDArray[np.int64], npt.NDArray[np.float64]]] = []
+        for nodes, values in sets:
+            if nodes.size:
+                m = nodes.shape[1]
+                dofs = (nodes[:, :, None] * d + np.arange(d)).reshape(-1, m * d)
+                self.extra_sets.append((dofs, np.ascontiguousarray(values)))
+        self.any_extra = bool(self.extra_sets)
         if self.comm.size > 1:
             self.any_extra = self.comm.allreduce(self.any_extra, op=MPI.LOR)
         maps, sizes = [imap], [d]
@@ -145,8 +147,8 @@ class StencilAssembler:
         cols = [np.broadcast_to(self.global_dofs[(col_nodes[:, None] * d + comp)][:, None, :],
                                 (col_nodes.size, d, d)).ravel()]
         ne = self.local_dofs.shape[1]
-        if self.extra_dofs is not None:
-            ge = self.global_dofs[self.extra_dofs]
+        for dofs, _ in self.extra_sets:
+            ge = self.global_dofs[dofs]
             m = ge.shape[1]
             rows.append(np.repeat(ge, m, axis=1).ravel())
             cols.append(np.tile(ge, (1, m)).ravel())
@@ -234,8 +236,8 @@ class StencilAssembler:
         else:
             self.pairs.sum_blocks(local, d, out=head)
         parts = []
-        if self.extra_dofs is not None:
-            parts.append(self.extra_values.ravel())
+        for _, values in self.extra_sets:
+            parts.append(values.ravel())
         if self.hermite is not None and self.coupled_pattern.size:
             slots = self.coupled_slot[groups]
             for block in coupled if coupled is not None else ():
@@ -271,15 +273,15 @@ class StencilAssembler:
         return self.vector.array.reshape(self.n_nodes, self.dim).copy()
 
     def extra_force(self, nodal: npt.NDArray[np.float64]) -> npt.NDArray[np.float64] | None:
-        """The stabilising blocks applied to a nodal field: K_extra u (nodal, ghosts summed)."""
+        """The constant blocks applied to a nodal field: K_extra u (n_nodes, d), ghosts summed
+        (None when no rank has any)."""
         if not self.any_extra:
             return None
-        if self.extra_dofs is None:  # none here, but other ranks add theirs (collective)
-            return self.nodal_sum(np.zeros((self.n_nodes, self.dim)))
-        u = nodal.ravel()[self.extra_dofs]
-        f = np.einsum("fij,fj->fi", self.extra_values, u)
-        values = np.bincount(self.extra_dofs.ravel(), weights=f.ravel(),
-                             minlength=self.n_nodes * self.dim)
+        values = np.zeros(self.n_nodes * self.dim)  # none here: other ranks add theirs
+        for k, (dofs, matrices) in enumerate(self.extra_sets):
+            f = np.einsum("fij,fj->fi", matrices, nodal.ravel()[dofs])
+            part = np.bincount(dofs.ravel(), weights=f.ravel(), minlength=values.size)
+            values = part if k == 0 else values + part
         return self.nodal_sum(values.reshape(self.n_nodes, self.dim))
 
     def assemble_multiplier(self, local: npt.NDArray[np.float64],

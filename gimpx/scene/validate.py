@@ -214,9 +214,14 @@ def _check_points(scene) -> None:
 
 def _check_rigid_body_modes(scene, stencil: Stencil) -> None:
     """Every connected piece of material must be held: the constrained dofs of each piece
-    (grid nodes linked through particle stencils) must remove all its rigid-body modes."""
+    (grid nodes linked through particle stencils) must remove all its rigid-body modes;
+    dofs that a term supports elastically count as held."""
     dim = scene.grid.dim
     dofs, _ = constrained_dofs(scene.grid, scene.effects, 0.0, 0.0)
+    supported = [d for d in (e.supported_dofs(scene.grid, stencil) for e in scene.effects)
+                 if d is not None]
+    if supported:
+        dofs = np.union1d(dofs, np.concatenate(supported)).astype(np.int64)
     active = stencil.active_nodes(scene.active_tolerance)
     dofs = dofs[np.repeat(active, dim)[dofs]]
     node_x = scene.grid.space.tabulate_dof_coordinates()[:, :dim]

@@ -290,11 +290,7 @@ class Solver:
     def _assembler(self, data: StepData) -> StencilAssembler:
         """The step's matrix and vectors: the stencil pattern, the terms' constant blocks,
         the extra field and the points whose coupled blocks the pattern starts with."""
-        blocks = [b for b in (t.constant_blocks(data) for t in self.terms) if b is not None]
-        extra = None
-        if blocks:
-            extra = (np.concatenate([b[0] for b in blocks]),
-                     np.concatenate([b[1] for b in blocks]))
+        extra = [b for b in (t.constant_blocks(data) for t in self.terms) if b is not None]
         coupled = None
         for term in self.terms:
             points = term.pattern_points(data)
