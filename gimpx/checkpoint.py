@@ -30,7 +30,6 @@ import dataclasses
 import hashlib
 import io
 import json
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -38,7 +37,7 @@ import numpy as np
 import numpy.typing as npt
 
 from gimpx.errors import GimpxError
-from gimpx.io import dumps_lines
+from gimpx.files import atomic_write, dumps_lines, fsync_directory
 from gimpx.points import MaterialPoints
 from gimpx.solver import Solver, StepRecord
 
@@ -73,32 +72,6 @@ def checkpoint_directory(directory: str | Path) -> Path:
     if (directory / INDEX_NAME).is_file() and not (directory / CHECKPOINT_DIR).is_dir():
         return directory
     return directory / CHECKPOINT_DIR
-
-
-def _fsync_write(path: Path, data: bytes, durable: bool = True) -> None:
-    """Write ``data`` to ``path`` atomically: temporary file, flush, fsync (``durable``),
-    rename."""
-    tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "wb") as fh:
-        fh.write(data)
-        fh.flush()
-        if durable:
-            os.fsync(fh.fileno())
-    os.replace(tmp, path)
-
-
-def _fsync_directory(path: Path) -> None:
-    """Make the renames in ``path`` durable (no-op where directories cannot be opened)."""
-    try:
-        fd = os.open(path, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
 
 
 def _json_default(value):
@@ -175,7 +148,7 @@ def write_checkpoint(
     suffix = "" if comm.size == 1 else f".r{comm.rank}"
     name = f"points_{step:05d}{suffix}.npz"
     payload = _points_payload(solver.points)
-    _fsync_write(folder / name, payload, durable)
+    atomic_write(folder / name, payload, durable)
     mine = {"rank": comm.rank, "name": name, "bytes": len(payload),
             "sha256": hashlib.sha256(payload).hexdigest(), "count": solver.points.count}
     files = comm.gather(mine, root=0)
@@ -200,9 +173,9 @@ def write_checkpoint(
             "files": files,
         }
         text = dumps_lines(json.loads(json.dumps(index, default=_json_default)))
-        _fsync_write(folder / INDEX_NAME, text.encode(), durable)
+        atomic_write(folder / INDEX_NAME, text.encode(), durable)
         if durable:
-            _fsync_directory(folder)
+            fsync_directory(folder)
         keep = {f["name"] for f in files}
         stale = [*folder.glob("points_*.npz"), *folder.glob(".*.tmp")]  # older steps, leftovers
         for old in stale:

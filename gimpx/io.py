@@ -9,7 +9,6 @@ once, by rank 0, with global counts."""
 from __future__ import annotations
 
 import base64
-import json
 import platform
 import time
 from pathlib import Path
@@ -19,6 +18,7 @@ import numpy as np
 import numpy.typing as npt
 
 from gimpx._dolfinx import dolfinx
+from gimpx.files import dumps_lines  # also importable as gimpx.io.dumps_lines
 from gimpx.points import MaterialPoints
 
 
@@ -175,19 +175,6 @@ def read_vtp_arrays(path: str | Path) -> dict[str, npt.NDArray]:
         arr = np.frombuffer(raw, dtype=np.int64 if vtype == "Int64" else np.float64)
         out[name] = arr if ncomp == 1 else arr.reshape(-1, ncomp)
     return out
-
-
-def dumps_lines(data: dict) -> str:
-    """JSON of a dict with one key per line and one line per entry of a list of dicts (each
-    value by the C encoder of :mod:`json`: a long history costs linear time, not the pure-Python
-    encoder that ``indent`` selects)."""
-
-    def value(v) -> str:
-        if isinstance(v, list) and v and all(isinstance(e, dict) for e in v):
-            return "[\n  " + ",\n  ".join(json.dumps(e) for e in v) + "\n ]"
-        return json.dumps(v)
-
-    return "{\n" + ",\n".join(f" {json.dumps(k)}: {value(v)}" for k, v in data.items()) + "\n}\n"
 
 
 class OutputWriter:

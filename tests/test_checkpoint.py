@@ -17,7 +17,7 @@ import pytest
 from conftest import compressed_block_toml
 
 import gimpx
-import gimpx.checkpoint as checkpoint_module
+import gimpx.files
 from gimpx.checkpoint import read_checkpoint, resume, write_checkpoint
 from gimpx.io import OutputWriter, point_arrays, read_vtp_arrays
 from gimpx.problems import self_weight_column, softening_bar
@@ -130,7 +130,7 @@ def test_a_failed_write_keeps_the_previous_checkpoint(tmp_path, monkeypatch):
             raise KeyboardInterrupt  # the process dies before the index names step 2
         real_replace(src, dst)
 
-    monkeypatch.setattr(checkpoint_module.os, "replace", killed_before_commit)
+    monkeypatch.setattr(gimpx.files.os, "replace", killed_before_commit)
     with pytest.raises(KeyboardInterrupt):
         write_checkpoint(tmp_path, solver)
     monkeypatch.undo()
