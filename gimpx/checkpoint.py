@@ -28,10 +28,14 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import inspect
 import io
 import json
+import logging
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -46,6 +50,9 @@ INDEX_NAME = "checkpoint.json"
 FORMAT = "gimpx-checkpoint"
 VERSION = 1
 _STATE_PREFIX = "state:"
+_ARRAY_LIMIT = 64  # numeric arrays longer than this are described by their SHA-256
+
+log = logging.getLogger("gimpx")
 
 
 @dataclass
@@ -64,6 +71,7 @@ class Checkpoint:
     wall_time_total: float = 0.0
     resumed_from: list[int] = field(default_factory=list)
     meta: dict = field(default_factory=dict)
+    description: dict[str, Any] = field(default_factory=dict)
 
 
 def checkpoint_directory(directory: str | Path) -> Path:
@@ -170,6 +178,7 @@ def write_checkpoint(
             "arrays": list(MaterialPoints.ARRAYS),
             "state": sorted(solver.points.state),
             "scene": meta,
+            "description": describe_scene(solver.scene),
             "files": files,
         }
         text = dumps_lines(json.loads(json.dumps(index, default=_json_default)))
@@ -247,6 +256,7 @@ def read_checkpoint(directory: str | Path, comm=None) -> Checkpoint:
         wall_time_total=float(index.get("wall_time_total", 0.0)),
         resumed_from=[int(k) for k in index.get("resumed_from", [])],
         meta=index.get("scene") or {},
+        description=index.get("description") or {},
     )
 
 
@@ -267,6 +277,217 @@ def _read_points_file(npz: Path, entry: dict, index: dict, index_path: Path) -> 
     if missing:
         raise GimpxError(f"the checkpoint file {npz} lacks the particle arrays {missing}.")
     return loaded
+
+
+# -- what the scene was -------------------------------------------------------------------------
+#: Keys of :func:`describe_scene` whose change cannot alter the completed steps.
+ACCEPTED_PREFIXES = ("output.",)
+
+
+def _qualified_name(obj: Any) -> str:
+    module = getattr(obj, "__module__", None) or ""
+    name = getattr(obj, "__qualname__", None) or type(obj).__qualname__
+    return f"{module}.{name}" if module else name
+
+
+def _plain(value: Any, depth: int = 0) -> Any:
+    """A canonical JSON value: numbers as floats, bools, strings, None, lists, tables with
+    sorted keys; callables by qualified name; long numeric arrays by SHA-256; other objects as
+    their type and public parameters."""
+    if value is None or isinstance(value, bool | str):
+        return value
+    if isinstance(value, np.bool_):
+        return bool(value)
+    if isinstance(value, int | float | np.integer | np.floating):
+        return float(value)
+    if isinstance(value, np.ndarray) and value.dtype.kind in "biuf" and value.size > _ARRAY_LIMIT:
+        data = np.ascontiguousarray(value, dtype=np.float64)
+        return f"sha256:{hashlib.sha256(data.tobytes()).hexdigest()}"
+    if isinstance(value, np.ndarray):
+        value = value.tolist()
+    if isinstance(value, list | tuple):
+        return [_plain(v, depth + 1) for v in value]
+    if isinstance(value, dict):
+        order = sorted(value, key=lambda k: (k != "type", str(k)))  # the type first
+        return {str(k): _plain(value[k], depth + 1) for k in order}
+    if callable(value):
+        return f"callable {_qualified_name(value)}"
+    if depth < 3 and hasattr(value, "__dict__"):
+        return {"type": type(value).__qualname__, **_parameters(value, depth + 1)}
+    return f"<{type(value).__qualname__}>"
+
+
+def _parameters(obj: Any, depth: int = 0) -> dict[str, Any]:
+    """The public parameters of a material, effect or setting: its attributes named like its
+    constructor's arguments, and its other public attributes that are plain numbers, flags or
+    names (caches and derived arrays are left out)."""
+    attributes = {k: v for k, v in vars(obj).items() if not k.startswith("_")}
+    try:
+        names = [p for p in inspect.signature(type(obj).__init__).parameters if p != "self"]
+    except (TypeError, ValueError):
+        names = []
+    scalar = (bool, str, int, float, np.integer, np.floating, type(None))
+    keep = {k for k in attributes if k in names or isinstance(attributes[k], scalar)}
+    return {k: _plain(attributes[k], depth) for k in sorted(keep)}
+
+
+def _flatten(prefix: str, value: Any, out: dict[str, Any]) -> None:
+    if isinstance(value, dict) and value:
+        for key, inner in value.items():
+            _flatten(f"{prefix}.{key}", inner, out)
+    else:
+        out[prefix] = value
+
+
+def describe_scene(scene) -> dict[str, Any]:
+    """A canonical, flat description of what determines a run of ``scene``.
+
+    Built from public attributes only, so that it serves TOML scenes (whose keys are the
+    constructor arguments, defaults included) and scenes built in Python alike: the gimpx
+    version, grid (lower, upper, cells), scheme and point motion, the material and every effect
+    (type and parameters; callables by qualified name), the load path, the solver and output
+    settings. The particles are compared through the checkpoint's own arrays (ids, reference
+    positions, masses, reference volumes), see :func:`scene_changes`.
+
+    Args:
+        scene: a :class:`gimpx.Scene`.
+
+    Returns:
+        ``{key: value}`` with keys like ``"material.E"`` or ``"effects[2].value"`` and JSON
+        values (numbers as floats).
+    """
+    from gimpx import __version__
+
+    grid = scene.grid
+    raw: dict[str, Any] = {
+        "gimpx": __version__,
+        "grid": {"dim": grid.dim, "lower": grid.lower, "upper": grid.upper, "cells": grid.cells},
+        "method": {"scheme": scene.scheme, "move_points": scene.move_points},
+        "material": {"type": type(scene.material).__qualname__,
+                     **_parameters(scene.material)},
+        "effects": {"count": len(scene.effects)},
+        "loading": {"factors": scene.loading.factors()},
+        "solver": _parameters(scene.solver),
+        "output": _parameters(scene.output),
+    }
+    for i, effect in enumerate(scene.effects):
+        raw[f"effects[{i}]"] = {"type": type(effect).__qualname__, **_parameters(effect)}
+    if scene.loading.control is not None:
+        raw["loading"]["control"] = _parameters(scene.loading.control)
+    out: dict[str, Any] = {}
+    for key, value in raw.items():
+        _flatten(key, _plain(value), out)
+    return json.loads(json.dumps(out))  # exactly what a checkpoint reads back
+
+
+def _show(value: Any) -> str:
+    if value is _MISSING:
+        return "(none)"
+    if isinstance(value, list) and len(value) > 6:
+        head = ", ".join(_show(v) for v in value[:3])
+        return f"[{head}, ... ({len(value)} entries)]"
+    if isinstance(value, list):
+        return "[" + ", ".join(_show(v) for v in value) + "]"
+    if isinstance(value, str):
+        return value if value.startswith(("callable ", "sha256:")) else repr(value)
+    return repr(value)
+
+
+_MISSING = object()
+
+
+def _same(a: Any, b: Any) -> bool:
+    return a is not _MISSING and b is not _MISSING and a == b
+
+
+def scene_changes(scene, checkpoint: Checkpoint) -> tuple[list[str], list[str]]:
+    """What changed in ``scene`` since ``checkpoint`` was written, split by consequence.
+
+    Collective under MPI (the particle comparison), with the same result on every rank.
+
+    Args:
+        scene: the validated scene to resume.
+        checkpoint: what :func:`read_checkpoint` returned.
+
+    Returns:
+        ``(refused, accepted)``: one ``"key old -> new"`` entry per changed key. Accepted are
+        the output settings and load steps after the last completed one (the completed steps
+        having followed the same load factors); every other change is refused.
+    """
+    before = checkpoint.description
+    now = describe_scene(scene)
+    refused: list[str] = []
+    accepted: list[str] = []
+    done = int(checkpoint.step_index)
+    for key in [*now, *(k for k in before if k not in now)]:
+        old, new = before.get(key, _MISSING), now.get(key, _MISSING)
+        if key == "loading.factors":
+            old = [] if old is _MISSING else list(old)
+            new = list(new)
+            if len(new) < done or not np.allclose(old[:done], new[:done], rtol=1e-12,
+                                                  atol=1e-300):
+                refused.append(f"loading.factors of the {done} completed steps "
+                               f"{_show(old[:done])} -> {_show(new[:done])} (the completed "
+                               "steps followed other load factors)")
+            elif old != new:
+                accepted.append(f"loading.factors after the completed step {done}: "
+                                f"{_show(old[done:])} -> {_show(new[done:])}")
+            continue
+        if _same(old, new):
+            continue
+        entry = f"{key} {_show(old)} -> {_show(new)}"
+        (accepted if key.startswith(ACCEPTED_PREFIXES) else refused).append(entry)
+    refused += _particle_changes(scene, checkpoint)
+    return refused, accepted
+
+
+def _particle_changes(scene, checkpoint: Checkpoint) -> list[str]:
+    """Masses and reference volumes of the particles (ids and reference positions are checked
+    by :func:`check_compatible`)."""
+    points, arrays, comm = scene.points, checkpoint.arrays, scene.grid.comm
+    if any(name not in arrays for name in ("ids", "mass", "volume0")):
+        return []
+    ids = np.sort(getattr(scene, "global_ids", points.ids))
+    if not np.array_equal(arrays["ids"], ids):
+        return []  # other particles altogether: check_compatible says so
+    mine = np.searchsorted(arrays["ids"], points.ids)
+    changes = []
+    for name in ("mass", "volume0"):
+        theirs, ours = arrays[name][mine], getattr(points, name)
+        differ = not np.allclose(theirs, ours, rtol=1e-12, atol=0.0)
+        if comm.allreduce(int(differ)):
+            old = float(np.sum(arrays[name]))
+            new = float(comm.allreduce(float(np.sum(ours))))
+            label = "mass" if name == "mass" else "volume"
+            changes.append(f"points.{name} (total {label}) {old:.6g} -> {new:.6g}")
+    return changes
+
+
+def check_unchanged(scene, checkpoint: Checkpoint,
+                    report: Callable[[str], None] | None = None) -> None:
+    """Refuse to resume a scene changed in a way that alters the run; state accepted changes.
+
+    Args:
+        scene: the validated scene to resume.
+        checkpoint: what :func:`read_checkpoint` returned (one without a scene description,
+            written by an older gimpx, is checked by :func:`check_compatible` only).
+        report: called with one line per accepted change (default: the ``gimpx`` logger).
+
+    Raises:
+        GimpxError: one line naming every refused change with its old and new value.
+    """
+    if not checkpoint.description:
+        return
+    refused, accepted = scene_changes(scene, checkpoint)
+    if refused:
+        raise GimpxError(
+            f"the scene changed since the checkpoint: {', '.join(refused)}; rerun without "
+            "--resume (add --overwrite to replace the old run)"
+        )
+    say = report if report is not None else log.info
+    for entry in accepted:
+        say(f"accepted change since the checkpoint (it cannot alter the completed steps): "
+            f"{entry}")
 
 
 def check_compatible(scene, checkpoint: Checkpoint) -> None:
@@ -344,18 +565,35 @@ def restore(solver: Solver, checkpoint: Checkpoint) -> Solver:
     return solver
 
 
-def resume(scene, directory: str | Path, writer=None, progress=None) -> Solver:
+def resume(scene, directory: str | Path, writer=None, progress=None,
+           report: Callable[[str], None] | None = None) -> Solver:
     """A Solver for ``scene`` restored to the last completed step of the checkpoint in
     ``directory``, so that ``solver.run()`` continues with the next step.
 
-    The scene is validated first, and the checkpoint checked to belong to it
-    (:func:`check_compatible`). A ``writer`` (:class:`gimpx.io.OutputWriter`) continues the
-    PVD series and ``summary.json`` of the interrupted run.
+    The scene is validated first, and the checkpoint checked to belong to it: the scene must
+    not have changed since (:func:`check_unchanged`; only output settings and load steps after
+    the completed ones may) and the particles must be the same (:func:`check_compatible`).
+
+    Args:
+        scene: the scene of the interrupted run.
+        directory: its output directory (or its checkpoint folder).
+        writer: a :class:`gimpx.io.OutputWriter` that continues the PVD series and
+            ``summary.json`` of the interrupted run.
+        progress: the progress callback of the solver.
+        report: called with one line per accepted change (default: the ``gimpx`` logger).
+
+    Returns:
+        The restored solver.
+
+    Raises:
+        GimpxError: no readable checkpoint, or one of another (or a changed) scene.
     """
     scene.validate()
     checkpoint = read_checkpoint(directory, scene.grid.comm)
+    check_unchanged(scene, checkpoint, report)
     check_compatible(scene, checkpoint)
     solver = restore(Solver(scene, writer=writer, progress=progress), checkpoint)
     if writer is not None:
         writer.restore(checkpoint)
+    log.debug("resumed %s at step %d", directory, solver.step_index)
     return solver

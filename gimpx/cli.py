@@ -1,11 +1,14 @@
-"""The ``gimpx`` command: run a TOML scene, list and run the demos.
+"""The ``gimpx`` command: run a TOML scene, list and run the demos and the shipped scenes.
 
-``gimpx run SCENE.toml --out DIR [--screenshot] [--field NAME] [--steps N] [--resume]`` runs a
-scene, writing particles (VTP/PVD), grid fields, ``summary.json`` and a checkpoint to DIR, with
-one progress line per load step on stderr; ``--resume`` continues an interrupted run from the
-checkpoint in DIR (the PVD series and the summary go on). ``gimpx demo`` lists the demos;
-``gimpx demo NAME [--out DIR] [--screenshot]`` runs one (``demos/NAME.py``, its
-``main(out, screenshot)``). Invalid input ends with ``gimpx: error: <message>`` and exit code 2.
+``gimpx run SCENE [--out DIR] [--overwrite | --resume] [--screenshot] [--field NAME]
+[--steps N]`` runs a scene (a TOML file, or the name of a shipped scene, see ``gimpx scenes``),
+writing particles (VTP/PVD), grid fields, ``summary.json`` and a checkpoint to DIR (default: the
+scene's ``[output] directory``), with one progress line per load step on stderr. A directory
+that holds a run is refused unless ``--overwrite`` (its gimpx output is removed first) or
+``--resume`` (the interrupted run continues from its checkpoint). ``gimpx demo`` lists the demos;
+``gimpx demo NAME [--out DIR] [--overwrite] [--screenshot]`` runs one (``demos/NAME.py``, its
+``main(out, screenshot)``). ``--quiet`` silences everything but errors. Invalid input ends with
+one line ``gimpx: error: <message>`` and exit code 2.
 """
 
 from __future__ import annotations
@@ -13,12 +16,15 @@ from __future__ import annotations
 import argparse
 import ast
 import difflib
+import importlib.resources
 import importlib.util
+import logging
 import os
 import sys
 import time
+import tomllib
 from pathlib import Path
-from typing import TextIO
+from typing import Any, TextIO
 
 import numpy as np
 
@@ -28,12 +34,36 @@ from gimpx.errors import ConvergenceError, GimpxError
 EXIT_OK = 0
 EXIT_ERROR = 2
 
+log = logging.getLogger("gimpx")
+
 
 # -- progress -----------------------------------------------------------------------------------
+def format_duration(seconds: float) -> str:
+    """A wall time for people: ``"8.2 s"``, ``"3 min 05 s"``, ``"2 h 07 min"``.
+
+    Args:
+        seconds: a duration >= 0.
+
+    Returns:
+        The duration, rounded to what is worth reading.
+    """
+    if not np.isfinite(seconds):
+        return "?"
+    seconds = max(0.0, float(seconds))
+    if seconds < 60.0:
+        return f"{seconds:.1f} s"
+    whole = int(round(seconds))
+    if whole < 3600:
+        return f"{whole // 60} min {whole % 60:02d} s"
+    minutes = int(round(seconds / 60.0))
+    return f"{minutes // 60} h {minutes % 60:02d} min"
+
+
 class StepProgress:
     """The ``progress(record, n_steps)`` callback of :class:`gimpx.Solver`: one line per load
-    step (step k/n, load factor, Newton iterations, final relative residual, wall time); on a
-    terminal also a bar below the lines, redrawn in place."""
+    step (step k/n, load factor, Newton iterations, final relative residual, wall time, time
+    left); on a terminal also a bar below the lines, redrawn in place, with the time left (ETA:
+    the mean wall time of the steps run so far times the steps still to run)."""
 
     def __init__(self, stream: TextIO | None = None, width: int = 30) -> None:
         self.stream = sys.stderr if stream is None else stream
@@ -42,14 +72,22 @@ class StepProgress:
         self.t0 = time.perf_counter()
         self.n_steps = 0
         self.done = 0
+        self.step_times: list[float] = []
 
     def start(self, n_steps: int) -> None:
         self.t0 = time.perf_counter()
         self.n_steps = n_steps
         self._bar()
 
+    def eta(self) -> float | None:
+        """Seconds left: mean wall time of the steps so far x steps to go (None before any)."""
+        if not self.step_times:
+            return None
+        return float(np.mean(self.step_times)) * max(self.n_steps - self.done, 0)
+
     def __call__(self, record, n_steps: int) -> None:
         self.n_steps, self.done = n_steps, record.step
+        self.step_times.append(float(record.wall_time))
         residual = record.residuals[-1] if record.residuals else float("nan")
         width = len(str(n_steps))
         line = (
@@ -59,6 +97,9 @@ class StepProgress:
         )
         if record.cuts:
             line += f"  ({record.cuts} cut{'s' if record.cuts > 1 else ''})"
+        left = self.eta()
+        if left is not None and self.done < self.n_steps:
+            line += f"  ETA {format_duration(left)}"
         if self.tty:
             self.stream.write("\r\033[K")
         self.stream.write(line + "\n")
@@ -70,7 +111,11 @@ class StepProgress:
         filled = int(round(self.width * self.done / self.n_steps))
         bar = "#" * filled + "-" * (self.width - filled)
         elapsed = time.perf_counter() - self.t0
-        self.stream.write(f"\r\033[K[{bar}] {self.done}/{self.n_steps}  {elapsed:.1f} s")
+        text = f"\r\033[K[{bar}] {self.done}/{self.n_steps}  {format_duration(elapsed)}"
+        left = self.eta()
+        if left is not None:
+            text += f"  ETA {format_duration(left)}"
+        self.stream.write(text)
         self.stream.flush()
 
     def close(self) -> None:
@@ -79,7 +124,7 @@ class StepProgress:
         self.stream.flush()
 
 
-# -- gimpx run ------------------------------------------------------------------------------------
+# -- messages -------------------------------------------------------------------------------------
 def _rank() -> int:
     """This process's MPI rank (0 in serial); messages and pictures come from rank 0 only."""
     from gimpx._dolfinx import MPI
@@ -87,9 +132,49 @@ def _rank() -> int:
     return MPI.COMM_WORLD.rank
 
 
+class _StderrHandler(logging.Handler):
+    """Writes ``gimpx: <message>`` to the current ``sys.stderr`` (rank 0 only)."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        try:
+            print(self.format(record), file=sys.stderr)
+        except Exception:  # noqa: BLE001 - logging must never end the run
+            self.handleError(record)
+
+
+_handler: _StderrHandler | None = None
+
+
+def configure_logging(quiet: bool = False) -> None:
+    """Send the ``gimpx`` logger to stderr: INFO and above (``quiet``: warnings and errors),
+    on MPI rank 0 only; the library's messages then read ``gimpx: ...``."""
+    global _handler
+    reset_logging()
+    _handler = _StderrHandler()
+    _handler.setFormatter(logging.Formatter("gimpx: %(message)s"))
+    level = logging.WARNING if quiet else logging.INFO
+    _handler.setLevel(level if _rank() == 0 else logging.CRITICAL + 1)
+    log.addHandler(_handler)
+    log.setLevel(level)
+    log.propagate = False
+
+
+def reset_logging() -> None:
+    """Remove the handler of :func:`configure_logging` (the logger as it was before)."""
+    global _handler
+    if _handler is not None:
+        log.removeHandler(_handler)
+        _handler = None
+    log.setLevel(logging.NOTSET)
+    log.propagate = True
+
+
 def _say(message: str, stream: TextIO | None = None) -> None:
-    if _rank() == 0:
-        print(message, file=sys.stderr if stream is None else stream)
+    """Print on rank 0: ``stream`` (stdout for results), else the log (stderr, INFO)."""
+    if stream is None:
+        log.info(message)
+    elif _rank() == 0:
+        print(message, file=stream)
 
 
 def _import_plot():
@@ -98,6 +183,75 @@ def _import_plot():
     except ImportError as exc:
         raise GimpxError(f"--screenshot: {exc}") from exc
     return plot
+
+
+# -- scenes ---------------------------------------------------------------------------------------
+def read_scene_table(path: Path) -> dict[str, Any]:
+    """The parsed TOML of a scene file, with one-line errors for every way it can fail.
+
+    Args:
+        path: the scene file.
+
+    Returns:
+        The TOML table (nothing is built yet).
+
+    Raises:
+        GimpxError: the file is missing, is a directory, cannot be read, is not UTF-8 text
+            or not valid TOML.
+    """
+    if path.is_dir():
+        raise GimpxError(f"the scene {path} is a directory: give a TOML scene file.")
+    if not path.exists():
+        names = ", ".join(find_scenes()) if _scenes_folder().is_dir() else ""
+        hint = f" (shipped scenes, run by name: {names})" if names else ""
+        raise GimpxError(f"scene file not found: {path}{hint}")
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise GimpxError(f"cannot read the scene {path}: {exc.strerror or exc}.") from exc
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = raw[: exc.start].count(b"\n") + 1
+        raise GimpxError(
+            f"{path} is not UTF-8 text (byte 0x{raw[exc.start]:02x} on line {line}): save the "
+            "scene as UTF-8."
+        ) from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise GimpxError(f"{path}: not valid TOML: {exc}") from exc
+
+
+def _scenes_folder() -> Path:
+    return demos_directory() / "scenes"
+
+
+def find_scenes() -> dict[str, Path]:
+    """Shipped scene name -> file, for each ``scenes/NAME.toml`` next to the demos."""
+    folder = _scenes_folder()
+    return {p.stem: p for p in sorted(folder.glob("*.toml"))} if folder.is_dir() else {}
+
+
+def scene_summary(path: Path) -> str:
+    """The first comment line of a scene file."""
+    try:
+        for line in path.read_text(encoding="utf-8").splitlines():
+            if line.startswith("#"):
+                return line.lstrip("#").strip()
+            if line.strip():
+                break
+    except (OSError, UnicodeDecodeError):
+        return "(cannot be read)"
+    return ""
+
+
+def resolve_scene(name: str) -> Path:
+    """A scene file: ``name`` itself when it exists, else the shipped scene of that name."""
+    path = Path(name)
+    if path.exists() or path.suffix or os.sep in name:
+        return path
+    return find_scenes().get(name, path)
 
 
 def _override_steps(scene, steps: int) -> None:
@@ -123,6 +277,26 @@ def _check_field(plot, scene, field: str) -> None:
     plot.field_values(point_arrays(probe), field)
 
 
+def output_directory(out: str | None, table: dict[str, Any]) -> Path:
+    """The run directory: ``--out`` if given (it overrides the scene's, and says so), else the
+    scene's ``[output] directory`` (relative to the current directory)."""
+    output = table.get("output", {})
+    scene_dir = output.get("directory") if isinstance(output, dict) else None
+    if scene_dir is not None and not isinstance(scene_dir, str):
+        raise GimpxError(f"[output] directory must be a path in quotes (got {scene_dir!r}).")
+    if out is not None:
+        if scene_dir and Path(scene_dir) != Path(out):
+            _say(f"--out {out} overrides the scene's [output] directory = {scene_dir!r}")
+        return Path(out)
+    if not scene_dir:
+        raise GimpxError(
+            "no output directory: give --out DIR, or set directory = \"DIR\" in the scene's "
+            "[output] table."
+        )
+    return Path(scene_dir)
+
+
+# -- gimpx run ------------------------------------------------------------------------------------
 def _run_resumed(scene, path: Path, out: Path, progress: StepProgress, n_steps: int):
     """Continue the run in ``out`` from its checkpoint (the last written step)."""
     from gimpx.checkpoint import read_checkpoint, resume
@@ -131,9 +305,10 @@ def _run_resumed(scene, path: Path, out: Path, progress: StepProgress, n_steps: 
 
     read_checkpoint(out, scene.grid.comm)  # no checkpoint: fail before anything is written
     scene.output.directory = str(out)
-    writer = OutputWriter(scene)
-    solver = resume(scene, out, writer=writer, progress=progress)
-    _say(f"gimpx: resuming {path} at step {solver.step_index}/{n_steps} "
+    writer = OutputWriter(scene, checkpoint=scene.output.checkpoint)
+    solver = resume(scene, out, writer=writer, progress=progress,
+                    report=lambda note: _say(f"gimpx: {note}", sys.stdout))
+    _say(f"resuming {path} at step {solver.step_index}/{n_steps} "
          f"({global_count(scene.grid.comm, scene.points)} points) -> {out}")
     progress.start(n_steps)
     progress.done = solver.step_index
@@ -146,13 +321,26 @@ def _run_resumed(scene, path: Path, out: Path, progress: StepProgress, n_steps: 
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    from gimpx._dolfinx import MPI
     from gimpx.parallel import gather_points, global_count
+    from gimpx.rundir import check_run_directory, check_run_size, prepare_run_directory, scene_size
     from gimpx.scene import Scene
 
-    path = Path(args.scene)
-    if not path.is_file():
-        raise GimpxError(f"scene file not found: {path}")
-    scene = Scene.from_toml(path)
+    if args.resume and args.overwrite:
+        raise GimpxError("--resume continues the run in DIR, --overwrite replaces it: give one.")
+    if args.steps is not None and args.steps < 1:
+        raise GimpxError(f"--steps must be a positive integer (got {args.steps}).")
+    comm = MPI.COMM_WORLD
+    path = resolve_scene(args.scene)
+    table = read_scene_table(path)
+    out = output_directory(args.out, table)
+    mode = "resume" if args.resume else "overwrite" if args.overwrite else "new"
+    check_run_directory(out, mode, comm)  # nothing is touched yet
+    size = scene_size(table, args.steps)
+    if size is not None:
+        check_run_size(*size)  # before the grid and the points are allocated
+    scene = Scene.from_dict(table)
+    scene.name = path.stem
     if args.steps is not None:
         _override_steps(scene, args.steps)
     scene.validate()  # report bad input before anything is written
@@ -160,22 +348,23 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.screenshot:
         plot = _import_plot()
         _check_field(plot, scene, args.field)
-    out = Path(args.out)
-    progress = StepProgress() if _rank() == 0 else StepProgress(stream=open(os.devnull, "w"))
+    prepare_run_directory(out, mode, comm)
+    quiet = args.quiet or _rank() != 0
+    progress = StepProgress(stream=open(os.devnull, "w") if quiet else None)
     n_steps = len(scene.loading.factors())
     t0 = time.perf_counter()
     if args.resume:
         solver = _run_resumed(scene, path, out, progress, n_steps)
     else:
-        _say(f"gimpx: running {path} ({global_count(scene.grid.comm, scene.points)} points, "
+        _say(f"running {path} ({global_count(scene.grid.comm, scene.points)} points, "
              f"{n_steps} load steps) -> {out}")
         progress.start(n_steps)
         try:
             solver = scene.run(directory=out, progress=progress)
         finally:
             progress.close()
-    _say(f"gimpx: {len(solver.history)} load steps completed in "
-         f"{time.perf_counter() - t0:.2f} s")
+    _say(f"{len(solver.history)} load steps completed in "
+         f"{format_duration(time.perf_counter() - t0)}")
     _say(str(out / "particles.pvd"), sys.stdout)
     _say(str(out / "summary.json"), sys.stdout)
     if plot is not None:
@@ -190,11 +379,34 @@ def cmd_run(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_scenes(args: argparse.Namespace) -> int:
+    scenes = find_scenes()
+    if not scenes:
+        print(f"no scenes in {_scenes_folder()}")
+        return EXIT_OK
+    width = max(len(n) for n in scenes)
+    print(f"scenes in {_scenes_folder()} (run one with: gimpx run NAME --out DIR):")
+    for name, path in scenes.items():
+        print(f"  {name:<{width}}  {scene_summary(path)}")
+    return EXIT_OK
+
+
 # -- gimpx demo -----------------------------------------------------------------------------------
 def demos_directory() -> Path:
-    """The demos: ``$GIMPX_DEMOS`` if set, else ``demos/`` next to the gimpx package."""
+    """The demos: ``$GIMPX_DEMOS`` if set, else the installed ``gimpx.demos`` package (a
+    ``pip install``), else ``demos/`` next to the gimpx package (a source checkout)."""
     env = os.environ.get("GIMPX_DEMOS")
-    return Path(env) if env else Path(gimpx.__file__).resolve().parents[1] / "demos"
+    if env:
+        return Path(env)
+    try:
+        spec = importlib.util.find_spec("gimpx.demos")
+    except ImportError:
+        spec = None
+    if spec is not None and spec.submodule_search_locations:
+        installed = Path(str(importlib.resources.files("gimpx.demos")))
+        if installed.is_dir():
+            return installed
+    return Path(gimpx.__file__).resolve().parents[1] / "demos"
 
 
 def find_demos(directory: Path | None = None) -> dict[str, Path]:
@@ -239,6 +451,9 @@ def load_demo(name: str, path: Path):
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
+    from gimpx._dolfinx import MPI
+    from gimpx.rundir import check_run_directory, prepare_run_directory
+
     demos = find_demos()
     if args.name is None:
         if not demos:
@@ -248,14 +463,22 @@ def cmd_demo(args: argparse.Namespace) -> int:
         print(f"demos in {demos_directory()} (run one with: gimpx demo NAME):")
         for name, path in demos.items():
             print(f"  {name:<{width}}  {demo_summary(path)}")
+        scenes = find_scenes()
+        if scenes:
+            print(f"scenes (run one with: gimpx run NAME --out DIR): {', '.join(scenes)}")
         return EXIT_OK
     if args.name not in demos:
         close = difflib.get_close_matches(args.name, list(demos), n=1)
         hint = f" Did you mean '{close[0]}'?" if close else ""
+        if args.name in find_scenes():
+            hint = f" '{args.name}' is a scene: run it with gimpx run {args.name} --out DIR."
         available = ", ".join(demos) if demos else "(none)"
         raise GimpxError(f"unknown demo '{args.name}'.{hint} Available demos: {available}.")
     out = Path(args.out) if args.out is not None else Path("results") / args.name
+    mode = "overwrite" if args.overwrite else "new"
+    check_run_directory(out, mode, MPI.COMM_WORLD)
     module = load_demo(args.name, demos[args.name])
+    prepare_run_directory(out, mode, MPI.COMM_WORLD)
     result = module.main(out=out, screenshot=bool(args.screenshot))
     return result if isinstance(result, int) and not isinstance(result, bool) else EXIT_OK
 
@@ -266,13 +489,28 @@ def build_parser() -> argparse.ArgumentParser:
         prog="gimpx",
         description="Implicit GIMP (generalised interpolation material point method) on "
         "FEniCSx/DOLFINx.",
+        epilog="Run a shipped scene by name, e.g. 'gimpx run column_2d --out results/column' "
+        "(list them with 'gimpx scenes'); list the demos with 'gimpx demo'.",
     )
     parser.add_argument("--version", action="version", version=f"gimpx {gimpx.__version__}")
+    parser.add_argument("-q", "--quiet", action="store_true",
+                        help="print errors only (no progress, no messages)")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    quiet = argparse.ArgumentParser(add_help=False)
+    quiet.add_argument("-q", "--quiet", action="store_true", default=argparse.SUPPRESS,
+                       help="print errors only (no progress, no messages)")
 
-    run = sub.add_parser("run", help="run a TOML scene", description="Run a TOML scene.")
-    run.add_argument("scene", metavar="SCENE.toml", help="the scene file")
-    run.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    run = sub.add_parser("run", help="run a TOML scene (a file, or a shipped scene's name)",
+                         description="Run a TOML scene: a file, or the name of a shipped "
+                         "scene (see 'gimpx scenes').", parents=[quiet])
+    run.add_argument("scene", metavar="SCENE", help="the scene file, or a shipped scene's name")
+    run.add_argument("--out", metavar="DIR",
+                     help="output directory (default: the scene's [output] directory)")
+    again = run.add_mutually_exclusive_group()
+    again.add_argument("--overwrite", action="store_true",
+                       help="replace the run that DIR holds (its gimpx output is removed first)")
+    again.add_argument("--resume", action="store_true",
+                       help="continue the run in DIR from its checkpoint (the last written step)")
     run.add_argument("--screenshot", action="store_true",
                      help="write DIR/particles.png of the last step")
     run.add_argument("--field", default="stress_yy", metavar="NAME",
@@ -280,17 +518,27 @@ def build_parser() -> argparse.ArgumentParser:
                      "displacement_magnitude)")
     run.add_argument("--steps", type=int, metavar="N",
                      help="N equal load steps instead of the scene's loading")
-    run.add_argument("--resume", action="store_true",
-                     help="continue the run in DIR from its checkpoint (the last written step)")
     run.set_defaults(func=cmd_run)
 
+    scenes = sub.add_parser("scenes", help="list the shipped scenes (run one: gimpx run NAME)",
+                            description="List the scenes that ship with gimpx.")
+    scenes.set_defaults(func=cmd_scenes)
+
     demo = sub.add_parser("demo", help="list the demos, or run one",
-                          description="List the demos, or run demo NAME.")
+                          description="List the demos, or run demo NAME.", parents=[quiet])
     demo.add_argument("name", nargs="?", metavar="NAME", help="the demo to run")
     demo.add_argument("--out", metavar="DIR", help="output directory (default results/NAME)")
+    demo.add_argument("--overwrite", action="store_true",
+                      help="replace the gimpx run that DIR holds")
     demo.add_argument("--screenshot", action="store_true", help="write pictures too")
     demo.set_defaults(func=cmd_demo)
     return parser
+
+
+def _error(message: str) -> None:
+    if _rank() == 0:
+        text = " ".join(str(message).split())  # one line
+        print(f"gimpx: error: {text}", file=sys.stderr)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -303,10 +551,16 @@ def main(argv: list[str] | None = None) -> int:
     if args.command is None:
         parser.print_help(sys.stderr)
         return EXIT_ERROR
+    configure_logging(quiet=args.quiet)
     try:
         return args.func(args)
     except (GimpxError, ConvergenceError) as exc:
-        _say(f"gimpx: error: {exc}")
+        _error(str(exc))
+        return EXIT_ERROR
+    except OSError as exc:  # a file system failure during the run (disk full, removed folder)
+        where = f" ({exc.filename})" if exc.filename else ""
+        _error(f"{exc.strerror or exc}{where}: check that the output directory is writable "
+               "and has space.")
         return EXIT_ERROR
     except KeyboardInterrupt:
         print("gimpx: interrupted", file=sys.stderr)
@@ -320,6 +574,8 @@ def main(argv: list[str] | None = None) -> int:
             traceback.print_exc()
             MPI.COMM_WORLD.Abort(1)
         raise
+    finally:
+        reset_logging()
 
 
 if __name__ == "__main__":

@@ -158,7 +158,7 @@ def test_missing_damaged_and_foreign_checkpoints_are_refused(tmp_path):
         resume(self_weight_column(2, 6, steps=3), tmp_path)  # like a changed --steps
     other = column()
     other.material = gimpx.VonMises(1e6, 0.0, 1e9)
-    with pytest.raises(gimpx.GimpxError, match="its material is 'LinearElastic'"):
+    with pytest.raises(gimpx.GimpxError, match="material.type 'LinearElastic' -> 'VonMises'"):
         resume(other, tmp_path)
     extended = self_weight_column(2, 6, steps=5)
     extended.loading.factors_ = [0.2, 0.4, 0.6, 0.8, 1.0, 1.2]  # more steps after the same ones
@@ -188,6 +188,87 @@ def test_cli_resume_without_checkpoint_fails_cleanly(tmp_path, capsys):
     assert main(["run", str(scene), "--out", str(out), "--resume"]) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["status"] == "completed" and len(summary["steps"]) == 2
+
+
+# -- a changed scene ------------------------------------------------------------------------------
+CHANGED_STEPS = 4
+
+
+@pytest.fixture(scope="module")
+def interrupted_block(tmp_path_factory) -> tuple[Path, str]:
+    """The compressed block (4 load steps, given as factors) interrupted after step 2: its
+    output directory and its TOML text."""
+    folder = tmp_path_factory.mktemp("changed")
+    text = compressed_block_toml((2, 3), 0.05, CHANGED_STEPS).replace(
+        f"steps = {CHANGED_STEPS}", "factors = [0.25, 0.5, 0.75, 1.0]")
+    toml = folder / "block.toml"
+    toml.write_text(text)
+    with pytest.raises(Stop):
+        gimpx.Scene.from_toml(toml).run(directory=folder / "out", progress=stop_after(2))
+    assert read_checkpoint(folder / "out").step_index == 2
+    return folder / "out", text
+
+
+def _resume_cli(tmp_path: Path, out: Path, text: str, capsys) -> tuple[int, str, str]:
+    from gimpx.cli import main
+
+    toml = tmp_path / "block.toml"
+    toml.write_text(text)
+    code = main(["run", str(toml), "--out", str(out), "--resume"])
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "changes"),
+    [
+        ("E = 1.0e4\nnu = 0.3\nsigma_y = 10.0", "E = 5.0e4\nnu = 0.3\nsigma_y = 100.0",
+         "material.E 10000.0 -> 50000.0, material.sigma_y 10.0 -> 100.0"),
+        ("value = -0.05", "value = -0.08", "effects[2].value -0.05 -> -0.08"),
+    ],
+    ids=["material", "platen displacement"],
+)
+def test_resume_refuses_a_changed_scene_naming_each_change(interrupted_block, tmp_path,
+                                                           capsys, old, new, changes):
+    out, text = interrupted_block
+    before = {p: p.stat().st_mtime_ns for p in out.rglob("*")}
+    assert old in text
+    code, stdout, stderr = _resume_cli(tmp_path, out, text.replace(old, new), capsys)
+    assert code == 2
+    assert stderr == (f"gimpx: error: the scene changed since the checkpoint: {changes}; "
+                      "rerun without --resume (add --overwrite to replace the old run)\n")
+    assert {p: p.stat().st_mtime_ns for p in out.rglob("*")} == before  # nothing touched
+    # the Python API refuses it too
+    changed = tmp_path / "block.toml"
+    with pytest.raises(gimpx.GimpxError, match="the scene changed since the checkpoint"):
+        resume(gimpx.Scene.from_toml(changed), out)
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "accepted", "steps"),
+    [
+        ("[loading]", "[output]\nevery = 2\n\n[loading]", "output.every 1.0 -> 2.0", 4),
+        ("factors = [0.25, 0.5, 0.75, 1.0]", "factors = [0.25, 0.5, 0.75, 1.0, 1.25, 1.5]",
+         "loading.factors after the completed step 2: [0.75, 1.0] -> [0.75, 1.0, 1.25, 1.5]",
+         6),
+    ],
+    ids=["output every", "appended load steps"],
+)
+def test_resume_accepts_output_settings_and_appended_steps(interrupted_block, tmp_path,
+                                                           capsys, old, new, accepted, steps):
+    import shutil
+
+    source, text = interrupted_block
+    out = tmp_path / "out"
+    shutil.copytree(source, out)
+    assert old in text
+    code, stdout, stderr = _resume_cli(tmp_path, out, text.replace(old, new), capsys)
+    assert code == 0, stderr
+    assert ("gimpx: accepted change since the checkpoint (it cannot alter the completed "
+            f"steps): {accepted}\n") in stdout
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "completed"
+    assert [s["step"] for s in summary["steps"]] == list(range(1, steps + 1))
 
 
 # -- a real kill ----------------------------------------------------------------------------------
