@@ -188,6 +188,7 @@ def prepare_run_directory(path: str | Path, mode: Mode = "new", comm=None,
 
     def work() -> RunDirectory:
         plan = _check(Path(path), mode, names)
+        removed = [p.name + ("/" if p.is_dir() else "") for p in plan.remove]
         try:
             for entry in plan.remove:
                 if entry.is_dir() and not entry.is_symlink():
@@ -204,9 +205,8 @@ def prepare_run_directory(path: str | Path, mode: Mode = "new", comm=None,
                 f"cannot write to the output directory {plan.path} ({exc.strerror or exc}): "
                 "choose a directory where you can write."
             ) from exc
-        if plan.remove:
-            log.info("removed the earlier run in %s (%s)", plan.path,
-                     ", ".join(p.name + ("/" if p.is_dir() else "") for p in plan.remove))
+        if removed:
+            log.info("removed the earlier run in %s (%s)", plan.path, ", ".join(removed))
         return plan
 
     return _collective(comm, work)

@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import io
 import json
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -14,7 +17,8 @@ from gimpx.cli import StepProgress, main
 from gimpx.io import read_vtp_arrays
 from gimpx.solver import StepRecord
 
-COLUMN = Path(__file__).resolve().parents[1] / "demos" / "scenes" / "column_2d.toml"
+REPO = Path(__file__).resolve().parents[1]
+COLUMN = REPO / "demos" / "scenes" / "column_2d.toml"
 RHO, G, H = 80.0, 10.0, 10.0  # as in column_2d.toml
 
 
@@ -181,7 +185,259 @@ def test_demo_unknown_name_suggests_close_match(demos, capsys):
     assert "fake_column, no_doc" in err
 
 
+def test_demo_refuses_an_out_holding_a_run_unless_overwrite(demos, tmp_path, capsys):
+    target = tmp_path / "result"
+    (target / "particles").mkdir(parents=True)
+    (target / "summary.json").write_text("{}")
+    assert main(["demo", "fake_column", "--out", str(target)]) == 2
+    _one_error_line(capsys.readouterr().err, "already holds a gimpx run (summary.json, "
+                    "particles): add --overwrite")
+    assert not (target / "ran.txt").exists()
+    assert main(["demo", "fake_column", "--out", str(target), "--overwrite"]) == 0
+    assert sorted(p.name for p in target.iterdir()) == ["ran.txt"]
+
+
+def test_demo_listing_names_the_scenes_and_a_scene_is_not_a_demo(demos, capsys):
+    (demos / "scenes").mkdir()
+    (demos / "scenes" / "only_scene.toml").write_text("# A scene.\n[grid]\n")
+    assert main(["demo"]) == 0
+    assert "scenes (run one with: gimpx run NAME --out DIR): only_scene" in (
+        capsys.readouterr().out)
+    assert main(["demo", "only_scene"]) == 2
+    _one_error_line(capsys.readouterr().err, "'only_scene' is a scene: run it with gimpx run "
+                    "only_scene --out DIR.")
+
+
 def test_demo_missing_directory(tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("GIMPX_DEMOS", str(tmp_path / "nowhere"))
     assert main(["demo"]) == 2
     assert "no demos directory" in capsys.readouterr().err
+
+
+# -- run directories ------------------------------------------------------------------------------
+def _tree(folder: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*"))
+            if p.is_file()}
+
+
+def test_a_directory_holding_a_run_is_refused_then_overwritten_keeping_user_files(tmp_path,
+                                                                                  capsys):
+    out = tmp_path / "column"
+    assert main(["run", str(COLUMN), "--out", str(out)]) == 0
+    capsys.readouterr()
+    before = _tree(out)
+    code = main(["run", str(COLUMN), "--out", str(out), "--steps", "3"])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert err == (f"gimpx: error: {out} already holds a gimpx run (summary.json, "
+                   "particles.pvd, checkpoint, particles): add --overwrite to replace it, "
+                   "--resume to continue it, or choose another --out directory.\n")
+    assert _tree(out) == before  # nothing touched
+
+    (out / "notes.txt").write_text("mine")
+    (out / "particles" / "step_00099.vtp").write_text("stale")
+    assert main(["run", str(COLUMN), "--out", str(out), "--steps", "3", "--overwrite"]) == 0
+    err = capsys.readouterr().err
+    assert (f"gimpx: removed the earlier run in {out} (checkpoint/, grid_increment.bp/, "
+            "particles/, particles.pvd, summary.json)") in err
+    assert (out / "notes.txt").read_text() == "mine"
+    assert sorted(p.name for p in (out / "particles").iterdir()) == [
+        "step_00001.vtp", "step_00002.vtp", "step_00003.vtp"]
+    assert len(json.loads((out / "summary.json").read_text())["steps"]) == 3
+
+
+def test_a_failed_rerun_never_replaces_a_completed_run(tmp_path, capsys):
+    out = tmp_path / "column"
+    assert main(["run", str(COLUMN), "--out", str(out)]) == 0
+    before = _tree(out)
+    bad = _scene_with(tmp_path, "E = 1.0e6", "E = -1.0")
+    for extra in ([], ["--overwrite"]):  # refused, or invalid before the old run is removed
+        assert main(["run", str(bad), "--out", str(out), *extra]) == 2
+    capsys.readouterr()
+    assert _tree(out) == before
+    assert json.loads((out / "summary.json").read_text())["status"] == "completed"
+
+
+def _one_error_line(err: str, expected: str) -> None:
+    lines = err.splitlines()
+    assert len(lines) == 1, err
+    assert lines[0].startswith("gimpx: error: ") and expected in lines[0], err
+
+
+def test_out_that_is_a_file_or_lies_under_a_file(tmp_path, capsys):
+    afile = tmp_path / "a.txt"
+    afile.write_text("x")
+    assert main(["run", str(COLUMN), "--out", str(afile)]) == 2
+    _one_error_line(capsys.readouterr().err, f"--out {afile} is an existing file, not a "
+                    "directory")
+    assert main(["run", str(COLUMN), "--out", str(afile / "sub" / "out")]) == 2
+    _one_error_line(capsys.readouterr().err, f"lies under the file {afile}, which is not a "
+                    "directory")
+    assert afile.read_text() == "x"
+
+
+def _unwritable(tmp_path: Path) -> Path:
+    """A directory path that cannot be created or written, also by root."""
+    if os.getuid() != 0:
+        locked = tmp_path / "locked"
+        locked.mkdir()
+        locked.chmod(0o500)
+        return locked / "out"
+    probe = Path("/sys/gimpx-probe")  # sysfs refuses new entries, even to root
+    try:
+        probe.mkdir()
+    except OSError:
+        return Path("/sys/gimpx-out")
+    probe.rmdir()
+    pytest.skip("no directory here refuses writes to root")
+
+
+def test_unwritable_output_directory(tmp_path, capsys):
+    out = _unwritable(tmp_path)
+    assert main(["run", str(COLUMN), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    _one_error_line(err, f"{out.parent}")
+    assert "writ" in err and "Traceback" not in err
+    assert not out.exists()
+
+
+def test_scene_not_utf8_missing_or_a_directory(tmp_path, capsys):
+    latin1 = tmp_path / "latin1.toml"
+    latin1.write_bytes(b"# caf\xe9\n" + COLUMN.read_bytes())
+    assert main(["run", str(latin1), "--out", str(tmp_path / "o")]) == 2
+    _one_error_line(capsys.readouterr().err, f"{latin1} is not UTF-8 text (byte 0xe9 on line "
+                    "1): save the scene as UTF-8.")
+    assert main(["run", str(tmp_path / "nope.toml"), "--out", str(tmp_path / "o")]) == 2
+    _one_error_line(capsys.readouterr().err, "scene file not found")
+    assert main(["run", str(tmp_path), "--out", str(tmp_path / "o")]) == 2
+    _one_error_line(capsys.readouterr().err, "is a directory: give a TOML scene file")
+    assert not (tmp_path / "o").exists()
+
+
+MPIEXEC = Path(sys.executable).parent / "mpiexec"
+
+
+@pytest.mark.skipif(not MPIEXEC.exists(), reason=f"no mpiexec next to {sys.executable}")
+def test_an_error_under_mpi_is_printed_once(tmp_path):
+    afile = tmp_path / "a.txt"
+    afile.write_text("x")
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(REPO)}
+    result = subprocess.run([str(MPIEXEC), "-n", "2", sys.executable, "-m", "gimpx.cli", "run",
+                             str(COLUMN), "--out", str(afile / "out")], capture_output=True,
+                            text=True, timeout=300, env=env, cwd=tmp_path)
+    assert result.returncode == 2, result.stderr
+    _one_error_line(result.stderr, "lies under the file")
+
+
+# -- run size -------------------------------------------------------------------------------------
+def _meminfo_gib() -> float:
+    for line in Path("/proc/meminfo").read_text().splitlines():
+        if line.startswith("MemTotal:"):
+            return int(line.split()[1]) * 1024 / 2**30
+    raise AssertionError("no MemTotal")
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "mostly"),
+    [("steps = 2", "steps = 1e9", "1e+09 load steps"),
+     # 1e10 cells, 10/12 of them in the body, 2 x 2 points per cell
+     ("cells = [1, 12]", "cells = [1e5, 1e5]", "3.33e+10 material points")],
+    ids=["steps", "cells"],
+)
+def test_a_run_too_big_for_the_machine_is_refused_before_allocation(tmp_path, capsys,
+                                                                    monkeypatch, old, new,
+                                                                    mostly):
+    if not Path("/proc/meminfo").is_file() or _meminfo_gib() > 250:
+        pytest.skip("needs /proc/meminfo and a machine with less than 250 GiB")
+    import gimpx.scene
+
+    def no_allocation(*args, **kwargs):
+        raise AssertionError("the grid was built")
+
+    monkeypatch.setattr(gimpx.scene.BackgroundGrid, "box", no_allocation)
+    out = tmp_path / "out"
+    assert main(["run", str(_scene_with(tmp_path, old, new)), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    _one_error_line(err, "the run needs at least ")
+    assert f"mostly for {mostly}, but the machine has {_meminfo_gib():.3g} GiB of memory" in err
+    assert err.rstrip().endswith("use fewer cells, points or load steps.")
+    assert not out.exists()
+
+
+def test_check_run_size_estimate_and_refusal():
+    from gimpx.rundir import check_run_size
+
+    # 2D: 100 cells x 500 B + 400 points x 1000 B + 5 steps x 300 B
+    assert check_run_size([10, 10], 5, 400, memory=10**6) == 451_500
+    with pytest.raises(gimpx.GimpxError, match="mostly for 400 material points, but the "
+                       "machine has 0.000373 GiB of memory"):
+        check_run_size([10, 10], 5, 400, memory=400_000)
+
+
+# -- [output] directory ---------------------------------------------------------------------------
+def test_output_directory_of_the_scene_and_out_override(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    scene = tmp_path / "scene.toml"
+    scene.write_text(COLUMN.read_text() + '\n[output]\ndirectory = "from_scene"\n')
+    assert main(["run", str(scene)]) == 0
+    assert json.loads((tmp_path / "from_scene" / "summary.json").read_text())["status"] == (
+        "completed")
+    assert main(["run", str(scene), "--out", "elsewhere"]) == 0
+    err = capsys.readouterr().err
+    assert "gimpx: --out elsewhere overrides the scene's [output] directory = 'from_scene'" in err
+    assert (tmp_path / "elsewhere" / "summary.json").is_file()
+    assert main(["run", str(COLUMN)]) == 2
+    _one_error_line(capsys.readouterr().err, "no output directory: give --out DIR")
+
+
+# -- progress, logging, quiet ---------------------------------------------------------------------
+def test_progress_eta_from_the_mean_step_time():
+    from gimpx.cli import format_duration
+
+    tty = _Terminal()
+    progress = StepProgress(tty, width=4)
+    progress.start(4)
+    first, second = _record(1), _record(2)
+    first.wall_time, second.wall_time = 2.0, 4.0
+    progress(first, 4)
+    bar = tty.getvalue().rsplit("\r\033[K", 1)[-1]
+    assert bar.startswith("[#---] 1/4  ") and bar.endswith(" s  ETA 6.0 s")  # 2 s x 3 left
+    progress(second, 4)
+    assert tty.getvalue().endswith("  ETA 6.0 s")  # mean 3 s x 2 steps left
+    assert "4.00 s  ETA 6.0 s\n" in tty.getvalue()  # the step line too
+    assert [format_duration(s) for s in (0.04, 59.94, 65.0, 3599.4, 7260.0)] == [
+        "0.0 s", "59.9 s", "1 min 05 s", "59 min 59 s", "2 h 01 min"]
+
+
+def test_library_messages_go_through_the_gimpx_logger_and_quiet_silences(tmp_path, capsys):
+    import logging
+
+    from gimpx.cli import configure_logging, reset_logging
+
+    configure_logging(quiet=False)
+    logging.getLogger("gimpx").info("hello")
+    configure_logging(quiet=True)
+    logging.getLogger("gimpx").info("hidden")
+    logging.getLogger("gimpx").warning("shown")
+    reset_logging()
+    assert capsys.readouterr().err == "gimpx: hello\ngimpx: shown\n"
+
+    out = tmp_path / "q"
+    assert main(["--quiet", "run", str(COLUMN), "--out", str(out)]) == 0
+    captured = capsys.readouterr()
+    assert captured.err == ""
+    assert captured.out.splitlines() == [str(out / "particles.pvd"), str(out / "summary.json")]
+
+
+# -- shipped scenes -------------------------------------------------------------------------------
+def test_scenes_listing_and_run_by_name(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(["scenes"]) == 0
+    listing = capsys.readouterr().out
+    assert "column_2d  A 2D plane-strain column under its own weight" in listing
+    assert main(["run", "column_2d", "--out", "col"]) == 0
+    assert json.loads((tmp_path / "col" / "summary.json").read_text())["scene"] == "column_2d"
+    capsys.readouterr()
+    assert main(["run", "colum_2d", "--out", "col2"]) == 2
+    _one_error_line(capsys.readouterr().err, "scene file not found: colum_2d (shipped scenes, "
+                    "run by name: column_2d)")
