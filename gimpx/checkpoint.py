@@ -11,6 +11,12 @@ Layout, in ``DIR/checkpoint/``::
     points_00007.npz       particle arrays after step 7 (``points_00007.r1.npz`` ... per MPI rank)
     checkpoint.json        step index, load factor, history, PVD entries, file names and SHA-256
 
+The index also holds a canonical description of the scene (:func:`describe_scene`: gimpx
+version, grid, method, material and effects with their parameters, load path, solver and output
+settings). Resuming compares it with the scene given (:func:`check_unchanged`) and refuses any
+change that makes the continued run another one, naming each changed key with both values;
+output and solver settings and load steps after the completed ones may change (and are stated).
+
 A checkpoint written on N ranks resumes on any number of ranks: every rank reads all the
 particle files and keeps the particles in the cells it owns.
 
@@ -280,8 +286,10 @@ def _read_points_file(npz: Path, entry: dict, index: dict, index_path: Path) -> 
 
 
 # -- what the scene was -------------------------------------------------------------------------
-#: Keys of :func:`describe_scene` whose change cannot alter the completed steps.
-ACCEPTED_PREFIXES = ("output.",)
+#: Keys of :func:`describe_scene` whose change cannot alter the completed steps: where and how
+#: often to write, and how the remaining steps are solved (a failed run may be resumed with
+#: more Newton iterations or step cuts, a looser rtol or another linear solver).
+ACCEPTED_PREFIXES = ("output.", "solver.")
 
 
 def _qualified_name(obj: Any) -> str:
@@ -411,8 +419,9 @@ def scene_changes(scene, checkpoint: Checkpoint) -> tuple[list[str], list[str]]:
 
     Returns:
         ``(refused, accepted)``: one ``"key old -> new"`` entry per changed key. Accepted are
-        the output settings and load steps after the last completed one (the completed steps
-        having followed the same load factors); every other change is refused.
+        the output and solver settings and load steps after the last completed one (the
+        completed steps having followed the same load factors); every other change is
+        refused.
     """
     before = checkpoint.description
     now = describe_scene(scene)
@@ -571,8 +580,9 @@ def resume(scene, directory: str | Path, writer=None, progress=None,
     ``directory``, so that ``solver.run()`` continues with the next step.
 
     The scene is validated first, and the checkpoint checked to belong to it: the scene must
-    not have changed since (:func:`check_unchanged`; only output settings and load steps after
-    the completed ones may) and the particles must be the same (:func:`check_compatible`).
+    not have changed since (:func:`check_unchanged`; only output and solver settings and load
+    steps after the completed ones may) and the particles must be the same
+    (:func:`check_compatible`).
 
     Args:
         scene: the scene of the interrupted run.

@@ -326,8 +326,6 @@ def cmd_run(args: argparse.Namespace) -> int:
     from gimpx.rundir import check_run_directory, check_run_size, prepare_run_directory, scene_size
     from gimpx.scene import Scene
 
-    if args.resume and args.overwrite:
-        raise GimpxError("--resume continues the run in DIR, --overwrite replaces it: give one.")
     if args.steps is not None and args.steps < 1:
         raise GimpxError(f"--steps must be a positive integer (got {args.steps}).")
     comm = MPI.COMM_WORLD
@@ -484,8 +482,19 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 
 # -- entry point ----------------------------------------------------------------------------------
+class UsageError(GimpxError):
+    """A command-line usage mistake (unknown option, missing argument)."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose usage errors are one ``gimpx: error:`` line (exit 2)."""
+
+    def error(self, message: str):
+        raise UsageError(f"{message} (see '{self.prog} --help')")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="gimpx",
         description="Implicit GIMP (generalised interpolation material point method) on "
         "FEniCSx/DOLFINx.",
@@ -496,7 +505,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("-q", "--quiet", action="store_true",
                         help="print errors only (no progress, no messages)")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    quiet = argparse.ArgumentParser(add_help=False)
+    quiet = _Parser(add_help=False)
     quiet.add_argument("-q", "--quiet", action="store_true", default=argparse.SUPPRESS,
                        help="print errors only (no progress, no messages)")
 
@@ -546,8 +555,11 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
-    except SystemExit as exc:  # --help, --version, usage errors
+    except SystemExit as exc:  # --help, --version
         return exc.code if isinstance(exc.code, int) else EXIT_ERROR
+    except UsageError as exc:
+        _error(str(exc))
+        return EXIT_ERROR
     if args.command is None:
         parser.print_help(sys.stderr)
         return EXIT_ERROR

@@ -248,11 +248,13 @@ def test_resume_refuses_a_changed_scene_naming_each_change(interrupted_block, tm
     ("old", "new", "accepted", "steps"),
     [
         ("[loading]", "[output]\nevery = 2\n\n[loading]", "output.every 1.0 -> 2.0", 4),
+        ("[loading]", "[solver]\nmax_iterations = 40\n\n[loading]",
+         "solver.max_iterations 25.0 -> 40.0", 4),
         ("factors = [0.25, 0.5, 0.75, 1.0]", "factors = [0.25, 0.5, 0.75, 1.0, 1.25, 1.5]",
          "loading.factors after the completed step 2: [0.75, 1.0] -> [0.75, 1.0, 1.25, 1.5]",
          6),
     ],
-    ids=["output every", "appended load steps"],
+    ids=["output every", "solver iterations", "appended load steps"],
 )
 def test_resume_accepts_output_settings_and_appended_steps(interrupted_block, tmp_path,
                                                            capsys, old, new, accepted, steps):

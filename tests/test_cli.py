@@ -314,6 +314,22 @@ def test_scene_not_utf8_missing_or_a_directory(tmp_path, capsys):
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.parametrize(
+    ("argv", "expected"),
+    [(["run", str(COLUMN), "--out", "x", "--overwrite", "--resume"],
+      "argument --resume: not allowed with argument --overwrite (see 'gimpx run --help')"),
+     (["run"], "the following arguments are required: SCENE (see 'gimpx run --help')"),
+     (["rn"], "argument COMMAND: invalid choice: 'rn'")],
+    ids=["overwrite and resume", "no scene", "unknown command"],
+)
+def test_usage_mistakes_are_one_line(tmp_path, capsys, monkeypatch, argv, expected):
+    monkeypatch.chdir(tmp_path)
+    assert main(argv) == 2
+    captured = capsys.readouterr()
+    _one_error_line(captured.err, expected)
+    assert captured.out == "" and not any(tmp_path.iterdir())
+
+
 MPIEXEC = Path(sys.executable).parent / "mpiexec"
 
 
