@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import compressed_block_toml
 
 import gimpx
 from gimpx.cli import StepProgress, main
@@ -250,9 +251,17 @@ def test_a_failed_rerun_never_replaces_a_completed_run(tmp_path, capsys):
     out = tmp_path / "column"
     assert main(["run", str(COLUMN), "--out", str(out)]) == 0
     before = _tree(out)
+    # a scene that fails during its run (Newton gets one iteration for a plastic step) ...
+    failing = tmp_path / "failing.toml"
+    failing.write_text(compressed_block_toml((2, 3), 0.05, 1, solver="[solver]\n"
+                                             "max_iterations = 1\nmax_cuts = 0\n"))
+    assert main(["run", str(failing), "--out", str(tmp_path / "fails")]) == 2
+    assert "did not converge" in capsys.readouterr().err
+    # ... is refused into the completed run's directory; an invalid scene with --overwrite
+    # fails before the old run is removed
+    assert main(["run", str(failing), "--out", str(out)]) == 2
     bad = _scene_with(tmp_path, "E = 1.0e6", "E = -1.0")
-    for extra in ([], ["--overwrite"]):  # refused, or invalid before the old run is removed
-        assert main(["run", str(bad), "--out", str(out), *extra]) == 2
+    assert main(["run", str(bad), "--out", str(out), "--overwrite"]) == 2
     capsys.readouterr()
     assert _tree(out) == before
     assert json.loads((out / "summary.json").read_text())["status"] == "completed"
