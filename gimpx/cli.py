@@ -474,9 +474,10 @@ def cmd_demo(args: argparse.Namespace) -> int:
         raise GimpxError(f"unknown demo '{args.name}'.{hint} Available demos: {available}.")
     out = Path(args.out) if args.out is not None else Path("results") / args.name
     mode = "overwrite" if args.overwrite else "new"
-    check_run_directory(out, mode, MPI.COMM_WORLD)
+    flags = {"resume": ""}  # a demo always starts from the beginning
+    check_run_directory(out, mode, MPI.COMM_WORLD, flags)
     module = load_demo(args.name, demos[args.name])
-    prepare_run_directory(out, mode, MPI.COMM_WORLD)
+    prepare_run_directory(out, mode, MPI.COMM_WORLD, flags)
     result = module.main(out=out, screenshot=bool(args.screenshot))
     return result if isinstance(result, int) and not isinstance(result, bool) else EXIT_OK
 

@@ -113,10 +113,10 @@ def _check(path: Path, mode: Mode, flags: dict[str, str]) -> RunDirectory:
         return RunDirectory(path, mode, exists)
     markers = holds_run(path) if exists else []
     if markers and mode == "new":
+        resume = f" {flags['resume']} to continue it," if flags["resume"] else ""
         raise GimpxError(
             f"{path} already holds a gimpx run ({', '.join(markers)}): add "
-            f"{flags['overwrite']} to replace it, {flags['resume']} to continue it, or "
-            f"choose another {out} directory."
+            f"{flags['overwrite']} to replace it,{resume} or choose another {out} directory."
         )
     remove = run_files(path) if exists and mode == "overwrite" else []
     return RunDirectory(path, mode, exists, remove)
@@ -148,7 +148,8 @@ def check_run_directory(path: str | Path, mode: Mode = "new", comm=None,
             it holds) or ``"resume"`` (continue the run it holds).
         comm: an MPI communicator: rank 0 checks, every rank gets the same result or error.
         flags: how the options are named in messages, e.g. ``{"overwrite": "overwrite=True"}``
-            for the Python API (defaults: ``--overwrite``, ``--resume``, ``--out``).
+            for the Python API (defaults: ``--overwrite``, ``--resume``, ``--out``; an empty
+            ``"resume"`` leaves resuming out of the message).
 
     Returns:
         The plan that :func:`prepare_run_directory` carries out.

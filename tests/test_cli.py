@@ -192,7 +192,8 @@ def test_demo_refuses_an_out_holding_a_run_unless_overwrite(demos, tmp_path, cap
     (target / "summary.json").write_text("{}")
     assert main(["demo", "fake_column", "--out", str(target)]) == 2
     _one_error_line(capsys.readouterr().err, "already holds a gimpx run (summary.json, "
-                    "particles): add --overwrite")
+                    "particles): add --overwrite to replace it, or choose another --out "
+                    "directory.")
     assert not (target / "ran.txt").exists()
     assert main(["demo", "fake_column", "--out", str(target), "--overwrite"]) == 0
     assert sorted(p.name for p in target.iterdir()) == ["ran.txt"]
@@ -283,6 +284,22 @@ def test_out_that_is_a_file_or_lies_under_a_file(tmp_path, capsys):
     _one_error_line(capsys.readouterr().err, f"lies under the file {afile}, which is not a "
                     "directory")
     assert afile.read_text() == "x"
+
+
+def test_a_file_system_failure_during_the_run_is_one_line(tmp_path, capsys, monkeypatch):
+    import gimpx.io
+
+    def disk_full(path, *args, **kwargs):
+        raise OSError(28, "No space left on device", str(path))
+
+    monkeypatch.setattr(gimpx.io, "write_vtp", disk_full)
+    out = tmp_path / "out"
+    assert main(["run", str(COLUMN), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    vtp = out / "particles" / "step_00001.vtp"
+    assert err.splitlines()[-1] == (f"gimpx: error: No space left on device ({vtp}): check that "
+                                    "the output directory is writable and has space.")
+    assert "Traceback" not in err
 
 
 def _unwritable(tmp_path: Path) -> Path:
