@@ -190,6 +190,41 @@ def test_cli_resume_without_checkpoint_fails_cleanly(tmp_path, capsys):
     assert summary["status"] == "completed" and len(summary["steps"]) == 2
 
 
+def _platen(lam):
+    return -0.01 * lam
+
+
+def _faster_platen(lam):
+    return -0.02 * lam
+
+
+def test_a_changed_python_scene_is_refused_naming_each_change(tmp_path):
+    from gimpx.checkpoint import describe_scene
+
+    scene = column().validate()
+    solver = gimpx.Solver(scene)
+    solver.advance(0.2, 1)
+    write_checkpoint(tmp_path, solver)
+
+    heavier = self_weight_column(2, 6, steps=5, g=20.0, density=100.0)
+    with pytest.raises(gimpx.GimpxError) as refused:
+        resume(heavier, tmp_path)
+    # total mass: density x the column's area, one cell (10/6 m) wide and 10 m tall
+    assert str(refused.value) == (
+        "the scene changed since the checkpoint: effects[0].g [0.0, -10.0] -> [0.0, -20.0], "
+        "points.mass (total mass) 1333.33 -> 1666.67; rerun without --resume (add --overwrite to "
+        "replace the old run)")
+
+    # a callable parameter is described by its qualified name
+    moving = column()
+    moving.effects.append(gimpx.Dirichlet(1, 10.0, "displacement", components=[1],
+                                          value=_platen))
+    description = describe_scene(moving)
+    assert description["effects[4].value"] == f"callable {__name__}._platen"
+    moving.effects[4].value = _faster_platen
+    assert describe_scene(moving)["effects[4].value"] == f"callable {__name__}._faster_platen"
+
+
 # -- a changed scene ------------------------------------------------------------------------------
 CHANGED_STEPS = 4
 
