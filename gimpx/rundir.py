@@ -76,7 +76,7 @@ class RunDirectory:
     remove: list[Path] = field(default_factory=list)
 
 
-def _flag(mode: Mode, flags: dict[str, str] | None) -> dict[str, str]:
+def _flag(flags: dict[str, str] | None) -> dict[str, str]:
     names = {"overwrite": "--overwrite", "resume": "--resume", "out": "--out"}
     if flags:
         names.update(flags)
@@ -123,16 +123,19 @@ def _check(path: Path, mode: Mode, flags: dict[str, str]) -> RunDirectory:
 
 
 def _collective(comm, work):
-    """Run ``work()`` on rank 0 and give every rank its result (or its GimpxError)."""
+    """Run ``work()`` on rank 0 and give every rank its result or its error (no rank is left
+    waiting when rank 0 fails)."""
     if comm is None or comm.size == 1:
         return work()
-    result, error = None, None
+    result, error, failure = None, None, None
     if comm.rank == 0:
         try:
             result = work()
-        except GimpxError as exc:
-            error = str(exc)
+        except Exception as exc:  # noqa: BLE001 - re-raised below, on every rank
+            failure, error = exc, str(exc)
     result, error = comm.bcast((result, error), root=0)
+    if failure is not None:
+        raise failure
     if error is not None:
         raise GimpxError(error)
     return result
@@ -158,7 +161,7 @@ def check_run_directory(path: str | Path, mode: Mode = "new", comm=None,
         GimpxError: ``path`` is a file or lies under one, its folder is not writable, or it
             holds a run and ``mode`` is ``"new"``.
     """
-    names = _flag(mode, flags)
+    names = _flag(flags)
     return _collective(comm, lambda: _check(Path(path), mode, names))
 
 
@@ -185,7 +188,7 @@ def prepare_run_directory(path: str | Path, mode: Mode = "new", comm=None,
         GimpxError: as :func:`check_run_directory`, or when the directory cannot be created or
             written to.
     """
-    names = _flag(mode, flags)
+    names = _flag(flags)
 
     def work() -> RunDirectory:
         plan = _check(Path(path), mode, names)
