@@ -24,7 +24,6 @@ global counts."""
 from __future__ import annotations
 
 import base64
-import json
 import platform
 import re
 import time
@@ -37,6 +36,7 @@ import numpy.typing as npt
 
 from gimpx._dolfinx import dolfinx
 from gimpx.errors import GimpxError
+from gimpx.files import dumps_lines  # also importable as gimpx.io.dumps_lines
 from gimpx.points import MaterialPoints
 
 AXES = "xyz"
@@ -324,19 +324,6 @@ def read_vtp_arrays(path: str | Path) -> dict[str, npt.NDArray]:
         arr = np.frombuffer(raw, dtype=_VTK_DTYPES.get(vtype, np.float64))
         out[name] = arr if ncomp == 1 else arr.reshape(-1, ncomp)
     return out
-
-
-def dumps_lines(data: dict) -> str:
-    """JSON of a dict with one key per line and one line per entry of a list of dicts (each
-    value by the C encoder of :mod:`json`: a long history costs linear time, not the pure-Python
-    encoder that ``indent`` selects)."""
-
-    def value(v) -> str:
-        if isinstance(v, list) and v and all(isinstance(e, dict) for e in v):
-            return "[\n  " + ",\n  ".join(json.dumps(e) for e in v) + "\n ]"
-        return json.dumps(v)
-
-    return "{\n" + ",\n".join(f" {json.dumps(k)}: {value(v)}" for k, v in data.items()) + "\n}\n"
 
 
 class OutputWriter:

@@ -17,7 +17,7 @@ import pytest
 from conftest import compressed_block_toml
 
 import gimpx
-import gimpx.checkpoint as checkpoint_module
+import gimpx.files
 from gimpx.checkpoint import read_checkpoint, resume, write_checkpoint
 from gimpx.io import OutputWriter, point_arrays, read_vtp_arrays
 from gimpx.problems import self_weight_column, softening_bar
@@ -131,7 +131,7 @@ def test_a_failed_write_keeps_the_previous_checkpoint(tmp_path, monkeypatch):
             raise KeyboardInterrupt  # the process dies before the index names step 2
         real_replace(src, dst)
 
-    monkeypatch.setattr(checkpoint_module.os, "replace", killed_before_commit)
+    monkeypatch.setattr(gimpx.files.os, "replace", killed_before_commit)
     with pytest.raises(KeyboardInterrupt):
         write_checkpoint(tmp_path, solver)
     monkeypatch.undo()
@@ -159,7 +159,7 @@ def test_missing_damaged_and_foreign_checkpoints_are_refused(tmp_path):
         resume(self_weight_column(2, 6, steps=3), tmp_path)  # like a changed --steps
     other = column()
     other.material = gimpx.VonMises(1e6, 0.0, 1e9)
-    with pytest.raises(gimpx.GimpxError, match="its material is 'LinearElastic'"):
+    with pytest.raises(gimpx.GimpxError, match="material.type 'LinearElastic' -> 'VonMises'"):
         resume(other, tmp_path)
     extended = self_weight_column(2, 6, steps=5)
     extended.loading.factors_ = [0.2, 0.4, 0.6, 0.8, 1.0, 1.2]  # more steps after the same ones
@@ -189,6 +189,124 @@ def test_cli_resume_without_checkpoint_fails_cleanly(tmp_path, capsys):
     assert main(["run", str(scene), "--out", str(out), "--resume"]) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["status"] == "completed" and len(summary["steps"]) == 2
+
+
+def _platen(lam):
+    return -0.01 * lam
+
+
+def _faster_platen(lam):
+    return -0.02 * lam
+
+
+def test_a_changed_python_scene_is_refused_naming_each_change(tmp_path):
+    from gimpx.checkpoint import describe_scene
+
+    scene = column().validate()
+    solver = gimpx.Solver(scene)
+    solver.advance(0.2, 1)
+    write_checkpoint(tmp_path, solver)
+
+    heavier = self_weight_column(2, 6, steps=5, g=20.0, density=100.0)
+    with pytest.raises(gimpx.GimpxError) as refused:
+        resume(heavier, tmp_path)
+    # total mass: density x the column's area, one cell (10/6 m) wide and 10 m tall
+    assert str(refused.value) == (
+        "the scene changed since the checkpoint: effects[0].g [0.0, -10.0] -> [0.0, -20.0], "
+        "points.mass (total mass) 1333.33 -> 1666.67; rerun without --resume (add --overwrite to "
+        "replace the old run)")
+
+    # a callable parameter is described by its qualified name
+    moving = column()
+    moving.effects.append(gimpx.Dirichlet(1, 10.0, "displacement", components=[1],
+                                          value=_platen))
+    description = describe_scene(moving)
+    assert description["effects[4].value"] == f"callable {__name__}._platen"
+    moving.effects[4].value = _faster_platen
+    assert describe_scene(moving)["effects[4].value"] == f"callable {__name__}._faster_platen"
+
+
+# -- a changed scene ------------------------------------------------------------------------------
+CHANGED_STEPS = 4
+
+
+@pytest.fixture(scope="module")
+def interrupted_block(tmp_path_factory) -> tuple[Path, str]:
+    """The compressed block (4 load steps, given as factors) interrupted after step 2: its
+    output directory and its TOML text."""
+    folder = tmp_path_factory.mktemp("changed")
+    text = compressed_block_toml((2, 3), 0.05, CHANGED_STEPS).replace(
+        f"steps = {CHANGED_STEPS}", "factors = [0.25, 0.5, 0.75, 1.0]")
+    toml = folder / "block.toml"
+    toml.write_text(text)
+    with pytest.raises(Stop):
+        gimpx.Scene.from_toml(toml).run(directory=folder / "out", progress=stop_after(2))
+    assert read_checkpoint(folder / "out").step_index == 2
+    return folder / "out", text
+
+
+def _resume_cli(tmp_path: Path, out: Path, text: str, capsys) -> tuple[int, str, str]:
+    from gimpx.cli import main
+
+    toml = tmp_path / "block.toml"
+    toml.write_text(text)
+    code = main(["run", str(toml), "--out", str(out), "--resume"])
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "changes"),
+    [
+        ("E = 1.0e4\nnu = 0.3\nsigma_y = 10.0", "E = 5.0e4\nnu = 0.3\nsigma_y = 100.0",
+         "material.E 10000.0 -> 50000.0, material.sigma_y 10.0 -> 100.0"),
+        ("value = -0.05", "value = -0.08", "effects[2].value -0.05 -> -0.08"),
+    ],
+    ids=["material", "platen displacement"],
+)
+def test_resume_refuses_a_changed_scene_naming_each_change(interrupted_block, tmp_path,
+                                                           capsys, old, new, changes):
+    out, text = interrupted_block
+    before = {p: p.stat().st_mtime_ns for p in out.rglob("*")}
+    assert old in text
+    code, stdout, stderr = _resume_cli(tmp_path, out, text.replace(old, new), capsys)
+    assert code == 2
+    assert stderr == (f"gimpx: error: the scene changed since the checkpoint: {changes}; "
+                      "rerun without --resume (add --overwrite to replace the old run)\n")
+    assert {p: p.stat().st_mtime_ns for p in out.rglob("*")} == before  # nothing touched
+    # the Python API refuses it too
+    changed = tmp_path / "block.toml"
+    with pytest.raises(gimpx.GimpxError, match="the scene changed since the checkpoint"):
+        resume(gimpx.Scene.from_toml(changed), out)
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "accepted", "steps"),
+    [
+        ("[loading]", "[output]\nevery = 2\n\n[loading]", "output.every 1.0 -> 2.0", 4),
+        ("[loading]", "[solver]\nmax_iterations = 40\n\n[loading]",
+         "solver.max_iterations 25.0 -> 40.0", 4),
+        ("factors = [0.25, 0.5, 0.75, 1.0]", "factors = [0.25, 0.5, 0.75, 1.0, 1.25, 1.5]",
+         "loading.factors after the completed step 2: [0.75, 1.0] -> [0.75, 1.0, 1.25, 1.5]",
+         6),
+    ],
+    ids=["output every", "solver iterations", "appended load steps"],
+)
+def test_resume_accepts_output_settings_and_appended_steps(interrupted_block, tmp_path,
+                                                           capsys, old, new, accepted, steps):
+    import shutil
+
+    source, text = interrupted_block
+    out = tmp_path / "out"
+    shutil.copytree(source, out)
+    assert old in text
+    code, stdout, stderr = _resume_cli(tmp_path, out, text.replace(old, new), capsys)
+    assert code == 0, stderr
+    assert ("gimpx: accepted change since the checkpoint (it cannot alter the completed "
+            f"steps): {accepted}\n") in stdout
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "completed"
+    assert [s["step"] for s in summary["steps"]] == list(range(1, steps + 1))
 
 
 # -- a real kill ----------------------------------------------------------------------------------
