@@ -370,7 +370,8 @@ def describe_scene(scene) -> dict[str, Any]:
     raw: dict[str, Any] = {
         "gimpx": __version__,
         "grid": {"dim": grid.dim, "lower": grid.lower, "upper": grid.upper, "cells": grid.cells},
-        "method": {"scheme": scene.scheme, "move_points": scene.move_points},
+        "method": {"scheme": scene.scheme, "move_points": scene.move_points,
+                   "finite_strain": bool(scene.finite_strain)},
         "material": {"type": type(scene.material).__qualname__,
                      **_parameters(scene.material)},
         "effects": {"count": len(scene.effects)},
@@ -456,7 +457,7 @@ def _particle_changes(scene, checkpoint: Checkpoint) -> list[str]:
     points, arrays, comm = scene.points, checkpoint.arrays, scene.grid.comm
     if any(name not in arrays for name in ("ids", "mass", "volume0")):
         return []
-    ids = np.sort(getattr(scene, "global_ids", points.ids))
+    ids = np.sort(scene.global_ids)
     if not np.array_equal(arrays["ids"], ids):
         return []  # other particles altogether: check_compatible says so
     mine = np.searchsorted(arrays["ids"], points.ids)
@@ -533,7 +534,7 @@ def check_compatible(scene, checkpoint: Checkpoint) -> None:
         if meta.get(key) != ours:
             raise refuse(f"its {key} is {meta.get(key)!r}, the scene's {ours!r}")
     points, arrays = scene.points, checkpoint.arrays
-    ids = np.sort(getattr(scene, "global_ids", points.ids))
+    ids = np.sort(scene.global_ids)
     if arrays["ids"].shape != ids.shape or not np.array_equal(arrays["ids"], ids):
         raise refuse(f"it holds {arrays['ids'].size} points, the scene {ids.size} (or "
                      "other point ids)")
@@ -598,11 +599,11 @@ def resume(scene, directory: str | Path, writer=None, progress=None,
     Raises:
         GimpxError: no readable checkpoint, or one of another (or a changed) scene.
     """
-    scene.validate()
-    checkpoint = read_checkpoint(directory, scene.grid.comm)
-    check_unchanged(scene, checkpoint, report)
-    check_compatible(scene, checkpoint)
-    solver = restore(Solver(scene, writer=writer, progress=progress), checkpoint)
+    run = scene.validate()
+    checkpoint = read_checkpoint(directory, run.grid.comm)
+    check_unchanged(run, checkpoint, report)
+    check_compatible(run, checkpoint)
+    solver = restore(Solver(run, writer=writer, progress=progress), checkpoint)
     if writer is not None:
         writer.restore(checkpoint)
     log.debug("resumed %s at step %d", directory, solver.step_index)

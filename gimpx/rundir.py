@@ -1,7 +1,8 @@
 """Run directories and run sizes: what gimpx may write where, and what fits in memory.
 
 A run directory holds the output of one run: ``summary.json``, ``particles.pvd``,
-``particles/``, ``checkpoint/``, ``grid_increment*.bp``, ``particles.png``. A finished (or
+``particles/``, ``grid.pvd``, ``grid/``, ``reactions.csv``, ``checkpoint/``, ``particles.png``
+(and ``grid_increment*.bp`` of older versions). A finished (or
 interrupted) run is never replaced silently: :func:`prepare_run_directory` refuses a directory
 that holds a run unless the caller asks to ``"overwrite"`` it (then gimpx's own files are
 removed first, never anything else) or to ``"resume"`` it. All checks run before anything is
@@ -44,10 +45,12 @@ def run_files(directory: Path) -> list[Path]:
 
     Returns:
         The entries a run writes: ``summary.json``, ``particles.pvd``, ``particles/``,
-        ``checkpoint/``, ``grid_increment*.bp``, ``particles.png`` and their temporaries.
+        ``grid.pvd``, ``grid/``, ``reactions.csv``, ``checkpoint/``, ``particles.png``, their
+        temporaries, and the ``grid_increment*.bp`` of older versions.
     """
     names = {"summary.json", "summary.json.tmp", "particles.pvd", "particles.pvd.tmp",
-             "particles", "checkpoint", "particles.png"}
+             "particles", "grid.pvd", "grid.pvd.tmp", "grid", "reactions.csv",
+             "reactions.csv.tmp", "checkpoint", "particles.png"}
     found = [p for p in directory.iterdir()
              if p.name in names or (p.name.startswith("grid_increment") and
                                     p.name.endswith(".bp"))]

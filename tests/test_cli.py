@@ -240,8 +240,8 @@ def test_a_directory_holding_a_run_is_refused_then_overwritten_keeping_user_file
     (out / "particles" / "step_00099.vtp").write_text("stale")
     assert main(["run", str(COLUMN), "--out", str(out), "--steps", "3", "--overwrite"]) == 0
     err = capsys.readouterr().err
-    assert (f"gimpx: removed the earlier run in {out} (checkpoint/, grid_increment.bp/, "
-            "particles/, particles.pvd, summary.json)") in err
+    assert (f"gimpx: removed the earlier run in {out} (checkpoint/, grid/, grid.pvd, "
+            "particles/, particles.pvd, reactions.csv, summary.json)") in err
     assert (out / "notes.txt").read_text() == "mine"
     assert sorted(p.name for p in (out / "particles").iterdir()) == [
         "step_00001.vtp", "step_00002.vtp", "step_00003.vtp"]
@@ -396,7 +396,7 @@ def test_a_run_too_big_for_the_machine_is_refused_before_allocation(tmp_path, ca
     def no_allocation(*args, **kwargs):
         raise AssertionError("the grid was built")
 
-    monkeypatch.setattr(gimpx.scene.BackgroundGrid, "box", no_allocation)
+    monkeypatch.setattr(gimpx.scene.toml.BackgroundGrid, "box", no_allocation)
     out = tmp_path / "out"
     assert main(["run", str(_scene_with(tmp_path, old, new)), "--out", str(out)]) == 2
     err = capsys.readouterr().err

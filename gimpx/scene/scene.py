@@ -17,6 +17,7 @@ from gimpx.errors import ConvergenceError, GimpxError
 from gimpx.grid import BackgroundGrid
 from gimpx.materials import Material
 from gimpx.points import MaterialPoints
+from gimpx.rundir import check_run_directory, check_run_size, prepare_run_directory, scene_size
 from gimpx.scene.settings import Loading, OutputSettings
 from gimpx.scene.toml import read_toml, scene_arguments
 from gimpx.scene.validate import PreparedScene, choose_kinematics, prepare
@@ -71,12 +72,18 @@ class Scene:
         """True when the scene's kinematics is finite strain."""
         return bool(choose_kinematics(self).finite)
 
-    def run(self, directory: str | Path | None = None, progress=None) -> Solver:
+    def run(self, directory: str | Path | None = None, progress=None,
+            overwrite: bool = False) -> Solver:
         """Validate, then run every load step, writing output when a directory is given.
+
+        A directory that holds a run is refused (nothing touched) unless ``overwrite=True``
+        (its gimpx output is then removed first); continue an interrupted run with
+        :func:`gimpx.checkpoint.resume`.
 
         Args:
             directory: the output directory (overrides ``output.directory``), or None.
             progress: ``progress(record, n_steps)`` after each step, or None.
+            overwrite: replace a run the directory holds.
 
         Returns:
             The :class:`gimpx.Solver` after the last step (its PETSc objects destroyed; they
@@ -84,12 +91,19 @@ class Scene:
         """
         from gimpx.io import OutputWriter
 
+        output = self.output if directory is None else OutputSettings(
+            **{**self.output.__dict__, "directory": str(directory)})
+        mode = "overwrite" if overwrite else "new"
+        flags = {"overwrite": "overwrite=True", "out": "directory",
+                 "resume": "gimpx.checkpoint.resume(scene, directory)"}
+        if output.directory:
+            check_run_directory(output.directory, mode, self.grid.comm, flags)
         run = self.validate()
-        if directory is not None:
-            run.output = OutputSettings(**{**run.output.__dict__, "directory": str(directory)})
+        run.output = output
         writer = None
-        if run.output.directory:
-            writer = OutputWriter(run, checkpoint=run.output.checkpoint)
+        if output.directory:
+            prepare_run_directory(output.directory, mode, self.grid.comm, flags)
+            writer = OutputWriter(run, checkpoint=output.checkpoint)
         solver = Solver(run, writer=writer, progress=progress)
         try:
             solver.run()
@@ -113,5 +127,9 @@ class Scene:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> Scene:
-        """The scene of a parsed TOML table (every key checked by name)."""
+        """The scene of a parsed TOML table (every key checked by name; a scene too large
+        for the machine's memory is refused before anything is allocated)."""
+        size = scene_size(data) if isinstance(data, dict) else None
+        if size is not None:
+            check_run_size(*size)
         return cls(**scene_arguments(data))

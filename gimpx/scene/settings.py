@@ -9,6 +9,7 @@ import numpy as np
 import numpy.typing as npt
 
 from gimpx.errors import GimpxError, as_int, as_vector
+from gimpx.rundir import check_run_size
 from gimpx.solver.control import IndirectControl
 
 
@@ -40,6 +41,7 @@ class Loading:
                 raise GimpxError(
                     f"loading steps must be a positive integer (got {self.steps!r})."
                 ) from None
+            check_run_size([1], self.steps, 0)  # before the factors are allocated
         elif isinstance(self.factors_, str) or np.ndim(self.factors_) != 1:
             raise GimpxError(f"loading factors must be a list of numbers (got {self.factors_!r}).")
         f = as_vector(self.factors(), "loading factors")
