@@ -551,9 +551,29 @@ def _error(message: str) -> None:
         print(f"gimpx: error: {text}", file=sys.stderr)
 
 
+def _split_petsc_options(argv: list[str]) -> tuple[list[str], dict[str, str]]:
+    """Separate PETSc options with the ``gimpx_`` prefix (``-gimpx_ksp_type cg``, as in
+    FEniCSx programs) from the command line: (the other arguments, option -> value)."""
+    from gimpx.solver.linear import command_line_options
+
+    petsc = command_line_options(["gimpx", *argv])
+    rest, skip = [], False
+    for i, token in enumerate(argv):
+        if skip:
+            skip = False
+            continue
+        if token.startswith("-gimpx_"):
+            skip = bool(petsc.get(token[1:])) and i + 1 < len(argv)
+            continue
+        rest.append(token)
+    return rest, petsc
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the gimpx command line; returns the exit code (0 success, 2 invalid input)."""
     parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    argv, petsc = _split_petsc_options(argv)
     try:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # --help, --version
@@ -565,6 +585,11 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help(sys.stderr)
         return EXIT_ERROR
     configure_logging(quiet=args.quiet)
+    from gimpx._dolfinx import PETSc
+
+    options = PETSc.Options()
+    for name, value in petsc.items():  # the FEniCSx way: above the scene's petsc_options
+        options[name] = value
     try:
         return args.func(args)
     except (GimpxError, ConvergenceError) as exc:
@@ -588,6 +613,8 @@ def main(argv: list[str] | None = None) -> int:
             MPI.COMM_WORLD.Abort(1)
         raise
     finally:
+        for name in petsc:
+            options.delValue(name)
         reset_logging()
 
 

@@ -63,3 +63,24 @@ def test_validate_warns_for_locking(caplog):
     with caplog.at_level(logging.WARNING, logger="gimpx"):
         scene.validate()
     assert "locks volumetrically" in caplog.text and "4 points per cell" in caplog.text
+
+
+def test_command_line_petsc_options_reach_the_run(tmp_path):
+    """`gimpx run scene.toml -gimpx_ksp_type cg -gimpx_pc_type jacobi`: the options reach the
+    KSP (summary.json names it), above the MUMPS defaults, and leave no trace afterwards."""
+    import json
+    from pathlib import Path
+
+    from gimpx.cli import main
+
+    scene = Path(gimpx.__file__).parents[1] / "demos" / "scenes" / "column_2d.toml"
+    out = tmp_path / "run"
+    code = main(["run", str(scene), "--out", str(out), "--steps", "1", "-gimpx_ksp_type", "cg",
+                 "-gimpx_pc_type", "jacobi", "-gimpx_ksp_rtol", "1e-12"])
+    assert code == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["linear_solver"]["ksp_type"] == "cg"
+    assert summary["linear_solver"]["pc_type"] == "jacobi"
+    assert summary["linear_solver"]["rtol"] == pytest.approx(1e-12)
+    assert summary["steps"][0]["linear_iterations"][0] > 1  # CG iterates
+    assert not PETSc.Options().hasName("gimpx_ksp_type")
