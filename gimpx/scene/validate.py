@@ -218,7 +218,8 @@ def _check_rigid_body_modes(scene, stencil: Stencil) -> None:
     dofs that a term supports elastically count as held."""
     dim = scene.grid.dim
     dofs, _ = constrained_dofs(scene.grid, scene.effects, 0.0, 0.0)
-    supported = [d for d in (e.supported_dofs(scene.grid, stencil) for e in scene.effects)
+    supported = [d for d in (e.supported_dofs(scene.grid, scene.points, stencil)
+                               for e in scene.effects)
                  if d is not None]
     if supported:
         dofs = np.union1d(dofs, np.concatenate(supported)).astype(np.int64)

@@ -347,7 +347,7 @@ class Solver:
             points.state = trial.state
         self.increment.x.array[:] = du.ravel()
         self.step_increment.x.array[:] += du.ravel()
-        if self.grid.comm.size > 1:  # particles that left this rank's cells go to their owner
-            self.points = self.scene.points = migrate(self.grid, points)
         for term in self.terms:
             term.commit(data, result.iterate)
+        if self.grid.comm.size > 1:  # particles that left this rank's cells go to their owner
+            self.points = self.scene.points = migrate(self.grid, points)

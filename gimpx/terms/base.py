@@ -15,7 +15,7 @@ Declared once, before the run (:mod:`gimpx.scene.validate`):
   (gradient plasticity: the stress follows from the strain and the nodal multiplier), or None;
 * ``field(grid)``: an extra unknown field (:class:`FieldSpace`, e.g. the Hermite multiplier);
 * ``initial_state(n)``: extra per-point state arrays the term carries;
-* ``supported_dofs(grid, stencil)``: grid dofs the term holds elastically (so the check for
+* ``supported_dofs(grid, points, stencil)``: grid dofs the term holds elastically (so the check for
   rigid-body modes counts them);
 * ``keeps_small_supports``: True when the term stabilises nodes with a sliver of support, so
   that every supported node stays active.
@@ -256,7 +256,7 @@ class Term:
         """Extra per-point state arrays (name -> (n, ...)) this term carries."""
         return {}
 
-    def supported_dofs(self, grid, stencil) -> npt.NDArray[np.int64] | None:
+    def supported_dofs(self, grid, points, stencil) -> npt.NDArray[np.int64] | None:
         """Local displacement dofs this term holds elastically (an elastic support such as a
         foundation): the check for rigid-body modes counts them as held. None: none."""
         return None
