@@ -24,10 +24,10 @@ global counts."""
 from __future__ import annotations
 
 import base64
+import logging
 import platform
 import re
 import time
-import warnings
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
@@ -42,6 +42,7 @@ from gimpx.points import MaterialPoints
 AXES = "xyz"
 VTK_CELL_TYPES = {1: 3, 2: 9, 3: 12}  # VTK_LINE, VTK_QUAD, VTK_HEXAHEDRON by dimension
 STEP_FILE = re.compile(r"step_(\d{5,})")
+LOG = logging.getLogger("gimpx")
 
 
 def hencky_strain(F: npt.NDArray) -> npt.NDArray:
@@ -411,9 +412,8 @@ class OutputWriter:
         lattice = _node_lattice(grid)
         total = np.zeros((lattice.size, grid.dim))
         if not files:
-            warnings.warn(f"{self.directory}: no grid file of step {step}; the grid's "
-                          "total_displacement of the resumed run counts from there on.",
-                          stacklevel=3)
+            LOG.warning("%s: no grid file of step %d; the grid's total_displacement of the "
+                        "resumed run counts from there on.", self.directory, step)
             return total
         by_lattice = np.full((int(np.prod(grid.nodes_per_axis)), grid.dim), np.nan)
         for path in files:

@@ -334,7 +334,7 @@ def test_resumed_run_continues_both_series_and_the_total_displacement(column_run
                                read_reactions_csv(reference)["roller_y=0_y"], rtol=1e-12)
 
 
-def test_resume_without_a_grid_file_counts_the_total_from_the_checkpoint(tmp_path):
+def test_resume_without_a_grid_file_counts_the_total_from_the_checkpoint(tmp_path, caplog):
     out = tmp_path / "out"
     scene = column()
     scene.output.grid_fields = False
@@ -344,8 +344,9 @@ def test_resume_without_a_grid_file_counts_the_total_from_the_checkpoint(tmp_pat
     scene = column()
     scene.output.directory = str(out)
     writer = OutputWriter(scene)
-    with pytest.warns(UserWarning, match="no grid file of step 2; the grid's total_displacement"):
+    with caplog.at_level("WARNING", logger="gimpx"):
         solver = resume(scene, out, writer=writer)
+    assert "no grid file of step 2; the grid's total_displacement" in caplog.text
     increments = []
     solver.progress = lambda r, n: increments.append(
         solver.increment.x.array.reshape(-1, 2).copy())

@@ -156,6 +156,7 @@ class Solver:
                                                    name="step_displacement_increment")
         self.reactions: dict[str, npt.NDArray[np.float64]] = {}
         self._linear: LinearSolver | None = None
+        self._attempt: StepData | None = None  # the data of the last attempted (sub-)step
         self._ksp = self.linear.ksp
         if not self.points.state:
             self.points.state = self.material.initial_state(self.points.count)
@@ -224,11 +225,14 @@ class Solver:
                 result = self._load_step(self.path, goal, step)
             except ConvergenceError as exc:
                 if cuts >= self.settings.max_cuts:
+                    causes = [] if self._attempt is None else [
+                        c for c in (t.diagnose(self._attempt) for t in self.terms) if c]
+                    advice = ("; ".join(causes) if causes else
+                              "try more load steps, a looser rtol or more max_iterations")
                     error = ConvergenceError(
                         f"load step {step} ({self._path_name} {start:g} -> {target:g}) did not "
                         f"converge after {cuts} cuts of the increment: {exc}. The last "
-                        f"converged state ({self._converged_at()}) is kept; try more load "
-                        "steps, a looser rtol or more max_iterations."
+                        f"converged state ({self._converged_at()}) is kept; {advice}."
                     )
                     error.cause = str(exc)  # the reason of the last attempt, without advice
                     raise error from exc
@@ -264,8 +268,8 @@ class Solver:
         with self.timer("locate_basis"):
             stencil = build_stencil(grid, self.points, self.scene.scheme)
             active = stencil.active_nodes(self.scene.active_tolerance)
-            data = StepData(step, grid, self.points, stencil, active, self.material,
-                            rtol=self.settings.rtol)
+            data = self._attempt = StepData(step, grid, self.points, stencil, active,
+                                            self.material, rtol=self.settings.rtol)
             for term in self.terms:
                 term.begin_step(data)
         with self.timer("assembly"):

@@ -38,7 +38,9 @@ Per Newton iteration (``Iterate``: the unknown increments and the points' trial 
   everything else has converged), else the reason it has not (complementarity: Kuhn-Tucker
   unloading of the gradient model);
 
-On convergence: ``commit(step, it)``; for output: ``outputs()`` (DOLFINx functions).
+On convergence: ``commit(step, it)``; for output: ``outputs()`` (DOLFINx functions). When a
+step fails for good: ``diagnose(step)``, the cause the term detects (it replaces the generic
+advice of the error).
 """
 
 from __future__ import annotations
@@ -297,6 +299,11 @@ class Term:
 
     def commit(self, step: StepData, it: Iterate) -> None:  # noqa: B027 - optional hook
         """Keep the converged iterate (called once, after convergence)."""
+
+    def diagnose(self, step: StepData) -> str | None:
+        """Why a step that did not converge may have failed, as far as this term can tell
+        (called with the last attempt's data once the cuts are used up), or None."""
+        return None
 
     def reaction_label(self) -> str:
         """The label of this term's reaction in the results."""

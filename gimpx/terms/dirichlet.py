@@ -8,7 +8,8 @@ import numpy as np
 import numpy.typing as npt
 
 from gimpx.errors import GimpxError, as_float, as_int, as_vector
-from gimpx.terms.base import Constraint, Term
+from gimpx._dolfinx import MPI
+from gimpx.terms.base import Constraint, StepData, Term
 
 KINDS = ("fixed", "roller", "displacement")
 
@@ -122,6 +123,31 @@ class Dirichlet(Term):
                 f" for n = {shape[0]} vertices; got {value.shape}."
             )
         return value
+
+    #: below this fraction of a full node's support (h^d) the plane has lost the material; a
+    #: node on a flat material surface has 1/2, and 1/8 once the surface is half a cell away
+    LOST_SUPPORT = 0.125
+
+    def diagnose(self, step: StepData) -> str | None:
+        """A prescribed displacement whose grid plane the material has (nearly) left: the
+        nodes of the plane keep little support, so the condition no longer drives the body."""
+        if self.kind != "displacement":
+            return None
+        grid = step.grid
+        nodes = grid.node_of_lattice[self.lattice_nodes(grid)]
+        nodes = nodes[nodes >= 0]
+        support = float(step.stencil.node_volume[nodes].max(initial=0.0)) / float(
+            np.prod(grid.spacing))
+        if grid.comm.size > 1:
+            support = grid.comm.allreduce(support, op=MPI.MAX)
+        if support >= self.LOST_SUPPORT:
+            return None
+        return (f"the prescribed displacement '{self.reaction_label()}' sits on the fixed grid "
+                f"plane x[{self.axis}] = {self.position:g}, and the material has moved away "
+                f"from it (its nodes keep {support:.2g} of a full node's support): conditions "
+                "on grid planes stay on the grid and do not follow the material. Keep the "
+                "prescribed motion below about half a cell, or load the body by a force "
+                "(point_load, traction) instead")
 
     def reaction_label(self) -> str:
         """The given name, else kind, axis and position (``fixed_y=0``)."""
