@@ -7,8 +7,8 @@ from collections.abc import Callable, Sequence
 import numpy as np
 import numpy.typing as npt
 
-from gimpx.errors import GimpxError, as_float, as_int, as_vector
 from gimpx._dolfinx import MPI
+from gimpx.errors import GimpxError, as_float, as_int, as_vector
 from gimpx.terms.base import Constraint, StepData, Term
 
 KINDS = ("fixed", "roller", "displacement")
