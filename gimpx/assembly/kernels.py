@@ -17,13 +17,9 @@ from contextlib import contextmanager
 import numpy as np
 import numpy.typing as npt
 
-try:
-    import numba
-except ImportError:  # pragma: no cover - numba is a dependency; the fallback stays tested
-    numba = None
+from gimpx.dispatch import SMALL, numba, use_compiled  # noqa: F401 - re-exported
 
 CHUNK = 65536
-SMALL = 2000  # below this many points numpy beats the compiled kernels' call overhead
 # below this many points the compiled kernels run on one thread: a parallel region costs
 # 10-100 us on an idle machine and 5-30 ms when other work keeps the cores busy
 PARALLEL = 100_000
@@ -374,14 +370,6 @@ def _threads_for(n: int):
         numba.set_num_threads(threads)
 
 
-def _use_compiled(n: int, compiled: bool | None) -> bool:
-    if compiled is None:
-        return numba is not None and n >= SMALL
-    if compiled and numba is None:  # pragma: no cover
-        raise ImportError("the compiled kernels need numba (pip install numba)")
-    return compiled
-
-
 def sum_pairs_numpy(k_groups, position, out) -> npt.NDArray[np.float64]:
     """Group matrices (G, nn*d, nn*d) summed onto the unique pairs: out[position[g, a, b]]
     (n_pairs, d, d) = sum of the (a, b) node blocks (one ``bincount`` per component)."""
@@ -400,7 +388,7 @@ def sum_pairs_numpy(k_groups, position, out) -> npt.NDArray[np.float64]:
 def sum_pairs(k_groups, position, slabs, out,
               compiled: bool | None = None) -> npt.NDArray[np.float64]:
     """:func:`sum_pairs_numpy`, compiled (slab-parallel) for large problems."""
-    if not _use_compiled(k_groups.shape[0] * 4, compiled):
+    if not use_compiled(k_groups.shape[0] * 4, compiled):
         return sum_pairs_numpy(k_groups, position, out)
     with _threads_for(k_groups.shape[0] * 4):
         _scatter_groups(np.ascontiguousarray(k_groups), position, slabs, out)
@@ -420,7 +408,7 @@ def pair_stiffness(gradients, tangent, volume, order, starts, position, slabs, o
     group, for a per-point tangent) only the blocks b >= a are formed and the rest mirrored.
     Without numba, or below ``SMALL`` points, the numpy reference
     (:func:`grouped_stiffness_numpy` + :func:`sum_pairs_numpy`) does the same."""
-    if not _use_compiled(gradients.shape[0], compiled):
+    if not use_compiled(gradients.shape[0], compiled):
         k = grouped_stiffness_numpy(gradients, tangent, volume, order, starts)
         return sum_pairs_numpy(k, position, out)
     tangent = np.ascontiguousarray(tangent, dtype=float)
@@ -448,7 +436,7 @@ def particle_force_numpy(gradients, stress, volume) -> npt.NDArray[np.float64]:
 def particle_force(gradients, stress, volume,
                    compiled: bool | None = None) -> npt.NDArray[np.float64]:
     """:func:`particle_force_numpy` as one compiled, parallel pass for large problems."""
-    if not _use_compiled(gradients.shape[0], compiled):
+    if not use_compiled(gradients.shape[0], compiled):
         return particle_force_numpy(gradients, stress, volume)
     n, nn, d = gradients.shape
     out = np.empty((n, nn * d))
@@ -466,7 +454,7 @@ def dof_vector_numpy(local, dofs, n_dofs: int) -> npt.NDArray[np.float64]:
 def dof_vector(local, dofs, n_dofs: int, compiled: bool | None = None) -> npt.NDArray[np.float64]:
     """:func:`dof_vector_numpy`, compiled: the points in one contiguous chunk per thread,
     each summed into its own nodal buffer, then the buffers added."""
-    if not _use_compiled(local.shape[0], compiled):
+    if not use_compiled(local.shape[0], compiled):
         return dof_vector_numpy(local, dofs, n_dofs)
     out = np.empty(n_dofs)
     with _threads_for(local.shape[0]) as threads:
@@ -480,7 +468,7 @@ def force_vector(gradients, stress, volume, dofs, n_dofs: int,
                  compiled: bool | None = None) -> npt.NDArray[np.float64]:
     """The internal force (eq 13) summed onto the dofs (n_dofs,): :func:`particle_force`
     then :func:`dof_vector` fused into one compiled pass, without the (N, nn*d) array."""
-    if not _use_compiled(gradients.shape[0], compiled):
+    if not use_compiled(gradients.shape[0], compiled):
         return dof_vector_numpy(particle_force_numpy(gradients, stress, volume), dofs, n_dofs)
     out = np.empty(n_dofs)
     with _threads_for(gradients.shape[0]) as threads:

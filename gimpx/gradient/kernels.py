@@ -15,10 +15,7 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-try:
-    import numba
-except ImportError:  # pragma: no cover - numba is a dependency; the fallback stays tested
-    numba = None
+from gimpx.dispatch import numba, use_compiled  # numba is None without it
 
 Array = npt.NDArray[np.float64]
 
@@ -111,14 +108,14 @@ if numba is not None:
 
 
 def grouped_coupled(gradients, volume, h, lap_h, stress_kappa, yield_strain, yield_kappa, c,
-                    grad_h, order, starts, h_mean=None, yield_kappa_mean=None
-                    ) -> tuple[Array, Array, Array]:
+                    grad_h, order, starts, h_mean=None, yield_kappa_mean=None,
+                    compiled: bool | None = None) -> tuple[Array, Array, Array]:
     """Group sums of K_ul, K_lu, K_ll (eqs 30-32) over the particles ``order`` split into
     groups at ``starts``: (n_groups, ne, nh), (n_groups, nh, ne), (n_groups, nh, nh).
     ``c`` is a scalar or per point; ``grad_h`` None selects the Laplacian form of K_ll;
     ``h_mean``, ``yield_kappa_mean``: the cell-mean terms of :func:`coupled_blocks`."""
     n_groups = starts.size - 1
-    if numba is None:
+    if not use_compiled(n_groups, compiled, small=0):  # compiled at any size (with numba)
         return grouped_coupled_numpy(gradients, volume, h, lap_h, stress_kappa, yield_strain,
                                      yield_kappa, c, grad_h, order, starts, h_mean,
                                      yield_kappa_mean)

@@ -1,0 +1,31 @@
+"""The one dispatch policy of gimpx's kernel pairs: a compiled (numba) twin or its numpy
+reference, chosen by problem size (every compiled kernel keeps a numpy reference that the tests
+compare it with)."""
+
+from __future__ import annotations
+
+try:
+    import numba
+except ImportError:  # pragma: no cover - numba is a dependency; the fallback stays tested
+    numba = None
+
+SMALL = 2000  # below this many points numpy beats the compiled kernels' call overhead
+
+
+def use_compiled(n: int, compiled: bool | None, small: int = SMALL) -> bool:
+    """The dispatch policy of every kernel pair (compiled twin vs numpy reference).
+
+    Args:
+        n: the size of the problem (points, or groups).
+        compiled: True / False to force a path; None to choose.
+        small: below this size the numpy reference runs (it beats the compiled kernel's call
+            overhead); 0 for kernels that are faster compiled at any size.
+
+    Returns:
+        Whether to run the compiled kernel (always False without numba).
+    """
+    if compiled is None:
+        return numba is not None and n >= small
+    if compiled and numba is None:  # pragma: no cover
+        raise ImportError("the compiled kernels need numba (pip install numba)")
+    return compiled
