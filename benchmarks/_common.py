@@ -211,6 +211,11 @@ def pareto_front(time_s, error) -> list[int]:
 
 
 # -- scenes ------------------------------------------------------------------------------------
+#: height, density and g of block_scene's defaults (with nu = 0 the reference of
+#: :func:`gimpx.problems.column_error`; self_weight_column has the same defaults)
+BLOCK_COLUMN = {"height": 10.0, "density": 80.0, "g": 10.0}
+
+
 def block_scene(dim: int, cells: int, points_per_cell: int = 2, scheme: str = "ugimp",
                 E: float = 1e6, nu: float = 0.3, size: float = 10.0, density: float = 80.0,
                 g: float = 10.0, steps: int = 1, material=None, petsc_options=None,
@@ -238,7 +243,6 @@ def block_scene(dim: int, cells: int, points_per_cell: int = 2, scheme: str = "u
                         scheme=scheme, loading=gimpx.Loading(steps=steps),
                         solver=gimpx.SolverSettings(petsc_options=dict(petsc_options or {})),
                         name=f"block_{dim}d")
-    scene.column = {"height": size, "density": density, "g": g}
     return scene
 
 

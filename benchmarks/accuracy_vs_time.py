@@ -65,9 +65,9 @@ def column_scene(cells: int, ppc: int, scheme: str, large: bool) -> gimpx.Scene:
     return scene
 
 
-def bar_error(scene: gimpx.Scene, solver: gimpx.Solver) -> float:
-    """max over the steps of |sigma - sigma_exact| (end reaction against the closed form)."""
-    b = scene.bar
+def bar_error(b: dict, solver: gimpx.Solver) -> float:
+    """max over the steps of |sigma - sigma_exact| (end reaction against the closed form);
+    ``b``: the parameters of :func:`gimpx.problems.softening_bar_problem`."""
     u = np.array([r.load_factor for r in solver.history]) * b["end_displacement"]
     sigma = np.array([-r.reactions["dirichlet_1"][0] for r in solver.history])
     exact = problems.softening_bar_stress(u, b["length"], b["E"], b["sigma_y_weak"], b["H"],
@@ -102,7 +102,7 @@ def run_case(make, error, repeats: int = 3, short: float = 2.0) -> dict:
 
 
 def column_errors(scene, solver) -> dict:
-    out = {"error": problems.column_error(scene)}
+    out = {"error": problems.column_error(scene, LARGE["height"], LARGE["density"], LARGE["g"])}
     if scene.finite_strain:
         try:
             from gimpx.analytical import hencky_column_displacement_error
@@ -135,9 +135,11 @@ def main(argv: list[str] | None = None) -> dict:
     c = GradientPlasticity.from_band_width(BAR["band_width"], BAR["H"]).c
     for ppc in sizes["bar_ppc"]:
         for cells in sizes["bar_cells"]:
+            reference = problems.softening_bar_problem(
+                cells, points_per_cell=ppc, gradient_c=c, hardening=BAR["H"]).parameters
             r = run_case(lambda n=cells, p=ppc: problems.softening_bar(
                 n, points_per_cell=p, gradient_c=c, hardening=BAR["H"]),
-                lambda s, sol: {"error": bar_error(s, sol)}, repeats=3)
+                lambda s, sol, b=reference: {"error": bar_error(b, sol)}, repeats=3)
             r.update(problem="bar", scheme="ugimp", ppc=ppc, cells=cells, h=10.0 / cells)
             runs.append(r)
             _print(r)

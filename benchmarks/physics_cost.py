@@ -31,6 +31,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import (  # noqa: E402
+    BLOCK_COLUMN,
     block_scene,
     machine_info,
     parser,
@@ -84,15 +85,15 @@ def step_bar(cells: int, gradient_c: float | None, perturbed: bool = False) -> d
     """Step the bar until the end or the first failed step (after the solver's cuts); with
     ``perturbed`` the cell [L/2, L/2 + h] is made PERTURBATION weaker (as in
     demos/softening_bar.py), which breaks the symmetry of the weak zone."""
-    scene = problems.softening_bar(cells, gradient_c=gradient_c, hardening=H)
+    problem = problems.softening_bar_problem(cells, gradient_c=gradient_c, hardening=H)
+    scene, b = problem.scene, problem.parameters
     if perturbed:
-        length = scene.bar["length"]
+        length = b["length"]
         x = scene.points.x[:, 0]
         cell = (x > 0.5 * length) & (x < 0.5 * length + length / cells)
         scene.points.state["sigma_y0"][cell] *= 1.0 - PERTURBATION
     scene.validate()
     solver = gimpx.Solver(scene)
-    b = scene.bar
     u, sigma, step_times, failure = [], [], [], None
     converged_phases = _phases(solver)
     t_start = time.perf_counter()
@@ -202,7 +203,7 @@ def column_study(column_cells: int, block_cells: int, block_steps: int) -> dict:
         entry = {}
         for finite in (False, True):
             r = timed(lambda f=finite, m=make: m(f))
-            r["stress_error"] = problems.column_error(r.pop("scene"))
+            r["stress_error"] = problems.column_error(r.pop("scene"), **BLOCK_COLUMN)
             entry["finite" if finite else "small"] = r
         entry["ratio_per_step"] = (entry["finite"]["time_per_step"]
                                    / entry["small"]["time_per_step"])

@@ -19,6 +19,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import (  # noqa: E402
+    BLOCK_COLUMN,
     block_scene,
     child_main,
     fit_exponent,
@@ -69,7 +70,7 @@ def measure(spec: dict) -> dict:
             "phases": {p: totals.get(p, 0.0) for p in PHASES},
             "newton_iterations": record.iterations,
             "ksp_iterations_last": None if ksp is None else int(ksp.getIterationNumber()),
-            "stress_error": float(column_error(scene))}
+            "stress_error": float(column_error(scene, **BLOCK_COLUMN))}
 
 
 def main(argv: list[str] | None = None) -> dict:

@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import block_scene, machine_info, parser, plt, save  # noqa: E402
+from _common import BLOCK_COLUMN, block_scene, machine_info, parser, plt, save  # noqa: E402
 
 NAME = "strong_scaling"
 FULL = [(2, 256), (2, 512), (3, 24)]
@@ -52,7 +52,7 @@ def child(spec: dict) -> None:
     counts = comm.gather(scene.points.count, root=0)
     from gimpx.problems import column_error
 
-    error = column_error(scene) if scene.material.nu == 0 else None
+    error = column_error(scene, **BLOCK_COLUMN) if scene.material.nu == 0 else None
     if comm.rank == 0:
         print("RESULT " + json.dumps({
             **spec, "ranks": comm.size, "points": points, "points_per_rank": counts,

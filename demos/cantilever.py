@@ -26,119 +26,23 @@
 
 from __future__ import annotations
 
-import sys
-import time
 from pathlib import Path
 
+import matplotlib
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import gathered, is_root, plt, prepare, rank_sum, save_results, say  # noqa: E402
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
 
-import gimpx  # noqa: E402
 from gimpx.analytical import elastica_shape, elastica_tip  # noqa: E402
-from gimpx.parallel import global_count  # noqa: E402
-from gimpx.solver import convergence_rate  # noqa: E402
+from gimpx.problems import gathered, is_root, prepare, run_cantilever, save_results, say  # noqa: E402
 
 L, T, E = 10.0, 1.0, 1.0e5
 
 
-def cantilever_scene(
-    cells_through: int = 4,
-    points_per_cell: int = 2,
-    scheme: str = "cpgimp",
-    steps: int = 20,
-    k_max: float = 10.0,
-    length: float = L,
-    thickness: float = T,
-    E: float = E,
-    ghost: float | None = None,
-) -> tuple[gimpx.Scene, dict]:
-    """The clamped beam on a square grid with ``cells_through`` cells through the thickness.
-
-    The grid spans x in [0, L + 2h] and y in [-9 L/10 (rounded to cells), t + 2h]: the clamp
-    is the grid boundary and the bent beam stays inside. The end load P = k_max EI / L^2 is
-    shared by the points of the last column. Returns the scene and a dict with the loaded ids,
-    their reference abscissa X*, EI, P and k_max.
-    """
-    h = thickness / cells_through
-    below = int(np.ceil(0.9 * length / h))
-    lower = [0.0, -below * h]
-    upper = [length + 2 * h, thickness + 2 * h]
-    cells = [int(round((upper[0] - lower[0]) / h)), int(round((upper[1] - lower[1]) / h))]
-    grid = gimpx.BackgroundGrid.box(lower, upper, cells)
-    points = gimpx.MaterialPoints.seed(grid, points_per_cell, 1.0,
-                                       box=([0.0, 0.0], [length, thickness]))
-    last = np.isclose(points.x0[:, 0], points.x0[:, 0].max())
-    ids = points.ids[last]
-    EI = E * thickness**3 / 12.0
-    P = k_max * EI / length**2
-    effects = [
-        gimpx.Dirichlet(0, 0.0, "fixed", within=([0.0, 0.0], [0.0, thickness])),
-        gimpx.PointLoad([0.0, -P / ids.size], ids=ids),
-        gimpx.FiniteStrain(),
-    ]
-    if ghost is not None:
-        effects.append(gimpx.GhostPenalty(ghost))
-    scene = gimpx.Scene(grid=grid, points=points, material=gimpx.LinearElastic(E, 0.0),
-                        effects=effects, scheme=scheme, loading=gimpx.Loading(steps=steps),
-                        name="cantilever")
-    info = {"ids": ids, "X_load": float(points.x0[last, 0].mean()), "EI": EI, "P": P,
-            "k_max": k_max, "length": length, "thickness": thickness, "h": h}
-    return scene, info
-
-
-def run_cantilever(**kwargs) -> dict:
-    """Run :func:`cantilever_scene` and record the tip after every step with the elastica.
-
-    Returns k (= P L^2 / EI at each step), dv, dh (tip deflections / X*), the elastica's
-    dv_ref, dh_ref (for k* = k (X*/L)^2, in units of X*), relative errors, Newton iterations
-    and observed orders, cuts, wall time, and ``failed_at`` (the load factor where a step did
-    not converge: the last converged k, or None) with the error message. In parallel every
-    rank returns the same numbers (the tip is averaged over the loaded points of all ranks).
-    """
-    scene, info = cantilever_scene(**kwargs)
-    comm = scene.grid.comm
-    x_star, length = info["X_load"], info["length"]
-    out = {key: [] for key in ("k", "dv", "dh", "dv_ref", "dh_ref", "iterations", "rates",
-                               "cuts")}
-
-    def record(step, n_steps):
-        p = scene.points  # this rank's points: they migrate, so select the loaded by id
-        loaded = np.isin(p.ids, info["ids"])
-        d = rank_sum(comm, (p.x - p.x0)[loaded].sum(axis=0)) / rank_sum(comm, int(loaded.sum()))
-        k = step.load_factor * info["k_max"]
-        dv_ref, dh_ref, _ = elastica_tip(k * (x_star / length) ** 2)
-        out["k"].append(float(k))
-        out["dv"].append(float(-d[1] / x_star))
-        out["dh"].append(float(-d[0] / x_star))
-        out["dv_ref"].append(float(dv_ref))
-        out["dh_ref"].append(float(dh_ref))
-        out["iterations"].append(step.iterations)
-        out["cuts"].append(step.cuts)
-        try:
-            out["rates"].append(convergence_rate(step.residuals))
-        except ValueError:  # fewer than three residuals above round-off
-            out["rates"].append(None)
-
-    t0 = time.perf_counter()
-    out["failed_at"], out["message"] = None, ""
-    try:
-        # a trial iterate that crushes a point gives inf/NaN in the tensor logarithm; the
-        # solver turns it into a ConvergenceError (and a cut), so the warning is not shown
-        with np.errstate(divide="ignore", invalid="ignore"):
-            scene.run(progress=record)
-    except gimpx.ConvergenceError as exc:
-        out["failed_at"] = out["k"][-1] if out["k"] else 0.0
-        out["message"] = str(exc).splitlines()[0]
-    out["time"] = time.perf_counter() - t0
-    out["dv_error"] = [a / b - 1.0 for a, b in zip(out["dv"], out["dv_ref"], strict=True)]
-    out["dh_error"] = [a / b - 1.0 for a, b in zip(out["dh"], out["dh_ref"], strict=True)]
-    out.update({k: v for k, v in kwargs.items()})
-    out["X_load"], out["points"], out["h"] = x_star, global_count(comm, scene.points), info["h"]
-    out["grid_cells"] = scene.grid.cells.tolist()
-    out["scene"] = scene
-    return out
+# The scene (:func:`gimpx.problems.cantilever_scene`) and the run that records the tip against
+# the elastica after every step (:func:`gimpx.problems.run_cantilever`) are in gimpx.problems,
+# where the tests use them too.
 
 
 # %% [markdown]

@@ -10,15 +10,15 @@
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
+import matplotlib
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import is_root, plt, prepare, save_results, say  # noqa: E402
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
 
-from gimpx.problems import column_error, self_weight_column  # noqa: E402
+from gimpx.problems import column_error, column_problem, is_root, prepare, save_results, say  # noqa: E402
 
 GRIDS = (5, 10, 20, 40, 80)
 
@@ -29,9 +29,9 @@ def main(out: str | Path = "results/column_1d", screenshot: bool = True) -> dict
     for scheme in ("mpm", "ugimp"):
         errors = []
         for cells in GRIDS:
-            scene = self_weight_column(1, cells, scheme=scheme)
-            scene.run()
-            errors.append(column_error(scene))
+            problem = column_problem(1, cells, scheme=scheme)
+            problem.scene.run()
+            errors.append(column_error(problem))
         orders = np.log2(np.array(errors[:-1]) / np.array(errors[1:])).tolist()
         results[scheme] = {"cells": list(GRIDS), "error": errors, "order": orders}
         say(f"column_1d {scheme}: errors {np.round(errors, 6).tolist()}, orders "

@@ -12,22 +12,30 @@
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
+import matplotlib
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import gathered, plt, prepare, save_results, say  # noqa: E402
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
 
-from gimpx.problems import column_error, column_stress_exact, self_weight_column  # noqa: E402
+from gimpx.problems import (  # noqa: E402
+    column_error,
+    column_problem,
+    column_stress_exact,
+    gathered,
+    prepare,
+    save_results,
+    say,
+)
 
 
-def build_scene(cells: int = 20, points_per_cell: int = 2, scheme: str = "ugimp",
-                steps: int = 5):
+def build_problem(cells: int = 20, points_per_cell: int = 2, scheme: str = "ugimp",
+                  steps: int = 5):
     """The column: 20 cells over l0, 2x2 points per cell, E = 1 MPa, rho = 80, g = 10."""
-    return self_weight_column(2, cells, points_per_cell=points_per_cell, scheme=scheme,
-                              steps=steps, E=1e6)
+    return column_problem(2, cells, points_per_cell=points_per_cell, scheme=scheme,
+                          steps=steps, E=1e6)
 
 
 # %% [markdown]
@@ -37,13 +45,14 @@ def build_scene(cells: int = 20, points_per_cell: int = 2, scheme: str = "ugimp"
 # %%
 def main(out: str | Path = "results/column_2d", screenshot: bool = True) -> dict:
     out = prepare(out)
-    scene = build_scene()
+    problem = build_problem()
+    scene = problem.scene
     solver = scene.run(out, progress=_print_step)
-    error = column_error(scene)
+    error = column_error(problem)
     points = gathered(solver)  # all the points on rank 0, None on the others
     if points is None:
         return {}
-    exact = column_stress_exact(points, **scene.column)
+    exact = column_stress_exact(points, **problem.parameters)
     print(f"column_2d: {points.count} points, error {error:.3e} (normalised by rho g l0)")
 
     fig, ax = plt.subplots(figsize=(4.5, 5))

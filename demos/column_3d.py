@@ -9,20 +9,16 @@
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import gathered, prepare, save_results  # noqa: E402
-
-from gimpx.problems import column_error, self_weight_column  # noqa: E402
+from gimpx.problems import column_error, column_problem, gathered, prepare, save_results
 
 
 def main(out: str | Path = "results/column_3d", screenshot: bool = True) -> dict:
     out = prepare(out)
-    scene = self_weight_column(3, 10, steps=2)
-    solver = scene.run(out)
-    error = column_error(scene)
+    problem = column_problem(3, 10, steps=2)
+    solver = problem.scene.run(out)
+    error = column_error(problem)
     points = gathered(solver)  # all the points on rank 0, None on the others
     if points is None:
         return {}

@@ -51,150 +51,31 @@
 from __future__ import annotations
 
 import shutil
-import sys
 from pathlib import Path
 
+import matplotlib
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import gathered, is_root, plt, prepare, save_results  # noqa: E402
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
 
-import gimpx  # noqa: E402
-from gimpx.solver import Solver, convergence_rate  # noqa: E402
+from gimpx.problems import (  # noqa: E402
+    compression_block,
+    first_yield_stress,
+    hardening_bar,
+    hardening_slope,
+    is_root,
+    limit_stress,
+    measure_block,
+    prepare,
+    run_block,
+    save_results,
+    uniaxial_hardening_slope,
+)
+from gimpx.solver import convergence_rate  # noqa: E402
 
-#: load factors = delta / delta_y: a bracket of first yield at 1 -+ 1e-7, then the plastic branch
-FACTORS = (0.5, 1.0 - 1e-7, 1.0 + 1e-7, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0, 12.0, 16.0, 24.0, 32.0,
-           40.0)
-TOP = 2  # index of the platen in the effects: its reaction is "dirichlet_2"
-
-
-# %% [markdown]
-# ## Closed forms
-
-# %%
-def first_yield_stress(sigma_y: float, nu: float) -> float:
-    """|sigma_yy| at first yield in plane strain with sigma_xx = 0: sigma_y/sqrt(1-nu+nu^2)."""
-    return sigma_y / np.sqrt(1.0 - nu + nu * nu)
-
-
-def limit_stress(sigma_y: float) -> float:
-    """Perfectly plastic plane-strain limit |sigma_yy| = 2 sigma_y / sqrt(3)."""
-    return 2.0 * sigma_y / np.sqrt(3.0)
-
-
-def first_yield_displacement(E: float, nu: float, sigma_y: float, height: float) -> float:
-    """Platen displacement at first yield: H (1 - nu^2) |sigma_yy|_fy / E."""
-    return height * (1.0 - nu * nu) * first_yield_stress(sigma_y, nu) / E
-
-
-def hardening_slope(E: float, nu: float, hardening: float) -> float:
-    """Asymptotic d sigma_yy / d eps_yy of the plane-strain plastic branch (linear hardening)."""
-    r = (E + 2.0 * nu * hardening) / (2.0 * (E + hardening))
-    return 1.0 / ((1.0 - nu * r) / E + (2.0 - r) / (2.0 * hardening))
-
-
-def uniaxial_hardening_slope(E: float, hardening: float) -> float:
-    """Plastic slope of a bar in uniaxial stress: E H / (E + H)."""
-    return E * hardening / (E + hardening)
-
-
-# %% [markdown]
-# ## The scenes
-
-# %%
-def build_scene(scheme: str = "mpm", E: float = 1e8, nu: float = 0.3, sigma_y: float = 1.0,
-                hardening: float = 0.0, cells: tuple[int, int] = (2, 2),
-                points_per_cell: int = 2, width: float = 1.0, height: float = 1.0,
-                factors=FACTORS) -> gimpx.Scene:
-    """The block on a grid that ends at it; load factor 1 is the first-yield displacement.
-
-    Effects: roller on x = 0, roller on y = 0, the platen on y = height (kind "displacement",
-    component 1 only: smooth). ``scene.block`` holds width, height and delta_y.
-    """
-    grid = gimpx.BackgroundGrid.box([0.0, 0.0], [width, height], list(cells))
-    points = gimpx.MaterialPoints.seed(grid, points_per_cell, 0.0)
-    material = gimpx.VonMises(E, nu, sigma_y, hardening=hardening)
-    delta_y = first_yield_displacement(E, nu, sigma_y, height)
-    effects = [
-        gimpx.Dirichlet(0, 0.0, "roller"),
-        gimpx.Dirichlet(1, 0.0, "roller"),
-        gimpx.Dirichlet(1, height, "displacement", components=[1], value=-delta_y),
-    ]
-    scene = gimpx.Scene(grid=grid, points=points, material=material, effects=effects,
-                        scheme=scheme, loading=gimpx.Loading(factors_=list(factors)),
-                        name="compression_block")
-    scene.block = {"width": width, "height": height, "delta_y": delta_y}
-    return scene
-
-
-def build_bar_scene(E: float = 1e8, sigma_y: float = 1.0, hardening: float = 1e7,
-                    cells: int = 4, factors=(0.5, 1.0, 2.0, 3.0, 4.0)) -> gimpx.Scene:
-    """A 1D bar (uniaxial stress) of length 1, fixed at x = 0, pulled at x = 1; load factor 1
-    is the yield displacement sigma_y / E."""
-    grid = gimpx.BackgroundGrid.box([0.0], [1.0], [cells])
-    points = gimpx.MaterialPoints.seed(grid, 2, 0.0)
-    effects = [gimpx.Dirichlet(0, 0.0, "fixed"),
-               gimpx.Dirichlet(0, 1.0, "displacement", components=[0], value=sigma_y / E)]
-    return gimpx.Scene(grid=grid, points=points,
-                       material=gimpx.VonMises(E, 0.0, sigma_y, hardening=hardening),
-                       effects=effects, loading=gimpx.Loading(factors_=list(factors)),
-                       name="bar_hardening")
-
-
-def run(scene: gimpx.Scene) -> tuple[Solver, dict]:
-    """Run step by step; per step the platen stress |R_y|/W and the particle stresses (of
-    all the points: in parallel the particle rows are filled on rank 0 only)."""
-    scene.validate()
-    solver = Solver(scene)
-    width = scene.block["width"]
-    rows: dict[str, list] = {k: [] for k in ("factor", "reaction_stress", "syy_mean", "syy_min",
-                                             "syy_max", "sxx_max", "eq_plastic_strain",
-                                             "sigma_eq_mean", "residuals")}
-    for k, lam in enumerate(scene.loading.factors(), start=1):
-        record = solver.advance(float(lam), k)
-        rows["factor"].append(float(lam))
-        rows["reaction_stress"].append(-record.reactions[f"dirichlet_{TOP}"][1] / width)
-        rows["residuals"].append(record.residuals)
-        p = gathered(solver)  # all the points on rank 0, None on the others
-        if p is None:
-            continue
-        syy = -p.stress[:, 1, 1]
-        rows["syy_mean"].append(float(np.sum(syy * p.volume) / np.sum(p.volume)))
-        rows["syy_min"].append(float(syy.min()))
-        rows["syy_max"].append(float(syy.max()))
-        rows["sxx_max"].append(float(np.abs(p.stress[:, 0, 0]).max()))
-        rows["eq_plastic_strain"].append(float(p.state["eq_plastic_strain"].max()))
-        rows["sigma_eq_mean"].append(float(np.mean(
-            scene.material.equivalent_stress(p.stress, 2))))
-    return solver, rows
-
-
-def measure(scene: gimpx.Scene, rows: dict) -> dict:
-    """Relative errors of first yield (stress, displacement) and of the limit, from the
-    reaction and from the particles."""
-    m = scene.material
-    f = np.array(rows["factor"])
-    s_fy, s_lim = first_yield_stress(m.sigma_y, m.nu), limit_stress(m.sigma_y)
-    below = int(np.argmin(np.abs(f - (1.0 - 1e-7))))
-    above = int(np.argmin(np.abs(f - (1.0 + 1e-7))))
-    elastic = 0  # lambda = 0.5
-    # linear elastic branch: the displacement at which sigma_eq reaches sigma_y
-    delta_fy = f[elastic] * scene.block["delta_y"] * m.sigma_y / rows["sigma_eq_mean"][elastic]
-    last = -1
-    spread = (rows["syy_max"][last] - rows["syy_min"][last]) / s_lim
-    return {
-        "first_yield_bracket": [rows["eq_plastic_strain"][below],
-                                rows["eq_plastic_strain"][above]],
-        "first_yield_reaction_error": rows["reaction_stress"][below] / (f[below] * s_fy) - 1.0,
-        "first_yield_particle_error": rows["syy_mean"][below] / (f[below] * s_fy) - 1.0,
-        "first_yield_displacement_error": delta_fy / scene.block["delta_y"] - 1.0,
-        "limit_factor": float(f[last]),
-        "limit_reaction_error": rows["reaction_stress"][last] / s_lim - 1.0,
-        "limit_particle_error": rows["syy_mean"][last] / s_lim - 1.0,
-        "limit_particle_spread": spread,
-        "limit_sxx_max": rows["sxx_max"][last] / s_lim,
-    }
-
+# The closed forms, the scenes and the measurements are in gimpx.problems (compression_block,
+# hardening_bar, run_block, measure_block), where the tests use them too.
 
 # %% [markdown]
 # ## Run, measure, picture
@@ -208,11 +89,11 @@ def main(out: str | Path = "results/compression_block", screenshot: bool = True,
     curves = {}
     for label, scheme, E in (("mpm", "mpm", 1e8), ("ugimp", "ugimp", 1e8),
                              ("mpm_E1e3", "mpm", 1e3), ("ugimp_E1e3", "ugimp", 1e3)):
-        scene = build_scene(scheme, E=E)
-        _, rows = run(scene)
+        problem = compression_block(scheme, E=E)
+        _, rows = run_block(problem)
         if not is_root():
             continue
-        results[label] = measure(scene, rows)
+        results[label] = measure_block(problem, rows)
         curves[label] = rows
         r = results[label]
         # Newton iterates after the first solve (the first entry is the imbalance before the
@@ -230,13 +111,13 @@ def main(out: str | Path = "results/compression_block", screenshot: bool = True,
 
     # linear hardening H = E / 10: the slope of the last steps against the ray
     E, nu, H = 1e8, 0.3, 1e7
-    scene = build_scene("mpm", E=E, nu=nu, hardening=H, factors=np.arange(1.0, 31.0))
-    _, rows = run(scene)
-    bar = build_bar_scene(E=E, hardening=H)
+    problem = compression_block("mpm", E=E, nu=nu, hardening=H, factors=np.arange(1.0, 31.0))
+    _, rows = run_block(problem)
+    bar = hardening_bar(E=E, hardening=H)
     bar_solver = bar.run()
     if not is_root():
         return {}
-    d = np.array(rows["factor"]) * scene.block["delta_y"]
+    d = np.array(rows["factor"]) * problem.parameters["delta_y"]
     slopes = np.diff(rows["syy_mean"]) / np.diff(d)
     slopes_r = np.diff(rows["reaction_stress"]) / np.diff(d)
     exact = hardening_slope(E, nu, H)

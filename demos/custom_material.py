@@ -15,16 +15,19 @@
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import is_root, prepare, rank_sum, save_results, say  # noqa: E402
-
 import gimpx  # noqa: E402
-from gimpx.problems import self_weight_column  # noqa: E402
+from gimpx.problems import (  # noqa: E402
+    is_root,
+    prepare,
+    rank_sum,
+    save_results,
+    say,
+    self_weight_column,  # noqa: E402
+)
 
 
 class StiffeningElastic(gimpx.Material):

@@ -22,14 +22,14 @@
 
 from __future__ import annotations
 
-import sys
 import time
 from pathlib import Path
 
+import matplotlib
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import gathered, is_root, plt, prepare, save_results, say  # noqa: E402
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
 
 import gimpx  # noqa: E402
 from gimpx.analytical import (  # noqa: E402
@@ -37,7 +37,16 @@ from gimpx.analytical import (  # noqa: E402
     hencky_column_displacement_error,
     hencky_column_settlement,
 )
-from gimpx.problems import column_error, column_stress_exact, self_weight_column  # noqa: E402
+from gimpx.problems import (  # noqa: E402
+    column_error,
+    column_stress_exact,
+    gathered,
+    is_root,
+    prepare,
+    save_results,
+    say,
+    self_weight_column,
+)
 from gimpx.solver import convergence_rate  # noqa: E402
 
 GRIDS = (10, 20, 40, 80)
@@ -85,7 +94,7 @@ def main(out: str | Path = "results/large_strain_column", screenshot: bool = Tru
             t0 = time.perf_counter()
             solver = scene.run()
             times.append(time.perf_counter() - t0)
-            e_s.append(column_error(scene))
+            e_s.append(column_error(scene, L0, RHO, G))
             rates.append(float(np.min(newton_rates(solver))))
             p = gathered(scene)  # all the points on rank 0, None on the others
             if p is None:
@@ -183,7 +192,7 @@ def steps_study(grids=(20, 40, 80, 160), steps=(10, 20, 40, 80), scheme="cpgimp"
         for n in steps:
             scene = large_strain_column(cells, scheme, steps=n)
             scene.run()
-            e_s = column_error(scene)
+            e_s = column_error(scene, L0, RHO, G)
             p = gathered(scene)  # all the points on rank 0, None on the others
             if p is not None:
                 row.append((e_s, hencky_column_displacement_error(p, L0, E, RHO, G)))

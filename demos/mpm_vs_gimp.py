@@ -14,16 +14,25 @@
 
 from __future__ import annotations
 
-import sys
 import time
 from pathlib import Path
 
+import matplotlib
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import gathered, is_root, plt, prepare, save_results, say  # noqa: E402
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
 
-from gimpx.problems import column_error, column_stress_exact, self_weight_column  # noqa: E402
+from gimpx.problems import (  # noqa: E402
+    column_error,
+    column_problem,
+    column_stress_exact,
+    gathered,
+    is_root,
+    prepare,
+    save_results,
+    say,
+)
 
 GRIDS = (10, 20, 40, 80)
 SCHEMES = ("mpm", "ugimp", "cpgimp")
@@ -36,15 +45,16 @@ def main(out: str | Path = "results/mpm_vs_gimp", screenshot: bool = True) -> di
     for scheme in SCHEMES:
         errors, times = [], []
         for cells in GRIDS:
-            scene = self_weight_column(2, cells, scheme=scheme, E=3e4, steps=20)
+            problem = column_problem(2, cells, scheme=scheme, E=3e4, steps=20)
+            scene = problem.scene
             t0 = time.perf_counter()
             scene.run()
             times.append(time.perf_counter() - t0)
-            errors.append(column_error(scene))
+            errors.append(column_error(problem))
             p = gathered(scene) if cells == 40 else None  # all the points, on rank 0
             if p is not None:
                 profiles[scheme] = (p.x0[:, 1].copy(), p.stress[:, 1, 1].copy(),
-                                    column_stress_exact(p, **scene.column))
+                                    column_stress_exact(p, **problem.parameters))
         orders = np.log2(np.array(errors[:-1]) / np.array(errors[1:])).tolist()
         results[scheme] = {"cells": list(GRIDS), "error": errors, "order": orders,
                            "time": times}

@@ -35,57 +35,51 @@ load-displacement, gradient against local plasticity."""
 from __future__ import annotations
 
 import shutil
-import sys
 import time
 from pathlib import Path
 
+import matplotlib
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import gathered, gathered_values, is_root, plt, prepare, rank_sum, save_results  # noqa: E402
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
 
 import gimpx  # noqa: E402
 from gimpx.gradient import GradientPlasticity  # noqa: E402
+from gimpx.problems import (  # noqa: E402
+    SHEAR_BAND_DISPLACEMENTS,
+    SHEAR_BAND_GRIDS,
+    SHEAR_BAND_H,
+    SHEAR_BAND_IMPERFECTION,
+    SHEAR_BAND_POINTS_PER_CELL,
+    SHEAR_BAND_ROWS,
+    SHEAR_BAND_TOP,
+    SHEAR_BAND_WIDTH,
+    band_geometry,
+    gathered,
+    gathered_values,
+    is_root,
+    normal_profile,
+    prepare,
+    rank_sum,
+    save_results,
+    shear_band_block,
+    write_result,
+)
 from gimpx.solver import Solver, convergence_rate  # noqa: E402
 
-GRIDS = (10, 20, 30, 40)  # cells across the width (the height has twice as many)
-BAND_WIDTH = 0.3  # w = 2 pi l of the gradient model
-H = -50.0
-IMPERFECTION = 0.1  # side of the weak square at the corner
-POINTS_PER_CELL = 3
-#: top displacements of the steps: elastic to 1.8e-3, then 15 steps of 1.2e-4
-DISPLACEMENTS = tuple(np.round(np.concatenate([[1.8e-3], 1.8e-3 + 1.2e-4 * np.arange(1, 16)]),
-                               10))
-ROWS = (0.3, 0.75)  # the rows of points where the band is measured
-TOP = 2  # index of the platen effect: its reaction is "dirichlet_2"
+GRIDS = SHEAR_BAND_GRIDS  # cells across the width (the height has twice as many)
+BAND_WIDTH = SHEAR_BAND_WIDTH  # w = 2 pi l of the gradient model
+H = SHEAR_BAND_H
+IMPERFECTION = SHEAR_BAND_IMPERFECTION  # side of the weak square at the corner
+POINTS_PER_CELL = SHEAR_BAND_POINTS_PER_CELL
+DISPLACEMENTS = SHEAR_BAND_DISPLACEMENTS  # elastic to 1.8e-3, then 15 steps of 1.2e-4
+ROWS = SHEAR_BAND_ROWS  # the rows of points where the band is measured
+TOP = SHEAR_BAND_TOP  # index of the platen effect: its reaction is "dirichlet_2"
 
-
-# %% [markdown]
-# ## The scene
-
-# %%
-def build_scene(cells: int, gradient: bool, width: float = BAND_WIDTH,
-                points_per_cell: int = POINTS_PER_CELL,
-                displacements=DISPLACEMENTS, imperfection: float = IMPERFECTION,
-                hardening: float = H) -> gimpx.Scene:
-    """The block on a ``cells`` x 2 ``cells`` grid; the load factor scales the top
-    displacement ``max(displacements)``. ``gradient``: add the gradient effect of band width
-    ``width``."""
-    grid = gimpx.BackgroundGrid.box([0.0, 0.0], [1.0, 2.0], [cells, 2 * cells])
-    points = gimpx.MaterialPoints.seed(grid, points_per_cell, 0.0)
-    material = gimpx.VonMises(E=1000.0, nu=0.3, sigma_y=1.0, hardening=hardening)
-    points.state = material.initial_state(points.count)
-    weak = (points.x[:, 0] < imperfection) & (points.x[:, 1] < imperfection)
-    points.state["sigma_y0"][weak] = 0.9
-    total = float(max(displacements))
-    effects = [gimpx.Dirichlet(1, 0.0, "roller"), gimpx.Dirichlet(0, 0.0, "roller"),
-               gimpx.Dirichlet(1, 2.0, "displacement", components=[1], value=-total)]
-    if gradient:
-        effects.append(GradientPlasticity.from_band_width(width, hardening))
-    factors = [float(u) / total for u in displacements]
-    return gimpx.Scene(grid=grid, points=points, material=material, effects=effects,
-                       move_points=False, loading=gimpx.Loading(factors_=factors),
-                       name="shear_band")
+# The scene (:func:`gimpx.problems.shear_band_block`) and the band measurement
+# (:func:`gimpx.problems.band_geometry`, :func:`gimpx.problems.normal_profile`) are in
+# gimpx.problems, where the tests use them too.
 
 
 # %% [markdown]
@@ -141,84 +135,6 @@ def run(scene: gimpx.Scene) -> dict:
             "phases": dict(solver.timer.totals)}
 
 
-# %% [markdown]
-# ## Measuring the band
-
-# %%
-def _half_maximum_width(xs: np.ndarray, k: np.ndarray) -> tuple[float, float]:
-    """Full width at half maximum of the peak of k(xs) and its midpoint (NaN if the profile
-    does not fall below half on both sides)."""
-    i = int(np.argmax(k))
-    half = 0.5 * k[i]
-    if not half > 0:
-        return np.nan, np.nan
-    lo = i
-    while lo > 0 and k[lo - 1] > half:
-        lo -= 1
-    hi = i
-    while hi < k.size - 1 and k[hi + 1] > half:
-        hi += 1
-    if lo == 0 or hi == k.size - 1:
-        return np.nan, np.nan
-    left = xs[lo - 1] + (half - k[lo - 1]) / (k[lo] - k[lo - 1]) * (xs[lo] - xs[lo - 1])
-    right = xs[hi] + (half - k[hi]) / (k[hi + 1] - k[hi]) * (xs[hi + 1] - xs[hi])
-    return right - left, 0.5 * (left + right)
-
-
-def _support_width(xs: np.ndarray, k: np.ndarray, relative: float = 1e-3) -> float:
-    """Extent of the connected part of k > relative * max around the peak, plus one spacing."""
-    i = int(np.argmax(k))
-    above = k > relative * k[i]
-    lo, hi = i, i
-    while lo > 0 and above[lo - 1]:
-        lo -= 1
-    while hi < k.size - 1 and above[hi + 1]:
-        hi += 1
-    return float(xs[hi] - xs[lo] + (xs[1] - xs[0]))
-
-
-def band_geometry(x: np.ndarray, kappa: np.ndarray, rows=ROWS) -> dict:
-    """Angle (degrees from the x axis), centre line x = a + b y and normal widths of the band
-    of ``kappa`` from its profiles along the rows of points with rows[0] <= y <= rows[1]."""
-    ys = np.unique(x[:, 1])
-    ys = ys[(ys >= rows[0]) & (ys <= rows[1])]
-    centre, fwhm, support, used = [], [], [], []
-    for y in ys:
-        on_row = np.abs(x[:, 1] - y) < 1e-9
-        order = np.argsort(x[on_row, 0])
-        xs, k = x[on_row, 0][order], kappa[on_row][order]
-        width, mid = _half_maximum_width(xs, k)
-        if np.isfinite(width):
-            used.append(y)
-            centre.append(mid)
-            fwhm.append(width)
-            support.append(_support_width(xs, k))
-    if len(used) < 3:
-        return {"angle": np.nan, "intercept": np.nan, "slope": np.nan, "width_half": np.nan,
-                "width_support": np.nan, "rows": len(used)}
-    b, a = np.polyfit(used, centre, 1)
-    theta = float(np.degrees(np.arctan2(1.0, b)))
-    s = np.sin(np.radians(theta))
-    return {"angle": theta, "intercept": float(a), "slope": float(b),
-            "width_half": float(2.0 * np.mean(fwhm) * s),
-            "width_half_spread": float(2.0 * np.std(fwhm) * s),
-            "width_support": float(np.mean(support) * s), "rows": len(used)}
-
-
-def normal_profile(x: np.ndarray, kappa: np.ndarray, geometry: dict, rows=ROWS):
-    """Distance from the centre line (normal to the band) and kappa over its row's peak, for
-    the points of the measured rows."""
-    on = (x[:, 1] >= rows[0]) & (x[:, 1] <= rows[1])
-    s = np.sin(np.radians(geometry["angle"]))
-    d = (x[on, 0] - geometry["intercept"] - geometry["slope"] * x[on, 1]) * s
-    peak = np.zeros(on.sum())
-    yv = x[on, 1]
-    for y in np.unique(yv):
-        row = yv == y
-        peak[row] = max(kappa[on][row].max(), 1e-300)
-    return d, kappa[on] / peak
-
-
 def summarise(r: dict, cells: int, model: str) -> dict:
     """The numbers of one run (band geometry, kappa, Newton, time), printed in one line."""
     band = band_geometry(r["x"], r["kappa"])
@@ -254,24 +170,28 @@ def summarise(r: dict, cells: int, model: str) -> dict:
 
 # %%
 def main(out: str | Path = "results/shear_band", screenshot: bool = True,
-         images: str | Path | None = None, grids=GRIDS) -> dict:
+         images: str | Path | None = None, grids=GRIDS,
+         models=("gradient", "local")) -> dict:
+    """Run ``models`` (gradient and/or local) on ``grids`` (cells across the width), measure
+    the bands, draw the figures; write shear_band.json (everything) and result.json (the key
+    numbers with their provenance)."""
     out = prepare(out)
     t_start = time.perf_counter()
     results: dict = {"grids": list(grids), "band_width": BAND_WIDTH, "H": H,
                      "c": GradientPlasticity.from_band_width(BAND_WIDTH, H).c,
                      "imperfection": IMPERFECTION, "points_per_cell": POINTS_PER_CELL,
                      "displacements": list(DISPLACEMENTS), "rows": list(ROWS)}
-    runs: dict = {"gradient": {}, "local": {}}
-    for model in ("gradient", "local"):
+    runs: dict = {model: {} for model in models}
+    for model in models:
         results[model] = {}
         for cells in grids:
-            r = run(build_scene(cells, gradient=model == "gradient"))
+            r = run(shear_band_block(cells, gradient=model == "gradient").scene)
             runs[model][cells] = r
             if is_root():
                 results[model][str(cells)] = summarise(r, cells, model)
     if not is_root():
         return {}
-    for model in ("gradient", "local"):
+    for model in models:
         widths = [results[model][str(n)]["band"]["width_half"] for n in grids]
         results[model]["width_half_by_grid"] = widths
         results[model]["width_ratio_to_w"] = [w / BAND_WIDTH for w in widths]
@@ -281,12 +201,35 @@ def main(out: str | Path = "results/shear_band", screenshot: bool = True,
     results["time"] = time.perf_counter() - t_start
     print(f"total {results['time']:.0f} s")
     save_results(out, "shear_band", results)
+    write_result(out, key_numbers(results, grids, models))
     if images is not None:
         Path(images).mkdir(parents=True, exist_ok=True)
         for name in ("shear_band_curves.png", "shear_band_bands.png"):
             if (out / name).exists():
                 shutil.copy(out / name, Path(images))
     return results
+
+
+def key_numbers(results: dict, grids, models) -> dict:
+    """The numbers the documentation quotes (results/shear_band/result.json): per model and
+    grid the band width normal to the band (2 x FWHM, against w = 2 pi l for the gradient
+    model), the full plastic width, the angle, the end force and whether every step
+    converged."""
+    out: dict = {"demo": "shear_band", "reference": "gradient band width w = 2 pi l",
+                 "band_width": BAND_WIDTH, "models": {}}
+    for model in models:
+        out["models"][model] = {}
+        for n in grids:
+            entry = results[model][str(n)]
+            band = entry["band"]
+            out["models"][model][f"{n}x{2 * n}"] = {
+                "width_half": band["width_half"],
+                "width_half_over_w": band["width_half"] / BAND_WIDTH,
+                "width_support": band["width_support"], "angle_deg": band["angle"],
+                "end_force": entry["force"][-1] if entry["force"] else None,
+                "steps": len(entry["u"]), "failure": entry["failure"],
+                "time_s": entry["time"]}
+    return out
 
 
 def _pictures(runs: dict, out: Path, grids) -> None:
@@ -302,8 +245,9 @@ def _pictures(runs: dict, out: Path, grids) -> None:
                                   window_size=(600, 1000))
             plotter.close()
             files[model, cells] = path
-    fig, axes = plt.subplots(2, len(grids), figsize=(3.2 * len(grids), 10.5))
-    for i, model in enumerate(("gradient", "local")):
+    fig, axes = plt.subplots(len(runs), len(grids), figsize=(3.2 * len(grids), 10.5),
+                             squeeze=False)
+    for i, model in enumerate(runs):
         for j, cells in enumerate(grids):
             ax = axes[i, j]
             ax.imshow(plt.imread(files[model, cells]))
@@ -321,10 +265,14 @@ def _figure(runs: dict, results: dict, path: Path, grids) -> None:
     colors = plt.cm.viridis(np.linspace(0.0, 0.8, len(grids)))
     for cells, color in zip(grids, colors, strict=True):
         for model, style in (("gradient", "o-"), ("local", "s--")):
+            if model not in runs:
+                continue
             rows = runs[model][cells]["rows"]
             a0.plot(np.array(rows["u"]) * 1e3, rows["force"], style, ms=3, color=color,
                     label=f"{model}, {cells} x {2 * cells}")
         for model, ax in (("gradient", a2), ("local", a3)):
+            if model not in runs:
+                continue
             r = runs[model][cells]
             g = results[model][str(cells)]["band"]
             if np.isfinite(g["angle"]):
@@ -336,7 +284,8 @@ def _figure(runs: dict, results: dict, path: Path, grids) -> None:
     a0.set_title("load-displacement")
     a0.legend(fontsize=7)
     h = 1.0 / np.array(grids)
-    for model, style in (("gradient", "o-"), ("local", "s--")):
+    for model, style in [(m, s) for m, s in (("gradient", "o-"), ("local", "s--"))
+                         if m in runs]:
         def width(n, key, model=model):  # a failed run ends before the last step: none
             entry = results[model][str(n)]
             return np.nan if entry["failure"] is not None else entry["band"][key]
@@ -358,7 +307,8 @@ def _figure(runs: dict, results: dict, path: Path, grids) -> None:
         ax.set_xlabel("distance d from the centre line, normal to the band")
         ax.set_ylabel("kappa / peak of its row")
         ax.set_title(f"{model}: kappa across the band ({ROWS[0]} <= y <= {ROWS[1]})")
-        ax.legend(fontsize=7, markerscale=4)
+        if model in runs:
+            ax.legend(fontsize=7, markerscale=4)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -371,7 +321,10 @@ if __name__ == "__main__":
     parser.add_argument("--grids", type=int, nargs="+", default=list(GRIDS),
                         help="cells across the width, one run per value and model "
                              f"(default {' '.join(map(str, GRIDS))})")
+    parser.add_argument("--models", nargs="+", default=["gradient", "local"],
+                        choices=["gradient", "local"], help="the models to run (default both)")
     parser.add_argument("--out", default="results/shear_band")
     args = parser.parse_args()
-    main(out=args.out, grids=tuple(args.grids),
-         images=Path(__file__).resolve().parents[1] / "docs" / "images")
+    default = tuple(args.grids) == GRIDS and len(args.models) == 2
+    main(out=args.out, grids=tuple(args.grids), models=tuple(args.models),
+         images=Path(__file__).resolve().parents[1] / "docs" / "images" if default else None)

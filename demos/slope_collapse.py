@@ -41,17 +41,18 @@
 from __future__ import annotations
 
 import shutil
-import sys
 import time
 from pathlib import Path
 
+import matplotlib
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import failure_reason, gathered, is_root, plt, prepare, rank_sum, save_results  # noqa: E402
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
 
 import gimpx  # noqa: E402
 from gimpx.parallel import global_count  # noqa: E402
+from gimpx.problems import failure_reason, gathered, is_root, prepare, rank_sum, save_results  # noqa: E402
 from gimpx.solver import Solver  # noqa: E402
 
 N_MAX = 5.0  # gamma H / c_u at load factor 1

@@ -44,18 +44,19 @@ dependence on the grid and on a 0.1 % perturbation."""
 from __future__ import annotations
 
 import shutil
-import sys
 import time
 from pathlib import Path
 
+import matplotlib
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import gathered, is_root, plt, prepare, save_results  # noqa: E402
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
 
 import gimpx  # noqa: E402
 from gimpx import problems  # noqa: E402
 from gimpx.gradient import GradientPlasticity  # noqa: E402
+from gimpx.problems import gathered, is_root, prepare, save_results  # noqa: E402
 from gimpx.solver import Solver  # noqa: E402
 
 GRIDS = (80, 160, 320, 640)
@@ -75,8 +76,9 @@ MODELS = ("gradient", "gradient_laplacian", "gradient_perturbed", "local", "loca
 def run_bar(cells: int, gradient_c: float | None, perturbed: bool = False,
             form: str = "gradient") -> dict:
     """Run the bar on ``cells`` cells; returns u, |sigma|, the final kappa and the failure."""
-    scene = problems.softening_bar(cells, gradient_c=gradient_c, hardening=H, gradient_form=form)
-    b = scene.bar
+    problem = problems.softening_bar_problem(cells, gradient_c=gradient_c, hardening=H,
+                                             gradient_form=form)
+    scene, b = problem.scene, problem.parameters
     if perturbed:
         h = b["length"] / cells
         x = scene.points.x[:, 0]
@@ -95,7 +97,7 @@ def run_bar(cells: int, gradient_c: float | None, perturbed: bool = False,
         u.append(float(lam * b["end_displacement"]))
         sigma.append(float(-record.reactions["dirichlet_1"][0]))
     p = gathered(solver)  # all the points on rank 0; None on the others: no x, kappa there
-    return {"scene": scene, "u": np.array(u), "sigma": np.array(sigma),
+    return {"scene": scene, "bar": b, "u": np.array(u), "sigma": np.array(sigma),
             "x": None if p is None else p.x0[:, 0].copy(),
             "kappa": None if p is None else p.state["eq_plastic_strain"].copy(),
             "failure": failure, "iterations": [r.iterations for r in solver.history],
@@ -113,7 +115,7 @@ def run_bar(cells: int, gradient_c: float | None, perturbed: bool = False,
 
 # %%
 def measure(run: dict) -> dict:
-    b = run["scene"].bar
+    b = run["bar"]
     if run["u"].size == 0:
         return {}
     exact = problems.softening_bar_stress(run["u"], b["length"], b["E"], b["sigma_y_weak"],
@@ -198,7 +200,7 @@ def main(out: str | Path = "results/softening_bar", screenshot: bool = True,
 
 
 def _figure(runs: dict, results: dict, path: Path) -> None:
-    b = runs["gradient"][GRIDS[0]]["scene"].bar
+    b = runs["gradient"][GRIDS[0]]["bar"]
     L, E = b["length"], b["E"]
     u_fine = np.linspace(0.0, b["end_displacement"], 400)
     exact = problems.softening_bar_stress(u_fine, L, E, b["sigma_y_weak"], b["H"], b["w"])

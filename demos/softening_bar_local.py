@@ -32,108 +32,29 @@
 from __future__ import annotations
 
 import shutil
-import sys
 from pathlib import Path
 
+import matplotlib
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import gathered, is_root, plt, prepare, save_results  # noqa: E402
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
 
-import gimpx  # noqa: E402
-from gimpx.solver import Solver  # noqa: E402
+from gimpx.problems import (  # noqa: E402
+    LOCAL_BAR,
+    is_root,
+    local_softening_bar,
+    prepare,
+    run_local_softening_bar,
+    save_results,
+)
 
-E, SIGMA_Y, H, LENGTH, WEAK = 2e4, 2.0, -2e4 / 40.0, 1.0, 0.9
+E, SIGMA_Y, H, LENGTH, WEAK = (LOCAL_BAR[k] for k in ("E", "sigma_y", "H", "length", "weak"))
 GRIDS = (5, 9, 17, 33)
 SNAP_BACK_GRID = 65
 
-
-# %% [markdown]
-# ## Closed forms
-
-# %%
-def post_peak_slope(h: float, E: float = E, H: float = H, L: float = LENGTH) -> float:
-    """d sigma / d u past the peak with a softening zone of width h: 1 / (L/E + h/H)."""
-    return 1.0 / (L / E + h / H)
-
-
-def dissipated_energy(h: float, sigma_p: float, sigma_e: float, H: float = H) -> float:
-    """Plastic work per unit area in a zone of width h from sigma_p down to sigma_e."""
-    return h * (sigma_p**2 - sigma_e**2) / (2.0 * abs(H))
-
-
-# %% [markdown]
-# ## The scene
-
-# %%
-def build_scene(cells: int, points_per_cell: int = 2, scheme: str = "ugimp",
-                drop: float = 0.95, steps_to_peak: int = 20) -> gimpx.Scene:
-    """The bar on ``cells`` cells (odd, so that a cell holds the centre), weak central cell.
-
-    Steps of u_peak / steps_to_peak up to the peak, then equal steps of about that size until
-    the closed form gives sigma = (1 - drop) sigma_p (or 3 u_peak when the branch snaps
-    back). ``scene.bar`` holds h, u_peak, the closed-form slope and u_end.
-    """
-    if cells % 2 == 0:
-        raise gimpx.GimpxError(f"use an odd number of cells (got {cells}) so that one cell "
-                               "holds the centre of the bar.")
-    grid = gimpx.BackgroundGrid.box([0.0], [LENGTH], [cells])
-    points = gimpx.MaterialPoints.seed(grid, points_per_cell, 0.0)
-    material = gimpx.VonMises(E, 0.0, SIGMA_Y, hardening=H, residual_yield=0.0)
-    h = LENGTH / cells
-    points.state = material.initial_state(points.count)
-    weak = np.abs(points.x[:, 0] - 0.5 * LENGTH) < 0.5 * h
-    points.state["sigma_y0"][weak] = WEAK * SIGMA_Y
-    sigma_p = WEAK * SIGMA_Y
-    u_peak = sigma_p * LENGTH / E
-    slope = post_peak_slope(h)
-    u_end = u_peak - drop * sigma_p / slope if slope < 0 else 3.0 * u_peak
-    du = u_peak / steps_to_peak
-    post = int(np.ceil((u_end - u_peak) / du))
-    u = np.concatenate([np.arange(1, steps_to_peak + 1) * du,
-                        u_peak + np.arange(1, post + 1) * (u_end - u_peak) / post])
-    effects = [gimpx.Dirichlet(0, 0.0, "fixed"),
-               gimpx.Dirichlet(0, LENGTH, "displacement", components=[0], value=u_end)]
-    scene = gimpx.Scene(grid=grid, points=points, material=material, effects=effects,
-                        scheme=scheme, loading=gimpx.Loading(factors_=list(u / u_end)),
-                        name=f"softening_bar_{cells}")
-    scene.bar = {"h": h, "sigma_p": sigma_p, "u_peak": u_peak, "u_end": u_end,
-                 "slope": slope}
-    return scene
-
-
-def run(scene: gimpx.Scene) -> tuple[Solver, dict]:
-    """Run until the end or the first failed step; force (stress) against displacement (in
-    parallel the final plastic strain profile, from the particles, is on rank 0 only)."""
-    scene.validate()
-    solver = Solver(scene)
-    u_end = scene.bar["u_end"]
-    rows: dict = {"u": [0.0], "sigma": [0.0], "failure": None}
-    try:
-        for k, lam in enumerate(scene.loading.factors(), start=1):
-            record = solver.advance(float(lam), k)
-            rows["u"].append(float(lam) * u_end)
-            rows["sigma"].append(record.reactions["dirichlet_1"][0])
-    except gimpx.ConvergenceError:
-        rows["failure"] = f"u / u_peak = {solver.load_factor * u_end / scene.bar['u_peak']:.3f}"
-    u, s = np.array(rows["u"]), np.array(rows["sigma"])
-    peak = int(np.argmax(s))
-    rows["peak"] = float(s[peak])
-    if len(s) > peak + 2:
-        post = slice(peak + 1, len(s))
-        rows["slope"] = float(np.polyfit(u[post], s[post], 1)[0])
-        work = float(np.sum(0.5 * (s[1:] + s[:-1]) * np.diff(u)))
-        rows["dissipated"] = work - s[-1] ** 2 * LENGTH / (2.0 * E)
-        rows["dissipated_exact"] = dissipated_energy(scene.bar["h"], rows["peak"], s[-1])
-    p = gathered(solver)  # all the points on rank 0, None on the others
-    if p is None:
-        return solver, rows
-    x = p.x0[:, 0]
-    order = np.argsort(x)
-    rows["x"] = x[order].tolist()
-    rows["eq_plastic_strain"] = p.state["eq_plastic_strain"][order].tolist()
-    rows["plastic_points"] = int(np.count_nonzero(p.state["eq_plastic_strain"]))
-    return solver, rows
+# The closed forms (post_peak_slope, dissipated_energy), the scene (local_softening_bar) and
+# its run (run_local_softening_bar) are in gimpx.problems, where the tests use them too.
 
 
 # %% [markdown]
@@ -145,12 +66,12 @@ def main(out: str | Path = "results/softening_bar_local", screenshot: bool = Tru
     out = prepare(out)
     results: dict = {"E": E, "H": H, "sigma_y": SIGMA_Y, "snap_back_below_h": LENGTH * abs(H) / E}
     for cells in (*GRIDS, SNAP_BACK_GRID):
-        scene = build_scene(cells)
-        _, rows = run(scene)
+        problem = local_softening_bar(cells)
+        _, rows = run_local_softening_bar(problem)
         if not is_root():
             continue
-        rows["h"] = scene.bar["h"]
-        rows["slope_exact"] = scene.bar["slope"]
+        rows["h"] = problem.parameters["h"]
+        rows["slope_exact"] = problem.parameters["slope"]
         results[str(cells)] = rows
         if rows["failure"] is None:
             print(f"{cells:3d} cells: peak {rows['peak']:.5f}, post-peak slope "

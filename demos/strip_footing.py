@@ -44,90 +44,29 @@
 from __future__ import annotations
 
 import shutil
-import sys
-import time
 from pathlib import Path
 
+import matplotlib
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import failure_reason, gathered, is_root, plt, prepare, save_results  # noqa: E402
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
 
-import gimpx  # noqa: E402
-from gimpx.parallel import global_count  # noqa: E402
-from gimpx.solver import Solver, convergence_rate  # noqa: E402
+from gimpx.problems import (  # noqa: E402
+    PRANDTL,
+    gathered,
+    is_root,
+    prepare,
+    run_footing,
+    save_results,
+    strip_footing,
+    write_result,
+)
+from gimpx.solver import convergence_rate  # noqa: E402
 
-PRANDTL = 2.0 + np.pi
-FOOTING = 3  # index of the footing in the effects: its reaction is "dirichlet_3"
-
-
-# %% [markdown]
-# ## The scene
-
-# %%
-def build_scene(cells_per_half_width: int = 4, points_per_cell: int = 1, scheme: str = "ugimp",
-                B: float = 2.0, width: float = 3.0, depth: float = 2.5, E: float = 1e4,
-                nu: float = 0.3, c_u: float = 1.0, settlement: float = 0.006, steps: int = 30,
-                rough: bool = False) -> gimpx.Scene:
-    """Half of a strip footing of width B on a soil block width*B wide and depth*B deep.
-
-    h = (B/2) / cells_per_half_width; the footing settles by ``settlement`` * B over
-    ``steps`` equal steps; von Mises with sigma_y = sqrt(3) c_u, perfect plasticity.
-    ``scene.footing`` holds B, c_u and the settlement.
-    """
-    h = 0.5 * B / cells_per_half_width
-    nx, ny = round(width * B / h), round(depth * B / h)
-    lx, ly = nx * h, ny * h
-    grid = gimpx.BackgroundGrid.box([0.0, -ly], [lx, 0.0], [nx, ny])
-    points = gimpx.MaterialPoints.seed(grid, points_per_cell, 0.0)
-    material = gimpx.VonMises(E, nu, np.sqrt(3.0) * c_u)
-    s = settlement * B
-    if rough:
-        footing = gimpx.Dirichlet(
-            1, 0.0, "displacement", components=[0, 1],
-            value=lambda x: np.column_stack([np.zeros(len(x)), np.full(len(x), -s)]),
-            within=([0.0, 0.0], [0.5 * B, 0.0]))
-    else:
-        footing = gimpx.Dirichlet(1, 0.0, "displacement", components=[1], value=-s,
-                                  within=([0.0, 0.0], [0.5 * B, 0.0]))
-    effects = [gimpx.Dirichlet(0, 0.0, "roller"), gimpx.Dirichlet(0, lx, "roller"),
-               gimpx.Dirichlet(1, -ly, "roller"), footing]
-    scene = gimpx.Scene(grid=grid, points=points, material=material, effects=effects,
-                        scheme=scheme, loading=gimpx.Loading(steps=steps),
-                        name="strip_footing")
-    scene.footing = {"B": B, "c_u": c_u, "settlement": s, "h": h}
-    return scene
-
-
-
-def run(scene: gimpx.Scene) -> tuple[Solver, dict]:
-    """Run until the last step or the first step that does not converge (then stop, keeping
-    the last converged state). Returns q / c_u against settlement / B (in parallel
-    ``max_displacement_over_h``, from the particles, on rank 0 only)."""
-    scene.validate()
-    solver = Solver(scene)
-    f = scene.footing
-    rows = {"settlement": [0.0], "q": [0.0], "iterations": [], "residuals": [],
-            "failure": None}
-    t0 = time.perf_counter()
-    try:
-        for k, lam in enumerate(scene.loading.factors(), start=1):
-            record = solver.advance(float(lam), k)
-            reaction = -record.reactions[f"dirichlet_{FOOTING}"][1]
-            rows["settlement"].append(float(lam) * f["settlement"] / f["B"])
-            rows["q"].append(reaction / (0.5 * f["B"]) / f["c_u"])
-            rows["iterations"].append(record.iterations)
-            rows["residuals"].append(record.residuals)
-    except gimpx.ConvergenceError as exc:
-        rows["failure"] = failure_reason(exc)
-    rows["time"] = time.perf_counter() - t0
-    rows["peak"] = float(max(rows["q"]))
-    rows["error"] = rows["peak"] / PRANDTL - 1.0
-    rows["points"] = global_count(scene.grid.comm, scene.points)
-    p = gathered(solver)  # all the points on rank 0, None on the others
-    if p is not None:
-        rows["max_displacement_over_h"] = float(np.abs(p.displacement).max() / f["h"])
-    return solver, rows
+# The scene (:func:`gimpx.problems.strip_footing`) and the run that records q against the
+# settlement (:func:`gimpx.problems.run_footing`) are in gimpx.problems, where the tests use
+# them too.
 
 
 # %% [markdown]
@@ -144,17 +83,17 @@ def main(out: str | Path = "results/strip_footing", screenshot: bool = True,
     runs += [(scheme, 2, n) for scheme in ("ugimp", "mpm") for n in locking_grids]
     finest = None
     for scheme, ppc, n in runs:
-        scene = build_scene(n, ppc, scheme)
-        solver, rows = run(scene)
+        problem = strip_footing(n, ppc, scheme)
+        solver, rows = run_footing(problem)
         label = f"{scheme}_{ppc}x{ppc}_n{n}"
         if ppc == 1 and n == max(grids):
-            finest = (solver, scene, label)
+            finest = (solver, problem, label)
         if not is_root():
             continue
         results[label] = {k: rows[k] for k in ("settlement", "q", "peak", "error", "failure",
                                                "points", "time", "iterations",
                                                "max_displacement_over_h")}
-        results[label]["h_over_B"] = scene.footing["h"] / scene.footing["B"]
+        results[label]["h_over_B"] = problem.parameters["h"] / problem.parameters["B"]
         print(f"{label:16s} h = B/{2 * n:<3d} {rows['points']:6d} points: peak q = "
               f"{rows['peak']:.4f} c_u, error {100 * rows['error']:+.1f} %, "
               f"{rows['time']:.1f} s" + (f" (stopped: {rows['failure']})"
@@ -185,11 +124,28 @@ def main(out: str | Path = "results/strip_footing", screenshot: bool = True,
             plotter.close()
             names.append(name)
     save_results(out, "strip_footing", results)
+    write_result(out, key_numbers(results, runs))
     if images is not None:
         Path(images).mkdir(parents=True, exist_ok=True)
         for name in names:
             shutil.copy(out / name, Path(images))
     return results
+
+
+def key_numbers(results: dict, runs) -> dict:
+    """The numbers the documentation quotes: per run the peak q / c_u and its error against
+    Prandtl's (2 + pi) c_u (for results/strip_footing/result.json)."""
+    out: dict = {"demo": "strip_footing", "reference": "Prandtl: q_u = (2 + pi) c_u",
+                 "prandtl": PRANDTL, "runs": {}}
+    for scheme, ppc, n in runs:
+        label = f"{scheme}_{ppc}x{ppc}_n{n}"
+        r = results[label]
+        out["runs"][label] = {"scheme": scheme, "points_per_cell": ppc * ppc,
+                              "h_over_B": r["h_over_B"], "points": r["points"],
+                              "steps": len(r["q"]) - 1, "peak_q_over_c_u": r["peak"],
+                              "error": r["error"], "failure": r["failure"],
+                              "time_s": r["time"]}
+    return out
 
 
 def _curves(results: dict, grids, locking_grids, path: Path) -> None:

@@ -1,17 +1,61 @@
-"""Standard validation problems with analytical solutions (used by demos, tests, benchmarks)."""
+"""Validation problems with closed-form references, shared by the demos, tests and benchmarks.
+
+Each builder returns the scene and, separately, the numbers its reference needs: a
+:class:`Problem` ``(scene, parameters)`` (nothing is attached to the scene). The run and
+measure helpers of a problem read those parameters. The last section holds what the demos
+share for output (printing on rank 0, gathering points, the result files with their
+provenance: revision, command, machine, threads, date).
+
+Every helper runs in serial and under ``mpiexec -n N``: collective calls (``Solver.advance``,
+:func:`gathered`, :func:`rank_sum`) run on every rank; post-processing that reads particle
+arrays uses the gathered points on rank 0.
+"""
 
 from __future__ import annotations
 
+import datetime
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
 import numpy as np
 
-from gimpx.effects import Dirichlet, Gravity
+from gimpx._dolfinx import MPI
+from gimpx.analytical import elastica_tip
+from gimpx.effects import Dirichlet, FiniteStrain, GhostPenalty, Gravity, PointLoad
+from gimpx.errors import ConvergenceError, GimpxError
+from gimpx.gradient import GradientPlasticity
 from gimpx.grid import BackgroundGrid
-from gimpx.materials import LinearElastic
+from gimpx.materials import LinearElastic, VonMises
+from gimpx.parallel import gather_points, global_count
 from gimpx.points import MaterialPoints
 from gimpx.scene import Loading, Scene
+from gimpx.solver import Solver, convergence_rate
+
+COMM = MPI.COMM_WORLD
 
 
-def self_weight_column(
+@dataclass(frozen=True)
+class Problem:
+    """A scene and the parameters of its closed-form reference.
+
+    Attributes:
+        scene: the scene, ready to validate and run.
+        parameters: the numbers the reference and the measurements need (names per builder).
+    """
+
+    scene: Scene
+    parameters: dict[str, Any] = field(default_factory=dict)
+
+
+# -- the column under self-weight ---------------------------------------------------------------
+def column_problem(
     dim: int = 2,
     cells: int = 10,
     points_per_cell: int = 2,
@@ -22,11 +66,15 @@ def self_weight_column(
     density: float = 80.0,
     g: float = 10.0,
     headroom: int = 2,
-) -> Scene:
+) -> Problem:
     """An elastic column (nu = 0) of height l0 under self-weight, one cell wide, on a grid
     that extends ``headroom`` cells above it; rollers on the sides and the base.
 
     The Cauchy stress is sigma_yy = -rho g (l0 - Y) with Y the initial height of a point.
+
+    Returns:
+        The scene and ``{"height", "density", "g"}`` (the arguments of
+        :func:`column_stress_exact`).
     """
     h = height / cells
     lower = [0.0] * dim
@@ -40,33 +88,58 @@ def self_weight_column(
     effects.append(Dirichlet(dim - 1, 0.0, "roller"))
     scene = Scene(grid=grid, points=points, material=LinearElastic(E, 0.0), effects=effects,
                   scheme=scheme, loading=Loading(steps=steps), name=f"column_{dim}d")
-    scene.column = {"height": height, "density": density, "g": g}  # for column_error
-    return scene
+    return Problem(scene, {"height": height, "density": density, "g": g})
+
+
+def self_weight_column(*args: Any, **kwargs: Any) -> Scene:
+    """The scene of :func:`column_problem` (same arguments), for runs that need no
+    reference."""
+    return column_problem(*args, **kwargs).scene
 
 
 def column_stress_exact(points: MaterialPoints, height: float, density: float, g: float):
-    """sigma_yy = -rho0 g (l0 - Y) at each point (exact at small and large strain)."""
+    """sigma_yy = -rho0 g (l0 - Y) at each point (exact at small and large strain).
+
+    Returns:
+        (N,) array, one value per point.
+    """
     return -density * g * (height - points.x0[:, points.dim - 1])
 
 
-def column_error(scene_or_points, height=None, density=None, g=None) -> float:
-    """Volume-weighted error of sigma_yy normalised by rho g l0 (the usual column measure)."""
-    if isinstance(scene_or_points, Scene):
-        c = scene_or_points.column
-        points = scene_or_points.points
-        height, density, g = c["height"], c["density"], c["g"]
-    else:
-        points = scene_or_points
+def column_error(target: Problem | Scene | MaterialPoints, height: float | None = None,
+                 density: float | None = None, g: float | None = None) -> float:
+    """Volume-weighted error of sigma_yy normalised by rho g l0 (the usual column measure).
+
+    Args:
+        target: a :class:`Problem` of :func:`column_problem` (its parameters are used), or a
+            Scene or MaterialPoints with ``height``, ``density`` and ``g`` given. For a Scene
+            the sums are over the points of every rank.
+
+    Raises:
+        GimpxError: a Scene or points without the three parameters.
+    """
+    comm = None
+    if isinstance(target, Problem):
+        height, density, g = (target.parameters[k] for k in ("height", "density", "g"))
+        target = target.scene
+    if None in (height, density, g):
+        raise GimpxError("column_error needs height, density and g: pass the Problem of "
+                         "column_problem(...) or give the three numbers.")
+    if isinstance(target, Scene):
+        comm = target.grid.comm
+        target = target.points
+    points = target
     d = points.dim - 1
     exact = column_stress_exact(points, height, density, g)
     err = np.abs(points.stress[:, d, d] - exact)
     sums = np.array([np.sum(err * points.volume), np.sum(points.volume)])
-    if isinstance(scene_or_points, Scene) and scene_or_points.grid.comm.size > 1:
-        sums = scene_or_points.grid.comm.allreduce(sums)  # over the points of every rank
+    if comm is not None and comm.size > 1:
+        sums = comm.allreduce(sums)  # over the points of every rank
     return float(sums[0] / sums[1] / (density * g * height))
 
 
-def softening_bar(
+# -- the 1D softening bar with gradient plasticity ------------------------------------------------
+def softening_bar_problem(
     cells: int,
     points_per_cell: int = 4,
     gradient_c: float | None = None,
@@ -81,17 +154,18 @@ def softening_bar(
     scheme: str = "ugimp",
     gradient_form: str = "gradient",
     plastic_strain: str = "cell",
-) -> Scene:
+) -> Problem:
     """A 1D bar (uniaxial stress) fixed at x = 0 and compressed by a prescribed displacement at
     x = L, with a weak zone of width ``weak_width`` in the middle (lower sigma_y) and linear
     softening. With ``gradient_c`` the gradient-plasticity effect is on (points fixed: the
     small-strain theory); ``GradientPlasticity.from_band_width(weak_width, H)`` gives the c for
     which the analytical plastic zone is exactly the weak zone; ``gradient_form`` and
     ``plastic_strain`` are its ``form`` and ``plastic_strain`` options.
-    """
-    from gimpx.gradient import GradientPlasticity
-    from gimpx.materials import VonMises
 
+    Returns:
+        The scene and ``{"length", "E", "sigma_y_weak", "H", "w", "end_displacement"}`` (the
+        arguments of :func:`softening_bar_stress` and :func:`softening_bar_kappa`).
+    """
     grid = BackgroundGrid.box([0.0], [length], [cells])
     points = MaterialPoints.seed(grid, points_per_cell, 0.0)
     material = VonMises(E, 0.0, sigma_y, hardening=hardening)
@@ -104,10 +178,14 @@ def softening_bar(
         effects.append(GradientPlasticity(gradient_c, gradient_form, plastic_strain))
     scene = Scene(grid=grid, points=points, material=material, effects=effects, scheme=scheme,
                   move_points=False, loading=Loading(steps=steps), name="softening_bar")
-    scene.bar = {"length": length, "E": E, "sigma_y_weak": sigma_y_weak, "H": hardening,
-                 "w": weak_width, "end_displacement": end_displacement}
-    return scene
+    return Problem(scene, {"length": length, "E": E, "sigma_y_weak": sigma_y_weak,
+                           "H": hardening, "w": weak_width,
+                           "end_displacement": end_displacement})
 
+
+def softening_bar(*args: Any, **kwargs: Any) -> Scene:
+    """The scene of :func:`softening_bar_problem` (same arguments)."""
+    return softening_bar_problem(*args, **kwargs).scene
 
 def softening_bar_stress(u, length, E, sigma_y_weak, H, w):
     """Exact |sigma| for end shortening u of the bar whose plastic zone is the weak zone of
@@ -125,3 +203,638 @@ def softening_bar_kappa(x, sigma, length, sigma_y_weak, H, w):
     A = (sigma - sigma_y_weak) / H
     xi = np.asarray(x) - 0.5 * length
     return np.where(np.abs(xi) < 0.5 * w, A * (1 + np.cos(2 * np.pi * xi / w)), 0.0)
+
+
+# -- plane-strain compression of a von Mises block (demos/compression_block.py) -----------------
+#: load factors = delta / delta_y: a bracket of first yield at 1 -+ 1e-7, then the plastic branch
+BLOCK_FACTORS = (0.5, 1.0 - 1e-7, 1.0 + 1e-7, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0, 12.0, 16.0, 24.0,
+                 32.0, 40.0)
+BLOCK_TOP = 2  # index of the platen in the effects: its reaction is "dirichlet_2"
+
+
+def first_yield_stress(sigma_y: float, nu: float) -> float:
+    """|sigma_yy| at first yield in plane strain with sigma_xx = 0: sigma_y/sqrt(1-nu+nu^2)."""
+    return sigma_y / np.sqrt(1.0 - nu + nu * nu)
+
+
+def limit_stress(sigma_y: float) -> float:
+    """Perfectly plastic plane-strain limit |sigma_yy| = 2 sigma_y / sqrt(3)."""
+    return 2.0 * sigma_y / np.sqrt(3.0)
+
+
+def first_yield_displacement(E: float, nu: float, sigma_y: float, height: float) -> float:
+    """Platen displacement at first yield: H (1 - nu^2) |sigma_yy|_fy / E."""
+    return height * (1.0 - nu * nu) * first_yield_stress(sigma_y, nu) / E
+
+
+def hardening_slope(E: float, nu: float, hardening: float) -> float:
+    """Asymptotic d sigma_yy / d eps_yy of the plane-strain plastic branch (linear hardening)."""
+    r = (E + 2.0 * nu * hardening) / (2.0 * (E + hardening))
+    return 1.0 / ((1.0 - nu * r) / E + (2.0 - r) / (2.0 * hardening))
+
+
+def uniaxial_hardening_slope(E: float, hardening: float) -> float:
+    """Plastic slope of a bar in uniaxial stress: E H / (E + H)."""
+    return E * hardening / (E + hardening)
+
+
+def compression_block(scheme: str = "mpm", E: float = 1e8, nu: float = 0.3,
+                      sigma_y: float = 1.0, hardening: float = 0.0,
+                      cells: tuple[int, int] = (2, 2), points_per_cell: int = 2,
+                      width: float = 1.0, height: float = 1.0,
+                      factors=BLOCK_FACTORS) -> Problem:
+    """The block on a grid that ends at it; load factor 1 is the first-yield displacement.
+
+    Effects: roller on x = 0, roller on y = 0, the platen on y = height (kind "displacement",
+    component 1 only: smooth).
+
+    Returns:
+        The scene and ``{"width", "height", "delta_y"}``.
+    """
+    grid = BackgroundGrid.box([0.0, 0.0], [width, height], list(cells))
+    points = MaterialPoints.seed(grid, points_per_cell, 0.0)
+    material = VonMises(E, nu, sigma_y, hardening=hardening)
+    delta_y = first_yield_displacement(E, nu, sigma_y, height)
+    effects = [
+        Dirichlet(0, 0.0, "roller"),
+        Dirichlet(1, 0.0, "roller"),
+        Dirichlet(1, height, "displacement", components=[1], value=-delta_y),
+    ]
+    scene = Scene(grid=grid, points=points, material=material, effects=effects,
+                  scheme=scheme, loading=Loading(factors_=list(factors)),
+                  name="compression_block")
+    return Problem(scene, {"width": width, "height": height, "delta_y": delta_y})
+
+
+def hardening_bar(E: float = 1e8, sigma_y: float = 1.0, hardening: float = 1e7,
+                  cells: int = 4, factors=(0.5, 1.0, 2.0, 3.0, 4.0)) -> Scene:
+    """A 1D bar (uniaxial stress) of length 1, fixed at x = 0, pulled at x = 1; load factor 1
+    is the yield displacement sigma_y / E."""
+    grid = BackgroundGrid.box([0.0], [1.0], [cells])
+    points = MaterialPoints.seed(grid, 2, 0.0)
+    effects = [Dirichlet(0, 0.0, "fixed"),
+               Dirichlet(0, 1.0, "displacement", components=[0], value=sigma_y / E)]
+    return Scene(grid=grid, points=points,
+                 material=VonMises(E, 0.0, sigma_y, hardening=hardening),
+                 effects=effects, loading=Loading(factors_=list(factors)),
+                 name="bar_hardening")
+
+
+def run_block(problem: Problem) -> tuple[Solver, dict]:
+    """Run :func:`compression_block` step by step; per step the platen stress |R_y|/W and the
+    particle stresses (of all the points: in parallel the particle rows are filled on rank 0
+    only)."""
+    scene = problem.scene
+    scene.validate()
+    solver = Solver(scene)
+    width = problem.parameters["width"]
+    rows: dict[str, list] = {k: [] for k in ("factor", "reaction_stress", "syy_mean", "syy_min",
+                                             "syy_max", "sxx_max", "eq_plastic_strain",
+                                             "sigma_eq_mean", "residuals")}
+    for k, lam in enumerate(scene.loading.factors(), start=1):
+        record = solver.advance(float(lam), k)
+        rows["factor"].append(float(lam))
+        rows["reaction_stress"].append(-record.reactions[f"dirichlet_{BLOCK_TOP}"][1] / width)
+        rows["residuals"].append(record.residuals)
+        p = gathered(solver)  # all the points on rank 0, None on the others
+        if p is None:
+            continue
+        syy = -p.stress[:, 1, 1]
+        rows["syy_mean"].append(float(np.sum(syy * p.volume) / np.sum(p.volume)))
+        rows["syy_min"].append(float(syy.min()))
+        rows["syy_max"].append(float(syy.max()))
+        rows["sxx_max"].append(float(np.abs(p.stress[:, 0, 0]).max()))
+        rows["eq_plastic_strain"].append(float(p.state["eq_plastic_strain"].max()))
+        rows["sigma_eq_mean"].append(float(np.mean(
+            scene.material.equivalent_stress(p.stress, 2))))
+    return solver, rows
+
+
+def measure_block(problem: Problem, rows: dict) -> dict:
+    """Relative errors of first yield (stress, displacement) and of the limit, from the
+    reaction and from the particles (``rows`` of :func:`run_block`)."""
+    m = problem.scene.material
+    delta_y = problem.parameters["delta_y"]
+    f = np.array(rows["factor"])
+    s_fy, s_lim = first_yield_stress(m.sigma_y, m.nu), limit_stress(m.sigma_y)
+    below = int(np.argmin(np.abs(f - (1.0 - 1e-7))))
+    above = int(np.argmin(np.abs(f - (1.0 + 1e-7))))
+    elastic = 0  # lambda = 0.5
+    # linear elastic branch: the displacement at which sigma_eq reaches sigma_y
+    delta_fy = f[elastic] * delta_y * m.sigma_y / rows["sigma_eq_mean"][elastic]
+    last = -1
+    spread = (rows["syy_max"][last] - rows["syy_min"][last]) / s_lim
+    return {
+        "first_yield_bracket": [rows["eq_plastic_strain"][below],
+                                rows["eq_plastic_strain"][above]],
+        "first_yield_reaction_error": rows["reaction_stress"][below] / (f[below] * s_fy) - 1.0,
+        "first_yield_particle_error": rows["syy_mean"][below] / (f[below] * s_fy) - 1.0,
+        "first_yield_displacement_error": delta_fy / delta_y - 1.0,
+        "limit_factor": float(f[last]),
+        "limit_reaction_error": rows["reaction_stress"][last] / s_lim - 1.0,
+        "limit_particle_error": rows["syy_mean"][last] / s_lim - 1.0,
+        "limit_particle_spread": spread,
+        "limit_sxx_max": rows["sxx_max"][last] / s_lim,
+    }
+
+
+# -- Prandtl's smooth strip footing (demos/strip_footing.py) -------------------------------------
+PRANDTL = 2.0 + np.pi  # q_u / c_u of a strip footing on a weightless Tresca soil
+FOOTING = 3  # index of the footing in the effects: its reaction is "dirichlet_3"
+
+
+def strip_footing(cells_per_half_width: int = 4, points_per_cell: int = 1,
+                  scheme: str = "ugimp", B: float = 2.0, width: float = 3.0,
+                  depth: float = 2.5, E: float = 1e4, nu: float = 0.3, c_u: float = 1.0,
+                  settlement: float = 0.006, steps: int = 30, rough: bool = False) -> Problem:
+    """Half of a strip footing of width B on a soil block width*B wide and depth*B deep.
+
+    h = (B/2) / cells_per_half_width; the footing settles by ``settlement`` * B over
+    ``steps`` equal steps; von Mises with sigma_y = sqrt(3) c_u, perfect plasticity.
+
+    Returns:
+        The scene and ``{"B", "c_u", "settlement", "h"}`` (the settlement in length units).
+    """
+    h = 0.5 * B / cells_per_half_width
+    nx, ny = round(width * B / h), round(depth * B / h)
+    lx, ly = nx * h, ny * h
+    grid = BackgroundGrid.box([0.0, -ly], [lx, 0.0], [nx, ny])
+    points = MaterialPoints.seed(grid, points_per_cell, 0.0)
+    material = VonMises(E, nu, np.sqrt(3.0) * c_u)
+    s = settlement * B
+    if rough:
+        footing = Dirichlet(
+            1, 0.0, "displacement", components=[0, 1],
+            value=lambda x: np.column_stack([np.zeros(len(x)), np.full(len(x), -s)]),
+            within=([0.0, 0.0], [0.5 * B, 0.0]))
+    else:
+        footing = Dirichlet(1, 0.0, "displacement", components=[1], value=-s,
+                            within=([0.0, 0.0], [0.5 * B, 0.0]))
+    effects = [Dirichlet(0, 0.0, "roller"), Dirichlet(0, lx, "roller"),
+               Dirichlet(1, -ly, "roller"), footing]
+    scene = Scene(grid=grid, points=points, material=material, effects=effects,
+                  scheme=scheme, loading=Loading(steps=steps), name="strip_footing")
+    return Problem(scene, {"B": B, "c_u": c_u, "settlement": s, "h": h})
+
+
+def run_footing(problem: Problem) -> tuple[Solver, dict]:
+    """Run until the last step or the first step that does not converge (then stop, keeping
+    the last converged state).
+
+    Returns:
+        The solver and rows: q / c_u against settlement / B, iterations, residuals, the
+        failure (None or its cause), time, ``peak`` q / c_u, ``error`` = peak / (2 + pi) - 1,
+        points (in parallel ``max_displacement_over_h``, from the particles, on rank 0 only).
+    """
+    scene = problem.scene
+    scene.validate()
+    solver = Solver(scene)
+    f = problem.parameters
+    rows = {"settlement": [0.0], "q": [0.0], "iterations": [], "residuals": [],
+            "failure": None}
+    t0 = time.perf_counter()
+    try:
+        for k, lam in enumerate(scene.loading.factors(), start=1):
+            record = solver.advance(float(lam), k)
+            reaction = -record.reactions[f"dirichlet_{FOOTING}"][1]
+            rows["settlement"].append(float(lam) * f["settlement"] / f["B"])
+            rows["q"].append(reaction / (0.5 * f["B"]) / f["c_u"])
+            rows["iterations"].append(record.iterations)
+            rows["residuals"].append(record.residuals)
+    except ConvergenceError as exc:
+        rows["failure"] = failure_reason(exc)
+    rows["time"] = time.perf_counter() - t0
+    rows["peak"] = float(max(rows["q"]))
+    rows["error"] = rows["peak"] / PRANDTL - 1.0
+    rows["points"] = global_count(scene.grid.comm, scene.points)
+    p = gathered(solver)  # all the points on rank 0, None on the others
+    if p is not None:
+        rows["max_displacement_over_h"] = float(np.abs(p.displacement).max() / f["h"])
+    return solver, rows
+
+
+# -- the 1D bar with local softening (demos/softening_bar_local.py) ------------------------------
+LOCAL_BAR = {"E": 2e4, "sigma_y": 2.0, "H": -2e4 / 40.0, "length": 1.0, "weak": 0.9}
+
+
+def post_peak_slope(h: float, E: float = LOCAL_BAR["E"], H: float = LOCAL_BAR["H"],
+                    L: float = LOCAL_BAR["length"]) -> float:
+    """d sigma / d u past the peak with a softening zone of width h: 1 / (L/E + h/H)."""
+    return 1.0 / (L / E + h / H)
+
+
+def dissipated_energy(h: float, sigma_p: float, sigma_e: float,
+                      H: float = LOCAL_BAR["H"]) -> float:
+    """Plastic work per unit area in a zone of width h from sigma_p down to sigma_e."""
+    return h * (sigma_p**2 - sigma_e**2) / (2.0 * abs(H))
+
+
+def local_softening_bar(cells: int, points_per_cell: int = 2, scheme: str = "ugimp",
+                        drop: float = 0.95, steps_to_peak: int = 20) -> Problem:
+    """The bar of :data:`LOCAL_BAR` on ``cells`` cells (odd, so that a cell holds the centre),
+    weak central cell.
+
+    Steps of u_peak / steps_to_peak up to the peak, then equal steps of about that size until
+    the closed form gives sigma = (1 - drop) sigma_p (or 3 u_peak when the branch snaps
+    back).
+
+    Returns:
+        The scene and :data:`LOCAL_BAR` with ``h``, ``sigma_p``, ``u_peak``, ``u_end`` and the
+        closed-form post-peak ``slope``.
+
+    Raises:
+        GimpxError: an even number of cells.
+    """
+    if cells % 2 == 0:
+        raise GimpxError(f"use an odd number of cells (got {cells}) so that one cell "
+                         "holds the centre of the bar.")
+    E, SIGMA_Y, H = LOCAL_BAR["E"], LOCAL_BAR["sigma_y"], LOCAL_BAR["H"]
+    LENGTH, WEAK = LOCAL_BAR["length"], LOCAL_BAR["weak"]
+    grid = BackgroundGrid.box([0.0], [LENGTH], [cells])
+    points = MaterialPoints.seed(grid, points_per_cell, 0.0)
+    material = VonMises(E, 0.0, SIGMA_Y, hardening=H, residual_yield=0.0)
+    h = LENGTH / cells
+    points.state = material.initial_state(points.count)
+    weak = np.abs(points.x[:, 0] - 0.5 * LENGTH) < 0.5 * h
+    points.state["sigma_y0"][weak] = WEAK * SIGMA_Y
+    sigma_p = WEAK * SIGMA_Y
+    u_peak = sigma_p * LENGTH / E
+    slope = post_peak_slope(h)
+    u_end = u_peak - drop * sigma_p / slope if slope < 0 else 3.0 * u_peak
+    du = u_peak / steps_to_peak
+    post = int(np.ceil((u_end - u_peak) / du))
+    u = np.concatenate([np.arange(1, steps_to_peak + 1) * du,
+                        u_peak + np.arange(1, post + 1) * (u_end - u_peak) / post])
+    effects = [Dirichlet(0, 0.0, "fixed"),
+               Dirichlet(0, LENGTH, "displacement", components=[0], value=u_end)]
+    scene = Scene(grid=grid, points=points, material=material, effects=effects,
+                  scheme=scheme, loading=Loading(factors_=list(u / u_end)),
+                  name=f"softening_bar_{cells}")
+    return Problem(scene, {**LOCAL_BAR, "h": h, "sigma_p": sigma_p, "u_peak": u_peak,
+                           "u_end": u_end, "slope": slope})
+
+
+def run_local_softening_bar(problem: Problem) -> tuple[Solver, dict]:
+    """Run :func:`local_softening_bar` until the end or the first failed step; force (stress)
+    against displacement (in parallel the final plastic strain profile, from the particles, is
+    on rank 0 only)."""
+    scene, bar = problem.scene, problem.parameters
+    scene.validate()
+    solver = Solver(scene)
+    u_end = bar["u_end"]
+    rows: dict = {"u": [0.0], "sigma": [0.0], "failure": None}
+    try:
+        for k, lam in enumerate(scene.loading.factors(), start=1):
+            record = solver.advance(float(lam), k)
+            rows["u"].append(float(lam) * u_end)
+            rows["sigma"].append(record.reactions["dirichlet_1"][0])
+    except ConvergenceError:
+        rows["failure"] = f"u / u_peak = {solver.load_factor * u_end / bar['u_peak']:.3f}"
+    u, s = np.array(rows["u"]), np.array(rows["sigma"])
+    peak = int(np.argmax(s))
+    rows["peak"] = float(s[peak])
+    if len(s) > peak + 2:
+        post = slice(peak + 1, len(s))
+        rows["slope"] = float(np.polyfit(u[post], s[post], 1)[0])
+        work = float(np.sum(0.5 * (s[1:] + s[:-1]) * np.diff(u)))
+        rows["dissipated"] = work - s[-1] ** 2 * bar["length"] / (2.0 * bar["E"])
+        rows["dissipated_exact"] = dissipated_energy(bar["h"], rows["peak"], s[-1])
+    p = gathered(solver)  # all the points on rank 0, None on the others
+    if p is None:
+        return solver, rows
+    x = p.x0[:, 0]
+    order = np.argsort(x)
+    rows["x"] = x[order].tolist()
+    rows["eq_plastic_strain"] = p.state["eq_plastic_strain"][order].tolist()
+    rows["plastic_points"] = int(np.count_nonzero(p.state["eq_plastic_strain"]))
+    return solver, rows
+
+
+# -- a shear band in plane-strain compression (demos/shear_band.py) -----------------------------
+SHEAR_BAND_GRIDS = (10, 20, 30, 40)  # cells across the width (the height has twice as many)
+SHEAR_BAND_WIDTH = 0.3  # w = 2 pi l of the gradient model
+SHEAR_BAND_H = -50.0  # softening modulus
+SHEAR_BAND_IMPERFECTION = 0.1  # side of the weak square at the corner
+SHEAR_BAND_POINTS_PER_CELL = 3
+#: top displacements of the steps: elastic to 1.8e-3, then 15 steps of 1.2e-4
+SHEAR_BAND_DISPLACEMENTS = tuple(np.round(np.concatenate(
+    [[1.8e-3], 1.8e-3 + 1.2e-4 * np.arange(1, 16)]), 10))
+SHEAR_BAND_ROWS = (0.3, 0.75)  # the rows of points where the band is measured
+SHEAR_BAND_TOP = 2  # index of the platen effect: its reaction is "dirichlet_2"
+
+
+def shear_band_block(cells: int, gradient: bool, width: float = SHEAR_BAND_WIDTH,
+                     points_per_cell: int = SHEAR_BAND_POINTS_PER_CELL,
+                     displacements=SHEAR_BAND_DISPLACEMENTS,
+                     imperfection: float = SHEAR_BAND_IMPERFECTION,
+                     hardening: float = SHEAR_BAND_H) -> Problem:
+    """The von Mises block W x H = 1 x 2 (E = 1000, nu = 0.3, sigma_y = 1, linear softening)
+    on a ``cells`` x 2 ``cells`` grid between smooth platens, with a weak square (sigma_y0 =
+    0.9) of side ``imperfection`` at the corner x = y = 0; the load factor scales the top
+    displacement ``max(displacements)``. ``gradient``: add the gradient effect of band width
+    ``width`` (w = 2 pi l).
+
+    Returns:
+        The scene and ``{"band_width", "H", "displacements"}`` (the band width w = 2 pi l is
+        the reference of :func:`band_geometry`'s ``width_half``).
+    """
+    grid = BackgroundGrid.box([0.0, 0.0], [1.0, 2.0], [cells, 2 * cells])
+    points = MaterialPoints.seed(grid, points_per_cell, 0.0)
+    material = VonMises(E=1000.0, nu=0.3, sigma_y=1.0, hardening=hardening)
+    points.state = material.initial_state(points.count)
+    weak = (points.x[:, 0] < imperfection) & (points.x[:, 1] < imperfection)
+    points.state["sigma_y0"][weak] = 0.9
+    total = float(max(displacements))
+    effects = [Dirichlet(1, 0.0, "roller"), Dirichlet(0, 0.0, "roller"),
+               Dirichlet(1, 2.0, "displacement", components=[1], value=-total)]
+    if gradient:
+        effects.append(GradientPlasticity.from_band_width(width, hardening))
+    factors = [float(u) / total for u in displacements]
+    scene = Scene(grid=grid, points=points, material=material, effects=effects,
+                  move_points=False, loading=Loading(factors_=factors), name="shear_band")
+    return Problem(scene, {"band_width": width, "H": hardening,
+                           "displacements": [float(u) for u in displacements]})
+
+
+def _half_maximum_width(xs: np.ndarray, k: np.ndarray) -> tuple[float, float]:
+    """Full width at half maximum of the peak of k(xs) and its midpoint (NaN if the profile
+    does not fall below half on both sides)."""
+    i = int(np.argmax(k))
+    half = 0.5 * k[i]
+    if not half > 0:
+        return np.nan, np.nan
+    lo = i
+    while lo > 0 and k[lo - 1] > half:
+        lo -= 1
+    hi = i
+    while hi < k.size - 1 and k[hi + 1] > half:
+        hi += 1
+    if lo == 0 or hi == k.size - 1:
+        return np.nan, np.nan
+    left = xs[lo - 1] + (half - k[lo - 1]) / (k[lo] - k[lo - 1]) * (xs[lo] - xs[lo - 1])
+    right = xs[hi] + (half - k[hi]) / (k[hi + 1] - k[hi]) * (xs[hi + 1] - xs[hi])
+    return right - left, 0.5 * (left + right)
+
+
+def _support_width(xs: np.ndarray, k: np.ndarray, relative: float = 1e-3) -> float:
+    """Extent of the connected part of k > relative * max around the peak, plus one spacing."""
+    i = int(np.argmax(k))
+    above = k > relative * k[i]
+    lo, hi = i, i
+    while lo > 0 and above[lo - 1]:
+        lo -= 1
+    while hi < k.size - 1 and above[hi + 1]:
+        hi += 1
+    return float(xs[hi] - xs[lo] + (xs[1] - xs[0]))
+
+
+def band_geometry(x: np.ndarray, kappa: np.ndarray, rows=SHEAR_BAND_ROWS) -> dict:
+    """Angle (degrees from the x axis), centre line x = a + b y and normal widths of the band
+    of ``kappa`` from its profiles along the rows of points with rows[0] <= y <= rows[1]."""
+    ys = np.unique(x[:, 1])
+    ys = ys[(ys >= rows[0]) & (ys <= rows[1])]
+    centre, fwhm, support, used = [], [], [], []
+    for y in ys:
+        on_row = np.abs(x[:, 1] - y) < 1e-9
+        order = np.argsort(x[on_row, 0])
+        xs, k = x[on_row, 0][order], kappa[on_row][order]
+        width, mid = _half_maximum_width(xs, k)
+        if np.isfinite(width):
+            used.append(y)
+            centre.append(mid)
+            fwhm.append(width)
+            support.append(_support_width(xs, k))
+    if len(used) < 3:
+        return {"angle": np.nan, "intercept": np.nan, "slope": np.nan, "width_half": np.nan,
+                "width_support": np.nan, "rows": len(used)}
+    b, a = np.polyfit(used, centre, 1)
+    theta = float(np.degrees(np.arctan2(1.0, b)))
+    s = np.sin(np.radians(theta))
+    return {"angle": theta, "intercept": float(a), "slope": float(b),
+            "width_half": float(2.0 * np.mean(fwhm) * s),
+            "width_half_spread": float(2.0 * np.std(fwhm) * s),
+            "width_support": float(np.mean(support) * s), "rows": len(used)}
+
+
+def normal_profile(x: np.ndarray, kappa: np.ndarray, geometry: dict, rows=SHEAR_BAND_ROWS):
+    """Distance from the centre line (normal to the band) and kappa over its row's peak, for
+    the points of the measured rows."""
+    on = (x[:, 1] >= rows[0]) & (x[:, 1] <= rows[1])
+    s = np.sin(np.radians(geometry["angle"]))
+    d = (x[on, 0] - geometry["intercept"] - geometry["slope"] * x[on, 1]) * s
+    peak = np.zeros(on.sum())
+    yv = x[on, 1]
+    for y in np.unique(yv):
+        row = yv == y
+        peak[row] = max(kappa[on][row].max(), 1e-300)
+    return d, kappa[on] / peak
+
+
+
+# -- a cantilever under a dead end load, against the elastica (demos/cantilever.py) -------------
+def cantilever_scene(
+    cells_through: int = 4,
+    points_per_cell: int = 2,
+    scheme: str = "cpgimp",
+    steps: int = 20,
+    k_max: float = 10.0,
+    length: float = 10.0,
+    thickness: float = 1.0,
+    E: float = 1.0e5,
+    ghost: float | None = None,
+) -> Problem:
+    """The clamped beam on a square grid with ``cells_through`` cells through the thickness.
+
+    The grid spans x in [0, L + 2h] and y in [-9 L/10 (rounded to cells), t + 2h]: the clamp
+    is the grid boundary and the bent beam stays inside. The end load P = k_max EI / L^2 is
+    shared by the points of the last column.
+
+    Returns:
+        The scene and ``{"ids", "X_load", "EI", "P", "k_max", "length", "thickness", "h"}``:
+        the loaded ids, their reference abscissa X*, EI, the load P and k_max.
+    """
+    h = thickness / cells_through
+    below = int(np.ceil(0.9 * length / h))
+    lower = [0.0, -below * h]
+    upper = [length + 2 * h, thickness + 2 * h]
+    cells = [int(round((upper[0] - lower[0]) / h)), int(round((upper[1] - lower[1]) / h))]
+    grid = BackgroundGrid.box(lower, upper, cells)
+    points = MaterialPoints.seed(grid, points_per_cell, 1.0,
+                                       box=([0.0, 0.0], [length, thickness]))
+    last = np.isclose(points.x0[:, 0], points.x0[:, 0].max())
+    ids = points.ids[last]
+    EI = E * thickness**3 / 12.0
+    P = k_max * EI / length**2
+    effects = [
+        Dirichlet(0, 0.0, "fixed", within=([0.0, 0.0], [0.0, thickness])),
+        PointLoad([0.0, -P / ids.size], ids=ids),
+        FiniteStrain(),
+    ]
+    if ghost is not None:
+        effects.append(GhostPenalty(ghost))
+    scene = Scene(grid=grid, points=points, material=LinearElastic(E, 0.0),
+                        effects=effects, scheme=scheme, loading=Loading(steps=steps),
+                        name="cantilever")
+    info = {"ids": ids, "X_load": float(points.x0[last, 0].mean()), "EI": EI, "P": P,
+            "k_max": k_max, "length": length, "thickness": thickness, "h": h}
+    return Problem(scene, info)
+
+
+def run_cantilever(**kwargs) -> dict:
+    """Run :func:`cantilever_scene` and record the tip after every step with the elastica.
+
+    Returns k (= P L^2 / EI at each step), dv, dh (tip deflections / X*), the elastica's
+    dv_ref, dh_ref (for k* = k (X*/L)^2, in units of X*), relative errors, Newton iterations
+    and observed orders, cuts, wall time, and ``failed_at`` (the load factor where a step did
+    not converge: the last converged k, or None) with the error message. In parallel every
+    rank returns the same numbers (the tip is averaged over the loaded points of all ranks).
+    """
+    problem = cantilever_scene(**kwargs)
+    scene, info = problem.scene, problem.parameters
+    comm = scene.grid.comm
+    x_star, length = info["X_load"], info["length"]
+    out = {key: [] for key in ("k", "dv", "dh", "dv_ref", "dh_ref", "iterations", "rates",
+                               "cuts")}
+
+    def record(step, n_steps):
+        p = scene.points  # this rank's points: they migrate, so select the loaded by id
+        loaded = np.isin(p.ids, info["ids"])
+        d = rank_sum(comm, (p.x - p.x0)[loaded].sum(axis=0)) / rank_sum(comm, int(loaded.sum()))
+        k = step.load_factor * info["k_max"]
+        dv_ref, dh_ref, _ = elastica_tip(k * (x_star / length) ** 2)
+        out["k"].append(float(k))
+        out["dv"].append(float(-d[1] / x_star))
+        out["dh"].append(float(-d[0] / x_star))
+        out["dv_ref"].append(float(dv_ref))
+        out["dh_ref"].append(float(dh_ref))
+        out["iterations"].append(step.iterations)
+        out["cuts"].append(step.cuts)
+        try:
+            out["rates"].append(convergence_rate(step.residuals))
+        except ValueError:  # fewer than three residuals above round-off
+            out["rates"].append(None)
+
+    t0 = time.perf_counter()
+    out["failed_at"], out["message"] = None, ""
+    try:
+        # a trial iterate that crushes a point gives inf/NaN in the tensor logarithm; the
+        # solver turns it into a ConvergenceError (and a cut), so the warning is not shown
+        with np.errstate(divide="ignore", invalid="ignore"):
+            scene.run(progress=record)
+    except ConvergenceError as exc:
+        out["failed_at"] = out["k"][-1] if out["k"] else 0.0
+        out["message"] = str(exc).splitlines()[0]
+    out["time"] = time.perf_counter() - t0
+    out["dv_error"] = [a / b - 1.0 for a, b in zip(out["dv"], out["dv_ref"], strict=True)]
+    out["dh_error"] = [a / b - 1.0 for a, b in zip(out["dh"], out["dh_ref"], strict=True)]
+    out.update({k: v for k, v in kwargs.items()})
+    out["X_load"], out["points"], out["h"] = x_star, global_count(comm, scene.points), info["h"]
+    out["grid_cells"] = scene.grid.cells.tolist()
+    out["scene"] = scene
+    return out
+
+
+
+# -- output helpers shared by the demos ------------------------------------------------------------
+def is_root(comm=COMM) -> bool:
+    """True on rank 0 (always in serial)."""
+    return comm.rank == 0
+
+
+def say(*args: Any, comm=COMM, **kwargs: Any) -> None:
+    """``print`` on rank 0 only (flushed, so that the lines of a long run show as they come)."""
+    if comm.rank == 0:
+        print(*args, **kwargs, flush=True)
+
+
+def gathered(owner: Scene | Solver) -> MaterialPoints | None:
+    """All the particles of a Scene or Solver, sorted by id, on rank 0; None on the other
+    ranks; the points themselves in serial. Collective: call it on every rank."""
+    return gather_points(owner.grid.comm, owner.points)
+
+
+def gathered_values(comm, ids, values):
+    """Per-point ``values`` (one row per id) of every rank on rank 0, in the order of the ids
+    (that of :func:`gathered`); None on the other ranks; ``values`` itself in serial.
+    Collective. For a quantity that is not a point array, e.g. a state before a step."""
+    if comm.size == 1:
+        return values
+    parts = comm.gather((np.asarray(ids), np.asarray(values)), root=0)
+    if comm.rank != 0:
+        return None
+    order = np.argsort(np.concatenate([p[0] for p in parts]), kind="stable")
+    return np.concatenate([p[1] for p in parts])[order]
+
+
+def rank_sum(comm, value):
+    """The sum over the ranks of a number or array (``value`` itself in serial). Collective."""
+    return comm.allreduce(value, op=MPI.SUM) if comm.size > 1 else value
+
+
+def prepare(out: str | Path) -> Path:
+    """The output folder (made on every rank: ``exist_ok`` makes that safe)."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    return out
+
+
+def failure_reason(exc: Exception) -> str:
+    """Why a run stopped: the cause of the last attempt of a ConvergenceError."""
+    return getattr(exc, "cause", str(exc))
+
+
+def save_results(out: Path, name: str, results: dict, comm=COMM) -> None:
+    """``out/NAME.json``, written by rank 0."""
+    if comm.rank == 0:
+        (out / f"{name}.json").write_text(json.dumps(results, indent=1))
+
+
+def _git(*args: str) -> str | None:
+    """The output of ``git ARGS`` in the gimpx checkout, or None without git or checkout."""
+    try:
+        done = subprocess.run(["git", *args], cwd=Path(__file__).resolve().parents[1],
+                              capture_output=True, text=True, timeout=10, check=False)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return done.stdout.strip() if done.returncode == 0 else None
+
+
+def provenance(comm=COMM) -> dict[str, Any]:
+    """Where and how a result was computed: the revision (``git rev-parse HEAD``), whether
+    tracked files differed from it (``dirty``), the command line, machine, ranks, threads and
+    the UTC date."""
+    status = _git("status", "--porcelain", "--untracked-files=no")
+    try:
+        import numba
+
+        numba_threads: int | None = numba.get_num_threads()
+    except ImportError:  # pragma: no cover - numba is a dependency
+        numba_threads = None
+    return {
+        "revision": _git("rev-parse", "HEAD"),
+        "dirty": None if status is None else bool(status),
+        "command": " ".join([Path(sys.executable).name, *sys.argv]),
+        "machine": {"node": platform.node(), "processor": platform.processor(),
+                    "cpus": os.cpu_count(), "python": platform.python_version()},
+        "ranks": comm.size,
+        "threads": {"numba": numba_threads,
+                    "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS")},
+        "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
+    }
+
+
+def write_result(out: Path, result: dict, comm=COMM) -> Path:
+    """``out/result.json``: the key numbers of a demo with their :func:`provenance`, written
+    by rank 0 (the file the documentation quotes; a committed copy lives in docs/results/).
+
+    Args:
+        out: the demo's output folder.
+        result: JSON-serialisable numbers.
+
+    Returns:
+        The path of the file.
+    """
+    path = Path(out) / "result.json"
+    if comm.rank == 0:
+        path.write_text(json.dumps({**result, "provenance": provenance(comm)}, indent=1) + "\n")
+    return path

@@ -1,6 +1,3 @@
-import importlib.util
-from pathlib import Path
-
 import numpy as np
 import pytest
 
@@ -63,12 +60,3 @@ value = {-top_displacement}
 [loading]
 steps = {steps}
 {solver}"""
-
-
-def load_demo(name: str):
-    """Import demos/NAME.py as a module (the demos are scripts, not a package)."""
-    path = Path(__file__).resolve().parents[1] / "demos" / f"{name}.py"
-    spec = importlib.util.spec_from_file_location(f"demo_{name}", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module

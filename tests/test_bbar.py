@@ -3,9 +3,9 @@
 
 import numpy as np
 import pytest
-from conftest import load_demo
 
 import gimpx
+from gimpx.problems import FOOTING, run_footing, strip_footing
 
 
 @pytest.mark.parametrize("dim", [2, 3])
@@ -29,19 +29,18 @@ def test_bbar_passes_the_patch_test(rng, dim):
 def test_bbar_removes_locking_from_the_footing_limit_load():
     """Prandtl footing, h = B/8, von Mises (isochoric flow). Measured peak pressure error:
     1 point per cell +3.7 %; 2 x 2 points per cell +33.9 % (locking) and +5.1 % with B-bar."""
-    footing = load_demo("strip_footing")
     errors = {}
     for ppc, bbar in ((2, False), (2, True)):
-        scene = footing.build_scene(4, ppc, steps=30)
+        problem = strip_footing(4, ppc, steps=30)
         if bbar:
-            scene.effects.append(gimpx.BBar())
-        errors[bbar] = footing.run(scene)[1]["error"]
+            problem.scene.effects.append(gimpx.BBar())
+        errors[bbar] = run_footing(problem)[1]["error"]
     assert errors[False] > 0.25
     assert abs(errors[True]) < 0.07
 
 
 def test_bbar_checks_its_context():
-    scene = load_demo("strip_footing").build_scene(2, 1, steps=2)
+    scene = strip_footing(2, 1, steps=2).scene
     scene.effects += [gimpx.BBar(), gimpx.FiniteStrain()]
     with pytest.raises(gimpx.GimpxError, match="F-bar for finite strain is not implemented"):
         scene.validate()
@@ -52,15 +51,13 @@ def test_bbar_unlocks_near_incompressible_elasticity():
     cell the soil locks (its stiffness is far above that of 1 point per cell); B-bar brings it
     back (measured stiffness ratios to 1 point per cell: 2x2 2.79, 2x2 with B-bar 1.001,
     3x3 with B-bar 1.027)."""
-    footing = load_demo("strip_footing")
-
     def stiffness(ppc, bbar):
-        scene = footing.build_scene(4, ppc, steps=1)
+        scene = strip_footing(4, ppc, steps=1).scene
         scene.material = gimpx.LinearElastic(1e4, 0.4999)
         if bbar:
             scene.effects.append(gimpx.BBar())
         solver = scene.run()
-        return -solver.history[-1].reactions[f"dirichlet_{footing.FOOTING}"][1]
+        return -solver.history[-1].reactions[f"dirichlet_{FOOTING}"][1]
 
     reference = stiffness(1, False)
     locked = stiffness(2, False) / reference

@@ -9,7 +9,8 @@ from gimpx import problems
 
 
 def column_error(solver):
-    return problems.column_error(solver.scene)
+    """The column measure for column_scene's height, density and g (10, 80, 10)."""
+    return problems.column_error(solver.scene, height=10.0, density=80.0, g=10.0)
 
 
 def tiled_points(rng, grid, n_per_axis):
@@ -115,15 +116,42 @@ def test_grid_increment_is_a_dolfinx_function():
     assert u_top < 0  # settlement
 
 
-def test_user_nonlinear_material_converges_quadratically():
-    """The demo's stiffening material (exact tangent): Newton order >= 1.8 in every step."""
-    from conftest import load_demo
+class StiffeningElastic(gimpx.Material):
+    """A user material outside the package (that of demos/custom_material.py):
+    sigma = lam tr(eps) I + 2 mu0 (1 + beta eps:eps) eps, with its exact tangent."""
 
+    linear = False
+
+    def __init__(self, E: float, nu: float, beta: float) -> None:
+        self.lam = E * nu / ((1 + nu) * (1 - 2 * nu))
+        self.mu0 = E / (2 * (1 + nu))
+        self.beta = beta
+
+    def check(self) -> None:
+        if self.mu0 <= 0 or self.beta < 0:
+            raise gimpx.GimpxError("StiffeningElastic needs E > 0 and beta >= 0.")
+
+    def update_elastic(self, strain, state, dim):
+        eye = np.eye(3)
+        norm2 = np.einsum("pij,pij->p", strain, strain)
+        mu = self.mu0 * (1 + self.beta * norm2)
+        stress = (self.lam * np.trace(strain, axis1=1, axis2=2)[:, None, None] * eye
+                  + 2 * mu[:, None, None] * strain)
+        e = strain[:, :dim, :dim]
+        d = np.eye(dim)
+        sym = 0.5 * (np.einsum("ik,jl->ijkl", d, d) + np.einsum("il,jk->ijkl", d, d))
+        tangent = (self.lam * np.einsum("ij,kl->ijkl", d, d)[None]
+                   + 2 * mu[:, None, None, None, None] * sym[None]
+                   + 4 * self.mu0 * self.beta * np.einsum("pij,pkl->pijkl", e, e))
+        return gimpx.MaterialResponse(stress, tangent)
+
+
+def test_user_nonlinear_material_converges_quadratically():
+    """A user's stiffening material (exact tangent): Newton order >= 1.8 in every step."""
     from gimpx.solver import convergence_rate
 
-    module = load_demo("custom_material")
     scene = column_scene(2, cells=10, steps=4, E=1e5)
-    scene.material = module.StiffeningElastic(E=1e5, nu=0.0, beta=2e3)
+    scene.material = StiffeningElastic(E=1e5, nu=0.0, beta=2e3)
     solver = scene.run()
     for record in solver.history:
         assert record.iterations >= 3

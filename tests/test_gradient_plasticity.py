@@ -229,14 +229,14 @@ def test_assembled_coupled_matrix_equals_the_particle_sum(rng):
 
 def run_bar(cells, **kwargs):
     c = GradientPlasticity.from_band_width(1.0, -50.0).c
-    scene = problems.softening_bar(cells, gradient_c=c, **kwargs)
+    problem = problems.softening_bar_problem(cells, gradient_c=c, **kwargs)
+    scene, b = problem.scene, problem.parameters
     solver = scene.run()
-    b = scene.bar
     u = scene.loading.factors() * b["end_displacement"]
     sigma = np.array([-r.reactions["dirichlet_1"][0] for r in solver.history])
     exact = problems.softening_bar_stress(u, b["length"], b["E"], b["sigma_y_weak"], b["H"],
                                           b["w"])
-    return scene, solver, sigma, exact
+    return scene, b, solver, sigma, exact
 
 
 def test_softening_bar_matches_the_closed_form():
@@ -244,14 +244,13 @@ def test_softening_bar_matches_the_closed_form():
     the closed form (measured 0.26% of sigma_y_weak; 1.7% with the point plastic strain in the
     elastic law), the plastic zone within one cell of w (measured 0.992 w), the cosine profile
     within 1.5% of its peak (measured 0.47%)."""
-    scene, solver, sigma, exact = run_bar(320)
-    assert np.abs(sigma - exact).max() < 0.005 * scene.bar["sigma_y_weak"]
+    scene, b, solver, sigma, exact = run_bar(320)
+    assert np.abs(sigma - exact).max() < 0.005 * b["sigma_y_weak"]
     kappa = solver.points.state["eq_plastic_strain"]
     x = solver.points.x0[:, 0]
     zone = x[kappa > 0]
     h = scene.grid.spacing[0]
     assert abs((zone.max() - zone.min()) - 1.0) < h
-    b = scene.bar
     profile = problems.softening_bar_kappa(x, sigma[-1], b["length"], b["sigma_y_weak"], b["H"],
                                            b["w"])
     assert np.abs(kappa - profile).max() < 0.015 * profile.max()
@@ -269,8 +268,8 @@ def test_softening_bar_converges_under_refinement():
     errors = {"laplacian": [], "gradient": []}
     for form, by_grid in errors.items():
         for cells in (80, 160, 320, 640):
-            scene, solver, sigma, exact = run_bar(cells, gradient_form=form)
-            by_grid.append(np.abs(sigma - exact).max() / scene.bar["sigma_y_weak"])
+            scene, b, solver, sigma, exact = run_bar(cells, gradient_form=form)
+            by_grid.append(np.abs(sigma - exact).max() / b["sigma_y_weak"])
     e = np.array(errors["laplacian"])
     orders = np.log2(e[:-1] / e[1:])
     assert np.all(orders > 1.5), orders
@@ -286,8 +285,8 @@ def test_gradient_form_error_falls_with_the_points_per_cell():
     errors = {}
     for form in ("gradient", "laplacian"):
         for ppc in (3, 4, 6, 8):
-            scene, _, sigma, exact = run_bar(160, points_per_cell=ppc, gradient_form=form)
-            errors[form, ppc] = np.abs(sigma - exact).max() / scene.bar["sigma_y_weak"]
+            scene, b, _, sigma, exact = run_bar(160, points_per_cell=ppc, gradient_form=form)
+            errors[form, ppc] = np.abs(sigma - exact).max() / b["sigma_y_weak"]
     g = [errors["gradient", n] for n in (3, 4, 6, 8)]
     assert np.all(np.diff(g) < 0), g
     assert np.log(g[0] / g[-1]) / np.log(8 / 3) > 3.0, g
@@ -305,8 +304,7 @@ def test_point_plastic_strain_acts_as_an_extra_gradient_term():
     c = GradientPlasticity.from_band_width(1.0, -50.0).c
     widths = {}
     for strain in ("point", "cell"):
-        scene, solver, sigma, exact = run_bar(160, points_per_cell=8, plastic_strain=strain)
-        b = scene.bar
+        scene, b, solver, sigma, exact = run_bar(160, points_per_cell=8, plastic_strain=strain)
         u = scene.loading.factors() * b["end_displacement"]
         slope = np.polyfit(u[-5:], sigma[-5:], 1)[0]
         widths[strain] = (1.0 / slope - b["length"] / b["E"]) * b["H"]  # 1/slope = L/E + w/H
@@ -362,11 +360,11 @@ def test_laplacian_and_gradient_forms_agree_as_the_grid_is_refined():
     c = GradientPlasticity.from_band_width(1.0, -50.0).c
     ends = {}
     for form in ("laplacian", "gradient"):
-        scene = problems.softening_bar(640, gradient_c=c, gradient_form=form,
-                                       plastic_strain="point")
-        solver = scene.run()
+        problem = problems.softening_bar_problem(640, gradient_c=c, gradient_form=form,
+                                                 plastic_strain="point")
+        solver = problem.scene.run()
         ends[form] = -solver.history[-1].reactions["dirichlet_1"][0]
-    b = scene.bar
+    b = problem.parameters
     exact = problems.softening_bar_stress(b["end_displacement"], b["length"], b["E"],
                                           b["sigma_y_weak"], b["H"], b["w"])
     assert abs(ends["laplacian"] - exact) < 0.01 * b["sigma_y_weak"]

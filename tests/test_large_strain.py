@@ -5,7 +5,6 @@ the large-strain column under self-weight, Newton's order, objectivity under a p
 
 import numpy as np
 import pytest
-from conftest import load_demo
 
 import gimpx
 from gimpx.analytical import (
@@ -19,7 +18,7 @@ from gimpx.analytical import (
     lambert_w,
 )
 from gimpx.errors import GimpxError
-from gimpx.problems import column_error, self_weight_column
+from gimpx.problems import column_error, run_cantilever, self_weight_column
 from gimpx.solver import convergence_rate
 
 E_COL, RHO, G, L0 = 2.5e4, 80.0, 10.0, 10.0
@@ -115,7 +114,7 @@ def test_large_strain_column_cpgimp_converges():
     for cells in (10, 20, 40):
         scene = large_column(cells)
         scene.run()
-        e_s.append(column_error(scene))
+        e_s.append(column_error(scene, L0, RHO, G))
         e_u.append(hencky_column_displacement_error(scene.points, L0, E_COL, RHO, G))
         top = np.argmax(scene.points.x0[:, 1])
         assert -scene.points.displacement[top, 1] > 0.1 * L0
@@ -133,7 +132,7 @@ def test_large_strain_column_mpm_does_not_converge():
     for cells in (10, 20):
         scene = large_column(cells, scheme="mpm")
         scene.run()
-        e_s.append(column_error(scene))
+        e_s.append(column_error(scene, L0, RHO, G))
     assert min(e_s) > 0.05
 
 
@@ -216,9 +215,8 @@ def test_cantilever_against_the_elastica():
     dv -0.12 %, dh -1.5 %; k = 1: dv -0.99 %, dh -3.4 %; k = 10: dv +2.36 %, dh +1.82 %
     (8 cells through: +2.31 %, +1.59 %). Without the penalty the same run reaches
     dh +7.3 % at k = 10 and 8 cells through do not converge (weakly supported nodes)."""
-    demo = load_demo("cantilever")
-    r = demo.run_cantilever(scheme="cpgimp", cells_through=4, points_per_cell=2, steps=20,
-                            ghost=0.1)
+    r = run_cantilever(scheme="cpgimp", cells_through=4, points_per_cell=2, steps=20,
+                       ghost=0.1)
     assert r["failed_at"] is None, r["message"]
     assert len(r["k"]) == 20 and r["k"][-1] == pytest.approx(10.0)
     dv, dh = np.array(r["dv_error"]), np.array(r["dh_error"])

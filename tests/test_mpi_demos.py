@@ -9,12 +9,12 @@ from __future__ import annotations
 
 import json
 import os
+import runpy
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
-from conftest import load_demo
 
 DEMO = Path(__file__).resolve().parents[1] / "demos" / "column_2d.py"
 MPIEXEC = Path(sys.executable).parent / "mpiexec"
@@ -28,7 +28,7 @@ RUN = ("import runpy, sys; "
 
 
 def test_column_2d_on_two_ranks_gives_the_serial_results(tmp_path):
-    returned = load_demo("column_2d").main(out=tmp_path / "serial", screenshot=False)
+    returned = runpy.run_path(str(DEMO))["main"](out=tmp_path / "serial", screenshot=False)
     serial = json.loads((tmp_path / "serial" / "column_2d.json").read_text())
     assert returned == serial
 

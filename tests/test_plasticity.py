@@ -3,58 +3,49 @@
 Homogeneous plane-strain compression (first yield, perfectly plastic limit, hardening slope),
 quadratic Newton convergence with the consistent tangent, Prandtl's footing on a coarse grid,
 the state arrays and their output, commit-on-convergence, and the grid dependence of local
-softening. The scenes are those of the demos (demos/compression_block.py, strip_footing.py,
-softening_bar_local.py), so the tests check what the documentation shows.
+softening. The scenes are those of the demos (gimpx.problems: compression_block,
+strip_footing, local_softening_bar), so the tests check what the documentation shows.
 """
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
-from conftest import load_demo
 
 import gimpx
+from gimpx import problems
 from gimpx.io import point_arrays, read_vtp_arrays, write_vtp
+from gimpx.problems import (
+    compression_block,
+    hardening_bar,
+    local_softening_bar,
+    measure_block,
+    run_block,
+    run_footing,
+    run_local_softening_bar,
+    strip_footing,
+)
 from gimpx.solver import Solver, convergence_rate
-
-DEMOS = Path(__file__).resolve().parents[1] / "demos"
-
-
-@pytest.fixture(scope="module")
-def block():
-    return load_demo("compression_block")
-
-
-@pytest.fixture(scope="module")
-def footing():
-    return load_demo("strip_footing")
-
-
-@pytest.fixture(scope="module")
-def bar():
-    return load_demo("softening_bar_local")
 
 
 # -- 1. homogeneous plane-strain compression ---------------------------------------------------
-def test_closed_forms_of_the_block(block):
+def test_closed_forms_of_the_block():
     """The closed forms themselves: nu = 0.3 values and the hardening-slope limits."""
-    assert block.first_yield_stress(1.0, 0.3) == pytest.approx(1.0 / np.sqrt(0.79), rel=1e-15)
-    assert block.limit_stress(1.0) == pytest.approx(1.1547005383792517, rel=1e-15)
+    assert problems.first_yield_stress(1.0, 0.3) == pytest.approx(1.0 / np.sqrt(0.79), rel=1e-15)
+    assert problems.limit_stress(1.0) == pytest.approx(1.1547005383792517, rel=1e-15)
     E, nu = 1e8, 0.3
-    assert block.hardening_slope(E, nu, 1e20 * E) == pytest.approx(E / (1 - nu**2), rel=1e-9)
-    assert block.hardening_slope(E, nu, 1e-9 * E) == pytest.approx(4e-9 * E / 3, rel=1e-6)
+    assert problems.hardening_slope(E, nu, 1e20 * E) == pytest.approx(E / (1 - nu**2), rel=1e-9)
+    assert problems.hardening_slope(E, nu, 1e-9 * E) == pytest.approx(4e-9 * E / 3, rel=1e-6)
 
 
 @pytest.mark.parametrize("scheme", ["mpm", "ugimp"])
-def test_block_first_yield_and_perfectly_plastic_limit(block, scheme):
+def test_block_first_yield_and_perfectly_plastic_limit(scheme):
     """First yield at sigma_y / sqrt(1 - nu + nu^2) and the limit 2 sigma_y / sqrt 3, from the
     platen reaction / W and from the particles, to 1e-6 (sigma_y / E = 1e-8; measured: 3e-9
     and 7e-9 for the reaction (the det F of the volume update), < 1e-11 for the particles)."""
-    scene = block.build_scene(scheme)
-    _, rows = block.run(scene)
-    m = block.measure(scene, rows)
+    problem = compression_block(scheme)
+    _, rows = run_block(problem)
+    m = measure_block(problem, rows)
     elastic, plastic = m["first_yield_bracket"]
     assert elastic == 0.0 and plastic > 0.0  # first yield between (1 -+ 1e-7) delta_y
     assert abs(m["first_yield_reaction_error"]) < 1e-6
@@ -68,17 +59,17 @@ def test_block_first_yield_and_perfectly_plastic_limit(block, scheme):
     # follow the compression and overlap by the strain (measured 2.2e-6 at 40 delta_y)
     assert m["limit_particle_spread"] < (1e-9 if scheme == "mpm" else 5e-6)
     # before the limit the stress is still measurably below it: the check can fail
-    assert rows["syy_mean"][4] < (1 - 1e-3) * block.limit_stress(1.0)  # 2 delta_y
+    assert rows["syy_mean"][4] < (1 - 1e-3) * problems.limit_stress(1.0)  # 2 delta_y
 
 
-def test_block_hardening_slope_matches_the_ray(block):
+def test_block_hardening_slope_matches_the_ray():
     """H = E/10: the slope of the plane-strain plastic branch tends to the closed-form ray
     (measured: 1e-11 (particles), 5e-8 (reaction) after 30 delta_y)."""
     E, nu, H = 1e8, 0.3, 1e7
-    scene = block.build_scene("mpm", E=E, nu=nu, hardening=H, factors=np.arange(1.0, 31.0))
-    _, rows = block.run(scene)
-    d = np.array(rows["factor"]) * scene.block["delta_y"]
-    exact = block.hardening_slope(E, nu, H)
+    problem = compression_block("mpm", E=E, nu=nu, hardening=H, factors=np.arange(1.0, 31.0))
+    _, rows = run_block(problem)
+    d = np.array(rows["factor"]) * problem.parameters["delta_y"]
+    exact = problems.hardening_slope(E, nu, H)
     slope = np.diff(rows["syy_mean"]) / np.diff(d)
     slope_r = np.diff(rows["reaction_stress"]) / np.diff(d)
     assert abs(slope[-1] / exact - 1) < 1e-6
@@ -88,31 +79,30 @@ def test_block_hardening_slope_matches_the_ray(block):
     assert exact == pytest.approx(0.118394 * E, rel=1e-5)
 
 
-def test_bar_hardening_slope_is_eh_over_e_plus_h(block):
+def test_bar_hardening_slope_is_eh_over_e_plus_h():
     """1D uniaxial stress: plastic slope E H / (E + H) from first yield (measured 1.6e-7, the
     volume update at strain 4e-8)."""
     E, H = 1e8, 1e7
-    solver = block.build_bar_scene(E=E, hardening=H).run()
+    solver = hardening_bar(E=E, hardening=H).run()
     force = np.array([rec.reactions["dirichlet_1"][0] for rec in solver.history])
     u = np.array([0.5, 1.0, 2.0, 3.0, 4.0]) / E
     assert force[0] == pytest.approx(0.5, rel=1e-9)  # elastic
     slope = np.diff(force[1:]) / np.diff(u[1:])
-    assert np.all(np.abs(slope / block.uniaxial_hardening_slope(E, H) - 1) < 1e-6)
+    assert np.all(np.abs(slope / problems.uniaxial_hardening_slope(E, H) - 1) < 1e-6)
 
 
 # -- 2. Newton -------------------------------------------------------------------------------
-def test_newton_is_quadratic_on_plastic_steps(block, footing):
+def test_newton_is_quadratic_on_plastic_steps():
     """Consistent tangent: observed order >= 1.8 over the last three residuals of plastic
     steps (the first entry of a step, the imbalance before the prescribed increment is
     applied, is left out). Measured: block (MPM and uGIMP) 2.0; footing, plastic zone
     growing, first three steps 2.02, 1.95, 1.86."""
     for scheme in ("mpm", "ugimp"):
-        scene = block.build_scene(scheme, factors=(0.5, 1.5, 2.0, 3.0, 4.0))
-        _, rows = block.run(scene)
+        _, rows = run_block(compression_block(scheme, factors=(0.5, 1.5, 2.0, 3.0, 4.0)))
         for residuals in rows["residuals"][1:]:
             assert len(residuals) >= 4
             assert convergence_rate(residuals[1:]) >= 1.8, residuals
-    scene = footing.build_scene(2, 1, steps=10)
+    scene = strip_footing(2, 1, steps=10).scene
     scene.validate()
     solver = Solver(scene)
     for k, lam in enumerate(scene.loading.factors()[:3], start=1):
@@ -123,46 +113,46 @@ def test_newton_is_quadratic_on_plastic_steps(block, footing):
 
 
 # -- 3. Prandtl's footing ----------------------------------------------------------------------
-def test_coarse_footing_limit_pressure(footing):
+def test_coarse_footing_limit_pressure():
     """Smooth footing, uGIMP with 1 point per cell, h = B/4: peak q = 5.640 c_u, +9.7 % above
     (2 + pi) c_u (measured); asserted within [+7 %, +12 %]."""
-    _, rows = footing.run(footing.build_scene(2, 1))
+    _, rows = run_footing(strip_footing(2, 1))
     assert rows["failure"] is None
     assert 0.07 < rows["error"] < 0.12, rows["peak"]
     q = np.array(rows["q"])
     assert np.all(np.abs(np.diff(q[-10:])) < 0.01 * rows["peak"])  # a plateau, not a rise
 
 
-def test_footing_error_falls_under_refinement(footing):
+def test_footing_error_falls_under_refinement():
     """h = B/8 (16 steps to settlement 0.004 B): +3.7 % (measured), below the h = B/4 value;
     asserted within [+2 %, +5 %]."""
-    _, rows = footing.run(footing.build_scene(4, 1, settlement=0.004, steps=16))
+    _, rows = run_footing(strip_footing(4, 1, settlement=0.004, steps=16))
     assert 0.02 < rows["error"] < 0.05, rows["peak"]
 
 
 @pytest.mark.slow
-def test_footing_fine_grid_and_locking(footing):
+def test_footing_fine_grid_and_locking():
     """h = B/16: +1.3 % (measured); with 2x2 points per cell the grid of the coarse test
     locks: +52 % at settlement 0.006 B."""
-    _, rows = footing.run(footing.build_scene(8, 1))
+    _, rows = run_footing(strip_footing(8, 1))
     assert 0.0 < rows["error"] < 0.02, rows["peak"]
-    _, rows = footing.run(footing.build_scene(2, 2))
+    _, rows = run_footing(strip_footing(2, 2))
     assert rows["error"] > 0.4, rows["peak"]
 
 
-def test_two_points_per_cell_lock(footing):
+def test_two_points_per_cell_lock():
     """MPM 2x2 (a 2x2 quadrature of Q1), h = B/4: +52 % and still rising (measured)."""
-    _, rows = footing.run(footing.build_scene(2, 2, "mpm"))
+    _, rows = run_footing(strip_footing(2, 2, "mpm"))
     assert rows["error"] > 0.4
     assert rows["q"][-1] > rows["q"][-2]
 
 
 # -- 4. state arrays and their output ----------------------------------------------------------
-def test_state_arrays_and_their_output(block, tmp_path):
+def test_state_arrays_and_their_output(tmp_path):
     """plastic_strain (N, 3, 3) traceless and symmetric, eq_plastic_strain (N,), sigma_y0 (N,);
     point_arrays exports them (9 and 1 components) and a VTP file keeps them."""
-    scene = block.build_scene("mpm", factors=(0.5, 2.0, 8.0))
-    solver, _ = block.run(scene)
+    problem = compression_block("mpm", factors=(0.5, 2.0, 8.0))
+    solver, _ = run_block(problem)
     state = solver.points.state
     n = solver.points.count
     assert state["plastic_strain"].shape == (n, 3, 3)
@@ -176,7 +166,7 @@ def test_state_arrays_and_their_output(block, tmp_path):
     assert np.all(state["eq_plastic_strain"] >= norm * (1 - 1e-12))
     assert np.all(state["eq_plastic_strain"] > 0.0)
     # total = elastic + plastic (eq 18): sigma from the elastic strain (eq 19)
-    m = scene.material
+    m = problem.scene.material
     response = m.update_elastic(solver.points.strain - ep, state, 2)
     assert np.allclose(response.stress, solver.points.stress, rtol=0, atol=1e-12)
 
@@ -191,9 +181,9 @@ def test_state_arrays_and_their_output(block, tmp_path):
     assert np.array_equal(back["plastic_strain"].reshape(n, 9), ep.reshape(n, 9))
 
 
-def test_uniaxial_plastic_strain_components(block):
+def test_uniaxial_plastic_strain_components():
     """1D: eps_p = diag(a, -a/2, -a/2) and eq_plastic_strain = a = sqrt(2/3)|eps_p|."""
-    solver = block.build_bar_scene().run()
+    solver = hardening_bar().run()
     ep = solver.points.state["plastic_strain"]
     a = solver.points.state["eq_plastic_strain"]
     assert np.all(a > 0)
@@ -203,11 +193,11 @@ def test_uniaxial_plastic_strain_components(block):
 
 
 # -- 5. commit only on convergence -------------------------------------------------------------
-def test_failed_plastic_step_leaves_the_points_untouched(block):
+def test_failed_plastic_step_leaves_the_points_untouched():
     """max_iterations = 1, max_cuts = 0 on a plastic step: ConvergenceError, and the state,
     stress, strain, positions and load factor are those of the last converged step; with the
     settings restored the same step then gives the result of an uninterrupted run."""
-    scene = block.build_scene("ugimp", factors=(0.5, 2.0, 4.0))
+    scene = compression_block("ugimp", factors=(0.5, 2.0, 4.0)).scene
     scene.validate()
     solver = Solver(scene)
     solver.advance(0.5, 1)
@@ -227,7 +217,7 @@ def test_failed_plastic_step_leaves_the_points_untouched(block):
 
     solver.settings.max_iterations, solver.settings.max_cuts = 25, 6
     solver.advance(4.0, 3)
-    reference, _ = block.run(block.build_scene("ugimp", factors=(0.5, 2.0, 4.0)))
+    reference, _ = run_block(compression_block("ugimp", factors=(0.5, 2.0, 4.0)))
     # same result up to the round-off of the linear solver (threaded factorisations)
     assert np.allclose(p.state["eq_plastic_strain"], reference.points.state["eq_plastic_strain"],
                        rtol=1e-9, atol=0.0)
@@ -235,18 +225,18 @@ def test_failed_plastic_step_leaves_the_points_untouched(block):
 
 
 # -- 6. local softening depends on the grid ----------------------------------------------------
-def test_local_softening_depends_on_the_grid(bar):
+def test_local_softening_depends_on_the_grid():
     """Weak central cell, H = -E/40: post-peak slope 1/(L/E + h/H) and dissipated energy
     h (sigma_p^2 - sigma_e^2) / (2|H|), both set by the cell size. Measured (9 / 33 cells):
     slopes -0.290 E / -4.68 E (closed form -0.290 E / -4.71 E), energies 3.59e-4 / 9.80e-5."""
     out = {}
     for cells in (9, 33):
-        scene = bar.build_scene(cells)
-        _, rows = bar.run(scene)
+        problem = local_softening_bar(cells)
+        _, rows = run_local_softening_bar(problem)
         assert rows["failure"] is None
-        assert rows["peak"] == pytest.approx(0.9 * bar.SIGMA_Y, rel=1e-3)
+        assert rows["peak"] == pytest.approx(0.9 * problem.parameters["sigma_y"], rel=1e-3)
         assert rows["plastic_points"] == 2  # the two points of the central cell
-        assert rows["slope"] == pytest.approx(scene.bar["slope"], rel=0.02)
+        assert rows["slope"] == pytest.approx(problem.parameters["slope"], rel=0.02)
         assert rows["dissipated"] == pytest.approx(rows["dissipated_exact"], rel=0.01)
         out[cells] = rows
     # grid dependence: the slope steepens 16-fold, the energy falls with h
@@ -254,11 +244,11 @@ def test_local_softening_depends_on_the_grid(bar):
     assert out[9]["dissipated"] / out[33]["dissipated"] == pytest.approx(33 / 9, rel=0.02)
 
 
-def test_local_softening_snaps_back_on_a_fine_grid(bar):
+def test_local_softening_snaps_back_on_a_fine_grid():
     """h = L/65 < L |H| / E: the branch snaps back and displacement control stops at the
     peak (the run catches the ConvergenceError)."""
-    scene = bar.build_scene(65)
-    assert scene.bar["slope"] > 0.0
-    _, rows = bar.run(scene)
+    problem = local_softening_bar(65)
+    assert problem.parameters["slope"] > 0.0
+    _, rows = run_local_softening_bar(problem)
     assert rows["failure"] is not None
-    assert max(rows["u"]) <= scene.bar["u_peak"] * (1 + 1e-9)
+    assert max(rows["u"]) <= problem.parameters["u_peak"] * (1 + 1e-9)

@@ -1,27 +1,35 @@
 """A 2D shear band with gradient plasticity (seed sec. 3.2) against local plasticity: Newton
 order of the coupled system on softening steps, where the plastic zone starts, the sign of the
 plastic multiplier, and (slow) the band width under refinement. Scenes and band measurement
-come from ``demos/shear_band.py``."""
+come from :func:`gimpx.problems.shear_band_block` (the scene of ``demos/shear_band.py``)."""
+
+import runpy
+from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import load_demo
 
+from gimpx.problems import (
+    SHEAR_BAND_DISPLACEMENTS,
+    SHEAR_BAND_GRIDS,
+    SHEAR_BAND_TOP,
+    SHEAR_BAND_WIDTH,
+    band_geometry,
+    shear_band_block,
+)
 from gimpx.solver import UNLOADING, Solver, convergence_rate
-
-demo = load_demo("shear_band")
 
 CELLS = 10  # the demo's coarsest grid: 10 x 20 cells, 1800 points; the imperfection is a cell
 STEPS = 11  # the demo's first 11 steps, to a top displacement of 3.0e-3
 #: the band width of the gradient model here: 6 cells, as w = 0.3 on the demo's 20 x 40 grid
 #: (with w / h = 3 the band-forming step does not converge: docs/gradient_plasticity.md)
-WIDTH = 2 * demo.BAND_WIDTH
+WIDTH = 2 * SHEAR_BAND_WIDTH
 
 
 def run_coarse(gradient: bool):
     """The demo's block and loading on the coarse grid."""
-    scene = demo.build_scene(CELLS, gradient=gradient, width=WIDTH,
-                             displacements=demo.DISPLACEMENTS[:STEPS])
+    scene = shear_band_block(CELLS, gradient=gradient, width=WIDTH,
+                             displacements=SHEAR_BAND_DISPLACEMENTS[:STEPS]).scene
     scene.validate()
     solver = Solver(scene)
     weak = solver.points.state["sigma_y0"] < 1.0
@@ -29,7 +37,7 @@ def run_coarse(gradient: bool):
     for k, lam in enumerate(scene.loading.factors(), start=1):
         record = solver.advance(float(lam), k)
         kappas.append(solver.points.state["eq_plastic_strain"].copy())
-        forces.append(-record.reactions[f"dirichlet_{demo.TOP}"][1])
+        forces.append(-record.reactions[f"dirichlet_{SHEAR_BAND_TOP}"][1])
     return solver, weak, kappas, np.array(forces)
 
 
@@ -89,7 +97,7 @@ def test_plastic_zone_starts_at_the_imperfection(model, gradient_run, local_run)
 def test_local_band_is_at_45_degrees_from_the_imperfection(local_run):
     """The band runs from the imperfection at about 45 degrees (measured 43.1 on this grid)."""
     solver, _, kappas, _ = local_run
-    band = demo.band_geometry(solver.points.x, kappas[-1])
+    band = band_geometry(solver.points.x, kappas[-1])
     assert band["rows"] >= 5
     assert abs(band["angle"] - 45.0) < 6.0, band
     assert abs(band["intercept"]) < 0.15, band  # the centre line passes near the corner
@@ -115,8 +123,9 @@ def test_band_width_under_refinement(tmp_path):
     40 x 80 (2 pi l = 0.3; on 10 x 20, w / h = 3, the band-forming step 4 does not converge),
     local 0.655, 0.321, 0.213, 0.187 (6.4 to 7.5 h); angles 42.4-43.1 degrees; end force of the
     gradient model 0.857, 0.813, 0.795, of the local one 0.982, 0.764, 0.498, 0.403."""
-    results = demo.main(out=tmp_path, screenshot=False)
-    grids = demo.GRIDS
+    demo = runpy.run_path(str(Path(__file__).resolve().parents[1] / "demos" / "shear_band.py"))
+    results = demo["main"](out=tmp_path, screenshot=False)
+    grids = SHEAR_BAND_GRIDS
     g = results["gradient"]["width_half_by_grid"]
     loc = results["local"]["width_half_by_grid"]
     for model, on in (("gradient", grids[1:]), ("local", grids)):
@@ -128,8 +137,8 @@ def test_band_width_under_refinement(tmp_path):
     # the local band narrows in proportion to h
     assert loc[0] / loc[-1] > 0.6 * grids[-1] / grids[0]
     # the gradient band tends to 2 pi l from above and is the wider one on the finer grids
-    assert g[1] > g[2] > g[3] > demo.BAND_WIDTH
-    assert g[3] / demo.BAND_WIDTH - 1.0 < 0.08
+    assert g[1] > g[2] > g[3] > SHEAR_BAND_WIDTH
+    assert g[3] / SHEAR_BAND_WIDTH - 1.0 < 0.08
     assert all(g[k] > loc[k] for k in (1, 2, 3))
     # load-displacement: the gradient curves approach each other (differences 0.044, 0.018),
     # the local ones do not (0.218, 0.266 on the three coarse grids; then 0.095, with the

@@ -102,15 +102,15 @@ def test_cell_crossing_mpm_oscillates_gimp_stays_smooth():
     """Soft column (13% settlement, 20 steps, 40 cells): the point-to-point jump of the stress
     error along the column (normalised by rho g l0) is 0.064 for MPM, 0.0068 for uGIMP and
     0.00056 for cpGIMP; the largest deviation 0.57, 0.057, 0.0074."""
-    from gimpx.problems import column_stress_exact
+    from gimpx.problems import column_problem, column_stress_exact
 
     roughness = {}
     for scheme in ("mpm", "cpgimp"):
-        scene = self_weight_column(2, 40, scheme=scheme, E=3e4, steps=20)
-        scene.run()
-        p = scene.points
+        problem = column_problem(2, 40, scheme=scheme, E=3e4, steps=20)
+        problem.scene.run()
+        p = problem.scene.points
         order = np.argsort(p.x0[:, 1])
-        error = p.stress[order, 1, 1] - column_stress_exact(p, **scene.column)[order]
+        error = p.stress[order, 1, 1] - column_stress_exact(p, **problem.parameters)[order]
         roughness[scheme] = np.mean(np.abs(np.diff(error))) / 8000.0
     assert roughness["mpm"] > 0.03
     assert roughness["cpgimp"] < 0.002
