@@ -61,6 +61,7 @@ from gimpx.problems import (  # noqa: E402
     is_root,
     normal_profile,
     prepare,
+    provenance,
     rank_sum,
     save_results,
     shear_band_block,
@@ -176,6 +177,7 @@ def main(out: str | Path = "results/shear_band", screenshot: bool = True,
     the bands, draw the figures; write shear_band.json (everything) and result.json (the key
     numbers with their provenance)."""
     out = prepare(out)
+    started = provenance()  # the revision and date of the code that runs
     t_start = time.perf_counter()
     results: dict = {"grids": list(grids), "band_width": BAND_WIDTH, "H": H,
                      "c": GradientPlasticity.from_band_width(BAND_WIDTH, H).c,
@@ -201,7 +203,7 @@ def main(out: str | Path = "results/shear_band", screenshot: bool = True,
     results["time"] = time.perf_counter() - t_start
     print(f"total {results['time']:.0f} s")
     save_results(out, "shear_band", results)
-    write_result(out, key_numbers(results, grids, models))
+    write_result(out, key_numbers(results, grids, models), started)
     if images is not None:
         Path(images).mkdir(parents=True, exist_ok=True)
         for name in ("shear_band_curves.png", "shear_band_bands.png"):

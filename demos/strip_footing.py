@@ -57,6 +57,7 @@ from gimpx.problems import (  # noqa: E402
     gathered,
     is_root,
     prepare,
+    provenance,
     run_footing,
     save_results,
     strip_footing,
@@ -78,6 +79,7 @@ def main(out: str | Path = "results/strip_footing", screenshot: bool = True,
     """``grids``: cells per footing half-width for uGIMP, 1 point per cell; ``locking_grids``
     for uGIMP and MPM with 2x2 points per cell."""
     out = prepare(out)
+    started = provenance()  # the revision and date of the code that runs
     results: dict = {"prandtl": PRANDTL}
     runs = [("ugimp", 1, n) for n in grids]
     runs += [(scheme, 2, n) for scheme in ("ugimp", "mpm") for n in locking_grids]
@@ -124,7 +126,7 @@ def main(out: str | Path = "results/strip_footing", screenshot: bool = True,
             plotter.close()
             names.append(name)
     save_results(out, "strip_footing", results)
-    write_result(out, key_numbers(results, runs))
+    write_result(out, key_numbers(results, runs), started)
     if images is not None:
         Path(images).mkdir(parents=True, exist_ok=True)
         for name in names:

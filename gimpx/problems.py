@@ -800,10 +800,14 @@ def _git(*args: str) -> str | None:
 
 
 def provenance(comm=COMM) -> dict[str, Any]:
-    """Where and how a result was computed: the revision (``git rev-parse HEAD``), whether
-    tracked files differed from it (``dirty``), the command line, machine, ranks, threads and
-    the UTC date."""
-    status = _git("status", "--porcelain", "--untracked-files=no")
+    """Where and how a result is computed; call it when the run starts.
+
+    Returns:
+        The revision (``git rev-parse HEAD``), whether the code that runs (``gimpx/`` and
+        ``demos/``) differed from it (``dirty``), the command line, machine, ranks, numba
+        threads and the UTC date.
+    """
+    status = _git("status", "--porcelain", "--untracked-files=no", "--", "gimpx", "demos")
     try:
         import numba
 
@@ -820,21 +824,28 @@ def provenance(comm=COMM) -> dict[str, Any]:
         "threads": {"numba": numba_threads,
                     "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS")},
         "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
+        "start": time.perf_counter(),
     }
 
 
-def write_result(out: Path, result: dict, comm=COMM) -> Path:
+def write_result(out: Path, result: dict, started: dict[str, Any] | None = None,
+                 comm=COMM) -> Path:
     """``out/result.json``: the key numbers of a demo with their :func:`provenance`, written
     by rank 0 (the file the documentation quotes; a committed copy lives in docs/results/).
 
     Args:
         out: the demo's output folder.
         result: JSON-serialisable numbers.
+        started: the :func:`provenance` taken when the run started (default: now), with
+            the run's wall time added as ``wall_time_s``.
 
     Returns:
         The path of the file.
     """
     path = Path(out) / "result.json"
+    record = dict(provenance(comm) if started is None else started)
+    if "start" in record:
+        record["wall_time_s"] = time.perf_counter() - record.pop("start")
     if comm.rank == 0:
-        path.write_text(json.dumps({**result, "provenance": provenance(comm)}, indent=1) + "\n")
+        path.write_text(json.dumps({**result, "provenance": record}, indent=1) + "\n")
     return path
