@@ -27,8 +27,9 @@ def test_bbar_passes_the_patch_test(rng, dim):
 
 
 def test_bbar_removes_locking_from_the_footing_limit_load():
-    """Prandtl footing, h = B/8, von Mises (isochoric flow). Measured peak pressure error:
-    1 point per cell +3.7 %; 2 x 2 points per cell +33.9 % (locking) and +5.1 % with B-bar."""
+    """Prandtl footing, h = B/8, von Mises (isochoric flow), against (2 + pi) c_u. Measured
+    peak pressure error: 1 point per cell +3.7 %; 2 x 2 points per cell +33.9 % (locking) and
+    +5.06 % with B-bar (asserted below +5.2 %)."""
     errors = {}
     for ppc, bbar in ((2, False), (2, True)):
         problem = strip_footing(4, ppc, steps=30)
@@ -36,7 +37,7 @@ def test_bbar_removes_locking_from_the_footing_limit_load():
             problem.scene.effects.append(gimpx.BBar())
         errors[bbar] = run_footing(problem)[1]["error"]
     assert errors[False] > 0.25
-    assert abs(errors[True]) < 0.07
+    assert 0.0 < errors[True] < 0.052
 
 
 def test_bbar_checks_its_context():
@@ -49,8 +50,8 @@ def test_bbar_checks_its_context():
 def test_bbar_unlocks_near_incompressible_elasticity():
     """A strip footing pressed into an elastic soil with nu = 0.4999: with 2 x 2 points per
     cell the soil locks (its stiffness is far above that of 1 point per cell); B-bar brings it
-    back (measured stiffness ratios to 1 point per cell: 2x2 2.79, 2x2 with B-bar 1.001,
-    3x3 with B-bar 1.027)."""
+    back (measured stiffness ratios to 1 point per cell: 2x2 2.79, 2x2 with B-bar 1.0015,
+    3x3 with B-bar 1.027; asserted within 0.16 % of 1 point per cell)."""
     def stiffness(ppc, bbar):
         scene = strip_footing(4, ppc, steps=1).scene
         scene.material = gimpx.LinearElastic(1e4, 0.4999)
@@ -63,4 +64,4 @@ def test_bbar_unlocks_near_incompressible_elasticity():
     locked = stiffness(2, False) / reference
     unlocked = stiffness(2, True) / reference
     assert locked > 2.0
-    assert abs(unlocked - 1.0) < 0.15
+    assert abs(unlocked - 1.0) < 0.0016

@@ -29,7 +29,13 @@ MAX_TOTAL_SECONDS = 60.0
 
 # -- a valid random scene -------------------------------------------------------------------------
 def valid_scene(rng: np.random.Generator) -> dict:
-    """A small scene that should run: a body resting on the lower planes of the grid."""
+    """A small scene that should run: a body resting on the lower planes of the grid.
+
+    The body spans at least one cell per axis (so that it holds points for any number per
+    cell); a lateral side on the grid's upper plane is held by a roller (a free side there
+    would push points out of the grid); a von Mises yield stress is above twice the body's
+    self-weight stress rho g H (a body that cannot carry its weight has no solution).
+    """
     dim = int(rng.integers(1, 4))
     cells = rng.integers(1, 4 if dim < 3 else 3, size=dim)
     lower = np.round(rng.uniform(-1.0, 1.0, dim), 3)
@@ -37,6 +43,7 @@ def valid_scene(rng: np.random.Generator) -> dict:
     upper = lower + cells * spacing
     full = rng.random() < 0.5
     top = upper if full else lower + np.round(rng.uniform(0.3, 1.0, dim), 3) * (upper - lower)
+    top = np.maximum(top, lower + spacing)
     body = {"points_per_cell": int(rng.integers(1, 3)),
             "density": float(np.round(rng.uniform(0.0, 100.0), 2)),
             "box": {"lower": lower.tolist(), "upper": top.tolist()}}
@@ -46,7 +53,8 @@ def valid_scene(rng: np.random.Generator) -> dict:
         material = {"type": "linear_elastic", "E": E, "nu": nu}
     else:
         material = {"type": "von_mises", "E": E, "nu": nu,
-                    "sigma_y": float(10 ** rng.uniform(1, 3)),
+                    "sigma_y": float(10 ** rng.uniform(1, 3)
+                                     + 2.0 * body["density"] * 10.0 * (top[-1] - lower[-1])),
                     "hardening": float(np.round(rng.uniform(0.0, 0.1 * E), 1))}
     g = [0.0] * dim
     g[-1] = -10.0
@@ -57,6 +65,9 @@ def valid_scene(rng: np.random.Generator) -> dict:
     for axis in range(dim - 1):
         if rng.random() < 0.8:
             effects.append({"type": "dirichlet", "axis": axis, "position": float(lower[axis]),
+                            "kind": "roller"})
+        if top[axis] >= upper[axis] - 1e-9:
+            effects.append({"type": "dirichlet", "axis": axis, "position": float(upper[axis]),
                             "kind": "roller"})
     if full and rng.random() < 0.5:
         effects.append({"type": "dirichlet", "axis": last, "position": float(upper[last]),
@@ -78,7 +89,9 @@ def valid_scene(rng: np.random.Generator) -> dict:
         "loading": {"steps": int(rng.integers(1, 4))},
     }
     if rng.random() < 0.3:
-        data["method"]["move_points"] = bool(rng.random() < 0.5)
+        # finite strain moves the points: fixing them is refused (a mistake, not a valid scene)
+        finite = {"type": "finite_strain"} in effects
+        data["method"]["move_points"] = bool(rng.random() < 0.5) or finite
     if rng.random() < 0.2:
         data["loading"] = {"factors": np.round(np.sort(rng.uniform(0, 1, int(rng.integers(1, 4)))),
                                                3).tolist()}
@@ -286,23 +299,48 @@ def random_case(rng: np.random.Generator) -> tuple[dict, list[str]]:
 
 
 # -- running a case -------------------------------------------------------------------------------
-def run_case(data: dict, directory=None) -> str:
-    """'ran', 'refused' (GimpxError) or 'failed' (ConvergenceError); anything else raises."""
+def run_case(data: dict, directory=None) -> tuple[str, Exception | None]:
+    """'ran', 'refused' (GimpxError) or 'failed' (ConvergenceError), with the exception;
+    anything else raises."""
     try:
         scene = gimpx.Scene.from_dict(copy.deepcopy(data))
         solver = scene.run(directory=directory)
     except gimpx.GimpxError as exc:
         assert str(exc).strip(), "a GimpxError with an empty message"
-        return "refused"
+        return "refused", exc
     except gimpx.ConvergenceError as exc:
         assert str(exc).strip(), "a ConvergenceError with an empty message"
-        return "failed"
+        return "failed", exc
     arrays = point_arrays(solver.points)
     for name in ("stress", "displacement", "volume", "strain", "F"):
         assert np.all(np.isfinite(arrays[name])), f"{name} has NaN or Inf after a run"
     for name, value in solver.points.state.items():
         assert np.all(np.isfinite(value)), f"state '{name}' has NaN or Inf after a run"
-    return "ran"
+    return "ran", None
+
+
+#: the known reasons why a valid scene may not converge: (name, test on the scene and error)
+KNOWN_FAILURES = (
+    # MPM with one point per cell integrates each cell's Q1 stiffness at one point: its
+    # hourglass modes are zero-energy, and a grid that no boundary condition pins makes the
+    # tangent singular (uGIMP and cpGIMP domains couple the cells and do not)
+    ("MPM with one point per cell: hourglass modes, singular tangent",
+     lambda data, exc: data["method"]["scheme"] == "mpm"
+     and data["body"][0]["points_per_cell"] == 1 and "linear solver failed" in str(exc)),
+    # a scene's own Newton cap below 10 iterations on a von Mises body
+    ("a Newton cap below 10 iterations on a plastic body",
+     lambda data, exc: data["material"]["type"] == "von_mises"
+     and data.get("solver", {}).get("max_iterations", 25) < 10
+     and "iterations with relative residual" in str(exc)),
+)
+
+
+def known_failure(data: dict, exc: Exception) -> str | None:
+    """The name of the known cause of a valid scene's ConvergenceError, or None."""
+    for name, applies in KNOWN_FAILURES:
+        if applies(data, exc):
+            return name
+    return None
 
 
 def raised_at(exc: BaseException) -> str:
@@ -325,9 +363,15 @@ def clean_petsc_options():
 
 
 def test_random_scenes_run_or_are_refused_cleanly(tmp_path, clean_petsc_options):
+    """Every valid scene (no mutation applied) runs, or fails to converge for a known cause
+    of KNOWN_FAILURES (counted by cause); a valid scene refused, or failing for another
+    reason, is a defect. A mutated scene runs, is refused with a GimpxError or fails with a
+    ConvergenceError; any other exception is a defect. Measured with SEED: 56 valid scenes,
+    55 ran, 1 failed (MPM with one point per cell); 144 mutated, 129 refused."""
     rng = np.random.default_rng(SEED)
     outcomes: Counter[str] = Counter()
-    defects: dict[tuple[str, str], tuple[int, list[str], dict]] = {}
+    causes: Counter[str] = Counter()
+    defects: dict[tuple[str, str], tuple[int, list[str], str, dict]] = {}
     slow: list[tuple[int, float, list[str]]] = []
     # a case stuck in compiled code cannot be interrupted: dump the stacks and exit instead
     faulthandler.dump_traceback_later(10 * MAX_TOTAL_SECONDS, exit=True)
@@ -335,14 +379,24 @@ def test_random_scenes_run_or_are_refused_cleanly(tmp_path, clean_petsc_options)
     try:
         for case in range(CASES):
             data, mutations = random_case(rng)
+            valid = not mutations
             directory = tmp_path / f"case{case}" if rng.random() < 0.05 else None
             t0 = time.perf_counter()
             try:
-                outcomes[run_case(data, directory)] += 1
+                outcome, exc = run_case(data, directory)
             except Exception as exc:  # noqa: BLE001 - every other type is a defect to report
                 message = str(exc).splitlines()[0][:120] if str(exc) else ""
                 key = (type(exc).__name__, raised_at(exc))
                 defects.setdefault(key, (case, mutations, message, data))
+            else:
+                outcomes[("valid " if valid else "mutated ") + outcome] += 1
+                if valid and outcome != "ran":
+                    cause = known_failure(data, exc) if outcome == "failed" else None
+                    if cause is None:
+                        key = (f"valid scene {outcome}", str(exc).splitlines()[0][:120])
+                        defects.setdefault(key, (case, mutations, str(exc)[:120], data))
+                    else:
+                        causes[cause] += 1
             elapsed = time.perf_counter() - t0
             if elapsed > MAX_CASE_SECONDS:
                 slow.append((case, elapsed, mutations))
@@ -360,12 +414,16 @@ def test_random_scenes_run_or_are_refused_cleanly(tmp_path, clean_petsc_options)
         f"    data {data!r}"
         for (kind, where), (case, mutations, message, data) in sorted(defects.items())
     )
-    assert not defects, f"{len(defects)} kinds of unexpected exception:\n{report}"
+    assert not defects, f"{len(defects)} kinds of defect:\n{report}"
     assert not slow, f"cases over {MAX_CASE_SECONDS} s: {slow}"
     assert total < MAX_TOTAL_SECONDS, f"{CASES} cases took {total:.1f} s"
+    # every valid scene is accounted for: it ran or failed for a known cause
+    valid = outcomes["valid ran"] + outcomes["valid failed"]
+    assert outcomes["valid refused"] == 0
+    assert outcomes["valid failed"] == sum(causes.values()), (outcomes, causes)
     # the generator must exercise both sides
-    assert outcomes["ran"] >= CASES // 5, outcomes
-    assert outcomes["refused"] >= CASES // 5, outcomes
+    assert valid >= CASES // 5 and outcomes["valid ran"] >= 0.9 * valid, (outcomes, causes)
+    assert outcomes["mutated refused"] >= CASES // 5, outcomes
 
 
 # -- plausible mistakes, one at a time ------------------------------------------------------------

@@ -32,6 +32,18 @@ def large_column(cells, scheme="cpgimp", steps=20):
 
 
 # -- the references ----------------------------------------------------------------------------
+def stretch_by_bisection(Y, E=E_COL):
+    """lam in (0, 1] with E ln(lam) / lam = -rho g (l0 - Y), by 200 bisections (independent
+    of gimpx.analytical's Lambert-W closed form)."""
+    target = -RHO * G * (L0 - np.asarray(Y, dtype=float))
+    lo, hi = np.full(target.shape, 1e-3), np.ones(target.shape)
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        low = E * np.log(mid) / mid < target
+        lo, hi = np.where(low, mid, lo), np.where(low, hi, mid)
+    return 0.5 * (lo + hi)
+
+
 def test_lambert_w_solves_w_exp_w():
     q = np.concatenate([np.linspace(-1.0 / np.e, 0.0, 501), np.linspace(0.0, 100.0, 5001),
                         np.logspace(-300, 2, 303)])
@@ -52,7 +64,10 @@ def test_column_stretch_is_in_equilibrium():
     lam = hencky_column_stretch(Y, L0, E_COL, RHO, G)
     np.testing.assert_allclose(E_COL * np.log(lam) / lam, -RHO * G * (L0 - Y), rtol=1e-13,
                                atol=1e-10)
-    assert lam[0] == pytest.approx(0.7793, abs=1e-4) and lam[-1] == 1.0  # base: -22 %
+    assert lam[-1] == 1.0
+    # the physical root: E ln(lam)/lam is increasing for lam < e, so the root of each Y is the
+    # one bisection finds on (0, 1]; at the base the column is compressed by 22 %
+    np.testing.assert_allclose(lam, stretch_by_bisection(Y), rtol=1e-12)
 
 
 def test_column_displacement_formula_against_quadrature():
@@ -72,9 +87,14 @@ def test_column_displacement_formula_against_quadrature():
 
 
 def test_large_strain_column_settles_more_than_ten_percent():
-    s = hencky_column_settlement(L0, E_COL, RHO, G)
-    assert s / L0 == pytest.approx(0.123544, abs=1e-6)  # > 10 % of the height
-    assert hencky_column_settlement(L0, 1e6, RHO, G) == pytest.approx(0.039683, abs=1e-6)
+    """The settlement of (C3) against the integral of 1 - lam over the height, with lam from
+    bisection of the equilibrium E ln(lam) / lam = -rho g (l0 - Y) and Gauss-Legendre."""
+    t, w = np.polynomial.legendre.leggauss(40)
+    for E in (E_COL, 1e6):
+        Y = 0.5 * L0 * (t + 1.0)
+        quad = 0.5 * L0 * np.sum(w * (1.0 - stretch_by_bisection(Y, E)))
+        assert hencky_column_settlement(L0, E, RHO, G) == pytest.approx(quad, rel=1e-10)
+    assert hencky_column_settlement(L0, E_COL, RHO, G) > 0.1 * L0  # large strain
 
 
 def test_elastica_against_tabulated_values():
@@ -99,10 +119,11 @@ def test_elastica_against_tabulated_values():
     dv, dh, _ = elastica_tip(k)
     np.testing.assert_allclose(dv, 1.0 - (2.0 - np.sqrt(2.0)) / np.sqrt(k), atol=5e-6)
     np.testing.assert_allclose(dh, 1.0 - np.sqrt(2.0 / k), atol=1e-6)  # sin(theta_L) -> 1
-    # the centreline ends at the tip
+    # the centreline ends at the tip of the shooting solution
     x, y = elastica_shape(10.0)
-    assert x[-1] == pytest.approx(1.0 - 0.554996, abs=1e-6)
-    assert y[-1] == pytest.approx(-0.810609, abs=1e-6)
+    dv, dh, _ = elastica_shooting(np.array([10.0]), n_steps=2000)
+    assert x[-1] == pytest.approx(1.0 - dh[0], abs=1e-11)
+    assert y[-1] == pytest.approx(-dv[0], abs=1e-11)
 
 
 # -- the large-strain column ---------------------------------------------------------------------
@@ -122,7 +143,7 @@ def test_large_strain_column_cpgimp_converges():
     order_u = np.log2(np.array(e_u[:-1]) / np.array(e_u[1:]))
     assert np.all(order_s > 1.5), (e_s, order_s)
     assert np.all(order_u > 2.2), (e_u, order_u)
-    assert e_s[-1] < 1e-3 and e_u[-1] < 2.5e-5, (e_s, e_u)
+    assert e_s[-1] < 7.0e-4 and e_u[-1] < 1.55e-5, (e_s, e_u)  # measured 6.83e-4, 1.50e-5
 
 
 def test_large_strain_column_mpm_does_not_converge():

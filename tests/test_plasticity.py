@@ -29,10 +29,53 @@ from gimpx.solver import Solver, convergence_rate
 
 
 # -- 1. homogeneous plane-strain compression ---------------------------------------------------
+def von_mises(sxx, syy, szz):
+    """The von Mises stress of a diagonal stress state, written out by hand."""
+    return np.sqrt(0.5 * ((sxx - syy) ** 2 + (syy - szz) ** 2 + (szz - sxx) ** 2))
+
+
+def plane_strain_hardening_slope(E, nu, H, sigma_y=1.0, strain_over_yield=30.0, steps=3000):
+    """d sigma_yy / d eps_yy of the continuum response (an independent reference): von Mises
+    with linear hardening, sigma_xx = 0 and eps_zz = 0, integrated by RK4 from first yield with
+    the elasto-plastic tangent C - (2G)^2 n (x) n / (2G + 2H/3) (n = s / |s|), to
+    ``strain_over_yield`` times the first-yield strain; returns the tangent slope there."""
+    G, lam = E / (2 * (1 + nu)), E * nu / ((1 + nu) * (1 - 2 * nu))
+    C = lam * np.ones((3, 3)) + 2 * G * np.eye(3)
+
+    def tangent(sigma):
+        s = sigma - sigma.mean()
+        n = s / np.linalg.norm(s)
+        return C - (2 * G) ** 2 * np.outer(n, n) / (2 * G + 2 * H / 3)
+
+    def rate(sigma):  # d sigma / d eps_yy with d sigma_xx = 0, d eps_zz = 0
+        D = tangent(sigma)
+        d_exx = -D[0, 1] / D[0, 0]
+        return D[:, 0] * d_exx + D[:, 1]
+
+    s_fy = sigma_y / np.sqrt(1 - nu + nu * nu)  # hand: von Mises of (0, s, nu s) = sigma_y
+    sigma = np.array([0.0, -s_fy, -nu * s_fy])
+    e_fy = (1 - nu * nu) * s_fy / E
+    de = -(strain_over_yield - 1.0) * e_fy / steps
+    for _ in range(steps):
+        k1 = rate(sigma)
+        k2 = rate(sigma + 0.5 * de * k1)
+        k3 = rate(sigma + 0.5 * de * k2)
+        k4 = rate(sigma + de * k3)
+        sigma = sigma + de * (k1 + 2 * k2 + 2 * k3 + k4) / 6
+    return rate(sigma)[1]
+
+
 def test_closed_forms_of_the_block():
-    """The closed forms themselves: nu = 0.3 values and the hardening-slope limits."""
-    assert problems.first_yield_stress(1.0, 0.3) == pytest.approx(1.0 / np.sqrt(0.79), rel=1e-15)
-    assert problems.limit_stress(1.0) == pytest.approx(1.1547005383792517, rel=1e-15)
+    """The closed forms against hand computations: the von Mises stress of the elastic state
+    (0, sigma_yy, nu sigma_yy) at first yield and of the plastic limit state (0, sigma_yy,
+    sigma_yy / 2), where s_zz = 0, is sigma_y; the hardening-slope limits."""
+    for nu in (0.0, 0.3, 0.49):
+        s = problems.first_yield_stress(2.0, nu)
+        assert von_mises(0.0, -s, -nu * s) == pytest.approx(2.0, rel=1e-14)
+    s = problems.limit_stress(2.0)
+    assert von_mises(0.0, -s, -0.5 * s) == pytest.approx(2.0, rel=1e-14)
+    assert problems.first_yield_displacement(1e8, 0.3, 1.0, 2.0) == pytest.approx(
+        2.0 * (1 - 0.09) / np.sqrt(0.79) / 1e8, rel=1e-14)
     E, nu = 1e8, 0.3
     assert problems.hardening_slope(E, nu, 1e20 * E) == pytest.approx(E / (1 - nu**2), rel=1e-9)
     assert problems.hardening_slope(E, nu, 1e-9 * E) == pytest.approx(4e-9 * E / 3, rel=1e-6)
@@ -64,7 +107,9 @@ def test_block_first_yield_and_perfectly_plastic_limit(scheme):
 
 def test_block_hardening_slope_matches_the_ray():
     """H = E/10: the slope of the plane-strain plastic branch tends to the closed-form ray
-    (measured: 1e-11 (particles), 5e-8 (reaction) after 30 delta_y)."""
+    (measured: 1e-11 (particles), 5e-8 (reaction) after 30 delta_y); the ray itself is the
+    slope of the continuum response integrated independently to 30 delta_y (measured
+    agreement 3e-14; at 3 delta_y it is still 0.7 % off)."""
     E, nu, H = 1e8, 0.3, 1e7
     problem = compression_block("mpm", E=E, nu=nu, hardening=H, factors=np.arange(1.0, 31.0))
     _, rows = run_block(problem)
@@ -75,8 +120,8 @@ def test_block_hardening_slope_matches_the_ray():
     assert abs(slope[-1] / exact - 1) < 1e-6
     assert abs(slope_r[-1] / exact - 1) < 1e-6
     assert abs(slope[0] / exact - 1) > 1e-2  # the transient: not the ray at first yield
-    # perfect plasticity would give a zero slope there: the hardening modulus is used
-    assert exact == pytest.approx(0.118394 * E, rel=1e-5)
+    # the closed-form ray is the slope of the continuum response (integrated by hand, RK4)
+    assert exact == pytest.approx(plane_strain_hardening_slope(E, nu, H), rel=1e-12)
 
 
 def test_bar_hardening_slope_is_eh_over_e_plus_h():
@@ -114,28 +159,34 @@ def test_newton_is_quadratic_on_plastic_steps():
 
 # -- 3. Prandtl's footing ----------------------------------------------------------------------
 def test_coarse_footing_limit_pressure():
-    """Smooth footing, uGIMP with 1 point per cell, h = B/4: peak q = 5.640 c_u, +9.7 % above
-    (2 + pi) c_u (measured); asserted within [+7 %, +12 %]."""
+    """Smooth footing, uGIMP with 1 point per cell, h = B/4, against Prandtl's (2 + pi) c_u:
+    measured peak q = 5.640 c_u, +9.69 %; asserted above the closed form (the discrete
+    mechanism is stiffer, as on every grid measured) and below +10 %."""
     _, rows = run_footing(strip_footing(2, 1))
     assert rows["failure"] is None
-    assert 0.07 < rows["error"] < 0.12, rows["peak"]
+    assert 0.0 < rows["error"] < 0.10, rows["peak"]
     q = np.array(rows["q"])
     assert np.all(np.abs(np.diff(q[-10:])) < 0.01 * rows["peak"])  # a plateau, not a rise
 
 
 def test_footing_error_falls_under_refinement():
-    """h = B/8 (16 steps to settlement 0.004 B): +3.7 % (measured), below the h = B/4 value;
-    asserted within [+2 %, +5 %]."""
+    """The reduced form of the h = B/16 result of demos/strip_footing.py (+1.3 %, stored in
+    docs/results/strip_footing.json): h = B/8, 16 steps to settlement 0.004 B, against
+    Prandtl's (2 + pi) c_u: measured +3.69 % (1 s); asserted in (0, +3.8 %) and below the
+    h = B/4 error."""
+    _, coarse = run_footing(strip_footing(2, 1))
     _, rows = run_footing(strip_footing(4, 1, settlement=0.004, steps=16))
-    assert 0.02 < rows["error"] < 0.05, rows["peak"]
+    assert rows["failure"] is None
+    assert 0.0 < rows["error"] < 0.038, rows["peak"]
+    assert rows["error"] < 0.5 * coarse["error"]
 
 
 @pytest.mark.slow
 def test_footing_fine_grid_and_locking():
-    """h = B/16: +1.3 % (measured); with 2x2 points per cell the grid of the coarse test
-    locks: +52 % at settlement 0.006 B."""
+    """h = B/16: +1.31 % (measured, docs/results/strip_footing.json); with 2x2 points per cell
+    the grid of the coarse test locks: +52 % at settlement 0.006 B."""
     _, rows = run_footing(strip_footing(8, 1))
-    assert 0.0 < rows["error"] < 0.02, rows["peak"]
+    assert 0.0 < rows["error"] < 0.014, rows["peak"]
     _, rows = run_footing(strip_footing(2, 2))
     assert rows["error"] > 0.4, rows["peak"]
 

@@ -103,6 +103,18 @@ def test_local_band_is_at_45_degrees_from_the_imperfection(local_run):
     assert abs(band["intercept"]) < 0.15, band  # the centre line passes near the corner
 
 
+def test_gradient_band_width_against_two_pi_l_on_the_coarse_grid(gradient_run):
+    """The reduced form of the demo's band width (docs/results/shear_band.json): the gradient
+    band of the coarse run (w = 2 pi l = 0.6 = 6 cells, 11 steps), 2 x FWHM normal to the band,
+    against the closed-form width 2 pi l of the 1D argument. Measured 0.794 = 1.32 w: wider
+    than w, as on every grid, and nearer w as w / h grows (1.27 w at w / h = 6 with 16 steps,
+    1.013 w at w / h = 15); asserted in (w, 1.33 w), the band measured on at least 5 rows."""
+    solver, _, kappas, _ = gradient_run
+    band = band_geometry(solver.points.x, kappas[-1])
+    assert band["rows"] >= 5, band
+    assert 1.0 < band["width_half"] / WIDTH < 1.33, band
+
+
 def test_gradient_multiplier_satisfies_kuhn_tucker(gradient_run):
     """kappa never decreases (eq 21, Delta kappa >= 0) beyond the solver's tolerance: plastic
     points whose multiplier goes negative unload, but a point stays plastic while its increment
