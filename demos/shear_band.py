@@ -224,13 +224,23 @@ def key_numbers(results: dict, grids, models) -> dict:
         for n in grids:
             entry = results[model][str(n)]
             band = entry["band"]
+            forces = entry["force"]
+            peak = int(np.argmax(forces)) if forces else None
             out["models"][model][f"{n}x{2 * n}"] = {
-                "width_half": band["width_half"],
+                "points": entry["points"], "width_half": band["width_half"],
                 "width_half_over_w": band["width_half"] / BAND_WIDTH,
-                "width_support": band["width_support"], "angle_deg": band["angle"],
-                "end_force": entry["force"][-1] if entry["force"] else None,
-                "steps": len(entry["u"]), "failure": entry["failure"],
-                "time_s": entry["time"]}
+                "width_half_spread": band.get("width_half_spread"),
+                "width_support": band["width_support"],
+                "active_width_half": entry["active_band"]["width_half"],
+                "angle_deg": band["angle"], "intercept": band["intercept"],
+                "peak_force": None if peak is None else forces[peak],
+                "peak_force_at_u": None if peak is None else entry["u"][peak],
+                "end_force": forces[-1] if forces else None,
+                "kappa_max": entry["kappa_max"], "kappa_min": entry["kappa_min"],
+                "negative_kappa_points": entry["negative_kappa_points"],
+                "newton_iterations": int(sum(entry["iterations"])),
+                "cuts": int(sum(entry["cuts"])), "steps": len(entry["u"]),
+                "failure": entry["failure"], "time_s": entry["time"]}
     return out
 
 
