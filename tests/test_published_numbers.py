@@ -36,6 +36,17 @@ def percent(x: float) -> str:
     return f"{100 * x:+.1f} %"
 
 
+def band(model: str, grid: str, key: str = "width_half", name: str = "shear_band") -> float:
+    return load(f"docs/results/{name}.json")["models"][model][grid][key]
+
+
+def widths(model: str, grids: list[str], sep: str) -> str:
+    return sep.join(f"{band(model, g):.3f}" for g in grids)
+
+
+GRADIENT_GRIDS = ["20x40", "30x60", "40x80"]
+LOCAL_GRIDS = ["10x20", "20x40", "30x60", "40x80"]
+
 #: (page, the text it must contain, built from the stored value)
 CLAIMS = [
     ("README.md", lambda: f"{throughput(2, 'ugimp')['per_iteration_ratio']:.3f}x for uGIMP's"),
@@ -57,6 +68,23 @@ CLAIMS = [
     ("docs/theory.md", lambda: f"{100 * footing('ugimp_1x1_n8')['error']:+.1f}% (1 point per "
      "cell)"),
     ("docs/hard_cases.md", lambda: f"| B/16 | {percent(footing('ugimp_1x1_n8')['error'])} |"),
+    ("docs/gradient_plasticity.md", lambda: " | ".join(
+        f"**{band('gradient', g):.3f}**" for g in GRADIENT_GRIDS)),
+    ("docs/gradient_plasticity.md",
+     lambda: f"gradient band width**: {widths('gradient', GRADIENT_GRIDS, ', ')}"),
+    ("docs/gradient_plasticity.md", lambda: f"local band**: {widths('local', LOCAL_GRIDS, ', ')}"),
+    ("docs/gradient_plasticity.md",
+     lambda: f"width {band('gradient', '50x100', name='shear_band_50'):.3f} "
+     f"({band('gradient', '50x100', 'width_half_over_w', 'shear_band_50'):.3f} w)"),
+    ("docs/gradient_plasticity.md", lambda: "50 x 100: "
+     f"{100 * (band('gradient', '50x100', 'width_half_over_w', 'shear_band_50') - 1):+.1f} %"),
+    ("docs/demos.md",
+     lambda: f"is {widths('gradient', GRADIENT_GRIDS, ', ')} on 20x40, 30x60, 40x80"),
+    ("docs/demos.md", lambda: f"({widths('local', LOCAL_GRIDS, ', ')})"),
+    ("docs/demos.md", lambda: f"gives {band('gradient', '50x100', name='shear_band_50'):.3f} "
+     f"({band('gradient', '50x100', 'width_half_over_w', 'shear_band_50'):.3f} w)"),
+    ("docs/theory.md", lambda: widths("gradient", GRADIENT_GRIDS, " / ")
+     + f" / {band('gradient', '50x100', name='shear_band_50'):.3f} on 20x40 ... 50x100"),
 ]
 
 
@@ -70,7 +98,7 @@ def test_published_number_is_the_stored_one(page, claim):
 
 def test_there_are_stored_demo_results():
     names = {p.stem for p in DEMO_RESULTS}
-    assert {"strip_footing"} <= names, names
+    assert {"strip_footing", "shear_band", "shear_band_50"} <= names, names
 
 
 def _git(*args: str) -> subprocess.CompletedProcess | None:

@@ -130,7 +130,8 @@ def test_gradient_multiplier_satisfies_kuhn_tucker(gradient_run):
 
 @pytest.mark.slow
 def test_band_width_under_refinement(tmp_path):
-    """The demo on 10 x 20 to 40 x 80 cells (about 9.5 minutes on 2 shared cores). Measured
+    """The demo on 10 x 20 to 40 x 80 cells (6 minutes on 2 shared cores; its stored run is
+    docs/results/shear_band.json). Measured
     widths (2 x FWHM normal to the band): gradient 0.381, 0.335, 0.311 on 20 x 40, 30 x 60,
     40 x 80 (2 pi l = 0.3; on 10 x 20, w / h = 3, the band-forming step 4 does not converge),
     local 0.655, 0.321, 0.213, 0.187 (6.4 to 7.5 h); angles 42.4-43.1 degrees; end force of the
