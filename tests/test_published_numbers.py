@@ -51,7 +51,8 @@ LOCAL_GRIDS = ["10x20", "20x40", "30x60", "40x80"]
 CLAIMS = [
     ("README.md", lambda: f"{throughput(2, 'ugimp')['per_iteration_ratio']:.3f}x for uGIMP's"),
     ("README.md", lambda: f"{throughput(2, 'mpm')['per_iteration_ratio']:.3f}x DOLFINx's own"),
-    ("README.md", lambda: f"{throughput(2, 'ugimp')['pattern_ratio']:.0f}x DOLFINx's"),
+    ("README.md", lambda: f"{throughput(2, 'mpm')['pattern_ratio']:.0f}x DOLFINx's for MPM"),
+    ("README.md", lambda: f"{throughput(2, 'ugimp')['pattern_ratio']:.0f}x DOLFINx's for uGIMP"),
     ("README.md", lambda: load("benchmarks/results/throughput_vs_dolfinx.json")["gimpx_revision"]
      .split("+")[0]),
     ("docs/performance.md", lambda: f"{throughput(2, 'ugimp')['per_iteration_ratio']:.3f}x in "
