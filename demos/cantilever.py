@@ -35,7 +35,16 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 from gimpx.analytical import elastica_shape, elastica_tip  # noqa: E402
-from gimpx.problems import gathered, is_root, prepare, run_cantilever, save_results, say  # noqa: E402
+from gimpx.problems import (  # noqa: E402
+    gathered,
+    is_root,
+    prepare,
+    provenance,
+    run_cantilever,
+    save_results,
+    say,
+    write_result,
+)
 
 L, T, E = 10.0, 1.0, 1.0e5
 
@@ -68,8 +77,21 @@ def _label(run: dict) -> str:
     return f"{run['scheme']}, {run['cells_through']} cells/t{ghost}"
 
 
+def key_numbers(results: dict) -> dict:
+    """The numbers the documentation quotes (results/cantilever/result.json): per run the
+    tip errors against the elastica at every converged load, where a run stopped, its time."""
+    out: dict = {"demo": "cantilever", "reference": "the elastica (gimpx.analytical)",
+                 "runs": {}}
+    for r in results["runs"]:
+        out["runs"][_label(r)] = {"k": r["k"], "dv_error": r["dv_error"],
+                                  "dh_error": r["dh_error"], "failed_after_k": r["failed_at"],
+                                  "points": r["points"], "time_s": r["time"]}
+    return out
+
+
 def main(out: str | Path = "results/cantilever", screenshot: bool = True) -> dict:
     out = prepare(out)
+    started = provenance()  # the revision and date of the code that runs
     results: dict = {"L": L, "t": T, "E": E, "nu": 0.0, "steps": 20, "k_max": 10.0,
                      "points_per_cell": 2, "runs": []}
     scenes = {}
@@ -138,6 +160,7 @@ def main(out: str | Path = "results/cantilever", screenshot: bool = True) -> dic
         plotter.screenshot(str(out / "cantilever_points.png"))
         plotter.close()
     save_results(out, "cantilever", results)
+    write_result(out, key_numbers(results), started)
     return results
 
 
