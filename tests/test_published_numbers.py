@@ -36,6 +36,12 @@ def percent(x: float) -> str:
     return f"{100 * x:+.1f} %"
 
 
+def tip(label: str, sep: str = " %, ", unit: str = " %") -> str:
+    """The tip errors at the last load of a cantilever run: '+2.36 %, +1.82 %'."""
+    run = load("docs/results/cantilever.json")["runs"][label]
+    return f"{100 * run['dv_error'][-1]:+.2f}{sep}{100 * run['dh_error'][-1]:+.2f}{unit}"
+
+
 def band(model: str, grid: str, key: str = "width_half", name: str = "shear_band") -> float:
     return load(f"docs/results/{name}.json")["models"][model][grid][key]
 
@@ -69,6 +75,9 @@ CLAIMS = [
     ("docs/theory.md", lambda: f"{100 * footing('ugimp_1x1_n8')['error']:+.1f}% (1 point per "
      "cell)"),
     ("docs/hard_cases.md", lambda: f"| B/16 | {percent(footing('ugimp_1x1_n8')['error'])} |"),
+    ("docs/finite_strain.md", lambda: "**" + tip("cpgimp, 4 cells/t, ghost penalty") + "**"),
+    ("docs/finite_strain.md", lambda: "**" + tip("cpgimp, 8 cells/t, ghost penalty") + "**"),
+    ("docs/finite_strain.md", lambda: "**" + tip("cpgimp, 4 cells/t", sep=", ", unit="") + "**"),
     ("docs/gradient_plasticity.md", lambda: " | ".join(
         f"**{band('gradient', g):.3f}**" for g in GRADIENT_GRIDS)),
     ("docs/gradient_plasticity.md",
@@ -99,7 +108,7 @@ def test_published_number_is_the_stored_one(page, claim):
 
 def test_there_are_stored_demo_results():
     names = {p.stem for p in DEMO_RESULTS}
-    assert {"strip_footing", "shear_band", "shear_band_50"} <= names, names
+    assert {"strip_footing", "shear_band", "shear_band_50", "cantilever"} <= names, names
 
 
 def _git(*args: str) -> subprocess.CompletedProcess | None:
