@@ -72,6 +72,18 @@ def column_problem(
 
     The Cauchy stress is sigma_yy = -rho g (l0 - Y) with Y the initial height of a point.
 
+    Args:
+        dim: 1, 2 or 3.
+        cells: cells over the height l0 (the cell size is l0 / cells in every direction).
+        points_per_cell: per direction.
+        scheme: "mpm", "ugimp" or "cpgimp".
+        steps: equal load steps.
+        E: Young's modulus (nu = 0).
+        height: l0.
+        density: rho.
+        g: the magnitude of gravity.
+        headroom: empty cells above the column.
+
     Returns:
         The scene and ``{"height", "density", "g"}`` (the arguments of
         :func:`column_stress_exact`).
@@ -281,9 +293,14 @@ def hardening_bar(E: float = 1e8, sigma_y: float = 1.0, hardening: float = 1e7,
 
 
 def run_block(problem: Problem) -> tuple[Solver, dict]:
-    """Run :func:`compression_block` step by step; per step the platen stress |R_y|/W and the
-    particle stresses (of all the points: in parallel the particle rows are filled on rank 0
-    only)."""
+    """Run :func:`compression_block` step by step (collective).
+
+    Returns:
+        The solver and rows, one entry per step: ``factor``, ``reaction_stress`` (|R_y| / W),
+        ``residuals``; from the particles (rank 0 only in parallel) ``syy_mean``,
+        ``syy_min``, ``syy_max``, ``sxx_max``, ``eq_plastic_strain`` (the largest) and
+        ``sigma_eq_mean``.
+    """
     scene = problem.scene
     scene.validate()
     solver = Solver(scene)
@@ -312,7 +329,17 @@ def run_block(problem: Problem) -> tuple[Solver, dict]:
 
 def measure_block(problem: Problem, rows: dict) -> dict:
     """Relative errors of first yield (stress, displacement) and of the limit, from the
-    reaction and from the particles (``rows`` of :func:`run_block`)."""
+    reaction and from the particles.
+
+    Args:
+        problem: the :func:`compression_block` that was run.
+        rows: what :func:`run_block` returned for it (on rank 0).
+
+    Returns:
+        The first-yield bracket (largest eq_plastic_strain just below and above delta_y), the
+        relative errors against :func:`first_yield_stress`, :func:`limit_stress` and
+        :func:`first_yield_displacement`, the particle spread and sigma_xx at the limit.
+    """
     m = problem.scene.material
     delta_y = problem.parameters["delta_y"]
     f = np.array(rows["factor"])
@@ -350,7 +377,19 @@ def strip_footing(cells_per_half_width: int = 4, points_per_cell: int = 1,
     """Half of a strip footing of width B on a soil block width*B wide and depth*B deep.
 
     h = (B/2) / cells_per_half_width; the footing settles by ``settlement`` * B over
-    ``steps`` equal steps; von Mises with sigma_y = sqrt(3) c_u, perfect plasticity.
+    ``steps`` equal steps; von Mises with sigma_y = sqrt(3) c_u, perfect plasticity. The exact
+    limit pressure is :data:`PRANDTL` c_u.
+
+    Args:
+        cells_per_half_width: cells under the half-footing.
+        points_per_cell: per direction.
+        scheme: "mpm", "ugimp" or "cpgimp".
+        B: footing width.
+        width, depth: the soil block, in units of B.
+        E, nu, c_u: elasticity and undrained strength.
+        settlement: the final settlement over B.
+        steps: equal load steps.
+        rough: also hold u_x = 0 under the footing.
 
     Returns:
         The scene and ``{"B", "c_u", "settlement", "h"}`` (the settlement in length units).
@@ -590,7 +629,20 @@ def _support_width(xs: np.ndarray, k: np.ndarray, relative: float = 1e-3) -> flo
 
 def band_geometry(x: np.ndarray, kappa: np.ndarray, rows=SHEAR_BAND_ROWS) -> dict:
     """Angle (degrees from the x axis), centre line x = a + b y and normal widths of the band
-    of ``kappa`` from its profiles along the rows of points with rows[0] <= y <= rows[1]."""
+    of ``kappa`` from its profiles along the rows of points with rows[0] <= y <= rows[1].
+
+    Args:
+        x: (N, 2) point positions (rows of points at equal y).
+        kappa: (N,) equivalent plastic strain (or its increment).
+        rows: the y range of the rows measured.
+
+    Returns:
+        ``angle``, ``intercept`` a, ``slope`` b, ``width_half`` (2 x the mean full width at
+        half maximum, times sin(angle): w for the cosine profile of width w),
+        ``width_half_spread``, ``width_support`` (the extent of kappa > 1e-3 of the peak plus
+        one spacing, normal to the band) and ``rows`` (how many rows had a band); NaN values
+        when fewer than 3 rows did.
+    """
     ys = np.unique(x[:, 1])
     ys = ys[(ys >= rows[0]) & (ys <= rows[1])]
     centre, fwhm, support, used = [], [], [], []
