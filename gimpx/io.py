@@ -1,7 +1,7 @@
 """Output: particles and grid fields as VTK XML files with PVD series, ``reactions.csv`` and
 ``summary.json`` (per-step load factor, residuals, iterations, wall time; totals).
 
-Layout of an output directory (``docs/results.md``)::
+Layout of an output directory (``docs/outputs.md``)::
 
     particles.pvd                the particle series, one entry per written step
     particles/step_NNNNN.vtp     the particles after step NNNNN (serial)

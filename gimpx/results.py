@@ -5,7 +5,7 @@ path parameter and PVD time, the particles (every point array of :func:`gimpx.io
 and ``Points``, the pieces of all MPI ranks joined) and the grid fields, read on first use; and
 the run's ``summary.json`` with the reactions of every step. It needs neither PyVista nor VTK;
 :meth:`ResultStep.polydata` hands the particles to PyVista when it is installed.
-See ``docs/results.md`` for the files themselves.
+See ``docs/outputs.md`` for the files themselves.
 """
 
 from __future__ import annotations

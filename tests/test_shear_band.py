@@ -1,28 +1,36 @@
 """A 2D shear band with gradient plasticity (seed sec. 3.2) against local plasticity: Newton
 order of the coupled system on softening steps, where the plastic zone starts, the sign of the
 plastic multiplier, and (slow) the band width under refinement. Scenes and band measurement
-come from ``demos/shear_band.py``."""
+come from :func:`gimpx.problems.shear_band_block` (the scene of ``demos/shear_band.py``)."""
+
+import runpy
+from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import load_demo
 
+from gimpx.problems import (
+    SHEAR_BAND_DISPLACEMENTS,
+    SHEAR_BAND_GRIDS,
+    SHEAR_BAND_TOP,
+    SHEAR_BAND_WIDTH,
+    band_geometry,
+    shear_band_block,
+)
 from gimpx.gradient import UNLOADING
 from gimpx.solver import Solver, convergence_rate
-
-demo = load_demo("shear_band")
 
 CELLS = 10  # the demo's coarsest grid: 10 x 20 cells, 1800 points; the imperfection is a cell
 STEPS = 11  # the demo's first 11 steps, to a top displacement of 3.0e-3
 #: the band width of the gradient model here: 6 cells, as w = 0.3 on the demo's 20 x 40 grid
 #: (with w / h = 3 the band-forming step does not converge: docs/gradient_plasticity.md)
-WIDTH = 2 * demo.BAND_WIDTH
+WIDTH = 2 * SHEAR_BAND_WIDTH
 
 
 def run_coarse(gradient: bool):
     """The demo's block and loading on the coarse grid."""
-    scene = demo.build_scene(CELLS, gradient=gradient, width=WIDTH,
-                             displacements=demo.DISPLACEMENTS[:STEPS])
+    scene = shear_band_block(CELLS, gradient=gradient, width=WIDTH,
+                             displacements=SHEAR_BAND_DISPLACEMENTS[:STEPS]).scene
     scene.validate()
     solver = Solver(scene)
     weak = solver.points.state["sigma_y0"] < 1.0
@@ -30,7 +38,7 @@ def run_coarse(gradient: bool):
     for k, lam in enumerate(scene.loading.factors(), start=1):
         record = solver.advance(float(lam), k)
         kappas.append(solver.points.state["eq_plastic_strain"].copy())
-        forces.append(-record.reactions[demo.TOP][1])
+        forces.append(-record.reactions[SHEAR_BAND_TOP][1])
     return solver, weak, kappas, np.array(forces)
 
 
@@ -90,10 +98,22 @@ def test_plastic_zone_starts_at_the_imperfection(model, gradient_run, local_run)
 def test_local_band_is_at_45_degrees_from_the_imperfection(local_run):
     """The band runs from the imperfection at about 45 degrees (measured 43.1 on this grid)."""
     solver, _, kappas, _ = local_run
-    band = demo.band_geometry(solver.points.x, kappas[-1])
+    band = band_geometry(solver.points.x, kappas[-1])
     assert band["rows"] >= 5
     assert abs(band["angle"] - 45.0) < 6.0, band
     assert abs(band["intercept"]) < 0.15, band  # the centre line passes near the corner
+
+
+def test_gradient_band_width_against_two_pi_l_on_the_coarse_grid(gradient_run):
+    """The reduced form of the demo's band width (docs/results/shear_band.json): the gradient
+    band of the coarse run (w = 2 pi l = 0.6 = 6 cells, 11 steps), 2 x FWHM normal to the band,
+    against the closed-form width 2 pi l of the 1D argument. Measured 0.794 = 1.32 w: wider
+    than w, as on every grid, and nearer w as w / h grows (1.27 w at w / h = 6 with 16 steps,
+    1.013 w at w / h = 15); asserted in (w, 1.33 w), the band measured on at least 5 rows."""
+    solver, _, kappas, _ = gradient_run
+    band = band_geometry(solver.points.x, kappas[-1])
+    assert band["rows"] >= 5, band
+    assert 1.0 < band["width_half"] / WIDTH < 1.33, band
 
 
 def test_gradient_multiplier_satisfies_kuhn_tucker(gradient_run):
@@ -111,13 +131,15 @@ def test_gradient_multiplier_satisfies_kuhn_tucker(gradient_run):
 
 @pytest.mark.slow
 def test_band_width_under_refinement(tmp_path):
-    """The demo on 10 x 20 to 40 x 80 cells (about 9.5 minutes on 2 shared cores). Measured
+    """The demo on 10 x 20 to 40 x 80 cells (6 minutes on 2 shared cores; its stored run is
+    docs/results/shear_band.json). Measured
     widths (2 x FWHM normal to the band): gradient 0.381, 0.335, 0.311 on 20 x 40, 30 x 60,
     40 x 80 (2 pi l = 0.3; on 10 x 20, w / h = 3, the band-forming step 4 does not converge),
     local 0.655, 0.321, 0.213, 0.187 (6.4 to 7.5 h); angles 42.4-43.1 degrees; end force of the
     gradient model 0.857, 0.813, 0.795, of the local one 0.982, 0.764, 0.498, 0.403."""
-    results = demo.main(out=tmp_path, screenshot=False)
-    grids = demo.GRIDS
+    demo = runpy.run_path(str(Path(__file__).resolve().parents[1] / "demos" / "shear_band.py"))
+    results = demo["main"](out=tmp_path, screenshot=False)
+    grids = SHEAR_BAND_GRIDS
     g = results["gradient"]["width_half_by_grid"]
     loc = results["local"]["width_half_by_grid"]
     for model, on in (("gradient", grids[1:]), ("local", grids)):
@@ -129,8 +151,8 @@ def test_band_width_under_refinement(tmp_path):
     # the local band narrows in proportion to h
     assert loc[0] / loc[-1] > 0.6 * grids[-1] / grids[0]
     # the gradient band tends to 2 pi l from above and is the wider one on the finer grids
-    assert g[1] > g[2] > g[3] > demo.BAND_WIDTH
-    assert g[3] / demo.BAND_WIDTH - 1.0 < 0.08
+    assert g[1] > g[2] > g[3] > SHEAR_BAND_WIDTH
+    assert g[3] / SHEAR_BAND_WIDTH - 1.0 < 0.08
     assert all(g[k] > loc[k] for k in (1, 2, 3))
     # load-displacement: the gradient curves approach each other (differences 0.044, 0.018),
     # the local ones do not (0.218, 0.266 on the three coarse grids; then 0.095, with the
