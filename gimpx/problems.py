@@ -28,16 +28,16 @@ import numpy as np
 
 from gimpx._dolfinx import MPI
 from gimpx.analytical import elastica_tip
-from gimpx.kinematics import FiniteStrain
-from gimpx.terms import Dirichlet, GhostPenalty, Gravity, PointLoad
 from gimpx.errors import ConvergenceError, GimpxError
 from gimpx.gradient import GradientPlasticity
 from gimpx.grid import BackgroundGrid
+from gimpx.kinematics import FiniteStrain
 from gimpx.materials import LinearElastic, VonMises
 from gimpx.parallel import gather_points, global_count
 from gimpx.points import MaterialPoints
-from gimpx.scene import Loading, Scene
+from gimpx.scene import Loading, PreparedScene, Scene
 from gimpx.solver import Solver, convergence_rate
+from gimpx.terms import Dirichlet, GhostPenalty, Gravity, PointLoad
 
 COMM = MPI.COMM_WORLD
 
@@ -119,14 +119,16 @@ def column_stress_exact(points: MaterialPoints, height: float, density: float, g
     return -density * g * (height - points.x0[:, points.dim - 1])
 
 
-def column_error(target: Problem | Scene | MaterialPoints, height: float | None = None,
+def column_error(target: Problem | Scene | PreparedScene | MaterialPoints,
+                 height: float | None = None,
                  density: float | None = None, g: float | None = None) -> float:
     """Volume-weighted error of sigma_yy normalised by rho g l0 (the usual column measure).
 
     Args:
         target: a :class:`Problem` of :func:`column_problem` (its parameters are used), or a
-            Scene or MaterialPoints with ``height``, ``density`` and ``g`` given. For a Scene
-            the sums are over the points of every rank.
+            Scene, its prepared run (``solver.scene``) or MaterialPoints with ``height``,
+            ``density`` and ``g`` given. For a scene the sums are over the points of every
+            rank.
 
     Raises:
         GimpxError: a Scene or points without the three parameters.
@@ -138,7 +140,7 @@ def column_error(target: Problem | Scene | MaterialPoints, height: float | None 
     if None in (height, density, g):
         raise GimpxError("column_error needs height, density and g: pass the Problem of "
                          "column_problem(...) or give the three numbers.")
-    if isinstance(target, Scene):
+    if isinstance(target, Scene | PreparedScene):
         comm = target.grid.comm
         target = target.points
     points = target
@@ -407,10 +409,10 @@ def strip_footing(cells_per_half_width: int = 4, points_per_cell: int = 1,
         footing = Dirichlet(
             1, 0.0, "displacement", components=[0, 1],
             value=lambda x: np.column_stack([np.zeros(len(x)), np.full(len(x), -s)]),
-            within=([0.0, 0.0], [0.5 * B, 0.0]))
+            within=([0.0, 0.0], [0.5 * B, 0.0]), name=FOOTING)
     else:
         footing = Dirichlet(1, 0.0, "displacement", components=[1], value=-s,
-                            within=([0.0, 0.0], [0.5 * B, 0.0]))
+                            within=([0.0, 0.0], [0.5 * B, 0.0]), name=FOOTING)
     effects = [Dirichlet(0, 0.0, "roller"), Dirichlet(0, lx, "roller"),
                Dirichlet(1, -ly, "roller"), footing]
     scene = Scene(grid=grid, points=points, material=material, effects=effects,

@@ -1,4 +1,5 @@
-"""The compiled assembly kernels (gimpx.assembly.kernels) equal their numpy references to round-off."""
+"""The compiled assembly kernels (gimpx.assembly.kernels) equal their numpy references to
+round-off."""
 
 import numpy as np
 import pytest

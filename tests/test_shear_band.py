@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from gimpx.gradient import UNLOADING
 from gimpx.problems import (
     SHEAR_BAND_DISPLACEMENTS,
     SHEAR_BAND_GRIDS,
@@ -17,7 +18,6 @@ from gimpx.problems import (
     band_geometry,
     shear_band_block,
 )
-from gimpx.gradient import UNLOADING
 from gimpx.solver import Solver, convergence_rate
 
 CELLS = 10  # the demo's coarsest grid: 10 x 20 cells, 1800 points; the imperfection is a cell
