@@ -551,6 +551,23 @@ def _error(message: str) -> None:
         print(f"gimpx: error: {text}", file=sys.stderr)
 
 
+def _report_unused(options, petsc: dict[str, str]) -> None:
+    """Warn of command-line PETSc options the run never read (misspelt, or for another
+    solver type), as PETSc's -options_left does, with the closest known name."""
+    import difflib
+
+    from gimpx.solver.linear import KNOWN_OPTIONS
+
+    for name in petsc:
+        if options.used(name):
+            continue
+        key = name.removeprefix("gimpx_")
+        close = difflib.get_close_matches(key, KNOWN_OPTIONS, n=1)
+        hint = f" Did you mean -gimpx_{close[0]}?" if close else ""
+        log.warning("the PETSc option -%s was not used by the run: it is misspelt or does not "
+                    "apply to the solver types chosen.%s", name, hint)
+
+
 def _split_petsc_options(argv: list[str]) -> tuple[list[str], dict[str, str]]:
     """Separate PETSc options with the ``gimpx_`` prefix (``-gimpx_ksp_type cg``, as in
     FEniCSx programs) from the command line: (the other arguments, option -> value)."""
@@ -591,7 +608,9 @@ def main(argv: list[str] | None = None) -> int:
     for name, value in petsc.items():  # the FEniCSx way: above the scene's petsc_options
         options[name] = value
     try:
-        return args.func(args)
+        code = args.func(args)
+        _report_unused(options, petsc)
+        return code
     except (GimpxError, ConvergenceError) as exc:
         _error(str(exc))
         return EXIT_ERROR

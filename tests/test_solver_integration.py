@@ -84,3 +84,17 @@ def test_command_line_petsc_options_reach_the_run(tmp_path):
     assert summary["linear_solver"]["rtol"] == pytest.approx(1e-12)
     assert summary["steps"][0]["linear_iterations"][0] > 1  # CG iterates
     assert not PETSc.Options().hasName("gimpx_ksp_type")
+
+
+def test_an_unused_command_line_petsc_option_is_reported(tmp_path, capsys):
+    from pathlib import Path
+
+    from gimpx.cli import main
+
+    scene = Path(gimpx.__file__).parents[1] / "demos" / "scenes" / "column_2d.toml"
+    code = main(["run", str(scene), "--out", str(tmp_path / "run"), "--steps", "1",
+                 "-gimpx_ksp_tpye", "cg"])
+    assert code == 0
+    err = capsys.readouterr().err
+    assert "the PETSc option -gimpx_ksp_tpye was not used by the run" in err
+    assert "Did you mean -gimpx_ksp_type?" in err
