@@ -13,7 +13,7 @@ $(STAMP): pyproject.toml
 install: $(STAMP)
 
 demo: $(STAMP)
-	$(PY) -m gimpx.cli demo column_2d --out $(OUT) --screenshot
+	$(PY) -m gimpx.cli demo column_2d --out $(OUT) --screenshot --overwrite
 
 test: $(STAMP)
 	$(PY) -m pytest -q
