@@ -18,13 +18,23 @@ import numpy as np
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from gimpx.problems import column_error, column_problem, is_root, prepare, save_results, say  # noqa: E402
+from gimpx.problems import (  # noqa: E402
+    column_error,
+    column_problem,
+    is_root,
+    prepare,
+    provenance,
+    save_results,
+    say,
+    write_result,
+)
 
 GRIDS = (5, 10, 20, 40, 80)
 
 
 def main(out: str | Path = "results/column_1d", screenshot: bool = True) -> dict:
     out = prepare(out)
+    started = provenance()  # the revision and date of the code that runs
     results = {}
     for scheme in ("mpm", "ugimp"):
         errors = []
@@ -49,6 +59,8 @@ def main(out: str | Path = "results/column_1d", screenshot: bool = True) -> dict
     fig.savefig(out / "convergence.png", dpi=120)
     plt.close(fig)
     save_results(out, "column_1d", results)
+    write_result(out, {"demo": "column_1d", "measure": "volume-weighted mean |sigma - exact| "
+                      "/ (rho g l0), one load step", "schemes": results}, started)
     return results
 
 

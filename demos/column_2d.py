@@ -26,8 +26,10 @@ from gimpx.problems import (  # noqa: E402
     column_stress_exact,
     gathered,
     prepare,
+    provenance,
     save_results,
     say,
+    write_result,
 )
 
 
@@ -45,6 +47,7 @@ def build_problem(cells: int = 20, points_per_cell: int = 2, scheme: str = "ugim
 # %%
 def main(out: str | Path = "results/column_2d", screenshot: bool = True) -> dict:
     out = prepare(out)
+    started = provenance()  # the revision and date of the code that runs
     problem = build_problem()
     scene = problem.scene
     solver = scene.run(out, progress=_print_step)
@@ -75,6 +78,9 @@ def main(out: str | Path = "results/column_2d", screenshot: bool = True) -> dict
     results = {"points": points.count, "error": error,
                "iterations": [r.iterations for r in solver.history]}
     save_results(out, "column_2d", results)
+    write_result(out, {"demo": "column_2d", "cells": 20, "points_per_cell": 2, "steps": 5,
+                       "scheme": "ugimp", "measure": "volume-weighted mean |sigma_yy - exact| "
+                       "/ (rho g l0)", **results}, started)
     print(f"column_2d: outputs in {out}/ (particles.pvd, grid.pvd, reactions.csv, summary.json, "
           "particles.png, stress_profile.png)")
     return results

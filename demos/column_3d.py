@@ -11,11 +11,20 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from gimpx.problems import column_error, column_problem, gathered, prepare, save_results
+from gimpx.problems import (
+    column_error,
+    column_problem,
+    gathered,
+    prepare,
+    provenance,
+    save_results,
+    write_result,
+)
 
 
 def main(out: str | Path = "results/column_3d", screenshot: bool = True) -> dict:
     out = prepare(out)
+    started = provenance()  # the revision and date of the code that runs
     problem = column_problem(3, 10, steps=2)
     solver = problem.scene.run(out)
     error = column_error(problem)
@@ -30,6 +39,9 @@ def main(out: str | Path = "results/column_3d", screenshot: bool = True) -> dict
                     title="sigma_zz (Pa)")
     results = {"points": points.count, "error": error}
     save_results(out, "column_3d", results)
+    write_result(out, {"demo": "column_3d", "cells": 10, "points_per_cell": 2, "steps": 2,
+                       "h_over_4_l0": 0.025, "measure": "volume-weighted mean |sigma_zz - "
+                       "exact| / (rho g l0)", **results}, started)
     return results
 
 

@@ -68,9 +68,11 @@ from gimpx.problems import (  # noqa: E402
     limit_stress,
     measure_block,
     prepare,
+    provenance,
     run_block,
     save_results,
     uniaxial_hardening_slope,
+    write_result,
 )
 from gimpx.solver import convergence_rate  # noqa: E402
 
@@ -84,6 +86,7 @@ from gimpx.solver import convergence_rate  # noqa: E402
 def main(out: str | Path = "results/compression_block", screenshot: bool = True,
          images: str | Path | None = None) -> dict:
     out = prepare(out)
+    started = provenance()  # the revision and date of the code that runs
     results: dict = {"first_yield_stress": first_yield_stress(1.0, 0.3),
                      "limit_stress": limit_stress(1.0)}
     curves = {}
@@ -139,10 +142,39 @@ def main(out: str | Path = "results/compression_block", screenshot: bool = True,
 
     _figure(curves, results, out / "plasticity_compression.png")
     save_results(out, "compression_block", results)
+    write_result(out, key_numbers(results, curves), started)
     if images is not None:
         Path(images).mkdir(parents=True, exist_ok=True)
         shutil.copy(out / "plasticity_compression.png", Path(images))
     return results
+
+
+def key_numbers(results: dict, curves: dict) -> dict:
+    """The numbers the documentation quotes (results/compression_block/result.json): per run
+    the relative errors of first yield and of the limit, the particle spread, the Newton
+    orders, the residuals of the first plastic step, the approach of the particle stress to
+    the limit at 2, 8 and 16 delta_y; the hardening slopes."""
+    s_lim = results["limit_stress"]
+    out: dict = {"demo": "compression_block",
+                 "first_yield_stress": results["first_yield_stress"], "limit_stress": s_lim,
+                 "runs": {}}
+    for label in ("mpm", "ugimp", "mpm_E1e3", "ugimp_E1e3"):
+        r, c = results[label], curves[label]
+        f = np.array(c["factor"])
+        first_plastic = int(np.argmax(f > 1.0 + 1e-6))
+        approach = {f"{k:g}": float(abs(c["syy_mean"][int(np.argmin(np.abs(f - k)))] / s_lim
+                                        - 1.0)) for k in (2.0, 8.0, 16.0)}
+        out["runs"][label] = {
+            **{k: v for k, v in r.items() if k != "newton_rates"},
+            "newton_rate_range": [min(r["newton_rates"]), max(r["newton_rates"])],
+            "first_plastic_step": {"factors": [float(f[first_plastic - 1]),
+                                               float(f[first_plastic])],
+                                   "residuals": c["residuals"][first_plastic][1:]},
+            "limit_approach_particles": approach}
+    out["hardening"] = {k: v for k, v in results["hardening"].items()
+                        if k != "slope_error_by_step"}
+    out["bar_hardening"] = results["bar_hardening"]
+    return out
 
 
 def _figure(curves: dict, results: dict, path: Path) -> None:

@@ -23,11 +23,14 @@ import gimpx  # noqa: E402
 from gimpx.problems import (  # noqa: E402
     is_root,
     prepare,
+    provenance,
     rank_sum,
     save_results,
     say,
     self_weight_column,  # noqa: E402
+    write_result,
 )
+from gimpx.solver import convergence_rate  # noqa: E402
 
 
 class StiffeningElastic(gimpx.Material):
@@ -65,6 +68,7 @@ def main(out: str | Path = "results/custom_material", screenshot: bool = True) -
     from gimpx._dolfinx import dolfinx
 
     out = prepare(out)
+    started = provenance()  # the revision and date of the code that runs
     scene = self_weight_column(2, 10, steps=4, E=1e5)
     scene.material = StiffeningElastic(E=1e5, nu=0.0, beta=2e3)
     solver = scene.run(out)
@@ -82,7 +86,19 @@ def main(out: str | Path = "results/custom_material", screenshot: bool = True) -
                "residuals": [r.residuals for r in solver.history],
                "integral_uy_last_step": float(mean_uy)}
     save_results(out, "custom_material", results)
+    write_result(out, {"demo": "custom_material", "E": 1e5, "nu": 0.0, "beta": 2e3,
+                       "cells": 10, "steps": 4, **results,
+                       "newton_rates": [_rate(r.residuals) for r in solver.history]}, started)
     return results
+
+
+def _rate(residuals: list[float]) -> float | None:
+    """The observed Newton order of a step (None with fewer than three residuals above
+    round-off)."""
+    try:
+        return convergence_rate(residuals)
+    except ValueError:
+        return None
 
 
 if __name__ == "__main__":

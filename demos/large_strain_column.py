@@ -43,9 +43,11 @@ from gimpx.problems import (  # noqa: E402
     gathered,
     is_root,
     prepare,
+    provenance,
     save_results,
     say,
     self_weight_column,
+    write_result,
 )
 from gimpx.solver import convergence_rate  # noqa: E402
 
@@ -81,6 +83,7 @@ def newton_rates(solver) -> list[float]:
 # %%
 def main(out: str | Path = "results/large_strain_column", screenshot: bool = True) -> dict:
     out = prepare(out)
+    started = provenance()  # the revision and date of the code that runs
     settlement = hencky_column_settlement(L0, E, RHO, G)
     results: dict = {"E": E, "rho": RHO, "g": G, "l0": L0, "steps": STEPS,
                      "settlement_exact": settlement, "settlement_ratio": settlement / L0}
@@ -88,7 +91,7 @@ def main(out: str | Path = "results/large_strain_column", screenshot: bool = Tru
     profiles = {}
     pictured = {}
     for scheme in SCHEMES:
-        e_s, e_u, tops, rates, times = [], [], [], [], []
+        e_s, e_u, tops, tops_exact, rates, iterations, times = [], [], [], [], [], [], []
         for cells in GRIDS:
             scene = large_strain_column(cells, scheme)
             t0 = time.perf_counter()
@@ -96,12 +99,15 @@ def main(out: str | Path = "results/large_strain_column", screenshot: bool = Tru
             times.append(time.perf_counter() - t0)
             e_s.append(column_error(scene, L0, RHO, G))
             rates.append(float(np.min(newton_rates(solver))))
+            its = [r.iterations for r in solver.history]
+            iterations.append([min(its), max(its)])
             p = gathered(scene)  # all the points on rank 0, None on the others
             if p is None:
                 continue
             e_u.append(hencky_column_displacement_error(p, L0, E, RHO, G))
             top = np.argmax(p.x0[:, 1])
             tops.append(float(-p.displacement[top, 1]))
+            tops_exact.append(float(-hencky_column_displacement(p.x0[top, 1], L0, E, RHO, G)))
             if cells == 40:
                 profiles[scheme] = p.copy()
             if cells == 20:
@@ -112,7 +118,9 @@ def main(out: str | Path = "results/large_strain_column", screenshot: bool = Tru
         order_u = np.log2(np.array(e_u[:-1]) / np.array(e_u[1:])).tolist()
         results[scheme] = {"cells": list(GRIDS), "stress_error": e_s, "stress_order": order_s,
                            "displacement_error": e_u, "displacement_order": order_u,
-                           "top_point_settlement": tops, "min_newton_rate": rates,
+                           "top_point_settlement": tops,
+                           "top_point_settlement_exact": tops_exact,
+                           "min_newton_rate": rates, "newton_iterations": iterations,
                            "time": times}
         print(f"{scheme:7s} e_sigma {np.round(e_s, 6).tolist()} orders "
               f"{np.round(order_s, 2).tolist()}")
@@ -174,6 +182,7 @@ def main(out: str | Path = "results/large_strain_column", screenshot: bool = Tru
                               window_size=(500, 900))
         plotter.close()
     save_results(out, "large_strain_column", results)
+    write_result(out, {"demo": "large_strain_column", **results}, started)
     return results
 
 

@@ -30,18 +30,41 @@ from gimpx.problems import (  # noqa: E402
     gathered,
     is_root,
     prepare,
+    provenance,
     save_results,
     say,
+    write_result,
 )
 
 GRIDS = (10, 20, 40, 80)
 SCHEMES = ("mpm", "ugimp", "cpgimp")
 
 
+def key_numbers(results: dict, profiles: dict, settlement: dict, scale: float) -> dict:
+    """The numbers the documentation quotes (results/mpm_vs_gimp/result.json): per scheme the
+    errors and orders under refinement and, on 40 cells, the mean point-to-point jump of the
+    stress error along the column and its largest deviation (both over rho g l0) and the
+    settlement of the top point over l0."""
+    out: dict = {"demo": "mpm_vs_gimp", "E": 3e4, "steps": 20,
+                 "measure": "volume-weighted mean |sigma_yy - exact| / (rho g l0)",
+                 "schemes": {}}
+    for scheme in SCHEMES:
+        y0, s, exact = profiles[scheme]
+        error = (s - exact)[np.argsort(y0)] / scale
+        out["schemes"][scheme] = {
+            **{k: results[scheme][k] for k in ("cells", "error", "order", "time")},
+            "cells_40": {"mean_jump": float(np.mean(np.abs(np.diff(error)))),
+                         "max_deviation": float(np.max(np.abs(error))),
+                         "top_settlement_over_l0": settlement[scheme]}}
+    return out
+
+
 def main(out: str | Path = "results/mpm_vs_gimp", screenshot: bool = True) -> dict:
     out = prepare(out)
+    started = provenance()  # the revision and date of the code that runs
     results: dict = {}
     profiles = {}
+    settlement = {}
     for scheme in SCHEMES:
         errors, times = [], []
         for cells in GRIDS:
@@ -55,6 +78,11 @@ def main(out: str | Path = "results/mpm_vs_gimp", screenshot: bool = True) -> di
             if p is not None:
                 profiles[scheme] = (p.x0[:, 1].copy(), p.stress[:, 1, 1].copy(),
                                     column_stress_exact(p, **problem.parameters))
+                top = int(np.argmax(p.x0[:, 1]))
+                settlement[scheme] = float(-p.displacement[top, 1]
+                                           / problem.parameters["height"])
+                scale = float(np.prod([problem.parameters[k]
+                                       for k in ("density", "g", "height")]))
         orders = np.log2(np.array(errors[:-1]) / np.array(errors[1:])).tolist()
         results[scheme] = {"cells": list(GRIDS), "error": errors, "order": orders,
                            "time": times}
@@ -83,6 +111,7 @@ def main(out: str | Path = "results/mpm_vs_gimp", screenshot: bool = True) -> di
     fig.savefig(out / "mpm_vs_gimp.png", dpi=120)
     plt.close(fig)
     save_results(out, "mpm_vs_gimp", results)
+    write_result(out, key_numbers(results, profiles, settlement, scale), started)
     return results
 
 

@@ -52,7 +52,16 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 import gimpx  # noqa: E402
 from gimpx.parallel import global_count  # noqa: E402
-from gimpx.problems import failure_reason, gathered, is_root, prepare, rank_sum, save_results  # noqa: E402
+from gimpx.problems import (  # noqa: E402
+    failure_reason,
+    gathered,
+    is_root,
+    prepare,
+    provenance,
+    rank_sum,
+    save_results,
+    write_result,
+)
 from gimpx.solver import Solver  # noqa: E402
 
 N_MAX = 5.0  # gamma H / c_u at load factor 1
@@ -124,6 +133,26 @@ def run(scene: gimpx.Scene) -> tuple[Solver, dict]:
     return solver, rows
 
 
+def key_numbers(results: dict, cases: tuple) -> dict:
+    """The numbers the documentation quotes (results/slope_collapse/result.json): per run the
+    collapse estimate gamma H / c_u (the last converged load factor), its difference from 3.78
+    and 3.83, the largest displacement over H, the largest plastic strain, why the next step
+    failed and the run time."""
+    out: dict = {"demo": "slope_collapse", "upper_bound_chen": UPPER_BOUND,
+                 "exact_about": EXACT_BRACKET, "runs": {}}
+    for label, n, E, finite in cases:
+        r = results[label]
+        out["runs"][label] = {
+            "cells_per_H": n, "E_over_c_u": E, "finite_strain": finite,
+            "collapse": r["collapse"],
+            "vs_exact_about": r["collapse"] / EXACT_BRACKET - 1.0,
+            "vs_upper_bound": r["collapse"] / UPPER_BOUND - 1.0,
+            "max_displacement_over_H": r["max_displacement"],
+            "max_eq_plastic_strain": r["max_eq_plastic_strain"],
+            "failure": r["failure"], "points": r["points"], "time_s": r["time"]}
+    return out
+
+
 def magnified(points: gimpx.MaterialPoints, factor: float) -> gimpx.MaterialPoints:
     """A copy of the points drawn at x0 + factor * displacement (for a picture)."""
     out = points.copy()
@@ -134,6 +163,7 @@ def magnified(points: gimpx.MaterialPoints, factor: float) -> gimpx.MaterialPoin
 def main(out: str | Path = "results/slope_collapse", screenshot: bool = True,
          images: str | Path | None = None) -> dict:
     out = prepare(out)
+    started = provenance()  # the revision and date of the code that runs
     results: dict = {"upper_bound_chen": UPPER_BOUND, "exact_about": EXACT_BRACKET}
     cases = (("small_n10", 10, 1e4, False), ("small_n20", 20, 1e4, False),
              ("finite_n20", 20, 1e4, True), ("finite_n20_E1e3", 20, 1e3, True))
@@ -170,6 +200,7 @@ def main(out: str | Path = "results/slope_collapse", screenshot: bool = True,
             plotter.close()
             names.append(name)
     save_results(out, "slope_collapse", results)
+    write_result(out, key_numbers(results, cases), started)
     if images is not None:
         Path(images).mkdir(parents=True, exist_ok=True)
         for name in names:

@@ -56,7 +56,14 @@ import matplotlib.pyplot as plt  # noqa: E402
 import gimpx  # noqa: E402
 from gimpx import problems  # noqa: E402
 from gimpx.gradient import GradientPlasticity  # noqa: E402
-from gimpx.problems import gathered, is_root, prepare, save_results  # noqa: E402
+from gimpx.problems import (  # noqa: E402
+    gathered,
+    is_root,
+    prepare,
+    provenance,
+    save_results,
+    write_result,
+)
 from gimpx.solver import Solver  # noqa: E402
 
 GRIDS = (80, 160, 320, 640)
@@ -149,6 +156,7 @@ def one_cell_slope(cells: int, length: float = 10.0, E: float = 1000.0) -> float
 def main(out: str | Path = "results/softening_bar", screenshot: bool = True,
          images: str | Path | None = None) -> dict:
     out = prepare(out)
+    started = provenance()  # the revision and date of the code that runs
     c = GradientPlasticity.from_band_width(WIDTH, H).c
     results: dict = {"cells": list(GRIDS), "c": c, "band_width": WIDTH, "H": H,
                      "perturbation": PERTURBATION,
@@ -193,10 +201,44 @@ def main(out: str | Path = "results/softening_bar", screenshot: bool = True,
     results["time"] = time.perf_counter() - t0
     _figure(runs, results, out / "gradient_softening_bar.png")
     save_results(out, "softening_bar", results)
+    write_result(out, key_numbers(results), started)
     if images is not None:
         Path(images).mkdir(parents=True, exist_ok=True)
         shutil.copy(out / "gradient_softening_bar.png", Path(images))
     return results
+
+
+def key_numbers(results: dict) -> dict:
+    """The numbers the documentation quotes (results/softening_bar/result.json): per model and
+    grid the curve and profile errors (as fractions of sigma_y_weak = 0.9 and of the peak of
+    kappa), the post-peak slope, the plastic zone's width, where a run failed, the largest
+    Newton iteration count and the run time; the observed orders, the effect of the 0.1 %
+    perturbation and the time of all runs."""
+    sigma_y_weak = 0.9
+    out: dict = {"demo": "softening_bar",
+                 **{k: results[k] for k in ("cells", "c", "band_width", "H", "perturbation",
+                                            "exact_post_peak_slope", "one_cell_slope")},
+                 "sigma_y_weak": sigma_y_weak, "models": {}}
+    for model in MODELS:
+        out["models"][model] = {}
+        for cells in GRIDS:
+            r = results[model][str(cells)]
+            entry = {k: r[k] for k in ("curve_error", "profile_error", "post_peak_slope",
+                                       "zone_width") if k in r}
+            if "curve_error" in entry:
+                entry["curve_error_over_sigma_y_weak"] = entry["curve_error"] / sigma_y_weak
+            failure = r["failure"]
+            entry.update({"steps_converged": r["steps_converged"],
+                          "failure": None if failure is None
+                          else {"step": failure["step"], "u": failure["u"]},
+                          "max_newton_iterations": max(r["iterations"], default=None),
+                          "time_s": r["time"]})
+            out["models"][model][str(cells)] = entry
+    for key in ("curve_error_orders", "profile_error_orders", "curve_error_orders_laplacian",
+                "profile_error_orders_laplacian", "gradient_perturbation_effect"):
+        out[key] = results[key]
+    out["time_s"] = results["time"]
+    return out
 
 
 def _figure(runs: dict, results: dict, path: Path) -> None:

@@ -45,8 +45,10 @@ from gimpx.problems import (  # noqa: E402
     is_root,
     local_softening_bar,
     prepare,
+    provenance,
     run_local_softening_bar,
     save_results,
+    write_result,
 )
 
 E, SIGMA_Y, H, LENGTH, WEAK = (LOCAL_BAR[k] for k in ("E", "sigma_y", "H", "length", "weak"))
@@ -64,6 +66,7 @@ SNAP_BACK_GRID = 65
 def main(out: str | Path = "results/softening_bar_local", screenshot: bool = True,
          images: str | Path | None = None) -> dict:
     out = prepare(out)
+    started = provenance()  # the revision and date of the code that runs
     results: dict = {"E": E, "H": H, "sigma_y": SIGMA_Y, "snap_back_below_h": LENGTH * abs(H) / E}
     for cells in (*GRIDS, SNAP_BACK_GRID):
         problem = local_softening_bar(cells)
@@ -85,10 +88,27 @@ def main(out: str | Path = "results/softening_bar_local", screenshot: bool = Tru
         return {}
     _figure(results, out / "softening_bar_local.png")
     save_results(out, "softening_bar_local", results)
+    write_result(out, key_numbers(results), started)
     if images is not None:
         Path(images).mkdir(parents=True, exist_ok=True)
         shutil.copy(out / "softening_bar_local.png", Path(images))
     return results
+
+
+def key_numbers(results: dict) -> dict:
+    """The numbers the documentation quotes (results/softening_bar_local/result.json): per
+    grid the peak, the post-peak slope and the dissipated energy with their closed forms, the
+    plastic points, the largest plastic strain and where a run stopped."""
+    out: dict = {"demo": "softening_bar_local",
+                 **{k: results[k] for k in ("E", "H", "sigma_y", "snap_back_below_h")},
+                 "grids": {}}
+    for cells in (*GRIDS, SNAP_BACK_GRID):
+        r = results[str(cells)]
+        out["grids"][str(cells)] = {
+            **{k: r.get(k) for k in ("h", "peak", "slope", "slope_exact", "dissipated",
+                                     "dissipated_exact", "plastic_points", "failure")},
+            "max_eq_plastic_strain": float(max(r["eq_plastic_strain"]))}
+    return out
 
 
 def _figure(results: dict, path: Path) -> None:
