@@ -69,7 +69,10 @@ from gimpx.solver import Solver  # noqa: E402
 GRIDS = (80, 160, 320, 640)
 WIDTH, H = 1.0, -50.0  # the band width of the gradient model and the softening modulus
 PERTURBATION = 1e-3  # relative weakening of the cell [L/2, L/2 + h]
-MODELS = ("gradient", "gradient_laplacian", "gradient_perturbed", "local", "local_perturbed")
+#: "gradient_point": the gradient form with the point plastic strain in the elastic law
+#: (``plastic_strain="point"``), for comparison with the default cell mean
+MODELS = ("gradient", "gradient_laplacian", "gradient_perturbed", "gradient_point", "local",
+          "local_perturbed")
 
 
 # %% [markdown]
@@ -81,10 +84,10 @@ MODELS = ("gradient", "gradient_laplacian", "gradient_perturbed", "local", "loca
 
 # %%
 def run_bar(cells: int, gradient_c: float | None, perturbed: bool = False,
-            form: str = "gradient") -> dict:
+            form: str = "gradient", plastic_strain: str = "cell") -> dict:
     """Run the bar on ``cells`` cells; returns u, |sigma|, the final kappa and the failure."""
     problem = problems.softening_bar_problem(cells, gradient_c=gradient_c, hardening=H,
-                                             gradient_form=form)
+                                             gradient_form=form, plastic_strain=plastic_strain)
     scene, b = problem.scene, problem.parameters
     if perturbed:
         h = b["length"] / cells
@@ -169,7 +172,8 @@ def main(out: str | Path = "results/softening_bar", screenshot: bool = True,
         for cells in GRIDS:
             run = run_bar(cells, c if model.startswith("gradient") else None,
                           perturbed=model.endswith("perturbed"),
-                          form="laplacian" if model.endswith("laplacian") else "gradient")
+                          form="laplacian" if model.endswith("laplacian") else "gradient",
+                          plastic_strain="point" if model.endswith("point") else "cell")
             runs[model][cells] = run
             if not is_root():
                 continue
@@ -211,7 +215,8 @@ def main(out: str | Path = "results/softening_bar", screenshot: bool = True,
 def key_numbers(results: dict) -> dict:
     """The numbers the documentation quotes (results/softening_bar/result.json): per model and
     grid the curve and profile errors (as fractions of sigma_y_weak = 0.9 and of the peak of
-    kappa), the post-peak slope, the plastic zone's width, where a run failed, the largest
+    kappa), the post-peak slope and the width w_eff of a zone with that slope
+    (1/slope = L/E + w_eff/H), the plastic zone's width, where a run failed, the largest
     Newton iteration count and the run time; the observed orders, the effect of the 0.1 %
     perturbation and the time of all runs."""
     sigma_y_weak = 0.9
@@ -227,6 +232,8 @@ def key_numbers(results: dict) -> dict:
                                        "zone_width") if k in r}
             if "curve_error" in entry:
                 entry["curve_error_over_sigma_y_weak"] = entry["curve_error"] / sigma_y_weak
+            if "post_peak_slope" in entry:  # 1/slope = L/E + w_eff/H: the zone's apparent width
+                entry["effective_width"] = H * (1.0 / entry["post_peak_slope"] - 10.0 / 1000.0)
             failure = r["failure"]
             entry.update({"steps_converged": r["steps_converged"],
                           "failure": None if failure is None
