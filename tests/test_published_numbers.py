@@ -9,6 +9,7 @@ page too, and a page may not quote a number its file does not hold.
 from __future__ import annotations
 
 import json
+import math
 import re
 import subprocess
 from pathlib import Path
@@ -48,6 +49,142 @@ def band(model: str, grid: str, key: str = "width_half", name: str = "shear_band
 
 def widths(model: str, grids: list[str], sep: str) -> str:
     return sep.join(f"{band(model, g):.3f}" for g in grids)
+
+
+def sci(x: float, digits: int = 2) -> str:
+    """Scientific notation as the pages print it: sci(0.0114, 2) = '1.1e-2', sci(0.0, 1) = '0'."""
+    if x == 0.0:
+        return "0"
+    text = f"{x:.{digits - 1}e}"
+    mantissa, exponent = text.split("e")
+    return f"{mantissa}e{int(exponent)}"
+
+
+def fixed(x: float, digits: int = 2) -> str:
+    """``digits`` significant digits in fixed notation: fixed(0.00100) = '0.0010'."""
+    decimals = max(digits - 1 - math.floor(math.log10(abs(x))), 0)
+    return f"{x:.{decimals}f}"
+
+
+def span(values, fmt: str, sep: str = "-") -> str:
+    """'min-max' of the values, formatted: the range a page quotes."""
+    return f"{min(values):{fmt}}{sep}{max(values):{fmt}}"
+
+
+def one(values, fmt: str) -> str:
+    """The single formatted value that all the values round to (else all of them, which no
+    page quotes)."""
+    return "/".join(sorted({f"{v:{fmt}}" for v in values}))
+
+
+def minus(text: str) -> str:
+    """A number with the typographic minus sign of docs/finite_strain.md's tables."""
+    return text.replace("-", "\u2212")
+
+
+def tip_rounded(label: str, sep: str) -> str:
+    """The cantilever's tip errors at the last load to 0.1 %: '2.3%/1.6%'."""
+    run = load("docs/results/cantilever.json")["runs"][label]
+    return f"{100 * run['dv_error'][-1]:.1f}%{sep}{100 * run['dh_error'][-1]:.1f}%"
+
+
+def demo(name: str) -> dict:
+    return load(f"docs/results/{name}.json")
+
+
+def column_1d(key: str) -> list:
+    return [v for s in ("mpm", "ugimp") for v in demo("column_1d")["schemes"][s][key]]
+
+
+def crossing(scheme: str) -> dict:
+    return demo("mpm_vs_gimp")["schemes"][scheme]
+
+
+def block(run: str) -> dict:
+    return demo("compression_block")["runs"][run]
+
+
+def block_rate(residuals: list[float]) -> float:
+    r0, r1, r2 = residuals[-3:]
+    return math.log(r2 / r1) / math.log(r1 / r0)
+
+
+def large_strain_row(scheme: str, k: int) -> str:
+    """A row of docs/finite_strain.md 4.1's table from the stored run."""
+    r = demo("large_strain_column")[scheme]
+    label = {"mpm": "MPM", "ugimp": "uGIMP", "cpgimp": "cpGIMP"}[scheme] if k == 0 else ""
+    order_s = minus(f"{r['stress_order'][k - 1]:.2f}") if k else ""
+    order_u = minus(f"{r['displacement_order'][k - 1]:.2f}") if k else ""
+    top = minus(f"{-r['top_point_settlement'][k]:.4f}")
+    if scheme != "ugimp":  # the page gives the exact value for MPM and cpGIMP
+        top += minus(f" ({-r['top_point_settlement_exact'][k]:.4f})")
+    return (f"| {label} | {r['cells'][k]} | {sci(r['stress_error'][k], 3)} | {order_s} | "
+            f"{sci(r['displacement_error'][k], 3)} | {order_u} | {top} |")
+
+
+def large_strain(key: str) -> list:
+    d = demo("large_strain_column")
+    return [v for s in ("mpm", "ugimp", "cpgimp") for v in d[s][key]]
+
+
+SLOPE_RUNS = {"small_n10": "small strain, E/c_u = 1e4 | H/10",
+              "small_n20": "small strain, E/c_u = 1e4 | H/20",
+              "finite_n20": "finite strain (`gimpx.FiniteStrain()`), E/c_u = 1e4 | H/20",
+              "finite_n20_E1e3": "finite strain, E/c_u = 1e3 | H/20"}
+
+
+def cut(run: str) -> dict:
+    return demo("slope_collapse")["runs"][run]
+
+
+def slope_row(run: str) -> str:
+    r = cut(run)
+    return (f"| {SLOPE_RUNS[run]} | {r['collapse']:.3f} | {percent(r['vs_exact_about'])} | "
+            f"{percent(r['vs_upper_bound'])} | {r['max_displacement_over_H']:.3f} H | "
+            f"{r['time_s']:.0f} s |")
+
+
+LOCAL_GRIDS_1D = ["5", "9", "17", "33"]
+
+
+def local_bar(cells: str) -> dict:
+    return demo("softening_bar_local")["grids"][cells]
+
+
+def local_bar_row(cells: str) -> str:
+    r, E = local_bar(cells), demo("softening_bar_local")["E"]
+    return (f"| {cells} | {r['slope'] / E:.4g} E | {r['slope_exact'] / E:.4g} E | "
+            f"{sci(r['dissipated'], 4)} | {sci(r['dissipated_exact'], 4)} |")
+
+
+def local_bar_excess() -> list[float]:
+    return [abs(local_bar(c)[k] / local_bar(c)[f"{k}_exact"] - 1.0)
+            for c in LOCAL_GRIDS_1D for k in ("slope", "dissipated")]
+
+
+BAR_GRIDS = ["80", "160", "320", "640"]
+
+
+def bar(model: str, key: str) -> list:
+    return [demo("softening_bar")["models"][model][n][key] for n in BAR_GRIDS]
+
+
+def bar_row(model: str, key: str, fmt) -> str:
+    """The four grid columns of a row of docs/gradient_plasticity.md 4's table."""
+    return " | ".join(fmt(v) for v in bar(model, key)) + " |"
+
+
+def bar_percent(model: str, key: str = "curve_error_over_sigma_y_weak") -> str:
+    return bar_row(model, key, lambda v: f"{fixed(100 * v)} %")
+
+
+def fixed_span(values) -> str:
+    """'min-max' of the values in percent, two significant digits: '0.21-0.27'."""
+    return f"{fixed(100 * min(values))}-{fixed(100 * max(values))}"
+
+
+def point_percent(v: float) -> str:
+    return f"{100 * v:.1f}" if v >= 0.01 else fixed(100 * v)
 
 
 GRADIENT_GRIDS = ["20x40", "30x60", "40x80"]
@@ -95,6 +232,178 @@ CLAIMS = [
      f"({band('gradient', '50x100', 'width_half_over_w', 'shear_band_50'):.3f} w)"),
     ("docs/theory.md", lambda: widths("gradient", GRADIENT_GRIDS, " / ")
      + f" / {band('gradient', '50x100', name='shear_band_50'):.3f} on 20x40 ... 50x100"),
+    # the cantilever, as docs/hard_cases.md and docs/theory.md round it
+    ("docs/hard_cases.md", lambda: "tip errors "
+     + tip_rounded("cpgimp, 8 cells/t, ghost penalty", "/") + " at PL^2/EI = 10"),
+    ("docs/theory.md", lambda: "tip errors "
+     + tip_rounded("cpgimp, 4 cells/t, ghost penalty", " / ")
+     + " (4 cells through t, ghost penalty)"),
+    # the columns
+    ("docs/demos.md", lambda: f"error {sci(demo('column_2d')['error'])} of rho g l0; "
+     f"{ {1: 'one'}.get(max(demo('column_2d')['iterations'])) } Newton iteration per step"),
+    ("docs/demos.md", lambda: f"error h/(4 l0) ({one(column_1d('error')[0::5], '.4f')} on 5 cells "
+     f"to {one(column_1d('error')[4::5], '.4f')} on 80), order {one(column_1d('order'), '.2f')} "
+     "for MPM and uGIMP alike"),
+    ("docs/demos.md", lambda: f"error {demo('column_3d')['error']:.4f} against h/(4 l0) = 0.025"),
+    ("docs/theory.md", lambda: f"error {one(column_1d('error')[1::5], '.4f')} = h/(4 l0) (1D, one "
+     f"step); {demo('column_3d')['error']:.4f} (3D, 2 steps)"),
+    # cell crossing
+    ("docs/demos.md", lambda: "settles by "
+     f"{100 * crossing('cpgimp')['cells_40']['top_settlement_over_l0']:.1f}% over 20 load steps"),
+    ("docs/demos.md", lambda: f"error stays at {span(crossing('mpm')['error'], '.2f')} under "
+     "refinement"),
+    ("docs/demos.md", lambda: f"near 1e-2 ({span(crossing('ugimp')['error'], '.3f')}:"),
+    ("docs/demos.md", lambda: "cpGIMP converges at order "
+     f"{span(crossing('cpgimp')['order'], '.1f')} (`docs/results/mpm_vs_gimp.json`)"),
+    ("docs/hard_cases.md", lambda: "settles by "
+     f"{100 * crossing('cpgimp')['cells_40']['top_settlement_over_l0']:.1f}% over 20 steps"),
+    ("docs/hard_cases.md", lambda: "(normalised by rho g l0): " + ", ".join(
+        f"{name} {crossing(s)['cells_40']['mean_jump']:.2g}"
+        for s, name in (("mpm", "MPM"), ("ugimp", "uGIMP"), ("cpgimp", "cpGIMP")))),
+    ("docs/hard_cases.md", lambda: "the largest deviation: " + ", ".join(
+        f"{crossing(s)['cells_40']['max_deviation']:.2g}" for s in ("mpm", "ugimp", "cpgimp"))),
+    ("docs/hard_cases.md", lambda: f"({span(crossing('mpm')['error'], '.2f')} on 10 to 80 cells); "
+     f"cpGIMP converges at order {span(crossing('cpgimp')['order'], '.1f')}"),
+    ("docs/theory.md", lambda: f"MPM {span(crossing('mpm')['error'], '.2f')} (no convergence), "
+     f"cpGIMP order {span(crossing('cpgimp')['order'], '.1f')}"),
+    # the custom material
+    ("docs/demos.md", lambda: f"({span(demo('custom_material')['iterations'], 'd')} iterations per "
+     f"step, observed order {span(demo('custom_material')['newton_rates'], '.2f')})"),
+    # the large-strain column
+    ("docs/demos.md", lambda: "settling by "
+     f"{100 * demo('large_strain_column')['settlement_ratio']:.2f}% of its height"),
+    *[("docs/finite_strain.md", lambda s=s, k=k: large_strain_row(s, k))
+      for s in ("mpm", "ugimp", "cpgimp") for k in range(4)],
+    ("docs/finite_strain.md", lambda: "converges in "
+     f"{span([v for its in large_strain('newton_iterations') for v in its], 'd')} iterations with "
+     "an observed order of at least "
+     f"{math.floor(100 * min(large_strain('min_newton_rate'))) / 100:.2f}"),
+    # the compression block
+    *[("docs/plasticity.md", lambda row=row, cells=cells: f"| {row} | " + " | ".join(
+        " / ".join(sci(block(run)[key] if i is None else block(run)[key][i], d)
+                   for key, i, d in cell)
+        for run, cell in zip(("mpm", "ugimp"), cells, strict=True)) + " |")
+      for row, cells in (
+          ("ε̄_p at (1 - 1e-7) δ_y / at (1 + 1e-7) δ_y",
+           [[("first_yield_bracket", 0, 1), ("first_yield_bracket", 1, 2)]] * 2),
+          ("first-yield stress, reaction / W", [[("first_yield_reaction_error", None, 2)]] * 2),
+          ("first-yield stress, particles", [[("first_yield_particle_error", None, 1)]] * 2),
+          ("first-yield displacement (elastic step, σ_eq → σ_y)",
+           [[("first_yield_displacement_error", None, 1)]] * 2),
+          ("limit at 40 δ_y, reaction / W", [[("limit_reaction_error", None, 2)]] * 2),
+          ("limit at 40 δ_y, particles (volume mean)", [[("limit_particle_error", None, 1)]] * 2),
+          ("spread of the particle σ_yy at 40 δ_y (max - min)/limit",
+           [[("limit_particle_spread", None, 1)], [("limit_particle_spread", None, 2)]]))],
+    ("docs/plasticity.md", lambda: "| hardening H = E/10, slope after 30 δ_y, particles / "
+     f"reaction | {sci(demo('compression_block')['hardening']['slope_particles_error'], 1)} / "
+     f"{sci(demo('compression_block')['hardening']['slope_reaction_error'], 2)} | |"),
+    ("docs/plasticity.md", lambda: "| 1D bar, plastic slope E H/(E + H) | "
+     f"{sci(demo('compression_block')['bar_hardening']['slope_error'], 2)} | |"),
+    ("docs/plasticity.md", lambda: "the particle error is " + ", ".join(
+        f"{one([sci(block(r)['limit_approach_particles'][k]) for r in ('mpm', 'ugimp')], 's')} "
+        f"at {k} δ_y" for k in ("2", "8", "16")) + " (MPM and uGIMP alike)"),
+    ("docs/plasticity.md", lambda: "reaction / W low by "
+     f"{sci(-block('mpm_E1e3')['first_yield_reaction_error'])} (first yield) and "
+     f"{sci(-block('mpm_E1e3')['limit_reaction_error'])} (limit)"),
+    ("docs/plasticity.md", lambda: "MPM particle stresses still exact ("
+     + sci(max(abs(block("mpm_E1e3")[k])
+               for k in ("first_yield_particle_error", "limit_particle_error")), 1)),
+    ("docs/plasticity.md", lambda: "uGIMP particle stresses spread by "
+     f"{100 * block('ugimp_E1e3')['limit_particle_spread']:.0f} % at 40 δ_y"),
+    ("docs/plasticity.md", lambda: "increment is applied, left out): " + ", ".join(
+        sci(r) for r in block("ugimp")["first_plastic_step"]["residuals"])
+     + f", observed order (`gimpx.solver.convergence_rate`) "
+     f"{block_rate(block('ugimp')['first_plastic_step']['residuals']):.1f}"),
+    ("docs/plasticity.md", lambda: "over all plastic steps of the block "
+     f"{one([v for r in ('mpm', 'ugimp') for v in block(r)['newton_rate_range']], '.2f')} (MPM and"
+     f" uGIMP at σ_y/E = 1e-8), {span(block('ugimp_E1e3')['newton_rate_range'], '.2f')} (uGIMP "
+     "at σ_y/E = 1e-3)"),
+    # the vertical cut
+    *[("docs/plasticity.md", lambda run=run: slope_row(run)) for run in SLOPE_RUNS],
+    ("docs/plasticity.md", lambda: f"({cut('small_n10')['collapse']:.3f} → "
+     f"{cut('small_n20')['collapse']:.3f}) towards the bracket"),
+    ("docs/plasticity.md", lambda: "the finite-strain run adds little "
+     f"({percent(cut('finite_n20')['collapse'] / cut('small_n20')['collapse'] - 1)}, the geometry"),
+    ("docs/plasticity.md", lambda: "stays small (below 1 % of H)" if max(
+        cut(r)["max_displacement_over_H"] for r in SLOPE_RUNS) < 0.01 else "larger than 1 %"),
+    ("docs/demos.md", lambda: f"gamma H / c_u = {cut('small_n20')['collapse']:.3f} (h = H/20, "
+     "small strain)"),
+    # the local softening bar
+    *[("docs/plasticity.md", lambda c=c: local_bar_row(c)) for c in LOCAL_GRIDS_1D],
+    ("docs/plasticity.md", lambda: "| 65 | snap-back (closed form "
+     f"+{local_bar('65')['slope_exact'] / demo('softening_bar_local')['E']:.1f} E) | | stops at "
+     "the peak |" if local_bar("65")["failure"] else "65 did not stop"),
+    ("docs/plasticity.md", lambda: "changes by a factor "
+     f"{local_bar('33')['slope'] / local_bar('5')['slope']:.0f} between 5 and 33 cells"),
+    ("docs/plasticity.md", lambda: "Exactly two points (one cell) are plastic on every grid"
+     if {local_bar(c)["plastic_points"] for c in LOCAL_GRIDS_1D} == {2} else "not two points"),
+    ("docs/plasticity.md", lambda: "over the closed form "
+     f"({span([100 * v for v in local_bar_excess()], '.1f')} %)"),
+    ("docs/plasticity.md", lambda: "the plastic strain in the zone "
+     f"({100 * max(local_bar(c)['max_eq_plastic_strain'] for c in LOCAL_GRIDS_1D):.2f} %)"),
+    # the gradient softening bar
+    ("docs/gradient_plasticity.md", lambda: "| **gradient form** (default): curve error / "
+     "sigma_y_weak | " + bar_percent("gradient")),
+    ("docs/gradient_plasticity.md", lambda: "| profile error | " + bar_percent("gradient",
+                                                                               "profile_error")),
+    ("docs/gradient_plasticity.md", lambda: "| post-peak slope (exact -100) | "
+     + bar_row("gradient", "post_peak_slope", lambda v: f"{v:.2f}")),
+    ("docs/gradient_plasticity.md", lambda: "| **Laplacian form**: curve error / sigma_y_weak | "
+     + bar_percent("gradient_laplacian")),
+    ("docs/gradient_plasticity.md", lambda: "| observed order | | " + " | ".join(
+        f"{v:.2f}" for v in demo("softening_bar")["curve_error_orders_laplacian"]) + " |"),
+    ("docs/gradient_plasticity.md", lambda: "| profile error | "
+     + bar_percent("gradient_laplacian", "profile_error")),
+    ("docs/gradient_plasticity.md", lambda: "| post-peak slope | "
+     + bar_row("gradient_laplacian", "post_peak_slope", lambda v: f"{v:.2f}")),
+    ("docs/gradient_plasticity.md", lambda: "| plastic zone (kappa > 0), both forms | "
+     + bar_row("gradient", "zone_width", lambda v: f"{v:.3f}")
+     if bar("gradient", "zone_width") == bar("gradient_laplacian", "zone_width") else "differ"),
+    ("docs/gradient_plasticity.md", lambda: "gradient form: curve error | "
+     + bar_row("gradient_point", "curve_error_over_sigma_y_weak",
+               lambda v: f"{point_percent(v)} %")),
+    ("docs/gradient_plasticity.md", lambda: "the zone responds as if w_eff wide | " + " | ".join(
+        f"{s:.1f} ({w:{fmt}} w)" for s, w, fmt in zip(
+            bar("gradient_point", "post_peak_slope"), bar("gradient_point", "effective_width"),
+            (".2f", ".2f", ".2f", ".3f"), strict=True)) + " |"),
+    ("docs/gradient_plasticity.md", lambda: "| local, one-cell zone: 1/(L/E + h/H) | " + " | ".join(
+        f"+{v:.0f}" for v in demo("softening_bar")["one_cell_slope"]) + " |"),
+    ("docs/gradient_plasticity.md", lambda: "point plastic strain, " + ", ".join(
+        f"{v:.3g}" for v in bar("gradient_point", "curve_error")) + ", are"),
+    ("docs/gradient_plasticity.md", lambda: "was the "
+     f"{point_percent(bar('gradient_point', 'curve_error_over_sigma_y_weak')[1])} % error of the "
+     "bar at 16 cells per w"),
+    ("docs/gradient_plasticity.md", lambda: "mean: "
+     f"{fixed_span(bar('gradient', 'curve_error_over_sigma_y_weak'))} % "
+     "from 8 cells per w on"),
+    ("docs/gradient_plasticity.md", lambda: "("
+     + ", ".join(f"{fixed(100 * v)} % at {n}" for v, n in zip(
+         bar("gradient_laplacian", "curve_error_over_sigma_y_weak")[:2], (8, 16), strict=True))
+     + " cells per w)"),
+    ("docs/gradient_plasticity.md", lambda: "force changes by at most " + ", ".join(
+        sci(v) for v in demo("softening_bar")["gradient_perturbation_effect"]) + " (the 4 grids)"),
+    ("docs/gradient_plasticity.md", lambda: one([
+        f"(step {f['step']}, u = {f['u']:g}) on all 4 grids"
+        for f in bar("local_perturbed", "failure")], "s")),
+    ("docs/gradient_plasticity.md", lambda: "All "
+     f"{sum(len(m) for m in demo('softening_bar')['models'].values())} runs take "
+     f"{demo('softening_bar')['time_s']:.0f} s"),
+    ("docs/gradient_plasticity.md", lambda: "takes at most "
+     f"{max(v for m in demo('softening_bar')['models'] for v in bar(m, 'max_newton_iterations'))}"
+     " iterations"),
+    ("docs/demos.md", lambda: "error is "
+     f"{fixed_span(bar('gradient', 'curve_error_over_sigma_y_weak'))} % "
+     f"of sigma_y_weak"),
+    ("docs/demos.md", lambda: " % to ".join(
+        fixed(100 * v) for v in bar("gradient_laplacian", "curve_error_over_sigma_y_weak")[::3])
+     + " % with the Laplacian form"),
+    ("docs/demos.md", lambda: "(" + ", ".join(
+        f"{point_percent(v)} %" for v in bar("gradient_point", "curve_error_over_sigma_y_weak"))
+     + " with the point plastic strain"),
+    ("docs/theory.md", lambda: "curve within "
+     f"{fixed_span(bar('gradient', 'curve_error_over_sigma_y_weak'))}% "
+     "(cell mean, 4 points per cell); seed's point value " + " / ".join(
+         point_percent(v) for v in bar("gradient_point", "curve_error_over_sigma_y_weak")) + "%"),
 ]
 
 
@@ -109,6 +418,25 @@ def test_published_number_is_the_stored_one(page, claim):
 def test_there_are_stored_demo_results():
     names = {p.stem for p in DEMO_RESULTS}
     assert {"strip_footing", "shear_band", "shear_band_50", "cantilever"} <= names, names
+
+
+DEMOS = sorted(p.stem for p in (ROOT / "demos").glob("*.py") if p.stem != "__init__")
+
+
+@pytest.mark.parametrize("name", DEMOS)
+def test_every_demo_has_a_stored_result_listed_with_its_command(name):
+    """Each demo's numbers are stored in docs/results/NAME.json, made by that demo, and
+    docs/results.md lists the file with the command that writes it."""
+    path = ROOT / "docs" / "results" / f"{name}.json"
+    assert path.exists(), f"no stored result of demos/{name}.py: run it and copy its result.json"
+    record = json.loads(path.read_text())
+    assert record.get("demo") == name, record.get("demo")
+    assert record["provenance"]["command"].startswith(f"python demos/{name}.py")
+    text = (ROOT / "docs" / "results.md").read_text()
+    row = next((line for line in text.splitlines()
+                if line.startswith(f"| `docs/results/{name}.json` |")), None)
+    assert row is not None, f"docs/results.md lists no row for {name}.json"
+    assert f"`python demos/{name}.py" in row, row
 
 
 def _git(*args: str) -> subprocess.CompletedProcess | None:
