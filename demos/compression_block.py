@@ -23,8 +23,8 @@
 #
 #     |sigma_yy| -> 2 sigma_y / sqrt(3)   (the plane-strain limit, 2 c_u with c_u = sigma_y/sqrt 3).
 #
-# The approach is geometric in the plastic strain (the error falls from 6e-3 at 2 delta_y to
-# 2e-6 at 8 delta_y and 1e-9 at 16 delta_y here), and the backward-Euler return has the same
+# The approach is geometric in the plastic strain (the error falls from 4.4e-3 at 2 delta_y to
+# 1.6e-6 at 8 delta_y and 8.5e-10 at 16 delta_y here), and the backward-Euler return has the same
 # fixed point, so a few tens of delta_y suffice.
 #
 # **Linear hardening.** With sigma_y(a) = sigma_y0 + H a the plastic branch tends to a ray on

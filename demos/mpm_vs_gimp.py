@@ -1,13 +1,13 @@
 # %% [markdown]
 # # MPM against GIMP on a column that crosses cells
 #
-# With a soft column (E = 30 kPa, rho g l0 = 8 kPa) the top settles by about 13 % of its
-# height over 20 load steps, and the particles cross cell boundaries. Standard MPM's
-# weights have discontinuous gradients at cell faces, so a particle that crosses one sees a
-# jump in stiffness and the stress oscillates: its error does not fall under refinement
-# (the cell-crossing error). uGIMP keeps its domains constant, so they open gaps and overlap
-# under compression and its error stalls too; cpGIMP stretches the domains with the
-# deformation and converges.
+# With a soft column (E = 30 kPa, rho g l0 = 8 kPa) the top settles by about 12 % of its
+# height over 20 load steps (12.3 % with cpGIMP on 40 cells), and the particles cross cell
+# boundaries. Standard MPM's weights have discontinuous gradients at cell faces, so a
+# particle that crosses one sees a jump in stiffness and the stress oscillates: its error
+# does not fall under refinement (the cell-crossing error). uGIMP keeps its domains
+# constant, so they open gaps and overlap under compression and its error stalls too;
+# cpGIMP stretches the domains with the deformation and converges.
 
 # %%
 """MPM, uGIMP and cpGIMP on a soft column with cell crossing: error under refinement."""
