@@ -448,6 +448,37 @@ def load_demo(name: str, path: Path):
     return module
 
 
+def write_notebook(demo: Path, target: Path, overwrite: bool = False) -> int:
+    """Write the demo script ``demo`` (jupytext percent format) as the notebook ``target``.
+
+    Args:
+        demo: the demo's ``.py`` file.
+        target: the ``.ipynb`` to write (refused if it exists, unless ``overwrite``).
+        overwrite: replace an existing file.
+
+    Returns:
+        The exit code (0).
+
+    Raises:
+        GimpxError: jupytext missing, or ``target`` exists.
+    """
+    try:
+        import jupytext
+    except ImportError:
+        raise GimpxError("writing a notebook needs jupytext: pip install 'gimpx[docs]' (or "
+                         "pip install jupytext).") from None
+    if target.suffix != ".ipynb":
+        raise GimpxError(f"the notebook file must end in .ipynb (got {target}).")
+    if target.exists() and not overwrite:
+        raise GimpxError(f"{target} exists: choose another file or add --overwrite.")
+    notebook = jupytext.read(demo, fmt="py:percent")
+    notebook.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3",
+                                       "language": "python"}
+    jupytext.write(notebook, target, fmt="ipynb")
+    _say(str(target), sys.stdout)
+    return EXIT_OK
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     from gimpx._dolfinx import MPI
     from gimpx.rundir import check_run_directory, prepare_run_directory
@@ -472,6 +503,9 @@ def cmd_demo(args: argparse.Namespace) -> int:
             hint = f" '{args.name}' is a scene: run it with gimpx run {args.name} --out DIR."
         available = ", ".join(demos) if demos else "(none)"
         raise GimpxError(f"unknown demo '{args.name}'.{hint} Available demos: {available}.")
+    if args.notebook is not None:
+        return write_notebook(demos[args.name], Path(args.notebook or f"{args.name}.ipynb"),
+                              overwrite=args.overwrite)
     out = Path(args.out) if args.out is not None else Path("results") / args.name
     mode = "overwrite" if args.overwrite else "new"
     flags = {"resume": ""}  # a demo always starts from the beginning
@@ -541,6 +575,9 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--overwrite", action="store_true",
                       help="replace the gimpx run that DIR holds")
     demo.add_argument("--screenshot", action="store_true", help="write pictures too")
+    demo.add_argument("--notebook", metavar="FILE", nargs="?", const="",
+                      help="write the demo as a Jupyter notebook (default NAME.ipynb) instead "
+                           "of running it")
     demo.set_defaults(func=cmd_demo)
     return parser
 

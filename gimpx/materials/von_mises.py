@@ -147,7 +147,8 @@ class VonMises(Material):
 
     @staticmethod
     def equivalent_stress(stress: npt.NDArray[np.float64], dim: int) -> npt.NDArray[np.float64]:
-        """sigma_eq = sqrt(3 J2) = sqrt(3/2) rho (eqs 16-17); |sigma_xx| for dim = 1."""
+        """sigma_eq = sqrt(3 J2) = sqrt(3/2) rho (eqs 16-17); the absolute value of sigma_xx for
+        dim = 1."""
         if dim == 1:
             return np.abs(stress[:, 0, 0])
         s = _deviator(stress)
