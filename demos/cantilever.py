@@ -113,10 +113,7 @@ def main(out: str | Path = "results/cantilever", screenshot: bool = True) -> dic
     if not is_root():
         return {}
 
-    # %% [markdown]
-    # ## Load-deflection curves and errors
-
-    # %%
+    # Load-deflection curves and errors
     k_fine = np.linspace(0.0, 10.0, 101)
     dv_e, dh_e, _ = elastica_tip(k_fine)
     fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(11, 4.3))

@@ -130,10 +130,7 @@ def main(out: str | Path = "results/large_strain_column", screenshot: bool = Tru
     if not is_root():
         return {}
 
-    # %% [markdown]
-    # ## Pictures: error under refinement, profiles, the deformed column
-
-    # %%
+    # Pictures: error under refinement, profiles, the deformed column
     h = L0 / np.array(GRIDS)
     fig, axes = plt.subplots(1, 3, figsize=(14, 4.3))
     for scheme, marker in zip(SCHEMES, "osd", strict=True):

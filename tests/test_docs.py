@@ -59,6 +59,15 @@ def test_a_broken_internal_link_fails_the_build(tmp_path):
     assert "no_such_page" in done.stderr
 
 
+def test_demo_cells_start_at_the_top_level():
+    """jupytext cuts a script at every ``# %%``: a marker inside a function would cut the
+    function in two and the notebook could not run cell by cell."""
+    for demo in sorted((ROOT / "demos").glob("*.py")):
+        indented = [n for n, line in enumerate(demo.read_text().splitlines(), 1)
+                    if line.lstrip().startswith("# %%") and line != line.lstrip()]
+        assert not indented, f"{demo.name}: cell markers inside a block at lines {indented}"
+
+
 def test_every_demo_opens_as_a_notebook(tmp_path):
     from gimpx.cli import main
 
