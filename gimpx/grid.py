@@ -41,6 +41,16 @@ class BackgroundGrid:
 
     Build one with :meth:`box` or wrap your own mesh with :meth:`from_mesh` (checked to be
     uniform and axis-aligned).
+
+    Attributes:
+        mesh: the DOLFINx mesh.
+        lower: the lower corner (d,).
+        spacing: the cell size h per axis (d,).
+        cells: cells per axis (d,).
+        space: the vector P1 space of the displacement (DOLFINx).
+        node_of_lattice: local node of each flat lattice vertex (-1 where this rank has none).
+        cell_owner: the rank owning each flat lattice cell.
+        ghost_layers: cells around a rank's block it holds as ghosts (MPI).
     """
 
     mesh: dolfinx.mesh.Mesh
@@ -67,9 +77,23 @@ class BackgroundGrid:
 
         In parallel each rank owns a block of cells and holds ``ghost_layers`` layers of cells
         around it (1 suffices while particle domains stay within half a cell of their cell;
-        stretched cpGIMP domains under finite strain may need 2 or more). ``cell_weights``
-        (one per cell, axis 0 fastest; e.g. the particle count of each cell) balances the blocks
-        by weight instead of by cell count."""
+        stretched cpGIMP domains under finite strain may need 2 or more).
+
+        Args:
+            lower: the lower corner (d,).
+            upper: the upper corner (d,).
+            cells: cells per axis (d,).
+            comm: the communicator.
+            ghost_layers: layers of ghost cells around each rank's block.
+            cell_weights: one weight per cell, axis 0 fastest (e.g. its particle count), to
+                balance the blocks by weight instead of by cell count.
+
+        Returns:
+            The grid.
+
+        Raises:
+            GimpxError: bad corners or cells, or a grid too large for the machine's memory.
+        """
         lower = as_vector(lower, "grid lower")
         upper = as_vector(upper, "grid upper")
         try:
@@ -114,8 +138,18 @@ class BackgroundGrid:
                   ghost_layers: int = 0) -> BackgroundGrid:
         """Wrap a DOLFINx mesh, checking that it is a uniform axis-aligned grid.
 
-        ``ghost_layers``: how many layers of neighbour cells each rank holds (0 for a mesh
-        partitioned without ghosts; only matters in parallel, for the error messages)."""
+        Args:
+            mesh: an interval, quadrilateral or hexahedron mesh.
+            rtol: relative tolerance of the uniformity check.
+            ghost_layers: layers of neighbour cells each rank holds (0 for a mesh partitioned
+                without ghosts; only matters in parallel, for the error messages).
+
+        Returns:
+            The grid.
+
+        Raises:
+            GimpxError: another cell type, or a mesh that is not a uniform lattice.
+        """
         dim = mesh.topology.dim
         if _CELL_TYPES.get(dim) != mesh.topology.cell_type:
             raise GimpxError(
@@ -187,18 +221,39 @@ class BackgroundGrid:
         return self.mesh.comm
 
     def to_grid_units(self, x: npt.NDArray) -> npt.NDArray:
-        """s = (x - lower) / h per axis."""
+        """Positions in cell units, s = (x - lower) / h per axis.
+
+        Args:
+            x: positions (N, d).
+
+        Returns:
+            (N, d) positions in cells from the lower corner.
+        """
         return (x - self.lower) / self.spacing
 
     def cell_of(self, x: npt.NDArray) -> npt.NDArray[np.int64]:
-        """Lattice index (N, dim) of the cell holding each point (a point on a face goes to
-        the cell above it; on the upper boundary, to the last cell)."""
+        """The cell holding each point (a point on a face goes to the cell above it; on the
+        upper boundary, to the last cell).
+
+        Args:
+            x: positions (N, d).
+
+        Returns:
+            Lattice indices of the cells (N, d).
+        """
         ijk = np.floor(self.to_grid_units(x)).astype(np.int64)
         return np.clip(ijk, 0, self.cells - 1)
 
     def node_sum(self, values: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
-        """Values per local node (n_nodes,) or (n_nodes, k), summed over the ranks sharing each
-        node (ghost contributions added to the owner, then copied back): the global sum."""
+        """Node values summed over the ranks that share each node (ghost contributions added to
+        the owner, then copied back): the global sum.
+
+        Args:
+            values: values per local node (n_nodes,) or (n_nodes, k).
+
+        Returns:
+            The summed values, of the same shape (the input itself in serial).
+        """
         if self.comm.size == 1:
             return values
         imap = self.space.dofmap.index_map
@@ -210,24 +265,63 @@ class BackgroundGrid:
         return vector.array.reshape(values.shape).copy()
 
     def flat_cell_of(self, x: npt.NDArray) -> npt.NDArray[np.int64]:
-        """Flat lattice index of the cell holding each point (axis 0 fastest)."""
+        """The flat lattice index (axis 0 fastest) of the cell holding each point.
+
+        Args:
+            x: positions (N, d).
+
+        Returns:
+            Flat cell indices (N,).
+        """
         return flat_index(self.cell_of(x), self.cells)
 
     def owner_of(self, x: npt.NDArray) -> npt.NDArray[np.int32]:
-        """The rank owning the cell that holds each point (all 0 in serial)."""
+        """The rank owning the cell that holds each point.
+
+        Args:
+            x: positions (N, d).
+
+        Returns:
+            Ranks (N,) (all 0 in serial).
+        """
         return self.cell_owner[self.flat_cell_of(x)]
 
     def lattice_flat(self, ijk: npt.NDArray) -> npt.NDArray[np.int64]:
-        """Flat lattice vertex index, axis 0 fastest."""
+        """Flat lattice vertex indices, axis 0 fastest.
+
+        Args:
+            ijk: vertex lattice indices (..., d).
+
+        Returns:
+            Flat indices (...).
+        """
         return flat_index(ijk, self.nodes_per_axis)
 
     def lattice_coordinates(self, flat: npt.NDArray) -> npt.NDArray[np.float64]:
-        """Physical coordinates of flat lattice vertex indices."""
+        """The coordinates of lattice vertices.
+
+        Args:
+            flat: flat vertex indices (n,).
+
+        Returns:
+            Coordinates (n, d).
+        """
         ijk = np.stack(np.unravel_index(flat, tuple(self.nodes_per_axis[::-1]))[::-1], axis=-1)
         return self.lower + ijk * self.spacing
 
     def plane_lattice_nodes(self, axis: int, position: float) -> npt.NDArray[np.int64]:
-        """Flat indices of the lattice vertices on the grid plane x[axis] = position."""
+        """The lattice vertices on the grid plane x[axis] = position.
+
+        Args:
+            axis: the plane's normal axis.
+            position: its coordinate (a grid plane: lower + k h).
+
+        Returns:
+            Flat vertex indices (n,).
+
+        Raises:
+            GimpxError: the axis does not exist or the position is not a grid plane.
+        """
         if not 0 <= axis < self.dim:
             raise GimpxError(f"axis {axis} does not exist on a {self.dim}D grid.")
         position = as_float(position, f"the grid plane position x[{axis}]")

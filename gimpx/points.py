@@ -21,11 +21,19 @@ Region = Callable[[npt.NDArray[np.float64]], npt.NDArray[np.bool_]]
 class MaterialPoints:
     """Particles: positions, domains, volumes, deformation and stress, one row per point.
 
-    ``x`` (N, d) current centres; ``half_width`` (N, d) current domain half-widths l_p;
-    ``volume`` (N,) current volumes; ``mass`` (N,) constant; ``F`` (N, 3, 3) deformation
-    gradient; ``stress`` (N, 3, 3) Cauchy stress; ``strain`` (N, 3, 3) small (total) strain;
-    ``state`` internal variables of the material (name -> (N, ...)); ``ids`` stable ids;
-    ``be`` (N, 3, 3) elastic left Cauchy-Green tensor (finite strain only).
+    Attributes:
+        x: current centres (N, d).
+        half_width: current domain half-widths l_p (N, d).
+        volume: current volumes (N,).
+        mass: masses (N,), constant.
+        x0, half_width0, volume0: the same in the reference configuration.
+        F: deformation gradient (N, 3, 3).
+        stress: Cauchy stress (N, 3, 3).
+        strain: small (total) strain, or the logarithmic elastic strain at finite strain
+            (N, 3, 3).
+        ids: stable ids (N,).
+        be: elastic left Cauchy-Green tensor (N, 3, 3), finite strain only.
+        state: internal variables of the material and the terms (name -> (N, ...)).
     """
 
     x: npt.NDArray[np.float64]
@@ -77,19 +85,38 @@ class MaterialPoints:
               "stress", "strain", "ids", "be")
 
     def copy(self) -> MaterialPoints:
-        """A deep copy (used to keep the last converged state)."""
+        """A deep copy of every array and of the state.
+
+        Returns:
+            A new :class:`MaterialPoints`.
+        """
         out = MaterialPoints(**{k: getattr(self, k).copy() for k in self.ARRAYS})
         out.state = {k: v.copy() for k, v in self.state.items()}
         return out
 
     def select(self, mask: npt.NDArray[np.bool_]) -> MaterialPoints:
-        """The points where ``mask`` holds (a new object)."""
+        """The points where ``mask`` holds.
+
+        Args:
+            mask: (N,) bool.
+
+        Returns:
+            A new :class:`MaterialPoints` with copies of the selected rows.
+        """
         out = MaterialPoints(**{k: getattr(self, k)[mask].copy() for k in self.ARRAYS})
         out.state = {k: v[mask].copy() for k, v in self.state.items()}
         return out
 
     @classmethod
     def concatenate(cls, parts: Sequence[MaterialPoints]) -> MaterialPoints:
+        """Several sets of points as one, numbered afresh.
+
+        Args:
+            parts: the sets, in order.
+
+        Returns:
+            A new :class:`MaterialPoints` (ids 0 .. N-1; the states are not joined).
+        """
         out = cls(**{k: np.concatenate([getattr(p, k) for p in parts]) for k in cls.ARRAYS})
         out.ids = np.arange(out.count, dtype=np.int64)
         return out

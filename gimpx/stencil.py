@@ -26,7 +26,18 @@ from gimpx.points import MaterialPoints
 
 @dataclass
 class Stencil:
-    """Per particle: stencil nodes (N, nn), weights S_vp (N, nn), gradients (N, nn, d)."""
+    """The grid nodes each particle's weights reach, with the weights and their gradients.
+
+    Attributes:
+        scheme: "mpm", "ugimp" or "cpgimp".
+        widths: stencil width (nodes) per axis.
+        lattice: flat lattice indices of each point's stencil nodes (N, nn).
+        nodes: local node indices (N, nn).
+        weights: S_vp (N, nn) (seed eqs 1-5).
+        gradients: grad S_vp (N, nn, d).
+        node_volume: sum_p S_vp v_p per local node, over all ranks (n_nodes,).
+        comm: the grid's communicator.
+    """
 
     scheme: str
     widths: list[int]
@@ -44,6 +55,12 @@ class Stencil:
     def active_nodes(self, rtol: float = 1e-8) -> npt.NDArray[np.bool_]:
         """Local nodes with particle support (sum_p S_vp v_p > rtol * max): the active grid.
 
+        Args:
+            rtol: the relative support below which a node is inactive.
+
+        Returns:
+            (n_nodes,) bool.
+
         Without stabilisation a node whose support holds a sliver of material below ``rtol``
         (1e-8) of the best-supported node's is left out, with the little load it carries: its
         row would make the stiffness singular to the Newton tolerance. With the ghost penalty
@@ -56,11 +73,25 @@ class Stencil:
         return self.node_volume > rtol * scale
 
     def interpolate(self, nodal: npt.NDArray) -> npt.NDArray:
-        """Values at points of a nodal field (n_nodes, k) using S_vp (seed eq 8)."""
+        """Values at the points of a nodal field, u_p = sum_v S_vp u_v (seed eq 8).
+
+        Args:
+            nodal: the field at the local nodes (n_nodes, k).
+
+        Returns:
+            (N, k) values at the points.
+        """
         return np.einsum("pa,pak->pk", self.weights, nodal[self.nodes])
 
     def gradient(self, nodal: npt.NDArray) -> npt.NDArray:
-        """Gradient (N, k, d) at points of a nodal field (n_nodes, k) using grad S_vp (eq 9)."""
+        """Gradients at the points of a nodal field, sum_v u_v (x) grad S_vp (seed eq 9).
+
+        Args:
+            nodal: the field at the local nodes (n_nodes, k).
+
+        Returns:
+            (N, k, d) gradients at the points.
+        """
         return np.einsum("paj,pak->pkj", self.gradients, nodal[self.nodes])
 
 
@@ -90,7 +121,19 @@ def _check_points_in_grid(grid: BackgroundGrid, points: MaterialPoints, step: in
 
 def build_stencil(grid: BackgroundGrid, points: MaterialPoints, scheme: str) -> Stencil:
     """Locate the points and compute their weights and gradients (seed eqs 1-5). Collective
-    in parallel (the node volumes are summed over the ranks)."""
+    in parallel (the node volumes are summed over the ranks).
+
+    Args:
+        grid: the background grid.
+        points: the particles (their centres and domain half-widths).
+        scheme: "mpm", "ugimp" or "cpgimp".
+
+    Returns:
+        The :class:`Stencil` of every point.
+
+    Raises:
+        GimpxError: a point outside the grid, or a stencil beyond the ghost layers (MPI).
+    """
     from gimpx.parallel import collectively
 
     check_points_in_grid(grid, points)

@@ -20,6 +20,11 @@ class Loading:
     With ``control`` (:class:`gimpx.IndirectControl`) the steps prescribe the controlled
     displacement measure instead (``steps`` equal increments to ``control.total``) and the load
     factor is solved for.
+
+    Attributes:
+        steps: the number of equal steps (when ``factors_`` is None).
+        factors_: the path parameter at the end of each step, or None (TOML ``factors``).
+        control: indirect displacement control, or None (load control).
     """
 
     steps: int = 1
@@ -27,13 +32,18 @@ class Loading:
     control: IndirectControl | None = None
 
     def factors(self) -> npt.NDArray[np.float64]:
-        """The path parameter at the end of each step (load factor, or controlled measure)."""
+        """The path parameter at the end of each step.
+
+        Returns:
+            (n_steps,) load factors, or values of the controlled measure under control.
+        """
         if self.factors_ is not None:
             return np.asarray(self.factors_, dtype=float)
         end = 1.0 if self.control is None else self.control.total
         return np.linspace(0.0, end, self.steps + 1)[1:]
 
     def check(self) -> None:
+        """Raise GimpxError for a bad number of steps or bad factors (sizes checked first)."""
         if self.factors_ is None:
             try:
                 as_int(self.steps, "loading steps", 1)
@@ -51,7 +61,14 @@ class Loading:
 
 @dataclass
 class OutputSettings:
-    """Where and how often to write (``directory`` None: no files)."""
+    """Where and how often to write.
+
+    Attributes:
+        directory: the output directory (None: no files).
+        every: write every this many steps (and the last).
+        grid_fields: write the grid series (VTU) too.
+        checkpoint: write a checkpoint with every written step (``gimpx run --resume``).
+    """
 
     directory: str | None = None
     every: int = 1

@@ -39,12 +39,22 @@ EFFECTS: dict[str, type] = {
 
 
 def register_material(name: str, cls: type) -> None:
-    """Make a material class available to TOML scenes as ``type = name``."""
+    """Make a material class available to TOML scenes as ``type = name``.
+
+    Args:
+        name: the TOML name.
+        cls: a :class:`gimpx.Material` subclass (its constructor's arguments are the keys).
+    """
     MATERIALS[name] = cls
 
 
 def register_effect(name: str, cls: type) -> None:
-    """Make an effect (a :class:`gimpx.Term`) available to TOML scenes as ``type = name``."""
+    """Make an effect (a :class:`gimpx.Term`) available to TOML scenes as ``type = name``.
+
+    Args:
+        name: the TOML name.
+        cls: a :class:`gimpx.Term` subclass (its constructor's arguments are the keys).
+    """
     EFFECTS[name] = cls
 
 

@@ -31,7 +31,15 @@ from gimpx.terms.base import StepData
 
 @dataclass
 class SolverSettings:
-    """Newton and linear-solver settings (``petsc_options`` use the prefix ``gimpx_``)."""
+    """Newton and linear-solver settings.
+
+    Attributes:
+        rtol: Newton's relative tolerance on the free residual.
+        max_iterations: Newton iterations before a step is cut.
+        max_cuts: halvings of a step's increment before the run stops.
+        petsc_options: PETSc options of the KSP without the prefix ``gimpx_`` (command-line
+            ``-gimpx_...`` options take precedence; gimpx.solver.linear).
+    """
 
     rtol: float = 1e-9
     max_iterations: int = 25
@@ -200,6 +208,11 @@ class Solver:
 
     # -- the load-step loop --------------------------------------------------------------------
     def run(self) -> list[StepRecord]:
+        """Run the remaining load steps of the scene (from :attr:`step_index` on).
+
+        Returns:
+            The history of every completed step.
+        """
         factors = self.scene.loading.factors()
         done = self.step_index
         for k, target in enumerate(factors[done:], start=done + 1):
@@ -212,7 +225,20 @@ class Solver:
         return self.history
 
     def advance(self, target: float, step: int) -> StepRecord:
-        """Go from the current path parameter to ``target``, cutting the increment on failure."""
+        """Go from the current path parameter to ``target``, cutting the increment on failure.
+
+        Args:
+            target: the path parameter at the end of the step (load factor, or the controlled
+                measure under indirect control).
+            step: the step's index (1-based), for the record and the messages.
+
+        Returns:
+            The step's :class:`StepRecord` (also appended to :attr:`history`).
+
+        Raises:
+            ConvergenceError: the step did not converge after ``max_cuts`` halvings (the last
+                converged state is kept; the message names the cause a term detected).
+        """
         t0 = time.perf_counter()
         start = self.path
         pending = [target]
