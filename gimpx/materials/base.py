@@ -29,8 +29,15 @@ LOCKING_NU = 0.49  # Poisson's ratio from which a Q1 grid with several points pe
 
 @dataclass
 class MaterialResponse:
-    """Stress (N, 3, 3), tangent (N or 1, d, d, d, d), trial state, and elastic strain (N, 3, 3)
-    after the return map (None: equal to the input strain, i.e. elastic)."""
+    """What a material update returns.
+
+    Attributes:
+        stress: the stress (N, 3, 3).
+        tangent: dsigma/deps (N or 1, d, d, d, d) on the grid axes.
+        state: the trial internal state (name -> (N, ...)).
+        elastic_strain: the elastic strain after the return map (N, 3, 3), or None when it
+            equals the input (elastic).
+    """
 
     stress: npt.NDArray[np.float64]
     tangent: npt.NDArray[np.float64]
@@ -48,18 +55,46 @@ class Material:
         """Raise GimpxError on invalid parameters."""
 
     def initial_state(self, n: int) -> dict[str, npt.NDArray[np.float64]]:
+        """The internal variables of ``n`` fresh points.
+
+        Args:
+            n: the number of points.
+
+        Returns:
+            name -> (n, ...) arrays (empty for an elastic material).
+        """
         return {}
 
     def update(
         self, strain: npt.NDArray[np.float64], state: dict[str, npt.NDArray], dim: int
     ) -> MaterialResponse:
-        """Response to the trial total strain (small strain)."""
+        """The response to the trial total strain (small strain).
+
+        Args:
+            strain: the trial total strain (N, 3, 3) (plane strain: zz = 0).
+            state: the state committed at the end of the last step (never written into).
+            dim: 1 (uniaxial stress), 2 (plane strain) or 3.
+
+        Returns:
+            A :class:`MaterialResponse`: stress (N, 3, 3), tangent (N or 1, dim, dim, dim,
+            dim), the trial state.
+        """
         return self.update_elastic(strain, state, dim)
 
     def update_elastic(
         self, elastic_strain: npt.NDArray[np.float64], state: dict[str, npt.NDArray], dim: int
     ) -> MaterialResponse:
-        """Response to the trial elastic strain (the return map)."""
+        """The response to the trial elastic strain (the return map).
+
+        Args:
+            elastic_strain: the trial elastic strain (N, 3, 3) (the logarithmic one at finite
+                strain, where the stress is read as the Kirchhoff stress).
+            state: the committed state (never written into).
+            dim: 1, 2 or 3 (finite strain calls it with 3).
+
+        Returns:
+            A :class:`MaterialResponse` with the elastic strain after the return.
+        """
         raise NotImplementedError
 
 
