@@ -50,7 +50,7 @@ def main(out: str | Path = "results/column_2d", screenshot: bool = True) -> dict
     started = provenance()  # the revision and date of the code that runs
     problem = build_problem()
     scene = problem.scene
-    solver = scene.run(out, progress=_print_step)
+    solver = scene.run(out, progress=_print_step, overwrite=True)  # the demo owns its folder
     error = column_error(problem)
     points = gathered(solver)  # all the points on rank 0, None on the others
     if points is None:

@@ -26,7 +26,7 @@ def main(out: str | Path = "results/column_3d", screenshot: bool = True) -> dict
     out = prepare(out)
     started = provenance()  # the revision and date of the code that runs
     problem = column_problem(3, 10, steps=2)
-    solver = problem.scene.run(out)
+    solver = problem.scene.run(out, overwrite=True)  # the demo owns its folder
     error = column_error(problem)
     points = gathered(solver)  # all the points on rank 0, None on the others
     if points is None:

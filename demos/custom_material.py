@@ -71,7 +71,7 @@ def main(out: str | Path = "results/custom_material", screenshot: bool = True) -
     started = provenance()  # the revision and date of the code that runs
     scene = self_weight_column(2, 10, steps=4, E=1e5)
     scene.material = StiffeningElastic(E=1e5, nu=0.0, beta=2e3)
-    solver = scene.run(out)
+    solver = scene.run(out, overwrite=True)  # the demo owns its folder
     for r in solver.history:
         say(f"step {r.step}: relative residuals " + " ".join(f"{x:.1e}" for x in r.residuals))
     # post-process the last step's grid displacement increment with UFL; in parallel each
@@ -82,6 +82,21 @@ def main(out: str | Path = "results/custom_material", screenshot: bool = True) -
     if not is_root():
         return {}
     print(f"integral of the last increment's u_y over the grid: {mean_uy:.4e} m^2")
+    if screenshot:  # Newton's residuals: quadratic with the material's own tangent
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        fig, ax = plt.subplots(figsize=(5.5, 4.0))
+        for r in solver.history:
+            ax.semilogy(range(len(r.residuals)), r.residuals, "o-", label=f"step {r.step}")
+        ax.set_xlabel("Newton iteration")
+        ax.set_ylabel("relative residual")
+        ax.set_title("the stiffening material: Newton with its consistent tangent")
+        ax.legend()
+        fig.savefig(out / "newton_convergence.png", dpi=120, bbox_inches="tight")
+        plt.close(fig)
     results = {"iterations": [r.iterations for r in solver.history],
                "residuals": [r.residuals for r in solver.history],
                "integral_uy_last_step": float(mean_uy)}
