@@ -115,6 +115,13 @@ class Results(Sequence[ResultStep]):
     """
 
     def __init__(self, directory: Path, steps: list[ResultStep], summary: dict) -> None:
+        """Made by :func:`read_results`.
+
+        Args:
+            directory: the output directory.
+            steps: the written steps, in order.
+            summary: the parsed ``summary.json``.
+        """
         self.directory = directory
         self.steps = steps
         self.summary = summary
@@ -138,7 +145,17 @@ class Results(Sequence[ResultStep]):
         return f"Results({str(self.directory)!r}, {len(self)} written steps)"
 
     def at_step(self, step: int) -> ResultStep:
-        """The written step with index ``step``; GimpxError naming the written ones if none."""
+        """The written step with index ``step``.
+
+        Args:
+            step: the load step index.
+
+        Returns:
+            Its :class:`ResultStep`.
+
+        Raises:
+            GimpxError: the step was not written (the message names the written ones).
+        """
         for s in self.steps:
             if s.step == step:
                 return s
@@ -159,8 +176,17 @@ class Results(Sequence[ResultStep]):
         return names
 
     def reactions(self, name: str) -> npt.NDArray[np.float64]:
-        """The reaction ``name`` at every step of the summary, (n_steps, dim); GimpxError
-        listing the known names if it is not one."""
+        """The reaction ``name`` at every step of the summary.
+
+        Args:
+            name: a constraint's label (``summary.json``'s reactions).
+
+        Returns:
+            (n_steps, dim) forces.
+
+        Raises:
+            GimpxError: an unknown name (the message lists the known ones).
+        """
         if name not in self.reaction_names:
             known = ", ".join(self.reaction_names) or "none (no constraints)"
             raise GimpxError(f"unknown reaction '{name}'; this run has: {known}.")

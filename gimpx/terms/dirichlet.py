@@ -26,6 +26,17 @@ class Dirichlet(Term):
     ``within`` = (lower, upper) restricts the condition to the vertices of the plane inside that
     box (a rigid footing, a platen). ``name`` labels the reaction of the condition in the
     results (default: the kind, axis and position, e.g. ``fixed_y=0``).
+
+    Args:
+        axis: the plane's normal axis.
+        position: the plane's coordinate (a grid plane).
+        kind: "fixed", "roller" or "displacement".
+        components: the constrained components (displacement; fixed: all when None).
+        value: the displacement at load factor 1: a number or a function of the vertex
+            coordinates (n, d) -> (n,) or (n, n_components).
+        within: (lower, upper) corners limiting the condition to part of the plane.
+        increment: the step's increment ``increment(x, lam_n, lam)`` instead of ``value``.
+        name: the label of the condition's reaction.
     """
 
     name = "dirichlet"
@@ -82,7 +93,14 @@ class Dirichlet(Term):
             )
 
     def lattice_nodes(self, grid):
-        """The lattice vertices this condition constrains."""
+        """The lattice vertices this condition constrains.
+
+        Args:
+            grid: the background grid.
+
+        Returns:
+            Flat lattice indices (n,).
+        """
         lattice = grid.plane_lattice_nodes(self.axis, self.position)
         if self.within is not None:
             x = grid.lattice_coordinates(lattice)
@@ -92,6 +110,14 @@ class Dirichlet(Term):
         return lattice
 
     def active_components(self, dim: int) -> list[int]:
+        """The constrained displacement components.
+
+        Args:
+            dim: the grid's dimension.
+
+        Returns:
+            Component indices.
+        """
         if self.kind == "fixed":
             return list(range(dim)) if self.components is None else self.components
         if self.kind == "roller":
@@ -99,7 +125,16 @@ class Dirichlet(Term):
         return list(self.components or [])
 
     def constraints(self, grid, lam_n: float = 0.0, lam: float = 0.0) -> list[Constraint]:
-        """The prescribed increments from load factor lam_n to lam at the constrained dofs."""
+        """The prescribed increments from load factor lam_n to lam at the constrained dofs.
+
+        Args:
+            grid: the background grid.
+            lam_n: the load factor at the start of the step.
+            lam: the load factor at its end.
+
+        Returns:
+            One :class:`Constraint` per component.
+        """
         lattice = self.lattice_nodes(grid)
         components = self.active_components(grid.dim)
         n = (lattice.size, len(components))
@@ -130,7 +165,14 @@ class Dirichlet(Term):
 
     def diagnose(self, step: StepData) -> str | None:
         """A prescribed displacement whose grid plane the material has (nearly) left: the
-        nodes of the plane keep little support, so the condition no longer drives the body."""
+        nodes of the plane keep little support, so the condition no longer drives the body.
+
+        Args:
+            step: the data of the last attempt.
+
+        Returns:
+            The cause, or None.
+        """
         if self.kind != "displacement":
             return None
         grid = step.grid

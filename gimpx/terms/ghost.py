@@ -59,8 +59,9 @@ def face_jump_matrix(spacing: npt.NDArray, axis: int) -> npt.NDArray[np.float64]
 class GhostPenalty(Term):
     """Face ghost penalty on the faces of cut cells (see the module docstring).
 
-    ``gamma``: the dimensionless coefficient (default 0.1); the stiffness scale is the
-    material's Young's modulus E.
+    Args:
+        gamma: the dimensionless coefficient (default 0.1); the stiffness scale is the
+            material's Young's modulus E.
     """
 
     name = "ghost_penalty"
@@ -77,13 +78,30 @@ class GhostPenalty(Term):
                              "none (give the material an attribute E).")
 
     def constant_blocks(self, step: StepData) -> tuple[npt.NDArray, npt.NDArray] | None:
-        """The face blocks of the step (:meth:`blocks`), or None when no face is cut."""
+        """The face blocks of the step (:meth:`blocks`).
+
+        Args:
+            step: the step's data.
+
+        Returns:
+            (node blocks (M, m), matrices (M, m d, m d)), or None when no face is cut.
+        """
         nodes, matrices = self.blocks(step.grid, step.points, step.stencil, step.material)
         return (nodes, matrices) if nodes.size else None
 
     def blocks(self, grid, points, stencil, material) -> tuple[npt.NDArray, npt.NDArray]:
-        """Per penalised face: its node block (local node indices, (M, m)) and the d-blocked
-        matrix (M, m*d, m*d)."""
+        """The penalty of every interior face of a cut cell.
+
+        Args:
+            grid: the background grid.
+            points: the particles (their volumes fill the cells).
+            stencil: their stencil (the active nodes).
+            material: the material (its E scales the penalty).
+
+        Returns:
+            Per penalised face its node block (local node indices, (M, m)) and the d-blocked
+            matrix (M, m d, m d).
+        """
         dim = grid.dim
         n_cells = int(np.prod(grid.cells))
         filled = np.bincount(grid.flat_cell_of(points.x), weights=points.volume,

@@ -33,14 +33,36 @@ class Load(Term):
     applies_loads = True
 
     def external_force(self, grid, points, stencil) -> npt.NDArray[np.float64]:
+        """The nodal force at load factor 1.
+
+        Args:
+            grid: the background grid.
+            points: the particles at the start of the step.
+            stencil: their stencil (S_vp, nodes).
+
+        Returns:
+            (n_nodes, d) nodal forces on this rank's nodes (ghosts are summed by gimpx).
+        """
         raise NotImplementedError
 
     def unit_load(self, step: StepData) -> npt.NDArray[np.float64]:
+        """The term hook: :meth:`external_force` of the step's points.
+
+        Args:
+            step: the step's data.
+
+        Returns:
+            (n_nodes, d) nodal forces at load factor 1.
+        """
         return self.external_force(step.grid, step.points, step.stencil)
 
 
 class Gravity(Load):
-    """Body force m_p g on every particle (mass is constant, so it follows the particles)."""
+    """Body force m_p g on every particle (mass is constant, so it follows the particles).
+
+    Args:
+        g: the gravitational acceleration (d,), scaled by the load factor.
+    """
 
     name = "gravity"
 
@@ -63,6 +85,11 @@ class PointLoad(Load):
     """A force applied to chosen particles (each gets ``force``), following them.
 
     Choose the particles by ``ids`` or as the one nearest to ``near`` (reference position).
+
+    Args:
+        force: the force on each chosen particle at load factor 1 (d,).
+        ids: the ids of the loaded particles, or None.
+        near: a reference position (d,): the particle nearest to it is loaded, or None.
     """
 
     name = "point_load"
@@ -95,7 +122,15 @@ class PointLoad(Load):
 
     def selected(self, points, comm=None) -> npt.NDArray[np.bool_]:
         """The loaded points on this rank; ``near`` picks the point nearest to it in the
-        reference configuration over all ranks (collective; ties go to the smallest id)."""
+        reference configuration over all ranks (collective; ties go to the smallest id).
+
+        Args:
+            points: this rank's particles.
+            comm: the communicator (None in serial).
+
+        Returns:
+            (N,) bool.
+        """
         if self.ids is not None:
             return np.isin(points.ids, self.ids)
         distance = np.linalg.norm(points.x0 - self.near, axis=1)
@@ -116,7 +151,14 @@ class PointLoad(Load):
 class Traction(Load):
     """A uniform traction (force per area, a vector) on a grid plane x[axis] = position, where
     the material's boundary lies on that plane: nodal forces t * int_F N_v dA (the tributary
-    area of each plane vertex); ``within`` = (lower, upper) limits it to part of the plane."""
+    area of each plane vertex).
+
+    Args:
+        axis: the plane's normal axis.
+        position: the plane's coordinate (a grid plane).
+        traction: force per unit area (d,) at load factor 1.
+        within: (lower, upper) corners limiting it to part of the plane, or None.
+    """
 
     name = "traction"
 
