@@ -90,6 +90,11 @@ class GradientPlasticity(Term):
     :class:`gimpx.VonMises` material at small strain. ``form``: "gradient" (the gradient term
     integrated by parts) or "laplacian" (eq 32 as written); ``plastic_strain``: "cell" (the
     cell mean of Delta kappa in the elastic law) or "point" (module docstring).
+
+    Args:
+        c: the gradient coefficient (stress x length^2), >= 0.
+        form: "gradient" (integrated by parts, the default) or "laplacian".
+        plastic_strain: "cell" (default) or "point".
     """
 
     name = "gradient_plasticity"
@@ -104,15 +109,42 @@ class GradientPlasticity(Term):
 
     @classmethod
     def from_band_width(cls, width: float, hardening: float) -> GradientPlasticity:
-        """The c that gives a 1D softening zone of ``width`` for softening modulus H < 0."""
+        """The term whose 1D softening zone is ``width`` wide: c = -H (w / 2 pi)^2.
+
+        Args:
+            width: the zone width w.
+            hardening: the softening modulus H (< 0).
+
+        Returns:
+            The :class:`GradientPlasticity` term.
+
+        Raises:
+            GimpxError: H >= 0.
+        """
         if hardening >= 0:
             raise GimpxError("a band width follows from softening only (hardening < 0).")
         return cls(c=-hardening * (width / (2 * np.pi)) ** 2)
 
     def band_width(self, hardening: float) -> float:
+        """The 1D zone width w = 2 pi sqrt(-c / H).
+
+        Args:
+            hardening: the softening modulus H (< 0).
+
+        Returns:
+            The width.
+        """
         return float(2 * np.pi * np.sqrt(-self.c / hardening))
 
     def check(self, scene) -> None:
+        """Refuse bad parameters, another material, finite strain and too few points per cell.
+
+        Args:
+            scene: the prepared scene.
+
+        Raises:
+            GimpxError: naming the problem and the fix.
+        """
         from gimpx.materials.von_mises import VonMises
 
         if not np.isfinite(self.c) or self.c < 0:
@@ -145,7 +177,14 @@ class GradientPlasticity(Term):
 
     # -- the term: the multiplier field, its residual, coupled blocks and Kuhn-Tucker --------
     def field(self, grid) -> FieldSpace:
-        """The Hermite (BFS) multiplier field on the grid (one per run)."""
+        """The Hermite (BFS) multiplier field on the grid (one per run).
+
+        Args:
+            grid: the background grid.
+
+        Returns:
+            The field's :class:`gimpx.terms.FieldSpace` (name ``"multiplier"``).
+        """
         from gimpx.basis.hermite import HermiteSpace
 
         self.space = HermiteSpace(grid)
@@ -153,17 +192,36 @@ class GradientPlasticity(Term):
         return FieldSpace(FIELD, self.space)
 
     def initial_state(self, n: int) -> dict[str, Array]:
+        """The committed lap(kappa) and grad(kappa) of ``n`` fresh points.
+
+        Args:
+            n: the number of points.
+
+        Returns:
+            ``laplacian_kappa`` (n,), ``grad_kappa`` (n, 3).
+        """
         return initial_gradient_state(n)
 
     def point_law(self, material):
         """The stress follows from the strain and the multiplier (eq 25): this term owns the
-        point update."""
+        point update.
+
+        Args:
+            material: the scene's von Mises material.
+
+        Returns:
+            The point law ``law(strain, state, dim, step, it) -> LawResponse``.
+        """
         self.material = material
         return self._law
 
     def begin_step(self, step: StepData) -> None:
         """Evaluate the Hermite functions at the points; the plastic set of the last
-        converged step is where this one starts; nobody has unloaded yet."""
+        converged step is where this one starts; nobody has unloaded yet.
+
+        Args:
+            step: the step's data (:class:`gimpx.terms.StepData`).
+        """
         points = step.points
         step.field_data[FIELD] = self.space.evaluate(points.x)
         zone = points.state.get("plastic_zone")
@@ -172,7 +230,14 @@ class GradientPlasticity(Term):
         self._converged = True
 
     def pattern_points(self, step: StepData) -> npt.NDArray[np.int64] | None:
-        """The coupled pattern starts from the plastic points of the last converged step."""
+        """The coupled pattern starts from the plastic points of the last converged step.
+
+        Args:
+            step: the step's data (:class:`gimpx.terms.StepData`).
+
+        Returns:
+            Point indices, or None before the first plastic step.
+        """
         zone = step.points.state.get("plastic_zone")
         return None if zone is None else np.flatnonzero(zone > 0.5)
 
@@ -200,6 +265,13 @@ class GradientPlasticity(Term):
         others are fixed to zero. So the field and its gradient vanish on the boundary of the
         plastic zone, the boundary conditions of the gradient model (de Borst & Muehlhaus
         1992).
+
+        Args:
+            step: the step's data (:class:`gimpx.terms.StepData`).
+            it: the Newton iterate (:class:`gimpx.terms.Iterate`); its fixed multiplier dofs
+                are set to zero here.
+            r: the residual being assembled: gets ``fields["multiplier"]`` (n_l,) and
+                ``free["multiplier"]`` (n_l,) bool.
         """
         asm, hermite, trial = step.assembler, step.field_data[FIELD], it.trial
         comm = step.grid.comm
@@ -240,7 +312,13 @@ class GradientPlasticity(Term):
         r.free[FIELD] = free
 
     def tangent(self, step: StepData, it: Iterate, k: Tangent) -> None:
-        """The coupled blocks K_ul, K_lu, K_ll (eqs 30-32) summed per group of points."""
+        """The coupled blocks K_ul, K_lu, K_ll (eqs 30-32) summed per group of points.
+
+        Args:
+            step: the step's data (:class:`gimpx.terms.StepData`).
+            it: the Newton iterate (:class:`gimpx.terms.Iterate`).
+            k: the tangent being assembled: gets ``coupled`` (groups, blocks).
+        """
         asm, hermite, trial = step.assembler, step.field_data[FIELD], it.trial
         g = trial.extras["gradient"]
         h_mean = None
@@ -255,7 +333,17 @@ class GradientPlasticity(Term):
     def converged(self, step: StepData, it: Iterate, rest: bool) -> str | None:
         """Kuhn-Tucker (eq 21) once everything else has converged: plastic points whose
         multiplier went negative unload; they leave the plastic set for the rest of the step
-        and Newton goes on."""
+        and Newton goes on.
+
+        Args:
+            step: the step's data (:class:`gimpx.terms.StepData`).
+            it: the Newton iterate (:class:`gimpx.terms.Iterate`).
+            rest: whether the residual and the constraints have converged.
+
+        Returns:
+            None when the multiplier residual, the plastic set and Kuhn-Tucker hold; else why
+            not.
+        """
         if not self._converged:
             return "the plastic set of the gradient model still changing"
         if not rest:
@@ -273,9 +361,20 @@ class GradientPlasticity(Term):
         return None
 
     def commit(self, step: StepData, it: Iterate) -> None:
+        """Keep the step's multiplier increment for the output.
+
+        Args:
+            step: the step's data (:class:`gimpx.terms.StepData`).
+            it: the converged iterate.
+        """
         self.multiplier_increment.x.array[:] = it.fields[FIELD]
 
     def outputs(self) -> list:
+        """The grid field written with the output.
+
+        Returns:
+            ``[multiplier_increment]`` (a DOLFINx function on the Hermite space).
+        """
         return [self.multiplier_increment]
 
 
