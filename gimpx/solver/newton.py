@@ -241,18 +241,19 @@ def assemble_tangent(terms, step: StepData, it: Iterate, system: NewtonSystem, f
 
 
 def reactions(grid, labelled, r: Residual) -> dict[str, npt.NDArray[np.float64]]:
-    """The force each constraint takes: the reacting parts of the residual summed over its
-    dofs, per component (every rank gets the global sums).
+    """The force each constraint takes: the full nodal force balance on its dofs (the whole
+    residual before the free-dof mask: internal minus external force plus the constant
+    blocks' K du), summed per component (every rank gets the global sums). At equilibrium
+    the free rows vanish, so the reactions balance the applied loads exactly (a column's
+    base reaction is its weight, body force on the base nodes included).
 
     Args:
         grid: the background grid.
         labelled: (label, term) of the constraining terms.
-        r: the converged residual.
+        r: the converged residual (``r.u`` (n_nodes, d), ghosts summed).
     """
     dim, comm = grid.dim, grid.comm
-    force = r.parts[r.reacting[0]]
-    for name in r.reacting[1:]:
-        force = force + r.parts[name]
+    force = r.u
     n_owned_dofs = grid.space.dofmap.index_map.size_local * dim
     out = {}
     for label, term in labelled:
