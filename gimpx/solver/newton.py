@@ -193,6 +193,8 @@ def newton(terms, step: StepData, system: NewtonSystem, control, settings,
                 raise ConvergenceError(f"Newton reached {iteration} iterations with {why}")
             with timer("assembly"):
                 matrix = assemble_tangent(terms, step, it, system, fields)
+                if iteration == 0:
+                    reference = max(reference, lifting_scale(asm, matrix, system, x_bc, norm))
             with timer("solve"):
                 asm.pack(rhs, -r.u, -r.fields[fields[0]] if fields else None)
                 rows = system.bc_rows
@@ -209,6 +211,28 @@ def newton(terms, step: StepData, system: NewtonSystem, control, settings,
                 if fields:
                     it.fields[fields[0]] += a_f
     raise AssertionError("unreachable")  # pragma: no cover
+
+
+def lifting_scale(asm, matrix, system: NewtonSystem, x_bc, norm) -> float:
+    """The force scale of the prescribed increments: |K x_bc| on the free rows, with x_bc the
+    step's prescribed increments (zero elsewhere) and K the first iteration's tangent.
+
+    This is the force the prescribed motion would cause if the free dofs stayed put, so it
+    is of the order E h^(d-2) |prescribed increment| and does not vanish for a stress-free
+    solution (a rigid motion), where the internal and external forces are round-off: the
+    convergence test is relative to max(|f_int|, |f_ext|, this scale).
+    """
+    values = np.zeros((asm.n_nodes, asm.dim))
+    owned = system.dofs < asm.n_owned_nodes * asm.dim
+    values.ravel()[system.dofs[owned]] = system.target[owned]
+    asm.pack(x_bc, values)
+    lift = x_bc.duplicate()
+    try:
+        matrix.mult(x_bc, lift)
+        force, _ = asm.unpack(lift)
+    finally:
+        lift.destroy()
+    return norm(np.where(system.free, force, 0.0))
 
 
 def assemble_residual(terms, step: StepData, it: Iterate, system: NewtonSystem, lam: float,

@@ -176,7 +176,9 @@ class Residual:
     The displacement part ``u`` (n_nodes, d) starts at zero; each term adds its contribution
     with :meth:`add`. Contributions added with ``scale=True`` (internal and external forces)
     also set the force scale the convergence test is relative to: the largest norm seen in
-    the step, so that a stress-free solution (a rigid motion) does not make it vanish.
+    the step; Newton adds the lifting force of the prescribed increments
+    (:func:`gimpx.solver.newton.lifting_scale`), so that a stress-free solution (a rigid
+    motion) does not make it vanish.
     Other fields (``fields[name]``) carry their own residual, the term's free dofs
     (``free[name]``) and their convergence flag (``field_converged[name]``).
     """
