@@ -16,7 +16,16 @@ from gimpx.results import Results, ResultStep, read_results
 from gimpx.scene import Loading, OutputSettings, Scene, register_effect, register_material
 from gimpx.solver import IndirectControl, Solver, SolverSettings
 from gimpx.stencil import Stencil, build_stencil
-from gimpx.terms import Dirichlet, Effect, GhostPenalty, Gravity, PointLoad, Term, Traction
+from gimpx.terms import (
+    Dirichlet,
+    Effect,
+    GhostPenalty,
+    Gravity,
+    PointLoad,
+    SmallSupportExtension,
+    Term,
+    Traction,
+)
 
 __version__ = "0.1.0"
 
@@ -42,6 +51,7 @@ __all__ = [
     "ResultStep",
     "Results",
     "Scene",
+    "SmallSupportExtension",
     "Solver",
     "SolverSettings",
     "Stencil",

@@ -13,7 +13,22 @@ class GimpxError(ValueError):
 
 
 class ConvergenceError(RuntimeError):
-    """A load step did not converge after the allowed number of step cuts."""
+    """A load step did not converge after the allowed number of step cuts.
+
+    Args:
+        message: what failed.
+        kind: how the attempt failed, for the driver's diagnosis: "singular" (the linear
+            solve failed or returned NaN: a singular or indefinite tangent), "stagnated"
+            (Newton ran out of iterations without reducing the residual), or None (anything
+            else: too few iterations, a NaN in the material update, inverted points).
+    """
+
+    #: the failures that mean equilibrium was lost (under load control: collapse)
+    LOSS_OF_EQUILIBRIUM = ("singular", "stagnated")
+
+    def __init__(self, message: str = "", kind: str | None = None) -> None:
+        super().__init__(message)
+        self.kind = kind
 
 
 def unknown_key_error(where: str, key: str, allowed: Iterable[str]) -> GimpxError:

@@ -87,3 +87,45 @@ def test_rigid_rotation_at_finite_strain_converges_quadratically(scheme, ghost):
     assert convergence_rate(record.residuals) > 1.8
     assert np.abs(solver.points.stress).max() < 1e-8 * E_BLOCK
     np.testing.assert_allclose(solver.points.x, rotation(x0, 0.0, 1.0) + x0, atol=1e-10)
+
+
+# -- collapse named as collapse --------------------------------------------------------------
+def compressed_block(factors, **solver):
+    """A perfectly plastic von Mises block [0, 1]^2 (2x2 points per cell, h = 0.25) in a 2 x 2
+    grid, on rollers at x = 0 and y = 0, pressed by a uniform traction q on its top y = 1:
+    plane strain with the sides free, so it collapses homogeneously at q = 2 sigma_y / sqrt 3
+    (Tresca = von Mises in plane strain). The traction at load factor 1 is 1.5 times that."""
+    sigma_y = np.sqrt(3.0)
+    q = 1.5 * 2.0 * sigma_y / np.sqrt(3.0)
+    grid = gimpx.BackgroundGrid.box([0.0, 0.0], [2.0, 2.0], [8, 8])
+    points = gimpx.MaterialPoints.seed(grid, 2, 1.0, box=([0.0, 0.0], [1.0, 1.0]))
+    effects = [gimpx.Dirichlet(0, 0.0, "roller"), gimpx.Dirichlet(1, 0.0, "roller"),
+               gimpx.Traction(1, 1.0, [0.0, -q], within=([0.0, 0.9], [1.0, 1.1]))]
+    return gimpx.Scene(grid=grid, points=points, material=gimpx.VonMises(1e3, 0.3, sigma_y),
+                       effects=effects, loading=gimpx.Loading(factors_=factors),
+                       solver=gimpx.SolverSettings(**solver))
+
+
+def test_collapse_under_load_control_is_named_with_the_last_converged_load_factor():
+    """Past the collapse load factor 1/1.5 Newton finds no equilibrium; after the cuts run out
+    the error says that the load exceeds the collapse load, gives the last converged load
+    factor (within the last cut's increment 0.1 / 2^6 below 2/3) and suggests displacement or
+    indirect control."""
+    solver = gimpx.Solver(compressed_block([0.5, 0.6, 0.7]))
+    with pytest.raises(gimpx.ConvergenceError) as info:
+        solver.run()
+    message = str(info.value)
+    assert "the load exceeds the collapse load" in message
+    assert "displacement control" in message and "indirect control" in message
+    assert info.value.kind == "collapse"
+    assert 2.0 / 3.0 - 0.1 / 64 <= solver.load_factor <= 2.0 / 3.0
+    assert f"last converged load factor is {solver.load_factor:g}" in message
+
+
+def test_a_step_that_only_needs_more_iterations_is_not_called_a_collapse():
+    """Below the collapse load with too few Newton iterations allowed: the ordinary advice
+    (more steps, more iterations), no collapse."""
+    with pytest.raises(gimpx.ConvergenceError) as info:
+        compressed_block([0.66], max_iterations=2, max_cuts=1).run()
+    assert "collapse" not in str(info.value)
+    assert "more max_iterations" in str(info.value)

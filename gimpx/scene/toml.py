@@ -23,7 +23,7 @@ from gimpx.points import MaterialPoints
 from gimpx.scene.settings import Loading, OutputSettings
 from gimpx.solver import SolverSettings
 from gimpx.solver.control import IndirectControl
-from gimpx.terms import Dirichlet, GhostPenalty, Gravity, PointLoad, Traction
+from gimpx.terms import Dirichlet, GhostPenalty, Gravity, PointLoad, SmallSupportExtension, Traction
 
 MATERIALS: dict[str, type] = {"linear_elastic": LinearElastic, "von_mises": VonMises}
 EFFECTS: dict[str, type] = {
@@ -33,6 +33,7 @@ EFFECTS: dict[str, type] = {
     "finite_strain": FiniteStrain,
     "gradient_plasticity": GradientPlasticity,
     "ghost_penalty": GhostPenalty,
+    "small_support_extension": SmallSupportExtension,
     "bbar": BBar,
     "traction": Traction,
 }

@@ -31,6 +31,8 @@ class LoadControl:
     displacements scale with it."""
 
     name = "load factor"
+    #: the load factor is prescribed: past a limit point (collapse) the step has no solution
+    follows_limit_points = False
 
     def begin(self, grid, terms, load_factor: float, path_n: float, path: float):
         """The load factor of the step's end, its constrained dofs and their increments."""
@@ -88,6 +90,8 @@ class IndirectControl:
 
     # -- the hooks of Newton (gimpx.solver.newton) --------------------------------------------
     name = "control"
+    #: the load factor is an unknown: the path goes through limit points
+    follows_limit_points = True
 
     def begin(self, grid, terms, load_factor: float, path_n: float, path: float):
         """The load factor stays the current one (an unknown of the step); the Dirichlet

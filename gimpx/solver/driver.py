@@ -224,12 +224,7 @@ class Solver:
                 result = self._load_step(self.path, goal, step)
             except ConvergenceError as exc:
                 if cuts >= self.settings.max_cuts:
-                    error = ConvergenceError(
-                        f"load step {step} ({self._path_name} {start:g} -> {target:g}) did not "
-                        f"converge after {cuts} cuts of the increment: {exc}. The last "
-                        f"converged state ({self._converged_at()}) is kept; try more load "
-                        "steps, a looser rtol or more max_iterations."
-                    )
+                    error = self._failure(step, start, target, cuts, goal, exc)
                     error.cause = str(exc)  # the reason of the last attempt, without advice
                     raise error from exc
                 cuts += 1
@@ -246,6 +241,32 @@ class Solver:
                             {k: v.tolist() for k, v in self.reactions.items()}, target, linear)
         self.history.append(record)
         return record
+
+    def _failure(self, step: int, start: float, target: float, cuts: int, goal: float,
+                 exc: ConvergenceError) -> ConvergenceError:
+        """The error of a step whose cuts ran out. When the path control prescribes the load
+        factor (it declares ``follows_limit_points = False``), the scene applies loads and the
+        last attempt lost equilibrium (a singular or indefinite tangent, or a Newton that
+        stagnates: :attr:`ConvergenceError.LOSS_OF_EQUILIBRIUM`), the load exceeds the
+        collapse load: say so, with the last converged load factor and how to go on."""
+        collapse = (not getattr(self.control, "follows_limit_points", False)
+                    and any(t.applies_loads for t in self.terms)
+                    and getattr(exc, "kind", None) in ConvergenceError.LOSS_OF_EQUILIBRIUM)
+        if collapse:
+            return ConvergenceError(
+                f"load step {step} ({self._path_name} {start:g} -> {target:g}): the load "
+                f"exceeds the collapse load. Equilibrium was lost ({exc}) at every attempt, "
+                f"down to an increment of {abs(goal - self.path):.3g} after {cuts} cuts; the "
+                f"last converged load factor is {self.load_factor:g} (a lower estimate of "
+                "the collapse load factor) and that state is kept. To follow the mechanism "
+                "beyond collapse use displacement control (a prescribed displacement "
+                "instead of the load) or indirect control (gimpx.control.IndirectControl).",
+                kind="collapse")
+        return ConvergenceError(
+            f"load step {step} ({self._path_name} {start:g} -> {target:g}) did not "
+            f"converge after {cuts} cuts of the increment: {exc}. The last "
+            f"converged state ({self._converged_at()}) is kept; try more load "
+            "steps, a looser rtol or more max_iterations.", kind=getattr(exc, "kind", None))
 
     def _converged_at(self) -> str:
         if self.scene.loading.control is None:

@@ -24,6 +24,7 @@ from gimpx._dolfinx import PETSc
 from gimpx.errors import ConvergenceError
 from gimpx.solver.linear import create_ksp, describe_ksp
 from gimpx.solver.linear import solve as solve_linear
+from gimpx.solver.reduction import Reduction
 from gimpx.terms.base import Iterate, Residual, StepData, Tangent
 from gimpx.terms.dirichlet import constraint_dofs
 
@@ -44,6 +45,8 @@ class LinearSolver:
         self.description = describe_ksp(self.ksp)
         #: KSP iterations of each Newton iteration of the current attempt
         self.iterations: list[int] = []
+        #: the map from reduced to full displacements of the current solve (or None)
+        self.expand = None
 
     def solve(self, asm, matrix, dofs, remaining, bc_rows, x_bc, rhs, solution):
         """Lift the prescribed increments (MatZeroRowsColumns), solve, unpack the fields.
@@ -69,18 +72,24 @@ class LinearSolver:
         self.iterations.append(solve_linear(self.ksp, rhs, solution))
         reason = self.ksp.getConvergedReason()
         if reason < 0:
-            raise ConvergenceError(f"the linear solver failed (PETSc KSP reason {reason})")
+            raise ConvergenceError(f"the linear solver failed (PETSc KSP reason {reason})",
+                                   kind="singular")
         if not np.all(np.isfinite(solution.getArray(readonly=True))):
-            raise ConvergenceError("the linear solve returned NaN or Inf")
-        return asm.unpack(solution)
+            raise ConvergenceError("the linear solve returned NaN or Inf", kind="singular")
+        return self._unpack(asm, solution)
+
+    def _unpack(self, asm, solution):
+        nodal, field = asm.unpack(solution)
+        return (nodal if self.expand is None else self.expand(nodal)), field
 
     def solve_again(self, asm, rhs, solution):
         """Solve with the last operator (and factorisation) for another right-hand side whose
         constrained rows are zero."""
         self.iterations[-1] += solve_linear(self.ksp, rhs, solution)
         if self.ksp.getConvergedReason() < 0:
-            raise ConvergenceError("the linear solver failed on the control solve")
-        return asm.unpack(solution)
+            raise ConvergenceError("the linear solver failed on the control solve",
+                                   kind="singular")
+        return self._unpack(asm, solution)
 
     def destroy(self) -> None:
         self.ksp.destroy()
@@ -158,11 +167,41 @@ def newton(terms, step: StepData, system: NewtonSystem, control, settings,
         ConvergenceError: no convergence within ``settings.max_iterations`` (with the reason),
             a NaN residual, or a failed linear solve.
     """
-    asm, comm, dim = step.assembler, step.grid.comm, step.grid.dim
+    asm, dim = step.assembler, step.grid.dim
     fields = list(step.field_data)
     it = Iterate(np.zeros((asm.n_nodes, dim)), {name: np.zeros(asm.n_l) for name in fields})
+    reduction = dof_reduction(terms, step, system)
+    linear.expand = None if reduction is None else reduction.expand
+    try:
+        return _iterate(terms, step, system, control, settings, linear, timer, lam, it,
+                        fields, reduction)
+    finally:
+        linear.expand = None
+        if reduction is not None:
+            reduction.destroy()
+
+
+def dof_reduction(terms, step: StepData, system: NewtonSystem) -> Reduction | None:
+    """The terms' dof maps of the step as a :class:`Reduction` (None when no term maps a dof
+    on any rank); the mapped dofs leave the free set and the unit load is reduced."""
+    asm, comm = step.assembler, step.grid.comm
+    maps = [m for m in (t.dof_map(step) for t in terms) if m is not None and m.nodes.size]
+    if not comm.allreduce(len(maps)):
+        return None
+    reduction = Reduction(asm, maps, system.dofs, asm.matrix)
+    free = system.free.copy()
+    free.ravel()[reduction.rows] = False
+    system.free = free
+    system.unit_load = reduction.reduce(system.unit_load)
+    return reduction
+
+
+def _iterate(terms, step, system, control, settings, linear, timer, lam, it, fields,
+             reduction) -> NewtonResult:
+    """The iterations of :func:`newton` (``reduction``: the dof map, or None)."""
+    asm, comm = step.assembler, step.grid.comm
     residuals: list[float] = []
-    reference = 0.0
+    lifting = 0.0  # the force scale of the prescribed increments (after the first matrix)
 
     def norm(values):
         return asm.owned_norm(values, comm)
@@ -175,8 +214,10 @@ def newton(terms, step: StepData, system: NewtonSystem, control, settings,
                     term.evaluate(step, it)
             with timer("assembly"):
                 r = assemble_residual(terms, step, it, system, lam, norm)
+                if reduction is not None:
+                    r.u = reduction.reduce(r.u)
                 r_norm = norm(np.where(system.free, r.u, 0.0))
-                reference = max(reference, *r.scales)
+                reference = max(lifting, *r.scales)
             remaining = system.target - it.du.ravel()[system.dofs]
             constraint_done = control.satisfied(step, it, remaining)
             residuals.append(r_norm / reference if reference > 0 else 0.0)
@@ -190,11 +231,14 @@ def newton(terms, step: StepData, system: NewtonSystem, control, settings,
                 why = (f"relative residual {residuals[-1]:.3e} > rtol {settings.rtol:g}"
                        if residuals[-1] > settings.rtol else
                        pending[0] if pending else "the prescribed increments not reached")
-                raise ConvergenceError(f"Newton reached {iteration} iterations with {why}")
+                raise ConvergenceError(f"Newton reached {iteration} iterations with {why}",
+                                       kind="stagnated" if stagnated(residuals) else None)
             with timer("assembly"):
                 matrix = assemble_tangent(terms, step, it, system, fields)
                 if iteration == 0:
-                    reference = max(reference, lifting_scale(asm, matrix, system, x_bc, norm))
+                    lifting = lifting_scale(asm, matrix, system, x_bc, norm)
+                if reduction is not None:
+                    matrix = reduction.matrix(matrix)  # a new matrix, destroyed below
             with timer("solve"):
                 asm.pack(rhs, -r.u, -r.fields[fields[0]] if fields else None)
                 rows = system.bc_rows
@@ -202,15 +246,32 @@ def newton(terms, step: StepData, system: NewtonSystem, control, settings,
                     fixed = ~r.free[fields[0]][: asm.n_l_owned]
                     rows = np.concatenate([rows, asm.l_global[np.flatnonzero(fixed)]]).astype(
                         PETSc.IntType)
-                a, a_f = linear.solve(asm, matrix, system.dofs, remaining, rows, x_bc, rhs,
-                                      solution)
-                a, a_f, lam = control.correct(step, it, system, linear, rhs, solution, a, a_f,
-                                              lam)
+                try:
+                    a, a_f = linear.solve(asm, matrix, system.dofs, remaining, rows, x_bc,
+                                          rhs, solution)
+                    a, a_f, lam = control.correct(step, it, system, linear, rhs, solution, a,
+                                                  a_f, lam)
+                finally:
+                    if reduction is not None:
+                        matrix.destroy()
                 it.du += a
                 it.du.ravel()[system.dofs] = system.target  # exact, not target - du + du
                 if fields:
                     it.fields[fields[0]] += a_f
     raise AssertionError("unreachable")  # pragma: no cover
+
+
+def stagnated(residuals: list[float], window: int = 5, factor: float = 10.0) -> bool:
+    """Whether Newton stopped making progress: over the last ``window`` iterations the
+    relative residual did not fall below 1/``factor`` of its value before them (a Newton
+    iteration on a solvable step gains orders of magnitude in a few iterations).
+
+    Args:
+        residuals: the relative residual of every iteration of the attempt.
+    """
+    if len(residuals) <= window:
+        return False
+    return min(residuals[-window:]) > residuals[-window - 1] / factor
 
 
 def lifting_scale(asm, matrix, system: NewtonSystem, x_bc, norm) -> float:

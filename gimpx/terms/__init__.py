@@ -5,6 +5,7 @@ live here; B-bar and finite strain in :mod:`gimpx.kinematics`, gradient plastici
 
 from gimpx.terms.base import (
     Constraint,
+    DofMap,
     Effect,
     FieldSpace,
     Iterate,
@@ -16,12 +17,14 @@ from gimpx.terms.base import (
     Term,
 )
 from gimpx.terms.dirichlet import Dirichlet, constrained_dofs, reaction_labels
+from gimpx.terms.extension import SmallSupportExtension
 from gimpx.terms.ghost import GhostPenalty
 from gimpx.terms.internal import InternalForce, MaterialLaw
 from gimpx.terms.loads import Gravity, Load, PointLoad, Traction
 
 __all__ = [
     "Constraint",
+    "DofMap",
     "Dirichlet",
     "Effect",
     "FieldSpace",
@@ -35,6 +38,7 @@ __all__ = [
     "PointLoad",
     "PointResponse",
     "Residual",
+    "SmallSupportExtension",
     "StepData",
     "Tangent",
     "Term",

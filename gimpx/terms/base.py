@@ -27,7 +27,9 @@ Per load step (``StepData``: stencil, assembler, load factors):
   added to the residual (the ghost penalty);
 * ``unit_load(step)``: the external force at load factor 1 (loads scaled by the load factor);
 * ``constraints(grid, lam_n, lam)``: prescribed increments of grid dofs (Dirichlet);
-* ``pattern_points(step)``: points whose coupled blocks the matrix pattern should hold.
+* ``pattern_points(step)``: points whose coupled blocks the matrix pattern should hold;
+* ``dof_map(step)``: displacement dofs expressed by others (:class:`DofMap`, u = T u_r: the
+  extension of nodes with a sliver of support), or None.
 
 Per Newton iteration (``Iterate``: the unknown increments and the points' trial response):
 
@@ -65,6 +67,23 @@ class Constraint:
     lattice: npt.NDArray[np.int64]
     component: int
     value: Array
+
+
+@dataclass
+class DofMap:
+    """Displacement dofs expressed by others: u[nodes] = sum_k weights[:, k] u[sources[:, k]]
+    for every component (a discrete extension, u = T u_reduced). Newton solves with T^T K T
+    and T^T r (:class:`gimpx.solver.reduction.Reduction`); a constrained dof is never mapped.
+
+    Attributes:
+        nodes: local nodes whose displacement is expressed by others (n,).
+        sources: local nodes each one is expressed by (n, m); never themselves mapped.
+        weights: the weights (n, m); each row sums to 1 (a rigid motion is kept).
+    """
+
+    nodes: npt.NDArray[np.int64]
+    sources: npt.NDArray[np.int64]
+    weights: Array
 
 
 @dataclass
@@ -175,10 +194,12 @@ class Residual:
 
     The displacement part ``u`` (n_nodes, d) starts at zero; each term adds its contribution
     with :meth:`add`. Contributions added with ``scale=True`` (internal and external forces)
-    also set the force scale the convergence test is relative to: the largest norm seen in
-    the step; Newton adds the lifting force of the prescribed increments
-    (:func:`gimpx.solver.newton.lifting_scale`), so that a stress-free solution (a rigid
-    motion) does not make it vanish.
+    also set the force scale the convergence test is relative to: the largest of their
+    norms at the iterate and of the lifting force of the prescribed increments
+    (:func:`gimpx.solver.newton.lifting_scale`), which does not vanish for a stress-free
+    solution (a rigid motion). The scale is the current iterate's, not the largest seen in
+    the step: a wild iterate (a large volumetric strain past collapse) must not loosen the
+    test so that a state out of equilibrium passes.
     Other fields (``fields[name]``) carry their own residual, the term's free dofs
     (``free[name]``) and their convergence flag (``field_converged[name]``).
     """
@@ -281,6 +302,10 @@ class Term:
 
     def pattern_points(self, step: StepData) -> npt.NDArray[np.int64] | None:
         """Points whose coupled blocks the step's matrix pattern should hold, or None."""
+        return None
+
+    def dof_map(self, step: StepData) -> DofMap | None:
+        """Displacement dofs this term expresses by others for the step, or None."""
         return None
 
     # -- per Newton iteration -----------------------------------------------------------------

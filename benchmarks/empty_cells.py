@@ -1,0 +1,157 @@
+"""A body inside a larger grid: collapse loads with empty cells around the material.
+
+The vertical cut in undrained clay (von Mises, perfect plasticity, uGIMP; demos/slope_collapse.py)
+and the smooth strip footing (demos/strip_footing.py) on grids that end at the material's free
+surfaces (fitted) and on grids with empty cells in front of the face and above the top, with
+no stabilisation, the face ghost penalty, or the extension of small-support nodes
+(gimpx.SmallSupportExtension). Writes benchmarks/results/empty_cells.json:
+
+    PYTHONPATH=$PWD python benchmarks/empty_cells.py            # the full study
+    PYTHONPATH=$PWD python benchmarks/empty_cells.py --quick    # h = H/10 cut only
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+import gimpx
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent / "demos"))
+
+N_MAX = 5.0  # gamma H / c_u at load factor 1 of the cut
+PRANDTL = 2.0 + np.pi
+
+
+def stabilisation(kind: str) -> list:
+    """The effects of a stabilisation: "none", "ghost<gamma>" or "extension"."""
+    if kind == "none":
+        return []
+    if kind.startswith("ghost"):
+        return [gimpx.GhostPenalty(float(kind[5:] or 0.1))]
+    if kind == "extension":
+        return [gimpx.SmallSupportExtension()]
+    raise ValueError(kind)
+
+
+def cut_schedule(n_coarse: float = 3.0, d_coarse: float = 0.5, d_fine: float = 0.02) -> list:
+    coarse = np.arange(d_coarse, n_coarse + 1e-9, d_coarse)
+    fine = np.arange(n_coarse + d_fine, N_MAX + 1e-9, d_fine)
+    return (np.concatenate([coarse, fine]) / N_MAX).tolist()
+
+
+def vertical_cut(cells_per_height: int = 10, points_per_cell: int = 1, empty: int = 0,
+                 stab: str = "none", bbar: bool = False, E: float = 1e4,
+                 back: float = 2.5, finite_strain: bool = False) -> gimpx.Scene:
+    """The cut of demos/slope_collapse.py (H = 1, c_u = 1, rho = 1) with ``empty`` cells in
+    front of the face and above the top surface."""
+    n = cells_per_height
+    h = 1.0 / n
+    nx = round(back * n)
+    grid = gimpx.BackgroundGrid.box([0.0, 0.0], [(nx + empty) * h, (n + empty) * h],
+                                    [nx + empty, n + empty])
+    points = gimpx.MaterialPoints.seed(grid, points_per_cell, 1.0, box=([0.0, 0.0], [nx * h, 1.0]))
+    effects = [gimpx.Gravity([0.0, -N_MAX]), gimpx.Dirichlet(0, 0.0, "roller"),
+               gimpx.Dirichlet(1, 0.0, "fixed"), *stabilisation(stab)]
+    if bbar:
+        effects.append(gimpx.BBar())
+    if finite_strain:
+        effects.append(gimpx.FiniteStrain())
+    return gimpx.Scene(grid=grid, points=points, material=gimpx.VonMises(E, 0.3, np.sqrt(3.0)),
+                       effects=effects, loading=gimpx.Loading(factors_=cut_schedule()),
+                       name="vertical_cut")
+
+
+def collapse(scene: gimpx.Scene) -> dict:
+    """Load until the load exceeds the collapse load; gamma H / c_u at the last converged
+    step, and why the run stopped."""
+    t0 = time.perf_counter()
+    solver = gimpx.Solver(scene)
+    failure = None
+    try:
+        solver.run()
+    except gimpx.ConvergenceError as exc:
+        failure = getattr(exc, "cause", str(exc))
+    finally:
+        solver.close()
+    return {"N": solver.load_factor * N_MAX, "failure": failure,
+            "time": time.perf_counter() - t0}
+
+
+def footing(cells_per_half_width: int = 4, points_per_cell: int = 2, empty_rows: int = 0,
+            stab: str = "none", bbar: bool = True, steps: int = 30) -> gimpx.Scene:
+    """The smooth strip footing of demos/strip_footing.py with ``empty_rows`` rows of cells
+    above the soil surface."""
+    from strip_footing import build_scene
+
+    scene = build_scene(cells_per_half_width, points_per_cell, steps=steps)
+    h = scene.footing["h"]
+    g = scene.grid
+    lx, ly = g.upper[0], -g.lower[1]
+    grid = gimpx.BackgroundGrid.box([0.0, -ly], [lx, empty_rows * h],
+                                    [int(g.cells[0]), int(g.cells[1]) + empty_rows])
+    scene.points = gimpx.MaterialPoints.seed(grid, points_per_cell, 0.0, box=([0.0, -ly], [lx, 0.0]))
+    scene.grid = grid
+    scene.effects = [*scene.effects, *stabilisation(stab)]
+    if bbar:
+        scene.effects.append(gimpx.BBar())
+    return scene
+
+
+def footing_limit(scene: gimpx.Scene) -> dict:
+    """q / c_u at the largest footing reaction, and why the run stopped (if it did)."""
+    from strip_footing import FOOTING
+
+    t0 = time.perf_counter()
+    solver = gimpx.Solver(scene)
+    q, failure = [0.0], None
+    try:
+        for k, lam in enumerate(scene.loading.factors(), start=1):
+            record = solver.advance(float(lam), k)
+            q.append(-record.reactions[FOOTING][1] / (0.5 * scene.footing["B"]))
+    except gimpx.ConvergenceError as exc:
+        failure = getattr(exc, "cause", str(exc))
+    finally:
+        solver.close()
+    return {"q": max(q), "error": max(q) / PRANDTL - 1.0, "steps": len(q) - 1,
+            "failure": failure, "time": time.perf_counter() - t0}
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--quick", action="store_true", help="the h = H/10 cut only")
+    p.add_argument("--stabs", default="none,ghost0.1,ghost0.001,extension")
+    p.add_argument("--out", default=str(HERE / "results" / "empty_cells.json"))
+    args = p.parse_args()
+    stabs = args.stabs.split(",")
+    out = Path(args.out)
+    results = json.loads(out.read_text()) if out.exists() else {}
+
+    def record(key, value):
+        results[key] = value
+        print(key, value, flush=True)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps(results, indent=1))
+
+    cuts = [(10, 1, False)] if args.quick else [(10, 1, False), (20, 1, False), (10, 2, True)]
+    for n, ppc, bbar in cuts:
+        record(f"cut_n{n}_ppc{ppc}_fitted", collapse(vertical_cut(n, ppc, 0, "none", bbar)))
+        for empty in (5, 10) if not args.quick else (5,):
+            for stab in stabs:
+                record(f"cut_n{n}_ppc{ppc}_empty{empty}_{stab}",
+                       collapse(vertical_cut(n, ppc, empty, stab, bbar)))
+    if args.quick:
+        return
+    record("footing_n4_fitted", footing_limit(footing(4, 2, 0)))
+    for stab in stabs:
+        record(f"footing_n4_empty2_{stab}", footing_limit(footing(4, 2, 2, stab)))
+
+
+if __name__ == "__main__":
+    main()
