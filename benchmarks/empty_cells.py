@@ -21,11 +21,12 @@ from pathlib import Path
 import numpy as np
 
 import gimpx
+from gimpx import problems
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent / "demos"))
 
-N_MAX = 5.0  # gamma H / c_u at load factor 1 of the cut
+N_MAX = problems.CUT_N_MAX  # gamma H / c_u at load factor 1 of the cut
 PRANDTL = 2.0 + np.pi
 
 
@@ -40,32 +41,11 @@ def stabilisation(kind: str) -> list:
     raise ValueError(kind)
 
 
-def cut_schedule(n_coarse: float = 3.0, d_coarse: float = 0.5, d_fine: float = 0.02) -> list:
-    coarse = np.arange(d_coarse, n_coarse + 1e-9, d_coarse)
-    fine = np.arange(n_coarse + d_fine, N_MAX + 1e-9, d_fine)
-    return (np.concatenate([coarse, fine]) / N_MAX).tolist()
-
-
 def vertical_cut(cells_per_height: int = 10, points_per_cell: int = 1, empty: int = 0,
-                 stab: str = "none", bbar: bool = False, E: float = 1e4,
-                 back: float = 2.5, finite_strain: bool = False) -> gimpx.Scene:
-    """The cut of demos/slope_collapse.py (H = 1, c_u = 1, rho = 1) with ``empty`` cells in
-    front of the face and above the top surface."""
-    n = cells_per_height
-    h = 1.0 / n
-    nx = round(back * n)
-    grid = gimpx.BackgroundGrid.box([0.0, 0.0], [(nx + empty) * h, (n + empty) * h],
-                                    [nx + empty, n + empty])
-    points = gimpx.MaterialPoints.seed(grid, points_per_cell, 1.0, box=([0.0, 0.0], [nx * h, 1.0]))
-    effects = [gimpx.Gravity([0.0, -N_MAX]), gimpx.Dirichlet(0, 0.0, "roller"),
-               gimpx.Dirichlet(1, 0.0, "fixed"), *stabilisation(stab)]
-    if bbar:
-        effects.append(gimpx.BBar())
-    if finite_strain:
-        effects.append(gimpx.FiniteStrain())
-    return gimpx.Scene(grid=grid, points=points, material=gimpx.VonMises(E, 0.3, np.sqrt(3.0)),
-                       effects=effects, loading=gimpx.Loading(factors_=cut_schedule()),
-                       name="vertical_cut")
+                 stab: str = "none", bbar: bool = False) -> gimpx.Scene:
+    """The cut of :func:`gimpx.problems.vertical_cut` with a stabilisation and B-bar."""
+    effects = stabilisation(stab) + ([gimpx.BBar()] if bbar else [])
+    return problems.vertical_cut(cells_per_height, points_per_cell, empty, effects)
 
 
 def collapse(scene: gimpx.Scene) -> dict:
@@ -76,7 +56,7 @@ def collapse(scene: gimpx.Scene) -> dict:
     failure = None
     try:
         solver.run()
-    except gimpx.ConvergenceError as exc:
+    except (gimpx.ConvergenceError, gimpx.GimpxError) as exc:  # collapse, or points lost
         failure = getattr(exc, "cause", str(exc))
     finally:
         solver.close()
@@ -96,7 +76,8 @@ def footing(cells_per_half_width: int = 4, points_per_cell: int = 2, empty_rows:
     lx, ly = g.upper[0], -g.lower[1]
     grid = gimpx.BackgroundGrid.box([0.0, -ly], [lx, empty_rows * h],
                                     [int(g.cells[0]), int(g.cells[1]) + empty_rows])
-    scene.points = gimpx.MaterialPoints.seed(grid, points_per_cell, 0.0, box=([0.0, -ly], [lx, 0.0]))
+    scene.points = gimpx.MaterialPoints.seed(grid, points_per_cell, 0.0,
+                                             box=([0.0, -ly], [lx, 0.0]))
     scene.grid = grid
     scene.effects = [*scene.effects, *stabilisation(stab)]
     if bbar:
@@ -115,7 +96,7 @@ def footing_limit(scene: gimpx.Scene) -> dict:
         for k, lam in enumerate(scene.loading.factors(), start=1):
             record = solver.advance(float(lam), k)
             q.append(-record.reactions[FOOTING][1] / (0.5 * scene.footing["B"]))
-    except gimpx.ConvergenceError as exc:
+    except (gimpx.ConvergenceError, gimpx.GimpxError) as exc:
         failure = getattr(exc, "cause", str(exc))
     finally:
         solver.close()
@@ -127,30 +108,35 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true", help="the h = H/10 cut only")
     p.add_argument("--stabs", default="none,ghost0.1,ghost0.001,extension")
+    p.add_argument("--again", action="store_true", help="recompute the stored cases")
     p.add_argument("--out", default=str(HERE / "results" / "empty_cells.json"))
     args = p.parse_args()
     stabs = args.stabs.split(",")
     out = Path(args.out)
     results = json.loads(out.read_text()) if out.exists() else {}
 
-    def record(key, value):
+    def record(key, make):
+        if key in results and not args.again:
+            return
+        value = make()
         results[key] = value
-        print(key, value, flush=True)
+        print(key, value, flush=True)  # noqa: T201
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(json.dumps(results, indent=1))
 
     cuts = [(10, 1, False)] if args.quick else [(10, 1, False), (20, 1, False), (10, 2, True)]
     for n, ppc, bbar in cuts:
-        record(f"cut_n{n}_ppc{ppc}_fitted", collapse(vertical_cut(n, ppc, 0, "none", bbar)))
+        record(f"cut_n{n}_ppc{ppc}_fitted",
+               lambda: collapse(vertical_cut(n, ppc, 0, "none", bbar)))  # noqa: B023
         for empty in (5, 10) if not args.quick else (5,):
             for stab in stabs:
                 record(f"cut_n{n}_ppc{ppc}_empty{empty}_{stab}",
-                       collapse(vertical_cut(n, ppc, empty, stab, bbar)))
+                       lambda: collapse(vertical_cut(n, ppc, empty, stab, bbar)))  # noqa: B023
     if args.quick:
         return
-    record("footing_n4_fitted", footing_limit(footing(4, 2, 0)))
+    record("footing_n4_fitted", lambda: footing_limit(footing(4, 2, 0)))
     for stab in stabs:
-        record(f"footing_n4_empty2_{stab}", footing_limit(footing(4, 2, 2, stab)))
+        record(f"footing_n4_empty2_{stab}", lambda: footing_limit(footing(4, 2, 2, stab)))  # noqa: B023
 
 
 if __name__ == "__main__":

@@ -128,3 +128,53 @@ def softening_bar_kappa(x, sigma, length, sigma_y_weak, H, w):
     A = (sigma - sigma_y_weak) / H
     xi = np.asarray(x) - 0.5 * length
     return np.where(np.abs(xi) < 0.5 * w, A * (1 + np.cos(2 * np.pi * xi / w)), 0.0)
+
+
+#: gamma H / c_u of the vertical cut at load factor 1 (beyond its collapse, about 3.8)
+CUT_N_MAX = 5.0
+
+
+def cut_schedule(n_coarse: float = 3.0, d_coarse: float = 0.5, d_fine: float = 0.02,
+                 n_end: float = CUT_N_MAX) -> list[float]:
+    """Load factors of the vertical cut: steps of d_coarse in gamma H / c_u up to n_coarse,
+    then d_fine up to n_end."""
+    coarse = np.arange(d_coarse, n_coarse + 1e-9, d_coarse)
+    fine = np.arange(n_coarse + d_fine, n_end + 1e-9, d_fine)
+    return (np.concatenate([coarse, fine]) / CUT_N_MAX).tolist()
+
+
+def vertical_cut(cells_per_height: int = 10, points_per_cell: int = 1, empty: int = 0,
+                 effects=(), E: float = 1e4, back: float = 2.5, factors=None,
+                 scheme: str = "ugimp") -> Scene:
+    """A vertical cut of height H = 1 in undrained clay (von Mises, perfect plasticity, plane
+    strain, c_u = sigma_y / sqrt 3 = 1, rho = 1) standing on a rough base (fixed on y = 0)
+    with a roller at x = 0, the soil [0, back H] x [0, H]; gravity grows with the load factor
+    (gamma H / c_u = CUT_N_MAX at 1). ``empty`` cells of the grid lie in front of the face
+    and above the top surface (0: the grid ends at both). Classical collapse value
+    gamma H / c_u: 3.83 (upper bound), about 3.78 (finite-element limit analysis).
+
+    Args:
+        cells_per_height: H / h.
+        points_per_cell: points per cell and axis.
+        empty: empty cells in front of the face and above the top.
+        effects: further effects (stabilisation, B-bar, finite strain).
+        E: Young's modulus (nu = 0.3).
+        back: the soil's width behind the face, in H.
+        factors: the load factors (default :func:`cut_schedule`).
+        scheme: the GIMP scheme.
+    """
+    from gimpx.materials import VonMises
+
+    n = cells_per_height
+    h = 1.0 / n
+    nx = round(back * n)
+    grid = BackgroundGrid.box([0.0, 0.0], [(nx + empty) * h, (n + empty) * h],
+                              [nx + empty, n + empty])
+    points = MaterialPoints.seed(grid, points_per_cell, 1.0, box=([0.0, 0.0], [nx * h, 1.0]))
+    scene = Scene(grid=grid, points=points, material=VonMises(E, 0.3, np.sqrt(3.0)),
+                  effects=[Gravity([0.0, -CUT_N_MAX]), Dirichlet(0, 0.0, "roller"),
+                           Dirichlet(1, 0.0, "fixed"), *effects], scheme=scheme,
+                  loading=Loading(factors_=factors if factors is not None else cut_schedule()),
+                  name="vertical_cut")
+    scene.cut = {"height": 1.0, "c_u": 1.0, "face": nx * h, "h": h, "n_max": CUT_N_MAX}
+    return scene

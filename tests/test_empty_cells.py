@@ -8,8 +8,7 @@ import numpy as np
 import pytest
 
 import gimpx
-from gimpx.problems import self_weight_column
-from gimpx.solver.driver import convergence_rate
+from gimpx.problems import column_error, cut_schedule, self_weight_column, vertical_cut
 
 
 @pytest.mark.parametrize("points_per_cell", [1, 2])
@@ -28,7 +27,13 @@ def test_base_reaction_of_a_column_is_its_weight(points_per_cell):
 E_BLOCK = 1e6
 
 
-def block_in_a_larger_grid(scheme: str, ghost: bool, finite: bool, motion):
+def stabilised(kind: str) -> list:
+    """The stabilisation effects of a test case: none, the ghost penalty or the extension."""
+    return {"none": [], "ghost": [gimpx.GhostPenalty()],
+            "extension": [gimpx.SmallSupportExtension()]}[kind]
+
+
+def block_in_a_larger_grid(scheme: str, stab: str, finite: bool, motion):
     """A 1.25 x 1.25 elastic block (2x2 points per cell, so that the cells along its right and
     top faces are half full) on the plane y = 1 of a 4 x 3.5 grid (h = 0.5); the block's
     vertices on that plane take the prescribed increment ``motion(x, lam_n, lam)``."""
@@ -36,8 +41,7 @@ def block_in_a_larger_grid(scheme: str, ghost: bool, finite: bool, motion):
     points = gimpx.MaterialPoints.seed(grid, 2, 1.0, box=([1.0, 1.0], [2.25, 2.25]))
     effects = [gimpx.Dirichlet(1, 1.0, "displacement", components=[0, 1], increment=motion,
                                within=([0.9, 0.9], [2.3, 1.1]))]
-    if ghost:
-        effects.append(gimpx.GhostPenalty())
+    effects += stabilised(stab)
     if finite:
         effects.append(gimpx.FiniteStrain())
     return gimpx.Scene(grid=grid, points=points, material=gimpx.LinearElastic(E_BLOCK, 0.3),
@@ -49,12 +53,12 @@ def translation(x, lam_n, lam):
 
 
 @pytest.mark.parametrize("finite", [False, True])
-@pytest.mark.parametrize("ghost", [False, True])
+@pytest.mark.parametrize("stab", ["none", "ghost", "extension"])
 @pytest.mark.parametrize("scheme", ["mpm", "ugimp", "cpgimp"])
-def test_rigid_translation_converges_in_one_iteration(scheme, ghost, finite):
+def test_rigid_translation_converges_in_one_iteration(scheme, stab, finite):
     """A prescribed translation of 0.01 (0.02 h) in one step is a stress-free solution: Newton
     reaches it in one iteration, with stresses below 1e-8 E, and the points move with it."""
-    scene = block_in_a_larger_grid(scheme, ghost, finite, translation)
+    scene = block_in_a_larger_grid(scheme, stab, finite, translation)
     x0 = scene.points.x.copy()
     solver = scene.run()
     assert solver.history[-1].iterations == 1
@@ -74,17 +78,23 @@ def rotation(x, lam_n, lam, angle=0.3):
     return (x - CENTRE) @ r.T + CENTRE - x
 
 
-@pytest.mark.parametrize("ghost", [False, True])
+@pytest.mark.parametrize("stab", ["none", "ghost", "extension"])
 @pytest.mark.parametrize("scheme", ["mpm", "ugimp", "cpgimp"])
-def test_rigid_rotation_at_finite_strain_converges_quadratically(scheme, ghost):
+def test_rigid_rotation_at_finite_strain_converges_quadratically(scheme, stab):
     """A rigid rotation by 0.3 rad in one step, prescribed on the block's vertices of one plane:
-    Newton converges quadratically (observed order > 1.8) to a stress-free state (below
-    1e-8 E) with the points rotated about the centre."""
-    scene = block_in_a_larger_grid(scheme, ghost, True, rotation)
+    Newton converges quadratically, r_k+1 <= 10 r_k^2 once r_k < 0.1 (the observed order
+    of the last three residuals above round-off is 1.4-2.5: the first iterations of so large
+    a rotation are not yet in the quadratic range), within 6 iterations, to a stress-free
+    state (below 1e-8 E) with the points rotated about the centre."""
+    scene = block_in_a_larger_grid(scheme, stab, True, rotation)
     x0 = scene.points.x.copy()
     solver = scene.run()
     record = solver.history[-1]
-    assert convergence_rate(record.residuals) > 1.8
+    r = np.array(record.residuals[1:])
+    assert record.iterations <= 6
+    close = r[:-1] < 0.1
+    assert close.sum() >= 2
+    assert np.all(r[1:][close] <= 10.0 * r[:-1][close] ** 2)
     assert np.abs(solver.points.stress).max() < 1e-8 * E_BLOCK
     np.testing.assert_allclose(solver.points.x, rotation(x0, 0.0, 1.0) + x0, atol=1e-10)
 
@@ -129,3 +139,83 @@ def test_a_step_that_only_needs_more_iterations_is_not_called_a_collapse():
         compressed_block([0.66], max_iterations=2, max_cuts=1).run()
     assert "collapse" not in str(info.value)
     assert "more max_iterations" in str(info.value)
+
+
+# -- the extension of small-support nodes ----------------------------------------------------
+def test_extension_weights_reproduce_multilinear_fields(rng):
+    """The Q1 extrapolation weights of every small node sum to one and reproduce any field
+    a + b x + c y + d x y (2D) exactly, and its sources are well-supported nodes."""
+    from gimpx.terms.extension import small_support_map
+
+    grid = gimpx.BackgroundGrid.box([0.0, 0.0], [3.0, 2.0], [6, 4])
+    points = gimpx.MaterialPoints.seed(grid, 2, 1.0, box=([0.0, 0.0], [1.25, 1.25]))
+    points.x = points.x + 0.06  # domains reach by slivers into the next cells
+    stencil = gimpx.build_stencil(grid, points, "ugimp")
+    active = stencil.active_nodes(0.0)
+    nodes, sources, weights = small_support_map(grid, stencil.node_volume, active, 0.1)
+    assert nodes.size > 0
+    full = 0.25
+    assert np.all(stencil.node_volume[nodes] < 0.1 * full)
+    assert np.all(stencil.node_volume[sources] >= 0.1 * full)
+    np.testing.assert_allclose(weights.sum(axis=1), 1.0, atol=1e-14)
+    x = grid.space.tabulate_dof_coordinates()[:, :2]
+    a = rng.uniform(-1, 1, 4)
+    f = a[0] + a[1] * x[:, 0] + a[2] * x[:, 1] + a[3] * x[:, 0] * x[:, 1]
+    np.testing.assert_allclose(np.sum(weights * f[sources], axis=1), f[nodes], atol=1e-12)
+
+
+def test_extension_bounds_the_condition_number_of_small_cuts():
+    """The column with a sliver of material in its top cell (tests/test_ghost_penalty.py):
+    with the extension the condition number stays within 2x of the full cell's for delta
+    from 1 to 1e-8, and the mean point stress is no farther from the exact -1 (unit load on
+    a unit width) than with a full top cell (measured: 4.0 % off with the full cell, 3.2 % to
+    2.5 % with the slivers: the small nodes' load is carried by the nodes below, not
+    dropped)."""
+    from test_ghost_penalty import column_with_a_sliver, condition_number_and_stress
+
+    deltas = [1.0, 1e-1, 1e-2, 1e-4, 1e-6, 1e-8]
+    cases = []
+    for d in deltas:
+        scene = column_with_a_sliver(d, False)
+        scene.effects.append(gimpx.SmallSupportExtension())
+        cases.append(condition_number_and_stress(scene))
+    conditions = np.array([c for c, _ in cases])
+    stresses = np.array([s for _, s in cases])
+    assert conditions.max() < 2.0 * conditions[0]
+    assert np.all(np.abs(stresses + 1.0) <= np.abs(stresses[0] + 1.0) + 1e-3)
+
+
+def collapse_load(scene) -> float:
+    """gamma H / c_u at the last converged step before the load exceeds the collapse load."""
+    solver = gimpx.Solver(scene)
+    with pytest.raises(gimpx.ConvergenceError, match="exceeds the collapse load"):
+        solver.run()
+    solver.close()
+    return solver.load_factor * scene.cut["n_max"]
+
+
+def test_vertical_cut_with_empty_cells_collapses_at_the_fitted_grid_load():
+    """The vertical cut (h = H/10, 1 point per cell, uGIMP) with 5 empty cells in front of the
+    face and above the top, small-support nodes extended: the collapse load is that of the
+    grid that ends at the material, to 3 % (measured: equal, 3.89, on the 0.02 load steps),
+    while without stabilisation the linear solver fails at 1.50 (a false collapse) and with
+    the ghost penalty (gamma = 0.1) the cut stands beyond 5."""
+    factors = cut_schedule(n_coarse=3.5, d_coarse=0.5, d_fine=0.02, n_end=4.2)
+    fitted = collapse_load(vertical_cut(10, 1, 0, factors=factors))
+    extended = collapse_load(vertical_cut(10, 1, 5, [gimpx.SmallSupportExtension()],
+                                          factors=factors))
+    assert 3.78 < fitted < 4.0  # about 3.78 (limit analysis), 3.83 the upper bound
+    assert abs(extended / fitted - 1.0) < 0.03
+
+
+def test_extension_leaves_the_elastic_column_with_empty_cells_above_unchanged():
+    """The self-weight column (two empty cells above it): the stress error against the
+    closed form changes by less than 1e-3 with the extension (measured: 0), and the base
+    reaction stays the weight."""
+    plain = self_weight_column(2, 10, steps=4)
+    plain.run()
+    extended = self_weight_column(2, 10, steps=4)
+    extended.effects.append(gimpx.SmallSupportExtension())
+    record = extended.run().history[-1]
+    assert abs(column_error(extended) - column_error(plain)) < 1e-3
+    assert abs(record.reactions["roller_y=0"][1] / 8000.0 - 1.0) < 1e-10
