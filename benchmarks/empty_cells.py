@@ -31,7 +31,8 @@ PRANDTL = 2.0 + np.pi
 
 
 def stabilisation(kind: str) -> list:
-    """The effects of a stabilisation: "none", "ghost<gamma>" or "extension"."""
+    """The effects of a stabilisation: "none" (nodes below 1e-8 of the largest support
+    dropped: ``small_supports = "drop"``), "ghost<gamma>" or "extension"."""
     if kind == "none":
         return []
     if kind.startswith("ghost"):
@@ -45,7 +46,9 @@ def vertical_cut(cells_per_height: int = 10, points_per_cell: int = 1, empty: in
                  stab: str = "none", bbar: bool = False) -> gimpx.Scene:
     """The cut of :func:`gimpx.problems.vertical_cut` with a stabilisation and B-bar."""
     effects = stabilisation(stab) + ([gimpx.BBar()] if bbar else [])
-    return problems.vertical_cut(cells_per_height, points_per_cell, empty, effects)
+    scene = problems.vertical_cut(cells_per_height, points_per_cell, empty, effects)
+    scene.small_supports = "drop" if stab == "none" else "extend"
+    return scene
 
 
 def collapse(scene: gimpx.Scene) -> dict:
@@ -80,6 +83,7 @@ def footing(cells_per_half_width: int = 4, points_per_cell: int = 2, empty_rows:
                                              box=([0.0, -ly], [lx, 0.0]))
     scene.grid = grid
     scene.effects = [*scene.effects, *stabilisation(stab)]
+    scene.small_supports = "drop" if stab == "none" else "extend"
     if bbar:
         scene.effects.append(gimpx.BBar())
     return scene

@@ -39,6 +39,12 @@ class Scene:
         kinematics: "small", "hencky" (finite strain) or None (small, unless an effect such
             as ``finite_strain`` chooses).
         move_points: False keeps the points as fixed quadrature points (small strain).
+        small_supports: what becomes of grid nodes that a point's domain reaches by a sliver
+            (empty cells next to the material): "extend" (default) ties each node with a
+            support below 0.01 h^d to its well-supported neighbours by Q1 extrapolation
+            (:class:`gimpx.SmallSupportExtension`, unless an effect already stabilises small
+            supports); "drop" leaves out nodes whose support is below 1e-8 of the largest and
+            keeps the others as they are.
         loading: load factors or indirect control.
         solver: Newton and PETSc settings.
         output: where and how often to write.
@@ -56,6 +62,7 @@ class Scene:
     output: OutputSettings = field(default_factory=OutputSettings)
     name: str = "scene"
     kinematics: Any = None
+    small_supports: str = "extend"
 
     def validate(self) -> PreparedScene:
         """Check every part of the scene; raise GimpxError naming the problem and the fix.

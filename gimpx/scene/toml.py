@@ -94,7 +94,7 @@ def scene_arguments(data: dict[str, Any]) -> dict[str, Any]:
     points = parts[0] if len(parts) == 1 else MaterialPoints.concatenate(parts)
     material = _build("material", data["material"], MATERIALS)
     effects = [_build("effects", e, EFFECTS) for e in data.get("effects", [])]
-    method = _section(data, "method", ("scheme", "move_points", "kinematics"))
+    method = _section(data, "method", ("scheme", "move_points", "kinematics", "small_supports"))
     loading = _section(data, "loading", ("steps", "factors", "control"))
     control = loading.get("control")
     if control is not None:
@@ -111,6 +111,7 @@ def scene_arguments(data: dict[str, Any]) -> dict[str, Any]:
         scheme=method.get("scheme", "ugimp"),
     kinematics=method.get("kinematics"),
         move_points=method.get("move_points", True),
+        small_supports=method.get("small_supports", "extend"),
         loading=Loading(steps=loading.get("steps", 1), factors_=loading.get("factors"),
                         control=control),
         solver=SolverSettings(**solver),

@@ -22,9 +22,18 @@ from gimpx.kinematics import KINEMATICS, SmallStrain, StandardOperator
 from gimpx.materials import locking_warning
 from gimpx.parallel import collectively, distribute
 from gimpx.stencil import Stencil, build_stencil, check_points_in_grid
-from gimpx.terms import InternalForce, MaterialLaw, Term, constrained_dofs, reaction_labels
+from gimpx.terms import (
+    InternalForce,
+    MaterialLaw,
+    SmallSupportExtension,
+    Term,
+    constrained_dofs,
+    reaction_labels,
+)
 
 LOG = logging.getLogger("gimpx")
+#: what becomes of nodes with a sliver of support (Scene.small_supports)
+SMALL_SUPPORTS = ("extend", "drop")
 
 
 @dataclass
@@ -157,6 +166,9 @@ def prepare(scene) -> PreparedScene:
     with collectively(comm):
         run.internal = internal_force(run, kinematics)
     run.terms = [run.internal, *run.effects]
+    if (getattr(scene, "small_supports", "extend") == "extend"
+            and not any(t.keeps_small_supports for t in run.terms)):
+        run.terms.append(SmallSupportExtension())
     run.reaction_labels = reaction_labels(run.terms)
     stencil = build_stencil(run.grid, run.points, run.scheme)
     _check_rigid_body_modes(run, stencil)
@@ -181,6 +193,9 @@ def _check_settings(scene, kinematics) -> None:
         raise GimpxError(f"move_points must be true or false (got {scene.move_points!r}).")
     if kinematics.finite and not scene.move_points:
         raise GimpxError("finite strain moves the points: remove move_points = false.")
+    if getattr(scene, "small_supports", "extend") not in SMALL_SUPPORTS:
+        raise GimpxError(f"small_supports '{scene.small_supports}' unknown; use one of "
+                         f"{', '.join(SMALL_SUPPORTS)}.")
     if scene.scheme not in SCHEMES:
         raise GimpxError(
             f"unknown scheme '{scene.scheme}'; use one of {', '.join(SCHEMES)}."

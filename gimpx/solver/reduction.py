@@ -39,7 +39,10 @@ class Reduction:
                 rows.append(m.nodes * d + c)
                 sources.append(m.sources * d + c)
                 weights.append(m.weights)
-        width = max(s.shape[1] for s in sources)
+        width = max((s.shape[1] for s in sources), default=1)
+        if not rows:  # none on this rank: T is the identity here (the build is collective)
+            rows, sources, weights = [np.zeros(0, np.int64)], [np.zeros((0, 1), np.int64)], [
+                np.zeros((0, 1))]
         pad = [np.pad(s, ((0, 0), (0, width - s.shape[1])), mode="edge") for s in sources]
         wpad = [np.pad(w, ((0, 0), (0, width - w.shape[1]))) for w in weights]
         rows_all = np.concatenate(rows)
@@ -48,6 +51,7 @@ class Reduction:
         self.sources = np.concatenate(pad)[keep]
         self.weights = np.concatenate(wpad)[keep]
         self.asm = asm
+        self._owned = self.rows < asm.n_owned_nodes * d  # each row's owner acts on it
         self.T = self._matrix(template)
 
     def _matrix(self, template) -> PETSc.Mat:
@@ -84,7 +88,10 @@ class Reduction:
         """T^T applied to a nodal force (n_nodes, d): each mapped dof's value moved onto its
         sources with its weights, the mapped dofs zeroed."""
         flat = nodal.ravel().copy()
-        np.add.at(flat, self.sources, self.weights * flat[self.rows][:, None])
+        moved = np.zeros_like(flat)
+        o = self._owned
+        np.add.at(moved, self.sources[o], self.weights[o] * flat[self.rows[o]][:, None])
+        flat += self.asm.nodal_sum(moved.reshape(nodal.shape)).ravel()  # ghosts summed
         flat[self.rows] = 0.0
         return flat.reshape(nodal.shape)
 
@@ -92,8 +99,14 @@ class Reduction:
         """T applied to a reduced nodal field (n_nodes, d): the mapped dofs from their
         sources."""
         flat = nodal.ravel().copy()
-        flat[self.rows] = np.sum(self.weights * flat[self.sources], axis=1)
-        return flat.reshape(nodal.shape)
+        o = self._owned
+        flat[self.rows[o]] = np.sum(self.weights[o] * flat[self.sources[o]], axis=1)
+        if self.asm.comm.size == 1:
+            return flat.reshape(nodal.shape)
+        vector = self.asm.vector  # owners' values to the ghosts
+        vector.array[:] = flat
+        vector.scatter_forward()
+        return vector.array.reshape(nodal.shape).copy()
 
     def matrix(self, K: PETSc.Mat) -> PETSc.Mat:
         """T^T K T with ones on the diagonal of the mapped rows (a new matrix)."""

@@ -28,6 +28,9 @@ from gimpx.errors import GimpxError
 from gimpx.grid import flat_index
 from gimpx.terms.base import DofMap, StepData, Term
 
+#: relative support below which a small node that cannot be extended is left out
+DROP = 1e-8
+
 
 class SmallSupportExtension(Term):
     """Tie every node with a support below ``threshold`` h^d to the nearest cell of
@@ -35,14 +38,14 @@ class SmallSupportExtension(Term):
 
     Args:
         threshold: the support, as a fraction of a full cell's volume, below which a node is
-            extended (default 0.1).
+            extended (default 0.01).
         reach: how many cells away the cell of sources may lie (default 2).
     """
 
     name = "small_support_extension"
     keeps_small_supports = True
 
-    def __init__(self, threshold: float = 0.1, reach: int = 2) -> None:
+    def __init__(self, threshold: float = 0.01, reach: int = 2) -> None:
         self.threshold = float(threshold)
         self.reach = int(reach)
 
@@ -81,11 +84,18 @@ def small_support_map(grid, node_volume: npt.NDArray[np.float64],
         reach: the largest distance (in cells, per axis) of the cell of sources.
 
     Returns:
-        nodes (n,), sources (n, 2^d) and weights (n, 2^d); small nodes without a cell of
-        well-supported nodes within ``reach`` are left out (they keep their own dofs).
+        nodes (n,), sources (n, 2^d) and weights (n, 2^d). A small node without a cell of
+        well-supported nodes within ``reach`` keeps its own dofs, unless its support is
+        below ``DROP`` of the largest: then its weights are zero (u = 0, the node is left out
+        with the sliver of load it carries, as an inactive node).
     """
     dim = grid.dim
     full = float(np.prod(grid.spacing))
+    scale = node_volume.max(initial=0.0)
+    if grid.comm.size > 1:  # before any return: collective
+        from gimpx._dolfinx import MPI
+
+        scale = grid.comm.allreduce(float(scale), op=MPI.MAX)
     small = active & (node_volume < threshold * full)
     good = active & ~small
     if not small.any():
@@ -96,6 +106,7 @@ def small_support_map(grid, node_volume: npt.NDArray[np.float64],
     lattice_good = np.zeros(int(np.prod(grid.nodes_per_axis)), dtype=bool)
     lattice_good[flat_index(ijk[good], grid.nodes_per_axis)] = True
     offsets = np.array(list(itertools.product(range(-reach, reach), repeat=dim)))
+    first_good = int(np.argmax(good)) if good.any() else -1
     out_nodes, out_sources, out_weights = [], [], []
     for node in np.flatnonzero(small):
         p = ijk[node]
@@ -105,6 +116,10 @@ def small_support_map(grid, node_volume: npt.NDArray[np.float64],
         vertices = cells[:, None, :] + corners[None, :, :]  # (nc, 2^d, d)
         ok = np.all(lattice_good[flat_index(vertices, grid.nodes_per_axis)], axis=1)
         if not ok.any():
+            if node_volume[node] <= DROP * scale and first_good >= 0:  # u = 0: left out
+                out_nodes.append(node)
+                out_sources.append(np.full(2**dim, first_good))
+                out_weights.append(np.zeros(2**dim))
             continue
         cells, vertices = cells[ok], vertices[ok]
         distance = np.linalg.norm(cells + 0.5 - p, axis=1)
