@@ -108,6 +108,53 @@ def footing_limit(scene: gimpx.Scene) -> dict:
             "failure": failure, "time": time.perf_counter() - t0}
 
 
+def column_with_a_sliver(delta: float, stab: str, cells: int = 10) -> gimpx.Scene:
+    """The unit-modulus column of tests/test_ghost_penalty.py whose top cell holds a layer of
+    points covering the fraction delta of it, loaded by a unit point load on that layer."""
+    from gimpx.problems import self_weight_column
+
+    scene = self_weight_column(2, cells)
+    h = 10.0 / cells
+    base = scene.points.select(scene.points.x[:, 1] < 10.0 - h)
+    y = 10.0 - h + 0.5 * delta * h
+    sliver = gimpx.MaterialPoints(
+        x=[[0.25 * h, y], [0.75 * h, y]], half_width=[[0.25 * h, 0.5 * delta * h]] * 2,
+        volume=0.5 * h * delta * h, mass=0.0)
+    scene.points = gimpx.MaterialPoints.concatenate([base, sliver])
+    scene.points.mass[:] = 0.0
+    scene.material = gimpx.LinearElastic(1.0, 0.0)
+    scene.effects[0] = gimpx.PointLoad([0.0, -1.0], ids=[scene.points.count - 1])
+    scene.effects += stabilisation(stab)
+    scene.small_supports = "drop" if stab == "none" else "extend"
+    return scene
+
+
+def first_condition_number(scene: gimpx.Scene) -> float:
+    """The 2-norm condition number of the first Newton matrix (constrained rows and columns
+    replaced by the identity), from its singular values."""
+    from gimpx.solver.newton import LinearSolver
+
+    conditions = []
+    original = LinearSolver.solve
+
+    def spy(self, asm, matrix, dofs, remaining, rows, *args):
+        copy = matrix.copy()
+        copy.zeroRowsColumns(rows, 1.0)
+        sv = np.linalg.svd(copy.convert("dense").getDenseArray(), compute_uv=False)
+        conditions.append(float(sv.max() / sv.min()))
+        copy.destroy()
+        return original(self, asm, matrix, dofs, remaining, rows, *args)
+
+    LinearSolver.solve = spy
+    try:
+        solver = gimpx.Solver(scene)
+        solver.run()
+        solver.close()
+    finally:
+        LinearSolver.solve = original
+    return conditions[0]
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true", help="the h = H/10 cut only")
@@ -128,7 +175,14 @@ def main() -> None:
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(json.dumps(results, indent=1))
 
-    cuts = [(10, 1, False)] if args.quick else [(10, 1, False), (20, 1, False), (10, 2, True)]
+    def conditions(stab: str) -> dict:
+        deltas = (1.0, 1e-1, 1e-2, 1e-4) + (() if stab == "none" else (1e-6, 1e-8))
+        return {f"{d:g}": first_condition_number(column_with_a_sliver(d, stab)) for d in deltas}
+
+    for stab in ("none", "ghost0.1", "extension"):
+        record(f"small_cut_condition_{stab}", lambda: conditions(stab))  # noqa: B023
+    cuts = [(10, 1, False)] if args.quick else [(10, 1, False), (20, 1, False), (10, 2, True),
+                                                 (20, 2, True)]
     for n, ppc, bbar in cuts:
         record(f"cut_n{n}_ppc{ppc}_fitted",
                lambda: collapse(vertical_cut(n, ppc, 0, "none", bbar)))  # noqa: B023
