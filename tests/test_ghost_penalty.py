@@ -40,6 +40,8 @@ def column_with_a_sliver(delta: float, ghost: bool, cells: int = 10):
     scene.effects[0] = gimpx.PointLoad([0.0, -1.0], ids=[scene.points.count - 1])
     if ghost:
         scene.effects.append(gimpx.GhostPenalty())
+    else:  # no stabilisation at all (not the default extension of small supports)
+        scene.small_supports = "drop"
     return scene
 
 

@@ -110,10 +110,14 @@ def test_elastica_against_tabulated_values():
 def test_large_strain_column_cpgimp_converges():
     """cpGIMP, 20 load steps, 10/20/40 cells. Measured: stress error e_sigma 7.34e-3,
     2.24e-3, 6.83e-4 (orders 1.71, 1.71); displacement error e_u 4.43e-4, 8.25e-5, 1.50e-5
-    (orders 2.43, 2.46). The top settles by 12.4 % of l0."""
+    (orders 2.43, 2.46). The top settles by 12.4 % of l0. These are the orders of the
+    discretisation without stabilisation (``small_supports = "drop"``); with the default
+    extension of the small-support nodes above the settling top the displacement errors are
+    smaller on every grid (measured 2.96e-4, 6.17e-5, 1.41e-5) and their orders 2.26, 2.13."""
     e_s, e_u = [], []
     for cells in (10, 20, 40):
         scene = large_column(cells)
+        scene.small_supports = "drop"
         scene.run()
         e_s.append(column_error(scene))
         e_u.append(hencky_column_displacement_error(scene.points, L0, E_COL, RHO, G))
