@@ -51,20 +51,33 @@ def vertical_cut(cells_per_height: int = 10, points_per_cell: int = 1, empty: in
     return scene
 
 
-def collapse(scene: gimpx.Scene) -> dict:
-    """Load until the load exceeds the collapse load; gamma H / c_u at the last converged
-    step, and why the run stopped."""
+def collapse(scene: gimpx.Scene, settlement: float = 0.01) -> dict:
+    """Load until the load exceeds the collapse load. Returns ``N``: gamma H / c_u at the last
+    converged step before the crest (the top point next to the face) settles by more than
+    ``settlement`` H (or before the run stops); ``N_last``: at the last converged step; the
+    crest settlement of every step; why the run stopped. With moving points a mechanism that
+    has run (a jump of the crest by a few per cent of H in one step) can find a new equilibrium
+    in the changed geometry, so the last converged step may lie above the collapse load."""
     t0 = time.perf_counter()
+    cut = scene.cut
+    crest = int(np.argmin(np.linalg.norm(
+        scene.points.x0 - [cut["face"], cut["height"]], axis=1)))
+    crest_id = int(scene.points.ids[crest])
     solver = gimpx.Solver(scene)
-    failure = None
+    failure, loads, settlements = None, [0.0], [0.0]
     try:
-        solver.run()
+        for k, lam in enumerate(scene.loading.factors(), start=1):
+            solver.advance(float(lam), k)
+            on = solver.points.ids == crest_id
+            loads.append(float(lam) * N_MAX)
+            settlements.append(-float(solver.points.displacement[on, 1].sum()))
     except (gimpx.ConvergenceError, gimpx.GimpxError) as exc:  # collapse, or points lost
         failure = getattr(exc, "cause", str(exc))
     finally:
         solver.close()
-    return {"N": solver.load_factor * N_MAX, "failure": failure,
-            "time": time.perf_counter() - t0}
+    below = [n for n, u in zip(loads, settlements, strict=True) if u <= settlement * cut["height"]]
+    return {"N": max(below), "N_last": loads[-1], "crest_settlement": settlements,
+            "failure": failure, "time": time.perf_counter() - t0}
 
 
 def footing(cells_per_half_width: int = 4, points_per_cell: int = 2, empty_rows: int = 0,
