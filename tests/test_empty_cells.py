@@ -219,3 +219,40 @@ def test_extension_leaves_the_elastic_column_with_empty_cells_above_unchanged():
     record = extended.run().history[-1]
     assert abs(column_error(extended) - column_error(plain)) < 1e-3
     assert abs(record.reactions["roller_y=0"][1] / 8000.0 - 1.0) < 1e-10
+
+
+def crest_collapse_load(scene, settlement: float = 0.01) -> float:
+    """gamma H / c_u at the last load step before the crest (the top point next to the face)
+    settles by more than ``settlement`` H or the run stops (with moving points a mechanism
+    that has run can find a new equilibrium in the changed geometry)."""
+    cut = scene.cut
+    crest = scene.points.ids[int(np.argmin(np.linalg.norm(
+        scene.points.x0 - [cut["face"], cut["height"]], axis=1)))]
+    solver = gimpx.Solver(scene)
+    load = 0.0
+    try:
+        for k, lam in enumerate(scene.loading.factors(), start=1):
+            solver.advance(float(lam), k)
+            if -solver.points.displacement[solver.points.ids == crest, 1].sum() > settlement:
+                break
+            load = float(lam) * cut["n_max"]
+    except (gimpx.ConvergenceError, gimpx.GimpxError):
+        pass
+    solver.close()
+    return load
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("cells", "points_per_cell"), [(20, 1), (10, 2), (20, 2)])
+def test_vertical_cut_with_empty_cells_refined_and_with_bbar(cells, points_per_cell):
+    """h = H/20 with 1 point per cell, and 2x2 points per cell with B-bar at H/10 and H/20:
+    with 10 empty cells in front of the face and above the top the collapse load is within
+    3 % of the fitted grid's (measured: 3.86 / 3.86, 3.96 / 3.90, 3.88 / 3.84, the fitted
+    H/20 2x2 run stopping when a toe point leaves the grid). About 1-2 minutes each."""
+    factors = cut_schedule(n_coarse=3.5, d_coarse=0.5, d_fine=0.02, n_end=4.3)
+    bbar = [gimpx.BBar()] if points_per_cell > 1 else []
+    fitted = crest_collapse_load(vertical_cut(cells, points_per_cell, 0, bbar, factors=factors))
+    extended = crest_collapse_load(vertical_cut(cells, points_per_cell, 10, bbar,
+                                                factors=factors))
+    assert 3.78 < fitted < 4.0
+    assert abs(extended / fitted - 1.0) < 0.03
