@@ -256,3 +256,21 @@ def test_vertical_cut_with_empty_cells_refined_and_with_bbar(cells, points_per_c
                                                 factors=factors))
     assert 3.78 < fitted < 4.0
     assert abs(extended / fitted - 1.0) < 0.03
+
+
+def test_small_supports_setting_is_checked_and_selects_the_extension():
+    """The default adds the extension to the run's terms (not to the scene's effects), the
+    ghost penalty replaces it, "drop" leaves it out, and an unknown value is refused."""
+    scene = self_weight_column(2, 4)
+    names = [t.name for t in scene.validate().terms]
+    assert "small_support_extension" in names
+    assert all(e.name != "small_support_extension" for e in scene.effects)
+    scene.effects.append(gimpx.GhostPenalty())
+    assert "small_support_extension" not in [t.name for t in scene.validate().terms]
+    scene.effects.pop()
+    scene.small_supports = "drop"
+    assert "small_support_extension" not in [t.name for t in scene.validate().terms]
+    scene.small_supports = "glue"
+    with pytest.raises(gimpx.GimpxError, match="small_supports 'glue' unknown; use one of "
+                                               "extend, drop"):
+        scene.validate()
