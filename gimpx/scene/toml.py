@@ -23,7 +23,7 @@ from gimpx.points import MaterialPoints
 from gimpx.scene.settings import Loading, OutputSettings
 from gimpx.solver import SolverSettings
 from gimpx.solver.control import IndirectControl
-from gimpx.terms import Dirichlet, GhostPenalty, Gravity, PointLoad, Traction
+from gimpx.terms import Dirichlet, GhostPenalty, Gravity, PointLoad, SmallSupportExtension, Traction
 
 MATERIALS: dict[str, type] = {"linear_elastic": LinearElastic, "von_mises": VonMises}
 EFFECTS: dict[str, type] = {
@@ -33,6 +33,7 @@ EFFECTS: dict[str, type] = {
     "finite_strain": FiniteStrain,
     "gradient_plasticity": GradientPlasticity,
     "ghost_penalty": GhostPenalty,
+    "small_support_extension": SmallSupportExtension,
     "bbar": BBar,
     "traction": Traction,
 }
@@ -103,7 +104,7 @@ def scene_arguments(data: dict[str, Any]) -> dict[str, Any]:
     points = parts[0] if len(parts) == 1 else MaterialPoints.concatenate(parts)
     material = _build("material", data["material"], MATERIALS)
     effects = [_build("effects", e, EFFECTS) for e in data.get("effects", [])]
-    method = _section(data, "method", ("scheme", "move_points", "kinematics"))
+    method = _section(data, "method", ("scheme", "move_points", "kinematics", "small_supports"))
     loading = _section(data, "loading", ("steps", "factors", "control"))
     control = loading.get("control")
     if control is not None:
@@ -120,6 +121,7 @@ def scene_arguments(data: dict[str, Any]) -> dict[str, Any]:
         scheme=method.get("scheme", "ugimp"),
     kinematics=method.get("kinematics"),
         move_points=method.get("move_points", True),
+        small_supports=method.get("small_supports", "extend"),
         loading=Loading(steps=loading.get("steps", 1), factors_=loading.get("factors"),
                         control=control),
         solver=SolverSettings(**solver),

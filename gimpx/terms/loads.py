@@ -116,7 +116,7 @@ class PointLoad(Load):
         if self.near is not None and self.near.size != dim:
             raise GimpxError(f"point_load 'near' must have {dim} coordinates.")
         if self.ids is not None:
-            known = np.isin(self.ids, getattr(scene, "global_ids", scene.points.ids))
+            known = np.isin(self.ids, scene.global_ids)
             if not np.all(known):
                 raise GimpxError(f"point_load ids {self.ids[~known].tolist()} do not exist.")
 
