@@ -10,7 +10,14 @@ from gimpx.errors import ConvergenceError, GimpxError
 from gimpx.gradient import GradientPlasticity
 from gimpx.grid import BackgroundGrid
 from gimpx.kinematics import BBar, FiniteStrain
-from gimpx.materials import LinearElastic, Material, MaterialResponse, VonMises
+from gimpx.materials import (
+    DruckerPrager,
+    LinearElastic,
+    Material,
+    MaterialResponse,
+    MohrCoulomb,
+    VonMises,
+)
 from gimpx.points import MaterialPoints
 from gimpx.results import Results, ResultStep, read_results
 from gimpx.scene import Loading, OutputSettings, Scene, register_effect, register_material
@@ -25,6 +32,7 @@ __all__ = [
     "BackgroundGrid",
     "ConvergenceError",
     "Dirichlet",
+    "DruckerPrager",
     "Effect",
     "FiniteStrain",
     "GhostPenalty",
@@ -37,6 +45,7 @@ __all__ = [
     "Material",
     "MaterialPoints",
     "MaterialResponse",
+    "MohrCoulomb",
     "OutputSettings",
     "PointLoad",
     "ResultStep",

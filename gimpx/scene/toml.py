@@ -18,14 +18,15 @@ from gimpx.errors import GimpxError, unknown_key_error
 from gimpx.gradient import GradientPlasticity
 from gimpx.grid import BackgroundGrid, flat_index
 from gimpx.kinematics import BBar, FiniteStrain
-from gimpx.materials import LinearElastic, VonMises
+from gimpx.materials import DruckerPrager, LinearElastic, MohrCoulomb, VonMises
 from gimpx.points import MaterialPoints
 from gimpx.scene.settings import Loading, OutputSettings
 from gimpx.solver import SolverSettings
 from gimpx.solver.control import IndirectControl
 from gimpx.terms import Dirichlet, GhostPenalty, Gravity, PointLoad, Traction
 
-MATERIALS: dict[str, type] = {"linear_elastic": LinearElastic, "von_mises": VonMises}
+MATERIALS: dict[str, type] = {"linear_elastic": LinearElastic, "von_mises": VonMises,
+                              "drucker_prager": DruckerPrager, "mohr_coulomb": MohrCoulomb}
 EFFECTS: dict[str, type] = {
     "gravity": Gravity,
     "point_load": PointLoad,

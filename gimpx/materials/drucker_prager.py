@@ -1,0 +1,369 @@
+"""Drucker-Prager elasto-plasticity with the apex return, small strain (and Hencky through
+``update_elastic``).
+
+Stress is positive in tension; p = tr(sigma)/3, s = dev(sigma), J2 = s:s/2. The yield function
+and the plastic potential are the cones
+
+    f   = sqrt(J2) + eta     p - xi c(a),
+    psi = sqrt(J2) + eta_bar p,
+
+with c(a) = max(c0 + H a, c_residual) the cohesion, linear in the equivalent plastic strain a
+(H > 0 hardens, H < 0 softens down to ``residual_cohesion``). The constants come from the fit
+of the cone to the Mohr-Coulomb hexagon with the friction angle phi (and the dilation angle psi
+for eta_bar, the same formula), de Souza Neto, Peric & Owen, Computational Methods for
+Plasticity (2008), sec. 6.4.6 and 8.3:
+
+* ``outer`` (through the compression meridian, exact in triaxial compression):
+  eta = 6 sin(phi) / (sqrt(3) (3 - sin(phi))), xi = 6 cos(phi) / (sqrt(3) (3 - sin(phi)));
+* ``inner`` (through the extension meridian, exact in triaxial extension): the same with
+  3 + sin(phi);
+* ``plane_strain`` (the same plane-strain limit as Mohr-Coulomb for associated flow):
+  eta = 3 tan(phi) / sqrt(9 + 12 tan^2(phi)), xi = 3 / sqrt(9 + 12 tan^2(phi)).
+
+Integration: backward Euler (de Souza Neto et al. box 8.9). With the trial state
+(p_tr = K eps_v^e_tr, s_tr = 2 G e^e_tr) and f_tr > 0:
+
+* smooth cone: sqrt(J2) = sqrt(J2_tr) - G Dg, p = p_tr - K eta_bar Dg, the hardening variable
+  grows by xi Dg, and f = 0 gives Dg = f_tr / (G + K eta eta_bar + xi^2 H) on the linear
+  branch of c. Valid when sqrt(J2_tr) - G Dg >= 0;
+* apex: s = 0, p = p_tr - K D eps_v^p with a growing by (xi / eta_bar) D eps_v^p and
+  p = (xi / eta) c(a): D eps_v^p = (p_tr - beta c_n) / (K + alpha beta H), alpha = xi / eta_bar,
+  beta = xi / eta. For eta_bar = 0 (no dilation) the apex return keeps a (no volumetric flow
+  can harden it) and the stress at the apex.
+
+Consistent tangent d sigma / d eps^e_tr, with n = e_tr / |e_tr| (unit deviatoric trial strain)
+and A = 1 / (G + K eta eta_bar + xi^2 H):
+
+* cone: 2G (1 - Dg / (sqrt(2) |e_tr|)) I_dev + 2G (Dg / (sqrt(2) |e_tr|) - G A) n x n
+  - sqrt(2) G A K (eta n x 1 + eta_bar 1 x n) + K (1 - K eta eta_bar A) 1 x 1;
+* apex: K (1 - K / (K + alpha beta H)) 1 x 1 (zero for perfect plasticity).
+
+The cone tangent is not symmetric for non-associated flow (eta_bar != eta).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import numpy.typing as npt
+
+from gimpx.errors import GimpxError
+from gimpx.materials.base import Material, MaterialResponse
+
+Array = npt.NDArray[np.float64]
+
+YIELD_TOLERANCE = 1e-10  # relative to the stress scale: |f_trial| below it is on the surface
+MATCHES = ("plane_strain", "outer", "inner")
+_STATE_KEYS = ("plastic_strain", "eq_plastic_strain", "cohesion0")
+_SQRT2 = np.sqrt(2.0)
+
+
+def deviator(t: Array) -> Array:
+    """s = t - tr(t) 1 / 3 for a stack (N, 3, 3)."""
+    out = np.array(t, dtype=float, copy=True)
+    out[:, [0, 1, 2], [0, 1, 2]] -= np.trace(t, axis1=1, axis2=2)[:, None] / 3.0
+    return out
+
+
+def fourth_order_bases(d: int) -> tuple[Array, Array]:
+    """1 x 1 and the symmetric identity I_sym (d, d, d, d)."""
+    eye = np.eye(d)
+    one_one = np.einsum("ij,kl->ijkl", eye, eye)
+    i_sym = 0.5 * (np.einsum("ik,jl->ijkl", eye, eye) + np.einsum("il,jk->ijkl", eye, eye))
+    return one_one, i_sym
+
+
+def cone_constants(angle_deg: float, match: str) -> tuple[float, float]:
+    """(eta, xi) of the Drucker-Prager cone fitted to Mohr-Coulomb with the angle in degrees.
+
+    Args:
+        angle_deg: the friction angle (for eta, xi) or the dilation angle (for eta_bar).
+        match: "plane_strain", "outer" or "inner".
+
+    Returns:
+        eta and xi (floats).
+    """
+    a = np.radians(angle_deg)
+    if match == "plane_strain":
+        t = np.tan(a)
+        root = np.sqrt(9.0 + 12.0 * t * t)
+        return 3.0 * t / root, 3.0 / root
+    if match == "outer":
+        den = np.sqrt(3.0) * (3.0 - np.sin(a))
+    elif match == "inner":
+        den = np.sqrt(3.0) * (3.0 + np.sin(a))
+    else:
+        raise GimpxError(
+            f"unknown Drucker-Prager match {match!r}: use one of {', '.join(MATCHES)}."
+        )
+    return 6.0 * np.sin(a) / den, 6.0 * np.cos(a) / den
+
+
+def check_frictional(E: float, nu: float, cohesion: float, phi: float, psi: float,
+                     hardening: float, residual: float) -> None:
+    """The parameter checks shared by the frictional materials (GimpxError on the first bad
+    one)."""
+    if not np.isfinite(E) or E <= 0.0:
+        raise GimpxError(f"Young's modulus E must be finite and > 0 (got E = {E}).")
+    if not np.isfinite(nu) or not -1.0 < nu < 0.5:
+        raise GimpxError(
+            f"Poisson's ratio nu must lie in (-1, 0.5) (got nu = {nu}); nu = 0.5 is "
+            "incompressible and has no finite bulk modulus."
+        )
+    if not np.isfinite(cohesion) or cohesion <= 0.0:
+        raise GimpxError(
+            f"the cohesion must be finite and > 0 (got cohesion = {cohesion}); a cohesionless "
+            "soil has its apex at zero stress: give a small cohesion."
+        )
+    if not np.isfinite(phi) or not 0.0 <= phi < 90.0:
+        raise GimpxError(
+            f"the friction angle must lie in [0, 90) degrees (got friction_angle = {phi})."
+        )
+    if not np.isfinite(psi) or not 0.0 <= psi <= phi:
+        raise GimpxError(
+            f"the dilation angle must lie in [0, friction_angle] = [0, {phi}] degrees (got "
+            f"dilation_angle = {psi}); leave it out for associated flow."
+        )
+    if not np.isfinite(hardening):
+        raise GimpxError(f"the hardening modulus hardening must be finite (got {hardening}).")
+    if not np.isfinite(residual) or not 0.0 <= residual <= cohesion:
+        raise GimpxError(
+            "the residual cohesion residual_cohesion must lie in [0, cohesion] "
+            f"(got residual_cohesion = {residual}, cohesion = {cohesion})."
+        )
+
+
+class DruckerPrager(Material):
+    """Drucker-Prager cone with the apex return, non-associated flow and cohesion hardening.
+
+    Args:
+        E: Young's modulus.
+        nu: Poisson's ratio.
+        cohesion: c0, the initial cohesion (> 0).
+        friction_angle: phi in degrees, [0, 90).
+        dilation_angle: psi in degrees, [0, phi]; None means psi = phi (associated).
+        match: the cone's fit to Mohr-Coulomb: "plane_strain", "outer" or "inner".
+        hardening: H = dc / da, the cohesion's slope in the equivalent plastic strain a.
+        residual_cohesion: the floor of c under softening.
+    """
+
+    name = "drucker_prager"
+    linear = False
+
+    def __init__(self, E: float, nu: float, cohesion: float, friction_angle: float,
+                 dilation_angle: float | None = None, match: str = "plane_strain",
+                 hardening: float = 0.0, residual_cohesion: float = 0.0) -> None:
+        self.E = float(E)
+        self.nu = float(nu)
+        self.cohesion = float(cohesion)
+        self.friction_angle = float(friction_angle)
+        self.dilation_angle = self.friction_angle if dilation_angle is None \
+            else float(dilation_angle)
+        self.match = str(match)
+        self.hardening = float(hardening)
+        self.residual_cohesion = float(residual_cohesion)
+
+    # -- parameters ----------------------------------------------------------------------------
+    @property
+    def bulk_modulus(self) -> float:
+        """K = E / (3 (1 - 2 nu))."""
+        return self.E / (3.0 * (1.0 - 2.0 * self.nu))
+
+    @property
+    def shear_modulus(self) -> float:
+        """G = E / (2 (1 + nu))."""
+        return self.E / (2.0 * (1.0 + self.nu))
+
+    @property
+    def constants(self) -> tuple[float, float, float]:
+        """(eta, xi, eta_bar) of the fit named by ``match``."""
+        eta, xi = cone_constants(self.friction_angle, self.match)
+        eta_bar, _ = cone_constants(self.dilation_angle, self.match)
+        return eta, xi, eta_bar
+
+    def check(self) -> None:
+        """Raise GimpxError naming the first invalid parameter."""
+        if self.match not in MATCHES:
+            raise GimpxError(
+                f"unknown Drucker-Prager match {self.match!r}: use one of {', '.join(MATCHES)}."
+            )
+        check_frictional(self.E, self.nu, self.cohesion, self.friction_angle,
+                         self.dilation_angle, self.hardening, self.residual_cohesion)
+        eta, xi, eta_bar = self.constants
+        G, K = self.shear_modulus, self.bulk_modulus
+        if G + K * eta * eta_bar + xi * xi * min(self.hardening, 0.0) <= 0.0:
+            raise GimpxError(
+                f"the softening modulus hardening = {self.hardening} is too negative: "
+                "G + K eta eta_bar + xi^2 hardening <= 0, so the return map has no unique "
+                f"solution; use hardening > {-(G + K * eta * eta_bar) / xi ** 2:g}."
+            )
+
+    def initial_state(self, n: int) -> dict[str, Array]:
+        """Zero plastic strain (n, 3, 3) and equivalent plastic strain (n,), and the per-point
+        initial cohesion ``cohesion0`` = cohesion (n,)."""
+        return {
+            "plastic_strain": np.zeros((n, 3, 3)),
+            "eq_plastic_strain": np.zeros(n),
+            "cohesion0": np.full(n, self.cohesion),
+        }
+
+    def cohesion_of(self, eq_plastic_strain: Array, cohesion0: Array) -> Array:
+        """c(a) = max(c0 + H a, residual_cohesion) (N,)."""
+        return np.maximum(cohesion0 + self.hardening * eq_plastic_strain,
+                          self.residual_cohesion)
+
+    def yield_function(self, stress: Array, state: dict[str, Array]) -> Array:
+        """f = sqrt(J2) + eta p - xi c(a) (N,) for stresses (N, 3, 3)."""
+        eta, xi, _ = self.constants
+        s = deviator(stress)
+        sqrt_j2 = np.sqrt(0.5 * np.einsum("pij,pij->p", s, s))
+        p = np.trace(stress, axis1=1, axis2=2) / 3.0
+        c = self.cohesion_of(state["eq_plastic_strain"], state["cohesion0"])
+        return sqrt_j2 + eta * p - xi * c
+
+    # -- return map ----------------------------------------------------------------------------
+    def update(self, strain: Array, state: dict[str, Array], dim: int) -> MaterialResponse:
+        """Response to the trial total strain (N, 3, 3): trial elastic = strain - eps_p_n."""
+        self._check_state(state, strain.shape[0])
+        return self.update_elastic(strain - state["plastic_strain"], state, dim)
+
+    def update_elastic(self, elastic_strain: Array, state: dict[str, Array],
+                       dim: int) -> MaterialResponse:
+        """Return map from the trial elastic strain (N, 3, 3) and the state of step n.
+
+        Args:
+            elastic_strain: trial elastic strain (N, 3, 3).
+            state: the committed state (see :meth:`initial_state`).
+            dim: 2 (plane strain) or 3.
+
+        Returns:
+            Stress (N, 3, 3), consistent tangent (N, dim, dim, dim, dim), the new state and the
+            elastic strain after the return (N, 3, 3).
+
+        Raises:
+            GimpxError: for dim 1 (uniaxial stress is not supported) or a bad state.
+        """
+        if dim not in (2, 3):
+            raise GimpxError(
+                f"{type(self).__name__} supports dim 2 (plane strain) or 3 (got dim = {dim}); "
+                "uniaxial stress (1D) is not implemented for frictional materials."
+            )
+        eps = np.asarray(elastic_strain, dtype=float)
+        n = eps.shape[0]
+        self._check_state(state, n)
+        new_state = {key: np.array(value, copy=True) for key, value in state.items()}
+        stress, tangent = self._return_map(eps, state, new_state)
+        K, G = self.bulk_modulus, self.shear_modulus
+        eps_e = deviator(stress) / (2.0 * G)
+        eps_e[:, [0, 1, 2], [0, 1, 2]] += (np.trace(stress, axis1=1, axis2=2)
+                                           / (9.0 * K))[:, None]
+        new_state["plastic_strain"] = state["plastic_strain"] + (eps - eps_e)
+        s = slice(0, dim)
+        return MaterialResponse(stress, np.ascontiguousarray(tangent[:, s, s, s, s]),
+                                state=new_state, elastic_strain=eps_e)
+
+    def _return_map(self, eps: Array, state: dict[str, Array],
+                    new_state: dict[str, Array]) -> tuple[Array, Array]:
+        """Stress (N, 3, 3) and 3D tangent (N, 3, 3, 3, 3); updates new_state's a."""
+        K, G = self.bulk_modulus, self.shear_modulus
+        eta, xi, eta_bar = self.constants
+        h, c_r = self.hardening, self.residual_cohesion
+        n = eps.shape[0]
+        e_dev = deviator(eps)
+        e_norm = np.sqrt(np.einsum("pij,pij->p", e_dev, e_dev))
+        sqrt_j2_tr = _SQRT2 * G * e_norm
+        p_tr = K * np.trace(eps, axis1=1, axis2=2)
+        a_n = state["eq_plastic_strain"]
+        c_lin = state["cohesion0"] + h * a_n  # linear branch of c at the start
+        c_n = np.maximum(c_lin, c_r)
+        f_tr = sqrt_j2_tr + eta * p_tr - xi * c_n
+
+        stress = 2.0 * G * e_dev
+        stress[:, [0, 1, 2], [0, 1, 2]] += p_tr[:, None]
+        one_one, i_sym = fourth_order_bases(3)
+        i_dev = i_sym - one_one / 3.0
+        tangent = np.repeat((K * one_one + 2.0 * G * i_dev)[None], n, axis=0)
+
+        scale = np.maximum(xi * state["cohesion0"], sqrt_j2_tr + np.abs(p_tr))
+        plastic = f_tr > -YIELD_TOLERANCE * scale
+        idx = np.nonzero(plastic)[0]
+        if idx.size == 0:
+            return stress, tangent
+        # smooth cone: Dg on the linear branch, then the floor branch when it undershoots c_r
+        dg_lin = (sqrt_j2_tr[idx] + eta * p_tr[idx] - xi * c_lin[idx]) / (
+            G + K * eta * eta_bar + xi * xi * h)
+        on_linear = c_lin[idx] + h * xi * dg_lin >= c_r
+        dg_floor = (sqrt_j2_tr[idx] + eta * p_tr[idx] - xi * c_r) / (G + K * eta * eta_bar)
+        dg = np.maximum(np.where(on_linear, dg_lin, dg_floor), 0.0)
+        h_cone = np.where(on_linear, h, 0.0)
+        cone = sqrt_j2_tr[idx] - G * dg >= 0.0
+        if eta == 0.0:
+            cone[:] = True  # a cylinder (phi = 0) has no apex
+        # -- cone
+        ic = idx[cone]
+        if ic.size:
+            dgc = dg[cone]
+            hc = h_cone[cone]
+            norm = e_norm[ic]
+            safe = np.where(norm > 0.0, norm, 1.0)
+            nrm = e_dev[ic] / safe[:, None, None]
+            factor = np.where(norm > 0.0, 1.0 - G * dgc / np.where(
+                sqrt_j2_tr[ic] > 0.0, sqrt_j2_tr[ic], 1.0), 0.0)
+            p = p_tr[ic] - K * eta_bar * dgc
+            stress[ic] = factor[:, None, None] * 2.0 * G * e_dev[ic]
+            stress[ic] += p[:, None, None] * np.eye(3)
+            new_state["eq_plastic_strain"][ic] = a_n[ic] + xi * dgc
+            A = 1.0 / (G + K * eta * eta_bar + xi * xi * hc)
+            r = np.where(norm > 0.0, dgc / (_SQRT2 * safe), 0.0)
+            eye = np.eye(3)
+            nn = np.einsum("pij,pkl->pijkl", nrm, nrm)
+            n1 = np.einsum("pij,kl->pijkl", nrm, eye)
+            one_n = np.einsum("ij,pkl->pijkl", eye, nrm)
+
+            def w(x: Array) -> Array:
+                return x[:, None, None, None, None]
+
+            tangent[ic] = (2.0 * G * w(1.0 - r) * i_dev[None]
+                           + 2.0 * G * w(r - G * A) * nn
+                           - _SQRT2 * G * K * w(A) * (eta * n1 + eta_bar * one_n)
+                           + K * w(1.0 - K * eta * eta_bar * A) * one_one[None])
+        # -- apex
+        ia = idx[~cone]
+        if ia.size:
+            beta = xi / eta
+            ptr = p_tr[ia]
+            if eta_bar > 0.0:
+                alpha = xi / eta_bar
+                de_lin = (ptr - beta * c_lin[ia]) / (K + alpha * beta * h)
+                lin = c_lin[ia] + h * alpha * de_lin >= c_r
+                de_floor = (ptr - beta * c_r) / K
+                de = np.where(lin, de_lin, de_floor)
+                ha = np.where(lin, h, 0.0)
+                new_state["eq_plastic_strain"][ia] = a_n[ia] + alpha * de
+                dpde = K * (1.0 - K / (K + alpha * beta * ha))
+            else:  # no dilation: the stress sits at the apex, a is unchanged
+                de = (ptr - beta * c_n[ia]) / K
+                dpde = np.zeros(ia.size)
+            p = ptr - K * de
+            stress[ia] = p[:, None, None] * np.eye(3)
+            tangent[ia] = dpde[:, None, None, None, None] * one_one[None]
+        return stress, tangent
+
+    def _check_state(self, state: dict[str, Array], n: int) -> None:
+        missing = [key for key in _STATE_KEYS if key not in state]
+        if missing:
+            raise GimpxError(
+                f"the {type(self).__name__} state lacks {missing}; start it with "
+                f"{type(self).__name__}.initial_state(n)."
+            )
+        shapes = {"plastic_strain": (n, 3, 3), "eq_plastic_strain": (n,), "cohesion0": (n,)}
+        for key, shape in shapes.items():
+            if np.shape(state[key]) != shape:
+                raise GimpxError(
+                    f"state['{key}'] has shape {np.shape(state[key])}, expected {shape} "
+                    f"for {n} points."
+                )
+        c0 = state["cohesion0"]
+        if not np.all(np.isfinite(c0)) or np.any(c0 < 0.0):
+            raise GimpxError(
+                "state['cohesion0'] (the per-point initial cohesion) must be finite and >= 0."
+            )

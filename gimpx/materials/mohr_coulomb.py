@@ -1,0 +1,336 @@
+"""Mohr-Coulomb elasto-plasticity in principal stresses, small strain (and Hencky through
+``update_elastic``).
+
+Stress is positive in tension; the principal stresses are ordered s1 >= s2 >= s3. With the
+friction angle phi, the dilation angle psi and the cohesion c(a) = max(c0 + H a, c_residual),
+
+    f_ij = (s_i - s_j) + (s_i + s_j) sin(phi) - 2 c cos(phi),   (i, j) = (1, 3), (1, 2), (2, 3),
+
+the main plane is f_13, f_12 the other plane at the edge s2 = s3 (triaxial compression) and
+f_23 the other plane at the edge s1 = s2 (triaxial extension). The plastic potential has the
+same form with psi: the flow of plane (i, j) is N_ij = (1 + sin(psi)) e_i - (1 - sin(psi)) e_j.
+
+Integration: backward Euler in principal stresses (de Souza Neto, Peric & Owen, Computational
+Methods for Plasticity (2008), boxes 8.4 and 8.5), with sigma_tr = D^e eps_tr in principal
+components (D^e = lambda 1 x 1 + 2G I, 3 x 3):
+
+* main plane: sigma = sigma_tr - Dg D^e N_13, f_13 = 0 with a += 2 cos(phi) Dg, i.e.
+  Dg = f_tr / (g D^e N + 4 H cos^2(phi)) on the linear branch (g = df_13 / dsigma). Valid when
+  the result keeps s1 >= s2 >= s3;
+* otherwise an edge: s2 = s3 when (1 - sin(psi)) s1_tr - 2 s2_tr + (1 + sin(psi)) s3_tr > 0,
+  else s1 = s2 (the edge the main-plane return crosses first); two multipliers from the 2 x 2
+  system M Dg = f_tr, M_ab = g_a D^e N_b + 4 H cos^2(phi), a += 2 cos(phi) (Dg_a + Dg_b).
+  Valid when the result keeps s1 >= s3;
+* otherwise the apex: sigma = p 1, p = p_tr - K D eps_v^p = c(a) cot(phi),
+  a += (cos(phi) / sin(psi)) D eps_v^p; for psi = 0 the stress sits at the apex and a stays.
+
+Consistent tangent. In principal components D^p = D^e - sum_ab (D^e N_a) [M^-1]_ab (g_b D^e)
+on a plane or an edge, K (1 - K / (K + alpha cot(phi) H)) 1 x 1 at the apex
+(alpha = cos(phi) / sin(psi)); it is rotated back with the eigenvectors n_a of eps_tr,
+
+    D = sum_ab D^p_ab M_aa x M_bb + 1/2 sum_(a != b) G_ab (M_ab x M_ab + M_ab x M_ba),
+
+M_ab = n_a x n_b, G_ab = (s_a - s_b) / (e_a - e_b) (the eigenvector terms), which for
+(nearly) equal principal trial strains takes its limit D^p_aa - D^p_ab.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import numpy.typing as npt
+
+from gimpx.errors import GimpxError
+from gimpx.materials.base import Material, MaterialResponse
+from gimpx.materials.drucker_prager import YIELD_TOLERANCE, check_frictional
+
+Array = npt.NDArray[np.float64]
+
+_STATE_KEYS = ("plastic_strain", "eq_plastic_strain", "cohesion0")
+#: relative gap of principal trial strains below which G_ab takes its limit
+EQUAL_GAP = 1e-9
+#: return regions, as reported by :meth:`MohrCoulomb.regions`
+ELASTIC, MAIN_PLANE, EDGE_COMPRESSION, EDGE_EXTENSION, APEX = 0, 1, 2, 3, 4
+
+
+class MohrCoulomb(Material):
+    """Mohr-Coulomb with plane, edge and apex returns, non-associated flow, cohesion hardening.
+
+    Args:
+        E: Young's modulus.
+        nu: Poisson's ratio.
+        cohesion: c0, the initial cohesion (> 0).
+        friction_angle: phi in degrees, [0, 90).
+        dilation_angle: psi in degrees, [0, phi]; None means psi = phi (associated).
+        hardening: H = dc / da, the cohesion's slope in the equivalent plastic strain a.
+        residual_cohesion: the floor of c under softening.
+    """
+
+    name = "mohr_coulomb"
+    linear = False
+
+    def __init__(self, E: float, nu: float, cohesion: float, friction_angle: float,
+                 dilation_angle: float | None = None, hardening: float = 0.0,
+                 residual_cohesion: float = 0.0) -> None:
+        self.E = float(E)
+        self.nu = float(nu)
+        self.cohesion = float(cohesion)
+        self.friction_angle = float(friction_angle)
+        self.dilation_angle = self.friction_angle if dilation_angle is None \
+            else float(dilation_angle)
+        self.hardening = float(hardening)
+        self.residual_cohesion = float(residual_cohesion)
+
+    @property
+    def bulk_modulus(self) -> float:
+        """K = E / (3 (1 - 2 nu))."""
+        return self.E / (3.0 * (1.0 - 2.0 * self.nu))
+
+    @property
+    def shear_modulus(self) -> float:
+        """G = E / (2 (1 + nu))."""
+        return self.E / (2.0 * (1.0 + self.nu))
+
+    def check(self) -> None:
+        """Raise GimpxError naming the first invalid parameter."""
+        check_frictional(self.E, self.nu, self.cohesion, self.friction_angle,
+                         self.dilation_angle, self.hardening, self.residual_cohesion)
+        G, K = self.shear_modulus, self.bulk_modulus
+        sp, ss = np.sin(np.radians(self.friction_angle)), np.sin(np.radians(self.dilation_angle))
+        a = 4.0 * G * (1.0 + sp * ss / 3.0) + 4.0 * K * sp * ss
+        cos2 = np.cos(np.radians(self.friction_angle)) ** 2
+        if a + 4.0 * cos2 * min(self.hardening, 0.0) <= 0.0:
+            raise GimpxError(
+                f"the softening modulus hardening = {self.hardening} is too negative: the "
+                "main-plane return has no unique solution; use hardening > "
+                f"{-a / (4.0 * cos2):g}."
+            )
+
+    def initial_state(self, n: int) -> dict[str, Array]:
+        """Zero plastic strain (n, 3, 3) and equivalent plastic strain (n,), and the per-point
+        initial cohesion ``cohesion0`` = cohesion (n,)."""
+        return {
+            "plastic_strain": np.zeros((n, 3, 3)),
+            "eq_plastic_strain": np.zeros(n),
+            "cohesion0": np.full(n, self.cohesion),
+        }
+
+    def cohesion_of(self, eq_plastic_strain: Array, cohesion0: Array) -> Array:
+        """c(a) = max(c0 + H a, residual_cohesion) (N,)."""
+        return np.maximum(cohesion0 + self.hardening * eq_plastic_strain,
+                          self.residual_cohesion)
+
+    def yield_function(self, stress: Array, state: dict[str, Array]) -> Array:
+        """The main-plane f_13 = (s1 - s3) + (s1 + s3) sin(phi) - 2 c cos(phi) (N,), which is
+        the largest of the six planes (the Mohr-Coulomb yield function)."""
+        s = np.linalg.eigvalsh(0.5 * (stress + stress.transpose(0, 2, 1)))  # ascending
+        sp, cp = np.sin(np.radians(self.friction_angle)), np.cos(np.radians(self.friction_angle))
+        c = self.cohesion_of(state["eq_plastic_strain"], state["cohesion0"])
+        return (s[:, 2] - s[:, 0]) + (s[:, 2] + s[:, 0]) * sp - 2.0 * c * cp
+
+    def update(self, strain: Array, state: dict[str, Array], dim: int) -> MaterialResponse:
+        """Response to the trial total strain (N, 3, 3): trial elastic = strain - eps_p_n."""
+        self._check_state(state, strain.shape[0])
+        return self.update_elastic(strain - state["plastic_strain"], state, dim)
+
+    def update_elastic(self, elastic_strain: Array, state: dict[str, Array],
+                       dim: int) -> MaterialResponse:
+        """Return map from the trial elastic strain (N, 3, 3) and the state of step n.
+
+        Args:
+            elastic_strain: trial elastic strain (N, 3, 3).
+            state: the committed state (see :meth:`initial_state`).
+            dim: 2 (plane strain) or 3.
+
+        Returns:
+            Stress (N, 3, 3), consistent tangent (N, dim, dim, dim, dim), the new state and the
+            elastic strain after the return (N, 3, 3); :meth:`regions` tells the return
+            region.
+
+        Raises:
+            GimpxError: for dim 1 (uniaxial stress is not supported) or a bad state.
+        """
+        if dim not in (2, 3):
+            raise GimpxError(
+                f"MohrCoulomb supports dim 2 (plane strain) or 3 (got dim = {dim}); uniaxial "
+                "stress (1D) is not implemented for frictional materials."
+            )
+        eps = np.asarray(elastic_strain, dtype=float)
+        n = eps.shape[0]
+        self._check_state(state, n)
+        new_state = {key: np.array(value, copy=True) for key, value in state.items()}
+        lam_e, q = np.linalg.eigh(0.5 * (eps + eps.transpose(0, 2, 1)))
+        e = lam_e[:, ::-1]  # descending: e1 >= e2 >= e3
+        q = q[:, :, ::-1]
+        sig, Dp, a_new, _ = self._principal_return(e, state)
+        new_state["eq_plastic_strain"] = a_new
+        stress = (q * sig[:, None, :]) @ q.transpose(0, 2, 1)
+        tangent = _rotate_tangent(e, sig, Dp, q)
+        K, G = self.bulk_modulus, self.shear_modulus
+        pe = (sig - sig.mean(axis=1, keepdims=True)) / (2.0 * G) \
+            + sig.sum(axis=1, keepdims=True) / (9.0 * K)
+        eps_e = (q * pe[:, None, :]) @ q.transpose(0, 2, 1)
+        new_state["plastic_strain"] = state["plastic_strain"] + (eps - eps_e)
+        s = slice(0, dim)
+        return MaterialResponse(stress, np.ascontiguousarray(tangent[:, s, s, s, s]),
+                                state=new_state, elastic_strain=eps_e)
+
+    def regions(self, elastic_strain: Array, state: dict[str, Array]) -> Array:
+        """The return region of each trial elastic strain (N,) int: :data:`ELASTIC`,
+        :data:`MAIN_PLANE`, :data:`EDGE_COMPRESSION` (s2 = s3), :data:`EDGE_EXTENSION`
+        (s1 = s2) or :data:`APEX`."""
+        e = np.linalg.eigvalsh(0.5 * (elastic_strain + elastic_strain.transpose(0, 2, 1)))
+        return self._principal_return(e[:, ::-1], state)[3]
+
+    # -- the return in principal space ---------------------------------------------------------
+    def _principal_return(self, e: Array, state: dict[str, Array]):
+        """Principal stresses (N, 3), principal tangent (N, 3, 3), new a (N,), region (N,)."""
+        K, G = self.bulk_modulus, self.shear_modulus
+        lam = K - 2.0 * G / 3.0
+        phi, psi = np.radians(self.friction_angle), np.radians(self.dilation_angle)
+        sp, cp, ss = np.sin(phi), np.cos(phi), np.sin(psi)
+        h, c_r = self.hardening, self.residual_cohesion
+        n = e.shape[0]
+        De = lam * np.ones((3, 3)) + 2.0 * G * np.eye(3)
+        s_tr = e @ De  # De symmetric
+        a_n = state["eq_plastic_strain"]
+        c_lin = state["cohesion0"] + h * a_n
+        c_n = np.maximum(c_lin, c_r)
+
+        def plane(i: int, j: int, angle_sin: float) -> Array:
+            v = np.zeros(3)
+            v[i], v[j] = 1.0 + angle_sin, -(1.0 - angle_sin)
+            return v
+
+        g13, g12, g23 = plane(0, 2, sp), plane(0, 1, sp), plane(1, 2, sp)
+        n13, n12, n23 = plane(0, 2, ss), plane(0, 1, ss), plane(1, 2, ss)
+        f_tr = s_tr @ g13 - 2.0 * c_n * cp
+        scale = np.maximum(2.0 * cp * state["cohesion0"], np.abs(s_tr).max(axis=1))
+
+        sig = s_tr.copy()
+        Dp = np.repeat(De[None], n, axis=0)
+        a_new = np.array(a_n, copy=True)
+        region = np.zeros(n, dtype=int)
+        todo = np.nonzero(f_tr > -YIELD_TOLERANCE * scale)[0]
+        if todo.size == 0:
+            return sig, Dp, a_new, region
+        hc = 4.0 * cp * cp  # d(2 c cos(phi)) / d(Dg) per unit H
+
+        def planes_return(idx: Array, gs: list[Array], ns: list[Array]):
+            """Multipliers, stresses, slope of c for planes gs with flows ns (linear branch,
+            then the floor where the linear branch ends below c_r)."""
+            m = len(gs)
+            DN = [De @ nv for nv in ns]
+            M0 = np.array([[gs[a] @ DN[b] for b in range(m)] for a in range(m)])
+            ftr_lin = np.stack([s_tr[idx] @ g - 2.0 * c_lin[idx] * cp for g in gs], axis=1)
+            ftr_flo = np.stack([s_tr[idx] @ g - 2.0 * c_r * cp for g in gs], axis=1)
+            dg_lin = np.linalg.solve(M0 + hc * h, ftr_lin[..., None])[..., 0]
+            dg_flo = np.linalg.solve(M0, ftr_flo[..., None])[..., 0]
+            lin = c_lin[idx] + h * 2.0 * cp * dg_lin.sum(axis=1) >= c_r
+            dg = np.where(lin[:, None], dg_lin, dg_flo)
+            slope = np.where(lin, h, 0.0)
+            s = s_tr[idx] - dg @ np.stack(DN)
+            return dg, s, slope, M0, DN
+
+        # main plane
+        dg, s, slope, M0, DN = planes_return(todo, [g13], [n13])
+        dg = np.maximum(dg, 0.0)
+        s = s_tr[todo] - dg @ np.stack(DN)
+        tol = 1e-12 * np.maximum(np.abs(s).max(axis=1), scale[todo])
+        ok = (s[:, 0] - s[:, 1] >= -tol) & (s[:, 1] - s[:, 2] >= -tol)
+        self._commit(todo[ok], s[ok], dg[ok].sum(axis=1), slope[ok], [g13], DN, M0, sig, Dp,
+                     a_new, a_n, De, hc)
+        region[todo[ok]] = MAIN_PLANE
+        rest = todo[~ok]
+        if rest.size == 0:
+            return sig, Dp, a_new, region
+        # edges
+        st = s_tr[rest]
+        compression = (1.0 - ss) * st[:, 0] - 2.0 * st[:, 1] + (1.0 + ss) * st[:, 2] > 0.0
+        apex_candidates = []
+        for mask, g2, n2, code in ((compression, g12, n12, EDGE_COMPRESSION),
+                                   (~compression, g23, n23, EDGE_EXTENSION)):
+            idx = rest[mask]
+            if idx.size == 0:
+                continue
+            dg, s, slope, M0, DN = planes_return(idx, [g13, g2], [n13, n2])
+            tol = 1e-12 * np.maximum(np.abs(s).max(axis=1), scale[idx])
+            ok = s[:, 0] - s[:, 2] >= -tol
+            if sp == 0.0:
+                ok[:] = True  # Tresca: no apex
+            self._commit(idx[ok], s[ok], dg[ok].sum(axis=1), slope[ok], [g13, g2], DN, M0, sig,
+                         Dp, a_new, a_n, De, hc)
+            region[idx[ok]] = code
+            apex_candidates.append(idx[~ok])
+        ia = np.concatenate(apex_candidates) if apex_candidates else np.zeros(0, dtype=int)
+        if ia.size:
+            cot = cp / sp
+            p_tr = K * e[ia].sum(axis=1)
+            if ss > 0.0:
+                alpha = cp / ss
+                de_lin = (p_tr - cot * c_lin[ia]) / (K + alpha * cot * h)
+                lin = c_lin[ia] + h * alpha * de_lin >= c_r
+                de = np.where(lin, de_lin, (p_tr - cot * c_r) / K)
+                slope = np.where(lin, h, 0.0)
+                a_new[ia] = a_n[ia] + alpha * de
+                dpde = K * (1.0 - K / (K + alpha * cot * slope))
+            else:  # no dilation: the stress sits at the apex, a is unchanged
+                de = (p_tr - cot * c_n[ia]) / K
+                dpde = np.zeros(ia.size)
+            sig[ia] = (p_tr - K * de)[:, None]
+            Dp[ia] = dpde[:, None, None] * np.ones((3, 3))
+            region[ia] = APEX
+        return sig, Dp, a_new, region
+
+    @staticmethod
+    def _commit(idx, s, dg_sum, slope, gs, DN, M0, sig, Dp, a_new, a_n, De, hc) -> None:
+        """Write the stresses, tangent and a of a plane or edge return at the points idx."""
+        if idx.size == 0:
+            return
+        cp2 = hc / 4.0
+        sig[idx] = s
+        a_new[idx] = a_n[idx] + 2.0 * np.sqrt(cp2) * dg_sum
+        m = len(gs)
+        M = M0[None] + hc * slope[:, None, None] * np.ones((m, m))[None]
+        Minv = np.linalg.inv(M)
+        DNs = np.stack(DN, axis=1)  # (3, m)
+        gD = np.stack([De @ g for g in gs])  # (m, 3)
+        Dp[idx] = De[None] - np.einsum("ia,pab,bj->pij", DNs, Minv, gD)
+
+    def _check_state(self, state: dict[str, Array], n: int) -> None:
+        missing = [key for key in _STATE_KEYS if key not in state]
+        if missing:
+            raise GimpxError(
+                f"the MohrCoulomb state lacks {missing}; start it with "
+                "MohrCoulomb.initial_state(n)."
+            )
+        shapes = {"plastic_strain": (n, 3, 3), "eq_plastic_strain": (n,), "cohesion0": (n,)}
+        for key, shape in shapes.items():
+            if np.shape(state[key]) != shape:
+                raise GimpxError(
+                    f"state['{key}'] has shape {np.shape(state[key])}, expected {shape} "
+                    f"for {n} points."
+                )
+        c0 = state["cohesion0"]
+        if not np.all(np.isfinite(c0)) or np.any(c0 < 0.0):
+            raise GimpxError(
+                "state['cohesion0'] (the per-point initial cohesion) must be finite and >= 0."
+            )
+
+
+def _rotate_tangent(e: Array, sig: Array, Dp: Array, q: Array) -> Array:
+    """d sigma / d eps (N, 3, 3, 3, 3) from the principal tangent Dp (N, 3, 3), the principal
+    trial strains e (N, 3), stresses sig (N, 3) and eigenvectors q (N, 3, 3) (columns)."""
+    gap = e[:, :, None] - e[:, None, :]
+    big = EQUAL_GAP * np.maximum(np.abs(e).max(axis=1), 1e-300)[:, None, None]
+    distinct = np.abs(gap) > big
+    limit = np.einsum("paa->pa", Dp)[:, :, None] - Dp
+    Gab = np.where(distinct, (sig[:, :, None] - sig[:, None, :]) / np.where(distinct, gap, 1.0),
+                   limit)
+    M = np.einsum("pia,pjb->pabij", q, q)  # M[a, b] = n_a x n_b
+    Maa = np.einsum("paaij->paij", M)
+    out = np.einsum("pab,paij,pbkl->pijkl", Dp, Maa, Maa)
+    off = ~np.eye(3, dtype=bool)
+    w = np.where(off[None], 0.5 * Gab, 0.0)
+    out += np.einsum("pab,pabij,pabkl->pijkl", w, M, M)
+    out += np.einsum("pab,pabij,pbakl->pijkl", w, M, M)
+    return out
