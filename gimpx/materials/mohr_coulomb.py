@@ -6,8 +6,9 @@ friction angle phi, the dilation angle psi and the cohesion c(a) = max(c0 + H a,
 
     f_ij = (s_i - s_j) + (s_i + s_j) sin(phi) - 2 c cos(phi),   (i, j) = (1, 3), (1, 2), (2, 3),
 
-the main plane is f_13, f_12 the other plane at the edge s2 = s3 (triaxial compression) and
-f_23 the other plane at the edge s1 = s2 (triaxial extension). The plastic potential has the
+the main plane is f_13, f_12 the other plane at the edge s2 = s3 (triaxial extension: the
+two most compressive stresses equal) and f_23 the other plane at the edge s1 = s2 (triaxial
+compression: the two least compressive stresses equal). The plastic potential has the
 same form with psi: the flow of plane (i, j) is N_ij = (1 + sin(psi)) e_i - (1 - sin(psi)) e_j.
 
 Integration: backward Euler in principal stresses (de Souza Neto, Peric & Owen, Computational
@@ -176,8 +177,8 @@ class MohrCoulomb(Material):
 
     def regions(self, elastic_strain: Array, state: dict[str, Array]) -> Array:
         """The return region of each trial elastic strain (N,) int: :data:`ELASTIC`,
-        :data:`MAIN_PLANE`, :data:`EDGE_COMPRESSION` (s2 = s3), :data:`EDGE_EXTENSION`
-        (s1 = s2) or :data:`APEX`."""
+        :data:`MAIN_PLANE`, :data:`EDGE_COMPRESSION` (s1 = s2, triaxial compression),
+        :data:`EDGE_EXTENSION` (s2 = s3, triaxial extension) or :data:`APEX`."""
         e = np.linalg.eigvalsh(0.5 * (elastic_strain + elastic_strain.transpose(0, 2, 1)))
         return self._principal_return(e[:, ::-1], state)[3]
 
@@ -245,10 +246,10 @@ class MohrCoulomb(Material):
             return sig, Dp, a_new, region
         # edges
         st = s_tr[rest]
-        compression = (1.0 - ss) * st[:, 0] - 2.0 * st[:, 1] + (1.0 + ss) * st[:, 2] > 0.0
+        s2_is_s3 = (1.0 - ss) * st[:, 0] - 2.0 * st[:, 1] + (1.0 + ss) * st[:, 2] > 0.0
         apex_candidates = []
-        for mask, g2, n2, code in ((compression, g12, n12, EDGE_COMPRESSION),
-                                   (~compression, g23, n23, EDGE_EXTENSION)):
+        for mask, g2, n2, code in ((s2_is_s3, g12, n12, EDGE_EXTENSION),
+                                   (~s2_is_s3, g23, n23, EDGE_COMPRESSION)):
             idx = rest[mask]
             if idx.size == 0:
                 continue
