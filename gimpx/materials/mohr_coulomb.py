@@ -327,11 +327,16 @@ def _rotate_tangent(e: Array, sig: Array, Dp: Array, q: Array) -> Array:
     limit = np.einsum("paa->pa", Dp)[:, :, None] - Dp
     Gab = np.where(distinct, (sig[:, :, None] - sig[:, None, :]) / np.where(distinct, gap, 1.0),
                    limit)
-    M = np.einsum("pia,pjb->pabij", q, q)  # M[a, b] = n_a x n_b
-    Maa = np.einsum("paaij->paij", M)
-    out = np.einsum("pab,paij,pbkl->pijkl", Dp, Maa, Maa)
+    n = e.shape[0]
+    # columns of Q: vec(n_a x n_b) for the pairs (a, b) -> 3a + b (a Kronecker product)
+    Q = np.einsum("pia,pjb->pijab", q, q).reshape(n, 9, 9)
+    X = np.zeros((n, 3, 3, 3, 3))  # the tangent in the eigenbasis, indices (a, b, c, d)
+    idx = np.arange(3)
+    X[:, idx[:, None], idx[:, None], idx[None, :], idx[None, :]] = Dp
     off = ~np.eye(3, dtype=bool)
     w = np.where(off[None], 0.5 * Gab, 0.0)
-    out += np.einsum("pab,pabij,pabkl->pijkl", w, M, M)
-    out += np.einsum("pab,pabij,pbakl->pijkl", w, M, M)
+    a, b = np.nonzero(off)
+    X[:, a, b, a, b] += w[:, a, b]
+    X[:, a, b, b, a] += w[:, a, b]
+    out = (Q @ X.reshape(n, 9, 9) @ Q.transpose(0, 2, 1)).reshape(n, 3, 3, 3, 3)
     return out
