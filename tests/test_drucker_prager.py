@@ -12,6 +12,7 @@ from gimpx.assembly import particle_force, particle_stiffness
 from gimpx.errors import GimpxError
 from gimpx.kinematics.hencky import hencky_update, increment_gradient
 from gimpx.materials import DruckerPrager
+from gimpx.problems import run_footing
 from gimpx.solver import Solver, convergence_rate
 
 E, NU, C = 1.0e4, 0.3, 10.0
@@ -378,3 +379,26 @@ residual_cohesion = 2.0
     m = args["material"]
     assert isinstance(m, DruckerPrager)
     assert (m.match, m.dilation_angle, m.residual_cohesion) == ("inner", 5.0, 2.0)
+
+
+# -- Prandtl-Reissner's footing (demos/footing_frictional.py, coarse grids) ---------------------
+def test_prandtl_reissner_factor_against_tables():
+    """N_c = 8.35 (phi = 10 deg) and 14.83 (20 deg), the tabulated Prandtl-Reissner values."""
+    from demos.footing_frictional import prandtl_reissner
+
+    assert prandtl_reissner(10.0) == pytest.approx(8.35, abs=0.006)
+    assert prandtl_reissner(20.0) == pytest.approx(14.83, abs=0.01)
+
+
+def test_footing_on_frictional_soil_coarse_grids():
+    """Plane-strain-fitted Drucker-Prager, phi = 20 deg, h = B/4 and B/8: the plateau
+    pressure within 5 % of c N_c and closer on the finer grid (measured +4.17 %, +2.2 %)."""
+    from demos.footing_frictional import frictional_footing, prandtl_reissner
+
+    errors = []
+    for n in (2, 4):
+        _, rows = run_footing(frictional_footing("dp", 20.0, n))
+        assert rows["failure"] is None
+        assert abs(rows["q"][-1] / rows["q"][-2] - 1) < 1e-4  # on the plateau
+        errors.append(rows["q"][-1] / prandtl_reissner(20.0) - 1)
+    assert abs(errors[0]) < 0.05 and abs(errors[1]) < 0.7 * abs(errors[0]), errors

@@ -1,0 +1,192 @@
+# %% [markdown]
+# # Smooth rigid strip footing on weightless frictional soil (Prandtl-Reissner)
+#
+# A smooth rigid strip footing of width B is pushed into a weightless, perfectly plastic
+# cohesive-frictional soil (cohesion c, friction angle phi, associated flow) in plane strain.
+# The exact limit pressure (Prandtl 1920, Reissner 1924) is
+#
+#     q_u = c N_c,   N_c = (N_q - 1) cot(phi),   N_q = exp(pi tan(phi)) tan^2(45 deg + phi/2),
+#
+# N_c = 8.345 for phi = 10 deg and 14.835 for phi = 20 deg. The soil is Mohr-Coulomb
+# (:class:`gimpx.MohrCoulomb`) or Drucker-Prager fitted to it in plane strain
+# (:class:`gimpx.DruckerPrager`, ``match = "plane_strain"``), which has the same plane-strain
+# limit load for associated flow.
+#
+# **Model.** The scene of :func:`gimpx.problems.strip_footing` (half of the problem, the
+# footing a displacement condition on the vertical component of the top grid plane within
+# 0 <= x <= B/2, rollers on the other sides, uGIMP with one point per cell) with the material
+# swapped, the points kept as fixed quadrature points (small-strain theory: the limit load is a
+# plateau, not a peak) and a larger block than for the Tresca soil: 6B wide and 4B deep. The
+# Prandtl-Reissner mechanism of phi = 20 deg is about 3B long; with the block 2.5B deep the
+# coarse-grid load is 10 % lower (measured -6.2 % against +4.2 % at 4B; 9B x 5B changes the 4B
+# result by 2e-5). E / c = 1e4, nu = 0.3. q is the footing reaction over the half-width at the
+# last step, on the plateau.
+
+# %%
+"""Prandtl-Reissner's strip footing on c-phi soil with Mohr-Coulomb and Drucker-Prager."""
+
+from __future__ import annotations
+
+import dataclasses
+import shutil
+from pathlib import Path
+
+import matplotlib
+import numpy as np
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+from gimpx.materials import DruckerPrager, MohrCoulomb  # noqa: E402
+from gimpx.problems import (  # noqa: E402
+    Problem,
+    gathered,
+    is_root,
+    prepare,
+    provenance,
+    run_footing,
+    save_results,
+    strip_footing,
+    write_result,
+)
+
+E, NU, COHESION = 1.0e4, 0.3, 1.0
+WIDTH, DEPTH = 6.0, 4.0  # the soil block, in units of B
+#: settlement / B and load steps per friction angle (the plateau is reached well before)
+LOADING = {10.0: (0.015, 15), 20.0: (0.03, 15)}
+
+
+def prandtl_reissner(phi_deg: float) -> float:
+    """N_c = (N_q - 1) cot(phi), N_q = exp(pi tan(phi)) tan^2(45 + phi/2) (phi in degrees)."""
+    t = np.tan(np.radians(phi_deg))
+    n_q = np.exp(np.pi * t) * np.tan(np.radians(45.0 + 0.5 * phi_deg)) ** 2
+    return float((n_q - 1.0) / t)
+
+
+def frictional_footing(material: str, phi: float, cells_per_half_width: int) -> Problem:
+    """The strip footing of :func:`gimpx.problems.strip_footing` on Mohr-Coulomb ("mc") or
+    plane-strain-fitted Drucker-Prager ("dp") soil with friction angle ``phi`` (associated),
+    fixed points, the block WIDTH x DEPTH."""
+    settlement, steps = LOADING[phi]
+    problem = strip_footing(cells_per_half_width, 1, width=WIDTH, depth=DEPTH, E=E, nu=NU,
+                            c_u=COHESION, settlement=settlement, steps=steps)
+    soil = MohrCoulomb(E, NU, COHESION, phi) if material == "mc" else \
+        DruckerPrager(E, NU, COHESION, phi, match="plane_strain")
+    scene = dataclasses.replace(problem.scene, material=soil, move_points=False,
+                                name=f"footing_{material}_phi{phi:g}")
+    return Problem(scene, problem.parameters)
+
+
+def observed_orders(h: list[float], errors: list[float]) -> list[float]:
+    """log(|e_k| / |e_k+1|) / log(h_k / h_k+1) for successive grids."""
+    return [float(np.log(abs(errors[k]) / abs(errors[k + 1])) / np.log(h[k] / h[k + 1]))
+            for k in range(len(h) - 1)]
+
+
+# %% [markdown]
+# ## Refinement and pictures
+
+# %%
+def main(out: str | Path = "results/footing_frictional", screenshot: bool = True,
+         images: str | Path | None = None, grids=(2, 4, 8), angles=(10.0, 20.0),
+         materials=("dp", "mc")) -> dict:
+    """Run every material, friction angle and grid (cells per footing half-width); write the
+    curves, the plastic-strain picture of the finest Mohr-Coulomb run at the largest angle,
+    ``results.json`` and ``result.json`` (the key numbers).
+
+    Returns:
+        Per run label ``{material}_phi{phi}_n{n}``: the curve, the plateau q / c, its error
+        against c N_c, the time; per material and angle the errors and observed orders.
+    """
+    out = prepare(out)
+    started = provenance()
+    results: dict = {"N_c": {f"{phi:g}": prandtl_reissner(phi) for phi in angles}, "runs": {}}
+    finest = None
+    for material in materials:
+        for phi in angles:
+            n_c = prandtl_reissner(phi)
+            for n in grids:
+                problem = frictional_footing(material, phi, n)
+                solver, rows = run_footing(problem)
+                label = f"{material}_phi{phi:g}_n{n}"
+                if material == materials[-1] and phi == max(angles) and n == max(grids):
+                    finest = (solver, label)
+                if not is_root():
+                    continue
+                q = rows["q"][-1]
+                results["runs"][label] = {
+                    "material": material, "phi": phi, "h_over_B": 0.5 / n,
+                    "settlement": rows["settlement"], "q": rows["q"], "q_end": q,
+                    "error": q / n_c - 1.0, "plateau_change_last_step":
+                        rows["q"][-1] / rows["q"][-2] - 1.0,
+                    "failure": rows["failure"], "iterations": rows["iterations"],
+                    "time": rows["time"], "points": rows["points"]}
+                print(f"{label:18s} h = B/{2 * n:<3d} q = {q:.4f} c (N_c = {n_c:.4f}), error "
+                      f"{100 * (q / n_c - 1):+.2f} %, {rows['time']:.1f} s"
+                      + (f" (stopped: {rows['failure']})" if rows["failure"] else ""))
+    pictured = gathered(finest[0]) if screenshot and finest is not None else None
+    if not is_root():
+        return {}
+    summary: dict = {}
+    for material in materials:
+        for phi in angles:
+            runs = [results["runs"][f"{material}_phi{phi:g}_n{n}"] for n in grids]
+            h = [r["h_over_B"] for r in runs]
+            e = [r["error"] for r in runs]
+            summary[f"{material}_phi{phi:g}"] = {"h_over_B": h, "errors": e,
+                                                 "observed_orders": observed_orders(h, e)}
+    results["summary"] = summary
+    _curves(results, grids, angles, materials, out / "footing_frictional_curves.png")
+    names = ["footing_frictional_curves.png"]
+    if pictured is not None:
+        from gimpx.plot import plot_points
+
+        plotter = plot_points(pictured, field="eq_plastic_strain",
+                              screenshot=out / "footing_frictional_plastic_strain.png",
+                              title=f"eq_plastic_strain, {finest[1]}", cmap="magma",
+                              window_size=(1000, 800))
+        plotter.close()
+        names.append("footing_frictional_plastic_strain.png")
+    save_results(out, "footing_frictional", results)
+    key = {"demo": "footing_frictional",
+           "reference": "Prandtl-Reissner: q_u = c N_c, N_c = (N_q - 1) cot(phi)",
+           "N_c": results["N_c"], "summary": summary,
+           "runs": {k: {kk: v[kk] for kk in ("material", "phi", "h_over_B", "q_end", "error",
+                                              "failure", "time", "points")}
+                    for k, v in results["runs"].items()}}
+    write_result(out, key, started)
+    if images is not None:
+        Path(images).mkdir(parents=True, exist_ok=True)
+        for name in names:
+            shutil.copy(out / name, Path(images))
+    return results
+
+
+def _curves(results: dict, grids, angles, materials, path: Path) -> None:
+    fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(11, 4.3))
+    styles = {"dp": "--", "mc": "-"}
+    for material in materials:
+        for phi in angles:
+            for n in grids:
+                r = results["runs"][f"{material}_phi{phi:g}_n{n}"]
+                ax0.plot(r["settlement"], np.array(r["q"]) / prandtl_reissner(phi),
+                         styles.get(material, "-"), lw=0.8 + 0.4 * grids.index(n),
+                         label=f"{material}, phi = {phi:g}, h = B/{2 * n}")
+    ax0.axhline(1.0, color="k", lw=0.8)
+    ax0.set_xlabel("settlement / B")
+    ax0.set_ylabel("q / (c N_c)")
+    ax0.set_title("smooth strip footing on c-phi soil, E / c = 1e4")
+    ax0.legend(fontsize=6, loc="lower right", ncol=2)
+    for key, s in results["summary"].items():
+        ax1.loglog(s["h_over_B"], 100 * np.abs(s["errors"]), "o" + styles[key[:2]], label=key)
+    ax1.set_xlabel("h / B")
+    ax1.set_ylabel("| q / (c N_c) - 1 |  (%)")
+    ax1.set_title("limit pressure error")
+    ax1.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    main(images=Path(__file__).resolve().parents[1] / "docs" / "images")
