@@ -52,8 +52,8 @@ from gimpx.problems import (  # noqa: E402
 
 E, NU, COHESION = 1.0e4, 0.3, 1.0
 WIDTH, DEPTH = 6.0, 4.0  # the soil block, in units of B
-#: settlement / B and load steps per friction angle (the plateau is reached well before)
-LOADING = {10.0: (0.015, 15), 20.0: (0.03, 15)}
+#: settlement / B and load steps per friction angle (the plateau is reached at about half)
+LOADING = {10.0: (0.008, 8), 20.0: (0.016, 8)}
 
 
 def prandtl_reissner(phi_deg: float) -> float:
@@ -89,9 +89,10 @@ def observed_orders(h: list[float], errors: list[float]) -> list[float]:
 # %%
 def main(out: str | Path = "results/footing_frictional", screenshot: bool = True,
          images: str | Path | None = None, grids=(2, 4, 8), angles=(10.0, 20.0),
-         materials=("dp", "mc")) -> dict:
-    """Run every material, friction angle and grid (cells per footing half-width); write the
-    curves, the plastic-strain picture of the finest Mohr-Coulomb run at the largest angle,
+         materials=("dp", "mc"), mc_grids=(2, 4)) -> dict:
+    """Run every material, friction angle and grid (cells per footing half-width; Mohr-Coulomb
+    on ``mc_grids``, its Newton being slow on the nonsmooth surface); write the curves, the
+    plastic-strain picture of the finest Drucker-Prager run at the largest angle,
     ``results.json`` and ``result.json`` (the key numbers).
 
     Returns:
@@ -105,11 +106,11 @@ def main(out: str | Path = "results/footing_frictional", screenshot: bool = True
     for material in materials:
         for phi in angles:
             n_c = prandtl_reissner(phi)
-            for n in grids:
+            for n in (mc_grids if material == "mc" else grids):
                 problem = frictional_footing(material, phi, n)
                 solver, rows = run_footing(problem)
                 label = f"{material}_phi{phi:g}_n{n}"
-                if material == materials[-1] and phi == max(angles) and n == max(grids):
+                if material == "dp" and phi == max(angles) and n == max(grids):
                     finest = (solver, label)
                 if not is_root():
                     continue
@@ -119,6 +120,7 @@ def main(out: str | Path = "results/footing_frictional", screenshot: bool = True
                     "settlement": rows["settlement"], "q": rows["q"], "q_end": q,
                     "error": q / n_c - 1.0, "plateau_change_last_step":
                         rows["q"][-1] / rows["q"][-2] - 1.0,
+                    "newton_iterations_total": int(sum(rows["iterations"])),
                     "failure": rows["failure"], "iterations": rows["iterations"],
                     "time": rows["time"], "points": rows["points"]}
                 print(f"{label:18s} h = B/{2 * n:<3d} q = {q:.4f} c (N_c = {n_c:.4f}), error "
@@ -130,13 +132,14 @@ def main(out: str | Path = "results/footing_frictional", screenshot: bool = True
     summary: dict = {}
     for material in materials:
         for phi in angles:
-            runs = [results["runs"][f"{material}_phi{phi:g}_n{n}"] for n in grids]
+            runs = [results["runs"][f"{material}_phi{phi:g}_n{n}"]
+                    for n in (mc_grids if material == "mc" else grids)]
             h = [r["h_over_B"] for r in runs]
             e = [r["error"] for r in runs]
             summary[f"{material}_phi{phi:g}"] = {"h_over_B": h, "errors": e,
                                                  "observed_orders": observed_orders(h, e)}
     results["summary"] = summary
-    _curves(results, grids, angles, materials, out / "footing_frictional_curves.png")
+    _curves(results, out / "footing_frictional_curves.png")
     names = ["footing_frictional_curves.png"]
     if pictured is not None:
         from gimpx.plot import plot_points
@@ -162,16 +165,14 @@ def main(out: str | Path = "results/footing_frictional", screenshot: bool = True
     return results
 
 
-def _curves(results: dict, grids, angles, materials, path: Path) -> None:
+def _curves(results: dict, path: Path) -> None:
     fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(11, 4.3))
     styles = {"dp": "--", "mc": "-"}
-    for material in materials:
-        for phi in angles:
-            for n in grids:
-                r = results["runs"][f"{material}_phi{phi:g}_n{n}"]
-                ax0.plot(r["settlement"], np.array(r["q"]) / prandtl_reissner(phi),
-                         styles.get(material, "-"), lw=0.8 + 0.4 * grids.index(n),
-                         label=f"{material}, phi = {phi:g}, h = B/{2 * n}")
+    for r in results["runs"].values():
+        n = round(0.5 / r["h_over_B"])
+        ax0.plot(r["settlement"], np.array(r["q"]) / prandtl_reissner(r["phi"]),
+                 styles[r["material"]], lw=0.6 + 0.3 * n ** 0.5,
+                 label=f"{r['material']}, phi = {r['phi']:g}, h = B/{2 * n}")
     ax0.axhline(1.0, color="k", lw=0.8)
     ax0.set_xlabel("settlement / B")
     ax0.set_ylabel("q / (c N_c)")
