@@ -402,3 +402,17 @@ def test_footing_on_frictional_soil_coarse_grids():
         assert abs(rows["q"][-1] / rows["q"][-2] - 1) < 1e-4  # on the plateau
         errors.append(rows["q"][-1] / prandtl_reissner(20.0) - 1)
     assert abs(errors[0]) < 0.05 and abs(errors[1]) < 0.7 * abs(errors[0]), errors
+
+
+def test_elastic_points_keep_their_strain_exactly(rng):
+    """Elastic trial states: elastic strain = the input bit for bit, plastic strain unchanged."""
+    m = DruckerPrager(E, NU, C, 30.0, 10.0)
+    x = 1.5e-3 * rng.normal(size=(40, 3, 3))
+    eps = 0.5 * (x + x.transpose(0, 2, 1))
+    state = m.initial_state(40)
+    r = m.update(eps, state, 3)
+    elastic = regions(m, eps, state, r) == 0
+    assert 5 <= np.count_nonzero(elastic) < 40
+    np.testing.assert_array_equal(r.elastic_strain[elastic], eps[elastic])
+    np.testing.assert_array_equal(r.state["plastic_strain"][elastic], 0.0)
+    assert np.all(np.abs(r.state["plastic_strain"][~elastic]).max(axis=(1, 2)) > 1e-8)

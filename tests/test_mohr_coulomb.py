@@ -382,3 +382,16 @@ def test_toml_names():
     with pytest.raises(GimpxError, match="match"):
         _build("material", {"type": "mohr_coulomb", "E": E, "nu": NU, "cohesion": C,
                             "friction_angle": 30.0, "match": "outer"}, MATERIALS)
+
+
+def test_elastic_points_keep_their_strain_exactly(rng):
+    """Elastic trial states: elastic strain = the input bit for bit, plastic strain unchanged."""
+    m = MohrCoulomb(E, NU, C, 30.0, 10.0)
+    eps = random_strains(rng, 40, 3e-3)
+    state = m.initial_state(40)
+    r = m.update(eps, state, 3)
+    elastic = m.regions(eps, state) == ELASTIC
+    assert 5 <= np.count_nonzero(elastic) < 40
+    np.testing.assert_array_equal(r.elastic_strain[elastic], eps[elastic])
+    np.testing.assert_array_equal(r.state["plastic_strain"][elastic], 0.0)
+    assert np.all(np.abs(r.state["plastic_strain"][~elastic]).max(axis=(1, 2)) > 1e-8)

@@ -251,19 +251,23 @@ class DruckerPrager(Material):
         n = eps.shape[0]
         self._check_state(state, n)
         new_state = {key: np.array(value, copy=True) for key, value in state.items()}
-        stress, tangent = self._return_map(eps, state, new_state)
+        stress, tangent, plastic = self._return_map(eps, state, new_state)
         K, G = self.bulk_modulus, self.shear_modulus
-        eps_e = deviator(stress) / (2.0 * G)
-        eps_e[:, [0, 1, 2], [0, 1, 2]] += (np.trace(stress, axis1=1, axis2=2)
-                                           / (9.0 * K))[:, None]
-        new_state["plastic_strain"] = state["plastic_strain"] + (eps - eps_e)
+        eps_e = np.array(eps, copy=True)  # elastic points: exactly the trial strain
+        ip = np.nonzero(plastic)[0]
+        sp = stress[ip]
+        ep = deviator(sp) / (2.0 * G)
+        ep[:, [0, 1, 2], [0, 1, 2]] += (np.trace(sp, axis1=1, axis2=2) / (9.0 * K))[:, None]
+        eps_e[ip] = ep
+        new_state["plastic_strain"][ip] += eps[ip] - ep
         s = slice(0, dim)
         return MaterialResponse(stress, np.ascontiguousarray(tangent[:, s, s, s, s]),
                                 state=new_state, elastic_strain=eps_e)
 
     def _return_map(self, eps: Array, state: dict[str, Array],
-                    new_state: dict[str, Array]) -> tuple[Array, Array]:
-        """Stress (N, 3, 3) and 3D tangent (N, 3, 3, 3, 3); updates new_state's a."""
+                    new_state: dict[str, Array]) -> tuple[Array, Array, Array]:
+        """Stress (N, 3, 3), 3D tangent (N, 3, 3, 3, 3) and the plastic points (N, bool);
+        updates new_state's a."""
         K, G = self.bulk_modulus, self.shear_modulus
         eta, xi, eta_bar = self.constants
         h, c_r = self.hardening, self.residual_cohesion
@@ -287,7 +291,7 @@ class DruckerPrager(Material):
         plastic = f_tr > -YIELD_TOLERANCE * scale
         idx = np.nonzero(plastic)[0]
         if idx.size == 0:
-            return stress, tangent
+            return stress, tangent, plastic
         # smooth cone: Dg on the linear branch, then the floor branch when it undershoots c_r
         dg_lin = (sqrt_j2_tr[idx] + eta * p_tr[idx] - xi * c_lin[idx]) / (
             G + K * eta * eta_bar + xi * xi * h)
@@ -346,7 +350,7 @@ class DruckerPrager(Material):
             p = ptr - K * de
             stress[ia] = p[:, None, None] * np.eye(3)
             tangent[ia] = dpde[:, None, None, None, None] * one_one[None]
-        return stress, tangent
+        return stress, tangent, plastic
 
     def _check_state(self, state: dict[str, Array], n: int) -> None:
         missing = [key for key in _STATE_KEYS if key not in state]

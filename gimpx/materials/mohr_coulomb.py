@@ -162,7 +162,7 @@ class MohrCoulomb(Material):
         lam_e, q = np.linalg.eigh(0.5 * (eps + eps.transpose(0, 2, 1)))
         e = lam_e[:, ::-1]  # descending: e1 >= e2 >= e3
         q = q[:, :, ::-1]
-        sig, Dp, a_new, _ = self._principal_return(e, state)
+        sig, Dp, a_new, region = self._principal_return(e, state)
         new_state["eq_plastic_strain"] = a_new
         stress = (q * sig[:, None, :]) @ q.transpose(0, 2, 1)
         tangent = _rotate_tangent(e, sig, Dp, q)
@@ -170,6 +170,8 @@ class MohrCoulomb(Material):
         pe = (sig - sig.mean(axis=1, keepdims=True)) / (2.0 * G) \
             + sig.sum(axis=1, keepdims=True) / (9.0 * K)
         eps_e = (q * pe[:, None, :]) @ q.transpose(0, 2, 1)
+        elastic = region == ELASTIC
+        eps_e[elastic] = eps[elastic]  # exactly the trial strain
         new_state["plastic_strain"] = state["plastic_strain"] + (eps - eps_e)
         s = slice(0, dim)
         return MaterialResponse(stress, np.ascontiguousarray(tangent[:, s, s, s, s]),
