@@ -8,16 +8,22 @@ import numpy as np
 import pytest
 
 import gimpx
-from gimpx.problems import column_error, cut_schedule, self_weight_column, vertical_cut
+from gimpx.problems import (
+    column_error,
+    column_problem,
+    cut_schedule,
+    self_weight_column,
+    vertical_cut,
+)
 
 
 @pytest.mark.parametrize("points_per_cell", [1, 2])
 def test_base_reaction_of_a_column_is_its_weight(points_per_cell):
     """The base reaction of the self-weight column equals its weight rho g h l0 (the body
     force on the base nodes included; the internal force alone gives (1 - h/(2 l0)) of it)."""
-    scene = self_weight_column(2, 20, points_per_cell=points_per_cell)
-    col = scene.column
-    record = scene.run().history[-1]
+    problem = column_problem(2, 20, points_per_cell=points_per_cell)
+    col = problem.parameters
+    record = problem.scene.run().history[-1]
     weight = col["density"] * col["g"] * col["height"] * (col["height"] / 20)
     assert abs(record.reactions["roller_y=0"][1] / weight - 1.0) < 1e-10
     assert abs(record.reactions["roller_y=0"][0]) < 1e-10 * weight
@@ -212,11 +218,12 @@ def test_extension_leaves_the_elastic_column_with_empty_cells_above_unchanged():
     """The self-weight column (two empty cells above it): the stress error against the
     closed form changes by less than 1e-3 with the extension (measured: 0), and the base
     reaction stays the weight."""
-    plain = self_weight_column(2, 10, steps=4)
-    plain.run()
-    extended = self_weight_column(2, 10, steps=4)
-    extended.effects.append(gimpx.SmallSupportExtension())
-    record = extended.run().history[-1]
+    plain = column_problem(2, 10, steps=4)
+    plain.scene.small_supports = "drop"  # no stabilisation
+    plain.scene.run()
+    extended = column_problem(2, 10, steps=4)
+    extended.scene.effects.append(gimpx.SmallSupportExtension())
+    record = extended.scene.run().history[-1]
     assert abs(column_error(extended) - column_error(plain)) < 1e-3
     assert abs(record.reactions["roller_y=0"][1] / 8000.0 - 1.0) < 1e-10
 
