@@ -23,7 +23,7 @@ def test_scene_run_refuses_a_directory_holding_a_run_unless_overwrite(tmp_path):
         f"step_{k:05d}.vtp" for k in (1, 2, 3)]
 
 
-def platen_block(steps: int = 30):
+def platen_block(steps: int = 30, small_supports: str = "drop"):
     """A hardening block (1 x 1 in a 2 x 2 grid, h = 0.25) pushed down 0.3 (1.2 cells) by a
     platen on the fixed grid plane y = 1."""
     grid = gimpx.BackgroundGrid.box([0, 0], [2, 2], [8, 8])
@@ -33,12 +33,13 @@ def platen_block(steps: int = 30):
                gimpx.Dirichlet(1, 1.0, "displacement", components=[1], value=-0.3,
                                name="platen")]
     return gimpx.Scene(grid=grid, points=points, material=material, effects=effects,
-                       loading=gimpx.Loading(steps=steps))
+                       loading=gimpx.Loading(steps=steps), small_supports=small_supports)
 
 
 def test_a_platen_the_material_has_left_is_named_as_the_cause():
-    """The top surface follows the platen down; about a cell below the grid plane the plane's
-    nodes keep almost no support and Newton fails at every cut. More load steps cannot help:
+    """Without the small-support extension: the top surface follows the platen down; about a
+    cell below the grid plane the plane's nodes keep almost no support and Newton fails at
+    every cut. More load steps cannot help:
     the error says that the material left the plane (measured: step 23 of 30, support 0.038
     of a full node's), not "try more load steps"."""
     with pytest.raises(gimpx.ConvergenceError) as err:
@@ -47,6 +48,18 @@ def test_a_platen_the_material_has_left_is_named_as_the_cause():
     assert "'platen' sits on the fixed grid plane x[1] = 1" in message
     assert "the material has moved away from it" in message
     assert "try more load steps" not in message
+
+
+def test_a_platen_leaving_the_material_is_reported_when_the_run_goes_on(caplog):
+    """With the small-support extension (the default) the same run goes on to the end, but
+    the material lags behind the platen (measured: its top at 0.80 where the platen is at
+    0.70): a warning says so, once, at the first step that finds the plane's support lost."""
+    with caplog.at_level("WARNING", logger="gimpx"):
+        solver = platen_block(small_supports="extend").run()
+    warnings = [r.message for r in caplog.records if "moved away from it" in r.message]
+    assert len(warnings) == 1 and "'platen' sits on the fixed grid plane" in warnings[0]
+    top = float((solver.points.x[:, 1] + solver.points.half_width[:, 1]).max())
+    assert top > 0.7 + 0.05  # the lag the warning is about
 
 
 def test_a_failure_without_a_detected_cause_keeps_the_general_advice():

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Callable, Sequence
 
 import numpy as np
@@ -12,6 +13,7 @@ from gimpx.errors import GimpxError, as_float, as_int, as_vector
 from gimpx.terms.base import Constraint, StepData, Term
 
 KINDS = ("fixed", "roller", "displacement")
+LOG = logging.getLogger("gimpx")
 
 
 class Dirichlet(Term):
@@ -55,6 +57,7 @@ class Dirichlet(Term):
         if name is not None and (not isinstance(name, str) or not name):
             raise GimpxError(f"dirichlet name must be a non-empty string (got {name!r}).")
         self.label = name
+        self._warned = False  # the warning of commit() is given once
         self.axis = as_int(axis, "dirichlet axis", 0)
         self.position = as_float(position, "dirichlet position")
         self.kind = kind
@@ -190,6 +193,23 @@ class Dirichlet(Term):
                 "on grid planes stay on the grid and do not follow the material. Keep the "
                 "prescribed motion below about half a cell, or load the body by a force "
                 "(point_load, traction) instead")
+
+    def commit(self, step: StepData, it) -> None:
+        """Warn once (rank 0) when a converged step finds the material leaving the plane of a
+        prescribed displacement (:meth:`diagnose`): the run goes on, but the condition no
+        longer drives the body as prescribed.
+
+        Args:
+            step: the step's data.
+            it: the converged iterate.
+        """
+        if self._warned:
+            return
+        cause = self.diagnose(step)
+        if cause is not None:
+            self._warned = True
+            if step.grid.comm.rank == 0:
+                LOG.warning("step %d: %s.", step.step, cause)
 
     def reaction_label(self) -> str:
         """The given name, else kind, axis and position (``fixed_y=0``)."""
