@@ -19,6 +19,11 @@ The internal force and tangent are those of the current configuration (updated L
 so :func:`gimpx.assembly.kernels.particle_force` and
 :func:`gimpx.assembly.kernels.particle_stiffness` apply
 unchanged with ``G``, ``A`` and ``v`` of a :class:`FiniteStrainResponse`.
+
+:func:`hencky_update` runs the whole update of a linear elastic or von Mises material as one
+compiled kernel (:func:`gimpx.materials.kernels.hencky_von_mises`) from
+``gimpx.dispatch.SMALL`` points on; any other material, and small problems, take
+:func:`hencky_update_numpy`, the reference (the material's own ``update_elastic``).
 """
 
 from __future__ import annotations
@@ -28,8 +33,10 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
+from gimpx.dispatch import use_compiled
 from gimpx.errors import ConvergenceError, GimpxError
 from gimpx.materials.base import Material
+from gimpx.materials.kernels import INVERTED, INVERTED_STEP, NOT_SPD, hencky_von_mises
 from gimpx.terms.base import PointResponse
 
 Array = npt.NDArray[np.float64]
@@ -149,6 +156,108 @@ def hencky_update(
     volume_n: Array,
     state: dict[str, Array],
     dim: int,
+    compiled: bool | None = None,
+) -> FiniteStrainResponse:
+    """:func:`hencky_update_numpy`, as one compiled kernel for the materials that have one.
+
+    The compiled kernel serves :class:`gimpx.materials.LinearElastic` and
+    :class:`gimpx.materials.VonMises` (exactly these classes: their ``kernel_parameters()``
+    is not None) when :func:`gimpx.dispatch.use_compiled` chooses it; ``compiled`` (or, when
+    None, the material's own ``compiled`` attribute) forces the choice. Every other material
+    runs :func:`hencky_update_numpy`. Arguments, result and errors are those of
+    :func:`hencky_update_numpy`.
+    """
+    if compiled is None:
+        compiled = getattr(material, "compiled", None)
+    params = getattr(material, "kernel_parameters", lambda: None)()
+    n = np.shape(grad_du)[0] if np.ndim(grad_du) else 0
+    if params is None or not use_compiled(n, compiled):
+        return hencky_update_numpy(material, grad_du, gradients_n, F_n, be_n, volume_n,
+                                   state, dim)
+    grad_du, gradients_n = _check_increment(grad_du, gradients_n, dim)
+    plastic = not material.linear
+    if plastic:
+        material._check_state(state, n)
+        material._check_modulus(3)
+        ep_n, a_n, sy0 = state["plastic_strain"], state["eq_plastic_strain"], state["sigma_y0"]
+    else:
+        ep_n, a_n, sy0 = np.zeros((n, 3, 3)), np.zeros(n), np.zeros(n)
+    out = hencky_von_mises(grad_du, gradients_n, F_n, be_n, volume_n, ep_n, a_n, sy0, params,
+                           plastic, dim)
+    status = out["status"]
+    if np.any(status != 0):
+        _raise_for(status, grad_du, F_n, be_n, dim)
+    tau = out["kirchhoff"]
+    if not (np.all(np.isfinite(tau)) and np.all(np.isfinite(out["tangent"]))):
+        raise ConvergenceError("the material update returned NaN or Inf")
+    if plastic:
+        computed = {"plastic_strain": out["plastic_strain"],
+                    "eq_plastic_strain": out["eq_plastic_strain"]}
+        new_state = {key: computed[key] if key in computed else np.array(value, copy=True)
+                     for key, value in state.items()}
+    else:
+        new_state = {}
+    return FiniteStrainResponse(
+        stress=out["stress"], tangent=out["tangent"], gradients=out["gradients"],
+        volume=out["volume"], state=new_state, be=out["be"], F=out["F"], kirchhoff=tau,
+        elastic_strain=out["elastic_strain"])
+
+
+def _raise_for(status: npt.NDArray[np.int8], grad_du: Array, F_n: Array, be_n: Array,
+               dim: int) -> None:
+    """The ConvergenceError of :func:`hencky_update_numpy` for the first failing check."""
+    for code in (INVERTED_STEP, INVERTED, NOT_SPD):
+        bad = np.flatnonzero(status == code)
+        if bad.size:
+            break
+    dF = np.broadcast_to(np.eye(3), (bad.size, 3, 3)).copy()
+    dF[:, :dim, :dim] += grad_du[bad]
+    if code == INVERTED_STEP:
+        raise ConvergenceError(
+            f"{bad.size} material point(s) inverted in the step "
+            f"(det dF = {np.linalg.det(dF).min():.3e} <= 0); use smaller load steps."
+        )
+    if code == INVERTED:
+        raise ConvergenceError(f"{bad.size} material point(s) inverted (det F <= 0)")
+    b_tr = dF @ np.asarray(be_n, dtype=float)[bad] @ dF.transpose(0, 2, 1)
+    _positive(np.linalg.eigvalsh(0.5 * (b_tr + b_tr.transpose(0, 2, 1))),
+              "the trial elastic left Cauchy-Green tensor")
+    raise ConvergenceError(  # pragma: no cover - eigvalsh agrees with the kernel's signs
+        f"the trial elastic left Cauchy-Green tensor is not positive definite at {bad.size} "
+        "point(s); use smaller load steps."
+    )
+
+
+def _check_increment(grad_du: Array, gradients_n: Array, dim: int) -> tuple[Array, Array]:
+    """Validated float arrays grad_du (N, d, d) and gradients_n (N, nn, d)."""
+    if dim not in (2, 3):
+        raise GimpxError(
+            f"finite strain needs a 2D or 3D grid (got dim = {dim}); a 1D grid has no "
+            "plane-strain or 3D deformation gradient: use the small-strain formulation."
+        )
+    grad_du = np.asarray(grad_du, dtype=float)
+    gradients_n = np.asarray(gradients_n, dtype=float)
+    n = grad_du.shape[0]
+    if grad_du.shape != (n, dim, dim) or gradients_n.shape[0] != n or \
+            gradients_n.shape[2:] != (dim,):
+        raise GimpxError(
+            f"hencky_update expects grad_du (N, {dim}, {dim}) and gradients_n (N, nn, {dim}); "
+            f"got {grad_du.shape} and {gradients_n.shape}."
+        )
+    if not np.all(np.isfinite(grad_du)):
+        raise ConvergenceError("the displacement increment gradient has NaN or Inf")
+    return grad_du, gradients_n
+
+
+def hencky_update_numpy(
+    material: Material,
+    grad_du: Array,
+    gradients_n: Array,
+    F_n: Array,
+    be_n: Array,
+    volume_n: Array,
+    state: dict[str, Array],
+    dim: int,
 ) -> FiniteStrainResponse:
     """Hencky finite-strain update of the points for the increment of the load step.
 
@@ -174,22 +283,8 @@ def hencky_update(
     evaluated. It is not major-symmetric term by term; for an elastic material the total
     stiffness is symmetric (it is the Hessian of the stored energy).
     """
-    if dim not in (2, 3):
-        raise GimpxError(
-            f"finite strain needs a 2D or 3D grid (got dim = {dim}); a 1D grid has no "
-            "plane-strain or 3D deformation gradient: use the small-strain formulation."
-        )
-    grad_du = np.asarray(grad_du, dtype=float)
-    gradients_n = np.asarray(gradients_n, dtype=float)
+    grad_du, gradients_n = _check_increment(grad_du, gradients_n, dim)
     n = grad_du.shape[0]
-    if grad_du.shape != (n, dim, dim) or gradients_n.shape[0] != n or \
-            gradients_n.shape[2:] != (dim,):
-        raise GimpxError(
-            f"hencky_update expects grad_du (N, {dim}, {dim}) and gradients_n (N, nn, {dim}); "
-            f"got {grad_du.shape} and {gradients_n.shape}."
-        )
-    if not np.all(np.isfinite(grad_du)):
-        raise ConvergenceError("the displacement increment gradient has NaN or Inf")
     eye = np.eye(3)
     dF = np.broadcast_to(eye, (n, 3, 3)).copy()
     dF[:, :dim, :dim] += grad_du

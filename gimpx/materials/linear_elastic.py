@@ -1,12 +1,20 @@
-"""Linear isotropic elasticity (seed eq 6): sigma = lambda tr(eps) I + 2 mu eps."""
+"""Linear isotropic elasticity (seed eq 6): sigma = lambda tr(eps) I + 2 mu eps.
+
+From ``gimpx.dispatch.SMALL`` points on the stress is computed by the compiled kernel
+:func:`gimpx.materials.kernels.linear_elastic_small` (and the Hencky update by
+:func:`gimpx.materials.kernels.hencky_von_mises`); :meth:`LinearElastic.update_elastic_numpy`
+is the reference.
+"""
 
 from __future__ import annotations
 
 import numpy as np
 import numpy.typing as npt
 
+from gimpx.dispatch import use_compiled
 from gimpx.errors import GimpxError
 from gimpx.materials.base import Material, MaterialResponse
+from gimpx.materials.kernels import linear_elastic_small
 
 
 def isotropic_tangent(lam: float, mu: float, dim: int) -> npt.NDArray[np.float64]:
@@ -28,6 +36,8 @@ class LinearElastic(Material):
 
     name = "linear_elastic"
     linear = True
+    #: True / False forces the compiled kernels or the numpy reference; None chooses by size
+    compiled: bool | None = None
 
     def __init__(self, E: float, nu: float) -> None:
         self.E = float(E)
@@ -48,7 +58,26 @@ class LinearElastic(Material):
         lam = self.E * self.nu / ((1.0 + self.nu) * (1.0 - 2.0 * self.nu))
         return lam, mu
 
+    def kernel_parameters(self) -> tuple[float, ...] | None:
+        """(E, K, mu, 0, 0, 0) for the compiled kernels (no return map), or None for a
+        subclass (which may change the law: it runs the numpy path)."""
+        if type(self) is not LinearElastic:
+            return None
+        lam, mu = self.lame
+        return (self.E, lam + 2.0 * mu / 3.0, mu, 0.0, 0.0, 0.0)
+
     def update_elastic(self, strain, state, dim):
+        """Stress (N, 3, 3) and the shared tangent (1, d, d, d, d) of the strain (N, 3, 3)."""
+        if self.kernel_parameters() is None or not use_compiled(strain.shape[0], self.compiled):
+            return self.update_elastic_numpy(strain, state, dim)
+        lam, mu = self.lame
+        stress = linear_elastic_small(strain, lam, mu, self.E, dim)
+        if dim == 1:
+            return MaterialResponse(stress, np.full((1, 1, 1, 1, 1), self.E))
+        return MaterialResponse(stress, isotropic_tangent(lam, mu, dim))
+
+    def update_elastic_numpy(self, strain, state, dim):
+        """:meth:`update_elastic` in numpy: the reference of the compiled kernel."""
         if dim == 1:
             stress = np.zeros_like(strain)
             stress[:, 0, 0] = self.E * strain[:, 0, 0]

@@ -27,6 +27,12 @@ place of 3 mu. 2D is plane strain (eps_zz = 0, the 3D return restricted), 3D is 
 
 Per-point initial yield stress: ``state["sigma_y0"]`` (set to ``sigma_y`` by ``initial_state``)
 is what the return map reads, so a scene can weaken a zone by lowering it at some points.
+
+Compiled twin: from ``gimpx.dispatch.SMALL`` points on the return runs as the compiled kernel
+:func:`gimpx.materials.kernels.von_mises_small` (and, at finite strain, the whole Hencky update
+as :func:`gimpx.materials.kernels.hencky_von_mises`); :meth:`VonMises.update_elastic_numpy` is
+the reference it is tested against. ``compiled`` (True / False, default None: by size) forces
+either path.
 """
 
 from __future__ import annotations
@@ -34,8 +40,10 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
+from gimpx.dispatch import use_compiled
 from gimpx.errors import GimpxError
 from gimpx.materials.base import Material, MaterialResponse
+from gimpx.materials.kernels import von_mises_small
 
 _SQRT_3_2 = np.sqrt(1.5)
 YIELD_TOLERANCE = 1e-10  # relative to sigma_y: |f_trial| below it counts as on the surface
@@ -67,6 +75,8 @@ class VonMises(Material):
 
     name = "von_mises"
     linear = False
+    #: True / False forces the compiled kernels or the numpy reference; None chooses by size
+    compiled: bool | None = None
 
     def __init__(
         self,
@@ -161,6 +171,14 @@ class VonMises(Material):
             state["eq_plastic_strain"], state["sigma_y0"]
         )
 
+    def kernel_parameters(self) -> tuple[float, ...] | None:
+        """(E, K, mu, H, residual_yield, sigma_y) for the compiled kernels, or None for a
+        subclass (which may change the law: it runs the numpy path)."""
+        if type(self) is not VonMises:
+            return None
+        return (self.E, self.bulk_modulus, self.shear_modulus, self.hardening,
+                self.residual_yield, self.sigma_y)
+
     # -- return map ----------------------------------------------------------------------------
     def update(
         self, strain: npt.NDArray[np.float64], state: dict[str, npt.NDArray], dim: int
@@ -177,6 +195,37 @@ class VonMises(Material):
         Returns the stress (N, 3, 3), the consistent tangent (N, d, d, d, d) (d = dim; 1 for
         uniaxial stress), the new state (fresh arrays) and the elastic strain after the return.
         """
+        if dim not in (1, 2, 3):
+            raise GimpxError(f"VonMises supports dim 1, 2 or 3 (got dim = {dim}).")
+        n = elastic_strain.shape[0]
+        params = self.kernel_parameters()
+        if params is None or not use_compiled(n, self.compiled):
+            return self.update_elastic_numpy(elastic_strain, state, dim)
+        self._check_state(state, n)
+        self._check_modulus(dim)
+        stress, tangent, eps_new, ep_new, a_new = von_mises_small(
+            elastic_strain, state["plastic_strain"], state["eq_plastic_strain"],
+            state["sigma_y0"], params, dim)
+        computed = {"plastic_strain": ep_new, "eq_plastic_strain": a_new}
+        new_state = {key: computed[key] if key in computed else np.array(value, copy=True)
+                     for key, value in state.items()}
+        return MaterialResponse(stress, tangent, state=new_state, elastic_strain=eps_new)
+
+    def _check_modulus(self, dim: int) -> None:
+        """The checks of the numpy return before it runs: a unique return map."""
+        if dim == 1:
+            if self.hardening < 0.0 and self.E + self.hardening <= 0.0:
+                raise GimpxError(
+                    f"in 1D (uniaxial stress) the softening modulus hardening = "
+                    f"{self.hardening} must exceed -E = {-self.E:g} for a unique return map."
+                )
+        elif 3.0 * self.shear_modulus + self.hardening <= 0.0:
+            self.check()
+
+    def update_elastic_numpy(
+        self, elastic_strain: npt.NDArray[np.float64], state: dict[str, npt.NDArray], dim: int
+    ) -> MaterialResponse:
+        """:meth:`update_elastic` in numpy: the reference of the compiled kernel."""
         if dim not in (1, 2, 3):
             raise GimpxError(f"VonMises supports dim 1, 2 or 3 (got dim = {dim}).")
         n = elastic_strain.shape[0]

@@ -1,0 +1,573 @@
+"""Compiled material updates over points: small-strain and Hencky finite-strain.
+
+Each kernel is the compiled twin of a numpy reference that stays the definition and that the
+tests compare it with (1e-12 relative to the largest entry):
+
+* :func:`von_mises_small` - :meth:`gimpx.materials.VonMises.update_elastic` (the radial
+  return in 3D / plane strain, and the uniaxial-stress return in 1D), stress, consistent
+  tangent (N, d, d, d, d), elastic strain and the new state;
+* :func:`linear_elastic_small` - :meth:`gimpx.materials.LinearElastic.update_elastic`;
+* :func:`hencky_von_mises` - :func:`gimpx.kinematics.hencky.hencky_update_numpy` for a linear
+  elastic or von Mises material: trial b^e, its spectral decomposition (cyclic Jacobi
+  rotations, accurate for repeated eigenvalues), the return map in principal logarithmic
+  strains, exp, the Cauchy stress, the exact spatial tangent (with the divided differences of
+  log of :func:`gimpx.kinematics.hencky.log_divided_difference`, Taylor branch included),
+  the current gradients G_n dF^-1 and the current volume, in one pass per point.
+
+The Hencky tangent is assembled in the eigenbasis of b^e_tr, where for an isotropic return
+map (D coaxial with b^e_tr, D = K 1x1 + 2 mu theta I_dev - 2 mu theta_bar n x n) the spatial
+tangent A = (1/J) (D : L) . b^e_tr - sigma_il delta_jk has only 21 nonzero entries:
+
+    A^_aacc = D^_aacc / J - sigma_a delta_ac,
+    A^_abab = mu theta f_ab lam_b / J,   A^_abba = mu theta f_ab lam_a / J - sigma_a  (a != b),
+
+with f_ab = (log lam_a - log lam_b) / (lam_a - lam_b); it is then rotated back with the
+eigenvectors. The kernels run over chunks of points in parallel (numba ``prange``) on one
+thread below ``PARALLEL`` points; :func:`gimpx.dispatch.use_compiled` decides whether they run
+at all (small problems and installations without numba take the numpy references).
+"""
+
+from __future__ import annotations
+
+from contextlib import contextmanager
+
+import numpy as np
+import numpy.typing as npt
+
+from gimpx.dispatch import numba
+
+Array = npt.NDArray[np.float64]
+
+#: below this many points the kernels run on one thread (a parallel region costs 10-100 us
+#: on an idle machine and milliseconds when other work keeps the cores busy)
+PARALLEL = 100_000
+#: points per parallel work item (scratch arrays are allocated once per chunk)
+CHUNK = 512
+#: must equal gimpx.kinematics.hencky._CLOSE (checked by the tests)
+CLOSE = 1e-5
+_SQRT_3_2 = float(np.sqrt(1.5))
+_MAX_SWEEPS = 50
+
+# status codes of the Hencky kernel (per point)
+OK, INVERTED_STEP, INVERTED, NOT_SPD = 0, 1, 2, 3
+
+
+@contextmanager
+def threads_for(n: int):
+    """numba's threads for a kernel over ``n`` points: one below ``PARALLEL``.
+
+    Args:
+        n: the number of points.
+
+    Yields:
+        The number of threads the kernel runs on.
+    """
+    threads = numba.get_num_threads()
+    if n >= PARALLEL or threads == 1:
+        yield threads
+        return
+    numba.set_num_threads(1)
+    try:
+        yield 1
+    finally:
+        numba.set_num_threads(threads)
+
+
+if numba is not None:
+    _jit = numba.njit(cache=True, fastmath=False)
+    _pjit = numba.njit(parallel=True, cache=True, fastmath=False)
+    _prange = numba.prange
+
+    # -- shared pieces -------------------------------------------------------------------------
+    @_jit
+    def _increment(q, a_n, sy0, h, r, stiffness):  # pragma: no cover - compiled
+        """(Delta eps_bar_p, local hardening): VonMises._plastic_increment for one point."""
+        da_lin = (q - (sy0 + h * a_n)) / (stiffness + h)
+        if sy0 + h * (a_n + da_lin) >= r:
+            da, h_eff = da_lin, h
+        else:
+            da, h_eff = (q - r) / stiffness, 0.0
+        if da < 0.0:
+            da = 0.0
+        return da, h_eff
+
+    @_jit
+    def _log_dd(a, b):  # pragma: no cover - compiled
+        """(log a - log b) / (a - b) as gimpx.kinematics.hencky.log_divided_difference."""
+        x = (a - b) / b
+        if abs(x) < CLOSE:
+            return (1.0 - x * (0.5 - x * (1.0 / 3.0 - 0.25 * x))) / b
+        return np.log1p(x) / (b * x)
+
+    @_jit
+    def _det3(m):  # pragma: no cover - compiled
+        return (m[0, 0] * (m[1, 1] * m[2, 2] - m[1, 2] * m[2, 1])
+                - m[0, 1] * (m[1, 0] * m[2, 2] - m[1, 2] * m[2, 0])
+                + m[0, 2] * (m[1, 0] * m[2, 1] - m[1, 1] * m[2, 0]))
+
+    @_jit
+    def _eigh3(a, w, v):  # pragma: no cover - compiled
+        """Eigenvalues w (3,) and eigenvectors v (3, 3) (columns) of the symmetric a (3, 3),
+        which is overwritten: cyclic Jacobi rotations (Numerical Recipes, section 11.1), an
+        off-diagonal entry being dropped once it is below round-off of both diagonal entries.
+        Repeated eigenvalues need no special case (any orthonormal basis of the eigenspace)."""
+        for i in range(3):
+            for j in range(3):
+                v[i, j] = 1.0 if i == j else 0.0
+        for _sweep in range(_MAX_SWEEPS):
+            if a[0, 1] == 0.0 and a[0, 2] == 0.0 and a[1, 2] == 0.0:
+                break
+            for k in range(3):
+                if k == 0:
+                    p, q, r = 0, 1, 2
+                elif k == 1:
+                    p, q, r = 0, 2, 1
+                else:
+                    p, q, r = 1, 2, 0
+                apq = a[p, q]
+                if apq == 0.0:
+                    continue
+                g = 100.0 * abs(apq)
+                if abs(a[p, p]) + g == abs(a[p, p]) and abs(a[q, q]) + g == abs(a[q, q]):
+                    a[p, q] = 0.0
+                    a[q, p] = 0.0
+                    continue
+                theta = 0.5 * (a[q, q] - a[p, p]) / apq
+                if abs(theta) > 1e150:
+                    t = 0.5 / theta
+                else:
+                    t = 1.0 / (abs(theta) + np.sqrt(theta * theta + 1.0))
+                    if theta < 0.0:
+                        t = -t
+                c = 1.0 / np.sqrt(t * t + 1.0)
+                s = t * c
+                a[p, p] -= t * apq
+                a[q, q] += t * apq
+                a[p, q] = 0.0
+                a[q, p] = 0.0
+                arp, arq = a[r, p], a[r, q]
+                a[r, p] = c * arp - s * arq
+                a[p, r] = a[r, p]
+                a[r, q] = s * arp + c * arq
+                a[q, r] = a[r, q]
+                for i in range(3):
+                    vip, viq = v[i, p], v[i, q]
+                    v[i, p] = c * vip - s * viq
+                    v[i, q] = s * vip + c * viq
+        for i in range(3):
+            w[i] = a[i, i]
+
+    @_jit
+    def _compose(v, values, out):  # pragma: no cover - compiled
+        """out = V diag(values) V^T (3, 3)."""
+        for i in range(3):
+            for j in range(i, 3):
+                x = v[i, 0] * values[0] * v[j, 0] + v[i, 1] * values[1] * v[j, 1] \
+                    + v[i, 2] * values[2] * v[j, 2]
+                out[i, j] = x
+                out[j, i] = x
+
+    # -- small strain --------------------------------------------------------------------------
+    @_jit
+    def _vm_small_point(p, eps_e, a_n, sy0, K, mu, h, r, tol_base, dim, stress, tangent,
+                        eps_new, ep_new, a_new):  # pragma: no cover - compiled
+        """VonMises._radial_return at point p (dim 2 or 3), writing the outputs in place."""
+        vol = eps_e[p, 0, 0] + eps_e[p, 1, 1] + eps_e[p, 2, 2]
+        norm2 = 0.0
+        for i in range(3):
+            for j in range(3):
+                s = 2.0 * mu * (eps_e[p, i, j] - (vol / 3.0 if i == j else 0.0))
+                stress[p, i, j] = s
+                norm2 += s * s
+                eps_new[p, i, j] = eps_e[p, i, j]
+        norm = np.sqrt(norm2)
+        q = _SQRT_3_2 * norm
+        ys = sy0[p] + h * a_n[p]
+        if ys < r:
+            ys = r
+        f = q - ys
+        tol = tol_base if tol_base > sy0[p] else sy0[p]
+        plastic = f > -1e-10 * tol and norm > 0.0
+        omt, tb = 0.0, 0.0
+        a_new[p] = a_n[p]
+        if plastic:
+            da, h_eff = _increment(q, a_n[p], sy0[p], h, r, 3.0 * mu)
+            dg = _SQRT_3_2 * da
+            for i in range(3):
+                for j in range(3):
+                    de = dg * stress[p, i, j] / norm
+                    stress[p, i, j] -= 2.0 * mu * de
+                    eps_new[p, i, j] -= de
+                    ep_new[p, i, j] += de
+            a_new[p] = a_n[p] + da
+            omt = 3.0 * mu * da / q
+            tb = 3.0 * mu / (3.0 * mu + h_eff) - omt
+        for i in range(3):
+            stress[p, i, i] += K * vol
+        th2 = 2.0 * mu * (1.0 - omt)
+        for i in range(dim):
+            for j in range(dim):
+                for k in range(dim):
+                    for l in range(dim):
+                        idev = 0.5 * ((1.0 if i == k and j == l else 0.0)
+                                      + (1.0 if i == l and j == k else 0.0))
+                        one = 1.0 if i == j and k == l else 0.0
+                        c = K * one + th2 * (idev - one / 3.0)
+                        if plastic:
+                            c -= 2.0 * mu * tb * (eps_e[p, i, j] - (vol / 3.0 if i == j else 0.0)) \
+                                * (eps_e[p, k, l] - (vol / 3.0 if k == l else 0.0)) \
+                                * (4.0 * mu * mu / norm2)
+                        tangent[p, i, j, k, l] = c
+
+    @_pjit
+    def _vm_small(eps_e, a_n, sy0, K, mu, h, r, tol_base, dim, stress, tangent, eps_new,
+                  ep_new, a_new):  # pragma: no cover - compiled
+        n = eps_e.shape[0]
+        for c in _prange((n + CHUNK - 1) // CHUNK):
+            for p in range(c * CHUNK, min(n, (c + 1) * CHUNK)):
+                _vm_small_point(p, eps_e, a_n, sy0, K, mu, h, r, tol_base, dim, stress,
+                                tangent, eps_new, ep_new, a_new)
+
+    @_pjit
+    def _vm_uniaxial(eps_e, a_n, sy0, E, h, r, tol_base, stress, tangent, eps_new, ep_new,
+                     a_new):  # pragma: no cover - compiled
+        """VonMises._uniaxial over the points."""
+        n = eps_e.shape[0]
+        for c in _prange((n + CHUNK - 1) // CHUNK):
+            for p in range(c * CHUNK, min(n, (c + 1) * CHUNK)):
+                st = E * eps_e[p, 0, 0]
+                for i in range(3):
+                    for j in range(3):
+                        stress[p, i, j] = 0.0
+                        eps_new[p, i, j] = eps_e[p, i, j]
+                stress[p, 0, 0] = st
+                tangent[p, 0, 0, 0, 0] = E
+                a_new[p] = a_n[p]
+                ys = sy0[p] + h * a_n[p]
+                if ys < r:
+                    ys = r
+                tol = tol_base if tol_base > sy0[p] else sy0[p]
+                if abs(st) - ys > -1e-10 * tol:
+                    sign = 1.0 if st > 0.0 else (-1.0 if st < 0.0 else 0.0)
+                    da, h_eff = _increment(abs(st), a_n[p], sy0[p], h, r, E)
+                    stress[p, 0, 0] = st - E * da * sign
+                    tangent[p, 0, 0, 0, 0] = E * h_eff / (E + h_eff)
+                    dxx, dyy = da * sign, -0.5 * da * sign
+                    eps_new[p, 0, 0] -= dxx
+                    eps_new[p, 1, 1] -= dyy
+                    eps_new[p, 2, 2] -= dyy
+                    ep_new[p, 0, 0] += dxx
+                    ep_new[p, 1, 1] += dyy
+                    ep_new[p, 2, 2] += dyy
+                    a_new[p] = a_n[p] + da
+
+    @_pjit
+    def _le_small(strain, lam, mu, E, dim, stress):  # pragma: no cover - compiled
+        """LinearElastic.update_elastic's stress over the points."""
+        n = strain.shape[0]
+        for p in _prange(n):
+            if dim == 1:
+                for i in range(3):
+                    for j in range(3):
+                        stress[p, i, j] = 0.0
+                stress[p, 0, 0] = E * strain[p, 0, 0]
+                continue
+            tr = strain[p, 0, 0] + strain[p, 1, 1] + strain[p, 2, 2]
+            for i in range(3):
+                for j in range(3):
+                    stress[p, i, j] = 2.0 * mu * strain[p, i, j]
+                stress[p, i, i] += lam * tr
+
+    # -- Hencky finite strain ------------------------------------------------------------------
+    @_jit
+    def _hencky_point(p, grad_du, gradients_n, F_n, be_n, volume_n, ep_n, a_n, sy0, K, mu, h,
+                      r, tol_base, plastic_law, dim, sigma, A, G, volume, ep_new, a_new, be,
+                      F, tau, eps_e, status, dF, inv, m, b, w, v, tv, ev, dd, ahat, pmat,
+                      x, y):  # pragma: no cover - compiled
+        """The whole Hencky update of point p (see the module docstring); scratch arrays
+        dF, inv, m, b (3, 3), w, tv, ev (3,), v (3, 3), dd (3, 3), ahat (3, 3), pmat
+        (3, 3, 3), x, y (3, 3)."""
+        nn = gradients_n.shape[1]
+        for i in range(3):
+            for j in range(3):
+                dF[i, j] = 1.0 if i == j else 0.0
+        for i in range(dim):
+            for j in range(dim):
+                dF[i, j] += grad_du[p, i, j]
+        det_df = _det3(dF)
+        volume[p] = volume_n[p] * det_df
+        a_new[p] = a_n[p]
+        if not det_df > 0.0:
+            status[p] = INVERTED_STEP
+            return
+        for i in range(3):
+            for j in range(3):
+                s = 0.0
+                for k in range(3):
+                    s += dF[i, k] * F_n[p, k, j]
+                F[p, i, j] = s
+        J = _det3(F[p])
+        if not J > 0.0:
+            status[p] = INVERTED
+            return
+        # b_tr = dF be_n dF^T (symmetrised)
+        for i in range(3):
+            for j in range(3):
+                s = 0.0
+                for k in range(3):
+                    s += dF[i, k] * be_n[p, k, j]
+                m[i, j] = s
+        for i in range(3):
+            for j in range(3):
+                s = 0.0
+                for k in range(3):
+                    s += m[i, k] * dF[j, k]
+                b[i, j] = s
+        for i in range(3):
+            for j in range(i + 1, 3):
+                s = 0.5 * (b[i, j] + b[j, i])
+                b[i, j] = s
+                b[j, i] = s
+        _eigh3(b, w, v)
+        if not (w[0] > 0.0 and w[1] > 0.0 and w[2] > 0.0):
+            status[p] = NOT_SPD
+            return
+        # return map in principal logarithmic strains
+        for a in range(3):
+            ev[a] = 0.5 * np.log(w[a])
+        vol = ev[0] + ev[1] + ev[2]
+        norm2 = 0.0
+        for a in range(3):
+            tv[a] = 2.0 * mu * (ev[a] - vol / 3.0)
+            norm2 += tv[a] * tv[a]
+        norm = np.sqrt(norm2)
+        q = _SQRT_3_2 * norm
+        ys = sy0[p] + h * a_n[p]
+        if ys < r:
+            ys = r
+        tol = tol_base if tol_base > sy0[p] else sy0[p]
+        plastic = plastic_law and q - ys > -1e-10 * tol and norm > 0.0
+        theta, tb = 1.0, 0.0
+        for i in range(3):
+            for j in range(3):
+                ep_new[p, i, j] = ep_n[p, i, j]
+        if plastic:
+            da, h_eff = _increment(q, a_n[p], sy0[p], h, r, 3.0 * mu)
+            dg = _SQRT_3_2 * da
+            for a in range(3):
+                y[0, a] = dg * tv[a] / norm  # principal plastic increment
+                dd[0, a] = tv[a] / norm  # the unit normal n_a
+            for a in range(3):
+                tv[a] -= 2.0 * mu * y[0, a]
+                ev[a] -= y[0, a]
+            _compose(v, y[0], m)
+            for i in range(3):
+                for j in range(3):
+                    ep_new[p, i, j] += m[i, j]
+            a_new[p] = a_n[p] + da
+            omt = 3.0 * mu * da / q
+            theta = 1.0 - omt
+            tb = 3.0 * mu / (3.0 * mu + h_eff) - omt
+            for a in range(3):
+                x[0, a] = dd[0, a]
+        for a in range(3):
+            tv[a] += K * vol
+        _compose(v, tv, tau[p])
+        _compose(v, ev, eps_e[p])
+        for a in range(3):
+            y[1, a] = np.exp(2.0 * ev[a])
+        _compose(v, y[1], be[p])
+        for i in range(3):
+            for j in range(3):
+                sigma[p, i, j] = tau[p, i, j] / J
+        # tangent in the eigenbasis: ahat[a, c] = A^_aacc; off-diagonal pairs below
+        for a in range(3):
+            for c in range(3):
+                dac = 1.0 if a == c else 0.0
+                d_ac = K + 2.0 * mu * theta * (dac - 1.0 / 3.0)
+                if plastic:
+                    d_ac -= 2.0 * mu * tb * x[0, a] * x[0, c]
+                ahat[a, c] = d_ac / J - dac * tv[a] / J
+        # P^a_ij = v_ia v_ja and R^a_kl = sum_c A^_aacc P^c_kl
+        for a in range(3):
+            for i in range(dim):
+                for j in range(dim):
+                    pmat[a, i, j] = v[i, a] * v[j, a]
+        for i in range(dim):
+            for j in range(dim):
+                for k in range(dim):
+                    for l in range(dim):
+                        s = 0.0
+                        for a in range(3):
+                            rkl = (ahat[a, 0] * pmat[0, k, l] + ahat[a, 1] * pmat[1, k, l]
+                                   + ahat[a, 2] * pmat[2, k, l])
+                            s += pmat[a, i, j] * rkl
+                        A[p, i, j, k, l] = s
+        shear = mu * theta / J
+        for a in range(3):
+            for bb in range(3):
+                if a == bb:
+                    continue
+                fab = _log_dd(w[a], w[bb])
+                alpha = shear * fab * w[bb]
+                beta = shear * fab * w[a] - tv[a] / J
+                for i in range(dim):
+                    for j in range(dim):
+                        x[i, j] = v[i, a] * v[j, bb]  # X^{ab}
+                for k in range(dim):
+                    for l in range(dim):
+                        y[k, l] = alpha * x[k, l] + beta * x[l, k]
+                for i in range(dim):
+                    for j in range(dim):
+                        xij = x[i, j]
+                        for k in range(dim):
+                            for l in range(dim):
+                                A[p, i, j, k, l] += xij * y[k, l]
+        # current gradients G = G_n dF^-1 (adjugate / det)
+        inv[0, 0] = (dF[1, 1] * dF[2, 2] - dF[1, 2] * dF[2, 1]) / det_df
+        inv[0, 1] = (dF[0, 2] * dF[2, 1] - dF[0, 1] * dF[2, 2]) / det_df
+        inv[0, 2] = (dF[0, 1] * dF[1, 2] - dF[0, 2] * dF[1, 1]) / det_df
+        inv[1, 0] = (dF[1, 2] * dF[2, 0] - dF[1, 0] * dF[2, 2]) / det_df
+        inv[1, 1] = (dF[0, 0] * dF[2, 2] - dF[0, 2] * dF[2, 0]) / det_df
+        inv[1, 2] = (dF[0, 2] * dF[1, 0] - dF[0, 0] * dF[1, 2]) / det_df
+        inv[2, 0] = (dF[1, 0] * dF[2, 1] - dF[1, 1] * dF[2, 0]) / det_df
+        inv[2, 1] = (dF[0, 1] * dF[2, 0] - dF[0, 0] * dF[2, 1]) / det_df
+        inv[2, 2] = (dF[0, 0] * dF[1, 1] - dF[0, 1] * dF[1, 0]) / det_df
+        for node in range(nn):
+            for j in range(dim):
+                s = 0.0
+                for k in range(dim):
+                    s += gradients_n[p, node, k] * inv[k, j]
+                G[p, node, j] = s
+        status[p] = OK
+
+    @_pjit
+    def _hencky(grad_du, gradients_n, F_n, be_n, volume_n, ep_n, a_n, sy0, K, mu, h, r,
+                tol_base, plastic_law, dim, sigma, A, G, volume, ep_new, a_new, be, F, tau,
+                eps_e, status):  # pragma: no cover - compiled
+        n = grad_du.shape[0]
+        for c in _prange((n + CHUNK - 1) // CHUNK):
+            dF = np.empty((3, 3))
+            inv = np.empty((3, 3))
+            m = np.empty((3, 3))
+            b = np.empty((3, 3))
+            w = np.empty(3)
+            v = np.empty((3, 3))
+            tv = np.empty(3)
+            ev = np.empty(3)
+            dd = np.empty((3, 3))
+            ahat = np.empty((3, 3))
+            pmat = np.empty((3, 3, 3))
+            x = np.empty((3, 3))
+            y = np.empty((3, 3))
+            for p in range(c * CHUNK, min(n, (c + 1) * CHUNK)):
+                _hencky_point(p, grad_du, gradients_n, F_n, be_n, volume_n, ep_n, a_n, sy0,
+                              K, mu, h, r, tol_base, plastic_law, dim, sigma, A, G, volume,
+                              ep_new, a_new, be, F, tau, eps_e, status, dF, inv, m, b, w, v,
+                              tv, ev, dd, ahat, pmat, x, y)
+
+
+def _c(a: Array) -> Array:
+    return np.ascontiguousarray(a, dtype=np.float64)
+
+
+def linear_elastic_small(strain: Array, lam: float, mu: float, E: float, dim: int) -> Array:
+    """The stress of linear elasticity (N, 3, 3) from the strain (N, 3, 3), compiled.
+
+    Args:
+        strain: total strain (N, 3, 3).
+        lam, mu: Lame parameters (dim 2, 3).
+        E: Young's modulus (dim 1, uniaxial stress: sigma_xx = E eps_xx).
+        dim: 1, 2 or 3.
+
+    Returns:
+        The stress (N, 3, 3).
+    """
+    strain = _c(strain)
+    stress = np.empty_like(strain)
+    with threads_for(strain.shape[0]):
+        _le_small(strain, float(lam), float(mu), float(E), int(dim), stress)
+    return stress
+
+
+def von_mises_small(eps_e: Array, plastic_strain: Array, eq_plastic_strain: Array,
+                    sigma_y0: Array, params: tuple, dim: int) -> tuple[Array, ...]:
+    """The von Mises return of :class:`gimpx.materials.VonMises`, compiled.
+
+    Args:
+        eps_e: trial elastic strain (N, 3, 3).
+        plastic_strain: committed plastic strain (N, 3, 3).
+        eq_plastic_strain: committed eps_bar_p (N,).
+        sigma_y0: per-point initial yield stress (N,).
+        params: ``VonMises.kernel_parameters()`` (E, K, mu, H, residual, sigma_y).
+        dim: 1 (uniaxial stress), 2 (plane strain) or 3.
+
+    Returns:
+        stress (N, 3, 3), tangent (N, d, d, d, d), elastic strain after the return (N, 3, 3),
+        new plastic strain (N, 3, 3) and new eps_bar_p (N,).
+    """
+    E, K, mu, h, r, sy = (float(x) for x in params)
+    eps_e = _c(eps_e)
+    n = eps_e.shape[0]
+    stress = np.empty((n, 3, 3))
+    tangent = np.empty((n, dim, dim, dim, dim))
+    eps_new = np.empty((n, 3, 3))
+    ep_new = np.array(plastic_strain, dtype=np.float64, order="C", copy=True)
+    a_new = np.empty(n)
+    a_n, sy0 = _c(eq_plastic_strain), _c(sigma_y0)
+    with threads_for(n):
+        if dim == 1:
+            _vm_uniaxial(eps_e, a_n, sy0, E, h, r, sy, stress, tangent, eps_new, ep_new, a_new)
+        else:
+            _vm_small(eps_e, a_n, sy0, K, mu, h, r, sy, int(dim), stress, tangent, eps_new,
+                      ep_new, a_new)
+    return stress, tangent, eps_new, ep_new, a_new
+
+
+def hencky_von_mises(grad_du: Array, gradients_n: Array, F_n: Array, be_n: Array,
+                     volume_n: Array, plastic_strain: Array, eq_plastic_strain: Array,
+                     sigma_y0: Array, params: tuple, plastic: bool,
+                     dim: int) -> dict[str, Array]:
+    """The Hencky update of a linear elastic or von Mises material, compiled.
+
+    Args:
+        grad_du: increment gradient (N, d, d).
+        gradients_n: basis gradients at the start of the step (N, nn, d).
+        F_n, be_n: committed deformation gradient and b^e (N, 3, 3).
+        volume_n: committed volumes (N,).
+        plastic_strain, eq_plastic_strain, sigma_y0: the von Mises state (N, 3, 3), (N,),
+            (N,) (zeros for an elastic material).
+        params: (E, K, mu, H, residual, sigma_y) as ``kernel_parameters()`` gives them.
+        plastic: False for linear elasticity (no return map).
+        dim: 2 or 3.
+
+    Returns:
+        Arrays ``stress``, ``tangent`` (N, d, d, d, d), ``gradients``, ``volume``,
+        ``plastic_strain``, ``eq_plastic_strain``, ``be``, ``F``, ``kirchhoff``,
+        ``elastic_strain`` and ``status`` (N,) int8: 0 fine, 1 inverted in the step
+        (det dF <= 0), 2 inverted (det F <= 0), 3 b^e_tr not positive definite; the other
+        outputs of a point with a nonzero status are undefined.
+    """
+    _, K, mu, h, r, sy = (float(x) for x in params)
+    grad_du, gradients_n = _c(grad_du), _c(gradients_n)
+    n, nn = gradients_n.shape[0], gradients_n.shape[1]
+    out = {
+        "stress": np.empty((n, 3, 3)),
+        "tangent": np.empty((n, dim, dim, dim, dim)),
+        "gradients": np.empty((n, nn, dim)),
+        "volume": np.empty(n),
+        "plastic_strain": np.empty((n, 3, 3)),
+        "eq_plastic_strain": np.empty(n),
+        "be": np.empty((n, 3, 3)),
+        "F": np.empty((n, 3, 3)),
+        "kirchhoff": np.empty((n, 3, 3)),
+        "elastic_strain": np.empty((n, 3, 3)),
+        "status": np.empty(n, dtype=np.int8),
+    }
+    with threads_for(n):
+        _hencky(grad_du, gradients_n, _c(F_n), _c(be_n), _c(volume_n), _c(plastic_strain),
+                _c(eq_plastic_strain), _c(sigma_y0), K, mu, h, r, sy, bool(plastic), int(dim),
+                out["stress"], out["tangent"], out["gradients"], out["volume"],
+                out["plastic_strain"], out["eq_plastic_strain"], out["be"], out["F"],
+                out["kirchhoff"], out["elastic_strain"], out["status"])
+    return out
