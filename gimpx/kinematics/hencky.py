@@ -36,7 +36,13 @@ import numpy.typing as npt
 from gimpx.dispatch import use_compiled
 from gimpx.errors import ConvergenceError, GimpxError
 from gimpx.materials.base import Material
-from gimpx.materials.kernels import INVERTED, INVERTED_STEP, NOT_SPD, hencky_von_mises
+from gimpx.materials.kernels import (
+    INVERTED,
+    INVERTED_STEP,
+    NOT_FINITE,
+    NOT_SPD,
+    hencky_von_mises,
+)
 from gimpx.terms.base import PointResponse
 
 Array = npt.NDArray[np.float64]
@@ -188,8 +194,6 @@ def hencky_update(
     if np.any(status != 0):
         _raise_for(status, grad_du, F_n, be_n, dim)
     tau = out["kirchhoff"]
-    if not (np.all(np.isfinite(tau)) and np.all(np.isfinite(out["tangent"]))):
-        raise ConvergenceError("the material update returned NaN or Inf")
     if plastic:
         computed = {"plastic_strain": out["plastic_strain"],
                     "eq_plastic_strain": out["eq_plastic_strain"]}
@@ -206,10 +210,12 @@ def hencky_update(
 def _raise_for(status: npt.NDArray[np.int8], grad_du: Array, F_n: Array, be_n: Array,
                dim: int) -> None:
     """The ConvergenceError of :func:`hencky_update_numpy` for the first failing check."""
-    for code in (INVERTED_STEP, INVERTED, NOT_SPD):
+    for code in (INVERTED_STEP, INVERTED, NOT_SPD, NOT_FINITE):
         bad = np.flatnonzero(status == code)
         if bad.size:
             break
+    if code == NOT_FINITE:
+        raise ConvergenceError("the material update returned NaN or Inf")
     dF = np.broadcast_to(np.eye(3), (bad.size, 3, 3)).copy()
     dF[:, :dim, :dim] += grad_du[bad]
     if code == INVERTED_STEP:
@@ -222,7 +228,7 @@ def _raise_for(status: npt.NDArray[np.int8], grad_du: Array, F_n: Array, be_n: A
     b_tr = dF @ np.asarray(be_n, dtype=float)[bad] @ dF.transpose(0, 2, 1)
     _positive(np.linalg.eigvalsh(0.5 * (b_tr + b_tr.transpose(0, 2, 1))),
               "the trial elastic left Cauchy-Green tensor")
-    raise ConvergenceError(  # pragma: no cover - eigvalsh agrees with the kernel's signs
+    raise ConvergenceError(  # pragma: no cover - eigvalsh agrees with the kernel on signs
         f"the trial elastic left Cauchy-Green tensor is not positive definite at {bad.size} "
         "point(s); use smaller load steps."
     )

@@ -49,7 +49,7 @@ _SQRT_3_2 = float(np.sqrt(1.5))
 _MAX_SWEEPS = 50
 
 # status codes of the Hencky kernel (per point)
-OK, INVERTED_STEP, INVERTED, NOT_SPD = 0, 1, 2, 3
+OK, INVERTED_STEP, INVERTED, NOT_SPD, NOT_FINITE = 0, 1, 2, 3, 4
 
 
 @contextmanager
@@ -106,56 +106,49 @@ if numba is not None:
                 + m[0, 2] * (m[1, 0] * m[2, 1] - m[1, 1] * m[2, 0]))
 
     @_jit
+    def _rotate(app, aqq, apq, arp, arq, v0p, v1p, v2p, v0q, v1q,
+                v2q):  # pragma: no cover - compiled
+        """One Jacobi rotation zeroing a_pq (Numerical Recipes, eqs 11.1.16-18); r is the
+        third index, v_ip / v_iq the columns p and q of the eigenvector matrix."""
+        if apq == 0.0:
+            return app, aqq, 0.0, arp, arq, v0p, v1p, v2p, v0q, v1q, v2q
+        g = 100.0 * abs(apq)
+        if abs(app) + g == abs(app) and abs(aqq) + g == abs(aqq):
+            return app, aqq, 0.0, arp, arq, v0p, v1p, v2p, v0q, v1q, v2q
+        theta = 0.5 * (aqq - app) / apq
+        if abs(theta) > 1e150:
+            t = 0.5 / theta
+        else:
+            t = 1.0 / (abs(theta) + np.sqrt(theta * theta + 1.0))
+            if theta < 0.0:
+                t = -t
+        c = 1.0 / np.sqrt(t * t + 1.0)
+        s = t * c
+        return (app - t * apq, aqq + t * apq, 0.0, c * arp - s * arq, s * arp + c * arq,
+                c * v0p - s * v0q, c * v1p - s * v1q, c * v2p - s * v2q,
+                s * v0p + c * v0q, s * v1p + c * v1q, s * v2p + c * v2q)
+
+    @_jit
     def _eigh3(a, w, v):  # pragma: no cover - compiled
-        """Eigenvalues w (3,) and eigenvectors v (3, 3) (columns) of the symmetric a (3, 3),
-        which is overwritten: cyclic Jacobi rotations (Numerical Recipes, section 11.1), an
-        off-diagonal entry being dropped once it is below round-off of both diagonal entries.
-        Repeated eigenvalues need no special case (any orthonormal basis of the eigenspace)."""
-        for i in range(3):
-            for j in range(3):
-                v[i, j] = 1.0 if i == j else 0.0
+        """Eigenvalues w (3,) and eigenvectors v (3, 3) (columns) of the symmetric a (3, 3):
+        cyclic Jacobi rotations (Numerical Recipes, section 11.1), an off-diagonal entry
+        being dropped once it is below round-off of both diagonal entries. Repeated
+        eigenvalues need no special case (any orthonormal basis of the eigenspace)."""
+        a00, a01, a02, a11, a12, a22 = a[0, 0], a[0, 1], a[0, 2], a[1, 1], a[1, 2], a[2, 2]
+        v00, v01, v02, v10, v11, v12, v20, v21, v22 = 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0
         for _sweep in range(_MAX_SWEEPS):
-            if a[0, 1] == 0.0 and a[0, 2] == 0.0 and a[1, 2] == 0.0:
+            if a01 == 0.0 and a02 == 0.0 and a12 == 0.0:
                 break
-            for k in range(3):
-                if k == 0:
-                    p, q, r = 0, 1, 2
-                elif k == 1:
-                    p, q, r = 0, 2, 1
-                else:
-                    p, q, r = 1, 2, 0
-                apq = a[p, q]
-                if apq == 0.0:
-                    continue
-                g = 100.0 * abs(apq)
-                if abs(a[p, p]) + g == abs(a[p, p]) and abs(a[q, q]) + g == abs(a[q, q]):
-                    a[p, q] = 0.0
-                    a[q, p] = 0.0
-                    continue
-                theta = 0.5 * (a[q, q] - a[p, p]) / apq
-                if abs(theta) > 1e150:
-                    t = 0.5 / theta
-                else:
-                    t = 1.0 / (abs(theta) + np.sqrt(theta * theta + 1.0))
-                    if theta < 0.0:
-                        t = -t
-                c = 1.0 / np.sqrt(t * t + 1.0)
-                s = t * c
-                a[p, p] -= t * apq
-                a[q, q] += t * apq
-                a[p, q] = 0.0
-                a[q, p] = 0.0
-                arp, arq = a[r, p], a[r, q]
-                a[r, p] = c * arp - s * arq
-                a[p, r] = a[r, p]
-                a[r, q] = s * arp + c * arq
-                a[q, r] = a[r, q]
-                for i in range(3):
-                    vip, viq = v[i, p], v[i, q]
-                    v[i, p] = c * vip - s * viq
-                    v[i, q] = s * vip + c * viq
-        for i in range(3):
-            w[i] = a[i, i]
+            a00, a11, a01, a02, a12, v00, v10, v20, v01, v11, v21 = _rotate(
+                a00, a11, a01, a02, a12, v00, v10, v20, v01, v11, v21)
+            a00, a22, a02, a01, a12, v00, v10, v20, v02, v12, v22 = _rotate(
+                a00, a22, a02, a01, a12, v00, v10, v20, v02, v12, v22)
+            a11, a22, a12, a01, a02, v01, v11, v21, v02, v12, v22 = _rotate(
+                a11, a22, a12, a01, a02, v01, v11, v21, v02, v12, v22)
+        w[0], w[1], w[2] = a00, a11, a22
+        v[0, 0], v[0, 1], v[0, 2] = v00, v01, v02
+        v[1, 0], v[1, 1], v[1, 2] = v10, v11, v12
+        v[2, 0], v[2, 1], v[2, 2] = v20, v21, v22
 
     @_jit
     def _compose(v, values, out):  # pragma: no cover - compiled
@@ -282,11 +275,11 @@ if numba is not None:
     @_jit
     def _hencky_point(p, grad_du, gradients_n, F_n, be_n, volume_n, ep_n, a_n, sy0, K, mu, h,
                       r, tol_base, plastic_law, dim, sigma, A, G, volume, ep_new, a_new, be,
-                      F, tau, eps_e, status, dF, inv, m, b, w, v, tv, ev, dd, ahat, pmat,
-                      x, y):  # pragma: no cover - compiled
+                      F, tau, eps_e, status, dF, inv, m, b, w, v, tv, ev, dd, ahat, u,
+                      wt, ut, x, y):  # pragma: no cover - compiled
         """The whole Hencky update of point p (see the module docstring); scratch arrays
-        dF, inv, m, b (3, 3), w, tv, ev (3,), v (3, 3), dd (3, 3), ahat (3, 3), pmat
-        (3, 3, 3), x, y (3, 3)."""
+        dF, inv, m, b (3, 3), w, tv, ev (3,), v (3, 3), dd (3, 3), ahat (3, 3), u, wt
+        (9, 9), x, y (3, 3); A is the tangent flattened (N, d^4)."""
         nn = gradients_n.shape[1]
         for i in range(3):
             for j in range(3):
@@ -297,7 +290,7 @@ if numba is not None:
         det_df = _det3(dF)
         volume[p] = volume_n[p] * det_df
         a_new[p] = a_n[p]
-        if not det_df > 0.0:
+        if det_df <= 0.0:  # NaN passes (as in numpy) and ends NOT_FINITE
             status[p] = INVERTED_STEP
             return
         for i in range(3):
@@ -307,7 +300,7 @@ if numba is not None:
                     s += dF[i, k] * F_n[p, k, j]
                 F[p, i, j] = s
         J = _det3(F[p])
-        if not J > 0.0:
+        if J <= 0.0:
             status[p] = INVERTED
             return
         # b_tr = dF be_n dF^T (symmetrised)
@@ -329,7 +322,7 @@ if numba is not None:
                 b[i, j] = s
                 b[j, i] = s
         _eigh3(b, w, v)
-        if not (w[0] > 0.0 and w[1] > 0.0 and w[2] > 0.0):
+        if w[0] <= 0.0 or w[1] <= 0.0 or w[2] <= 0.0:
             status[p] = NOT_SPD
             return
         # return map in principal logarithmic strains
@@ -380,7 +373,7 @@ if numba is not None:
         for i in range(3):
             for j in range(3):
                 sigma[p, i, j] = tau[p, i, j] / J
-        # tangent in the eigenbasis: ahat[a, c] = A^_aacc; off-diagonal pairs below
+        # tangent in the eigenbasis: ahat[a, c] = A^_aacc
         for a in range(3):
             for c in range(3):
                 dac = 1.0 if a == c else 0.0
@@ -388,41 +381,40 @@ if numba is not None:
                 if plastic:
                     d_ac -= 2.0 * mu * tb * x[0, a] * x[0, c]
                 ahat[a, c] = d_ac / J - dac * tv[a] / J
-        # P^a_ij = v_ia v_ja and R^a_kl = sum_c A^_aacc P^c_kl
-        for a in range(3):
-            for i in range(dim):
-                for j in range(dim):
-                    pmat[a, i, j] = v[i, a] * v[j, a]
-        for i in range(dim):
-            for j in range(dim):
-                for k in range(dim):
-                    for l in range(dim):
-                        s = 0.0
-                        for a in range(3):
-                            rkl = (ahat[a, 0] * pmat[0, k, l] + ahat[a, 1] * pmat[1, k, l]
-                                   + ahat[a, 2] * pmat[2, k, l])
-                            s += pmat[a, i, j] * rkl
-                        A[p, i, j, k, l] = s
-        shear = mu * theta / J
+        nan = 0.0 * (tv[0] + tv[1] + tv[2])
+        # A_(ij)(kl) = sum over the 9 pairs (a, b) of U^ab_ij W^ab_kl, U^ab_ij = v_ia v_jb,
+        # W^aa = sum_c A^_aacc U^cc, W^ab = A^_abab U^ab + A^_abba U^ba (a != b)
+        d2 = dim * dim
         for a in range(3):
             for bb in range(3):
-                if a == bb:
-                    continue
+                pr = 3 * a + bb
+                for i in range(dim):
+                    for j in range(dim):
+                        u[pr, i * dim + j] = v[i, a] * v[j, bb]
+        for a in range(3):
+            for kl in range(d2):
+                wt[4 * a, kl] = ahat[a, 0] * u[0, kl] + ahat[a, 1] * u[4, kl] \
+                    + ahat[a, 2] * u[8, kl]
+        shear = mu * theta / J
+        for a in range(3):
+            for bb in range(a + 1, 3):
                 fab = _log_dd(w[a], w[bb])
-                alpha = shear * fab * w[bb]
-                beta = shear * fab * w[a] - tv[a] / J
-                for i in range(dim):
-                    for j in range(dim):
-                        x[i, j] = v[i, a] * v[j, bb]  # X^{ab}
-                for k in range(dim):
-                    for l in range(dim):
-                        y[k, l] = alpha * x[k, l] + beta * x[l, k]
-                for i in range(dim):
-                    for j in range(dim):
-                        xij = x[i, j]
-                        for k in range(dim):
-                            for l in range(dim):
-                                A[p, i, j, k, l] += xij * y[k, l]
+                fba = _log_dd(w[bb], w[a])
+                ab, ba = 3 * a + bb, 3 * bb + a
+                al_ab, be_ab = shear * fab * w[bb], shear * fab * w[a] - tv[a] / J
+                al_ba, be_ba = shear * fba * w[a], shear * fba * w[bb] - tv[bb] / J
+                for kl in range(d2):
+                    wt[ab, kl] = al_ab * u[ab, kl] + be_ab * u[ba, kl]
+                    wt[ba, kl] = al_ba * u[ba, kl] + be_ba * u[ab, kl]
+        for ij in range(d2):
+            for pr in range(9):
+                ut[pr] = u[pr, ij]
+            for kl in range(d2):
+                acc = 0.0
+                for pr in range(9):
+                    acc += ut[pr] * wt[pr, kl]
+                A[p, ij * d2 + kl] = acc
+                nan += 0.0 * acc  # stays 0 unless an entry is NaN or Inf
         # current gradients G = G_n dF^-1 (adjugate / det)
         inv[0, 0] = (dF[1, 1] * dF[2, 2] - dF[1, 2] * dF[2, 1]) / det_df
         inv[0, 1] = (dF[0, 2] * dF[2, 1] - dF[0, 1] * dF[2, 2]) / det_df
@@ -439,7 +431,7 @@ if numba is not None:
                 for k in range(dim):
                     s += gradients_n[p, node, k] * inv[k, j]
                 G[p, node, j] = s
-        status[p] = OK
+        status[p] = OK if nan == 0.0 else NOT_FINITE
 
     @_pjit
     def _hencky(grad_du, gradients_n, F_n, be_n, volume_n, ep_n, a_n, sy0, K, mu, h, r,
@@ -457,14 +449,16 @@ if numba is not None:
             ev = np.empty(3)
             dd = np.empty((3, 3))
             ahat = np.empty((3, 3))
-            pmat = np.empty((3, 3, 3))
+            u = np.zeros((9, 9))
+            wt = np.zeros((9, 9))
+            ut = np.zeros(9)
             x = np.empty((3, 3))
             y = np.empty((3, 3))
             for p in range(c * CHUNK, min(n, (c + 1) * CHUNK)):
                 _hencky_point(p, grad_du, gradients_n, F_n, be_n, volume_n, ep_n, a_n, sy0,
                               K, mu, h, r, tol_base, plastic_law, dim, sigma, A, G, volume,
                               ep_new, a_new, be, F, tau, eps_e, status, dF, inv, m, b, w, v,
-                              tv, ev, dd, ahat, pmat, x, y)
+                              tv, ev, dd, ahat, u, wt, ut, x, y)
 
 
 def _c(a: Array) -> Array:
@@ -545,7 +539,8 @@ def hencky_von_mises(grad_du: Array, gradients_n: Array, F_n: Array, be_n: Array
         Arrays ``stress``, ``tangent`` (N, d, d, d, d), ``gradients``, ``volume``,
         ``plastic_strain``, ``eq_plastic_strain``, ``be``, ``F``, ``kirchhoff``,
         ``elastic_strain`` and ``status`` (N,) int8: 0 fine, 1 inverted in the step
-        (det dF <= 0), 2 inverted (det F <= 0), 3 b^e_tr not positive definite; the other
+        (det dF <= 0), 2 inverted (det F <= 0), 3 b^e_tr not positive definite, 4 the
+        Kirchhoff stress or the tangent has NaN or Inf; the other
         outputs of a point with a nonzero status are undefined.
     """
     _, K, mu, h, r, sy = (float(x) for x in params)
@@ -567,7 +562,7 @@ def hencky_von_mises(grad_du: Array, gradients_n: Array, F_n: Array, be_n: Array
     with threads_for(n):
         _hencky(grad_du, gradients_n, _c(F_n), _c(be_n), _c(volume_n), _c(plastic_strain),
                 _c(eq_plastic_strain), _c(sigma_y0), K, mu, h, r, sy, bool(plastic), int(dim),
-                out["stress"], out["tangent"], out["gradients"], out["volume"],
+                out["stress"], out["tangent"].reshape(n, dim**4), out["gradients"], out["volume"],
                 out["plastic_strain"], out["eq_plastic_strain"], out["be"], out["F"],
                 out["kirchhoff"], out["elastic_strain"], out["status"])
     return out
