@@ -161,65 +161,59 @@ if numba is not None:
                 out[j, i] = x
 
     # -- small strain --------------------------------------------------------------------------
-    @_jit
-    def _vm_small_point(p, eps_e, a_n, sy0, K, mu, h, r, tol_base, dim, stress, tangent,
-                        eps_new, ep_new, a_new):  # pragma: no cover - compiled
-        """VonMises._radial_return at point p (dim 2 or 3), writing the outputs in place."""
-        vol = eps_e[p, 0, 0] + eps_e[p, 1, 1] + eps_e[p, 2, 2]
-        norm2 = 0.0
-        for i in range(3):
-            for j in range(3):
-                s = 2.0 * mu * (eps_e[p, i, j] - (vol / 3.0 if i == j else 0.0))
-                stress[p, i, j] = s
-                norm2 += s * s
-                eps_new[p, i, j] = eps_e[p, i, j]
-        norm = np.sqrt(norm2)
-        q = _SQRT_3_2 * norm
-        ys = sy0[p] + h * a_n[p]
-        if ys < r:
-            ys = r
-        f = q - ys
-        tol = tol_base if tol_base > sy0[p] else sy0[p]
-        plastic = f > -1e-10 * tol and norm > 0.0
-        omt, tb = 0.0, 0.0
-        a_new[p] = a_n[p]
-        if plastic:
-            da, h_eff = _increment(q, a_n[p], sy0[p], h, r, 3.0 * mu)
-            dg = _SQRT_3_2 * da
-            for i in range(3):
-                for j in range(3):
-                    de = dg * stress[p, i, j] / norm
-                    stress[p, i, j] -= 2.0 * mu * de
-                    eps_new[p, i, j] -= de
-                    ep_new[p, i, j] += de
-            a_new[p] = a_n[p] + da
-            omt = 3.0 * mu * da / q
-            tb = 3.0 * mu / (3.0 * mu + h_eff) - omt
-        for i in range(3):
-            stress[p, i, i] += K * vol
-        th2 = 2.0 * mu * (1.0 - omt)
-        for i in range(dim):
-            for j in range(dim):
-                for k in range(dim):
-                    for l in range(dim):
-                        idev = 0.5 * ((1.0 if i == k and j == l else 0.0)
-                                      + (1.0 if i == l and j == k else 0.0))
-                        one = 1.0 if i == j and k == l else 0.0
-                        c = K * one + th2 * (idev - one / 3.0)
-                        if plastic:
-                            c -= 2.0 * mu * tb * (eps_e[p, i, j] - (vol / 3.0 if i == j else 0.0)) \
-                                * (eps_e[p, k, l] - (vol / 3.0 if k == l else 0.0)) \
-                                * (4.0 * mu * mu / norm2)
-                        tangent[p, i, j, k, l] = c
-
     @_pjit
     def _vm_small(eps_e, a_n, sy0, K, mu, h, r, tol_base, dim, stress, tangent, eps_new,
                   ep_new, a_new):  # pragma: no cover - compiled
+        """VonMises._radial_return (dim 2 or 3) over the points, in place."""
         n = eps_e.shape[0]
-        for c in _prange((n + CHUNK - 1) // CHUNK):
-            for p in range(c * CHUNK, min(n, (c + 1) * CHUNK)):
-                _vm_small_point(p, eps_e, a_n, sy0, K, mu, h, r, tol_base, dim, stress,
-                                tangent, eps_new, ep_new, a_new)
+        for chunk in _prange((n + CHUNK - 1) // CHUNK):
+            for p in range(chunk * CHUNK, min(n, (chunk + 1) * CHUNK)):
+                vol = eps_e[p, 0, 0] + eps_e[p, 1, 1] + eps_e[p, 2, 2]
+                norm2 = 0.0
+                for i in range(3):
+                    for j in range(3):
+                        s = 2.0 * mu * (eps_e[p, i, j] - (vol / 3.0 if i == j else 0.0))
+                        stress[p, i, j] = s
+                        norm2 += s * s
+                        eps_new[p, i, j] = eps_e[p, i, j]
+                norm = np.sqrt(norm2)
+                q = _SQRT_3_2 * norm
+                ys = sy0[p] + h * a_n[p]
+                if ys < r:
+                    ys = r
+                f = q - ys
+                tol = tol_base if tol_base > sy0[p] else sy0[p]
+                plastic = f > -1e-10 * tol and norm > 0.0
+                omt, tb = 0.0, 0.0
+                a_new[p] = a_n[p]
+                if plastic:
+                    da, h_eff = _increment(q, a_n[p], sy0[p], h, r, 3.0 * mu)
+                    dg = _SQRT_3_2 * da
+                    for i in range(3):
+                        for j in range(3):
+                            de = dg * stress[p, i, j] / norm
+                            stress[p, i, j] -= 2.0 * mu * de
+                            eps_new[p, i, j] -= de
+                            ep_new[p, i, j] += de
+                    a_new[p] = a_n[p] + da
+                    omt = 3.0 * mu * da / q
+                    tb = 3.0 * mu / (3.0 * mu + h_eff) - omt
+                for i in range(3):
+                    stress[p, i, i] += K * vol
+                th2 = 2.0 * mu * (1.0 - omt)
+                for i in range(dim):
+                    for j in range(dim):
+                        for k in range(dim):
+                            for l in range(dim):
+                                idev = 0.5 * ((1.0 if i == k and j == l else 0.0)
+                                              + (1.0 if i == l and j == k else 0.0))
+                                one = 1.0 if i == j and k == l else 0.0
+                                c = K * one + th2 * (idev - one / 3.0)
+                                if plastic:
+                                    dij = eps_e[p, i, j] - (vol / 3.0 if i == j else 0.0)
+                                    dkl = eps_e[p, k, l] - (vol / 3.0 if k == l else 0.0)
+                                    c -= 2.0 * mu * tb * dij * dkl * (4.0 * mu * mu / norm2)
+                                tangent[p, i, j, k, l] = c
 
     @_pjit
     def _vm_uniaxial(eps_e, a_n, sy0, E, h, r, tol_base, stress, tangent, eps_new, ep_new,
@@ -272,173 +266,15 @@ if numba is not None:
                 stress[p, i, i] += lam * tr
 
     # -- Hencky finite strain ------------------------------------------------------------------
-    @_jit
-    def _hencky_point(p, grad_du, gradients_n, F_n, be_n, volume_n, ep_n, a_n, sy0, K, mu, h,
-                      r, tol_base, plastic_law, dim, sigma, A, G, volume, ep_new, a_new, be,
-                      F, tau, eps_e, status, dF, inv, m, b, w, v, tv, ev, dd, ahat, u,
-                      wt, ut, x, y):  # pragma: no cover - compiled
-        """The whole Hencky update of point p (see the module docstring); scratch arrays
-        dF, inv, m, b (3, 3), w, tv, ev (3,), v (3, 3), dd (3, 3), ahat (3, 3), u, wt
-        (9, 9), x, y (3, 3); A is the tangent flattened (N, d^4)."""
-        nn = gradients_n.shape[1]
-        for i in range(3):
-            for j in range(3):
-                dF[i, j] = 1.0 if i == j else 0.0
-        for i in range(dim):
-            for j in range(dim):
-                dF[i, j] += grad_du[p, i, j]
-        det_df = _det3(dF)
-        volume[p] = volume_n[p] * det_df
-        a_new[p] = a_n[p]
-        if det_df <= 0.0:  # NaN passes (as in numpy) and ends NOT_FINITE
-            status[p] = INVERTED_STEP
-            return
-        for i in range(3):
-            for j in range(3):
-                s = 0.0
-                for k in range(3):
-                    s += dF[i, k] * F_n[p, k, j]
-                F[p, i, j] = s
-        J = _det3(F[p])
-        if J <= 0.0:
-            status[p] = INVERTED
-            return
-        # b_tr = dF be_n dF^T (symmetrised)
-        for i in range(3):
-            for j in range(3):
-                s = 0.0
-                for k in range(3):
-                    s += dF[i, k] * be_n[p, k, j]
-                m[i, j] = s
-        for i in range(3):
-            for j in range(3):
-                s = 0.0
-                for k in range(3):
-                    s += m[i, k] * dF[j, k]
-                b[i, j] = s
-        for i in range(3):
-            for j in range(i + 1, 3):
-                s = 0.5 * (b[i, j] + b[j, i])
-                b[i, j] = s
-                b[j, i] = s
-        _eigh3(b, w, v)
-        if w[0] <= 0.0 or w[1] <= 0.0 or w[2] <= 0.0:
-            status[p] = NOT_SPD
-            return
-        # return map in principal logarithmic strains
-        for a in range(3):
-            ev[a] = 0.5 * np.log(w[a])
-        vol = ev[0] + ev[1] + ev[2]
-        norm2 = 0.0
-        for a in range(3):
-            tv[a] = 2.0 * mu * (ev[a] - vol / 3.0)
-            norm2 += tv[a] * tv[a]
-        norm = np.sqrt(norm2)
-        q = _SQRT_3_2 * norm
-        ys = sy0[p] + h * a_n[p]
-        if ys < r:
-            ys = r
-        tol = tol_base if tol_base > sy0[p] else sy0[p]
-        plastic = plastic_law and q - ys > -1e-10 * tol and norm > 0.0
-        theta, tb = 1.0, 0.0
-        for i in range(3):
-            for j in range(3):
-                ep_new[p, i, j] = ep_n[p, i, j]
-        if plastic:
-            da, h_eff = _increment(q, a_n[p], sy0[p], h, r, 3.0 * mu)
-            dg = _SQRT_3_2 * da
-            for a in range(3):
-                y[0, a] = dg * tv[a] / norm  # principal plastic increment
-                dd[0, a] = tv[a] / norm  # the unit normal n_a
-            for a in range(3):
-                tv[a] -= 2.0 * mu * y[0, a]
-                ev[a] -= y[0, a]
-            _compose(v, y[0], m)
-            for i in range(3):
-                for j in range(3):
-                    ep_new[p, i, j] += m[i, j]
-            a_new[p] = a_n[p] + da
-            omt = 3.0 * mu * da / q
-            theta = 1.0 - omt
-            tb = 3.0 * mu / (3.0 * mu + h_eff) - omt
-            for a in range(3):
-                x[0, a] = dd[0, a]
-        for a in range(3):
-            tv[a] += K * vol
-        _compose(v, tv, tau[p])
-        _compose(v, ev, eps_e[p])
-        for a in range(3):
-            y[1, a] = np.exp(2.0 * ev[a])
-        _compose(v, y[1], be[p])
-        for i in range(3):
-            for j in range(3):
-                sigma[p, i, j] = tau[p, i, j] / J
-        # tangent in the eigenbasis: ahat[a, c] = A^_aacc
-        for a in range(3):
-            for c in range(3):
-                dac = 1.0 if a == c else 0.0
-                d_ac = K + 2.0 * mu * theta * (dac - 1.0 / 3.0)
-                if plastic:
-                    d_ac -= 2.0 * mu * tb * x[0, a] * x[0, c]
-                ahat[a, c] = d_ac / J - dac * tv[a] / J
-        nan = 0.0 * (tv[0] + tv[1] + tv[2])
-        # A_(ij)(kl) = sum over the 9 pairs (a, b) of U^ab_ij W^ab_kl, U^ab_ij = v_ia v_jb,
-        # W^aa = sum_c A^_aacc U^cc, W^ab = A^_abab U^ab + A^_abba U^ba (a != b)
-        d2 = dim * dim
-        for a in range(3):
-            for bb in range(3):
-                pr = 3 * a + bb
-                for i in range(dim):
-                    for j in range(dim):
-                        u[pr, i * dim + j] = v[i, a] * v[j, bb]
-        for a in range(3):
-            for kl in range(d2):
-                wt[4 * a, kl] = ahat[a, 0] * u[0, kl] + ahat[a, 1] * u[4, kl] \
-                    + ahat[a, 2] * u[8, kl]
-        shear = mu * theta / J
-        for a in range(3):
-            for bb in range(a + 1, 3):
-                fab = _log_dd(w[a], w[bb])
-                fba = _log_dd(w[bb], w[a])
-                ab, ba = 3 * a + bb, 3 * bb + a
-                al_ab, be_ab = shear * fab * w[bb], shear * fab * w[a] - tv[a] / J
-                al_ba, be_ba = shear * fba * w[a], shear * fba * w[bb] - tv[bb] / J
-                for kl in range(d2):
-                    wt[ab, kl] = al_ab * u[ab, kl] + be_ab * u[ba, kl]
-                    wt[ba, kl] = al_ba * u[ba, kl] + be_ba * u[ab, kl]
-        for ij in range(d2):
-            for pr in range(9):
-                ut[pr] = u[pr, ij]
-            for kl in range(d2):
-                acc = 0.0
-                for pr in range(9):
-                    acc += ut[pr] * wt[pr, kl]
-                A[p, ij * d2 + kl] = acc
-                nan += 0.0 * acc  # stays 0 unless an entry is NaN or Inf
-        # current gradients G = G_n dF^-1 (adjugate / det)
-        inv[0, 0] = (dF[1, 1] * dF[2, 2] - dF[1, 2] * dF[2, 1]) / det_df
-        inv[0, 1] = (dF[0, 2] * dF[2, 1] - dF[0, 1] * dF[2, 2]) / det_df
-        inv[0, 2] = (dF[0, 1] * dF[1, 2] - dF[0, 2] * dF[1, 1]) / det_df
-        inv[1, 0] = (dF[1, 2] * dF[2, 0] - dF[1, 0] * dF[2, 2]) / det_df
-        inv[1, 1] = (dF[0, 0] * dF[2, 2] - dF[0, 2] * dF[2, 0]) / det_df
-        inv[1, 2] = (dF[0, 2] * dF[1, 0] - dF[0, 0] * dF[1, 2]) / det_df
-        inv[2, 0] = (dF[1, 0] * dF[2, 1] - dF[1, 1] * dF[2, 0]) / det_df
-        inv[2, 1] = (dF[0, 1] * dF[2, 0] - dF[0, 0] * dF[2, 1]) / det_df
-        inv[2, 2] = (dF[0, 0] * dF[1, 1] - dF[0, 1] * dF[1, 0]) / det_df
-        for node in range(nn):
-            for j in range(dim):
-                s = 0.0
-                for k in range(dim):
-                    s += gradients_n[p, node, k] * inv[k, j]
-                G[p, node, j] = s
-        status[p] = OK if nan == 0.0 else NOT_FINITE
-
     @_pjit
     def _hencky(grad_du, gradients_n, F_n, be_n, volume_n, ep_n, a_n, sy0, K, mu, h, r,
                 tol_base, plastic_law, dim, sigma, A, G, volume, ep_new, a_new, be, F, tau,
                 eps_e, status):  # pragma: no cover - compiled
+        """The whole Hencky update per point (see the module docstring); A is the tangent
+        flattened (N, d^4); scratch arrays per chunk of points."""
         n = grad_du.shape[0]
-        for c in _prange((n + CHUNK - 1) // CHUNK):
+        nn = gradients_n.shape[1]
+        for chunk in _prange((n + CHUNK - 1) // CHUNK):
             dF = np.empty((3, 3))
             inv = np.empty((3, 3))
             m = np.empty((3, 3))
@@ -454,11 +290,158 @@ if numba is not None:
             ut = np.zeros(9)
             x = np.empty((3, 3))
             y = np.empty((3, 3))
-            for p in range(c * CHUNK, min(n, (c + 1) * CHUNK)):
-                _hencky_point(p, grad_du, gradients_n, F_n, be_n, volume_n, ep_n, a_n, sy0,
-                              K, mu, h, r, tol_base, plastic_law, dim, sigma, A, G, volume,
-                              ep_new, a_new, be, F, tau, eps_e, status, dF, inv, m, b, w, v,
-                              tv, ev, dd, ahat, u, wt, ut, x, y)
+            for p in range(chunk * CHUNK, min(n, (chunk + 1) * CHUNK)):
+                for i in range(3):
+                    for j in range(3):
+                        dF[i, j] = 1.0 if i == j else 0.0
+                for i in range(dim):
+                    for j in range(dim):
+                        dF[i, j] += grad_du[p, i, j]
+                det_df = _det3(dF)
+                volume[p] = volume_n[p] * det_df
+                a_new[p] = a_n[p]
+                if det_df <= 0.0:  # NaN passes (as in numpy) and ends NOT_FINITE
+                    status[p] = INVERTED_STEP
+                    continue
+                for i in range(3):
+                    for j in range(3):
+                        s = 0.0
+                        for k in range(3):
+                            s += dF[i, k] * F_n[p, k, j]
+                        F[p, i, j] = s
+                J = _det3(F[p])
+                if J <= 0.0:
+                    status[p] = INVERTED
+                    continue
+                # b_tr = dF be_n dF^T (symmetrised)
+                for i in range(3):
+                    for j in range(3):
+                        s = 0.0
+                        for k in range(3):
+                            s += dF[i, k] * be_n[p, k, j]
+                        m[i, j] = s
+                for i in range(3):
+                    for j in range(3):
+                        s = 0.0
+                        for k in range(3):
+                            s += m[i, k] * dF[j, k]
+                        b[i, j] = s
+                for i in range(3):
+                    for j in range(i + 1, 3):
+                        s = 0.5 * (b[i, j] + b[j, i])
+                        b[i, j] = s
+                        b[j, i] = s
+                _eigh3(b, w, v)
+                if w[0] <= 0.0 or w[1] <= 0.0 or w[2] <= 0.0:
+                    status[p] = NOT_SPD
+                    continue
+                # return map in principal logarithmic strains
+                for a in range(3):
+                    ev[a] = 0.5 * np.log(w[a])
+                vol = ev[0] + ev[1] + ev[2]
+                norm2 = 0.0
+                for a in range(3):
+                    tv[a] = 2.0 * mu * (ev[a] - vol / 3.0)
+                    norm2 += tv[a] * tv[a]
+                norm = np.sqrt(norm2)
+                q = _SQRT_3_2 * norm
+                ys = sy0[p] + h * a_n[p]
+                if ys < r:
+                    ys = r
+                tol = tol_base if tol_base > sy0[p] else sy0[p]
+                plastic = plastic_law and q - ys > -1e-10 * tol and norm > 0.0
+                theta, tb = 1.0, 0.0
+                for i in range(3):
+                    for j in range(3):
+                        ep_new[p, i, j] = ep_n[p, i, j]
+                if plastic:
+                    da, h_eff = _increment(q, a_n[p], sy0[p], h, r, 3.0 * mu)
+                    dg = _SQRT_3_2 * da
+                    for a in range(3):
+                        y[0, a] = dg * tv[a] / norm  # principal plastic increment
+                        dd[0, a] = tv[a] / norm  # the unit normal n_a
+                    for a in range(3):
+                        tv[a] -= 2.0 * mu * y[0, a]
+                        ev[a] -= y[0, a]
+                    _compose(v, y[0], m)
+                    for i in range(3):
+                        for j in range(3):
+                            ep_new[p, i, j] += m[i, j]
+                    a_new[p] = a_n[p] + da
+                    omt = 3.0 * mu * da / q
+                    theta = 1.0 - omt
+                    tb = 3.0 * mu / (3.0 * mu + h_eff) - omt
+                    for a in range(3):
+                        x[0, a] = dd[0, a]
+                for a in range(3):
+                    tv[a] += K * vol
+                _compose(v, tv, tau[p])
+                _compose(v, ev, eps_e[p])
+                for a in range(3):
+                    y[1, a] = np.exp(2.0 * ev[a])
+                _compose(v, y[1], be[p])
+                for i in range(3):
+                    for j in range(3):
+                        sigma[p, i, j] = tau[p, i, j] / J
+                # tangent in the eigenbasis: ahat[a, c] = A^_aacc
+                for a in range(3):
+                    for c in range(3):
+                        dac = 1.0 if a == c else 0.0
+                        d_ac = K + 2.0 * mu * theta * (dac - 1.0 / 3.0)
+                        if plastic:
+                            d_ac -= 2.0 * mu * tb * x[0, a] * x[0, c]
+                        ahat[a, c] = d_ac / J - dac * tv[a] / J
+                nan = 0.0 * (tv[0] + tv[1] + tv[2])
+                # A_(ij)(kl) = sum over the 9 pairs (a, b) of U^ab_ij W^ab_kl, U^ab_ij = v_ia v_jb,
+                # W^aa = sum_c A^_aacc U^cc, W^ab = A^_abab U^ab + A^_abba U^ba (a != b)
+                d2 = dim * dim
+                for a in range(3):
+                    for bb in range(3):
+                        pr = 3 * a + bb
+                        for i in range(dim):
+                            for j in range(dim):
+                                u[pr, i * dim + j] = v[i, a] * v[j, bb]
+                for a in range(3):
+                    for kl in range(d2):
+                        wt[4 * a, kl] = ahat[a, 0] * u[0, kl] + ahat[a, 1] * u[4, kl] \
+                            + ahat[a, 2] * u[8, kl]
+                shear = mu * theta / J
+                for a in range(3):
+                    for bb in range(a + 1, 3):
+                        fab = _log_dd(w[a], w[bb])
+                        fba = _log_dd(w[bb], w[a])
+                        ab, ba = 3 * a + bb, 3 * bb + a
+                        al_ab, be_ab = shear * fab * w[bb], shear * fab * w[a] - tv[a] / J
+                        al_ba, be_ba = shear * fba * w[a], shear * fba * w[bb] - tv[bb] / J
+                        for kl in range(d2):
+                            wt[ab, kl] = al_ab * u[ab, kl] + be_ab * u[ba, kl]
+                            wt[ba, kl] = al_ba * u[ba, kl] + be_ba * u[ab, kl]
+                for ij in range(d2):
+                    for pr in range(9):
+                        ut[pr] = u[pr, ij]
+                    for kl in range(d2):
+                        acc = 0.0
+                        for pr in range(9):
+                            acc += ut[pr] * wt[pr, kl]
+                        A[p, ij * d2 + kl] = acc
+                        nan += 0.0 * acc  # stays 0 unless an entry is NaN or Inf
+                # current gradients G = G_n dF^-1 (adjugate / det)
+                inv[0, 0] = (dF[1, 1] * dF[2, 2] - dF[1, 2] * dF[2, 1]) / det_df
+                inv[0, 1] = (dF[0, 2] * dF[2, 1] - dF[0, 1] * dF[2, 2]) / det_df
+                inv[0, 2] = (dF[0, 1] * dF[1, 2] - dF[0, 2] * dF[1, 1]) / det_df
+                inv[1, 0] = (dF[1, 2] * dF[2, 0] - dF[1, 0] * dF[2, 2]) / det_df
+                inv[1, 1] = (dF[0, 0] * dF[2, 2] - dF[0, 2] * dF[2, 0]) / det_df
+                inv[1, 2] = (dF[0, 2] * dF[1, 0] - dF[0, 0] * dF[1, 2]) / det_df
+                inv[2, 0] = (dF[1, 0] * dF[2, 1] - dF[1, 1] * dF[2, 0]) / det_df
+                inv[2, 1] = (dF[0, 1] * dF[2, 0] - dF[0, 0] * dF[2, 1]) / det_df
+                inv[2, 2] = (dF[0, 0] * dF[1, 1] - dF[0, 1] * dF[1, 0]) / det_df
+                for node in range(nn):
+                    for j in range(dim):
+                        s = 0.0
+                        for k in range(dim):
+                            s += gradients_n[p, node, k] * inv[k, j]
+                        G[p, node, j] = s
+                status[p] = OK if nan == 0.0 else NOT_FINITE
 
 
 def _c(a: Array) -> Array:
