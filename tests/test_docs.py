@@ -79,3 +79,43 @@ def test_every_demo_opens_as_a_notebook(tmp_path):
         notebook = json.loads(target.read_text())
         assert notebook["cells"] and notebook["metadata"]["kernelspec"]["name"] == "python3"
         assert any(c["cell_type"] == "markdown" for c in notebook["cells"])
+
+
+def public_callables():
+    """(name, object) of every public class, its public methods and every public function."""
+    import inspect
+
+    for name in gimpx.__all__:
+        obj = getattr(gimpx, name)
+        if not isinstance(obj, type):
+            yield name, obj
+            continue
+        yield name, obj
+        for member, value in vars(obj).items():
+            if member.startswith("_"):
+                continue
+            attribute = getattr(obj, member)
+            if callable(value) or isinstance(value, classmethod | staticmethod):
+                if inspect.isfunction(attribute) or inspect.ismethod(attribute):
+                    yield f"{name}.{member}", attribute
+
+
+def test_public_docstrings_are_google_style():
+    """Every public class documents its arguments (Args:) or fields (Attributes:), every
+    public function and method with parameters its Args: (the API reference is made of
+    them)."""
+    import inspect
+
+    missing = []
+    for name, obj in public_callables():
+        doc = inspect.getdoc(obj) or ""
+        if isinstance(obj, type):
+            has_init = "__init__" in vars(obj) or hasattr(obj, "__dataclass_fields__")
+            if has_init and inspect.signature(obj).parameters and not (
+                    "Args:" in doc or "Attributes:" in doc):
+                missing.append(name)
+            continue
+        params = [p for p in inspect.signature(obj).parameters if p not in ("self", "cls")]
+        if params and "Args:" not in doc:
+            missing.append(name)
+    assert not missing, missing

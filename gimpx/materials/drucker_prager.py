@@ -199,7 +199,14 @@ class DruckerPrager(Material):
 
     def initial_state(self, n: int) -> dict[str, Array]:
         """Zero plastic strain (n, 3, 3) and equivalent plastic strain (n,), and the per-point
-        initial cohesion ``cohesion0`` = cohesion (n,)."""
+        initial cohesion ``cohesion0`` = cohesion (n,).
+
+        Args:
+            n: the number of points.
+
+        Returns:
+            name -> (n, ...) arrays.
+        """
         return {
             "plastic_strain": np.zeros((n, 3, 3)),
             "eq_plastic_strain": np.zeros(n),
@@ -207,12 +214,28 @@ class DruckerPrager(Material):
         }
 
     def cohesion_of(self, eq_plastic_strain: Array, cohesion0: Array) -> Array:
-        """c(a) = max(c0 + H a, residual_cohesion) (N,)."""
+        """c(a) = max(c0 + H a, residual_cohesion) (N,).
+
+        Args:
+            eq_plastic_strain: the equivalent plastic strain (N,).
+            cohesion0: the initial cohesion of each point (N,).
+
+        Returns:
+            (N,) cohesions.
+        """
         return np.maximum(cohesion0 + self.hardening * eq_plastic_strain,
                           self.residual_cohesion)
 
     def yield_function(self, stress: Array, state: dict[str, Array]) -> Array:
-        """f = sqrt(J2) + eta p - xi c(a) (N,) for stresses (N, 3, 3)."""
+        """f = sqrt(J2) + eta p - xi c(a) (N,) for stresses (N, 3, 3).
+
+        Args:
+            stress: stresses (N, 3, 3).
+            state: the state committed at the end of the last step (never written into).
+
+        Returns:
+            (N,) values of f.
+        """
         eta, xi, _ = self.constants
         s = deviator(stress)
         sqrt_j2 = np.sqrt(0.5 * np.einsum("pij,pij->p", s, s))
@@ -222,7 +245,16 @@ class DruckerPrager(Material):
 
     # -- return map ----------------------------------------------------------------------------
     def update(self, strain: Array, state: dict[str, Array], dim: int) -> MaterialResponse:
-        """Response to the trial total strain (N, 3, 3): trial elastic = strain - eps_p_n."""
+        """Response to the trial total strain (N, 3, 3): trial elastic = strain - eps_p_n.
+
+        Args:
+            strain: the trial total strain (N, 3, 3).
+            state: the state committed at the end of the last step (never written into).
+            dim: 1 (uniaxial stress), 2 (plane strain) or 3.
+
+        Returns:
+            A :class:`gimpx.MaterialResponse` (stress, tangent, trial state, elastic strain).
+        """
         self._check_state(state, strain.shape[0])
         return self.update_elastic(strain - state["plastic_strain"], state, dim)
 

@@ -32,6 +32,10 @@ class LinearElastic(Material):
 
     1D is uniaxial stress (sigma_xx = E eps_xx, lateral strains free); 2D is plane strain.
     Both parameters are required (no default Poisson's ratio: write ``nu = 0.0`` for none).
+
+    Args:
+        E: Young's modulus (> 0).
+        nu: Poisson's ratio (-1 < nu < 0.5).
     """
 
     name = "linear_elastic"
@@ -67,7 +71,16 @@ class LinearElastic(Material):
         return (self.E, lam + 2.0 * mu / 3.0, mu, 0.0, 0.0, 0.0)
 
     def update_elastic(self, strain, state, dim):
-        """Stress (N, 3, 3) and the shared tangent (1, d, d, d, d) of the strain (N, 3, 3)."""
+        """Stress (N, 3, 3) and the shared tangent (1, d, d, d, d) of the strain (N, 3, 3).
+
+        Args:
+            strain: the trial total strain (N, 3, 3).
+            state: the state committed at the end of the last step (never written into).
+            dim: 1 (uniaxial stress), 2 (plane strain) or 3.
+
+        Returns:
+            A :class:`gimpx.MaterialResponse` (stress, tangent, trial state, elastic strain).
+        """
         if self.kernel_parameters() is None or not use_compiled(strain.shape[0], self.compiled):
             return self.update_elastic_numpy(strain, state, dim)
         lam, mu = self.lame
@@ -77,7 +90,16 @@ class LinearElastic(Material):
         return MaterialResponse(stress, isotropic_tangent(lam, mu, dim))
 
     def update_elastic_numpy(self, strain, state, dim):
-        """:meth:`update_elastic` in numpy: the reference of the compiled kernel."""
+        """:meth:`update_elastic` in numpy: the reference of the compiled kernel.
+
+        Args:
+            strain: the trial total strain (N, 3, 3).
+            state: the state committed at the end of the last step (never written into).
+            dim: 1 (uniaxial stress), 2 (plane strain) or 3.
+
+        Returns:
+            The same :class:`gimpx.MaterialResponse` as :meth:`update_elastic`.
+        """
         if dim == 1:
             stress = np.zeros_like(strain)
             stress[:, 0, 0] = self.E * strain[:, 0, 0]

@@ -108,7 +108,14 @@ class MohrCoulomb(Material):
 
     def initial_state(self, n: int) -> dict[str, Array]:
         """Zero plastic strain (n, 3, 3) and equivalent plastic strain (n,), and the per-point
-        initial cohesion ``cohesion0`` = cohesion (n,)."""
+        initial cohesion ``cohesion0`` = cohesion (n,).
+
+        Args:
+            n: the number of points.
+
+        Returns:
+            name -> (n, ...) arrays.
+        """
         return {
             "plastic_strain": np.zeros((n, 3, 3)),
             "eq_plastic_strain": np.zeros(n),
@@ -116,20 +123,45 @@ class MohrCoulomb(Material):
         }
 
     def cohesion_of(self, eq_plastic_strain: Array, cohesion0: Array) -> Array:
-        """c(a) = max(c0 + H a, residual_cohesion) (N,)."""
+        """c(a) = max(c0 + H a, residual_cohesion) (N,).
+
+        Args:
+            eq_plastic_strain: the equivalent plastic strain (N,).
+            cohesion0: the initial cohesion of each point (N,).
+
+        Returns:
+            (N,) cohesions.
+        """
         return np.maximum(cohesion0 + self.hardening * eq_plastic_strain,
                           self.residual_cohesion)
 
     def yield_function(self, stress: Array, state: dict[str, Array]) -> Array:
         """The main-plane f_13 = (s1 - s3) + (s1 + s3) sin(phi) - 2 c cos(phi) (N,), which is
-        the largest of the six planes (the Mohr-Coulomb yield function)."""
+        the largest of the six planes (the Mohr-Coulomb yield function).
+
+        Args:
+            stress: stresses (N, 3, 3).
+            state: the state committed at the end of the last step (never written into).
+
+        Returns:
+            (N,) values of f.
+        """
         s = np.linalg.eigvalsh(0.5 * (stress + stress.transpose(0, 2, 1)))  # ascending
         sp, cp = np.sin(np.radians(self.friction_angle)), np.cos(np.radians(self.friction_angle))
         c = self.cohesion_of(state["eq_plastic_strain"], state["cohesion0"])
         return (s[:, 2] - s[:, 0]) + (s[:, 2] + s[:, 0]) * sp - 2.0 * c * cp
 
     def update(self, strain: Array, state: dict[str, Array], dim: int) -> MaterialResponse:
-        """Response to the trial total strain (N, 3, 3): trial elastic = strain - eps_p_n."""
+        """Response to the trial total strain (N, 3, 3): trial elastic = strain - eps_p_n.
+
+        Args:
+            strain: the trial total strain (N, 3, 3).
+            state: the state committed at the end of the last step (never written into).
+            dim: 1 (uniaxial stress), 2 (plane strain) or 3.
+
+        Returns:
+            A :class:`gimpx.MaterialResponse` (stress, tangent, trial state, elastic strain).
+        """
         self._check_state(state, strain.shape[0])
         return self.update_elastic(strain - state["plastic_strain"], state, dim)
 
@@ -180,7 +212,15 @@ class MohrCoulomb(Material):
     def regions(self, elastic_strain: Array, state: dict[str, Array]) -> Array:
         """The return region of each trial elastic strain (N,) int: :data:`ELASTIC`,
         :data:`MAIN_PLANE`, :data:`EDGE_COMPRESSION` (s1 = s2, triaxial compression),
-        :data:`EDGE_EXTENSION` (s2 = s3, triaxial extension) or :data:`APEX`."""
+        :data:`EDGE_EXTENSION` (s2 = s3, triaxial extension) or :data:`APEX`.
+
+        Args:
+            elastic_strain: the trial elastic strain (N, 3, 3) (logarithmic at finite strain).
+            state: the state committed at the end of the last step (never written into).
+
+        Returns:
+            (N,) region codes.
+        """
         e = np.linalg.eigvalsh(0.5 * (elastic_strain + elastic_strain.transpose(0, 2, 1)))
         return self._principal_return(e[:, ::-1], state)[3]
 

@@ -68,9 +68,12 @@ def _fourth_order_bases(d: int) -> tuple[npt.NDArray[np.float64], npt.NDArray[np
 class VonMises(Material):
     """Von Mises elasto-plasticity with linear hardening/softening and a residual yield stress.
 
-    Parameters: Young's modulus ``E``, Poisson's ratio ``nu``, uniaxial initial yield stress
-    ``sigma_y``, hardening modulus ``hardening`` = d sigma_y / d eps_bar_p (may be negative),
-    and ``residual_yield``, the floor of the yield stress under softening.
+    Args:
+        E: Young's modulus (> 0).
+        nu: Poisson's ratio.
+        sigma_y: the uniaxial initial yield stress (> 0).
+        hardening: the hardening modulus d sigma_y / d eps_bar_p (negative: softening).
+        residual_yield: the floor of the yield stress under softening.
     """
 
     name = "von_mises"
@@ -141,7 +144,14 @@ class VonMises(Material):
             )
 
     def initial_state(self, n: int) -> dict[str, npt.NDArray[np.float64]]:
-        """Zero plastic strain (n, 3, 3) and eps_bar_p (n,), and sigma_y0 = sigma_y (n,)."""
+        """Zero plastic strain (n, 3, 3) and eps_bar_p (n,), and sigma_y0 = sigma_y (n,).
+
+        Args:
+            n: the number of points.
+
+        Returns:
+            name -> (n, ...) arrays.
+        """
         return {
             "plastic_strain": np.zeros((n, 3, 3)),
             "eq_plastic_strain": np.zeros(n),
@@ -152,13 +162,29 @@ class VonMises(Material):
     def yield_stress(
         self, eq_plastic_strain: npt.NDArray[np.float64], sigma_y0: npt.NDArray[np.float64]
     ) -> npt.NDArray[np.float64]:
-        """sigma_y(eps_bar_p) = max(sigma_y0 + H eps_bar_p, residual_yield) (uniaxial units)."""
+        """sigma_y(eps_bar_p) = max(sigma_y0 + H eps_bar_p, residual_yield) (uniaxial units).
+
+        Args:
+            eq_plastic_strain: the equivalent plastic strain (N,).
+            sigma_y0: the initial yield stress of each point (N,).
+
+        Returns:
+            (N,) yield stresses.
+        """
         return np.maximum(sigma_y0 + self.hardening * eq_plastic_strain, self.residual_yield)
 
     @staticmethod
     def equivalent_stress(stress: npt.NDArray[np.float64], dim: int) -> npt.NDArray[np.float64]:
         """sigma_eq = sqrt(3 J2) = sqrt(3/2) rho (eqs 16-17); the absolute value of sigma_xx for
-        dim = 1."""
+        dim = 1.
+
+        Args:
+            stress: stresses (N, 3, 3).
+            dim: 1 (uniaxial stress), 2 (plane strain) or 3.
+
+        Returns:
+            (N,) equivalent stresses.
+        """
         if dim == 1:
             return np.abs(stress[:, 0, 0])
         s = _deviator(stress)
@@ -167,7 +193,16 @@ class VonMises(Material):
     def yield_function(
         self, stress: npt.NDArray[np.float64], state: dict[str, npt.NDArray], dim: int
     ) -> npt.NDArray[np.float64]:
-        """f = sigma_eq - sigma_y(eps_bar_p) (N,): sqrt(3/2) times the seed's rho - rho_y."""
+        """f = sigma_eq - sigma_y(eps_bar_p) (N,): sqrt(3/2) times the seed's rho - rho_y.
+
+        Args:
+            stress: stresses (N, 3, 3).
+            state: the state committed at the end of the last step (never written into).
+            dim: 1 (uniaxial stress), 2 (plane strain) or 3.
+
+        Returns:
+            (N,) values of f.
+        """
         return self.equivalent_stress(stress, dim) - self.yield_stress(
             state["eq_plastic_strain"], state["sigma_y0"]
         )
@@ -184,7 +219,16 @@ class VonMises(Material):
     def update(
         self, strain: npt.NDArray[np.float64], state: dict[str, npt.NDArray], dim: int
     ) -> MaterialResponse:
-        """Response to the trial total strain: trial elastic strain = strain - eps_p_n (eq 18)."""
+        """Response to the trial total strain: trial elastic strain = strain - eps_p_n (eq 18).
+
+        Args:
+            strain: the trial total strain (N, 3, 3).
+            state: the state committed at the end of the last step (never written into).
+            dim: 1 (uniaxial stress), 2 (plane strain) or 3.
+
+        Returns:
+            A :class:`gimpx.MaterialResponse` (stress, tangent, trial state, elastic strain).
+        """
         self._check_state(state, strain.shape[0])
         return self.update_elastic(strain - state["plastic_strain"], state, dim)
 
@@ -195,6 +239,14 @@ class VonMises(Material):
 
         Returns the stress (N, 3, 3), the consistent tangent (N, d, d, d, d) (d = dim; 1 for
         uniaxial stress), the new state (fresh arrays) and the elastic strain after the return.
+
+        Args:
+            elastic_strain: the trial elastic strain (N, 3, 3) (logarithmic at finite strain).
+            state: the state committed at the end of the last step (never written into).
+            dim: 1 (uniaxial stress), 2 (plane strain) or 3.
+
+        Returns:
+            A :class:`gimpx.MaterialResponse` (stress, tangent, trial state, elastic strain).
         """
         if dim not in (1, 2, 3):
             raise GimpxError(f"VonMises supports dim 1, 2 or 3 (got dim = {dim}).")
@@ -226,7 +278,16 @@ class VonMises(Material):
     def update_elastic_numpy(
         self, elastic_strain: npt.NDArray[np.float64], state: dict[str, npt.NDArray], dim: int
     ) -> MaterialResponse:
-        """:meth:`update_elastic` in numpy: the reference of the compiled kernel."""
+        """:meth:`update_elastic` in numpy: the reference of the compiled kernel.
+
+        Args:
+            elastic_strain: the trial elastic strain (N, 3, 3) (logarithmic at finite strain).
+            state: the state committed at the end of the last step (never written into).
+            dim: 1 (uniaxial stress), 2 (plane strain) or 3.
+
+        Returns:
+            The same :class:`gimpx.MaterialResponse` as :meth:`update_elastic`.
+        """
         if dim not in (1, 2, 3):
             raise GimpxError(f"VonMises supports dim 1, 2 or 3 (got dim = {dim}).")
         n = elastic_strain.shape[0]

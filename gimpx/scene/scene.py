@@ -127,7 +127,14 @@ class Scene:
 
     @classmethod
     def from_toml(cls, path: str | Path) -> Scene:
-        """The scene of a TOML file (its name is the file's stem)."""
+        """The scene of a TOML file (its name is the file's stem).
+
+        Args:
+            path: the scene file.
+
+        Returns:
+            The :class:`Scene` (named after the file's stem).
+        """
         scene = cls.from_dict(read_toml(path))
         scene.name = Path(path).stem
         return scene
@@ -135,7 +142,14 @@ class Scene:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> Scene:
         """The scene of a parsed TOML table (every key checked by name; a scene too large
-        for the machine's memory is refused before anything is allocated)."""
+        for the machine's memory is refused before anything is allocated).
+
+        Args:
+            data: a parsed TOML table of a scene.
+
+        Returns:
+            The :class:`Scene`.
+        """
         size = scene_size(data) if isinstance(data, dict) else None
         if size is not None:
             check_run_size(*size)

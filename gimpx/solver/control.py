@@ -54,7 +54,14 @@ class LoadControl:
 
 @dataclass
 class IndirectControl:
-    """Control the measure sum_k signs[k] * u(point ids[k])[component] up to ``total``."""
+    """Control the measure sum_k signs[k] * u(point ids[k])[component] up to ``total``.
+
+    Attributes:
+        ids: the ids of the points whose displacement the measure sums.
+        signs: one sign (or weight) per point.
+        component: the displacement component.
+        total: the measure at the end of the loading (the steps divide it equally).
+    """
 
     ids: Sequence[int]
     signs: Sequence[float]
@@ -62,6 +69,14 @@ class IndirectControl:
     total: float
 
     def check(self, scene) -> None:
+        """Refuse unknown points, a bad component or total, and a scene without loads.
+
+        Args:
+            scene: the prepared scene.
+
+        Raises:
+            GimpxError: naming the problem and the fix.
+        """
         ids = np.asarray(self.ids, dtype=np.int64)
         if ids.size == 0 or len(self.signs) != ids.size:
             raise GimpxError("indirect control needs one sign per point id (and >= 1 point).")
@@ -79,7 +94,17 @@ class IndirectControl:
             )
 
     def nodal_vector(self, points, stencil, n_nodes: int, dim: int) -> npt.NDArray:
-        """c as a nodal field (n_nodes, dim): sum_k s_k S_v(p_k) on the controlled component."""
+        """c as a nodal field (n_nodes, dim): sum_k s_k S_v(p_k) on the controlled component.
+
+        Args:
+            points: this rank's points.
+            stencil: their stencil.
+            n_nodes: local nodes.
+            dim: 1 (uniaxial stress), 2 (plane strain) or 3.
+
+        Returns:
+            (n_nodes, d) the control vector c on this rank's nodes.
+        """
         c = np.zeros((n_nodes, dim))
         index = {int(i): k for k, i in enumerate(points.ids)}
         for pid, sign in zip(self.ids, self.signs, strict=True):
@@ -95,7 +120,18 @@ class IndirectControl:
 
     def begin(self, grid, terms, load_factor: float, path_n: float, path: float):
         """The load factor stays the current one (an unknown of the step); the Dirichlet
-        conditions must be homogeneous."""
+        conditions must be homogeneous.
+
+        Args:
+            grid: the background grid.
+            terms: the run's terms.
+            load_factor: the load factor at the start of the step.
+            path_n: the path parameter at the start of the step.
+            path: the path parameter at its end.
+
+        Returns:
+            (load factor, local constrained dofs, their increments).
+        """
         dofs, target = constrained_dofs(grid, terms, load_factor, load_factor)
         if np.any(target != 0.0):
             raise GimpxError(
@@ -105,19 +141,51 @@ class IndirectControl:
         return load_factor, dofs, target
 
     def prepare(self, step, points, stencil, path_n: float, path: float) -> None:
-        """The control vector c of the step (ghosts summed) and the prescribed increment."""
+        """The control vector c of the step (ghosts summed) and the prescribed increment.
+
+        Args:
+            step: the step's data.
+            points: this rank's points.
+            stencil: their stencil.
+            path_n: the path parameter at the start of the step.
+            path: the path parameter at its end.
+        """
         asm = step.assembler
         self._c = asm.nodal_sum(self.nodal_vector(points, stencil, asm.n_nodes, step.grid.dim))
         self._d_path = path - path_n
 
     def satisfied(self, step, it, remaining) -> bool:
-        """Whether c . du equals the prescribed increment of the measure."""
+        """Whether c . du equals the prescribed increment of the measure.
+
+        Args:
+            step: the step's data.
+            it: the Newton iterate.
+            remaining: the remaining prescribed increments at the constrained dofs.
+
+        Returns:
+            Whether the path constraint holds.
+        """
         self._gap = self._d_path - step.assembler.owned_dot(self._c, it.du, step.grid.comm)
         return abs(self._gap) <= 1e-10 * abs(self._d_path)
 
     def correct(self, step, it, system, linear, rhs, solution, a, a_f, lam):
         """The bordered solve: K b = f_hat on the same factorisation, then the load-factor
-        correction that makes c . (du + a + d_lam b) the prescribed increment."""
+        correction that makes c . (du + a + d_lam b) the prescribed increment.
+
+        Args:
+            step: the step's data.
+            it: the Newton iterate.
+            system: the step's constraints, free dofs and unit load.
+            linear: the run's linear solver.
+            rhs: a work vector of the step's layout.
+            solution: a work vector of the step's layout.
+            a: the displacement correction of the iteration (n_nodes, d).
+            a_f: the extra field's correction, or None.
+            lam: the load factor before the correction.
+
+        Returns:
+            (a, a_f, load factor) after the correction.
+        """
         asm, comm = step.assembler, step.grid.comm
         asm.pack(rhs, np.where(system.free, system.unit_load, 0.0))
         b, b_f = linear.solve_again(asm, rhs, solution)

@@ -258,7 +258,14 @@ class Term:
 
     # -- declarations -------------------------------------------------------------------------
     def check(self, scene) -> None:  # noqa: B027 - optional hook
-        """Raise GimpxError for bad parameters (called before the run)."""
+        """Refuse bad parameters or combinations (called once, before the run).
+
+        Args:
+            scene: the prepared scene (:class:`gimpx.scene.PreparedScene`).
+
+        Raises:
+            GimpxError: naming the problem and the fix.
+        """
 
     def kinematics(self):
         """The kinematics strategy this term selects (None: no choice)."""
@@ -269,67 +276,181 @@ class Term:
         return None
 
     def point_law(self, material):
-        """The constitutive update at the points when this term owns it (None: the
-        material's own)."""
+        """The constitutive update at the points when this term owns it.
+
+        Args:
+            material: the scene's material.
+
+        Returns:
+            A law ``law(strain, state, dim, step, it) -> LawResponse``, or None (the
+            material's own update).
+        """
         return None
 
     def field(self, grid) -> FieldSpace | None:
-        """The extra unknown field this term brings (None: none)."""
+        """The extra unknown field this term brings.
+
+        Args:
+            grid: the background grid.
+
+        Returns:
+            A :class:`FieldSpace`, or None.
+        """
         return None
 
     def initial_state(self, n: int) -> dict[str, Array]:
-        """Extra per-point state arrays (name -> (n, ...)) this term carries."""
+        """Extra per-point state this term carries (it travels with the points).
+
+        Args:
+            n: the number of points.
+
+        Returns:
+            name -> (n, ...) arrays (empty: none).
+        """
         return {}
 
     def supported_dofs(self, grid, points, stencil) -> npt.NDArray[np.int64] | None:
         """Local displacement dofs this term holds elastically (an elastic support such as a
-        foundation): the check for rigid-body modes counts them as held. None: none."""
+        foundation): the check for rigid-body modes counts them as held.
+
+        Args:
+            grid: the background grid.
+            points: this rank's points.
+            stencil: their stencil.
+
+        Returns:
+            Local dof indices (node * d + component), or None.
+        """
         return None
 
     # -- per load step ------------------------------------------------------------------------
     def begin_step(self, step: StepData) -> None:  # noqa: B027 - optional hook
-        """Per-step evaluations, after the points are located and weighed."""
+        """Per-step evaluations, after the points are located and weighed (e.g. basis values
+        of an extra field, stored in ``step.field_data``).
+
+        Args:
+            step: the step's data (stencil, assembler, extra-field data).
+        """
 
     def constant_blocks(self, step: StepData) -> tuple[npt.NDArray, Array] | None:
-        """A constant stiffness as node blocks (M, m) and matrices (M, m d, m d), or None."""
+        """A stiffness constant within the step; gimpx adds it to the matrix and K du to the
+        residual.
+
+        Args:
+            step: the step's data (stencil, assembler, extra-field data).
+
+        Returns:
+            (node blocks (M, m) of local nodes, matrices (M, m d, m d)), or None.
+        """
         return None
 
     def unit_load(self, step: StepData) -> Array | None:
-        """The nodal external force (n_nodes, d) at load factor 1, or None."""
+        """The external force the load factor scales.
+
+        Args:
+            step: the step's data (stencil, assembler, extra-field data).
+
+        Returns:
+            (n_nodes, d) nodal forces at load factor 1 on this rank's nodes, or None.
+        """
         return None
 
     def constraints(self, grid, lam_n: float = 0.0, lam: float = 0.0) -> list[Constraint]:
-        """The prescribed increments of the step from load factor lam_n to lam."""
+        """The prescribed displacement increments of the step.
+
+        Args:
+            grid: the background grid.
+            lam_n: the load factor at the start of the step.
+            lam: the load factor at its end.
+
+        Returns:
+            A list of :class:`Constraint` (empty: none).
+        """
         return []
 
     def pattern_points(self, step: StepData) -> npt.NDArray[np.int64] | None:
-        """Points whose coupled blocks the step's matrix pattern should hold, or None."""
+        """Points whose coupled blocks the step's matrix pattern should hold from the start
+        (the pattern grows if others need them).
+
+        Args:
+            step: the step's data (stencil, assembler, extra-field data).
+
+        Returns:
+            Point indices, or None.
+        """
         return None
 
     def dof_map(self, step: StepData) -> DofMap | None:
-        """Displacement dofs this term expresses by others for the step, or None."""
+        """Displacement dofs this term expresses by others for the step (u = T u_r; Newton
+        solves with T^T K T and T^T r).
+
+        Args:
+            step: the step's data (stencil, assembler, extra-field data).
+
+        Returns:
+            A :class:`gimpx.solver.reduction.DofMap`, or None.
+        """
         return None
 
     # -- per Newton iteration -----------------------------------------------------------------
     def evaluate(self, step: StepData, it: Iterate) -> None:  # noqa: B027 - optional hook
-        """The points' response to the iterate (writes ``it.trial``)."""
+        """The points' response to the iterate (the internal force writes ``it.trial``).
+
+        Args:
+            step: the step's data (stencil, assembler, extra-field data).
+            it: the Newton iterate (increments and the points' trial response).
+        """
 
     def residual(self, step: StepData, it: Iterate, r: Residual) -> None:  # noqa: B027
-        """Add this term's residual contributions to ``r``."""
+        """Add this term's residual contributions.
+
+        Args:
+            step: the step's data (stencil, assembler, extra-field data).
+            it: the Newton iterate (increments and the points' trial response).
+            r: the residual being assembled (``r.add`` for the displacement part;
+                ``r.fields``, ``r.free`` for an extra field).
+        """
 
     def tangent(self, step: StepData, it: Iterate, k: Tangent) -> None:  # noqa: B027
-        """Add this term's tangent blocks to ``k``."""
+        """Add this term's tangent blocks.
+
+        Args:
+            step: the step's data (stencil, assembler, extra-field data).
+            it: the Newton iterate (increments and the points' trial response).
+            k: the tangent being assembled (``k.displacement``, ``k.coupled``).
+        """
 
     def converged(self, step: StepData, it: Iterate, rest: bool) -> str | None:
-        """None when this term's own conditions hold, else the reason they do not."""
+        """This term's own convergence conditions (e.g. complementarity).
+
+        Args:
+            step: the step's data (stencil, assembler, extra-field data).
+            it: the Newton iterate (increments and the points' trial response).
+            rest: whether the residual and the constraints have converged.
+
+        Returns:
+            None when they hold, else the reason they do not.
+        """
         return None
 
     def commit(self, step: StepData, it: Iterate) -> None:  # noqa: B027 - optional hook
-        """Keep the converged iterate (called once, after convergence)."""
+        """Keep the converged iterate (called once, after the points are committed).
+
+        Args:
+            step: the step's data (stencil, assembler, extra-field data).
+            it: the converged iterate.
+        """
 
     def diagnose(self, step: StepData) -> str | None:
         """Why a step that did not converge may have failed, as far as this term can tell
-        (called with the last attempt's data once the cuts are used up), or None."""
+        (called with the last attempt's data once the cuts are used up).
+
+        Args:
+            step: the data of the last attempt.
+
+        Returns:
+            The cause, or None.
+        """
         return None
 
     def reaction_label(self) -> str:

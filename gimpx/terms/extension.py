@@ -57,7 +57,14 @@ class SmallSupportExtension(Term):
             raise GimpxError(f"small_support_extension reach must be >= 1 (got {self.reach}).")
 
     def dof_map(self, step: StepData) -> DofMap | None:
-        """The small-support nodes of the step and their Q1 extrapolation weights."""
+        """The small-support nodes of the step and their Q1 extrapolation weights.
+
+        Args:
+            step: the step's data.
+
+        Returns:
+            A :class:`gimpx.solver.reduction.DofMap`, or None when no node needs it.
+        """
         grid = step.grid
         nodes, sources, weights = small_support_map(
             grid, step.stencil.node_volume, step.active, self.threshold, self.reach)
