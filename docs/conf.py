@@ -70,7 +70,7 @@ def demo_notebook(path: Path, target: Path) -> None:
     nb.cells.append(nbformat.v4.new_markdown_cell(
         f"## Running it\n\nThis page ran the demo in the documentation build with "
         f"{run['note']} (`main(**{run['kwargs']!r})`). {where}"))
-    out = str(RUNS / name)
+    out = f"../_build/demo_runs/{name}"  # the notebook runs in docs/demos/
     nb.cells.append(nbformat.v4.new_code_cell(
         "from pathlib import Path\n"
         "from IPython.display import Image, display\n\n"
