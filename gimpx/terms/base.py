@@ -202,8 +202,9 @@ class Residual:
     solution (a rigid motion). The scale is the current iterate's, not the largest seen in
     the step: a wild iterate (a large volumetric strain past collapse) must not loosen the
     test so that a state out of equilibrium passes.
-    Other fields (``fields[name]``) carry their own residual, the term's free dofs
-    (``free[name]``) and their convergence flag (``field_converged[name]``).
+    Each contribution is kept by name in ``parts`` (for inspection; the reactions are the
+    whole residual on the constrained dofs). Other fields (``fields[name]``) carry their own
+    residual and the term's free dofs (``free[name]``).
     """
 
     def __init__(self, n_nodes: int, dim: int, norm) -> None:
@@ -213,16 +214,13 @@ class Residual:
         self.parts: dict[str, Array] = {}
         self.fields: dict[str, Array] = {}
         self.free: dict[str, npt.NDArray[np.bool_]] = {}
-        self.field_converged: dict[str, bool] = {}
-        #: names of the parts whose sum is the force the constraints react to
-        self.reacting: list[str] = []
 
     def add(self, values: Array, name: str, scale: bool = False, sign: float = 1.0) -> None:
         """Add ``sign * values`` (n_nodes, d) to the displacement residual.
 
         Args:
             values: nodal values (n_nodes, d), ghosts summed.
-            name: the contribution's name (kept in :attr:`parts`, e.g. for reactions).
+            name: the contribution's name (kept in :attr:`parts`).
             scale: whether the contribution's norm sets the force scale.
             sign: +1 (a force the grid resists, e.g. internal) or -1 (an applied load).
         """

@@ -57,7 +57,6 @@ class InternalForce(Term):
 
     def residual(self, step: StepData, it: Iterate, r: Residual) -> None:
         r.add(self.operator.force(step, it.trial), self.name, scale=True)
-        r.reacting.append(self.name)
 
     def tangent(self, step: StepData, it: Iterate, k: Tangent) -> None:
         k.displacement = self.operator.stiffness(step, it.trial)
