@@ -59,16 +59,19 @@ L, T, E = 10.0, 1.0, 1.0e5
 # cpGIMP with 4 cells through the thickness and 2 x 2 points per cell is the reference run;
 # uGIMP on the same and on a finer grid, and MPM, for comparison. cpGIMP with 8 cells through
 # the thickness is run to show where the solver currently stops (weakly supported nodes).
+# The runs without the ghost penalty have no stabilisation at all (``small_supports =
+# "drop"``): they show what the weakly supported nodes do to the scheme on its own.
 
 # %%
+NONE = "drop"  # no stabilisation of weakly supported nodes
 RUNS = (
     {"scheme": "cpgimp", "cells_through": 4, "ghost": 0.1},
     {"scheme": "cpgimp", "cells_through": 8, "ghost": 0.1},
-    {"scheme": "cpgimp", "cells_through": 4},
-    {"scheme": "ugimp", "cells_through": 4},
-    {"scheme": "ugimp", "cells_through": 6},
-    {"scheme": "mpm", "cells_through": 4},
-    {"scheme": "cpgimp", "cells_through": 8},
+    {"scheme": "cpgimp", "cells_through": 4, "small_supports": NONE},
+    {"scheme": "ugimp", "cells_through": 4, "small_supports": NONE},
+    {"scheme": "ugimp", "cells_through": 6, "small_supports": NONE},
+    {"scheme": "mpm", "cells_through": 4, "small_supports": NONE},
+    {"scheme": "cpgimp", "cells_through": 8, "small_supports": NONE},
 )
 
 

@@ -58,10 +58,16 @@ STEPS = 20
 
 
 def large_strain_column(cells: int, scheme: str, steps: int = STEPS) -> gimpx.Scene:
-    """The soft column with the finite-strain effect (20 load steps by default)."""
+    """The soft column with the finite-strain effect (20 load steps by default).
+
+    The schemes are compared on their own, without the stabilisation of weakly supported
+    nodes (``small_supports = "drop"``): the top nodes lose support as the column settles, and
+    the default extension of those nodes lowers the errors (docs/empty_cells.md) but is not
+    what this comparison of the schemes is about."""
     scene = self_weight_column(2, cells, scheme=scheme, E=E, height=L0, density=RHO, g=G,
                                steps=steps)
     scene.effects.append(gimpx.FiniteStrain())
+    scene.small_supports = "drop"
     return scene
 
 

@@ -70,6 +70,7 @@ def main(out: str | Path = "results/mpm_vs_gimp", screenshot: bool = True) -> di
         for cells in GRIDS:
             problem = column_problem(2, cells, scheme=scheme, E=3e4, steps=20)
             scene = problem.scene
+            scene.small_supports = "drop"  # the schemes on their own (see large_strain_column)
             t0 = time.perf_counter()
             scene.run()
             times.append(time.perf_counter() - t0)

@@ -700,8 +700,12 @@ def cantilever_scene(
     thickness: float = 1.0,
     E: float = 1.0e5,
     ghost: float | None = None,
+    small_supports: str = "extend",
 ) -> Problem:
     """The clamped beam on a square grid with ``cells_through`` cells through the thickness.
+
+    ``ghost`` adds the face ghost penalty; ``small_supports`` is the scene's setting for the
+    nodes a point's domain reaches by a sliver ("drop": no stabilisation at all).
 
     The grid spans x in [0, L + 2h] and y in [-9 L/10 (rounded to cells), t + 2h]: the clamp
     is the grid boundary and the bent beam stays inside. The end load P = k_max EI / L^2 is
@@ -732,7 +736,7 @@ def cantilever_scene(
         effects.append(GhostPenalty(ghost))
     scene = Scene(grid=grid, points=points, material=LinearElastic(E, 0.0),
                         effects=effects, scheme=scheme, loading=Loading(steps=steps),
-                        name="cantilever")
+                        name="cantilever", small_supports=small_supports)
     info = {"ids": ids, "X_load": float(points.x0[last, 0].mean()), "EI": EI, "P": P,
             "k_max": k_max, "length": length, "thickness": thickness, "h": h}
     return Problem(scene, info)
