@@ -12,13 +12,13 @@ from __future__ import annotations
 
 import time
 from collections import defaultdict
-from contextlib import closing
+from contextlib import closing, contextmanager
 from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
 
-from gimpx._dolfinx import dolfinx
+from gimpx._dolfinx import MPI, dolfinx
 from gimpx.assembly import StencilAssembler
 from gimpx.errors import ConvergenceError, GimpxError, as_float, as_int
 from gimpx.parallel import migrate
@@ -165,6 +165,12 @@ class Solver:
         self.reactions: dict[str, npt.NDArray[np.float64]] = {}
         self._linear: LinearSolver | None = None
         self._attempt: StepData | None = None  # the data of the last attempted (sub-)step
+        #: reuse the last step's pattern when no point changed its stencil group
+        self.reuse_pattern = True
+        #: how many steps reused the last step's pattern
+        self.pattern_reuses = 0
+        self._kept: StencilAssembler | None = None
+        self._kept_key = None
         self._ksp = self.linear.ksp
         if not self.points.state:
             self.points.state = self.material.initial_state(self.points.count)
@@ -194,8 +200,14 @@ class Solver:
             self._description = self._linear.description
         return self._linear
 
+    def _drop_kept(self) -> None:
+        if self._kept is not None:
+            self._kept.destroy()
+            self._kept, self._kept_key = None, None
+
     def close(self) -> None:
         """Destroy the PETSc objects the solver owns."""
+        self._drop_kept()
         if self._linear is not None:
             self._linear.destroy()
             self._linear = None
@@ -334,7 +346,7 @@ class Solver:
                 term.begin_step(data)
         with self.timer("assembly"):
             data.assembler = self._assembler(data)
-        with closing(data.assembler) as asm:  # the matrix and vectors go on every path
+        with self._owned(data.assembler) as asm:  # destroyed on every path, unless kept
             with self.timer("assembly"):
                 unit_load = self._unit_load(data)
             lam, dofs, target = self.control.begin(grid, self.terms, self.load_factor,
@@ -351,10 +363,48 @@ class Solver:
         self.path = path
         return result.iterations, result.residuals, n_active, self.linear.iterations
 
+    def _owned(self, asm: StencilAssembler):
+        """The step's assembler as a context: closed at the end of the step (also when it
+        fails) unless it is the one kept for the next step (:meth:`_assembler`); a kept one
+        is dropped when the attempt fails, so that a cut starts from a fresh matrix."""
+        return self._kept_unless_failed(asm) if asm is self._kept else closing(asm)
+
+    @contextmanager
+    def _kept_unless_failed(self, asm: StencilAssembler):
+        try:
+            yield asm
+        except BaseException:
+            self._drop_kept()
+            raise
+
     def _assembler(self, data: StepData) -> StencilAssembler:
         """The step's matrix and vectors: the stencil pattern, the terms' constant blocks,
-        the extra field and the points whose coupled blocks the pattern starts with."""
+        the extra field and the points whose coupled blocks the pattern starts with.
+
+        A step without constant blocks and without an extra field whose points start their
+        stencils at the same nodes as the last step's (the same stencil groups: no point
+        crossed into another group) reuses the last step's assembler, pattern and PETSc
+        matrix; the values are inserted anew in every iteration. ``reuse_pattern = False``
+        turns that off.
+        """
         extra = [b for b in (t.constant_blocks(data) for t in self.terms) if b is not None]
+        simple = not extra and not self.fields
+        if self.grid.comm.size > 1:  # a rank may have constant blocks where another has none
+            simple = self.grid.comm.allreduce(bool(simple), op=MPI.LAND)
+        key = (data.stencil.lattice[:, 0], tuple(data.stencil.widths))
+        if simple and self.reuse_pattern and self._kept is not None:
+            same = (self._kept_key[1] == key[1]
+                    and np.array_equal(self._kept_key[0], key[0]))
+            if self.grid.comm.size > 1:  # the pattern is collective: every rank or none
+                same = self.grid.comm.allreduce(bool(same), op=MPI.LAND)
+            if same:
+                self.pattern_reuses += 1
+                return self._kept
+        self._drop_kept()
+        if simple and self.reuse_pattern:
+            self._kept = StencilAssembler(self.grid, data.stencil, None, None, extra)
+            self._kept_key = (key[0].copy(), key[1])
+            return self._kept
         coupled = None
         for term in self.terms:
             points = term.pattern_points(data)
