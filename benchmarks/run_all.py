@@ -14,7 +14,7 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 BENCHMARKS = ("accuracy_vs_time", "physics_cost", "throughput_vs_dolfinx", "scaling",
-              "strong_scaling", "material_update")
+              "strong_scaling", "material_update", "pattern_reuse")
 
 
 def main(argv: list[str] | None = None) -> int:
