@@ -433,35 +433,28 @@ class Solver:
         let every term keep its converged iterate."""
         points, dim, step, stencil = self.points, self.grid.dim, data.step, data.stencil
         du, trial = result.iterate.du, result.iterate.trial
-        if not self.scene.move_points:
-            points.F, points.stress, points.strain = trial.F, trial.stress, trial.strain
-            if trial.state:
-                points.state = trial.state
-            self.increment.x.array[:] = du.ravel()
-            self.step_increment.x.array[:] += du.ravel()
-            for term in self.terms:
-                term.commit(data, result.iterate)
-            return
-        x = points.x + stencil.interpolate(du)
-        J = np.linalg.det(trial.F)
-        inverted = self.grid.comm.allreduce(int(np.sum(J <= 0.0)))
-        if inverted:
-            raise ConvergenceError(f"{inverted} points inverted (det F <= 0)")
-        half_width = points.half_width
-        if self.scene.scheme == "cpgimp":
-            half_width = points.half_width0 * right_stretch_diagonal(trial.F, dim)
-        moved = MaterialPoints(x=x, half_width=half_width, volume=points.volume0 * J,
-                               mass=points.mass, x0=points.x0, ids=points.ids)
-        check_points_in_grid(self.grid, moved, step)
-        points.x, points.half_width, points.volume = x, half_width, moved.volume
+        moving = self.scene.move_points
+        if moving:
+            x = points.x + stencil.interpolate(du)
+            J = np.linalg.det(trial.F)
+            inverted = self.grid.comm.allreduce(int(np.sum(J <= 0.0)))
+            if inverted:
+                raise ConvergenceError(f"{inverted} points inverted (det F <= 0)")
+            half_width = points.half_width
+            if self.scene.scheme == "cpgimp":
+                half_width = points.half_width0 * right_stretch_diagonal(trial.F, dim)
+            moved = MaterialPoints(x=x, half_width=half_width, volume=points.volume0 * J,
+                                   mass=points.mass, x0=points.x0, ids=points.ids)
+            check_points_in_grid(self.grid, moved, step)
+            points.x, points.half_width, points.volume = x, half_width, moved.volume
+            if trial.be is not None:
+                points.be = trial.be
         points.F, points.stress, points.strain = trial.F, trial.stress, trial.strain
-        if trial.be is not None:
-            points.be = trial.be
         if trial.state:
             points.state = trial.state
         self.increment.x.array[:] = du.ravel()
         self.step_increment.x.array[:] += du.ravel()
         for term in self.terms:
             term.commit(data, result.iterate)
-        if self.grid.comm.size > 1:  # particles that left this rank's cells go to their owner
+        if moving and self.grid.comm.size > 1:  # points that left this rank's cells move
             self.points = self.scene.points = migrate(self.grid, points)
