@@ -4,12 +4,17 @@ compare it with)."""
 
 from __future__ import annotations
 
+from contextlib import contextmanager
+
 try:
     import numba
 except ImportError:  # pragma: no cover - numba is a dependency; the fallback stays tested
     numba = None
 
 SMALL = 2000  # below this many points numpy beats the compiled kernels' call overhead
+# below this many points the compiled kernels run on one thread: a parallel region costs
+# 10-100 us on an idle machine and 5-30 ms when other work keeps the cores busy
+PARALLEL = 100_000
 
 
 def use_compiled(n: int, compiled: bool | None, small: int = SMALL) -> bool:
@@ -29,3 +34,26 @@ def use_compiled(n: int, compiled: bool | None, small: int = SMALL) -> bool:
     if compiled and numba is None:  # pragma: no cover
         raise ImportError("the compiled kernels need numba (pip install numba)")
     return compiled
+
+
+@contextmanager
+def threads_for(n: int, parallel: int = PARALLEL):
+    """numba's threads for a kernel over ``n`` points: one below ``parallel``.
+
+    Args:
+        n: the number of points.
+        parallel: the size from which the kernel runs on all of numba's threads (callers
+            pass their module's ``PARALLEL``, which tests may lower).
+
+    Yields:
+        The number of threads the kernel runs on.
+    """
+    threads = numba.get_num_threads()
+    if n >= parallel or threads == 1:
+        yield threads
+        return
+    numba.set_num_threads(1)
+    try:
+        yield 1
+    finally:
+        numba.set_num_threads(threads)

@@ -12,17 +12,18 @@ installations without numba.
 
 from __future__ import annotations
 
-from contextlib import contextmanager
-
 import numpy as np
 import numpy.typing as npt
 
-from gimpx.dispatch import SMALL, numba, use_compiled  # noqa: F401 - re-exported
+from gimpx.dispatch import (  # noqa: F401 - SMALL and PARALLEL re-exported
+    PARALLEL,
+    SMALL,
+    numba,
+    threads_for,
+    use_compiled,
+)
 
 CHUNK = 65536
-# below this many points the compiled kernels run on one thread: a parallel region costs
-# 10-100 us on an idle machine and 5-30 ms when other work keeps the cores busy
-PARALLEL = 100_000
 
 
 def particle_stiffness(gradients, tangent, volume) -> npt.NDArray[np.float64]:
@@ -356,20 +357,6 @@ if numba is not None:
 
 
 
-@contextmanager
-def _threads_for(n: int):
-    """numba's threads for a kernel over ``n`` points: one below ``PARALLEL``."""
-    threads = numba.get_num_threads()
-    if n >= PARALLEL or threads == 1:
-        yield threads
-        return
-    numba.set_num_threads(1)
-    try:
-        yield 1
-    finally:
-        numba.set_num_threads(threads)
-
-
 def sum_pairs_numpy(k_groups, position, out) -> npt.NDArray[np.float64]:
     """Group matrices (G, nn*d, nn*d) summed onto the unique pairs: out[position[g, a, b]]
     (n_pairs, d, d) = sum of the (a, b) node blocks (one ``bincount`` per component)."""
@@ -390,7 +377,7 @@ def sum_pairs(k_groups, position, slabs, out,
     """:func:`sum_pairs_numpy`, compiled (slab-parallel) for large problems."""
     if not use_compiled(k_groups.shape[0] * 4, compiled):
         return sum_pairs_numpy(k_groups, position, out)
-    with _threads_for(k_groups.shape[0] * 4):
+    with threads_for(k_groups.shape[0] * 4, PARALLEL):
         _scatter_groups(np.ascontiguousarray(k_groups), position, slabs, out)
     return out
 
@@ -417,7 +404,7 @@ def pair_stiffness(gradients, tangent, volume, order, starts, position, slabs, o
         nz_index, nz_value, sym = shared_tangent_entries(tangent)
     else:
         nz_index, nz_value, sym = np.zeros((0, 4), np.int64), np.zeros(0), True
-    with _threads_for(gradients.shape[0]):
+    with threads_for(gradients.shape[0], PARALLEL):
         _pair_stiffness(np.ascontiguousarray(gradients), tangent, np.ascontiguousarray(volume),
                         order, starts, position, slabs, nz_index, nz_value, shared, sym, out)
     return out
@@ -440,7 +427,7 @@ def particle_force(gradients, stress, volume,
         return particle_force_numpy(gradients, stress, volume)
     n, nn, d = gradients.shape
     out = np.empty((n, nn * d))
-    with _threads_for(n):
+    with threads_for(n, PARALLEL):
         _particle_force(np.ascontiguousarray(gradients), np.ascontiguousarray(stress),
                         np.ascontiguousarray(volume), out)
     return out
@@ -457,7 +444,7 @@ def dof_vector(local, dofs, n_dofs: int, compiled: bool | None = None) -> npt.ND
     if not use_compiled(local.shape[0], compiled):
         return dof_vector_numpy(local, dofs, n_dofs)
     out = np.empty(n_dofs)
-    with _threads_for(local.shape[0]) as threads:
+    with threads_for(local.shape[0], PARALLEL) as threads:
         buffers = np.empty((threads, n_dofs))
         _dof_vector(np.ascontiguousarray(local, dtype=float), np.ascontiguousarray(dofs),
                     buffers, out)
@@ -471,7 +458,7 @@ def force_vector(gradients, stress, volume, dofs, n_dofs: int,
     if not use_compiled(gradients.shape[0], compiled):
         return dof_vector_numpy(particle_force_numpy(gradients, stress, volume), dofs, n_dofs)
     out = np.empty(n_dofs)
-    with _threads_for(gradients.shape[0]) as threads:
+    with threads_for(gradients.shape[0], PARALLEL) as threads:
         buffers = np.empty((threads, n_dofs))
         _force_vector(np.ascontiguousarray(gradients), np.ascontiguousarray(stress),
                       np.ascontiguousarray(volume), np.ascontiguousarray(dofs), buffers, out)

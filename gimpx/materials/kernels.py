@@ -29,18 +29,13 @@ at all (small problems and installations without numba take the numpy references
 
 from __future__ import annotations
 
-from contextlib import contextmanager
-
 import numpy as np
 import numpy.typing as npt
 
-from gimpx.dispatch import numba
+from gimpx.dispatch import PARALLEL, numba, threads_for
 
 Array = npt.NDArray[np.float64]
 
-#: below this many points the kernels run on one thread (a parallel region costs 10-100 us
-#: on an idle machine and milliseconds when other work keeps the cores busy)
-PARALLEL = 100_000
 #: points per parallel work item (scratch arrays are allocated once per chunk)
 CHUNK = 512
 #: must equal gimpx.kinematics.hencky._CLOSE (checked by the tests)
@@ -50,27 +45,6 @@ _MAX_SWEEPS = 50
 
 # status codes of the Hencky kernel (per point)
 OK, INVERTED_STEP, INVERTED, NOT_SPD, NOT_FINITE = 0, 1, 2, 3, 4
-
-
-@contextmanager
-def threads_for(n: int):
-    """numba's threads for a kernel over ``n`` points: one below ``PARALLEL``.
-
-    Args:
-        n: the number of points.
-
-    Yields:
-        The number of threads the kernel runs on.
-    """
-    threads = numba.get_num_threads()
-    if n >= PARALLEL or threads == 1:
-        yield threads
-        return
-    numba.set_num_threads(1)
-    try:
-        yield 1
-    finally:
-        numba.set_num_threads(threads)
 
 
 if numba is not None:
@@ -462,7 +436,7 @@ def linear_elastic_small(strain: Array, lam: float, mu: float, E: float, dim: in
     """
     strain = _c(strain)
     stress = np.empty_like(strain)
-    with threads_for(strain.shape[0]):
+    with threads_for(strain.shape[0], PARALLEL):
         _le_small(strain, float(lam), float(mu), float(E), int(dim), stress)
     return stress
 
@@ -492,7 +466,7 @@ def von_mises_small(eps_e: Array, plastic_strain: Array, eq_plastic_strain: Arra
     ep_new = np.array(plastic_strain, dtype=np.float64, order="C", copy=True)
     a_new = np.empty(n)
     a_n, sy0 = _c(eq_plastic_strain), _c(sigma_y0)
-    with threads_for(n):
+    with threads_for(n, PARALLEL):
         if dim == 1:
             _vm_uniaxial(eps_e, a_n, sy0, E, h, r, sy, stress, tangent, eps_new, ep_new, a_new)
         else:
@@ -542,7 +516,7 @@ def hencky_von_mises(grad_du: Array, gradients_n: Array, F_n: Array, be_n: Array
         "elastic_strain": np.empty((n, 3, 3)),
         "status": np.empty(n, dtype=np.int8),
     }
-    with threads_for(n):
+    with threads_for(n, PARALLEL):
         _hencky(grad_du, gradients_n, _c(F_n), _c(be_n), _c(volume_n), _c(plastic_strain),
                 _c(eq_plastic_strain), _c(sigma_y0), K, mu, h, r, sy, bool(plastic), int(dim),
                 out["stress"], out["tangent"].reshape(n, dim**4), out["gradients"], out["volume"],
