@@ -60,3 +60,18 @@ value = {-top_displacement}
 [loading]
 steps = {steps}
 {solver}"""
+
+
+@pytest.fixture
+def global_options():
+    """PETSc's global options database, restored after the test."""
+    from gimpx._dolfinx import PETSc
+
+    options = PETSc.Options()
+    before = options.getAll()
+    yield options
+    for key in list(options.getAll()):
+        if key not in before:
+            options.delValue(key)
+    for key, value in before.items():
+        options[key] = value

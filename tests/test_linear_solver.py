@@ -22,17 +22,7 @@ from gimpx.solver.linear import (
 ROOT = Path(__file__).resolve().parents[1]
 
 
-@pytest.fixture(autouse=True)
-def global_options():
-    """PETSc's global options database, restored after the test."""
-    options = PETSc.Options()
-    before = options.getAll()
-    yield options
-    for key in list(options.getAll()):
-        if key not in before:
-            options.delValue(key)
-    for key, value in before.items():
-        options[key] = value
+pytestmark = pytest.mark.usefixtures("global_options")  # every test restores the database
 
 
 def gimpx_options(options) -> dict:

@@ -11,16 +11,6 @@ from gimpx.errors import GimpxError
 from gimpx.problems import self_weight_column
 
 
-@pytest.fixture
-def global_options():
-    options = PETSc.Options()
-    before = options.getAll()
-    yield options
-    for key in list(options.getAll()):
-        if key not in before:
-            options.delValue(key)
-
-
 def test_global_options_reach_the_solver(global_options):
     global_options["gimpx_ksp_type"] = "cg"
     global_options["gimpx_pc_type"] = "jacobi"
