@@ -132,8 +132,11 @@ def check_frictional(E: float, nu: float, cohesion: float, phi: float, psi: floa
         )
 
 
-class DruckerPrager(Material):
-    """Drucker-Prager cone with the apex return, non-associated flow and cohesion hardening.
+class FrictionalMaterial(Material):
+    """What the frictional materials share (Drucker-Prager, Mohr-Coulomb): the elastic and
+    strength parameters, the state (plastic strain, equivalent plastic strain a, per-point
+    initial cohesion), the cohesion law c(a) = max(c0 + H a, residual_cohesion), and the
+    small-strain update through the return map of ``update_elastic``.
 
     Args:
         E: Young's modulus.
@@ -141,28 +144,24 @@ class DruckerPrager(Material):
         cohesion: c0, the initial cohesion (> 0).
         friction_angle: phi in degrees, [0, 90).
         dilation_angle: psi in degrees, [0, phi]; None means psi = phi (associated).
-        match: the cone's fit to Mohr-Coulomb: "plane_strain", "outer" or "inner".
         hardening: H = dc / da, the cohesion's slope in the equivalent plastic strain a.
         residual_cohesion: the floor of c under softening.
     """
 
-    name = "drucker_prager"
     linear = False
 
     def __init__(self, E: float, nu: float, cohesion: float, friction_angle: float,
-                 dilation_angle: float | None = None, match: str = "plane_strain",
-                 hardening: float = 0.0, residual_cohesion: float = 0.0) -> None:
+                 dilation_angle: float | None = None, hardening: float = 0.0,
+                 residual_cohesion: float = 0.0) -> None:
         self.E = float(E)
         self.nu = float(nu)
         self.cohesion = float(cohesion)
         self.friction_angle = float(friction_angle)
         self.dilation_angle = self.friction_angle if dilation_angle is None \
             else float(dilation_angle)
-        self.match = str(match)
         self.hardening = float(hardening)
         self.residual_cohesion = float(residual_cohesion)
 
-    # -- parameters ----------------------------------------------------------------------------
     @property
     def bulk_modulus(self) -> float:
         """K = E / (3 (1 - 2 nu))."""
@@ -172,30 +171,6 @@ class DruckerPrager(Material):
     def shear_modulus(self) -> float:
         """G = E / (2 (1 + nu))."""
         return self.E / (2.0 * (1.0 + self.nu))
-
-    @property
-    def constants(self) -> tuple[float, float, float]:
-        """(eta, xi, eta_bar) of the fit named by ``match``."""
-        eta, xi = cone_constants(self.friction_angle, self.match)
-        eta_bar, _ = cone_constants(self.dilation_angle, self.match)
-        return eta, xi, eta_bar
-
-    def check(self) -> None:
-        """Raise GimpxError naming the first invalid parameter."""
-        if self.match not in MATCHES:
-            raise GimpxError(
-                f"unknown Drucker-Prager match {self.match!r}: use one of {', '.join(MATCHES)}."
-            )
-        check_frictional(self.E, self.nu, self.cohesion, self.friction_angle,
-                         self.dilation_angle, self.hardening, self.residual_cohesion)
-        eta, xi, eta_bar = self.constants
-        G, K = self.shear_modulus, self.bulk_modulus
-        if G + K * eta * eta_bar + xi * xi * min(self.hardening, 0.0) <= 0.0:
-            raise GimpxError(
-                f"the softening modulus hardening = {self.hardening} is too negative: "
-                "G + K eta eta_bar + xi^2 hardening <= 0, so the return map has no unique "
-                f"solution; use hardening > {-(G + K * eta * eta_bar) / xi ** 2:g}."
-            )
 
     def initial_state(self, n: int) -> dict[str, Array]:
         """Zero plastic strain (n, 3, 3) and equivalent plastic strain (n,), and the per-point
@@ -226,6 +201,89 @@ class DruckerPrager(Material):
         return np.maximum(cohesion0 + self.hardening * eq_plastic_strain,
                           self.residual_cohesion)
 
+    def update(self, strain: Array, state: dict[str, Array], dim: int) -> MaterialResponse:
+        """Response to the trial total strain (N, 3, 3): trial elastic = strain - eps_p_n.
+
+        Args:
+            strain: the trial total strain (N, 3, 3).
+            state: the state committed at the end of the last step (never written into).
+            dim: 1 (uniaxial stress), 2 (plane strain) or 3.
+
+        Returns:
+            A :class:`gimpx.MaterialResponse` (stress, tangent, trial state, elastic strain).
+        """
+        self._check_state(state, strain.shape[0])
+        return self.update_elastic(strain - state["plastic_strain"], state, dim)
+
+    def _check_state(self, state: dict[str, Array], n: int) -> None:
+        missing = [key for key in _STATE_KEYS if key not in state]
+        if missing:
+            raise GimpxError(
+                f"the {type(self).__name__} state lacks {missing}; start it with "
+                f"{type(self).__name__}.initial_state(n)."
+            )
+        shapes = {"plastic_strain": (n, 3, 3), "eq_plastic_strain": (n,), "cohesion0": (n,)}
+        for key, shape in shapes.items():
+            if np.shape(state[key]) != shape:
+                raise GimpxError(
+                    f"state['{key}'] has shape {np.shape(state[key])}, expected {shape} "
+                    f"for {n} points."
+                )
+        c0 = state["cohesion0"]
+        if not np.all(np.isfinite(c0)) or np.any(c0 < 0.0):
+            raise GimpxError(
+                "state['cohesion0'] (the per-point initial cohesion) must be finite and >= 0."
+            )
+
+
+class DruckerPrager(FrictionalMaterial):
+    """Drucker-Prager cone with the apex return, non-associated flow and cohesion hardening.
+
+    Args:
+        E: Young's modulus.
+        nu: Poisson's ratio.
+        cohesion: c0, the initial cohesion (> 0).
+        friction_angle: phi in degrees, [0, 90).
+        dilation_angle: psi in degrees, [0, phi]; None means psi = phi (associated).
+        match: the cone's fit to Mohr-Coulomb: "plane_strain", "outer" or "inner".
+        hardening: H = dc / da, the cohesion's slope in the equivalent plastic strain a.
+        residual_cohesion: the floor of c under softening.
+    """
+
+    name = "drucker_prager"
+
+    def __init__(self, E: float, nu: float, cohesion: float, friction_angle: float,
+                 dilation_angle: float | None = None, match: str = "plane_strain",
+                 hardening: float = 0.0, residual_cohesion: float = 0.0) -> None:
+        super().__init__(E, nu, cohesion, friction_angle, dilation_angle, hardening,
+                         residual_cohesion)
+        self.match = str(match)
+
+    # -- parameters ----------------------------------------------------------------------------
+    @property
+    def constants(self) -> tuple[float, float, float]:
+        """(eta, xi, eta_bar) of the fit named by ``match``."""
+        eta, xi = cone_constants(self.friction_angle, self.match)
+        eta_bar, _ = cone_constants(self.dilation_angle, self.match)
+        return eta, xi, eta_bar
+
+    def check(self) -> None:
+        """Raise GimpxError naming the first invalid parameter."""
+        if self.match not in MATCHES:
+            raise GimpxError(
+                f"unknown Drucker-Prager match {self.match!r}: use one of {', '.join(MATCHES)}."
+            )
+        check_frictional(self.E, self.nu, self.cohesion, self.friction_angle,
+                         self.dilation_angle, self.hardening, self.residual_cohesion)
+        eta, xi, eta_bar = self.constants
+        G, K = self.shear_modulus, self.bulk_modulus
+        if G + K * eta * eta_bar + xi * xi * min(self.hardening, 0.0) <= 0.0:
+            raise GimpxError(
+                f"the softening modulus hardening = {self.hardening} is too negative: "
+                "G + K eta eta_bar + xi^2 hardening <= 0, so the return map has no unique "
+                f"solution; use hardening > {-(G + K * eta * eta_bar) / xi ** 2:g}."
+            )
+
     def yield_function(self, stress: Array, state: dict[str, Array]) -> Array:
         """f = sqrt(J2) + eta p - xi c(a) (N,) for stresses (N, 3, 3).
 
@@ -244,20 +302,6 @@ class DruckerPrager(Material):
         return sqrt_j2 + eta * p - xi * c
 
     # -- return map ----------------------------------------------------------------------------
-    def update(self, strain: Array, state: dict[str, Array], dim: int) -> MaterialResponse:
-        """Response to the trial total strain (N, 3, 3): trial elastic = strain - eps_p_n.
-
-        Args:
-            strain: the trial total strain (N, 3, 3).
-            state: the state committed at the end of the last step (never written into).
-            dim: 1 (uniaxial stress), 2 (plane strain) or 3.
-
-        Returns:
-            A :class:`gimpx.MaterialResponse` (stress, tangent, trial state, elastic strain).
-        """
-        self._check_state(state, strain.shape[0])
-        return self.update_elastic(strain - state["plastic_strain"], state, dim)
-
     def update_elastic(self, elastic_strain: Array, state: dict[str, Array],
                        dim: int) -> MaterialResponse:
         """Return map from the trial elastic strain (N, 3, 3) and the state of step n.
@@ -384,22 +428,3 @@ class DruckerPrager(Material):
             tangent[ia] = dpde[:, None, None, None, None] * one_one[None]
         return stress, tangent, plastic
 
-    def _check_state(self, state: dict[str, Array], n: int) -> None:
-        missing = [key for key in _STATE_KEYS if key not in state]
-        if missing:
-            raise GimpxError(
-                f"the {type(self).__name__} state lacks {missing}; start it with "
-                f"{type(self).__name__}.initial_state(n)."
-            )
-        shapes = {"plastic_strain": (n, 3, 3), "eq_plastic_strain": (n,), "cohesion0": (n,)}
-        for key, shape in shapes.items():
-            if np.shape(state[key]) != shape:
-                raise GimpxError(
-                    f"state['{key}'] has shape {np.shape(state[key])}, expected {shape} "
-                    f"for {n} points."
-                )
-        c0 = state["cohesion0"]
-        if not np.all(np.isfinite(c0)) or np.any(c0 < 0.0):
-            raise GimpxError(
-                "state['cohesion0'] (the per-point initial cohesion) must be finite and >= 0."
-            )

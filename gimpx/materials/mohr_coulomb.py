@@ -41,19 +41,18 @@ import numpy as np
 import numpy.typing as npt
 
 from gimpx.errors import GimpxError
-from gimpx.materials.base import Material, MaterialResponse
-from gimpx.materials.drucker_prager import YIELD_TOLERANCE, check_frictional
+from gimpx.materials.base import MaterialResponse
+from gimpx.materials.drucker_prager import YIELD_TOLERANCE, FrictionalMaterial, check_frictional
 
 Array = npt.NDArray[np.float64]
 
-_STATE_KEYS = ("plastic_strain", "eq_plastic_strain", "cohesion0")
 #: relative gap of principal trial strains below which G_ab takes its limit
 EQUAL_GAP = 1e-9
 #: return regions, as reported by :meth:`MohrCoulomb.regions`
 ELASTIC, MAIN_PLANE, EDGE_COMPRESSION, EDGE_EXTENSION, APEX = 0, 1, 2, 3, 4
 
 
-class MohrCoulomb(Material):
+class MohrCoulomb(FrictionalMaterial):
     """Mohr-Coulomb with plane, edge and apex returns, non-associated flow, cohesion hardening.
 
     Args:
@@ -67,29 +66,6 @@ class MohrCoulomb(Material):
     """
 
     name = "mohr_coulomb"
-    linear = False
-
-    def __init__(self, E: float, nu: float, cohesion: float, friction_angle: float,
-                 dilation_angle: float | None = None, hardening: float = 0.0,
-                 residual_cohesion: float = 0.0) -> None:
-        self.E = float(E)
-        self.nu = float(nu)
-        self.cohesion = float(cohesion)
-        self.friction_angle = float(friction_angle)
-        self.dilation_angle = self.friction_angle if dilation_angle is None \
-            else float(dilation_angle)
-        self.hardening = float(hardening)
-        self.residual_cohesion = float(residual_cohesion)
-
-    @property
-    def bulk_modulus(self) -> float:
-        """K = E / (3 (1 - 2 nu))."""
-        return self.E / (3.0 * (1.0 - 2.0 * self.nu))
-
-    @property
-    def shear_modulus(self) -> float:
-        """G = E / (2 (1 + nu))."""
-        return self.E / (2.0 * (1.0 + self.nu))
 
     def check(self) -> None:
         """Raise GimpxError naming the first invalid parameter."""
@@ -106,35 +82,6 @@ class MohrCoulomb(Material):
                 f"{-a / (4.0 * cos2):g}."
             )
 
-    def initial_state(self, n: int) -> dict[str, Array]:
-        """Zero plastic strain (n, 3, 3) and equivalent plastic strain (n,), and the per-point
-        initial cohesion ``cohesion0`` = cohesion (n,).
-
-        Args:
-            n: the number of points.
-
-        Returns:
-            name -> (n, ...) arrays.
-        """
-        return {
-            "plastic_strain": np.zeros((n, 3, 3)),
-            "eq_plastic_strain": np.zeros(n),
-            "cohesion0": np.full(n, self.cohesion),
-        }
-
-    def cohesion_of(self, eq_plastic_strain: Array, cohesion0: Array) -> Array:
-        """c(a) = max(c0 + H a, residual_cohesion) (N,).
-
-        Args:
-            eq_plastic_strain: the equivalent plastic strain (N,).
-            cohesion0: the initial cohesion of each point (N,).
-
-        Returns:
-            (N,) cohesions.
-        """
-        return np.maximum(cohesion0 + self.hardening * eq_plastic_strain,
-                          self.residual_cohesion)
-
     def yield_function(self, stress: Array, state: dict[str, Array]) -> Array:
         """The main-plane f_13 = (s1 - s3) + (s1 + s3) sin(phi) - 2 c cos(phi) (N,), which is
         the largest of the six planes (the Mohr-Coulomb yield function).
@@ -150,20 +97,6 @@ class MohrCoulomb(Material):
         sp, cp = np.sin(np.radians(self.friction_angle)), np.cos(np.radians(self.friction_angle))
         c = self.cohesion_of(state["eq_plastic_strain"], state["cohesion0"])
         return (s[:, 2] - s[:, 0]) + (s[:, 2] + s[:, 0]) * sp - 2.0 * c * cp
-
-    def update(self, strain: Array, state: dict[str, Array], dim: int) -> MaterialResponse:
-        """Response to the trial total strain (N, 3, 3): trial elastic = strain - eps_p_n.
-
-        Args:
-            strain: the trial total strain (N, 3, 3).
-            state: the state committed at the end of the last step (never written into).
-            dim: 1 (uniaxial stress), 2 (plane strain) or 3.
-
-        Returns:
-            A :class:`gimpx.MaterialResponse` (stress, tangent, trial state, elastic strain).
-        """
-        self._check_state(state, strain.shape[0])
-        return self.update_elastic(strain - state["plastic_strain"], state, dim)
 
     def update_elastic(self, elastic_strain: Array, state: dict[str, Array],
                        dim: int) -> MaterialResponse:
@@ -338,26 +271,6 @@ class MohrCoulomb(Material):
         DNs = np.stack(DN, axis=1)  # (3, m)
         gD = np.stack([De @ g for g in gs])  # (m, 3)
         Dp[idx] = De[None] - np.einsum("ia,pab,bj->pij", DNs, Minv, gD)
-
-    def _check_state(self, state: dict[str, Array], n: int) -> None:
-        missing = [key for key in _STATE_KEYS if key not in state]
-        if missing:
-            raise GimpxError(
-                f"the MohrCoulomb state lacks {missing}; start it with "
-                "MohrCoulomb.initial_state(n)."
-            )
-        shapes = {"plastic_strain": (n, 3, 3), "eq_plastic_strain": (n,), "cohesion0": (n,)}
-        for key, shape in shapes.items():
-            if np.shape(state[key]) != shape:
-                raise GimpxError(
-                    f"state['{key}'] has shape {np.shape(state[key])}, expected {shape} "
-                    f"for {n} points."
-                )
-        c0 = state["cohesion0"]
-        if not np.all(np.isfinite(c0)) or np.any(c0 < 0.0):
-            raise GimpxError(
-                "state['cohesion0'] (the per-point initial cohesion) must be finite and >= 0."
-            )
 
 
 def _rotate_tangent(e: Array, sig: Array, Dp: Array, q: Array) -> Array:
