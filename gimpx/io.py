@@ -540,6 +540,7 @@ class OutputWriter:
                     "active_nodes": r.active_nodes,
                     "reactions": r.reactions,
                     "linear_iterations": list(r.linear_iterations),
+                    **({"terms": r.terms} if r.terms else {}),
                 }
                 for r in solver.history
             ],

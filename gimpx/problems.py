@@ -157,7 +157,7 @@ def column_error(target: Problem | Scene | PreparedScene | MaterialPoints,
 def softening_bar_problem(
     cells: int,
     points_per_cell: int = 4,
-    gradient_c: float | None = None,
+    gradient: bool = False,
     length: float = 10.0,
     E: float = 1000.0,
     sigma_y: float = 1.0,
@@ -167,58 +167,81 @@ def softening_bar_problem(
     end_displacement: float = 0.0125,
     steps: int = 25,
     scheme: str = "ugimp",
-    gradient_form: str = "gradient",
-    plastic_strain: str = "cell",
+    modulus: float | None = None,
+    offset: float = 0.0,
+    move_points: bool = False,
 ) -> Problem:
     """A 1D bar (uniaxial stress) fixed at x = 0 and compressed by a prescribed displacement at
-    x = L, with a weak zone of width ``weak_width`` in the middle (lower sigma_y) and linear
-    softening. With ``gradient_c`` the gradient-plasticity effect is on (points fixed: the
-    small-strain theory); ``GradientPlasticity.from_band_width(weak_width, H)`` gives the c for
-    which the analytical plastic zone is exactly the weak zone; ``gradient_form`` and
-    ``plastic_strain`` are its ``form`` and ``plastic_strain`` options.
+    x = L, with a weak zone of width ``weak_width`` centred at L/2 + ``offset`` (lower
+    sigma_y) and linear softening. With ``gradient`` the gradient-plasticity effect is on,
+    with the c whose 1D plastic zone is exactly the weak zone
+    (:meth:`GradientPlasticity.from_band_width`, coupling ``modulus``).
+
+    Args:
+        cells: grid cells along the bar.
+        points_per_cell: points per cell.
+        gradient: add the gradient effect.
+        length, E, sigma_y, sigma_y_weak, hardening, weak_width: the bar.
+        end_displacement: the end shortening at the last step.
+        steps: load steps.
+        scheme: the GIMP scheme.
+        modulus: the coupling modulus H_chi (None: the default).
+        offset: the weak zone's shift from the middle of the bar.
+        move_points: whether the points move (updated Lagrangian).
 
     Returns:
-        The scene and ``{"length", "E", "sigma_y_weak", "H", "w", "end_displacement"}`` (the
-        arguments of :func:`softening_bar_stress` and :func:`softening_bar_kappa`).
+        The scene and ``{"length", "E", "sigma_y_weak", "H", "w", "end_displacement",
+        "centre"}`` (``w`` the effective width of :func:`softening_bar_stress`: the weak
+        width for the local model, :meth:`GradientPlasticity.effective_width` with the
+        gradient effect).
     """
     grid = BackgroundGrid.box([0.0], [length], [cells])
     points = MaterialPoints.seed(grid, points_per_cell, 0.0)
     material = VonMises(E, 0.0, sigma_y, hardening=hardening)
     points.state = material.initial_state(points.count)
-    weak = np.abs(points.x[:, 0] - 0.5 * length) < 0.5 * weak_width
+    centre = 0.5 * length + offset
+    weak = np.abs(points.x[:, 0] - centre) < 0.5 * weak_width
     points.state["sigma_y0"][weak] = sigma_y_weak
     effects = [Dirichlet(0, 0.0, "fixed"),
                Dirichlet(0, length, "displacement", components=[0], value=-end_displacement,
                          name="end")]
-    if gradient_c is not None:
-        effects.append(GradientPlasticity(gradient_c, gradient_form, plastic_strain))
+    width = weak_width
+    if gradient:
+        term = GradientPlasticity.from_band_width(weak_width, hardening, modulus)
+        effects.append(term)
+        width = term.effective_width(hardening)
     scene = Scene(grid=grid, points=points, material=material, effects=effects, scheme=scheme,
-                  move_points=False, loading=Loading(steps=steps), name="softening_bar")
+                  move_points=move_points, loading=Loading(steps=steps), name="softening_bar")
     return Problem(scene, {"length": length, "E": E, "sigma_y_weak": sigma_y_weak,
-                           "H": hardening, "w": weak_width,
-                           "end_displacement": end_displacement})
+                           "H": hardening, "w": width,
+                           "end_displacement": end_displacement, "centre": centre})
 
 
 def softening_bar(*args: Any, **kwargs: Any) -> Scene:
     """The scene of :func:`softening_bar_problem` (same arguments)."""
     return softening_bar_problem(*args, **kwargs).scene
 
+
 def softening_bar_stress(u, length, E, sigma_y_weak, H, w):
-    """Exact |sigma| for end shortening u of the bar whose plastic zone is the weak zone of
-    width w (gradient plasticity with w = 2 pi sqrt(-c/H)): elastic sigma = E u / L up to
-    sigma_y_weak, then from u = sigma L/E + w (sigma - sigma_y_weak)/H."""
+    """Exact |sigma| for end shortening u of the bar whose plastic zone is the weak zone:
+    elastic sigma = E u / L up to sigma_y_weak, then from u = sigma L/E + w (sigma -
+    sigma_y_weak)/H, with w the zone's effective width
+    (:meth:`gimpx.GradientPlasticity.effective_width`)."""
     u = np.asarray(u, dtype=float)
     elastic = E * u / length
     softening = (u + w * sigma_y_weak / H) / (length / E + w / H)
     return np.where(elastic <= sigma_y_weak, elastic, softening)
 
 
-def softening_bar_kappa(x, sigma, length, sigma_y_weak, H, w):
-    """Exact plastic strain profile: kappa = A (1 + cos(2 pi (x - L/2)/w)) in the zone,
-    A = (sigma - sigma_y_weak)/H."""
+def softening_bar_kappa(x, sigma, centre, sigma_y_weak, H, k, theta):
+    """Exact plastic strain profile of the zone |xi| < a = theta / k (xi = x - centre):
+    kappa = (sigma_y_weak - sigma) / -H (1 + cos(k xi) / |cos(theta)|)
+    (:meth:`gimpx.GradientPlasticity.zone`; de Borst & Muehlhaus' A (1 + cos(2 pi xi / w))
+    in the limit theta -> pi)."""
     A = (sigma - sigma_y_weak) / H
-    xi = np.asarray(x) - 0.5 * length
-    return np.where(np.abs(xi) < 0.5 * w, A * (1 + np.cos(2 * np.pi * xi / w)), 0.0)
+    xi = np.asarray(x) - centre
+    return np.where(np.abs(xi) < theta / k, A * (1 + np.cos(k * xi) / abs(np.cos(theta))),
+                    0.0)
 
 
 # -- plane-strain compression of a von Mises block (demos/compression_block.py) -----------------
@@ -571,20 +594,27 @@ def shear_band_block(cells: int, gradient: bool, width: float = SHEAR_BAND_WIDTH
                      points_per_cell: int = SHEAR_BAND_POINTS_PER_CELL,
                      displacements=SHEAR_BAND_DISPLACEMENTS,
                      imperfection: float = SHEAR_BAND_IMPERFECTION,
-                     hardening: float = SHEAR_BAND_H) -> Problem:
+                     hardening: float = SHEAR_BAND_H, empty_cells: int = 0,
+                     residual_yield: float = 0.0, move_points: bool = False,
+                     finite_strain: bool = False) -> Problem:
     """The von Mises block W x H = 1 x 2 (E = 1000, nu = 0.3, sigma_y = 1, linear softening)
     on a ``cells`` x 2 ``cells`` grid between smooth platens, with a weak square (sigma_y0 =
     0.9) of side ``imperfection`` at the corner x = y = 0; the load factor scales the top
     displacement ``max(displacements)``. ``gradient``: add the gradient effect of band width
-    ``width`` (w = 2 pi l).
+    ``width`` (:meth:`GradientPlasticity.from_band_width`). ``empty_cells`` columns of empty
+    cells beyond the free side x = 1 let the material spread (moving points);
+    ``residual_yield`` floors the softening; ``finite_strain`` adds the finite-strain effect.
 
     Returns:
         The scene and ``{"band_width", "H", "displacements"}`` (the band width w = 2 pi l is
         the reference of :func:`band_geometry`'s ``width_half``).
     """
-    grid = BackgroundGrid.box([0.0, 0.0], [1.0, 2.0], [cells, 2 * cells])
-    points = MaterialPoints.seed(grid, points_per_cell, 0.0)
-    material = VonMises(E=1000.0, nu=0.3, sigma_y=1.0, hardening=hardening)
+    h = 1.0 / cells
+    grid = BackgroundGrid.box([0.0, 0.0], [1.0 + empty_cells * h, 2.0],
+                              [cells + empty_cells, 2 * cells])
+    points = MaterialPoints.seed(grid, points_per_cell, 0.0, box=([0.0, 0.0], [1.0, 2.0]))
+    material = VonMises(E=1000.0, nu=0.3, sigma_y=1.0, hardening=hardening,
+                        residual_yield=residual_yield)
     points.state = material.initial_state(points.count)
     weak = (points.x[:, 0] < imperfection) & (points.x[:, 1] < imperfection)
     points.state["sigma_y0"][weak] = 0.9
@@ -594,9 +624,12 @@ def shear_band_block(cells: int, gradient: bool, width: float = SHEAR_BAND_WIDTH
                          name=SHEAR_BAND_TOP)]
     if gradient:
         effects.append(GradientPlasticity.from_band_width(width, hardening))
+    if finite_strain:
+        effects.append(FiniteStrain())
     factors = [float(u) / total for u in displacements]
     scene = Scene(grid=grid, points=points, material=material, effects=effects,
-                  move_points=False, loading=Loading(factors_=factors), name="shear_band")
+                  move_points=move_points, loading=Loading(factors_=factors),
+                  name="shear_band")
     return Problem(scene, {"band_width": width, "H": hardening,
                            "displacements": [float(u) for u in displacements]})
 

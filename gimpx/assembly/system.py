@@ -26,7 +26,7 @@ class StencilAssembler:
     plasticity, the Hermite multiplier field (its own DOLFINx index map); both share one
     monolithic PETSc layout (:func:`gimpx.assembly.pattern.combined_numbering`). Without a
     multiplier field nothing of it is built. With one, the coupled blocks are summed per group
-    of points that share their stencil and their Hermite cell (:meth:`coupled_group_blocks`,
+    of points that share their stencil and their Hermite cell (:meth:`coupled_groups`,
     :func:`gimpx.gradient.kernels.grouped_coupled`), and
     the pattern holds the groups of ``coupled_points`` (the plastic points of the last
     converged step) and of the cells around them; it is rebuilt, with the new groups and their
@@ -116,23 +116,24 @@ class StencilAssembler:
         near = np.flatnonzero(np.any(marked[self.coupled_l_local], axis=1))
         return np.union1d(self.coupled_pattern, near)
 
-    def coupled_group_blocks(self, points: npt.NDArray[np.int64], gradients, volume, h, lap_h,
-                             stress_kappa, yield_strain, yield_kappa, c, grad_h=None,
-                             h_mean=None, yield_kappa_mean=None):
-        """The coupled blocks (seed eqs 30-32, :func:`coupled_blocks`) of the plastic
-        ``points`` summed per group: the groups (G,) and K_ul (G, ne, nh), K_lu (G, nh, ne),
-        K_ll (G, nh, nh). The arrays are of all points; ``grad_h`` None: Laplacian form."""
-        from gimpx.gradient.kernels import grouped_coupled
+    def coupled_groups(self, points: npt.NDArray[np.int64]
+                       ) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int64],
+                                  npt.NDArray[np.int64]]:
+        """The points of a coupled block sum grouped by their shared dofs
+        (:func:`gimpx.gradient.kernels.grouped_coupled`).
 
+        Args:
+            points: the points whose coupled blocks are summed (M,).
+
+        Returns:
+            The groups (G,), the points in group order (M,) and the group starts (G + 1,).
+        """
         g = self.coupled_group_of[points]
         sort = np.argsort(g, kind="stable")
         order, g = points[sort], g[sort]
         first = np.r_[0, np.flatnonzero(np.diff(g)) + 1] if g.size else np.zeros(0, np.int64)
         starts = np.r_[first, g.size].astype(np.int64)
-        blocks = grouped_coupled(gradients, volume, h, lap_h, stress_kappa, yield_strain,
-                                 yield_kappa, c, grad_h, order, starts, h_mean,
-                                 yield_kappa_mean)
-        return g[first], blocks
+        return g[first], order.astype(np.int64), starts
 
     # -- matrix -------------------------------------------------------------------------------
     def _create_matrix(self, coupled: npt.NDArray[np.int64]) -> None:
@@ -216,7 +217,7 @@ class StencilAssembler:
         """Insert the displacement block (:meth:`group_stiffness`: pair blocks, or group
         matrices (n_groups, ne, ne) that are summed onto the pairs here), the
         coupled blocks of the groups ``groups`` (k_ul, k_lu, k_ll from
-        :meth:`coupled_group_blocks`; zeros in the other preallocated groups), and an added
+        :meth:`coupled_groups`; zeros in the other preallocated groups), and an added
         diagonal over the owned rows. A group outside the pattern rebuilds it."""
         if self.hermite is not None:
             groups = np.zeros(0, np.int64) if groups is None else groups

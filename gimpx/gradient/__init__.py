@@ -1,25 +1,22 @@
-"""Gradient elasto-plasticity (seed sec. 3.2): the term (:mod:`~gimpx.gradient.model`: the
-Hermite multiplier field, the point update, the multiplier residual, Kuhn-Tucker) and the
-coupled blocks with their compiled twin (:mod:`~gimpx.gradient.kernels`)."""
+"""Gradient elasto-plasticity (seed sec. 3.2) in its micromorphic form: the term
+(:mod:`~gimpx.gradient.model`: the Hermite field of the nonlocal multiplier, the regularised
+point law, the micro-force balance, the Kuhn-Tucker report) and the coupled blocks with their
+compiled twin (:mod:`~gimpx.gradient.kernels`)."""
 
 from gimpx.gradient.model import (
     FIELD,
-    UNLOADING,
+    MODULUS_FACTOR,
+    GradientLaw,
     GradientPlasticity,
-    GradientResponse,
-    cell_mean,
-    gradient_update,
+    KuhnTucker,
     initial_gradient_state,
-    plastic_set,
 )
 
 __all__ = [
     "FIELD",
-    "UNLOADING",
+    "MODULUS_FACTOR",
+    "GradientLaw",
     "GradientPlasticity",
-    "GradientResponse",
-    "cell_mean",
-    "gradient_update",
+    "KuhnTucker",
     "initial_gradient_state",
-    "plastic_set",
 ]

@@ -1,13 +1,28 @@
-"""Group sums of the coupled blocks of gradient plasticity (seed eqs 30-32).
+"""Group sums of the coupled blocks of gradient plasticity (:mod:`gimpx.gradient.model`).
 
-Particles whose displacement stencils start at the same grid node and that lie in the same
-cell of the Hermite field share all their dofs, the ne displacement dofs and the nh = 4^d
-multiplier dofs, so their blocks K_ul (ne, nh), K_lu (nh, ne) and K_ll (nh, nh) can be summed
-before PETSc sees them: one block per group (about one per cell) instead of one per particle.
-With numba the sums run as one compiled pass, parallel over groups, and no per-particle
-(N, ne, nh) array is formed; without numba the same sums are done with numpy
-(:func:`grouped_coupled_numpy`, the readable reference built on
-:func:`coupled_blocks`).
+With the displacement u (stencil functions N_a, gradients G_a) and the nonlocal variable
+kappa_bar = h^T Lambda on the Hermite field, the residuals of a load step are
+
+    R_u,ai = sum_p v sigma_ij G_aj                               (equilibrium, seed eq 13)
+    R_l,b  = sum_p v (c grad h_b . grad kappa_bar + h_b H_chi (kappa_bar - kappa))
+
+(the micro-force balance of the regularisation), and their coupled blocks per point are
+
+    K_ul[(a,i), b]  = v G_aj S_ij h_b                 S = d sigma / d kappa_bar
+    K_lu[b, (a,k)]  = v M_bkl G_al                    M = -h_b F_kl + geometric terms
+    K_ll[b, c]      = v (c grad h_b . grad h_c + a h_b h_c),   a = H_chi (1 - d kappa / d kbar)
+
+with F = H_chi d kappa / d eps (small strain) or d kappa / d h (finite strain, h = d(dF)
+dF^-1). At finite strain the micro-force balance is integrated over the current
+configuration (v = det(dF) v_n, grad = dF^-T grad_n), whose change with u adds the geometric
+terms M_bkl += r_b delta_kl - c (grad h_b)_k g_l - c g_k (grad h_b)_l, with g = grad kappa_bar
+and r_b = c grad h_b . g + h_b H_chi (kappa_bar - kappa) the point's residual.
+
+Points whose displacement stencils start at the same node and that lie in the same Hermite
+cell share all their dofs (ne displacement and nh = 4^d multiplier dofs), so their blocks are
+summed before PETSc sees them. With numba the sums run as one compiled pass, parallel over
+groups (:func:`grouped_coupled`); :func:`grouped_coupled_numpy` is the readable reference
+built on :func:`coupled_blocks`.
 """
 
 from __future__ import annotations
@@ -20,48 +35,56 @@ from gimpx.dispatch import numba, use_compiled  # numba is None without it
 Array = npt.NDArray[np.float64]
 
 
-def coupled_blocks(gradients, volume, h, lap_h, stress_kappa, yield_strain, yield_kappa, c,
-                   grad_h=None, h_mean=None, yield_kappa_mean=None):
-    """Particle blocks of the coupled system (seed eqs 30-32):
-    K_ul = v G_aj S_ij h_b, K_lu = -v h_b F_kl G_al, K_ll = -v h_b (f_k h_c + c p_c),
-    with S = dsigma/dkappa, F = df/deps, f_k = df/dkappa and c (scalar or per point: zero at
-    elastic points); shapes (N, ne, nh), (N, nh, ne), (N, nh, nh). With the cell-mean plastic
-    strain in the elastic law (``h_mean``: the cell mean of h, ``yield_kappa_mean`` = df/d
-    mean kappa; gimpx.gradient.cell_mean) K_ul = v G S h_mean and K_ll gains
-    -v h_b f_km h_mean_c."""
+def coupled_blocks(gradients: Array, volume: Array, h: Array, grad_h: Array,
+                   stress_kbar: Array, kappa_strain: Array, kbar_kbar: Array, c: float,
+                   grad_kbar: Array | None = None, local: Array | None = None
+                   ) -> tuple[Array, Array, Array]:
+    """The coupled blocks of every point (module docstring).
+
+    Args:
+        gradients: displacement basis gradients G (N, nn, d).
+        volume: point volumes v (N,).
+        h: Hermite values (N, nh).
+        grad_h: Hermite gradients (N, nh, d) (current configuration).
+        stress_kbar: S = d sigma / d kappa_bar (N, d, d).
+        kappa_strain: F = H_chi d kappa / d eps (N, d, d).
+        kbar_kbar: a = H_chi (1 - d kappa / d kappa_bar) (N,).
+        c: the gradient coefficient.
+        grad_kbar: g = grad kappa_bar (N, d), for the geometric terms (finite strain), or
+            None (small strain: no geometric terms).
+        local: H_chi (kappa_bar - kappa) (N,), with ``grad_kbar``.
+
+    Returns:
+        K_ul (N, ne, nh), K_lu (N, nh, ne), K_ll (N, nh, nh), ne = nn d.
+    """
     n, nn, d = gradients.shape
-    gs = np.einsum("paj,pij->pai", gradients, stress_kappa).reshape(n, nn * d)
-    fg = np.einsum("pkl,pal->pak", yield_strain, gradients).reshape(n, nn * d)
     hv = h * volume[:, None]
-    hm = h if h_mean is None else h_mean
-    k_ul = gs[:, :, None] * (hm * volume[:, None])[:, None, :]
-    k_lu = -hv[:, :, None] * fg[:, None, :]
-    c = np.broadcast_to(np.asarray(c, dtype=float), (n,))
-    dk_terms = yield_kappa[:, None] * h
-    if yield_kappa_mean is not None:
-        dk_terms = dk_terms + yield_kappa_mean[:, None] * hm
-    if grad_h is None:  # the Laplacian form: K_ll = -v h (f_k h + c p)
-        k_ll = -np.einsum("pb,pc->pbc", h, dk_terms + c[:, None] * lap_h)
-    else:  # integrated by parts: K_ll = v (-f_k h h + c grad h . grad h)
-        k_ll = -np.einsum("pb,pc->pbc", h, dk_terms)
-        k_ll += c[:, None, None] * np.einsum("pbj,pcj->pbc", grad_h, grad_h)
+    gs = np.einsum("paj,pij->pai", gradients, stress_kbar).reshape(n, nn * d)
+    k_ul = gs[:, :, None] * hv[:, None, :]
+    M = -h[:, :, None, None] * kappa_strain[:, None, :, :]  # (N, nh, d, d)
+    if grad_kbar is not None:
+        r = c * np.einsum("pbj,pj->pb", grad_h, grad_kbar) + h * local[:, None]
+        M += r[:, :, None, None] * np.eye(d)[None, None]
+        M -= c * np.einsum("pbk,pl->pbkl", grad_h, grad_kbar)
+        M -= c * np.einsum("pk,pbl->pbkl", grad_kbar, grad_h)
+    k_lu = np.einsum("pbkl,pal->pbak", M, gradients).reshape(n, -1, nn * d)
+    k_lu *= volume[:, None, None]
+    k_ll = c * np.einsum("pbj,pcj->pbc", grad_h, grad_h)
+    k_ll += kbar_kbar[:, None, None] * np.einsum("pb,pc->pbc", h, h)
     k_ll *= volume[:, None, None]
     return k_ul, k_lu, k_ll
 
 
-def grouped_coupled_numpy(gradients, volume, h, lap_h, stress_kappa, yield_strain,
-                          yield_kappa, c, grad_h, order, starts, h_mean=None,
-                          yield_kappa_mean=None) -> tuple[Array, Array, Array]:
-    """Sums over each group (``order`` split at ``starts``) of the particle blocks of
-    :func:`coupled_blocks` (``grad_h`` None: the Laplacian form)."""
-    c = np.broadcast_to(np.asarray(c, dtype=float), volume.shape)
+def grouped_coupled_numpy(gradients, volume, h, grad_h, stress_kbar, kappa_strain, kbar_kbar,
+                          c, grad_kbar, local, order, starts) -> tuple[Array, Array, Array]:
+    """Sums over each group (``order`` split at ``starts``) of :func:`coupled_blocks`."""
 
     def pick(a):
         return None if a is None else a[order]
 
-    blocks = coupled_blocks(gradients[order], volume[order], h[order], lap_h[order],
-                            stress_kappa[order], yield_strain[order], yield_kappa[order],
-                            c[order], pick(grad_h), pick(h_mean), pick(yield_kappa_mean))
+    blocks = coupled_blocks(gradients[order], volume[order], h[order], grad_h[order],
+                            stress_kbar[order], kappa_strain[order], kbar_kbar[order], c,
+                            pick(grad_kbar), pick(local))
     first = starts[:-1]
     return tuple(np.add.reduceat(b, first, axis=0) for b in blocks)
 
@@ -69,56 +92,73 @@ def grouped_coupled_numpy(gradients, volume, h, lap_h, stress_kappa, yield_strai
 if numba is not None:
 
     @numba.njit(parallel=True, cache=True, fastmath=False)
-    def _grouped_coupled(gradients, volume, h, lap_h, stress_kappa, yield_strain, yield_kappa,
-                         c, grad_h, by_parts, h_mean, yield_kappa_mean, order, starts, k_ul,
-                         k_lu, k_ll):  # pragma: no cover - compiled; checked against numpy
+    def _grouped_coupled(gradients, volume, h, grad_h, stress_kbar, kappa_strain, kbar_kbar,
+                         c, geometric, grad_kbar, local, order, starts, k_ul, k_lu,
+                         k_ll):  # pragma: no cover - compiled; checked against numpy
         n_groups = starts.size - 1
         nn, d = gradients.shape[1], gradients.shape[2]
         nh = h.shape[1]
-        ne = nn * d
         for g in numba.prange(n_groups):
-            gs = np.empty(ne)
-            fg = np.empty(ne)
+            gs = np.empty((nn, d))
+            m = np.empty((d, d))
             for q in range(starts[g], starts[g + 1]):
                 p = order[q]
                 v = volume[p]
                 for a in range(nn):
                     for i in range(d):
-                        s, f = 0.0, 0.0
+                        s = 0.0
                         for j in range(d):
-                            s += gradients[p, a, j] * stress_kappa[p, i, j]
-                            f += yield_strain[p, i, j] * gradients[p, a, j]
-                        gs[a * d + i] = s * v
-                        fg[a * d + i] = f * v
-                fk, fkm, cp = yield_kappa[p], yield_kappa_mean[p], c[p]
+                            s += gradients[p, a, j] * stress_kbar[p, i, j]
+                        gs[a, i] = s * v
                 for b in range(nh):
-                    hb, hmb = h[p, b], h_mean[p, b]
-                    for e in range(ne):
-                        k_ul[g, e, b] += gs[e] * hmb
-                        k_lu[g, b, e] -= hb * fg[e]
-                    for e in range(nh):
-                        dk = fk * h[p, e] + fkm * h_mean[p, e]
-                        if by_parts:
+                    hb = h[p, b]
+                    for a in range(nn):
+                        for i in range(d):
+                            k_ul[g, a * d + i, b] += gs[a, i] * hb
+                    rb = 0.0
+                    if geometric:
+                        for j in range(d):
+                            rb += c * grad_h[p, b, j] * grad_kbar[p, j]
+                        rb += hb * local[p]
+                    for k in range(d):
+                        for l in range(d):
+                            mk = -hb * kappa_strain[p, k, l]
+                            if geometric:
+                                mk -= c * (grad_h[p, b, k] * grad_kbar[p, l]
+                                           + grad_kbar[p, k] * grad_h[p, b, l])
+                                if k == l:
+                                    mk += rb
+                            m[k, l] = mk
+                    for a in range(nn):
+                        for k in range(d):
                             s = 0.0
-                            for j in range(d):
-                                s += grad_h[p, b, j] * grad_h[p, e, j]
-                            k_ll[g, b, e] += v * (cp * s - hb * dk)
-                        else:
-                            k_ll[g, b, e] -= v * hb * (dk + cp * lap_h[p, e])
+                            for l in range(d):
+                                s += m[k, l] * gradients[p, a, l]
+                            k_lu[g, b, a * d + k] += v * s
+                    for e in range(nh):
+                        s = 0.0
+                        for j in range(d):
+                            s += grad_h[p, b, j] * grad_h[p, e, j]
+                        k_ll[g, b, e] += v * (c * s + kbar_kbar[p] * hb * h[p, e])
 
 
-def grouped_coupled(gradients, volume, h, lap_h, stress_kappa, yield_strain, yield_kappa, c,
-                    grad_h, order, starts, h_mean=None, yield_kappa_mean=None,
-                    compiled: bool | None = None) -> tuple[Array, Array, Array]:
-    """Group sums of K_ul, K_lu, K_ll (eqs 30-32) over the particles ``order`` split into
-    groups at ``starts``: (n_groups, ne, nh), (n_groups, nh, ne), (n_groups, nh, nh).
-    ``c`` is a scalar or per point; ``grad_h`` None selects the Laplacian form of K_ll;
-    ``h_mean``, ``yield_kappa_mean``: the cell-mean terms of :func:`coupled_blocks`."""
+def grouped_coupled(gradients, volume, h, grad_h, stress_kbar, kappa_strain, kbar_kbar, c,
+                    grad_kbar, local, order, starts, compiled: bool | None = None
+                    ) -> tuple[Array, Array, Array]:
+    """Group sums of K_ul, K_lu, K_ll (module docstring) over the points ``order`` split
+    into groups at ``starts``: (n_groups, ne, nh), (n_groups, nh, ne), (n_groups, nh, nh).
+
+    Args: those of :func:`coupled_blocks` (``grad_kbar`` and ``local`` None: small strain),
+        ``order`` (M,) and ``starts`` (n_groups + 1,) int64, and ``compiled`` (None: numba
+        when available).
+
+    Returns:
+        The three group-summed blocks.
+    """
     n_groups = starts.size - 1
     if not use_compiled(n_groups, compiled, small=0):  # compiled at any size (with numba)
-        return grouped_coupled_numpy(gradients, volume, h, lap_h, stress_kappa, yield_strain,
-                                     yield_kappa, c, grad_h, order, starts, h_mean,
-                                     yield_kappa_mean)
+        return grouped_coupled_numpy(gradients, volume, h, grad_h, stress_kbar, kappa_strain,
+                                     kbar_kbar, c, grad_kbar, local, order, starts)
     nn, d = gradients.shape[1], gradients.shape[2]
     nh = h.shape[1]
     ne = nn * d
@@ -127,16 +167,14 @@ def grouped_coupled(gradients, volume, h, lap_h, stress_kappa, yield_strain, yie
     k_ll = np.zeros((n_groups, nh, nh))
     if n_groups == 0:
         return k_ul, k_lu, k_ll
-    by_parts = grad_h is not None
-    grad = np.ascontiguousarray(grad_h if by_parts else np.zeros((1, nh, d)))
-    c = np.ascontiguousarray(np.broadcast_to(np.asarray(c, dtype=float), volume.shape))
-    _grouped_coupled(np.ascontiguousarray(gradients), np.ascontiguousarray(volume),
-                     np.ascontiguousarray(h), np.ascontiguousarray(lap_h),
-                     np.ascontiguousarray(stress_kappa), np.ascontiguousarray(yield_strain),
-                     np.ascontiguousarray(yield_kappa), c, grad, by_parts,
-                     np.ascontiguousarray(h if h_mean is None else h_mean),
-                     np.ascontiguousarray(np.zeros(volume.shape) if yield_kappa_mean is None
-                                          else yield_kappa_mean),
-                     np.ascontiguousarray(order, dtype=np.int64),
-                     np.ascontiguousarray(starts, dtype=np.int64), k_ul, k_lu, k_ll)
+    geometric = grad_kbar is not None
+    n = volume.shape[0]
+    contiguous = np.ascontiguousarray
+    _grouped_coupled(contiguous(gradients), contiguous(volume), contiguous(h),
+                     contiguous(grad_h), contiguous(stress_kbar), contiguous(kappa_strain),
+                     contiguous(kbar_kbar), float(c), geometric,
+                     contiguous(grad_kbar if geometric else np.zeros((n, d))),
+                     contiguous(local if geometric else np.zeros(n)),
+                     contiguous(order, dtype=np.int64), contiguous(starts, dtype=np.int64),
+                     k_ul, k_lu, k_ll)
     return k_ul, k_lu, k_ll

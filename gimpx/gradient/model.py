@@ -1,66 +1,53 @@
-"""Gradient elasto-plasticity (seed sec. 3.2, eqs 22-32, after de Borst & Muehlhaus 1992).
+"""Gradient elasto-plasticity (seed sec. 3.2, after de Borst & Muehlhaus 1992), in the form
+that keeps the Kuhn-Tucker conditions at every point: the micromorphic regularisation.
 
-The increment of the plastic multiplier is a nodal unknown carried by the C1 Hermite field of
-:class:`gimpx.basis.hermite.HermiteSpace`, Delta kappa = h^T Delta Lambda (eq 27), evaluated at
-the particles with the ordinary (not convolved) Hermite functions; the displacement strains use
-the GIMP gradients (seed, end of sec. 3.2). Here the multiplier is the equivalent plastic
-strain kappa (so Delta eps_p = Delta kappa * 3/2 s / sigma_eq), and the yield function
-depends on its Laplacian:
+The model of de Borst & Muehlhaus puts the Laplacian of the plastic multiplier kappa in the
+yield function, f = sigma_eq - sigma_y(kappa) + c lap(kappa) <= 0 (c > 0, stress x length^2),
+and solves for kappa as a nodal unknown on a C1 Hermite field. Imposing the Kuhn-Tucker
+conditions on that field is the difficulty: a finite field cannot be zero exactly where the
+points are elastic and free where they are plastic, so the zone snaps to whole vertex patches
+and points released from it violate f <= 0.
 
-    f = sigma_eq(sigma) - sigma_y(kappa) + c lap(kappa)                   (eq 15 with sec. 3.2)
+gimpx therefore carries two multipliers (Forest 2009, "Micromorphic approach for gradient
+elasticity, viscoplasticity, and damage", J. Eng. Mech. 135; Anand, Aslan & Chester 2012,
+"A large-deformation gradient theory for elastic-plastic materials: strain softening and
+regularization of shear bands", Int. J. Plast. 30-31): the local one, kappa, at the points,
+and the nonlocal one, kappa_bar, the nodal unknown on the Hermite (BFS) field of
+:class:`gimpx.basis.hermite.HermiteSpace`. They are tied by an energy H_chi/2 (kappa -
+kappa_bar)^2 and kappa_bar has the gradient energy c/2 |grad kappa_bar|^2, so
 
-(in 1D: f = |sigma| - sigma_y - h kappa + c kappa''). With c > 0 and softening h < 0 the
-plastic zone of a bar has the width w = 2 pi sqrt(-c / h).
+    yield (every point):       f = sigma_eq - sigma_y(kappa) - H_chi (kappa - kappa_bar) <= 0,
+                               Delta kappa >= 0,  f Delta kappa = 0,
+    micro-force balance:       c lap(kappa_bar) = H_chi (kappa_bar - kappa) in the body,
+                               grad kappa_bar . n = 0 on its boundary.
 
-For a given strain and Delta kappa the stress follows without a local return map (eq 25):
-sigma = sigma_trial - Delta kappa D f_sigma. The weak consistency condition (eqs 24, 26) and
-equilibrium (eq 23) give the coupled system (eqs 28-31) whose lambda-lambda block carries the
-gradient term (eq 32):
+Eliminating H_chi (kappa - kappa_bar) = -c lap(kappa_bar) gives f = sigma_eq - sigma_y(kappa) +
+c lap(kappa_bar): the yield function of de Borst & Muehlhaus, reached as H_chi grows (kappa -
+kappa_bar = O(1/H_chi)). The yield condition is a local return map at each point (the
+material's own, with the yield stress shifted by H_chi (kappa - kappa_bar) and the slope H +
+H_chi; :class:`gimpx.materials.base.Nonlocal`), so the Kuhn-Tucker conditions hold at every
+point to round-off, the plastic zone grows point by point, and any material with one scalar
+softening variable plugs in. Only the micro-force balance, a linear elliptic equation, is
+weak:
 
-    K_uu = sum v G D G,                 K_ul = -sum v G (D f_s) h^T,
-    K_lu = -sum v h (f_s^T D) G,       K_ll = sum v h ((f_s^T D f_s + H) h^T - c p^T),
+    R_l,b = sum_p v_p (c grad h_b . grad kappa_bar + h_b H_chi (kappa_bar - kappa)) = 0
 
-with D the tangent at fixed Delta kappa (it differs from D^e by the rotation of the radial
-return), p = lap(h), and sums over the plastic particles for the lambda blocks. gimpx solves
-it monolithically with MUMPS; the right-hand side is (-R_u, -R_l) with R_l = -sum_p v h f.
+over all points. Every Hermite dof that some point reaches is free, except those reached so
+weakly (a point that just crossed into a cell, near its far corner) that the diagonal of
+their row, sum_p v (c |grad h_b|^2 + H_chi h_b^2), is below :data:`SLIVER` of the largest of
+their kind: such a dof is fixed for the step (its increment zero), as the small-support
+displacement dofs are extended, so that the coupled matrix stays well conditioned. In 1D with linear
+softening H < 0 the plastic zone is about 2 pi sqrt(-c / H) wide (:meth:`band_width`), exactly
+so as H_chi / |H| grows; H_chi must exceed -H for the regularisation to hold
+(:meth:`GradientPlasticity.check`).
 
-Two forms of the gradient term (``GradientPlasticity(c, form=...)``): "laplacian" is eq (32)
-as written, sum v h c lap(kappa); "gradient" (the default) integrates it by parts,
--sum v c grad h . grad kappa, whose boundary term vanishes because the multiplier dofs on the
-zone boundary are fixed (see below): K_ll = sum v h (f_s^T D f_s + H) h^T + c grad h grad h^T,
-symmetric. On the softening bar the Laplacian form converges at order 2 in h; the gradient
-form keeps the particle-quadrature error of the integration by parts (0.25% of sigma_y with
-4 points per cell, falling with the points per cell, not with h); in 2D only the gradient
-form gets through the forming of a shear band. The particles carry kappa, grad kappa and
-lap kappa.
-
-Plastic strain in the elastic law (``GradientPlasticity(c, plastic_strain=...)``): the GIMP
-strain of a point is (nearly) constant over its cell, the cubic multiplier is not. With the
-point value ("point") the elastic strain takes the difference E (Delta kappa - its cell mean),
-which in the weak consistency condition acts as an extra gradient coefficient of about
-E h^2 / 12: the 1D zone responds as if w sqrt(1 + E h^2 / (12 c)) wide (1.12 w at 16 cells per
-w). The default "cell" puts the volume mean of Delta kappa over the plastic points of the cell
-(:func:`cell_mean`) in the elastic law, Delta eps_p = mean(Delta kappa) m, and keeps the point
-value for kappa in sigma_y(kappa): the stress can then be uniform where the strain is, and the
-bar matches its closed form to 0.015% (Laplacian form) at 16 cells per w. The blocks change
-accordingly: K_ul uses the cell mean of h, and K_ll = sum v h (H h^T + f_s^T D f_s h_mean^T)
-+ c grad h grad h^T (``coupled_blocks``).
-
-Plastic set (Kuhn-Tucker, eq 21): an elastic particle becomes plastic in an iteration when its
-trial yield function (elastic trial stress, committed kappa, committed plus current lap(kappa))
-is positive; a plastic particle stays plastic while the iterations of the step go on (and the
-set of the last converged step is where the next one starts). The consistency condition holds
-in the weak sense of eq (24), not point by point, so the set is not decided by point values of
-f at plastic particles. When Newton has converged, plastic particles whose multiplier is
-negative (below -1e-2 of the step's largest, ``UNLOADING``) unload: they leave the set
-for the rest of the step and the iterations go on.
-
-Free multiplier dofs: a Hermite dof is free when every particle its function reaches is
-plastic; the others are fixed to zero. The field and its gradient then vanish on the boundary
-of the plastic zone: the boundary conditions kappa = 0, grad kappa . n = 0 of the gradient
-model at the elastic-plastic boundary (de Borst & Muehlhaus 1992). A consequence: a plastic zone
-narrower than two cells has no free dof and cannot flow yet; the zone of a well-resolved model
-(2 pi l over several cells) is not affected once formed.
+Moving points and large deformation. The points carry kappa (the material's state) and
+kappa_bar and grad kappa_bar at the end of the last step (``kappa_nonlocal``,
+``grad_kappa_nonlocal``); each load step's Hermite field on the reset grid is the step's
+increment, kappa_bar_p = kappa_bar_n,p + h_p^T Delta Lambda. At finite strain the micro-force
+balance is integrated over the current configuration (v = det(dF) v_n, grad = dF^-T grad_n)
+and the points' grad kappa_bar is pushed forward with the step; the tangent of the coupled
+[u, kappa_bar] system is exact (:mod:`gimpx.gradient.kernels`).
 """
 
 from __future__ import annotations
@@ -72,48 +59,146 @@ import numpy.typing as npt
 
 from gimpx._dolfinx import MPI
 from gimpx.errors import GimpxError
+from gimpx.materials.base import Nonlocal
 from gimpx.terms.base import FieldSpace, Iterate, LawResponse, Residual, StepData, Tangent, Term
 
-SQRT6 = np.sqrt(6.0)
-#: a multiplier below -UNLOADING * its largest value in the step counts as unloading
-UNLOADING = 1e-2
-#: the name of the multiplier field among the step's unknowns
+#: the name of the nonlocal field among the step's unknowns
 FIELD = "multiplier"
+#: the coupling modulus H_chi of a softening material by default: this times |H|
+MODULUS_FACTOR = 10.0
+#: a Hermite dof whose diagonal is below this fraction of the largest of its kind is fixed
+SLIVER = 1e-5
 Array = npt.NDArray[np.float64]
 
 
-class GradientPlasticity(Term):
-    """Regularise von Mises plasticity with the Laplacian of the equivalent plastic strain.
-
-    ``c`` is the gradient coefficient (stress x length^2); for linear softening H < 0 a 1D
-    plastic zone is ``2 pi sqrt(-c/H)`` wide (:meth:`band_width`). Needs a
-    :class:`gimpx.VonMises` material at small strain. ``form``: "gradient" (the gradient term
-    integrated by parts) or "laplacian" (eq 32 as written); ``plastic_strain``: "cell" (the
-    cell mean of Delta kappa in the elastic law) or "point" (module docstring).
+def initial_gradient_state(n: int) -> dict[str, Array]:
+    """The per-point state of the regularisation: kappa_bar and its gradient at the end of the
+    last step.
 
     Args:
-        c: the gradient coefficient (stress x length^2), >= 0.
-        form: "gradient" (integrated by parts, the default) or "laplacian".
-        plastic_strain: "cell" (default) or "point".
+        n: the number of points.
+
+    Returns:
+        ``kappa_nonlocal`` (n,) and ``grad_kappa_nonlocal`` (n, 3).
+    """
+    return {"kappa_nonlocal": np.zeros(n), "grad_kappa_nonlocal": np.zeros((n, 3))}
+
+
+@dataclass
+class KuhnTucker:
+    """How well a converged step meets the conditions of the model (module docstring).
+
+    Attributes:
+        max_yield_elastic: the largest f / sigma_y0 at the points that did not flow in the
+            step (Delta kappa = 0; f <= 0 must hold).
+        min_increment: the smallest Delta kappa of the step (>= 0 must hold).
+        max_consistency: the largest |f| / sigma_y0 at the points that flowed (f = 0).
+        balance: the relative residual of the micro-force balance (the weak condition).
+        plastic_points: the number of points that flowed in the step.
+    """
+
+    max_yield_elastic: float
+    min_increment: float
+    max_consistency: float
+    balance: float
+    plastic_points: int
+
+    def as_dict(self) -> dict[str, float]:
+        """The report as plain numbers (summary.json)."""
+        return {k: float(v) for k, v in self.__dict__.items()}
+
+
+class GradientLaw:
+    """The point law of a regularised material: the material's return map with the nonlocal
+    input of the step's iterate.
+
+    Args:
+        term: the :class:`GradientPlasticity` term.
+        material: the regularised material.
+    """
+
+    def __init__(self, term: GradientPlasticity, material) -> None:
+        self.term = term
+        self.material = material
+
+    def regularisation(self, step: StepData, it: Iterate, state) -> Nonlocal:
+        """The nonlocal input of the iterate at the points (kappa_bar, H_chi)."""
+        kbar = self.term.kappa_bar(step, it, state)[0]
+        return Nonlocal(kbar, self.term.modulus)
+
+    def __call__(self, strain, state, dim: int, step: StepData, it: Iterate) -> LawResponse:
+        """Stress, tangent, trial state and the coupling at the points (small strain)."""
+        response = self.material.update(strain, state, dim,
+                                        regularisation=self.regularisation(step, it, state))
+        return LawResponse(response.stress, response.tangent, response.state,
+                           {"coupling": response.coupling})
+
+
+class GradientPlasticity(Term):
+    """Regularise a softening material with the gradient of its hardening variable.
+
+    ``c`` is the gradient coefficient (stress x length^2); with linear softening H < 0 a 1D
+    plastic zone is about ``2 pi sqrt(-c/H)`` wide (:meth:`band_width`). ``modulus`` is the
+    coupling modulus H_chi (default :data:`MODULUS_FACTOR` |H| for softening, else E / 10);
+    the model approaches de Borst & Muehlhaus' as H_chi / |H| grows (module docstring).
+    Needs a material with a ``hardening_variable`` (von Mises), small or finite strain.
+
+    Args:
+        c: the gradient coefficient (stress x length^2), > 0.
+        modulus: the coupling modulus H_chi (stress), > 0, or None for the default.
     """
 
     name = "gradient_plasticity"
 
-    FORMS = ("gradient", "laplacian")
-    PLASTIC_STRAINS = ("cell", "point")
-
-    def __init__(self, c: float, form: str = "gradient", plastic_strain: str = "cell") -> None:
+    def __init__(self, c: float, modulus: float | None = None) -> None:
         self.c = float(c)
-        self.form = form
-        self.plastic_strain = plastic_strain
+        self.modulus_given = None if modulus is None else float(modulus)
+        self.modulus = self.modulus_given
+        self.finite = False
+        self.report_of_step: KuhnTucker | None = None
 
-    @classmethod
-    def from_band_width(cls, width: float, hardening: float) -> GradientPlasticity:
-        """The term whose 1D softening zone is ``width`` wide: c = -H (w / 2 pi)^2.
+    @staticmethod
+    def zone(c: float, hardening: float, modulus: float) -> tuple[float, float]:
+        """The 1D plastic zone of linear softening: the wave number k and theta = k a.
+
+        In a bar of uniform stress the zone |xi| < a of the model (module docstring) has
+        kappa_bar = (sigma - sigma_y0) / H + A cos(k xi) inside, with k^2 = -H H_chi /
+        (c (H + H_chi)), and an exponential tail exp(-m (|xi| - a)), m^2 = H_chi / c, outside;
+        C1 continuity and f = 0 with kappa = 0 at the edge give tan(k a) = -sqrt(-H / (H +
+        H_chi)), so theta = pi - arctan(sqrt(-H / (H + H_chi))) (-> pi, a -> pi sqrt(-c / H),
+        as H_chi -> infinity).
 
         Args:
-            width: the zone width w.
+            c: the gradient coefficient.
             hardening: the softening modulus H (< 0).
+            modulus: the coupling modulus H_chi (> -H).
+
+        Returns:
+            (k, theta).
+
+        Raises:
+            GimpxError: H >= 0 or H_chi <= -H.
+        """
+        if hardening >= 0 or modulus <= -hardening:
+            raise GimpxError("a plastic zone of finite width needs softening (H < 0) and a "
+                             "coupling modulus H_chi > -H.")
+        k = np.sqrt(-hardening * modulus / (c * (hardening + modulus)))
+        theta = np.pi - np.arctan(np.sqrt(-hardening / (hardening + modulus)))
+        return float(k), float(theta)
+
+    def _modulus_for(self, hardening: float) -> float:
+        return (MODULUS_FACTOR * abs(hardening) if self.modulus_given is None
+                else self.modulus_given)
+
+    @classmethod
+    def from_band_width(cls, width: float, hardening: float,
+                        modulus: float | None = None) -> GradientPlasticity:
+        """The term whose 1D softening zone is ``width`` wide (:meth:`band_width`).
+
+        Args:
+            width: the zone width 2a.
+            hardening: the softening modulus H (< 0).
+            modulus: the coupling modulus H_chi, or None for the default 10 |H|.
 
         Returns:
             The :class:`GradientPlasticity` term.
@@ -123,10 +208,13 @@ class GradientPlasticity(Term):
         """
         if hardening >= 0:
             raise GimpxError("a band width follows from softening only (hardening < 0).")
-        return cls(c=-hardening * (width / (2 * np.pi)) ** 2)
+        chi = MODULUS_FACTOR * -hardening if modulus is None else float(modulus)
+        k1, theta = cls.zone(1.0, hardening, chi)  # k = k1 / sqrt(c)
+        return cls(c=(k1 * width / (2.0 * theta)) ** 2, modulus=modulus)
 
     def band_width(self, hardening: float) -> float:
-        """The 1D zone width w = 2 pi sqrt(-c / H).
+        """The width 2a of the 1D plastic zone under linear softening (:meth:`zone`); it tends
+        to de Borst & Muehlhaus' 2 pi sqrt(-c / H) as H_chi / |H| grows.
 
         Args:
             hardening: the softening modulus H (< 0).
@@ -134,10 +222,40 @@ class GradientPlasticity(Term):
         Returns:
             The width.
         """
-        return float(2 * np.pi * np.sqrt(-self.c / hardening))
+        k, theta = self.zone(self.c, hardening, self._modulus_for(hardening))
+        return 2.0 * theta / k
+
+    def effective_width(self, hardening: float) -> float:
+        """The length W over which the 1D zone's plastic strain adds up: int kappa dx = W
+        (sigma_y0 - sigma) / -H, W = 2 (a - tan(theta) / k) (= 2 pi sqrt(-c / H) in the
+        limit), so a bar of length L shortens by u = sigma L / E + W (sigma - sigma_y0) / H.
+
+        Args:
+            hardening: the softening modulus H (< 0).
+
+        Returns:
+            W.
+        """
+        k, theta = self.zone(self.c, hardening, self._modulus_for(hardening))
+        return 2.0 * (theta - np.tan(theta)) / k
+
+    def default_modulus(self, material) -> float:
+        """H_chi for ``material`` when none is given: 10 |H| for softening, else E / 10.
+
+        Args:
+            material: the regularised material.
+
+        Returns:
+            The coupling modulus.
+        """
+        hardening = float(getattr(material, "hardening", 0.0))
+        if hardening < 0.0:
+            return MODULUS_FACTOR * -hardening
+        return 0.1 * float(material.E)
 
     def check(self, scene) -> None:
-        """Refuse bad parameters, another material, finite strain and too few points per cell.
+        """Refuse bad parameters, a material without a hardening variable, B-bar and too few
+        points per cell; choose the coupling modulus.
 
         Args:
             scene: the prepared scene.
@@ -145,23 +263,31 @@ class GradientPlasticity(Term):
         Raises:
             GimpxError: naming the problem and the fix.
         """
-        from gimpx.materials.von_mises import VonMises
-
-        if not np.isfinite(self.c) or self.c < 0:
-            raise GimpxError(f"gradient_plasticity c must be finite and >= 0 (got {self.c}).")
-        if self.form not in self.FORMS:
-            raise GimpxError(f"gradient_plasticity form '{self.form}' unknown; use one of "
-                             f"{self.FORMS}.")
-        if self.plastic_strain not in self.PLASTIC_STRAINS:
-            raise GimpxError(f"gradient_plasticity plastic_strain '{self.plastic_strain}' "
-                             f"unknown; use one of {self.PLASTIC_STRAINS}.")
-        if not isinstance(scene.material, VonMises):
+        if not np.isfinite(self.c) or self.c <= 0:
+            raise GimpxError(f"gradient_plasticity c must be finite and > 0 (got {self.c}); "
+                             "c = 0 is the local model: remove the effect.")
+        material = scene.material
+        variable = getattr(material, "hardening_variable", None)
+        if variable is None:
             raise GimpxError(
-                "gradient_plasticity regularises the von Mises material: use type 'von_mises'."
-            )
-        if scene.finite_strain:
-            raise GimpxError("gradient_plasticity is implemented at small strain only: remove "
-                             "'finite_strain' or 'gradient_plasticity'.")
+                f"gradient_plasticity regularises a material's scalar hardening variable; "
+                f"{type(material).__name__} declares none (hardening_variable). Use "
+                "type 'von_mises', or see docs/extending.md for the interface.")
+        self.modulus = (self.default_modulus(material) if self.modulus_given is None
+                        else self.modulus_given)
+        if not np.isfinite(self.modulus) or self.modulus <= 0:
+            raise GimpxError(f"gradient_plasticity modulus must be finite and > 0 (got "
+                             f"{self.modulus}).")
+        hardening = float(getattr(material, "hardening", 0.0))
+        if hardening < 0 and self.modulus <= -hardening:
+            raise GimpxError(
+                f"gradient_plasticity modulus {self.modulus:g} must exceed the softening "
+                f"modulus |H| = {-hardening:g}, or the softening is not regularised; leave "
+                f"it out (the default is {MODULUS_FACTOR:g} |H|).")
+        if any(type(e).__name__ == "BBar" for e in scene.effects):
+            raise GimpxError("gradient_plasticity with 'bbar' is not supported: remove "
+                             "'bbar' (the coupled blocks use the standard strain operator).")
+        self.finite = bool(scene.finite_strain)
         grid, points = scene.grid, scene.points
         cells = grid.cell_of(points.x)
         flat = np.ravel_multi_index(tuple(cells.T[::-1]), tuple(grid.cells[::-1]))
@@ -171,13 +297,13 @@ class GradientPlasticity(Term):
         if median < needed:
             raise GimpxError(
                 f"gradient_plasticity needs at least 3 points per cell per direction ({needed} "
-                f"per cell in {grid.dim}D) to integrate the C1 multiplier field, which has "
+                f"per cell in {grid.dim}D) to integrate the C1 Hermite field, which has "
                 f"2^d dofs per vertex; the cells hold {median:g} (median). Seed with "
                 "points_per_cell >= 3 (4 in 1D is what the validation uses).")
 
-    # -- the term: the multiplier field, its residual, coupled blocks and Kuhn-Tucker --------
+    # -- the term ----------------------------------------------------------------------------
     def field(self, grid) -> FieldSpace:
-        """The Hermite (BFS) multiplier field on the grid (one per run).
+        """The Hermite (BFS) field of kappa_bar's step increment on the grid.
 
         Args:
             grid: the background grid.
@@ -188,334 +314,233 @@ class GradientPlasticity(Term):
         from gimpx.basis.hermite import HermiteSpace
 
         self.space = HermiteSpace(grid)
-        self.multiplier_increment = self.space.create_function("multiplier_increment")
+        self.increment = self.space.create_function("kappa_bar_increment")
+        n_local = self.space.index_map.size_local + self.space.index_map.num_ghosts
+        self._kind_of_dof = np.full(n_local, -1, dtype=np.int64)
+        lattice = self.space.dofs_of_lattice
+        for kind in range(lattice.shape[1]):
+            valid = lattice[:, kind] >= 0
+            self._kind_of_dof[lattice[valid, kind]] = kind
         return FieldSpace(FIELD, self.space)
 
     def initial_state(self, n: int) -> dict[str, Array]:
-        """The committed lap(kappa) and grad(kappa) of ``n`` fresh points.
+        """kappa_bar and its gradient at ``n`` fresh points (zero).
 
         Args:
             n: the number of points.
 
         Returns:
-            ``laplacian_kappa`` (n,), ``grad_kappa`` (n, 3).
+            ``kappa_nonlocal`` (n,), ``grad_kappa_nonlocal`` (n, 3).
         """
         return initial_gradient_state(n)
 
-    def point_law(self, material):
-        """The stress follows from the strain and the multiplier (eq 25): this term owns the
-        point update.
+    def point_law(self, material) -> GradientLaw:
+        """The material's return map with the nonlocal input (:class:`GradientLaw`).
 
         Args:
-            material: the scene's von Mises material.
+            material: the regularised material.
 
         Returns:
-            The point law ``law(strain, state, dim, step, it) -> LawResponse``.
+            The point law.
         """
         self.material = material
-        return self._law
+        return GradientLaw(self, material)
 
     def begin_step(self, step: StepData) -> None:
-        """Evaluate the Hermite functions at the points; the plastic set of the last
-        converged step is where this one starts; nobody has unloaded yet.
+        """Evaluate the Hermite functions at the points.
 
         Args:
             step: the step's data (:class:`gimpx.terms.StepData`).
         """
-        points = step.points
-        step.field_data[FIELD] = self.space.evaluate(points.x)
-        zone = points.state.get("plastic_zone")
-        self._plastic_before = None if zone is None else zone > 0.5
-        self._released = np.zeros(points.count, dtype=bool)
+        step.field_data[FIELD] = self.space.evaluate(step.points.x)
+        self._free = None  # the step's free dofs, from its first residual
+        self._kappa_start = np.array(step.points.state[self.material.hardening_variable])
         self._converged = True
+        self._balance = 0.0
 
-    def pattern_points(self, step: StepData) -> npt.NDArray[np.int64] | None:
-        """The coupled pattern starts from the plastic points of the last converged step.
+    def pattern_points(self, step: StepData) -> npt.NDArray[np.int64]:
+        """Every point couples u and kappa_bar.
 
         Args:
-            step: the step's data (:class:`gimpx.terms.StepData`).
+            step: the step's data.
 
         Returns:
-            Point indices, or None before the first plastic step.
+            All point indices.
         """
-        zone = step.points.state.get("plastic_zone")
-        return None if zone is None else np.flatnonzero(zone > 0.5)
+        return np.arange(step.points.count)
 
-    def _law(self, strain, state, dim: int, step: StepData, it: Iterate) -> LawResponse:
-        """Stress, tangent and state for the strain and the multiplier increment at the points
-        (:func:`plastic_set`, :func:`gradient_update`)."""
+    def kappa_bar(self, step: StepData, it: Iterate, state) -> tuple[Array, Array]:
+        """kappa_bar (N,) and its gradient (N, d) in the configuration at the start of the
+        step, at the points, for the iterate: committed values plus the step's increment."""
         hermite = step.field_data[FIELD]
-        dkappa, grad_dkappa, lap = hermite.field(it.fields[FIELD])
-        plastic = plastic_set(self.material, strain, state, dkappa, lap, self.c, dim,
-                              self._plastic_before)
-        plastic &= ~self._released
-        dk_stress = None  # the elastic law takes the cell mean (module docstring)
-        if self.plastic_strain == "cell":
-            dk_stress = cell_mean(dkappa, hermite.cell_index, step.points.volume, plastic)
-        g = gradient_update(self.material, strain, state, dkappa, lap, plastic, self.c, dim,
-                            grad_dkappa, dk_stress)
-        g.state["plastic_zone"] = plastic.astype(float)
-        return LawResponse(g.stress, g.tangent, g.state, {"gradient": g})
+        d = step.grid.dim
+        dk, grad_dk, _ = hermite.field(it.fields[FIELD])
+        return state["kappa_nonlocal"] + dk, state["grad_kappa_nonlocal"][:, :d] + grad_dk
+
+    def _current(self, step: StepData, it: Iterate):
+        """kappa_bar, its gradient and the Hermite gradients in the current configuration
+        (finite strain: pushed forward with dF^-T), and the volumes, of the iterate."""
+        hermite = step.field_data[FIELD]
+        kbar, grad = self.kappa_bar(step, it, step.points.state)
+        grad_h = hermite.gradients
+        if self.finite:
+            d = step.grid.dim
+            dF = np.eye(d) + step.stencil.gradient(it.du)
+            inverse = np.linalg.inv(dF)
+            grad = np.einsum("pj,pjk->pk", grad, inverse)
+            grad_h = np.einsum("pbj,pjk->pbk", grad_h, inverse)
+        return kbar, grad, grad_h, it.trial.volume
 
     def residual(self, step: StepData, it: Iterate, r: Residual) -> None:
-        """R_l = -sum_p v h f over the plastic particles (eqs 29-30, second row), its free
-        dofs and whether it and the plastic set have converged.
-
-        A multiplier dof is free when every particle its function reaches is plastic; the
-        others are fixed to zero. So the field and its gradient vanish on the boundary of the
-        plastic zone, the boundary conditions of the gradient model (de Borst & Muehlhaus
-        1992).
+        """The micro-force balance R_l,b = sum_p v (c grad h_b . grad kappa_bar + h_b H_chi
+        (kappa_bar - kappa)) over all points; the dofs no point reaches are fixed.
 
         Args:
             step: the step's data (:class:`gimpx.terms.StepData`).
-            it: the Newton iterate (:class:`gimpx.terms.Iterate`); its fixed multiplier dofs
-                are set to zero here.
-            r: the residual being assembled: gets ``fields["multiplier"]`` (n_l,) and
-                ``free["multiplier"]`` (n_l,) bool.
+            it: the Newton iterate; its fixed field dofs are set to zero here.
+            r: the residual being assembled: gets ``fields["multiplier"]`` and
+                ``free["multiplier"]`` (:meth:`_supported`).
         """
         asm, hermite, trial = step.assembler, step.field_data[FIELD], it.trial
         comm = step.grid.comm
-        g = trial.extras["gradient"]
-        plastic = g.plastic
-        previous = self._plastic_before if it.iteration else None
-        p = np.flatnonzero(plastic)
-        weights = trial.volume[p][:, None] * hermite.values[p]
-        if self.form == "gradient":
-            # integrated by parts: -sum v (h f_local - c grad h . grad kappa); the boundary term
-            # vanishes because h and its gradient are zero on the zone boundary (fixed dofs)
-            d = step.grid.dim
-            grad_kappa = g.state["grad_kappa"][p, :d]
-            local = (-weights * g.local_yield[p][:, None]
-                     + self.c * trial.volume[p][:, None]
-                     * np.einsum("pbj,pj->pb", hermite.gradients[p], grad_kappa))
-        else:
-            local = -weights * g.yield_value[p][:, None]
-        r_l = asm.assemble_multiplier(local, hermite.dofs[p])
-        ones = np.ones(hermite.dofs.shape)
-        seen_plastic = asm.assemble_multiplier(ones[p], hermite.dofs[p]) > 0.0
-        seen_elastic = asm.assemble_multiplier(ones[~plastic], hermite.dofs[~plastic]) > 0.0
-        free = seen_plastic & ~seen_elastic
+        kappa = trial.extras["coupling"].kappa
+        kbar, grad, grad_h, volume = self._current(step, it)
+        chi, c = self.modulus, self.c
+        local = chi * (kbar - kappa)
+        h = hermite.values
+        per_point = volume[:, None] * (c * np.einsum("pbj,pj->pb", grad_h, grad)
+                                       + h * local[:, None])
+        r_l = asm.assemble_multiplier(per_point, hermite.dofs)
+        if self._free is None:
+            self._free = self._supported(step)
+        free = self._free
+        size = volume[:, None] * (chi * np.abs(h) * (np.abs(kbar) + np.abs(kappa))[:, None]
+                                  + c * np.linalg.norm(grad_h, axis=2)
+                                  * np.linalg.norm(grad, axis=1)[:, None])
+        scale = asm.assemble_multiplier(size, hermite.dofs)
         r_l[~free] = 0.0
-        yield_stress = self.material.yield_stress(step.points.state["eq_plastic_strain"][p],
-                                                  step.points.state["sigma_y0"][p])
-        scale = asm.assemble_multiplier(np.abs(weights) * yield_stress[:, None],
-                                        hermite.dofs[p])
         owned = slice(0, asm.n_l_owned)
         r_norm = np.sqrt(comm.allreduce(float(np.sum(r_l[owned] ** 2))))
         reference = np.sqrt(comm.allreduce(float(np.sum(scale[owned] ** 2))))
-        same_set = previous is not None and np.array_equal(previous, plastic)
-        same_set = comm.allreduce(int(same_set), op=MPI.MIN) == 1
-        self._converged = bool(same_set and r_norm <= step.rtol * max(reference, 1e-300))
-        self._plastic_before = plastic
-        it.fields[FIELD][~free] = 0.0  # fixed multiplier dofs
+        self._balance = r_norm / reference if reference > 0 else 0.0
+        self._converged = bool(r_norm <= step.rtol * reference)
+        it.fields[FIELD][~free] = 0.0
         r.fields[FIELD] = r_l
         r.free[FIELD] = free
 
+    def _supported(self, step: StepData) -> npt.NDArray[np.bool_]:
+        """The step's free dofs: reached by a point, with a row diagonal of at least
+        :data:`SLIVER` of the largest of their kind (module docstring)."""
+        asm, hermite, comm = step.assembler, step.field_data[FIELD], step.grid.comm
+        volume = step.points.volume[:, None]
+        diagonal = asm.assemble_multiplier(
+            volume * (self.c * np.sum(hermite.gradients**2, axis=2)
+                      + self.modulus * hermite.values**2), hermite.dofs)
+        kinds = self._kind_of_dof[: diagonal.size]
+        free = diagonal > 0.0
+        for kind in range(self.space.block_size):
+            of_kind = kinds == kind
+            largest = comm.allreduce(float(diagonal[of_kind].max(initial=0.0)), op=MPI.MAX)
+            free[of_kind & (diagonal < SLIVER * largest)] = False
+        return free
+
     def tangent(self, step: StepData, it: Iterate, k: Tangent) -> None:
-        """The coupled blocks K_ul, K_lu, K_ll (eqs 30-32) summed per group of points.
+        """The coupled blocks K_ul, K_lu, K_ll (:mod:`gimpx.gradient.kernels`) summed per
+        group of points.
 
         Args:
             step: the step's data (:class:`gimpx.terms.StepData`).
-            it: the Newton iterate (:class:`gimpx.terms.Iterate`).
+            it: the Newton iterate.
             k: the tangent being assembled: gets ``coupled`` (groups, blocks).
         """
+        from gimpx.gradient.kernels import grouped_coupled
+
         asm, hermite, trial = step.assembler, step.field_data[FIELD], it.trial
-        g = trial.extras["gradient"]
-        h_mean = None
-        if self.plastic_strain == "cell":
-            h_mean = cell_mean(hermite.values, hermite.cell_index, trial.volume, g.plastic)
-        k.coupled = asm.coupled_group_blocks(
-            np.flatnonzero(g.plastic), trial.gradients, trial.volume, hermite.values,
-            hermite.laplacians, g.stress_kappa, g.yield_strain, g.yield_kappa, self.c,
-            hermite.gradients if self.form == "gradient" else None, h_mean,
-            g.yield_kappa_mean)
+        coupling = trial.extras["coupling"]
+        kbar, grad, grad_h, volume = self._current(step, it)
+        chi = self.modulus
+        groups, order, starts = asm.coupled_groups(np.arange(step.points.count))
+        geometric = self.finite
+        blocks = grouped_coupled(
+            trial.gradients, volume, hermite.values, grad_h, coupling.dstress_dkbar,
+            chi * coupling.dkappa_dstrain, chi * (1.0 - coupling.dkappa_dkbar), self.c,
+            grad if geometric else None, chi * (kbar - coupling.kappa) if geometric else None,
+            order, starts)
+        k.coupled = (groups, blocks)
 
     def converged(self, step: StepData, it: Iterate, rest: bool) -> str | None:
-        """Kuhn-Tucker (eq 21) once everything else has converged: plastic points whose
-        multiplier went negative unload; they leave the plastic set for the rest of the step
-        and Newton goes on.
+        """None when the micro-force balance has converged, else why not.
 
         Args:
-            step: the step's data (:class:`gimpx.terms.StepData`).
-            it: the Newton iterate (:class:`gimpx.terms.Iterate`).
-            rest: whether the residual and the constraints have converged.
+            step: the step's data.
+            it: the Newton iterate.
+            rest: whether everything else has converged.
 
         Returns:
-            None when the multiplier residual, the plastic set and Kuhn-Tucker hold; else why
-            not.
+            None, or the reason.
         """
-        if not self._converged:
-            return "the plastic set of the gradient model still changing"
-        if not rest:
+        if self._converged:
             return None
-        comm = step.grid.comm
-        dk = step.field_data[FIELD].field(it.fields[FIELD])[0]
-        dk_max = comm.allreduce(float(dk.max(initial=0.0)), op=MPI.MAX)
-        unloading = it.trial.extras["gradient"].plastic & (
-            dk < -UNLOADING * max(dk_max, 0.0))
-        unloading &= dk < -1e-14
-        if comm.allreduce(int(unloading.sum())) > 0:
-            self._released |= unloading
-            self._converged = False
-            return "the plastic set of the gradient model still changing"
-        return None
+        return (f"the micro-force balance of the gradient model (relative residual "
+                f"{self._balance:.3e} > rtol {step.rtol:g})")
 
     def commit(self, step: StepData, it: Iterate) -> None:
-        """Keep the step's multiplier increment for the output.
+        """Keep kappa_bar and its (pushed-forward) gradient at the points, the step's field
+        for the output, and the step's Kuhn-Tucker report (:class:`KuhnTucker`).
 
         Args:
-            step: the step's data (:class:`gimpx.terms.StepData`).
+            step: the step's data.
             it: the converged iterate.
         """
-        self.multiplier_increment.x.array[:] = it.fields[FIELD]
+        kbar, grad, _, _ = self._current(step, it)
+        points = step.points
+        d = step.grid.dim
+        state = points.state
+        state["kappa_nonlocal"] = kbar
+        grad3 = np.zeros((points.count, 3))
+        grad3[:, :d] = grad
+        state["grad_kappa_nonlocal"] = grad3
+        self.increment.x.array[:] = it.fields[FIELD]
+        self.report_of_step = self._kuhn_tucker(step, it, kbar)
+
+    def _kuhn_tucker(self, step: StepData, it: Iterate, kbar: Array) -> KuhnTucker:
+        """The step's :class:`KuhnTucker` report from the converged trial response."""
+        comm = step.grid.comm
+        trial = it.trial
+        material = self.material
+        variable = material.hardening_variable
+        kappa = trial.state[variable]
+        increment = kappa - self._kappa_start
+        stress = trial.stress
+        if self.finite:
+            stress = stress * np.linalg.det(trial.F)[:, None, None]  # Kirchhoff
+        dim = step.grid.dim
+        sigma_y0 = trial.state.get("sigma_y0", np.full(kappa.shape, material.sigma_y))
+        f = (material.equivalent_stress(stress, dim)
+             - material.yield_stress(kappa, sigma_y0) - self.modulus * (kappa - kbar))
+        scale = float(material.sigma_y)
+        flowed = increment > 0.0
+        elastic_f = f[~flowed].max(initial=-np.inf) / scale
+        consistency = np.abs(f[flowed]).max(initial=0.0) / scale
+        return KuhnTucker(
+            max_yield_elastic=comm.allreduce(float(elastic_f), op=MPI.MAX),
+            min_increment=comm.allreduce(float(increment.min(initial=0.0)), op=MPI.MIN),
+            max_consistency=comm.allreduce(float(consistency), op=MPI.MAX),
+            balance=float(self._balance),
+            plastic_points=int(comm.allreduce(int(flowed.sum()))))
+
+    def report(self) -> dict[str, float] | None:
+        """The last converged step's :class:`KuhnTucker` report (summary.json).
+
+        Returns:
+            The report as a dict, or None before the first step.
+        """
+        return None if self.report_of_step is None else self.report_of_step.as_dict()
 
     def outputs(self) -> list:
         """The grid field written with the output.
 
         Returns:
-            ``[multiplier_increment]`` (a DOLFINx function on the Hermite space).
+            ``[kappa_bar_increment]`` (the step's Hermite field, a DOLFINx function).
         """
-        return [self.multiplier_increment]
-
-
-@dataclass
-class GradientResponse:
-    """The particle update for given strain and multiplier field (all points)."""
-
-    stress: Array  # (N, 3, 3)
-    tangent: Array  # (N, d, d, d, d): dsigma/deps at fixed Delta kappa
-    stress_kappa: Array  # (N, d, d): dsigma/dDelta kappa (0 where elastic)
-    yield_value: Array  # (N,): f with Delta kappa at plastic points (0 elsewhere)
-    yield_strain: Array  # (N, d, d): df/deps
-    yield_kappa: Array  # (N,): df/dDelta kappa
-    plastic: npt.NDArray[np.bool_]
-    state: dict[str, Array]
-    strain: Array
-    local_yield: Array | None = None  # (N,): f without the gradient term (plastic points)
-    #: (N,): df/d(cell mean of Delta kappa) when the stress uses the cell mean (else zeros)
-    yield_kappa_mean: Array | None = None
-
-
-def initial_gradient_state(n: int) -> dict[str, Array]:
-    """The extra particle state of gradient plasticity: the committed lap(kappa)."""
-    return {"laplacian_kappa": np.zeros(n), "grad_kappa": np.zeros((n, 3))}
-
-
-def plastic_set(material, strain, state, dkappa, lap_dkappa, c: float, dim: int,
-                previous=None, band: float = 1e-9, unload: float = 1e-12
-                ) -> npt.NDArray[np.bool_]:
-    """The particles where the multiplier acts in this iteration (see the module docstring):
-    plastic particles stay plastic while their multiplier is not negative (below -``unload``),
-    elastic ones yield when their trial yield function exceeds ``band`` sigma_y."""
-    q_tr, *_ = _trial(material, strain, state, dim)
-    kappa_n = state["eq_plastic_strain"]
-    sigma_y = material.yield_stress(kappa_n, state["sigma_y0"])
-    lap = state["laplacian_kappa"] + lap_dkappa
-    yields = q_tr - sigma_y + c * lap > band * np.maximum(sigma_y, material.sigma_y)
-    if previous is None:
-        return yields
-    return previous | yields
-
-
-def cell_mean(values: Array, cell: npt.NDArray[np.int64], volume: Array,
-              plastic: npt.NDArray[np.bool_]) -> Array:
-    """The volume mean of ``values`` (N,) or (N, k) over the plastic points of each point's
-    cell, at the plastic points (zero at the elastic ones): the projection of the multiplier
-    onto the cellwise constants, the space of the GIMP strains of a cell."""
-    w = np.where(plastic, volume, 0.0)
-    n_cells = int(cell.max(initial=-1)) + 1
-    total = np.bincount(cell, weights=w, minlength=n_cells)
-    scale = np.where(plastic, 1.0 / np.where(total > 0, total, 1.0)[cell], 0.0)
-    columns = values.reshape(values.shape[0], -1)
-    out = np.empty_like(columns)
-    for k in range(columns.shape[1]):
-        out[:, k] = np.bincount(cell, weights=w * columns[:, k], minlength=n_cells)[cell]
-    return (out * scale[:, None]).reshape(values.shape)
-
-
-def _trial(material, strain, state, dim):
-    eps_e = strain - state["plastic_strain"]
-    if dim == 1:
-        sig = material.E * eps_e[:, 0, 0]
-        return np.abs(sig), sig, None, None
-    K, mu = material.bulk_modulus, material.shear_modulus
-    tr = np.trace(eps_e, axis1=1, axis2=2)
-    s = 2 * mu * eps_e
-    s[:, [0, 1, 2], [0, 1, 2]] -= (2 * mu / 3) * tr[:, None]
-    norm = np.sqrt(np.einsum("pij,pij->p", s, s))
-    return np.sqrt(1.5) * norm, s, norm, K * tr
-
-
-def gradient_update(
-    material, strain: Array, state: dict[str, Array], dkappa: Array, lap_dkappa: Array,
-    plastic: npt.NDArray[np.bool_], c: float, dim: int, grad_dkappa: Array | None = None,
-    dkappa_stress: Array | None = None,
-) -> GradientResponse:
-    """Stress and derivatives at the points for trial strain and multiplier increment
-    (eqs 22, 25 and the yield function with the gradient term); ``plastic`` selects the points
-    where the multiplier acts. ``dkappa_stress``: the increment of the plastic strain in the
-    elastic law, when it differs from the point value ``dkappa`` that sets kappa (the cell mean
-    of :func:`cell_mean`; module docstring); ``stress_kappa`` and ``yield_kappa_mean`` are then
-    derivatives with respect to it and ``yield_kappa`` the one with respect to ``dkappa``."""
-    n = strain.shape[0]
-    q_tr, s_tr, norm, pressure = _trial(material, strain, state, dim)
-    kappa_n = state["eq_plastic_strain"]
-    dk_point = np.where(plastic, dkappa, 0.0)
-    projected = dkappa_stress is not None
-    dk = np.where(plastic, dkappa_stress, 0.0) if projected else dk_point  # in the elastic law
-    kappa = kappa_n + dk_point
-    sigma_y = material.yield_stress(kappa, state["sigma_y0"])
-    floored = material.hardening * kappa + state["sigma_y0"] < material.residual_yield
-    h_loc = np.where(floored, 0.0, material.hardening)
-    lap = state["laplacian_kappa"] + np.where(plastic, lap_dkappa, 0.0)
-    stress = np.zeros((n, 3, 3))
-    stress_kappa = np.zeros((n, dim, dim))
-    yield_strain = np.zeros((n, dim, dim))
-    plastic_strain = state["plastic_strain"].copy()
-    if dim == 1:
-        E = material.E
-        sign = np.where(s_tr >= 0, 1.0, -1.0)
-        stress[:, 0, 0] = s_tr - E * dk * sign
-        tangent = np.full((n, 1, 1, 1, 1), E)
-        stress_kappa[:, 0, 0] = np.where(plastic, -E * sign, 0.0)
-        yield_strain[:, 0, 0] = np.where(plastic, E * sign, 0.0)
-        q = q_tr - E * dk
-        stiffness = E
-        plastic_strain[:, 0, 0] += dk * sign
-        plastic_strain[:, 1, 1] -= 0.5 * dk * sign
-        plastic_strain[:, 2, 2] -= 0.5 * dk * sign
-    else:
-        mu, K = material.shear_modulus, material.bulk_modulus
-        safe = np.where(norm > 0, norm, 1.0)
-        N = s_tr / safe[:, None, None]
-        s = s_tr - (SQRT6 * mu * dk)[:, None, None] * N
-        stress = s.copy()
-        stress[:, [0, 1, 2], [0, 1, 2]] += pressure[:, None]
-        eye = np.eye(dim)
-        one = np.einsum("ij,kl->ijkl", eye, eye)
-        sym = 0.5 * (np.einsum("ik,jl->ijkl", eye, eye) + np.einsum("il,jk->ijkl", eye, eye))
-        dev = sym - one / 3.0
-        Nd = N[:, :dim, :dim]
-        theta = 2 * SQRT6 * mu * mu * dk / safe
-        tangent = (K * one + 2 * mu * dev)[None] - theta[:, None, None, None, None] * (
-            dev[None] - np.einsum("pij,pkl->pijkl", Nd, Nd)
-        )
-        stress_kappa = np.where(plastic[:, None, None], -SQRT6 * mu * Nd, 0.0)
-        yield_strain = np.where(plastic[:, None, None], SQRT6 * mu * Nd, 0.0)
-        q = q_tr - 3 * mu * dk
-        stiffness = 3 * mu
-        plastic_strain += (np.sqrt(1.5) * dk)[:, None, None] * N
-    f = np.where(plastic, q - sigma_y + c * lap, 0.0)
-    local = np.where(plastic, q - sigma_y, 0.0)
-    yield_kappa = np.where(plastic, -h_loc - (0.0 if projected else stiffness), 0.0)
-    yield_kappa_mean = np.where(plastic, -stiffness, 0.0) if projected else np.zeros(n)
-    new_state = dict(state)
-    new_state["plastic_strain"] = plastic_strain
-    new_state["eq_plastic_strain"] = kappa
-    new_state["laplacian_kappa"] = lap
-    if grad_dkappa is not None and "grad_kappa" in state:
-        grad = state["grad_kappa"].copy()
-        grad[:, :dim] += np.where(plastic[:, None], grad_dkappa, 0.0)
-        new_state["grad_kappa"] = grad
-    return GradientResponse(stress, tangent, stress_kappa, f, yield_strain, yield_kappa,
-                            plastic, new_state, strain, local, yield_kappa_mean)
+        return [self.increment]

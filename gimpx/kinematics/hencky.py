@@ -35,7 +35,7 @@ import numpy.typing as npt
 
 from gimpx.dispatch import use_compiled
 from gimpx.errors import ConvergenceError, GimpxError
-from gimpx.materials.base import Material
+from gimpx.materials.base import Coupling, Material, Nonlocal
 from gimpx.materials.kernels import (
     INVERTED,
     INVERTED_STEP,
@@ -151,6 +151,10 @@ class FiniteStrainResponse:
     F: Array | None = None
     kirchhoff: Array | None = None
     elastic_strain: Array | None = None
+    #: a regularised update's coupling, in the current configuration: dkappa_dstrain is
+    #: d kappa / d h_kl with h = d(dF) dF^-1 (N, d, d), dstress_dkbar the Cauchy stress's
+    #: derivative (N, d, d); None without regularisation
+    coupling: Coupling | None = None
 
 
 def hencky_update(
@@ -163,6 +167,7 @@ def hencky_update(
     state: dict[str, Array],
     dim: int,
     compiled: bool | None = None,
+    regularisation: Nonlocal | None = None,
 ) -> FiniteStrainResponse:
     """:func:`hencky_update_numpy`, as one compiled kernel for the materials that have one.
 
@@ -170,16 +175,16 @@ def hencky_update(
     :class:`gimpx.materials.VonMises` (exactly these classes: their ``kernel_parameters()``
     is not None) when :func:`gimpx.dispatch.use_compiled` chooses it; ``compiled`` (or, when
     None, the material's own ``compiled`` attribute) forces the choice. Every other material
-    runs :func:`hencky_update_numpy`. Arguments, result and errors are those of
-    :func:`hencky_update_numpy`.
+    runs :func:`hencky_update_numpy`, and so does a regularised update (``regularisation``
+    given). Arguments, result and errors are those of :func:`hencky_update_numpy`.
     """
     if compiled is None:
         compiled = getattr(material, "compiled", None)
     params = getattr(material, "kernel_parameters", lambda: None)()
     n = np.shape(grad_du)[0] if np.ndim(grad_du) else 0
-    if params is None or not use_compiled(n, compiled):
+    if regularisation is not None or params is None or not use_compiled(n, compiled):
         return hencky_update_numpy(material, grad_du, gradients_n, F_n, be_n, volume_n,
-                                   state, dim)
+                                   state, dim, regularisation)
     grad_du, gradients_n = _check_increment(grad_du, gradients_n, dim)
     plastic = not material.linear
     if plastic:
@@ -264,6 +269,7 @@ def hencky_update_numpy(
     volume_n: Array,
     state: dict[str, Array],
     dim: int,
+    regularisation: Nonlocal | None = None,
 ) -> FiniteStrainResponse:
     """Hencky finite-strain update of the points for the increment of the load step.
 
@@ -288,6 +294,11 @@ def hencky_update_numpy(
     symmetric in (o, p) the first term equals (1/J) (D : L)_ijkq be_tr_ql, which is how it is
     evaluated. It is not major-symmetric term by term; for an elastic material the total
     stiffness is symmetric (it is the Hessian of the stored energy).
+
+    A regularised update (``regularisation``, :class:`gimpx.materials.base.Nonlocal`) passes
+    it to the return map in log strain and turns the material's coupling into the current
+    configuration: with K = d kappa / d eps^e_tr, d kappa / d h_kl = (K : L)_kq be_tr_ql
+    (the chain of the tangent above) and d sigma / d kappa_bar = (d tau / d kappa_bar) / J.
     """
     grad_du, gradients_n = _check_increment(grad_du, gradients_n, dim)
     n = grad_du.shape[0]
@@ -311,7 +322,10 @@ def hencky_update_numpy(
     lam, q = np.linalg.eigh(b_tr)
     _positive(lam, "the trial elastic left Cauchy-Green tensor")
     eps_tr = _compose(q, 0.5 * np.log(lam))
-    response = material.update_elastic(eps_tr, state, 3)
+    if regularisation is None:
+        response = material.update_elastic(eps_tr, state, 3)
+    else:
+        response = material.update_elastic(eps_tr, state, 3, regularisation=regularisation)
     tau = np.asarray(response.stress, dtype=float)
     if not np.all(np.isfinite(tau)):
         raise ConvergenceError("the material update returned NaN or Inf")
@@ -324,12 +338,19 @@ def hencky_update_numpy(
     eps_e = eps_tr if response.elastic_strain is None else response.elastic_strain
     be = sym_exp(2.0 * eps_e)
     sigma = tau / J[:, None, None]
-    DL = D.reshape(-1, 9, 9) @ _dlog_spectral(lam, q).reshape(n, 9, 9)  # (D : L)_ij,op
+    L = _dlog_spectral(lam, q).reshape(n, 9, 9)
+    DL = D.reshape(-1, 9, 9) @ L  # (D : L)_ij,op
     A = (DL.reshape(n, 27, 3) @ b_tr).reshape(n, 3, 3, 3, 3) / J[:, None, None, None, None]
     for j in range(3):
         A[:, :, j, j, :] -= sigma  # - sigma_il delta_jk
     s = slice(0, dim)
     G = gradients_n @ np.linalg.inv(dF)[:, s, s]  # G_aj = G_n,am dF^-1_mj
+    coupling = None
+    if regularisation is not None:
+        c = response.coupling
+        KL = (c.dkappa_dstrain.reshape(n, 1, 9) @ L).reshape(n, 3, 3)  # (K : L)_kq
+        coupling = Coupling(c.kappa, (KL @ b_tr)[:, s, s], c.dkappa_dkbar,
+                            c.dstress_dkbar[:, s, s] / J[:, None, None])
     return FiniteStrainResponse(
         stress=sigma,
         tangent=np.ascontiguousarray(A[:, s, s, s, s]),
@@ -340,6 +361,7 @@ def hencky_update_numpy(
         F=F,
         kirchhoff=tau,
         elastic_strain=np.asarray(eps_e, dtype=float),
+        coupling=coupling,
     )
 
 
@@ -348,7 +370,9 @@ class Hencky:
 
     The material law runs in logarithmic strain through ``material.update_elastic`` (3D); the
     internal force uses the current gradients and volumes the update returns, with the
-    standard strain operator.
+    standard strain operator. A point law with a ``regularisation(step, it, state)`` method
+    (gradient plasticity's) passes its nonlocal input to the return map; the coupling comes
+    back in the response's extras.
     """
 
     name = "hencky"
@@ -361,8 +385,12 @@ class Hencky:
 
         points = step.points
         grad = step.stencil.gradient(it.du)
+        regularise = getattr(law, "regularisation", None)  # a regularised point law
+        regularisation = None if regularise is None else regularise(step, it, points.state)
         with collectively(step.grid.comm):
             fs = hencky_update(law.material, grad, step.stencil.gradients, points.F,
-                               points.be, points.volume, points.state, step.grid.dim)
+                               points.be, points.volume, points.state, step.grid.dim,
+                               regularisation=regularisation)
+        extras = {} if fs.coupling is None else {"coupling": fs.coupling}
         return PointResponse(fs.stress, fs.tangent, fs.gradients, fs.volume, fs.state,
-                             fs.elastic_strain, fs.F, fs.be)
+                             fs.elastic_strain, fs.F, fs.be, extras=extras)

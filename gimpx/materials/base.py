@@ -15,6 +15,19 @@ tangent d(stress)/d(strain). Subclass :class:`Material` (or just provide the sam
 
 ``plastic`` tells the solver whether the material can be nonlinear: a linear elastic scene is
 solved with one Newton iteration per step (plus the convergence check).
+
+Regularisation (gradient plasticity, :class:`gimpx.GradientPlasticity`). A material whose
+softening runs through one scalar hardening variable kappa (von Mises: the equivalent plastic
+strain) can be regularised. It sets ``hardening_variable`` to the name of kappa in its state
+and accepts ``regularisation=`` :class:`Nonlocal` in ``update`` and ``update_elastic``: the
+return map then adds the micromorphic term to the yield stress,
+
+    sigma_y(kappa)  ->  sigma_y(kappa) + H_chi (kappa - kappa_bar),
+
+with kappa_bar the nonlocal variable at the points and H_chi the coupling modulus, and the
+response carries a :class:`Coupling` (kappa after the return and its derivatives, and the
+stress's derivative with respect to kappa_bar). Nothing else is asked of the material; the
+gradient term owns the nodal field and its equation (docs/extending.md).
 """
 
 from __future__ import annotations
@@ -28,6 +41,38 @@ LOCKING_NU = 0.49  # Poisson's ratio from which a Q1 grid with several points pe
 
 
 @dataclass
+class Nonlocal:
+    """The regularisation input of a return map (module docstring).
+
+    Attributes:
+        kappa_bar: the nonlocal hardening variable at the points (N,).
+        modulus: the coupling modulus H_chi (> 0, stress units).
+    """
+
+    kappa_bar: npt.NDArray[np.float64]
+    modulus: float
+
+
+@dataclass
+class Coupling:
+    """What a regularised return map adds to its response (module docstring).
+
+    Attributes:
+        kappa: the hardening variable after the return (N,).
+        dkappa_dstrain: d kappa / d strain (N, d, d), symmetric, for the strain the update
+            was called with (total strain in ``update``, the elastic trial strain in
+            ``update_elastic``), at fixed kappa_bar.
+        dkappa_dkbar: d kappa / d kappa_bar (N,) at fixed strain.
+        dstress_dkbar: d stress / d kappa_bar (N, d, d) at fixed strain.
+    """
+
+    kappa: npt.NDArray[np.float64]
+    dkappa_dstrain: npt.NDArray[np.float64]
+    dkappa_dkbar: npt.NDArray[np.float64]
+    dstress_dkbar: npt.NDArray[np.float64]
+
+
+@dataclass
 class MaterialResponse:
     """What a material update returns.
 
@@ -37,12 +82,14 @@ class MaterialResponse:
         state: the trial internal state (name -> (N, ...)).
         elastic_strain: the elastic strain after the return map (N, 3, 3), or None when it
             equals the input (elastic).
+        coupling: the regularised return's :class:`Coupling` (``regularisation`` given), or None.
     """
 
     stress: npt.NDArray[np.float64]
     tangent: npt.NDArray[np.float64]
     state: dict[str, npt.NDArray[np.float64]] = field(default_factory=dict)
     elastic_strain: npt.NDArray[np.float64] | None = None
+    coupling: Coupling | None = None
 
 
 class Material:
@@ -50,6 +97,8 @@ class Material:
 
     name = "material"
     linear = False
+    #: the state name of the scalar hardening variable a regularisation acts on, or None
+    hardening_variable: str | None = None
 
     def check(self) -> None:
         """Raise GimpxError on invalid parameters."""

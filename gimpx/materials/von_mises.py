@@ -28,6 +28,13 @@ place of 3 mu. 2D is plane strain (eps_zz = 0, the 3D return restricted), 3D is 
 Per-point initial yield stress: ``state["sigma_y0"]`` (set to ``sigma_y`` by ``initial_state``)
 is what the return map reads, so a scene can weaken a zone by lowering it at some points.
 
+Regularised return (``regularisation=`` :class:`gimpx.materials.base.Nonlocal`, gradient
+plasticity): the yield stress gains the micromorphic term H_chi (eps_bar_p - kappa_bar), so
+the consistency condition reads q_trial - 3 mu Delta a = sigma_y(a_n + Delta a) + H_chi
+(a_n + Delta a - kappa_bar), a return with the slope H + H_chi, and the response carries the
+derivatives of eps_bar_p and of the stress with respect to kappa_bar and of eps_bar_p with
+respect to the strain (:class:`gimpx.materials.base.Coupling`). It runs in numpy.
+
 Compiled twin: from ``gimpx.dispatch.SMALL`` points on the return runs as the compiled kernel
 :func:`gimpx.materials.kernels.von_mises_small` (and, at finite strain, the whole Hencky update
 as :func:`gimpx.materials.kernels.hencky_von_mises`); :meth:`VonMises.update_elastic_numpy` is
@@ -42,7 +49,7 @@ import numpy.typing as npt
 
 from gimpx.dispatch import use_compiled
 from gimpx.errors import GimpxError
-from gimpx.materials.base import Material, MaterialResponse
+from gimpx.materials.base import Coupling, Material, MaterialResponse, Nonlocal
 from gimpx.materials.kernels import von_mises_small
 
 _SQRT_3_2 = np.sqrt(1.5)
@@ -65,6 +72,13 @@ def _fourth_order_bases(d: int) -> tuple[npt.NDArray[np.float64], npt.NDArray[np
     return one_one, i_sym
 
 
+def _elastic_coupling(kappa_n: npt.NDArray[np.float64], dim: int) -> Coupling:
+    """The coupling of elastic points: kappa unchanged, zero derivatives."""
+    n = kappa_n.shape[0]
+    return Coupling(np.array(kappa_n, dtype=float, copy=True), np.zeros((n, dim, dim)),
+                    np.zeros(n), np.zeros((n, dim, dim)))
+
+
 class VonMises(Material):
     """Von Mises elasto-plasticity with linear hardening/softening and a residual yield stress.
 
@@ -77,6 +91,7 @@ class VonMises(Material):
     """
 
     name = "von_mises"
+    hardening_variable = "eq_plastic_strain"
     linear = False
     #: True / False forces the compiled kernels or the numpy reference; None chooses by size
     compiled: bool | None = None
@@ -217,7 +232,8 @@ class VonMises(Material):
 
     # -- return map ----------------------------------------------------------------------------
     def update(
-        self, strain: npt.NDArray[np.float64], state: dict[str, npt.NDArray], dim: int
+        self, strain: npt.NDArray[np.float64], state: dict[str, npt.NDArray], dim: int,
+        regularisation: Nonlocal | None = None,
     ) -> MaterialResponse:
         """Response to the trial total strain: trial elastic strain = strain - eps_p_n (eq 18).
 
@@ -225,15 +241,20 @@ class VonMises(Material):
             strain: the trial total strain (N, 3, 3).
             state: the state committed at the end of the last step (never written into).
             dim: 1 (uniaxial stress), 2 (plane strain) or 3.
+            regularisation: the regularisation input (module docstring), or None.
 
         Returns:
-            A :class:`gimpx.MaterialResponse` (stress, tangent, trial state, elastic strain).
+            A :class:`gimpx.MaterialResponse` (stress, tangent, trial state, elastic strain;
+            the coupling when ``regularisation`` is given: d eps_e = d eps at fixed eps_p_n,
+            so the derivatives with respect to the total strain are those of the elastic
+            one).
         """
         self._check_state(state, strain.shape[0])
-        return self.update_elastic(strain - state["plastic_strain"], state, dim)
+        return self.update_elastic(strain - state["plastic_strain"], state, dim, regularisation)
 
     def update_elastic(
-        self, elastic_strain: npt.NDArray[np.float64], state: dict[str, npt.NDArray], dim: int
+        self, elastic_strain: npt.NDArray[np.float64], state: dict[str, npt.NDArray], dim: int,
+        regularisation: Nonlocal | None = None,
     ) -> MaterialResponse:
         """Radial return from the trial elastic strain (N, 3, 3), state committed at step n.
 
@@ -244,16 +265,18 @@ class VonMises(Material):
             elastic_strain: the trial elastic strain (N, 3, 3) (logarithmic at finite strain).
             state: the state committed at the end of the last step (never written into).
             dim: 1 (uniaxial stress), 2 (plane strain) or 3.
+            regularisation: the regularisation input (module docstring), or None.
 
         Returns:
-            A :class:`gimpx.MaterialResponse` (stress, tangent, trial state, elastic strain).
+            A :class:`gimpx.MaterialResponse` (stress, tangent, trial state, elastic strain,
+            and the coupling when ``regularisation`` is given).
         """
         if dim not in (1, 2, 3):
             raise GimpxError(f"VonMises supports dim 1, 2 or 3 (got dim = {dim}).")
         n = elastic_strain.shape[0]
         params = self.kernel_parameters()
-        if params is None or not use_compiled(n, self.compiled):
-            return self.update_elastic_numpy(elastic_strain, state, dim)
+        if regularisation is not None or params is None or not use_compiled(n, self.compiled):
+            return self.update_elastic_numpy(elastic_strain, state, dim, regularisation)
         self._check_state(state, n)
         self._check_modulus(dim)
         stress, tangent, eps_new, ep_new, a_new = von_mises_small(
@@ -276,7 +299,8 @@ class VonMises(Material):
             self.check()
 
     def update_elastic_numpy(
-        self, elastic_strain: npt.NDArray[np.float64], state: dict[str, npt.NDArray], dim: int
+        self, elastic_strain: npt.NDArray[np.float64], state: dict[str, npt.NDArray], dim: int,
+        regularisation: Nonlocal | None = None,
     ) -> MaterialResponse:
         """:meth:`update_elastic` in numpy: the reference of the compiled kernel.
 
@@ -284,6 +308,7 @@ class VonMises(Material):
             elastic_strain: the trial elastic strain (N, 3, 3) (logarithmic at finite strain).
             state: the state committed at the end of the last step (never written into).
             dim: 1 (uniaxial stress), 2 (plane strain) or 3.
+            regularisation: the regularisation input (module docstring), or None.
 
         Returns:
             The same :class:`gimpx.MaterialResponse` as :meth:`update_elastic`.
@@ -293,9 +318,21 @@ class VonMises(Material):
         n = elastic_strain.shape[0]
         self._check_state(state, n)
         new_state = {key: np.array(value, copy=True) for key, value in state.items()}
+        chi, shift = 0.0, np.zeros(n)
+        if regularisation is not None:
+            chi = float(regularisation.modulus)
+            kappa_bar = np.asarray(regularisation.kappa_bar, dtype=float)
+            if kappa_bar.shape != (n,) or not chi > 0.0:
+                raise GimpxError(f"the nonlocal input needs kappa_bar of shape ({n},) and a "
+                                 f"modulus > 0 (got {kappa_bar.shape}, {chi}).")
+            shift = chi * (state["eq_plastic_strain"] - kappa_bar)
         if dim == 1:
-            return self._uniaxial(elastic_strain, state, new_state)
-        return self._radial_return(elastic_strain, state, new_state, dim)
+            response = self._uniaxial(elastic_strain, state, new_state, chi, shift)
+        else:
+            response = self._radial_return(elastic_strain, state, new_state, dim, chi, shift)
+        if regularisation is None:
+            response.coupling = None
+        return response
 
     def _yield_tolerance(self, state) -> npt.NDArray[np.float64]:
         """A point on the yield surface to round-off (the committed state of a plastic point)
@@ -329,22 +366,29 @@ class VonMises(Material):
         a_n: npt.NDArray[np.float64],
         sy0: npt.NDArray[np.float64],
         stiffness: float,
+        chi: float = 0.0,
+        shift: npt.NDArray[np.float64] | float = 0.0,
     ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
-        """Delta eps_bar_p and the local hardening from q_trial - k Da = sigma_y(a_n + Da).
+        """Delta eps_bar_p and the local hardening from
+        q_trial - k Da = sigma_y(a_n + Da) + shift + chi Da.
 
-        k = 3 mu (3D) or E (uniaxial stress). sigma_y is piecewise linear (slopes H and 0 at the
-        residual floor) and k + min(H, 0) > 0, so the root is unique: the linear branch's root
-        is it if it lies on that branch (sigma_y0 + H a >= residual_yield), else the floor's.
+        k = 3 mu (3D) or E (uniaxial stress); ``chi`` and ``shift`` = chi (a_n - kappa_bar)
+        are the micromorphic term of a regularised return (zero otherwise). sigma_y is
+        piecewise linear (slopes H and 0 at the residual floor) and k + chi + min(H, 0) > 0,
+        so the root is unique: the linear branch's root is it if it lies on that branch
+        (sigma_y0 + H a >= residual_yield), else the floor's.
         """
         h, r = self.hardening, self.residual_yield
-        da_lin = (q_trial - (sy0 + h * a_n)) / (stiffness + h)
+        da_lin = (q_trial - (sy0 + h * a_n) - shift) / (stiffness + h + chi)
         on_linear = sy0 + h * (a_n + da_lin) >= r
-        da = np.where(on_linear, da_lin, (q_trial - r) / stiffness)
+        da = np.where(on_linear, da_lin, (q_trial - r - shift) / (stiffness + chi))
         # points on the yield surface to round-off flow by zero: elasto-plastic tangent
         return np.maximum(da, 0.0), np.where(on_linear, h, 0.0)
 
-    def _uniaxial(self, eps_e, state, new_state) -> MaterialResponse:
-        """1D uniaxial stress: sigma = E eps_e_xx, f = |sigma| - sigma_y, Dg = f / (E + H)."""
+    def _uniaxial(self, eps_e, state, new_state, chi: float = 0.0,
+                  shift=0.0) -> MaterialResponse:
+        """1D uniaxial stress: sigma = E eps_e_xx, f = |sigma| - sigma_y, Dg = f / (E + H)
+        (with the micromorphic term ``chi``, ``shift``: :meth:`_plastic_increment`)."""
         E = self.E
         if self.hardening < 0.0 and E + self.hardening <= 0.0:
             raise GimpxError(
@@ -354,32 +398,44 @@ class VonMises(Material):
         n = eps_e.shape[0]
         sigma_trial = E * eps_e[:, 0, 0]
         a_n = state["eq_plastic_strain"]
-        f_trial = np.abs(sigma_trial) - self.yield_stress(a_n, state["sigma_y0"])
+        shift = np.broadcast_to(shift, (n,))
+        f_trial = np.abs(sigma_trial) - self.yield_stress(a_n, state["sigma_y0"]) - shift
         stress = np.zeros((n, 3, 3))
         stress[:, 0, 0] = sigma_trial
         tangent = np.full((n, 1, 1, 1, 1), E)
         eps_e_new = np.array(eps_e, copy=True)
+        coupling = _elastic_coupling(a_n, 1)
         idx = np.nonzero(f_trial > -self._yield_tolerance(state))[0]
         if idx.size:
             sign = np.sign(sigma_trial[idx])
             da, h_eff = self._plastic_increment(
-                np.abs(sigma_trial[idx]), a_n[idx], state["sigma_y0"][idx], E
+                np.abs(sigma_trial[idx]), a_n[idx], state["sigma_y0"][idx], E, chi, shift[idx]
             )
             d_eps_p = np.zeros((idx.size, 3, 3))
             d_eps_p[:, 0, 0] = da * sign
             d_eps_p[:, 1, 1] = d_eps_p[:, 2, 2] = -0.5 * da * sign  # isochoric, for output
             stress[idx, 0, 0] = sigma_trial[idx] - E * da * sign
-            tangent[idx, 0, 0, 0, 0] = E * h_eff / (E + h_eff)
+            slope = h_eff + chi
+            tangent[idx, 0, 0, 0, 0] = E * slope / (E + slope)
             eps_e_new[idx] -= d_eps_p
             new_state["plastic_strain"][idx] += d_eps_p
             new_state["eq_plastic_strain"][idx] += da
-        return MaterialResponse(stress, tangent, state=new_state, elastic_strain=eps_e_new)
+            coupling.kappa[idx] += da
+            coupling.dkappa_dstrain[idx, 0, 0] = E * sign / (E + slope)
+            coupling.dkappa_dkbar[idx] = chi / (E + slope)
+            coupling.dstress_dkbar[idx, 0, 0] = -E * sign * chi / (E + slope)
+        return MaterialResponse(stress, tangent, state=new_state, elastic_strain=eps_e_new,
+                                coupling=coupling)
 
-    def _radial_return(self, eps_e, state, new_state, dim: int) -> MaterialResponse:
+    def _radial_return(self, eps_e, state, new_state, dim: int, chi: float = 0.0,
+                       shift=0.0) -> MaterialResponse:
         """Simo & Hughes box 3.1 (return) and 3.2 (consistent tangent), restricted to dim axes.
 
         c = K 1x1 + 2 mu theta I_dev - 2 mu theta_bar n x n with theta = 1 - 2 mu Dg / |s_tr|,
         theta_bar = 1 / (1 + H / (3 mu)) - (1 - theta); Dg = sqrt(3/2) Da (|D eps_p| = Dg).
+        With the micromorphic term (``chi``, ``shift``: :meth:`_plastic_increment`) H becomes
+        H + chi, and with k = 3 mu + H + chi: d Da / d kappa_bar = chi / k,
+        d Da / d eps = sqrt(6) mu n / k, d sigma / d kappa_bar = -sqrt(6) mu n chi / k.
         """
         K, mu = self.bulk_modulus, self.shear_modulus
         if 3.0 * mu + self.hardening <= 0.0:
@@ -390,7 +446,9 @@ class VonMises(Material):
         norm_trial = np.sqrt(np.einsum("pij,pij->p", s_trial, s_trial))
         q_trial = _SQRT_3_2 * norm_trial
         a_n = state["eq_plastic_strain"]
-        f_trial = q_trial - self.yield_stress(a_n, state["sigma_y0"])
+        shift = np.broadcast_to(shift, (n,))
+        f_trial = q_trial - self.yield_stress(a_n, state["sigma_y0"]) - shift
+        coupling = _elastic_coupling(a_n, dim)
 
         stress = s_trial.copy()
         stress[:, [0, 1, 2], [0, 1, 2]] += K * volumetric[:, None]
@@ -405,7 +463,8 @@ class VonMises(Material):
         if idx.size:
             q = q_trial[idx]
             normal = s_trial[idx] / norm_trial[idx, None, None]
-            da, h_eff = self._plastic_increment(q, a_n[idx], state["sigma_y0"][idx], 3.0 * mu)
+            da, h_eff = self._plastic_increment(q, a_n[idx], state["sigma_y0"][idx], 3.0 * mu,
+                                                chi, shift[idx])
             d_gamma = _SQRT_3_2 * da
             d_eps_p = d_gamma[:, None, None] * normal
             stress[idx] -= 2.0 * mu * d_eps_p
@@ -414,10 +473,16 @@ class VonMises(Material):
             new_state["eq_plastic_strain"][idx] += da
             # 2 mu Dg / |s_tr| = 3 mu Da / q_tr
             one_minus_theta = 3.0 * mu * da / q
-            theta_bar = 3.0 * mu / (3.0 * mu + h_eff) - one_minus_theta
+            k = 3.0 * mu + h_eff + chi
+            theta_bar = 3.0 * mu / k - one_minus_theta
             nd = normal[:, :dim, :dim]
             tangent[idx] -= 2.0 * mu * (
                 one_minus_theta[:, None, None, None, None] * i_dev[None]
                 + theta_bar[:, None, None, None, None] * np.einsum("pij,pkl->pijkl", nd, nd)
             )
-        return MaterialResponse(stress, tangent, state=new_state, elastic_strain=eps_e_new)
+            coupling.kappa[idx] += da
+            coupling.dkappa_dstrain[idx] = (np.sqrt(6.0) * mu / k)[:, None, None] * nd
+            coupling.dkappa_dkbar[idx] = chi / k
+            coupling.dstress_dkbar[idx] = (-np.sqrt(6.0) * mu * chi / k)[:, None, None] * nd
+        return MaterialResponse(stress, tangent, state=new_state, elastic_strain=eps_e_new,
+                                coupling=coupling)

@@ -121,14 +121,16 @@ def choose_kinematics(scene) -> Any:
 def internal_force(scene, kinematics) -> InternalForce:
     """The internal-force term: the kinematics, the strain operator an effect provides (B-bar)
     or the standard one, and the point law a term owns (gradient plasticity) or the
-    material's."""
+    material's. At finite strain the kinematics runs the material's return map itself, so a
+    term's point law must be a regularisation of it (a ``regularisation`` method, as gradient
+    plasticity's :class:`gimpx.gradient.GradientLaw`)."""
     operators = [op for op in (e.strain_operator() for e in scene.effects) if op is not None]
     laws = [law for law in (e.point_law(scene.material) for e in scene.effects)
             if law is not None]
     if len(operators) > 1 or len(laws) > 1:
         raise GimpxError("two effects replace the same part of the internal force (the strain "
                          "operator or the point update): list one of them.")
-    if laws and kinematics.finite:
+    if laws and kinematics.finite and not hasattr(laws[0], "regularisation"):
         raise GimpxError("the point update of this effect is implemented at small strain "
                          "only: remove 'finite_strain' or the effect.")
     return InternalForce(kinematics, operators[0] if operators else StandardOperator(),

@@ -74,6 +74,7 @@ class StepRecord:
         reactions: constraint label -> force on its dofs (d components).
         path: the path parameter at the end (load factor, or the controlled measure).
         linear_iterations: KSP iterations of each Newton iteration (1 per solve with LU).
+        terms: the terms' reports of the step (:meth:`gimpx.terms.Term.report`).
     """
 
     step: int
@@ -86,6 +87,8 @@ class StepRecord:
     reactions: dict = field(default_factory=dict)
     path: float = 0.0
     linear_iterations: list[int] = field(default_factory=list)  # KSP its per Newton iteration
+    #: what the terms report about the step (term name -> numbers), e.g. Kuhn-Tucker
+    terms: dict = field(default_factory=dict)
 
 
 class PhaseTimer:
@@ -277,7 +280,8 @@ class Solver:
         self.step_index = step
         record = StepRecord(step, self.load_factor, iterations, residuals, cuts,
                             time.perf_counter() - t0, active,
-                            {k: v.tolist() for k, v in self.reactions.items()}, target, linear)
+                            {k: v.tolist() for k, v in self.reactions.items()}, target, linear,
+                            {t.name: r for t in self.terms if (r := t.report()) is not None})
         self.history.append(record)
         return record
 

@@ -40,7 +40,8 @@ Per Newton iteration (``Iterate``: the unknown increments and the points' trial 
   everything else has converged), else the reason it has not (complementarity: Kuhn-Tucker
   unloading of the gradient model);
 
-On convergence: ``commit(step, it)``; for output: ``outputs()`` (DOLFINx functions). When a
+On convergence: ``commit(step, it)``; for output: ``outputs()`` (DOLFINx functions) and
+``report()`` (numbers for the step's record in summary.json). When a
 step fails for good: ``diagnose(step)``, the cause the term detects (it replaces the generic
 advice of the error).
 """
@@ -458,6 +459,11 @@ class Term:
     def outputs(self) -> list:
         """DOLFINx functions this term writes with the grid fields."""
         return []
+
+    def report(self) -> dict[str, float] | None:
+        """What this term reports about the last converged step (summary.json's step
+        record, under the term's name), or None."""
+        return None
 
 
 #: the name scenes and TOML use for terms they list
