@@ -1,186 +1,154 @@
-"""Gradient elasto-plasticity (seed sec. 3.2, eqs 22-32): derivatives, the coupled Jacobian,
-the 1D softening bar against its closed form, and the consistency limits."""
+"""Gradient plasticity in its micromorphic form (gimpx.gradient): the regularised return map
+and its derivatives, the exact tangent of the coupled [u, kappa_bar] system at small and
+finite strain, the 1D closed form (zone width, stress, plastic strain profile) and its
+convergence, grid offsets, Kuhn-Tucker at every point, the local limits, moving points and
+finite strain."""
+
+import json
 
 import numpy as np
 import pytest
 
 import gimpx
 from gimpx import problems
-from gimpx.assembly import particle_force, particle_stiffness
 from gimpx.basis.hermite import HermiteSpace
-from gimpx.gradient import GradientPlasticity, cell_mean, gradient_update
-from gimpx.gradient.kernels import coupled_blocks
+from gimpx.gradient import FIELD, GradientPlasticity
+from gimpx.gradient.kernels import coupled_blocks, grouped_coupled, grouped_coupled_numpy
+from gimpx.kinematics.hencky import hencky_update_numpy
+from gimpx.materials.base import Nonlocal
+from gimpx.solver.newton import NewtonSystem, assemble_residual, assemble_tangent
+from gimpx.terms import Iterate, StepData
 
 
-def random_state(rng, material, n, dim):
+@pytest.fixture
+def rng():
+    return np.random.default_rng(11)
+
+
+def softening_material():
+    return gimpx.VonMises(E=1000.0, nu=0.3, sigma_y=1.0, hardening=-20.0, residual_yield=0.3)
+
+
+def plastic_state(rng, material, n, dim):
+    """Points with some plastic history and a strain that makes most of them flow."""
     state = material.initial_state(n)
-    state["laplacian_kappa"] = rng.uniform(-1, 1, n) * 1e-3
-    state["eq_plastic_strain"] = rng.uniform(0, 1e-3, n)
+    state["eq_plastic_strain"][:] = rng.uniform(0.0, 0.05, n)
     strain = np.zeros((n, 3, 3))
-    e = rng.uniform(-3e-3, 3e-3, (n, dim, dim))
-    strain[:, :dim, :dim] = 0.5 * (e + e.transpose(0, 2, 1))
-    if dim == 1:
-        strain[:, 0, 0] = np.abs(strain[:, 0, 0]) + 2e-3
-    return state, strain
+    a = rng.normal(size=(n, dim, dim)) * 3e-3
+    strain[:, :dim, :dim] = a + a.transpose(0, 2, 1)
+    kbar = state["eq_plastic_strain"] + rng.normal(size=n) * 1e-3
+    return state, strain, Nonlocal(kbar, 200.0)
 
 
 @pytest.mark.parametrize("dim", [1, 2, 3])
-def test_particle_derivatives_against_finite_differences(rng, dim):
-    material = gimpx.VonMises(1000.0, 0.3, 1.0, hardening=-50.0)
-    n, c, h = 6, 0.5, 1e-8
-    state, strain = random_state(rng, material, n, dim)
-    dk = rng.uniform(1e-5, 3e-4, n)
-    lap = rng.uniform(-1, 1, n)
-    plastic = np.ones(n, bool)
-    r = gradient_update(material, strain, state, dk, lap, plastic, c, dim)
+def test_regularised_return_derivatives_against_finite_differences(rng, dim):
+    """d kappa / d eps, d kappa / d kappa_bar, d sigma / d kappa_bar and the tangent at fixed
+    kappa_bar of the regularised von Mises return equal central differences (measured
+    relative errors below 1e-9)."""
+    material = softening_material()
+    state, strain, reg = plastic_state(rng, material, 8, dim)
+    r = material.update(strain, state, dim, regularisation=reg)
+    c = r.coupling
+    assert np.count_nonzero(c.dkappa_dkbar) >= 6  # most points flow
+    h = 1e-7
+
+    def at(strain_, kbar):
+        return material.update(strain_, state, dim, regularisation=Nonlocal(kbar, 200.0))
+
+    up, down = at(strain, reg.kappa_bar + h), at(strain, reg.kappa_bar - h)
+    scale_s = np.abs(c.dstress_dkbar).max()
+    assert np.allclose((up.coupling.kappa - down.coupling.kappa) / (2 * h), c.dkappa_dkbar,
+                       atol=1e-8)
+    assert np.allclose((up.stress - down.stress)[:, :dim, :dim] / (2 * h), c.dstress_dkbar,
+                       atol=1e-8 * scale_s)
     for i in range(dim):
         for j in range(dim):
-            ep, em = strain.copy(), strain.copy()
-            ep[:, i, j] += h / 2
-            ep[:, j, i] += h / 2
-            em[:, i, j] -= h / 2
-            em[:, j, i] -= h / 2
-            rp = gradient_update(material, ep, state, dk, lap, plastic, c, dim)
-            rm = gradient_update(material, em, state, dk, lap, plastic, c, dim)
-            fd = (rp.stress[:, :dim, :dim] - rm.stress[:, :dim, :dim]) / (2 * h)
-            exact = 0.5 * (r.tangent[:, :, :, i, j] + r.tangent[:, :, :, j, i])
-            assert np.abs(fd - exact).max() < 1e-8 * material.E
-            fdf = (rp.yield_value - rm.yield_value) / (2 * h)
-            exactf = 0.5 * (r.yield_strain[:, i, j] + r.yield_strain[:, j, i])
-            assert np.abs(fdf - exactf).max() < 1e-8 * material.E
-    rp = gradient_update(material, strain, state, dk + h, lap, plastic, c, dim)
-    rm = gradient_update(material, strain, state, dk - h, lap, plastic, c, dim)
-    fd = (rp.stress[:, :dim, :dim] - rm.stress[:, :dim, :dim]) / (2 * h)
-    assert np.abs(fd - r.stress_kappa).max() < 1e-8 * material.E
-    assert np.abs((rp.yield_value - rm.yield_value) / (2 * h) - r.yield_kappa).max() < 1e-8 * (
-        material.E)
-    rp = gradient_update(material, strain, state, dk, lap + h, plastic, c, dim)
-    assert (rp.yield_value - r.yield_value) / h == pytest.approx(np.full(n, c), rel=1e-6)
+            e = np.zeros((3, 3))
+            e[i, j] += 0.5 * h
+            e[j, i] += 0.5 * h
+            up, down = at(strain + e, reg.kappa_bar), at(strain - e, reg.kappa_bar)
+            sym = (e[:dim, :dim] + e[:dim, :dim].T) / (2 * h)
+            assert np.allclose((up.coupling.kappa - down.coupling.kappa) / (2 * h),
+                               np.einsum("pkl,kl->p", c.dkappa_dstrain, sym), atol=1e-8)
+            assert np.allclose((up.stress - down.stress)[:, :dim, :dim] / (2 * h),
+                               np.einsum("pijkl,kl->pij", r.tangent, sym), atol=1e-6)
 
 
-@pytest.mark.parametrize("dim", [1, 2, 3])
-def test_derivatives_with_the_cell_mean_in_the_elastic_law(rng, dim):
-    """With a separate increment in the elastic law (the cell mean), stress_kappa and
-    yield_kappa_mean are the derivatives with respect to it, yield_kappa the one with respect
-    to the point value (the hardening only), and kappa follows the point value."""
-    material = gimpx.VonMises(1000.0, 0.3, 1.0, hardening=-50.0)
-    n, c, h = 6, 0.5, 1e-8
-    state, strain = random_state(rng, material, n, dim)
-    dk, mean = rng.uniform(1e-5, 3e-4, n), rng.uniform(1e-5, 3e-4, n)
-    lap = rng.uniform(-1, 1, n)
-    plastic = np.ones(n, bool)
-
-    def update(point, elastic):
-        return gradient_update(material, strain, state, point, lap, plastic, c, dim,
-                               dkappa_stress=elastic)
-
-    r = update(dk, mean)
-    assert np.allclose(r.state["eq_plastic_strain"], state["eq_plastic_strain"] + dk)
-    rp, rm = update(dk, mean + h), update(dk, mean - h)
-    fd = (rp.stress[:, :dim, :dim] - rm.stress[:, :dim, :dim]) / (2 * h)
-    assert np.abs(fd - r.stress_kappa).max() < 1e-8 * material.E
-    fd = (rp.yield_value - rm.yield_value) / (2 * h)
-    assert np.abs(fd - r.yield_kappa_mean).max() < 1e-8 * material.E
-    rp, rm = update(dk + h, mean), update(dk - h, mean)
-    assert np.abs(rp.stress - rm.stress).max() == 0.0
-    fd = (rp.yield_value - rm.yield_value) / (2 * h)
-    assert np.abs(fd - r.yield_kappa).max() < 1e-8 * material.E
-    assert np.allclose(r.yield_kappa, 50.0)  # -H: the hardening part only
+def test_regularised_return_is_the_local_one_with_a_shifted_yield_stress(rng):
+    """From a virgin state with kappa_bar = 0 the return is the local one with the slope
+    H + H_chi; far below (kappa_bar << kappa_n) the point stays elastic; points that do not
+    flow keep their kappa exactly and have zero derivatives."""
+    material = softening_material()
+    state, strain, _ = plastic_state(rng, material, 6, 2)
+    virgin = material.initial_state(6)
+    hardened = gimpx.VonMises(E=1000.0, nu=0.3, sigma_y=1.0, hardening=-20.0 + 200.0)
+    same = material.update(strain, virgin, 2, Nonlocal(np.zeros(6), 200.0))
+    reference = hardened.update(strain, virgin, 2)
+    assert np.count_nonzero(same.coupling.dkappa_dkbar) >= 4
+    assert np.allclose(same.stress, reference.stress, atol=1e-12)
+    low = material.update(strain, state, 2, Nonlocal(state["eq_plastic_strain"] - 1.0, 200.0))
+    assert np.array_equal(low.coupling.kappa, state["eq_plastic_strain"])
+    assert not np.any(low.coupling.dkappa_dstrain) and not np.any(low.coupling.dkappa_dkbar)
 
 
-@pytest.mark.parametrize("dim, plastic_strain, form", [
-    (1, "point", "laplacian"), (1, "cell", "laplacian"), (1, "cell", "gradient"),
-    (2, "point", "gradient"), (2, "cell", "gradient"), (2, "cell", "laplacian")])
-def test_coupled_jacobian_against_finite_differences(rng, dim, plastic_strain, form):
-    """The assembled [u, kappa] Jacobian (eqs 30-32) is the derivative of the residual, with
-    the point or the cell-mean plastic strain in the elastic law and either form of the
-    gradient term; a fifth of the points are elastic (the cell means are over plastic ones)."""
-    grid = gimpx.BackgroundGrid.box([0.0] * dim, [2.0] + [1.0] * (dim - 1),
-                                    [4] + [2] * (dim - 1))
-    points = gimpx.MaterialPoints.seed(grid, 4 if dim == 1 else 3, 0.0)
-    nu0 = 0.0 if dim == 1 else 0.3
-    material = gimpx.VonMises(1000.0, nu0, 1.0, hardening=-200.0)
-    state = material.initial_state(points.count)
-    state["laplacian_kappa"] = np.zeros(points.count)
-    stencil = gimpx.build_stencil(grid, points, "ugimp")
-    hv = HermiteSpace(grid).evaluate(points.x)
-    nu = grid.space.dofmap.index_map.size_local * dim
-    nl = int(hv.dofs.max()) + 1
-    c = 3.0
-    plastic = rng.uniform(size=points.count) > 0.2
-    u_dofs = (stencil.nodes[:, :, None] * dim + np.arange(dim)).reshape(points.count, -1)
-    grad_h = hv.gradients if form == "gradient" else None
+@pytest.mark.parametrize("dim", [2, 3])
+def test_regularised_hencky_coupling_against_finite_differences(rng, dim):
+    """At finite strain the coupling is in the current configuration: d kappa / d h with
+    h = d(dF) dF^-1 and d sigma / d kappa_bar of the Cauchy stress equal central differences
+    of hencky_update_numpy (measured 4e-10 and 3e-9 relative)."""
+    material = softening_material()
+    n = 5
+    state = material.initial_state(n)
+    state["eq_plastic_strain"][:] = rng.uniform(0, 0.05, n)
+    F_n = np.broadcast_to(np.eye(3), (n, 3, 3)).copy()
+    F_n[:, :dim, :dim] += rng.normal(size=(n, dim, dim)) * 0.05
+    be_n = F_n @ F_n.transpose(0, 2, 1)
+    grad = rng.normal(size=(n, dim, dim)) * 4e-3
+    G_n = rng.normal(size=(n, 4, dim))
+    kbar = state["eq_plastic_strain"] + rng.normal(size=n) * 1e-3
 
-    def residual(x):
-        du, dl = x[:nu], x[nu:]
-        grad = stencil.gradient(du.reshape(-1, dim))
-        strain = np.zeros((points.count, 3, 3))
-        strain[:, :dim, :dim] = 0.5 * (grad + grad.transpose(0, 2, 1))
-        dk, grad_dk, lap = hv.field(dl)
-        mean = None
-        if plastic_strain == "cell":
-            mean = cell_mean(dk, hv.cell_index, points.volume, plastic)
-        g = gradient_update(material, strain, state, dk, lap, plastic, c, dim, grad_dk, mean)
-        fu = particle_force(stencil.gradients, g.stress, points.volume)
-        ru = np.bincount(u_dofs.ravel(), weights=fu.ravel(), minlength=nu)
-        if form == "gradient":
-            fl = (-points.volume[:, None] * hv.values * g.local_yield[:, None]
-                  + c * np.where(plastic, points.volume, 0.0)[:, None]
-                  * np.einsum("pbj,pj->pb", hv.gradients, grad_dk))
-        else:
-            fl = -points.volume[:, None] * hv.values * g.yield_value[:, None]
-        rl = np.bincount(hv.dofs.ravel(), weights=fl.ravel(), minlength=nl)
-        return np.concatenate([ru, rl]), g
+    def run(g, kb):
+        return hencky_update_numpy(material, g, G_n, F_n, be_n, np.ones(n), state, dim,
+                                   Nonlocal(kb, 200.0))
 
-    x = np.concatenate([rng.uniform(0, 2e-3, nu), rng.uniform(0, 1e-3, nl)])
-    _, g = residual(x)
-    ku = particle_stiffness(stencil.gradients, g.tangent, points.volume)
-    h_mean = None
-    if plastic_strain == "cell":
-        h_mean = cell_mean(hv.values, hv.cell_index, points.volume, plastic)
-    kul, klu, kll = coupled_blocks(stencil.gradients, points.volume, hv.values, hv.laplacians,
-                                   g.stress_kappa, g.yield_strain, g.yield_kappa,
-                                   np.where(plastic, c, 0.0), grad_h, h_mean,
-                                   g.yield_kappa_mean)
-    K = np.zeros((nu + nl, nu + nl))
-    ld = hv.dofs + nu
-    for p in range(points.count):
-        K[np.ix_(u_dofs[p], u_dofs[p])] += ku[p]
-        if plastic[p]:
-            K[np.ix_(u_dofs[p], ld[p])] += kul[p]
-            K[np.ix_(ld[p], u_dofs[p])] += klu[p]
-            K[np.ix_(ld[p], ld[p])] += kll[p]
+    r = run(grad, kbar)
+    assert np.count_nonzero(r.coupling.dkappa_dkbar) >= 4
+    dF = np.broadcast_to(np.eye(3), (n, 3, 3)).copy()
+    dF[:, :dim, :dim] += grad
+    inverse = np.linalg.inv(dF)[:, :dim, :dim]
     h = 1e-7
-    K_fd = np.zeros_like(K)
-    for j in range(nu + nl):
-        xp, xm = x.copy(), x.copy()
-        xp[j] += h
-        xm[j] -= h
-        K_fd[:, j] = (residual(xp)[0] - residual(xm)[0]) / (2 * h)
-    assert np.abs(K - K_fd).max() < 1e-8 * np.abs(K).max()
+    for k in range(dim):
+        for m in range(dim):
+            e = np.zeros((dim, dim))
+            e[k, m] = h
+            fd = (run(grad + e, kbar).coupling.kappa - run(grad - e, kbar).coupling.kappa) / (
+                2 * h)
+            exact = np.einsum("pl,pl->p", r.coupling.dkappa_dstrain[:, k, :], inverse[:, m, :])
+            assert np.allclose(fd, exact, atol=1e-8)
+    fd = (run(grad, kbar + h).stress - run(grad, kbar - h).stress)[:, :dim, :dim] / (2 * h)
+    assert np.allclose(fd, r.coupling.dstress_dkbar,
+                       atol=1e-7 * np.abs(r.coupling.dstress_dkbar).max())
 
 
-def random_blocks_input(rng, n, nn, d, nh):
-    return dict(gradients=rng.normal(size=(n, nn, d)), volume=rng.uniform(0.5, 1.0, n),
-                h=rng.normal(size=(n, nh)), lap_h=rng.normal(size=(n, nh)),
-                stress_kappa=rng.normal(size=(n, d, d)), yield_strain=rng.normal(size=(n, d, d)),
-                yield_kappa=rng.normal(size=n), c=rng.uniform(0.0, 2.0, n),
-                grad_h=rng.normal(size=(n, nh, d)), h_mean=rng.normal(size=(n, nh)),
-                yield_kappa_mean=rng.normal(size=n))
+def random_blocks_input(rng, n, nn, d, nh, geometric):
+    args = {"gradients": rng.normal(size=(n, nn, d)), "volume": rng.uniform(0.5, 1.5, n),
+            "h": rng.normal(size=(n, nh)), "grad_h": rng.normal(size=(n, nh, d)),
+            "stress_kbar": rng.normal(size=(n, d, d)), "kappa_strain": rng.normal(size=(n, d, d)),
+            "kbar_kbar": rng.normal(size=n), "c": 0.7, "grad_kbar": None, "local": None}
+    if geometric:
+        args["grad_kbar"] = rng.normal(size=(n, d))
+        args["local"] = rng.normal(size=n)
+    return args
 
 
-@pytest.mark.parametrize("form", ["gradient", "laplacian"])
-def test_grouped_coupled_blocks_are_the_sums_of_the_particle_blocks(rng, form):
-    """The compiled group sums of K_ul, K_lu, K_ll equal the sums of coupled_blocks over the
-    points of each group, to round-off (groups of 0 to 5 points, in any order)."""
-    from gimpx.gradient.kernels import grouped_coupled, grouped_coupled_numpy
-
-    args = random_blocks_input(rng, 40, 9, 2, 16)
-    if form == "laplacian":
-        args["grad_h"] = None
-    order = rng.permutation(40)[:30]
-    starts = np.r_[0, np.cumsum(rng.multinomial(30, np.ones(8) / 8))]
-    fast = grouped_coupled(**args, order=order, starts=starts)
+@pytest.mark.parametrize("geometric", [False, True])
+def test_grouped_coupled_blocks_are_the_sums_of_the_particle_blocks(rng, geometric):
+    """The compiled group sums of K_ul, K_lu, K_ll equal the numpy reference and the sums of
+    coupled_blocks over the points of each group, to round-off."""
+    args = random_blocks_input(rng, 40, 9, 2, 16, geometric)
+    order = rng.permutation(40)[:30].astype(np.int64)
+    starts = np.r_[0, np.cumsum(rng.multinomial(30, np.ones(8) / 8))].astype(np.int64)
+    fast = grouped_coupled(**args, order=order, starts=starts, compiled=True)
     reference = grouped_coupled_numpy(**args, order=order, starts=starts)
     per_point = coupled_blocks(**args)
     for g in range(starts.size - 1):
@@ -191,46 +159,72 @@ def test_grouped_coupled_blocks_are_the_sums_of_the_particle_blocks(rng, form):
                 assert np.allclose(reference[k][g], fast[k][g], atol=1e-12)
 
 
-def test_assembled_coupled_matrix_equals_the_particle_sum(rng):
-    """The monolithic matrix of StencilAssembler (coupled blocks summed per group of points
-    sharing stencil and Hermite cell, the pattern preallocated for the expected plastic points
-    and their neighbours) equals the dense sum of the particle blocks of the plastic points;
-    a plastic set outside the pattern rebuilds it, and preallocated elastic groups add 0."""
-    from gimpx.assembly import StencilAssembler
-
-    grid = gimpx.BackgroundGrid.box([0.0, 0.0], [1.0, 1.5], [4, 6])
-    points = gimpx.MaterialPoints.seed(grid, 3, 0.0)
-    n = points.count
-    stencil = gimpx.build_stencil(grid, points, "ugimp")
-    hv = HermiteSpace(grid).evaluate(points.x)
-    left = np.flatnonzero(points.x[:, 0] < 0.3)
-    asm = StencilAssembler(grid, stencil, HermiteSpace(grid), hv.dofs, coupled_points=left)
-    reserved = asm.coupled_pattern.size
-    assert 0 < reserved < asm.coupled_slot.size
-    nn, d, nh = stencil.gradients.shape[1], 2, hv.dofs.shape[1]
-    args = random_blocks_input(rng, n, nn, d, nh)
-    args["gradients"] = stencil.gradients
-    ne = nn * d
-    k_local = np.zeros((asm.group_starts.size - 1, ne, ne))
-    diagonal = np.zeros(asm.n_local_rows)
-    for plastic in (left[::2], np.flatnonzero(points.x[:, 1] > 0.8)):  # inside, then outside
-        groups, blocks = asm.coupled_group_blocks(plastic, **args)
-        matrix = asm.assemble_matrix(k_local, diagonal, blocks, groups)
-        dense = np.zeros((asm.n_global_rows,) * 2)
-        for k_ul, k_lu, k_ll, p in zip(*coupled_blocks(**{k: v[plastic] if v is not None
-                                                          else None for k, v in args.items()}),
-                                       plastic, strict=True):
-            gu, gl = asm.global_dofs[asm.local_dofs[p]], asm.l_global[hv.dofs[p]]
-            dense[np.ix_(gu, gl)] += k_ul
-            dense[np.ix_(gl, gu)] += k_lu
-            dense[np.ix_(gl, gl)] += k_ll
-        assert np.allclose(matrix.convert("dense").getDenseArray(), dense, atol=1e-12)
-    assert asm.coupled_pattern.size > reserved  # the second set was not reserved: rebuilt
+def step_at(solver, step_index):
+    """A load step's data, assembler and Newton system at the solver's current state."""
+    grid, points = solver.grid, solver.points
+    stencil = gimpx.build_stencil(grid, points, solver.scene.scheme)
+    data = StepData(step_index, grid, points, stencil,
+                    stencil.active_nodes(solver.scene.active_tolerance), solver.material,
+                    rtol=1e-9)
+    for term in solver.terms:
+        term.begin_step(data)
+    data.assembler = asm = solver._assembler(data)
+    system = NewtonSystem(data, np.zeros(0, np.int64), np.zeros(0),
+                          np.zeros((asm.n_nodes, grid.dim)))
+    return data, asm, system
 
 
+@pytest.mark.parametrize("finite", [False, True])
+def test_coupled_tangent_against_finite_differences(rng, finite):
+    """The assembled matrix of the coupled [u, kappa_bar] system (material tangent, coupled
+    blocks, at finite strain the geometric terms of the micro-force balance in the current
+    configuration) equals central differences of the assembled residual, at a plastic state
+    with moving points inside a larger grid (measured 1e-8 of the largest entry)."""
+    problem = problems.shear_band_block(
+        3, gradient=True, width=0.6, hardening=-20.0, displacements=[2.0e-3, 2.6e-3, 3.2e-3],
+        empty_cells=1, residual_yield=0.3, move_points=True, finite_strain=finite,
+        imperfection=0.4)
+    solver = gimpx.Solver(problem.scene.validate())
+    for k, factor in enumerate(problem.scene.loading.factors(), 1):
+        solver.advance(factor, k)
+    assert (solver.points.state["eq_plastic_strain"] > 0).sum() > 100
+    data, asm, system = step_at(solver, 4)
+    terms = solver.terms
+
+    def residual(du, field):
+        it = Iterate(du.copy(), {FIELD: field.copy()})
+        for term in terms:
+            term.evaluate(data, it)
+        r = assemble_residual(terms, data, it, system, 0.0,
+                              lambda v: asm.owned_norm(v, solver.grid.comm))
+        return r.u.ravel().copy(), r.fields[FIELD].copy(), r.free[FIELD].copy(), it
+
+    du = rng.uniform(-1, 1, (asm.n_nodes, 2)) * 2e-4
+    field = rng.uniform(-1, 1, asm.n_l) * 2e-4
+    free = residual(du, field)[2]
+    field[~free] = 0.0
+    *_, it = residual(du, field)
+    matrix = assemble_tangent(terms, data, it, system, [FIELD])
+    K = matrix.convert("dense").getDenseArray()
+    gu, gl = asm.global_dofs[: asm.n_nodes * 2], asm.l_global[: asm.n_l]
+    active = np.repeat(data.active, 2)
+    eps = 1e-7
+    for vu, vl in ((rng.uniform(-1, 1, du.shape), 0 * field),
+                   (0 * du, np.where(free, rng.uniform(-1, 1, field.shape), 0.0))):
+        up, down = residual(du + eps * vu, field + eps * vl), residual(du - eps * vu,
+                                                                       field - eps * vl)
+        x = np.zeros(K.shape[0])
+        x[gu], x[gl] = vu.ravel(), vl
+        Kx = K @ x
+        fd_u, fd_l = (up[0] - down[0]) / (2 * eps), (up[1] - down[1]) / (2 * eps)
+        assert np.abs(Kx[gu][active] - fd_u[active]).max() < 1e-7 * np.abs(K).max()
+        assert np.abs(Kx[gl][free] - fd_l[free]).max() < 1e-7 * np.abs(K).max()
+    matrix.destroy()
+
+
+# -- the 1D bar against its closed form -------------------------------------------------------
 def run_bar(cells, **kwargs):
-    c = GradientPlasticity.from_band_width(1.0, -50.0).c
-    problem = problems.softening_bar_problem(cells, gradient_c=c, **kwargs)
+    problem = problems.softening_bar_problem(cells, gradient=True, **kwargs)
     scene, b = problem.scene, problem.parameters
     solver = scene.run()
     u = scene.loading.factors() * b["end_displacement"]
@@ -240,185 +234,148 @@ def run_bar(cells, **kwargs):
     return scene, b, solver, sigma, exact
 
 
-def test_softening_bar_matches_the_closed_form():
-    """w = 2 pi sqrt(-c/H) = 1 spans 32 cells: the load-displacement curve within 0.5% of
-    the closed form (measured 0.26% of sigma_y_weak; 1.7% with the point plastic strain in the
-    elastic law), the plastic zone within one cell of w (measured 0.992 w), the cosine profile
-    within 1.5% of its peak (measured 0.47%)."""
-    scene, b, solver, sigma, exact = run_bar(320)
-    assert np.abs(sigma - exact).max() < 0.005 * b["sigma_y_weak"]
+def test_closed_form_zone_tends_to_de_borst_muehlhaus():
+    """The zone width 2a and the effective width W of the micromorphic model tend to
+    de Borst & Muehlhaus' 2 pi sqrt(-c/H) as H_chi / |H| grows, as 1/sqrt(H_chi) (theta = pi -
+    arctan sqrt(-H / (H + H_chi))): a factor of at least 3 per decade (sqrt(10) = 3.16)."""
+    term = GradientPlasticity(c=2.0)
+    dbm = 2 * np.pi * np.sqrt(2.0 / 50.0)
+    gaps = []
+    for factor in (10.0, 100.0, 1000.0):
+        term.modulus_given = factor * 50.0
+        gaps.append(abs(term.band_width(-50.0) - dbm))
+        assert abs(term.effective_width(-50.0) - dbm) < 2.0 / np.sqrt(factor) * dbm
+    assert gaps[0] > 3 * gaps[1] > 9 * gaps[2]
+    made = GradientPlasticity.from_band_width(0.8, -50.0)
+    made.modulus_given = None
+    assert made.band_width(-50.0) == pytest.approx(0.8, rel=1e-12)
+
+
+def test_softening_bar_matches_the_closed_form_and_converges():
+    """End force against the exact softening branch (zone = weak zone, w = 1 = 2a): the
+    largest error over the load history falls at order >= 1.7 (measured 0.043, 0.0123,
+    0.0020 at 80, 160, 320 cells: orders 1.8 and 2.6), below 2.5e-3 sigma_y at 320 cells;
+    the plastic strain profile within 3 % of its peak (measured 2.7 %)."""
+    errors = []
+    for cells in (80, 160, 320):
+        scene, b, solver, sigma, exact = run_bar(cells)
+        errors.append(np.abs(sigma - exact).max())
+    orders = np.log2(np.array(errors[:-1]) / np.array(errors[1:]))
+    assert np.all(orders >= 1.7), orders
+    assert errors[-1] < 2.5e-3
+    term = next(e for e in scene.effects if isinstance(e, GradientPlasticity))
+    k, theta = term.zone(term.c, b["H"], term.modulus)
+    x = solver.points.x[:, 0]
+    profile = problems.softening_bar_kappa(x, sigma[-1], b["centre"], b["sigma_y_weak"],
+                                           b["H"], k, theta)
     kappa = solver.points.state["eq_plastic_strain"]
-    x = solver.points.x0[:, 0]
-    zone = x[kappa > 0]
-    h = scene.grid.spacing[0]
-    assert abs((zone.max() - zone.min()) - 1.0) < h
-    profile = problems.softening_bar_kappa(x, sigma[-1], b["length"], b["sigma_y_weak"], b["H"],
-                                           b["w"])
-    assert np.abs(kappa - profile).max() < 0.015 * profile.max()
-    for record in solver.history:
-        assert record.iterations <= 3
+    assert np.abs(kappa - profile).max() < 0.03 * profile.max()
+    assert np.array_equal(kappa > 0, profile > 0)  # the zone, point by point
 
 
-def test_softening_bar_converges_under_refinement():
-    """Four grids (w over 8, 16, 32, 64 cells), 4 points per cell, cell-mean plastic strain.
-    The Laplacian form's curve error falls at order ~2 (measured 0.054, 0.015, 0.0039,
-    0.0010 % of sigma_y_weak); the gradient form (the default) is within 0.5 % on every grid
-    (measured 0.21, 0.25, 0.26, 0.27 %): its error is that of the particle quadrature of the
-    integration by parts, which falls with the points per cell, not with h
-    (test_gradient_form_error_falls_with_the_points_per_cell)."""
-    errors = {"laplacian": [], "gradient": []}
-    for form, by_grid in errors.items():
-        for cells in (80, 160, 320, 640):
-            scene, b, solver, sigma, exact = run_bar(cells, gradient_form=form)
-            by_grid.append(np.abs(sigma - exact).max() / b["sigma_y_weak"])
-    e = np.array(errors["laplacian"])
-    orders = np.log2(e[:-1] / e[1:])
-    assert np.all(orders > 1.5), orders
-    assert e[1] < 5e-4  # 16 cells per w
-    assert max(errors["gradient"]) < 5e-3, errors["gradient"]
+def test_zone_and_force_do_not_depend_on_where_the_grid_lies(rng):
+    """Weak zones at random offsets from the grid (not a multiple of h): the plastic points
+    are exactly the weak ones and the force history is that of the centred zone to 3e-4
+    sigma_y (measured up to 1.7e-4, against a discretisation error of 1.2e-2 at this h)."""
+    _, _, _, reference, _ = run_bar(160)
+    for offset in rng.uniform(0.0, 10.0 / 160, 3):
+        scene, b, solver, sigma, _ = run_bar(160, offset=float(offset))
+        assert np.abs(sigma - reference).max() < 3e-4
+        weak = np.abs(solver.points.x0[:, 0] - b["centre"]) < 0.5  # weak_width = 1
+        assert np.array_equal(solver.points.state["eq_plastic_strain"] > 0, weak)
 
 
-def test_gradient_form_error_falls_with_the_points_per_cell():
-    """16 cells per w: with the gradient form the curve error is 1.10, 0.25, 0.041, 0.012 % of
-    sigma_y_weak for 3, 4, 6, 8 points per cell (order ~4 in 1/points), the particle
-    quadrature error of sum v (h c lap kappa + c grad h . grad kappa) = 0; the Laplacian form,
-    which needs no integration by parts, is within 0.03 % for all (measured 0.027 % at 3)."""
-    errors = {}
-    for form in ("gradient", "laplacian"):
-        for ppc in (3, 4, 6, 8):
-            scene, b, _, sigma, exact = run_bar(160, points_per_cell=ppc, gradient_form=form)
-            errors[form, ppc] = np.abs(sigma - exact).max() / b["sigma_y_weak"]
-    g = [errors["gradient", n] for n in (3, 4, 6, 8)]
-    assert np.all(np.diff(g) < 0), g
-    assert np.log(g[0] / g[-1]) / np.log(8 / 3) > 3.0, g
-    assert max(errors["laplacian", n] for n in (3, 4, 6, 8)) < 3e-4
+def test_kuhn_tucker_holds_at_every_point_and_is_reported(tmp_path):
+    """At every converged step: f <= 1e-9 sigma_y where the point did not flow, a
+    non-negative increment everywhere, f = 0 to 1e-9 where it flowed, the micro-force balance
+    below rtol; summary.json carries the report of every step. The bar softens to a residual
+    yield stress of 0.3 sigma_y and on to 4 times the peak's shortening. (Softening to zero
+    strength, the last steps leave points whose micro-force exceeds their yield stress, and
+    the report shows it: max_consistency 0.11 at 16 cells per zone, 0.15 to 0.85 at 8.)"""
+    problem = problems.softening_bar_problem(160, gradient=True, steps=24,
+                                             end_displacement=0.04)
+    problem.scene.material.residual_yield = 0.3
+    problem.scene.run(tmp_path, overwrite=True)
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    reports = [s["terms"]["gradient_plasticity"] for s in summary["steps"]]
+    assert len(reports) == 24 and sum(r["plastic_points"] > 0 for r in reports) >= 18
+    for r in reports:
+        assert r["max_yield_elastic"] <= 1e-9
+        assert r["min_increment"] >= 0.0
+        assert r["max_consistency"] <= 1e-9
+        assert r["balance"] <= 1e-9
 
 
-def test_point_plastic_strain_acts_as_an_extra_gradient_term():
-    """The GIMP strain of a cell is constant (uGIMP, domains inside the cells); a plastic
-    strain varying inside the cell (the cubic multiplier at the points) makes the elastic strain
-    take the difference, E (kappa - cell mean), which in the weak consistency condition acts as
-    an extra gradient coefficient E h^2 / 12: the zone responds as if it were
-    w sqrt(1 + E h^2 / (12 c)) wide. With the point plastic strain, 8 points per cell and
-    16 cells per w the post-peak slope gives 1.117 w (predicted 1.121 w, measured curve error
-    7.4 %); the cell mean in the elastic law (the default) gives 0.9998 w (error 0.012 %)."""
-    c = GradientPlasticity.from_band_width(1.0, -50.0).c
-    widths = {}
-    for strain in ("point", "cell"):
-        scene, b, solver, sigma, exact = run_bar(160, points_per_cell=8, plastic_strain=strain)
-        u = scene.loading.factors() * b["end_displacement"]
-        slope = np.polyfit(u[-5:], sigma[-5:], 1)[0]
-        widths[strain] = (1.0 / slope - b["length"] / b["E"]) * b["H"]  # 1/slope = L/E + w/H
-    h = scene.grid.spacing[0]
-    predicted = np.sqrt(1.0 + b["E"] * h * h / (12.0 * c))
-    assert abs(widths["point"] / predicted - 1.0) < 0.01, (widths, predicted)
-    assert abs(widths["cell"] - 1.0) < 1e-3, widths
+def test_kuhn_tucker_in_a_2d_band_with_moving_points():
+    """The block in plane-strain compression past the peak, points moving, finite strain,
+    empty cells beside it: Kuhn-Tucker at every point of every step and few Newton
+    iterations (median <= 6 past the peak; measured 4)."""
+    displacements = [2.0e-3] + list(2.0e-3 + 1e-3 * np.arange(1, 9))
+    problem = problems.shear_band_block(5, gradient=True, width=0.6, hardening=-20.0,
+                                        displacements=displacements, empty_cells=2,
+                                        residual_yield=0.3, move_points=True,
+                                        finite_strain=True)
+    solver = problem.scene.run()
+    history = solver.history
+    force = [-r.reactions["platen"][1] for r in history]
+    assert force[-1] < 0.95 * max(force)  # softening
+    for r in history:
+        kt = r.terms["gradient_plasticity"]
+        assert kt["max_yield_elastic"] <= 1e-9 and kt["min_increment"] >= 0.0
+        assert kt["max_consistency"] <= 1e-9
+    assert np.median([r.iterations for r in history[2:]]) <= 6
 
 
-def test_homogeneous_hardening_equals_the_local_model_for_any_c():
-    """No gradient of kappa: the gradient model is the local model, whatever c."""
-    def bar(c):
-        scene = problems.softening_bar(40, gradient_c=c, hardening=100.0, sigma_y_weak=1.0,
-                                       end_displacement=0.03, steps=10)
-        solver = scene.run()
+def test_homogeneous_response_equals_the_local_model_for_any_c():
+    """No gradient of kappa (no weak zone, hardening): the gradient model is the local model,
+    whatever c."""
+    def bar(c=None):
+        problem = problems.softening_bar_problem(40, hardening=100.0, sigma_y_weak=1.0,
+                                                 end_displacement=0.03, steps=10)
+        if c is not None:
+            problem.scene.effects.append(GradientPlasticity(c))
+        solver = problem.scene.run()
         return np.array([r.reactions["end"][0] for r in solver.history]), solver
 
-    local_scene = problems.softening_bar(40, hardening=100.0, sigma_y_weak=1.0,
-                                         end_displacement=0.03, steps=10)
-    local = local_scene.run()
-    local_force = np.array([r.reactions["end"][0] for r in local.history])
-    for c in (0.0, 0.1, 10.0):
+    local_force, local = bar()
+    for c in (0.1, 10.0):
         force, solver = bar(c)
         assert np.allclose(force, local_force, rtol=1e-9)
         assert np.allclose(solver.points.state["eq_plastic_strain"],
                            local.points.state["eq_plastic_strain"], rtol=1e-8)
 
 
-def test_small_c_approaches_the_local_model():
-    """Hardening bar with a weak zone, c -> 0: the end force tends to the local one. The C1
-    multiplier vanishes with its slope at the zone boundary, so the limit needs the grid to
-    resolve that boundary layer too: the gap falls with c and with h (measured 0.0015, 0.0007,
-    0.0004 of sigma for 80, 160, 320 cells at c = 1e-4; 0.0077, 0.0034, 0.0016 with the
-    point plastic strain in the elastic law)."""
-    def force(cells, c):
-        scene = problems.softening_bar(cells, gradient_c=c, hardening=50.0,
-                                       end_displacement=0.0098, steps=10)
-        return -scene.run().history[-1].reactions["end"][0]
-
-    local = force(80, None)
-    by_c = [abs(force(80, c) - local) for c in (1e-1, 1e-2, 1e-4)]
-    assert by_c[0] > by_c[1] > by_c[2]
-    by_h = [abs(force(n, 1e-4) - force(n, None)) for n in (80, 160, 320)]
-    assert by_h[0] > by_h[1] > by_h[2]
-    assert by_h[2] < 2e-3 * local
-
-
-def test_laplacian_and_gradient_forms_agree_as_the_grid_is_refined():
-    """The weak consistency with c lap(kappa) (eq 32 as written) and with the term integrated
-    by parts (-c grad h . grad kappa, zero boundary term on the fixed zone boundary) are two
-    discretisations of one problem: with the point plastic strain in the elastic law too, both
-    converge to the closed form (measured at 640 cells: 0.61% and 0.25% of sigma_y_weak)."""
-    c = GradientPlasticity.from_band_width(1.0, -50.0).c
-    ends = {}
-    for form in ("laplacian", "gradient"):
-        problem = problems.softening_bar_problem(640, gradient_c=c, gradient_form=form,
-                                                 plastic_strain="point")
-        solver = problem.scene.run()
-        ends[form] = -solver.history[-1].reactions["end"][0]
-    b = problem.parameters
-    exact = problems.softening_bar_stress(b["end_displacement"], b["length"], b["E"],
-                                          b["sigma_y_weak"], b["H"], b["w"])
-    assert abs(ends["laplacian"] - exact) < 0.01 * b["sigma_y_weak"]
-    assert abs(ends["gradient"] - exact) < 0.005 * b["sigma_y_weak"]
+def test_moving_points_equal_fixed_points_in_the_bar():
+    """Updated Lagrangian (moving points, the grid reset every step) against fixed points:
+    the same force history within 0.5 % of sigma_y (measured 2.4e-3 at 160 cells, 3.5e-3 at
+    320, where the distance of either from the closed form is 1.0-1.2e-2 and 2.0-4.8e-3)."""
+    _, _, _, fixed, _ = run_bar(160)
+    _, _, _, moving, _ = run_bar(160, move_points=True)
+    assert np.abs(moving - fixed).max() < 0.005
 
 
 def test_gradient_effect_checks_its_input():
-    scene = problems.softening_bar(20, gradient_c=-1.0)
-    with pytest.raises(gimpx.GimpxError, match="c must be finite and >= 0"):
-        scene.validate()
-    scene = problems.softening_bar(20, gradient_c=1.0, plastic_strain="nodal")
-    with pytest.raises(gimpx.GimpxError, match="plastic_strain 'nodal' unknown"):
-        scene.validate()
-    scene = problems.softening_bar(20, gradient_c=1.0)
-    scene.material = gimpx.LinearElastic(1000.0, 0.0)
-    with pytest.raises(gimpx.GimpxError, match="von_mises"):
-        scene.validate()
-
-
-def test_gradient_bar_through_snap_back_under_indirect_control():
-    """H = -200 (w = 1, L/E = 0.01 > w/|H|): the end displacement snaps back on the softening
-    branch, so displacement control at the end cannot follow it. A traction at the end with
-    indirect control of the elongation across the zone (points at L/2 -+ w) follows the whole
-    branch; the load matches sigma = (delta + w sigma_w/H) / (dx/E + w/H) within 1% of
-    sigma_w (measured 0.24%, 160 cells; 1.7% with the point plastic strain in the elastic
-    law), and the end displacement decreases."""
-    H, w, E, L, sw = -200.0, 1.0, 1000.0, 10.0, 0.9
-    c = GradientPlasticity.from_band_width(w, H).c
-    scene = problems.softening_bar(160, gradient_c=c, hardening=H)
-    x = scene.points.x0[:, 0]
-    ia, ib = int(np.argmin(np.abs(x - (L / 2 - w)))), int(np.argmin(np.abs(x - (L / 2 + w))))
-    dx = x[ib] - x[ia]
-    scene.effects[1] = gimpx.Traction(0, L, [1.0])
-    scene.loading = gimpx.Loading(steps=24, control=gimpx.IndirectControl(
-        ids=[ia, ib], signs=[-1.0, 1.0], component=0, total=0.003))
-    solver = gimpx.Solver(scene.validate())
-    lam, u_end, delta = [], [], scene.loading.factors()
-    for k, target in enumerate(delta, start=1):
-        lam.append(solver.advance(target, k).load_factor)
-        u_end.append(solver.points.strain[:, 0, 0] @ solver.points.volume)  # = u(L)
-    lam, u_end = np.array(lam), np.array(u_end)
-    elastic = delta * E / dx
-    softening = (delta + w * sw / H) / (dx / E + w / H)
-    exact = np.where(elastic <= sw, elastic, softening)
-    assert np.abs(lam - exact).max() < 0.01 * sw
-    post = (elastic > sw) & (exact < sw - 0.05)  # well into the softening branch
-    assert post.sum() >= 8
-    assert np.all(np.diff(u_end[post]) < 0)  # snap-back: the end moves back
-
-
-def test_gradient_effect_needs_enough_points_per_cell():
-    c = GradientPlasticity.from_band_width(1.0, -50.0).c
-    scene = problems.softening_bar(40, points_per_cell=2, gradient_c=c)
+    with pytest.raises(gimpx.GimpxError, match="c must be finite and > 0"):
+        problem = problems.softening_bar_problem(20, gradient=True)
+        problem.scene.effects[-1].c = 0.0
+        problem.scene.validate()
+    problem = problems.softening_bar_problem(20, gradient=True)
+    problem.scene.effects[-1].modulus_given = 10.0
+    with pytest.raises(gimpx.GimpxError, match="must exceed the softening modulus"):
+        problem.scene.validate()
+    problem = problems.softening_bar_problem(20, gradient=True)
+    problem.scene.material = gimpx.LinearElastic(1000.0, 0.0)
+    with pytest.raises(gimpx.GimpxError, match="hardening_variable"):
+        problem.scene.validate()
+    problem = problems.softening_bar_problem(40, points_per_cell=2, gradient=True)
     with pytest.raises(gimpx.GimpxError, match="at least 3 points per cell per direction"):
-        scene.validate()
-    problems.softening_bar(40, points_per_cell=3, gradient_c=c).validate()
+        problem.scene.validate()
+    problems.softening_bar_problem(40, points_per_cell=3, gradient=True).scene.validate()
+
+
+def test_hermite_values_cover_the_points():
+    """Every point lies in a Hermite cell of the grid (the field is evaluated everywhere)."""
+    grid = gimpx.BackgroundGrid.box([0.0, 0.0], [1.0, 1.5], [4, 6])
+    points = gimpx.MaterialPoints.seed(grid, 3, 0.0)
+    hv = HermiteSpace(grid).evaluate(points.x)
+    assert np.all(hv.dofs >= 0)
