@@ -379,3 +379,69 @@ def test_hermite_values_cover_the_points():
     points = gimpx.MaterialPoints.seed(grid, 3, 0.0)
     hv = HermiteSpace(grid).evaluate(points.x)
     assert np.all(hv.dofs >= 0)
+
+
+def test_finite_strain_equals_small_strain_at_small_loads():
+    """The block with the yield stress and the displacements scaled by 1e-4 (strains of 2e-7
+    to 4e-7, the band forming): finite strain gives the small-strain platen force, plastic
+    strains and stresses to 1e-6 (measured 1.4e-7, 6.5e-8 and 1.2e-7 relative)."""
+    def run(finite):
+        displacements = np.array([2.0e-3, 2.5e-3, 3e-3, 3.5e-3, 4e-3]) * 1e-4
+        problem = problems.shear_band_block(
+            4, gradient=True, width=0.6, hardening=-20.0, displacements=displacements,
+            empty_cells=1, move_points=True, finite_strain=finite, imperfection=0.3)
+        scene = problem.scene
+        scene.material = gimpx.VonMises(E=1000.0, nu=0.3, sigma_y=1e-4, hardening=-20.0,
+                                        residual_yield=3e-5)
+        scene.points.state["sigma_y0"] *= 1e-4
+        solver = scene.run()
+        return (np.array([-r.reactions["platen"][1] for r in solver.history]),
+                solver.points.state["eq_plastic_strain"], solver.points.stress)
+
+    force_s, kappa_s, stress_s = run(False)
+    force_f, kappa_f, stress_f = run(True)
+    assert (kappa_s > 0).sum() > 100
+    assert np.abs(force_f - force_s).max() < 1e-6 * np.abs(force_s).max()
+    assert np.abs(kappa_f - kappa_s).max() < 1e-6 * kappa_s.max()
+    assert np.abs(stress_f - stress_s).max() < 1e-6 * np.abs(stress_s).max()
+
+
+def test_a_softened_body_rotated_rigidly_keeps_its_plastic_strain():
+    """A stress-free body carrying a plastic strain field (kappa up to 0.01) inside a larger
+    grid, rotated rigidly by 90 degrees in 9 steps at finite strain (prescribed on the plane
+    through its centre): every point keeps its kappa exactly, stays stress free (below 1e-8
+    E) and lies where the rotation puts it (1e-10); the nonlocal kappa_bar at the points,
+    solved again on the grid at every step, stays within 2 % (RMS) of its value before
+    the rotation (measured 1.1 %: the field's discretisation around the rotated body)."""
+    centre = np.array([0.5, 1.0])
+
+    def rotation(x, lam_n, lam):
+        t = 0.5 * np.pi * (lam - lam_n)
+        r = np.array([[np.cos(t), -np.sin(t)], [np.sin(t), np.cos(t)]])
+        return (x - centre) @ r.T + centre - x
+
+    grid = gimpx.BackgroundGrid.box([-1.0, -0.5], [2.0, 2.5], [24, 24])
+    points = gimpx.MaterialPoints.seed(grid, 3, 1.0, box=([0.0, 0.0], [1.0, 2.0]))
+    material = softening_material()
+    points.state = material.initial_state(points.count)
+    s = points.x[:, 0] + 0.5 * points.x[:, 1] - 1.0
+    points.state["eq_plastic_strain"][:] = 0.01 * np.exp(-(s / 0.5) ** 2)
+    effects = [gimpx.Dirichlet(1, 1.0, "displacement", components=[0, 1], increment=rotation,
+                               within=([-0.6, 0.9], [1.6, 1.1])),
+               GradientPlasticity.from_band_width(0.6, -20.0), gimpx.FiniteStrain()]
+    factors = [0.0] + list(np.linspace(0.0, 1.0, 10)[1:])
+    scene = gimpx.Scene(grid=grid, points=points, material=material, effects=effects,
+                        loading=gimpx.Loading(factors_=factors))
+    solver = gimpx.Solver(scene.validate())
+    solver.advance(0.0, 1)  # kappa_bar for the given kappa, before any motion
+    p = solver.points
+    kappa0, kbar0, x0 = (p.state["eq_plastic_strain"].copy(), p.state["kappa_nonlocal"].copy(),
+                         p.x.copy())
+    for k, factor in enumerate(factors[1:], 2):
+        solver.advance(factor, k)
+    R = np.array([[0.0, -1.0], [1.0, 0.0]])
+    assert np.array_equal(p.state["eq_plastic_strain"], kappa0)
+    assert np.abs(p.stress).max() < 1e-8 * material.E
+    np.testing.assert_allclose(p.x, (x0 - centre) @ R.T + centre, atol=1e-10)
+    kbar = p.state["kappa_nonlocal"]
+    assert np.linalg.norm(kbar - kbar0) < 0.02 * np.linalg.norm(kbar0)

@@ -36,7 +36,13 @@ over all points. Every Hermite dof that some point reaches is free, except those
 weakly (a point that just crossed into a cell, near its far corner) that the diagonal of
 their row, sum_p v (c |grad h_b|^2 + H_chi h_b^2), is below :data:`SLIVER` of the largest of
 their kind: such a dof is fixed for the step (its increment zero), as the small-support
-displacement dofs are extended, so that the coupled matrix stays well conditioned. In 1D with linear
+displacement dofs are extended, so that the coupled matrix stays well conditioned. Cells that
+hold a few points only (at a free surface that does not follow the grid) can leave
+combinations of their dofs that vanish at every point; the step's increment is therefore
+also held by a cell-integral energy of weight :data:`STABILISATION` (a relative 1e-6),
+eps/2 int_cell c |grad Delta kappa_bar|^2 over the cells that hold points, which fixes those
+combinations at their least-energy values, changes the solution by a relative O(eps) and
+leaves a homogeneous one unchanged. In 1D with linear
 softening H < 0 the plastic zone is about 2 pi sqrt(-c / H) wide (:meth:`band_width`), exactly
 so as H_chi / |H| grows; H_chi must exceed -H for the regularisation to hold
 (:meth:`GradientPlasticity.check`).
@@ -68,7 +74,34 @@ FIELD = "multiplier"
 MODULUS_FACTOR = 10.0
 #: a Hermite dof whose diagonal is below this fraction of the largest of its kind is fixed
 SLIVER = 1e-5
+#: the weight of the cell-integral stabilisation of the step's field (module docstring)
+STABILISATION = 1e-6
 Array = npt.NDArray[np.float64]
+
+
+def cell_matrices(spacing) -> tuple[Array, Array]:
+    """The stiffness A = int grad h grad h^T and mass M = int h h^T of one Hermite cell
+    (nh, nh), by 4-point Gauss quadrature per axis (exact for the bicubic products).
+
+    Args:
+        spacing: the cell size per axis (d,).
+
+    Returns:
+        (A, M).
+    """
+    from gimpx.basis.hermite import bfs_basis
+
+    spacing = np.asarray(spacing, dtype=float)
+    d = spacing.size
+    x1, w1 = np.polynomial.legendre.leggauss(4)
+    x1, w1 = 0.5 * (x1 + 1.0), 0.5 * w1
+    grids = np.meshgrid(*([x1] * d), indexing="ij")
+    xi = np.stack([g.ravel() for g in grids], axis=1)
+    w = np.prod(np.meshgrid(*([w1] * d), indexing="ij"), axis=0).ravel() * np.prod(spacing)
+    values, gradients, _ = bfs_basis(xi, spacing)
+    A = np.einsum("q,qbj,qcj->bc", w, gradients, gradients)
+    M = np.einsum("q,qb,qc->bc", w, values, values)
+    return A, M
 
 
 def initial_gradient_state(n: int) -> dict[str, Array]:
@@ -315,6 +348,7 @@ class GradientPlasticity(Term):
 
         self.space = HermiteSpace(grid)
         self.increment = self.space.create_function("kappa_bar_increment")
+        self._cell_matrices = cell_matrices(grid.spacing)
         n_local = self.space.index_map.size_local + self.space.index_map.num_ghosts
         self._kind_of_dof = np.full(n_local, -1, dtype=np.int64)
         lattice = self.space.dofs_of_lattice
@@ -410,6 +444,9 @@ class GradientPlasticity(Term):
         h = hermite.values
         per_point = volume[:, None] * (c * np.einsum("pbj,pj->pb", grad_h, grad)
                                        + h * local[:, None])
+        first = self._first_in_cell(hermite)
+        increments = it.fields[FIELD][hermite.dofs[first]]  # (cells, nh)
+        per_point[first] += increments @ self._stabilisation().T
         r_l = asm.assemble_multiplier(per_point, hermite.dofs)
         if self._free is None:
             self._free = self._supported(step)
@@ -429,20 +466,46 @@ class GradientPlasticity(Term):
         r.free[FIELD] = free
 
     def _supported(self, step: StepData) -> npt.NDArray[np.bool_]:
-        """The step's free dofs: reached by a point, with a row diagonal of at least
-        :data:`SLIVER` of the largest of their kind (module docstring)."""
-        asm, hermite, comm = step.assembler, step.field_data[FIELD], step.grid.comm
+        """The step's free dofs: those of the vertices whose dofs the points hold (module
+        docstring). For each vertex the Gram matrix of its 2^d dofs over the points,
+        G_ab = sum_p v (c grad h_a . grad h_b + H_chi h_a h_b), is compared with that of a
+        vertex inside a full body (from :func:`cell_matrices`), both scaled by the latter's
+        diagonal: a vertex whose smallest eigenvalue falls below :data:`SLIVER` of the full
+        one's has its dofs fixed for the step. (The columns are summed over the ranks, so
+        every rank decides alike on a shared vertex.)"""
+        asm, hermite = step.assembler, step.field_data[FIELD]
+        nk = self.space.block_size  # dofs per vertex
         volume = step.points.volume[:, None]
-        diagonal = asm.assemble_multiplier(
-            volume * (self.c * np.sum(hermite.gradients**2, axis=2)
-                      + self.modulus * hermite.values**2), hermite.dofs)
-        kinds = self._kind_of_dof[: diagonal.size]
-        free = diagonal > 0.0
-        for kind in range(self.space.block_size):
-            of_kind = kinds == kind
-            largest = comm.allreduce(float(diagonal[of_kind].max(initial=0.0)), op=MPI.MAX)
-            free[of_kind & (diagonal < SLIVER * largest)] = False
+        n_cell = hermite.values.shape[1]
+        per_vertex = np.arange(n_cell) // nk * nk  # first cell function of each vertex
+        columns = []
+        for b in range(nk):
+            partner = per_vertex + b  # the cell function of kind b at the same vertex
+            columns.append(asm.assemble_multiplier(volume * (
+                self.c * np.einsum("pkj,pkj->pk", hermite.gradients,
+                                   hermite.gradients[:, partner])
+                + self.modulus * hermite.values * hermite.values[:, partner]), hermite.dofs))
+        lattice = self.space.dofs_of_lattice
+        here = np.all(lattice >= 0, axis=1)
+        dofs = lattice[here]  # (v, nk)
+        gram = np.stack([c[dofs] for c in columns], axis=2)  # (v, nk a, nk b)
+        full = self._full_gram()
+        scale = 1.0 / np.sqrt(np.diag(full))
+        gram = gram * scale[None, :, None] * scale[None, None, :]
+        reference = float(np.linalg.eigvalsh(full * scale[:, None] * scale[None, :])[0])
+        smallest = np.linalg.eigvalsh(0.5 * (gram + gram.transpose(0, 2, 1)))[:, 0]
+        free = np.zeros(columns[0].size, dtype=bool)
+        held = smallest >= SLIVER * reference
+        free[dofs[held].ravel()] = True
         return free
+
+    def _full_gram(self) -> Array:
+        """The Gram matrix of a vertex's dofs inside a full body (nk, nk): the sum over its
+        2^d cells of the cell matrices' blocks of that vertex."""
+        A, M = self._cell_matrices
+        nk = self.space.block_size
+        cell = self.c * A + self.modulus * M
+        return sum(cell[j * nk:(j + 1) * nk, j * nk:(j + 1) * nk] for j in range(nk))
 
     def tangent(self, step: StepData, it: Iterate, k: Tangent) -> None:
         """The coupled blocks K_ul, K_lu, K_ll (:mod:`gimpx.gradient.kernels`) summed per
@@ -466,7 +529,19 @@ class GradientPlasticity(Term):
             chi * coupling.dkappa_dstrain, chi * (1.0 - coupling.dkappa_dkbar), self.c,
             grad if geometric else None, chi * (kbar - coupling.kappa) if geometric else None,
             order, starts)
+        cell_of_group = hermite.cell_index[order[starts[:-1]]]
+        _, first = np.unique(cell_of_group, return_index=True)
+        blocks[2][first] += self._stabilisation()
         k.coupled = (groups, blocks)
+
+    def _stabilisation(self) -> Array:
+        """The cell matrix eps c A of the stabilisation (nh, nh)."""
+        return STABILISATION * self.c * self._cell_matrices[0]
+
+    @staticmethod
+    def _first_in_cell(hermite) -> npt.NDArray[np.int64]:
+        """One point of each Hermite cell that holds points (the first)."""
+        return np.unique(hermite.cell_index, return_index=True)[1]
 
     def converged(self, step: StepData, it: Iterate, rest: bool) -> str | None:
         """None when the micro-force balance has converged, else why not.
