@@ -37,7 +37,7 @@ from gimpx.parallel import gather_points, global_count
 from gimpx.points import MaterialPoints
 from gimpx.scene import Loading, PreparedScene, Scene
 from gimpx.solver import Solver, convergence_rate
-from gimpx.terms import Dirichlet, GhostPenalty, Gravity, PointLoad
+from gimpx.terms import Dirichlet, GhostPenalty, Gravity, ParticleDisplacement, PointLoad
 
 COMM = MPI.COMM_WORLD
 
@@ -453,6 +453,153 @@ def run_footing(problem: Problem) -> tuple[Solver, dict]:
     p = gathered(solver)  # all the points on rank 0, None on the others
     if p is not None:
         rows["max_displacement_over_h"] = float(np.abs(p.displacement).max() / f["h"])
+    return solver, rows
+
+
+# -- conditions that follow the material (demos/following_platen.py) ----------------------------
+FOLLOWING_BLOCK = {"E": 1e3, "nu": 0.3, "sigma_y": 1.0, "hardening": 100.0}
+
+
+def following_platen_block(cells: int = 10, push_cells: float = 5.0, steps: int = 50,
+                           points_per_cell: int = 2, penalty: float = 1e3,
+                           scheme: str = "cpgimp", grid_platen: bool = False,
+                           material: dict | None = None) -> Problem:
+    """A unit hardening von Mises block (finite strain) compressed between smooth platens by
+    ``push_cells`` cells: a roller on the base (y = 0) and on the symmetry plane (x = 0),
+    and on top a platen of particles (:class:`gimpx.ParticleDisplacement` on the top row of
+    points, u_y = -delta Y / H, the homogeneous field, so the block's vertical stretch is
+    l_y = 1 - delta / H) or, with ``grid_platen``, the same motion on the grid plane y = H.
+    The grid reaches past the width the block spreads to (l_x ~ 1 / l_y).
+
+    Args:
+        cells: cells over the block's height and width (h = 1 / cells).
+        push_cells: the platen's travel in cells.
+        steps: equal load steps.
+        points_per_cell: per direction.
+        penalty: the dimensionless penalty beta.
+        scheme: "mpm", "ugimp" or "cpgimp".
+        grid_platen: the platen on the grid plane instead of on the particles.
+        material: E, nu, sigma_y, hardening (default :data:`FOLLOWING_BLOCK`).
+
+    Returns:
+        The scene and ``{"width", "height", "delta", "material"}``.
+    """
+    m = {**FOLLOWING_BLOCK, **(material or {})}
+    h = 1.0 / cells
+    delta = push_cells * h
+    nx = int(np.ceil(1.2 * cells / (1.0 - delta))) + 1
+    grid = BackgroundGrid.box([0.0, 0.0], [nx * h, 1.0], [nx, cells])
+    points = MaterialPoints.seed(grid, points_per_cell, 0.0, box=([0.0, 0.0], [1.0, 1.0]))
+    if grid_platen:
+        platen = Dirichlet(1, 1.0, "displacement", components=[1], value=-delta,
+                           name=BLOCK_TOP)
+    else:
+        platen = ParticleDisplacement(
+            [1], value=lambda X: -delta * X[:, 1], penalty=penalty, name=BLOCK_TOP, face="+y",
+            box=([0.0, 1.0 - 0.5 * h / points_per_cell], [1.0, 1.0]))
+    effects = [Dirichlet(0, 0.0, "roller"), Dirichlet(1, 0.0, "roller"), platen,
+               FiniteStrain()]
+    material_ = VonMises(m["E"], m["nu"], m["sigma_y"], hardening=m["hardening"])
+    scene = Scene(grid=grid, points=points, material=material_, effects=effects,
+                  scheme=scheme, loading=Loading(steps=steps), name="following_platen")
+    return Problem(scene, {"width": 1.0, "height": 1.0, "delta": delta, "material": m})
+
+
+def run_following_block(problem: Problem, raise_failure: bool = False) -> tuple[Solver, dict]:
+    """Run :func:`following_platen_block` step by step (collective).
+
+    Args:
+        problem: the block.
+        raise_failure: raise the ConvergenceError of a failed step instead of stopping.
+
+    Returns:
+        The solver and rows: ``stretch`` (l_y = 1 - lambda delta / H), ``force`` (the platen
+        force per unit undeformed width, positive in compression), ``iterations``,
+        ``gap`` (the penalty's largest gap, 0 on the grid plane), ``failure`` (None or the
+        cause) and ``time``.
+    """
+    scene = problem.scene
+    scene.validate()
+    solver = Solver(scene)
+    f = problem.parameters
+    rows: dict[str, Any] = {"stretch": [], "force": [], "iterations": [], "gap": [],
+                            "failure": None}
+    platen = next(e for e in scene.effects if e.reaction_label() == BLOCK_TOP)
+    t0 = time.perf_counter()
+    try:
+        for k, lam in enumerate(scene.loading.factors(), start=1):
+            record = solver.advance(float(lam), k)
+            rows["stretch"].append(1.0 - float(lam) * f["delta"] / f["height"])
+            rows["force"].append(-record.reactions[BLOCK_TOP][1] / f["width"])
+            rows["iterations"].append(record.iterations)
+            rows["gap"].append(float(getattr(platen, "last_gap", 0.0)))
+    except ConvergenceError as exc:
+        if raise_failure:
+            raise
+        rows["failure"] = failure_reason(exc)
+    rows["time"] = time.perf_counter() - t0
+    return solver, rows
+
+
+def penetrating_footing(cells_per_half_width: int = 4, points_per_cell: int = 2,
+                        penetration: float = 1.0, steps: int = 250, rough: bool = True,
+                        B: float = 2.0, width: float = 3.0, depth: float = 2.5,
+                        headroom: float = 0.75, E: float = 1e4, nu: float = 0.3,
+                        c_u: float = 1.0, penalty: float = 1e3,
+                        scheme: str = "ugimp") -> Problem:
+    """The strip footing of :func:`strip_footing` pushed by a rigid footing of particles to
+    ``penetration`` * B: the soil's top row of points under the half-footing (x < B/2)
+    carries a :class:`gimpx.ParticleDisplacement` (u_y = -penetration B times the load
+    factor, and u_x = 0 when ``rough``), which follows the points down; the grid reaches
+    ``headroom`` B above the surface for the heave. Incremental small strain with moving
+    points and B-bar (finite strain refuses B-bar, and F-bar is not implemented; with one
+    point per cell the perfectly plastic footing stalls at a few percent of B).
+
+    Returns:
+        The scene and ``{"B", "c_u", "penetration", "h"}`` (the penetration in length units).
+    """
+    from gimpx.kinematics import BBar
+
+    h = 0.5 * B / cells_per_half_width
+    nx, ny, nup = round(width * B / h), round(depth * B / h), round(headroom * B / h)
+    lx, ly = nx * h, ny * h
+    grid = BackgroundGrid.box([0.0, -ly], [lx, nup * h], [nx, ny + nup])
+    points = MaterialPoints.seed(grid, points_per_cell, 0.0, box=([0.0, -ly], [lx, 0.0]))
+    s = penetration * B
+    footing = ParticleDisplacement(
+        [0, 1] if rough else [1], value=[0.0, -s] if rough else [-s], penalty=penalty,
+        face="+y", box=([0.0, -0.5 * h / points_per_cell], [0.5 * B, 0.0]), name=FOOTING)
+    effects = [Dirichlet(0, 0.0, "roller"), Dirichlet(0, lx, "roller"),
+               Dirichlet(1, -ly, "roller"), footing, BBar()]
+    scene = Scene(grid=grid, points=points, material=VonMises(E, nu, np.sqrt(3.0) * c_u),
+                  effects=effects, scheme=scheme, loading=Loading(steps=steps),
+                  name="penetrating_footing")
+    return Problem(scene, {"B": B, "c_u": c_u, "penetration": s, "h": h})
+
+
+def run_penetrating_footing(problem: Problem) -> tuple[Solver, dict]:
+    """Run :func:`penetrating_footing` until the last step or the first failure.
+
+    Returns:
+        The solver and rows: ``penetration`` / B, ``q`` / c_u (the footing's reaction over
+        the half-width B/2), ``iterations``, ``failure``, ``time``.
+    """
+    scene = problem.scene
+    scene.validate()
+    solver = Solver(scene)
+    f = problem.parameters
+    rows: dict[str, Any] = {"penetration": [0.0], "q": [0.0], "iterations": [],
+                            "failure": None}
+    t0 = time.perf_counter()
+    try:
+        for k, lam in enumerate(scene.loading.factors(), start=1):
+            record = solver.advance(float(lam), k)
+            rows["penetration"].append(float(lam) * f["penetration"] / f["B"])
+            rows["q"].append(-record.reactions[FOOTING][1] / (0.5 * f["B"]) / f["c_u"])
+            rows["iterations"].append(record.iterations)
+    except ConvergenceError as exc:
+        rows["failure"] = failure_reason(exc)
+    rows["time"] = time.perf_counter() - t0
     return solver, rows
 
 

@@ -23,7 +23,16 @@ from gimpx.points import MaterialPoints
 from gimpx.scene.settings import Loading, OutputSettings
 from gimpx.solver import SolverSettings
 from gimpx.solver.control import IndirectControl
-from gimpx.terms import Dirichlet, GhostPenalty, Gravity, PointLoad, SmallSupportExtension, Traction
+from gimpx.terms import (
+    Dirichlet,
+    GhostPenalty,
+    Gravity,
+    ParticleDisplacement,
+    ParticleTraction,
+    PointLoad,
+    SmallSupportExtension,
+    Traction,
+)
 
 MATERIALS: dict[str, type] = {"linear_elastic": LinearElastic, "von_mises": VonMises,
                               "drucker_prager": DruckerPrager, "mohr_coulomb": MohrCoulomb}
@@ -37,6 +46,8 @@ EFFECTS: dict[str, type] = {
     "small_support_extension": SmallSupportExtension,
     "bbar": BBar,
     "traction": Traction,
+    "particle_displacement": ParticleDisplacement,
+    "particle_traction": ParticleTraction,
 }
 
 

@@ -351,11 +351,13 @@ class Solver:
                 unit_load = self._unit_load(data)
             lam, dofs, target = self.control.begin(grid, self.terms, self.load_factor,
                                                    path_n, path)
+            data.load_factor_start, data.load_factor = self.load_factor, lam
             self.control.prepare(data, self.points, stencil, path_n, path)
             system = NewtonSystem(data, dofs, target, unit_load)
             result = newton(self.terms, data, system, self.control, self.settings,
                             self.linear, self.timer, lam)
-            forces = reactions(grid, self.scene.reaction_labels, result.residual)
+            forces = reactions(grid, self.scene.reaction_labels, result.residual, data,
+                              result.iterate)
             self._commit(data, result)
             n_active = int(comm.allreduce(int(active[: asm.n_owned_nodes].sum())))
         self.reactions = forces

@@ -25,7 +25,7 @@ from gimpx.errors import ConvergenceError
 from gimpx.solver.linear import create_ksp, describe_ksp
 from gimpx.solver.linear import solve as solve_linear
 from gimpx.solver.reduction import Reduction
-from gimpx.terms.base import Iterate, Residual, StepData, Tangent
+from gimpx.terms.base import Iterate, Residual, StepData, Tangent, Term
 from gimpx.terms.dirichlet import constraint_dofs
 
 
@@ -325,7 +325,8 @@ def assemble_tangent(terms, step: StepData, it: Iterate, system: NewtonSystem, f
     return asm.assemble_matrix(k.displacement, diagonal, coupled, groups)
 
 
-def reactions(grid, labelled, r: Residual) -> dict[str, npt.NDArray[np.float64]]:
+def reactions(grid, labelled, r: Residual, step: StepData | None = None,
+              it: Iterate | None = None) -> dict[str, npt.NDArray[np.float64]]:
     """The force each constraint takes: the full nodal force balance on its dofs (the whole
     residual before the free-dof mask: internal minus external force plus the constant
     blocks' K du), summed per component (every rank gets the global sums). At equilibrium
@@ -336,12 +337,20 @@ def reactions(grid, labelled, r: Residual) -> dict[str, npt.NDArray[np.float64]]
         grid: the background grid.
         labelled: (label, term) of the constraining terms.
         r: the converged residual (``r.u`` (n_nodes, d), ghosts summed).
+        step, it: the step's data and the converged iterate, for the terms with a reaction
+            of their own (``Term.reaction``: a penalty's force), reported as they give it.
     """
     dim, comm = grid.dim, grid.comm
     force = r.u
     n_owned_dofs = grid.space.dofmap.index_map.size_local * dim
     out = {}
     for label, term in labelled:
+        own = term.reaction(step, it) if step is not None else None
+        if own is not None:
+            out[label] = comm.allreduce(np.asarray(own, dtype=float))
+            continue
+        if type(term).constraints is Term.constraints:
+            continue  # a term with a reaction of its own, without the step's data
         g = np.concatenate(constraint_dofs(grid, term)[0])
         g = g[g < n_owned_dofs]  # each node's force counted by its owner
         out[label] = comm.allreduce(np.bincount(g % dim, weights=force.ravel()[g],

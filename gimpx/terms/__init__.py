@@ -21,6 +21,7 @@ from gimpx.terms.extension import SmallSupportExtension
 from gimpx.terms.ghost import GhostPenalty
 from gimpx.terms.internal import InternalForce, MaterialLaw
 from gimpx.terms.loads import Gravity, Load, PointLoad, Traction
+from gimpx.terms.particles import ParticleDisplacement, ParticleTraction
 
 __all__ = [
     "Constraint",
@@ -35,6 +36,8 @@ __all__ = [
     "LawResponse",
     "Load",
     "MaterialLaw",
+    "ParticleDisplacement",
+    "ParticleTraction",
     "PointLoad",
     "PointResponse",
     "Residual",

@@ -36,6 +36,8 @@ Per Newton iteration (``Iterate``: the unknown increments and the points' trial 
 * ``evaluate(step, it)``: the points' response to the iterate (writes ``it.trial``);
 * ``residual(step, it, r)``: add contributions to the residual ``r`` (:class:`Residual`);
 * ``tangent(step, it, k)``: add blocks to the tangent ``k`` (:class:`Tangent`);
+* ``reaction(step, it)``: the force of a term that holds the body without constraints (a
+  penalty), reported beside the constraints' reactions;
 * ``converged(step, it, rest)``: None when the term's own conditions hold (``rest``: whether
   everything else has converged), else the reason it has not (complementarity: Kuhn-Tucker
   unloading of the gradient model);
@@ -161,6 +163,8 @@ class StepData:
         field_data: per-step evaluations of the extra fields, by field name.
         assembler: the step's :class:`gimpx.assembly.StencilAssembler` (set once built).
         rtol: the relative tolerance of Newton (terms with residuals of their own use it).
+        load_factor_start: the load factor at the start of the step.
+        load_factor: the load factor at its end (under load control; set before Newton).
     """
 
     step: int
@@ -172,6 +176,8 @@ class StepData:
     field_data: dict[str, Any] = field(default_factory=dict)
     assembler: Any = None
     rtol: float = 1e-9
+    load_factor_start: float = 0.0
+    load_factor: float = 0.0
 
 
 @dataclass
@@ -448,6 +454,20 @@ class Term:
 
         Returns:
             The cause, or None.
+        """
+        return None
+
+    def reaction(self, step: StepData, it: Iterate) -> Array | None:
+        """The force a term that holds the body without constraining grid dofs (a penalty on
+        particles) exerts on it, summed over this rank's part (gimpx sums over the ranks and
+        reports it under :meth:`reaction_label`, beside the constraints' reactions).
+
+        Args:
+            step: the step's data.
+            it: the converged iterate.
+
+        Returns:
+            (d,) the force, or None (the default: no reaction of its own).
         """
         return None
 

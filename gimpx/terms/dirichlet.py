@@ -260,11 +260,13 @@ def constrained_dofs(grid, terms, lam_n: float, lam: float
 
 
 def reaction_labels(terms) -> list[tuple[str, Term]]:
-    """(label, term) of every constraining term: its ``label`` when named, else its default
-    label, made unique with a suffix when two coincide."""
+    """(label, term) of every constraining term and of every term with a reaction of its own
+    (``Term.reaction``: a penalty): its ``label`` when named, else its default label, made
+    unique with a suffix when two coincide."""
     out, seen = [], {}
     for term in terms:
-        if type(term).constraints is Term.constraints:
+        if (type(term).constraints is Term.constraints
+                and type(term).reaction is Term.reaction):
             continue
         label = term.reaction_label()
         count = seen.get(label, 0)
