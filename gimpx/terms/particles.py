@@ -297,17 +297,9 @@ class ParticleDisplacement(Term):
         u_n = (points.x - points.x0)[sel]
         nodes, weights = step.stencil.nodes[sel], step.stencil.weights[sel]
         if self.face is not None:
-            from gimpx.stencil import build_stencil
-
             sign, axis = self._face()
             u_n[:, axis] += sign * (points.half_width[sel, axis] - points.half_width0[sel, axis])
-            xs = points.x[sel].copy()
-            xs[:, axis] += sign * points.half_width[sel, axis]
-            xs = np.clip(xs, grid.lower, grid.upper)
-            at = MaterialPoints(x=xs.reshape(-1, dim), half_width=1e-6 * grid.spacing, volume=1.0,
-                                mass=0.0)
-            surface = build_stencil(grid, at, "mpm")
-            nodes, weights = surface.nodes, surface.weights
+            nodes, weights = face_weights(grid, points, sel, self.face)
         self._step = {
             "sel": sel,
             "k": self.stiffnesses(points, sel),
@@ -403,6 +395,32 @@ class ParticleDisplacement(Term):
         return self.label or self.name
 
 
+def face_weights(grid, points, sel, face: str):
+    """The grid's Q1 functions at the centres of the chosen points' faces x_p + l_p e
+    (collective: a stencil is built on every rank).
+
+    Args:
+        grid: the background grid.
+        points: this rank's points.
+        sel: indices of the chosen points (n_sel,).
+        face: "+y", "-x", ...
+
+    Returns:
+        Local nodes (n_sel, 2^d) and weights N_v(x_p + l_p e) (n_sel, 2^d).
+    """
+    from gimpx.stencil import build_stencil
+
+    dim = grid.dim
+    sign, axis = (1.0 if face[0] == "+" else -1.0), "xyz".index(face[1])
+    xs = points.x[sel].copy()
+    xs[:, axis] += sign * points.half_width[sel, axis]
+    xs = np.clip(xs, grid.lower, grid.upper)
+    at = MaterialPoints(x=xs.reshape(-1, dim), half_width=1e-6 * grid.spacing, volume=1.0,
+                        mass=0.0)
+    surface = build_stencil(grid, at, "mpm")
+    return surface.nodes, surface.weights
+
+
 class ParticleTraction(Load):
     """A force per reference area on a set of (surface) particles, moving with them.
 
@@ -412,13 +430,18 @@ class ParticleTraction(Load):
     Piola-Kirchhoff) traction, scaled by the load factor. The force is mapped to the nodes
     by the particles' current weights, f_v = sum_p S_vp t A0_p, so it follows the particles
     wherever they move; it is a dead load (it does not depend on the step's displacement,
-    so its tangent is zero and Newton keeps its quadratic convergence).
+    so its tangent is zero and Newton keeps its quadratic convergence). With ``face`` the
+    force acts at the centre of the points' face on the loaded surface, through the grid's
+    Q1 functions there (``face = "+y"`` for a top surface; the outer side of ``axis``), which
+    loads the surface as a traction on it does; without, at the points' centres through
+    S_vp (the loaded row then carries half the stress: a boundary layer of one point).
 
     Args:
         traction: the force per reference area at load factor 1 (d,).
         axis: the normal axis of the loaded surface (it sets the facet areas).
         box: (lower, upper) corners: the particles whose reference position lies in it.
         ids: the ids of the particles (instead of ``box``).
+        face: act at the points' faces ("+y", "-x", ... on ``axis``), or None (centres).
 
     Raises:
         GimpxError: bad arguments (at validation: the wrong dimension, no particle chosen).
@@ -428,7 +451,11 @@ class ParticleTraction(Load):
 
     def __init__(self, traction: Sequence[float], axis: int,
                  box: tuple[Sequence[float], Sequence[float]] | None = None,
-                 ids: Sequence[int] | None = None) -> None:
+                 ids: Sequence[int] | None = None, face: str | None = None) -> None:
+        if face is not None and (face not in FACES or "xyz".index(face[1]) != axis):
+            raise GimpxError(f"particle_traction face '{face}' must be one of {FACES} on its "
+                             f"axis {axis} (or none: the particles' centres).")
+        self.face = face
         self.traction = as_vector(traction, "particle_traction traction")
         self.axis = as_int(axis, "particle_traction axis", 0)
         self.particles = _ParticleSet("particle_traction", box, ids)
@@ -449,6 +476,15 @@ class ParticleTraction(Load):
 
     def external_force(self, grid, points, stencil):
         sel = self.particles.local(points)
-        forces = np.zeros((points.count, grid.dim))
-        forces[sel] = self.areas(points, sel)[:, None] * self.traction[None, :]
-        return map_point_forces(stencil, forces, stencil.node_volume.size)
+        n_nodes = stencil.node_volume.size
+        if self.face is None:
+            forces = np.zeros((points.count, grid.dim))
+            forces[sel] = self.areas(points, sel)[:, None] * self.traction[None, :]
+            return map_point_forces(stencil, forces, n_nodes)
+        nodes, weights = face_weights(grid, points, sel, self.face)
+        area = self.areas(points, sel)
+        out = np.zeros((n_nodes, grid.dim))
+        for i in range(grid.dim):
+            out[:, i] = np.bincount(nodes.ravel(), minlength=n_nodes,
+                                    weights=(weights * (area * self.traction[i])[:, None]).ravel())
+        return out
