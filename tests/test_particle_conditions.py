@@ -22,7 +22,6 @@ from gimpx import (
 )
 from gimpx.analytical import hencky_plane_strain_compression
 from gimpx.assembly import StencilAssembler
-from gimpx.errors import ConvergenceError
 from gimpx.problems import following_platen_block, penetrating_footing, run_following_block
 from gimpx.solver.newton import NewtonSystem, assemble_residual
 from gimpx.terms import Iterate, StepData
