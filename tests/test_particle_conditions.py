@@ -199,14 +199,24 @@ type = "particle_displacement"
 components = [1]
 value = -0.01
 box = [[0.0, 0.9], [1.0, 1.0]]
+face = "+y"
 name = "platen"
+[[effects]]
+type = "particle_traction"
+traction = [1.0, 0.0]
+axis = 0
+box = [[0.9, 0.0], [1.0, 1.0]]
+face = "+x"
 """)
     scene = Scene.from_toml(path)
     solver = scene.run()
     assert solver.history[-1].reactions["platen"][1] < 0.0
     top = solver.points.x0[:, 1] > 0.9
     disp = solver.points.displacement[top, 1]
-    np.testing.assert_allclose(disp, -0.01, rtol=1e-3)  # the penalty's gap: measured 6.7e-4
+    # the faces at Y = 1 move by -0.01: the homogeneous field u_y = -0.01 Y at the centres,
+    # up to the penalty's gap (measured 5.5e-4)
+    np.testing.assert_allclose(disp, -0.01 * solver.points.x0[top, 1], rtol=1e-3)
+    assert solver.history[-1].reactions["roller_x=0"][0] == pytest.approx(-1.0, rel=1e-9)
 
 
 @pytest.mark.parametrize("kwargs, match", [

@@ -210,7 +210,14 @@ class ParticleDisplacement(Term):
     # -- declarations -------------------------------------------------------------------------
     def check(self, scene) -> None:
         """Refuse a component outside the dimension, indirect control, a missing modulus and
-        an empty set of particles; resolve the particles (collective)."""
+        an empty set of particles; resolve the particles (collective).
+
+        Args:
+            scene: the prepared scene.
+
+        Raises:
+            GimpxError: naming the problem and the fix.
+        """
         dim = scene.grid.dim
         if self.face is not None and "xyz".index(self.face[1]) >= dim:
             raise GimpxError(f"particle_displacement face '{self.face}' does not exist in "
@@ -288,7 +295,11 @@ class ParticleDisplacement(Term):
     def begin_step(self, step: StepData) -> None:
         """The chosen points of the step, their penalties, prescribed values and
         displacements at the start of the step, and the weights the condition acts through
-        (the points' S_vp, or the Q1 functions at their faces; collective)."""
+        (the points' S_vp, or the Q1 functions at their faces; collective).
+
+        Args:
+            step: the step's data.
+        """
         points, dim, grid = step.points, step.grid.dim, step.grid
         sel = self.particles.local(points)
         comps = np.asarray(self.components)
@@ -344,7 +355,13 @@ class ParticleDisplacement(Term):
 
     def residual(self, step: StepData, it: Iterate, r: Residual) -> None:
         """The part of the penalty force constant in the step, sum_p S_vp k_p P (u_p^n -
-        g_p); the constant block adds K du (collective: ghosts are summed)."""
+        g_p); the constant block adds K du (collective: ghosts are summed).
+
+        Args:
+            step: the step's data (``load_factor``: lambda of g_p(lambda)).
+            it: the iterate (unused: the rest is the constant block's).
+            r: the residual.
+        """
         s = self._step
         forces = self._gap_force(step, None)
         n_nodes, dim = step.stencil.node_volume.size, step.grid.dim
@@ -385,7 +402,12 @@ class ParticleDisplacement(Term):
         return float(np.max(np.abs(f) / s["k"][:, None]))
 
     def commit(self, step: StepData, it: Iterate) -> None:
-        """Keep the largest gap of the converged step in :attr:`last_gap` (over the ranks)."""
+        """Keep the largest gap of the converged step in ``last_gap`` (over the ranks).
+
+        Args:
+            step: the step's data.
+            it: the converged iterate.
+        """
         gap = self.gap(step, it)
         comm = step.grid.comm
         self.last_gap = comm.allreduce(gap, op=MPI.MAX) if comm.size > 1 else gap
@@ -461,7 +483,14 @@ class ParticleTraction(Load):
         self.particles = _ParticleSet("particle_traction", box, ids)
 
     def check(self, scene) -> None:
-        """Refuse a traction or axis of the wrong dimension and an empty set (collective)."""
+        """Refuse a traction or axis of the wrong dimension and an empty set (collective).
+
+        Args:
+            scene: the prepared scene.
+
+        Raises:
+            GimpxError: naming the problem and the fix.
+        """
         dim = scene.grid.dim
         if self.traction.size != dim or not np.all(np.isfinite(self.traction)):
             raise GimpxError(f"particle_traction traction must be a finite {dim}-vector "
@@ -471,7 +500,15 @@ class ParticleTraction(Load):
         self.particles.resolve(scene)
 
     def areas(self, points, sel) -> Array:
-        """Reference facet areas A0_p = V0_p / (2 l0_p[axis]) of the chosen points (n_sel,)."""
+        """Reference facet areas A0_p = V0_p / (2 l0_p[axis]) of the chosen points.
+
+        Args:
+            points: this rank's points.
+            sel: indices of the chosen points (n_sel,).
+
+        Returns:
+            (n_sel,) areas.
+        """
         return points.volume0[sel] / (2.0 * points.half_width0[sel, self.axis])
 
     def external_force(self, grid, points, stencil):
