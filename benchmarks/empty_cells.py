@@ -164,6 +164,27 @@ def first_condition_number(scene: gimpx.Scene) -> float:
     return conditions[0]
 
 
+def column_errors(scheme: str, finite: bool, E: float = 2e4, steps: int = 4) -> dict:
+    """The stress error of the self-weight column (:func:`gimpx.problems.column_problem`,
+    2D, 10 cells, 2x2 points per cell) against the closed form, on the fitted grid (it ends
+    at the column's top) and with two empty cells above, with the default stabilisation
+    (the extension) and without (``small_supports = "drop"``). E = 2e4 settles the top by
+    rho g l0^2 / (2 E) = 2 cells, so that the top cells empty and their nodes' supports
+    become small on both grids."""
+    from gimpx.problems import column_error, column_problem
+
+    out = {}
+    for stab in ("extend", "drop"):
+        for headroom in (0, 2):
+            problem = column_problem(2, 10, steps=steps, E=E, scheme=scheme, headroom=headroom)
+            if finite:
+                problem.scene.effects.append(gimpx.FiniteStrain())
+            problem.scene.small_supports = stab
+            problem.scene.run()
+            out[f"{stab}_headroom{headroom}"] = column_error(problem)
+    return out
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true", help="the h = H/10 cut only")
@@ -190,6 +211,10 @@ def main() -> None:
 
     for stab in ("none", "ghost0.1", "extension"):
         record(f"small_cut_condition_{stab}", lambda: conditions(stab))  # noqa: B023
+    for scheme, finite in (("cpgimp", False), ("ugimp", True)):
+        kin = "finite" if finite else "small"
+        record(f"column_E2e4_{scheme}_{kin}",
+               lambda: column_errors(scheme, finite))  # noqa: B023
     cuts = [(10, 1, False)] if args.quick else [(10, 1, False), (20, 1, False), (10, 2, True),
                                                  (20, 2, True)]
     for n, ppc, bbar in cuts:

@@ -228,6 +228,25 @@ def test_extension_leaves_the_elastic_column_with_empty_cells_above_unchanged():
     assert abs(record.reactions["roller_y=0"][1] / 8000.0 - 1.0) < 1e-10
 
 
+@pytest.mark.parametrize(("scheme", "finite"), [("cpgimp", False), ("ugimp", True)])
+def test_elastic_column_with_empty_cells_above_matches_the_fitted_grid(scheme, finite):
+    """The self-weight column at a large settlement (E = 2e4, four steps: the top settles by
+    rho g l0^2 / (2 E) = 2 cells) with the default stabilisation: the same column on the
+    fitted grid (it ends at the column's top) and with two empty cells above has the same
+    stress error against the closed form (measured: equal to round-off), and that error is
+    small (measured 5.60e-3 cpGIMP small strain, 1.128e-2 uGIMP finite strain). The
+    material settles away from the empty cells, so they never hold support."""
+    errors = []
+    for headroom in (0, 2):
+        problem = column_problem(2, 10, steps=4, E=2e4, scheme=scheme, headroom=headroom)
+        if finite:
+            problem.scene.effects.append(gimpx.FiniteStrain())
+        problem.scene.run()
+        errors.append(column_error(problem))
+    assert abs(errors[1] - errors[0]) < 1e-12
+    assert errors[0] < (1.2e-2 if finite else 6e-3)
+
+
 def crest_collapse_load(problem, settlement: float = 0.01) -> float:
     """gamma H / c_u at the last load step before the crest (the top point next to the face)
     settles by more than ``settlement`` H or the run stops (with moving points a mechanism

@@ -37,6 +37,15 @@ class SolverSettings:
         rtol: Newton's relative tolerance on the free residual.
         max_iterations: Newton iterations before a step is cut.
         max_cuts: halvings of a step's increment before the run stops.
+        predictor: the first Newton iterate of a step: "zero" (no increment), or "secant"
+            (the last converged (sub-)step's grid increment scaled by the ratio of the path
+            increments, du_0 = du_prev (path - path_n) / (path_prev - path_prev_n): a
+            mechanism that keeps flowing starts on its way; the prescribed increments are
+            lifted by the first solve as before).
+        line_search: halvings of a Newton correction (backtracking) when the iterate it
+            leads to inverts points or fails in the material update, or (after the first
+            correction of a step) raises the free residual norm; 0 takes every full Newton
+            correction.
         petsc_options: PETSc options of the KSP without the prefix ``gimpx_`` (command-line
             ``-gimpx_...`` options take precedence; gimpx.solver.linear).
     """
@@ -44,6 +53,8 @@ class SolverSettings:
     rtol: float = 1e-9
     max_iterations: int = 25
     max_cuts: int = 6
+    line_search: int = 0
+    predictor: str = "zero"
     petsc_options: dict = field(default_factory=dict)
 
     def check(self) -> None:
@@ -52,6 +63,10 @@ class SolverSettings:
             raise GimpxError(f"solver rtol must lie in (0, 1) (got {self.rtol}).")
         self.max_iterations = as_int(self.max_iterations, "solver max_iterations", 1)
         self.max_cuts = as_int(self.max_cuts, "solver max_cuts", 0)
+        self.line_search = as_int(self.line_search, "solver line_search", 0)
+        if self.predictor not in ("zero", "secant"):
+            raise GimpxError(f"solver predictor must be 'zero' or 'secant' (got "
+                             f"{self.predictor!r}).")
         if not isinstance(self.petsc_options, dict):
             raise GimpxError(
                 "solver petsc_options must be a table of PETSc options, e.g. "
@@ -165,6 +180,8 @@ class Solver:
         self.reactions: dict[str, npt.NDArray[np.float64]] = {}
         self._linear: LinearSolver | None = None
         self._attempt: StepData | None = None  # the data of the last attempted (sub-)step
+        #: the last converged (sub-)step's grid increment and path increment (predictor)
+        self._last_step: tuple[npt.NDArray[np.float64], float] | None = None
         #: reuse the last step's pattern when no point changed its stencil group
         self.reuse_pattern = True
         #: how many steps reused the last step's pattern
@@ -353,6 +370,10 @@ class Solver:
                                                    path_n, path)
             self.control.prepare(data, self.points, stencil, path_n, path)
             system = NewtonSystem(data, dofs, target, unit_load)
+            if self.settings.predictor == "secant" and self._last_step is not None:
+                du_prev, d_path_prev = self._last_step
+                if d_path_prev != 0.0 and du_prev.shape == (asm.n_nodes, grid.dim):
+                    system.predictor = du_prev * ((path - path_n) / d_path_prev)
             result = newton(self.terms, data, system, self.control, self.settings,
                             self.linear, self.timer, lam)
             forces = reactions(grid, self.scene.reaction_labels, result.residual)
@@ -360,6 +381,7 @@ class Solver:
             n_active = int(comm.allreduce(int(active[: asm.n_owned_nodes].sum())))
         self.reactions = forces
         self.load_factor = result.load_factor
+        self._last_step = (result.iterate.du.copy(), path - path_n)
         self.path = path
         return result.iterations, result.residuals, n_active, self.linear.iterations
 

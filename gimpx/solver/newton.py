@@ -143,6 +143,8 @@ class NewtonSystem:
         free &= np.repeat(step.active, dim)
         self.free = free.reshape(asm.n_nodes, dim)
         self.bc_rows = asm.global_dofs[dofs[dofs < asm.n_owned_nodes * dim]]
+        #: the first iterate of the step's increment (n_nodes, d), or None (zero)
+        self.predictor: npt.NDArray[np.float64] | None = None
 
 
 def newton(terms, step: StepData, system: NewtonSystem, control, settings,
@@ -172,6 +174,10 @@ def newton(terms, step: StepData, system: NewtonSystem, control, settings,
     it = Iterate(np.zeros((asm.n_nodes, dim)), {name: np.zeros(asm.n_l) for name in fields})
     reduction = dof_reduction(terms, step, system)
     linear.expand = None if reduction is None else reduction.expand
+    if system.predictor is not None:  # the first iterate: the predicted increment
+        guess = np.where(step.active[:, None], system.predictor, 0.0)
+        it.du[:] = guess if reduction is None else reduction.expand(guess)
+        it.du.ravel()[system.dofs] = 0.0  # the prescribed increments: lifted by the first solve
     try:
         return _iterate(terms, step, system, control, settings, linear, timer, lam, it,
                         fields, reduction)
@@ -206,18 +212,42 @@ def _iterate(terms, step, system, control, settings, linear, timer, lam, it, fie
     def norm(values):
         return asm.owned_norm(values, comm)
 
+    halvings = getattr(settings, "line_search", 0)
+    last = None  # the last correction (du before it, a, a_f, lam before it, d_lam)
+
+    def evaluate():
+        with timer("material"):
+            for term in terms:
+                term.evaluate(step, it)
+        with timer("assembly"):
+            r = assemble_residual(terms, step, it, system, lam, norm)
+            if reduction is not None:
+                r.u = reduction.reduce(r.u)
+            r_norm = norm(np.where(system.free, r.u, 0.0))
+            return r, r_norm, max(lifting, *r.scales)
+
     with work_vectors(asm) as (x_bc, solution, rhs):
         for iteration in range(settings.max_iterations + 1):
             it.iteration = iteration
-            with timer("material"):
-                for term in terms:
-                    term.evaluate(step, it)
-            with timer("assembly"):
-                r = assemble_residual(terms, step, it, system, lam, norm)
-                if reduction is not None:
-                    r.u = reduction.reduce(r.u)
-                r_norm = norm(np.where(system.free, r.u, 0.0))
-                reference = max(lifting, *r.scales)
+            alpha = 1.0
+            while True:  # backtracking on the last correction (settings.line_search)
+                try:
+                    r, r_norm, reference = evaluate()
+                    worse = (last is not None and halvings and iteration >= 2
+                             and np.isfinite(r_norm) and r_norm > last[5])
+                    if not (worse or (halvings and not np.isfinite(r_norm))):
+                        break
+                    cause = None
+                except ConvergenceError as exc:  # an inverted point, a NaN in the update
+                    if last is None or not halvings:
+                        raise
+                    cause = exc
+                if alpha <= 0.5**halvings:
+                    if cause is not None:
+                        raise cause
+                    break  # accept the smallest trial: Newton goes on from there
+                alpha *= 0.5
+                lam = damp(it, last, alpha, system)
             remaining = system.target - it.du.ravel()[system.dofs]
             constraint_done = control.satisfied(step, it, remaining)
             residuals.append(r_norm / reference if reference > 0 else 0.0)
@@ -246,6 +276,7 @@ def _iterate(terms, step, system, control, settings, linear, timer, lam, it, fie
                     fixed = ~r.free[fields[0]][: asm.n_l_owned]
                     rows = np.concatenate([rows, asm.l_global[np.flatnonzero(fixed)]]).astype(
                         PETSc.IntType)
+                lam_before = lam
                 try:
                     a, a_f = linear.solve(asm, matrix, system.dofs, remaining, rows, x_bc,
                                           rhs, solution)
@@ -254,11 +285,39 @@ def _iterate(terms, step, system, control, settings, linear, timer, lam, it, fie
                 finally:
                     if reduction is not None:
                         matrix.destroy()
+                if halvings:
+                    last = (it.du.copy(), a, a_f,
+                            None if not fields else it.fields[fields[0]].copy(),
+                            (lam_before, lam), r_norm)
                 it.du += a
                 it.du.ravel()[system.dofs] = system.target  # exact, not target - du + du
                 if fields:
                     it.fields[fields[0]] += a_f
     raise AssertionError("unreachable")  # pragma: no cover
+
+
+def damp(it: Iterate, last, alpha: float, system: NewtonSystem) -> float:
+    """Go back to the iterate before the last correction and take ``alpha`` of it:
+    du = du_prev + alpha a (prescribed dofs alpha of the way to their targets, so that the
+    next iteration lifts the rest), the field and the load factor likewise.
+
+    Args:
+        it: the Newton iterate (changed in place).
+        last: (du_prev, a, a_f, field_prev, (lam_prev, lam_full), residual norm).
+        alpha: the fraction of the correction.
+        system: the step's constraints.
+
+    Returns:
+        The damped load factor lam_prev + alpha (lam_full - lam_prev).
+    """
+    du_prev, a, a_f, field_prev, (lam_prev, lam_full), _ = last
+    it.du[:] = du_prev + alpha * a
+    prescribed = du_prev.ravel()[system.dofs]
+    it.du.ravel()[system.dofs] = prescribed + alpha * (system.target - prescribed)
+    if field_prev is not None:
+        name = next(iter(it.fields))
+        it.fields[name][:] = field_prev + alpha * a_f
+    return lam_prev + alpha * (lam_full - lam_prev)
 
 
 def stagnated(residuals: list[float], window: int = 5, factor: float = 10.0) -> bool:

@@ -45,9 +45,11 @@ class SmallSupportExtension(Term):
     name = "small_support_extension"
     keeps_small_supports = True
 
-    def __init__(self, threshold: float = 0.01, reach: int = 2) -> None:
+    def __init__(self, threshold: float = 0.01, reach: int = 2,
+                 occupied_cells: bool = False) -> None:
         self.threshold = float(threshold)
         self.reach = int(reach)
+        self.occupied_cells = bool(occupied_cells)
 
     def check(self, scene) -> None:
         if not np.isfinite(self.threshold) or not 0.0 < self.threshold < 1.0:
@@ -66,11 +68,33 @@ class SmallSupportExtension(Term):
             A :class:`gimpx.solver.reduction.DofMap`, or None when no node needs it.
         """
         grid = step.grid
+        occupied = occupied_vertices(grid, step.points.x) if self.occupied_cells else None
         nodes, sources, weights = small_support_map(
-            grid, step.stencil.node_volume, step.active, self.threshold, self.reach)
+            grid, step.stencil.node_volume, step.active, self.threshold, self.reach, occupied)
         if nodes.size == 0:
             return None
         return DofMap(nodes, sources, weights)
+
+
+def occupied_vertices(grid, x: npt.NDArray[np.float64]) -> npt.NDArray[np.bool_]:
+    """Whether each local node is a vertex of an occupied cell (a cell that holds the centre
+    of a material point on any rank).
+
+    Args:
+        grid: the background grid.
+        x: this rank's point positions (N, d).
+
+    Returns:
+        (n_nodes,) booleans.
+    """
+    dim = grid.dim
+    corners = np.array(list(itertools.product((0, 1), repeat=dim)))[:, ::-1]
+    cells = np.unique(grid.cell_of(np.asarray(x, dtype=float).reshape(-1, dim)), axis=0)
+    vertices = (cells[:, None, :] + corners[None, :, :]).reshape(-1, dim)
+    local = grid.node_of_lattice[flat_index(vertices, grid.nodes_per_axis)]
+    flag = np.zeros(grid.node_of_lattice.max(initial=-1) + 1)
+    flag[local[local >= 0]] = 1.0
+    return grid.node_sum(flag) > 0.0
 
 
 def node_lattice(grid) -> npt.NDArray[np.int64]:
@@ -80,7 +104,8 @@ def node_lattice(grid) -> npt.NDArray[np.int64]:
 
 
 def small_support_map(grid, node_volume: npt.NDArray[np.float64],
-                      active: npt.NDArray[np.bool_], threshold: float, reach: int = 2):
+                      active: npt.NDArray[np.bool_], threshold: float, reach: int = 2,
+                      occupied: npt.NDArray[np.bool_] | None = None):
     """The small nodes, their sources and Q1 extrapolation weights.
 
     Args:
@@ -89,6 +114,8 @@ def small_support_map(grid, node_volume: npt.NDArray[np.float64],
         active: the nodes with support (n_nodes,).
         threshold: the fraction of h^d below which an active node is small.
         reach: the largest distance (in cells, per axis) of the cell of sources.
+        occupied: when given (n_nodes,), the nodes that are vertices of an occupied cell;
+            an active node that is not is small too, whatever its support.
 
     Returns:
         nodes (n,), sources (n, 2^d) and weights (n, 2^d). A small node without a cell of
@@ -104,6 +131,8 @@ def small_support_map(grid, node_volume: npt.NDArray[np.float64],
 
         scale = grid.comm.allreduce(float(scale), op=MPI.MAX)
     small = active & (node_volume < threshold * full)
+    if occupied is not None:
+        small |= active & ~occupied
     good = active & ~small
     if not small.any():
         empty = np.zeros(0, np.int64)
