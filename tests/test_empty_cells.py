@@ -300,3 +300,55 @@ def test_small_supports_setting_is_checked_and_selects_the_extension():
     with pytest.raises(gimpx.GimpxError, match="small_supports 'glue' unknown; use one of "
                                                "extend, drop"):
         scene.validate()
+
+
+def test_occupied_vertices_are_the_corners_of_cells_holding_a_point_centre():
+    """A point at (1.3, 0.6) on a grid of unit cells lies in the cell [1, 2] x [0, 1]: its four
+    corners are the occupied vertices, and with ``occupied`` an active node that is not
+    one of them is extended whatever its support."""
+    from gimpx.terms.extension import occupied_vertices, small_support_map
+
+    grid = gimpx.BackgroundGrid.box([0.0, 0.0], [4.0, 3.0], [4, 3])
+    flag = occupied_vertices(grid, np.array([[1.3, 0.6]]))
+    x = grid.space.tabulate_dof_coordinates()[:, :2]
+    expected = {(1.0, 0.0), (2.0, 0.0), (1.0, 1.0), (2.0, 1.0)}
+    got = {tuple(p) for p in np.round(x[flag], 12)}
+    assert got == expected
+    # a block of points filling [0, 2] x [0, 2] with domains reaching 0.4 into the column
+    # x in [2, 3]: the nodes on x = 3 have supports 0.4^2/2 per cell (8 % of a cell: above
+    # a threshold of 0.01) but belong to no occupied cell
+    points = gimpx.MaterialPoints.seed(grid, 1, 1.0, box=([0.0, 0.0], [2.0, 2.0]))
+    points.half_width[:, 0] = 0.5
+    points.x[:, 0] += 0.4
+    stencil = gimpx.build_stencil(grid, points, "ugimp")
+    active = stencil.active_nodes(0.0)
+    column = np.isclose(x[:, 0], 3.0) & active
+    assert column.any() and np.all(stencil.node_volume[column] > 0.01)
+    plain, _, _ = small_support_map(grid, stencil.node_volume, active, 0.01)
+    assert not np.isin(np.flatnonzero(column), plain).any()
+    occupied = occupied_vertices(grid, points.x)
+    nodes, _, weights = small_support_map(grid, stencil.node_volume, active, 0.01, 2, occupied)
+    assert set(np.flatnonzero(column)) <= set(nodes)
+    np.testing.assert_allclose(weights.sum(axis=1), 1.0, atol=1e-14)
+
+
+def test_secant_predictor_is_exact_for_proportional_linear_loading():
+    """Linear elastic column under two equal gravity steps (small strain, fixed points):
+    the second step's increment equals the first, so with the secant predictor Newton's
+    first iterate is the solution (0 iterations), against one iteration from zero."""
+    iterations = {}
+    for predictor in ("zero", "secant"):
+        problem = column_problem(2, 10, steps=2)
+        problem.scene.move_points = False
+        problem.scene.solver.predictor = predictor
+        history = problem.scene.run().history
+        iterations[predictor] = history[-1].iterations
+    assert iterations == {"zero": 1, "secant": 0}
+
+
+def test_solver_settings_check_line_search_and_predictor():
+    """Bad line_search or predictor values give one clear message."""
+    with pytest.raises(gimpx.GimpxError, match="line_search"):
+        gimpx.SolverSettings(line_search=-1).check()
+    with pytest.raises(gimpx.GimpxError, match="predictor must be 'zero' or 'secant'"):
+        gimpx.SolverSettings(predictor="linear").check()
