@@ -185,11 +185,74 @@ def column_errors(scheme: str, finite: bool, E: float = 2e4, steps: int = 4) -> 
     return out
 
 
+def flow_profile(threshold: float = 0.01, line_search: int = 0, d_settle: float = 0.01,
+                 steps: int = 40) -> dict:
+    """Why the cut's flow beyond collapse stops (demos/cut_flow.py's scene, finite strain,
+    E / c_u = 1e3, 5 empty cells, indirect control of the mean settlement of the top points
+    within 0.5 H of the face): the run until it stops, and for the step that fails (its
+    last attempt) the relative residual of the first iterate (the out-of-balance force of
+    the moved points), and at the tangent of each of its first three Newton solves the
+    three smallest singular values of the reduced matrix (constrained rows and columns as
+    the identity; the exact zeros of inactive and mapped rows left out) with the grid
+    nodes, supports (in h^d) and weights of their largest components."""
+    from demos.cut_flow import flow_problem
+    from gimpx.solver.newton import LinearSolver
+
+    problem, ids = flow_problem(threshold=threshold, steps=steps, d_settle=d_settle,
+                                line_search=line_search)
+    scene = problem.scene
+    X = scene.grid.space.tabulate_dof_coordinates()[:, :2]
+    full = float(np.prod(scene.grid.spacing))
+    attempt: dict = {"solves": []}
+    original = LinearSolver.solve
+    holder: dict = {}
+
+    def spy(self, asm, matrix, dofs, remaining, rows, *args):
+        if len(attempt["solves"]) < 3:
+            copy = matrix.copy()
+            copy.zeroRowsColumns(rows, 1.0)
+            A = copy.convert("dense").getDenseArray()
+            copy.destroy()
+            _, sv, vt = np.linalg.svd(A)
+            keep = np.flatnonzero(sv > 1e-8 * sv[0])
+            support = holder["solver"]._attempt.stencil.node_volume / full
+            modes = []
+            for j in keep[-3:][::-1]:
+                v = np.linalg.norm(vt[j].reshape(-1, 2), axis=1)
+                top = np.argsort(v)[::-1][:5]
+                modes.append({"singular_value": float(sv[j]), "nodes": X[top].tolist(),
+                              "support": support[top].tolist(), "weight": v[top].tolist()})
+            attempt["solves"].append({"largest": float(sv[0]), "smallest": modes})
+        return original(self, asm, matrix, dofs, remaining, rows, *args)
+
+    solver = gimpx.Solver(scene)
+    holder["solver"] = solver
+    loads, failure, reached = [], None, 0.0
+    LinearSolver.solve = spy
+    try:
+        for k, target in enumerate(scene.loading.factors(), start=1):
+            attempt["solves"] = []
+            record = solver.advance(float(target), k)
+            loads.append(solver.load_factor * N_MAX)
+            reached = float(solver.path)
+            attempt["first_residual"] = record.residuals[0]
+    except (gimpx.ConvergenceError, gimpx.GimpxError) as exc:
+        failure = getattr(exc, "cause", str(exc))
+    finally:
+        LinearSolver.solve = original
+        solver.close()
+    return {"threshold": threshold, "line_search": line_search, "d_settle": d_settle,
+            "settlement_reached": reached, "N": loads, "failure": failure,
+            "failing_step_solves": attempt["solves"] if failure else None}
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true", help="the h = H/10 cut only")
     p.add_argument("--stabs", default="none,ghost0.1,ghost0.001,extension")
     p.add_argument("--again", action="store_true", help="recompute the stored cases")
+    p.add_argument("--flow", action="store_true",
+                   help="only the profile of the cut's flow beyond collapse")
     p.add_argument("--out", default=str(HERE / "results" / "empty_cells.json"))
     args = p.parse_args()
     stabs = args.stabs.split(",")
@@ -209,6 +272,12 @@ def main() -> None:
         deltas = (1.0, 1e-1, 1e-2, 1e-4) + (() if stab == "none" else (1e-6, 1e-8))
         return {f"{d:g}": first_condition_number(column_with_a_sliver(d, stab)) for d in deltas}
 
+    if args.flow:
+        record("flow_profile_threshold0.01", lambda: flow_profile(0.01, 0))
+        record("flow_profile_threshold0.01_line_search", lambda: flow_profile(0.01, 8))
+        record("flow_profile_threshold0.01_d0.005", lambda: flow_profile(0.01, 0, 0.005, 80))
+        record("flow_profile_threshold0.2", lambda: flow_profile(0.2, 0))
+        return
     for stab in ("none", "ghost0.1", "extension"):
         record(f"small_cut_condition_{stab}", lambda: conditions(stab))  # noqa: B023
     for scheme, finite in (("cpgimp", False), ("ugimp", True)):
