@@ -189,11 +189,12 @@ def flow_profile(threshold: float = 0.01, line_search: int = 0, d_settle: float 
                  steps: int = 40) -> dict:
     """Why the cut's flow beyond collapse stops (demos/cut_flow.py's scene, finite strain,
     E / c_u = 1e3, 5 empty cells, indirect control of the mean settlement of the top points
-    within 0.5 H of the face): the run until it stops, and for the step that fails (its
-    last attempt) the relative residual of the first iterate (the out-of-balance force of
-    the moved points), and at the tangent of each of its first three Newton solves the
-    three smallest singular values of the reduced matrix (constrained rows and columns as
-    the identity; the exact zeros of inactive and mapped rows left out) with the grid
+    within 0.5 H of the face): the run until it stops; the relative residual of the first
+    iterate of the last converged step (the out-of-balance force of the moved points, before
+    any increment); and for the step that fails, at the tangents of its first attempt's
+    first three Newton solves, the three smallest singular values of the reduced matrix
+    (constrained rows and columns as the identity; the exact zeros of inactive and mapped
+    rows left out) with the grid
     nodes, supports (in h^d) and weights of their largest components."""
     from demos.cut_flow import flow_problem
     from gimpx.solver.newton import LinearSolver
