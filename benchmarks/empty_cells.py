@@ -190,7 +190,7 @@ def flow_profile(threshold: float = 0.01, line_search: int = 0, d_settle: float 
     """Why the cut's flow beyond collapse stops (demos/cut_flow.py's scene, finite strain,
     E / c_u = 1e3, 5 empty cells, indirect control of the mean settlement of the top points
     within 0.5 H of the face): the run until it stops; the relative residual of the first
-    iterate of the last converged step (the out-of-balance force of the moved points, before
+    iterate of every converged step (the out-of-balance force of the moved points, before
     any increment); and for the step that fails, at the tangents of its first attempt's
     first three Newton solves, the three smallest singular values of the reduced matrix
     (constrained rows and columns as the identity; the exact zeros of inactive and mapped
@@ -228,7 +228,7 @@ def flow_profile(threshold: float = 0.01, line_search: int = 0, d_settle: float 
 
     solver = gimpx.Solver(scene)
     holder["solver"] = solver
-    loads, failure, reached = [], None, 0.0
+    loads, failure, reached, first = [], None, 0.0, []
     LinearSolver.solve = spy
     try:
         for k, target in enumerate(scene.loading.factors(), start=1):
@@ -236,7 +236,7 @@ def flow_profile(threshold: float = 0.01, line_search: int = 0, d_settle: float 
             record = solver.advance(float(target), k)
             loads.append(solver.load_factor * N_MAX)
             reached = float(solver.path)
-            attempt["first_residual"] = record.residuals[0]
+            first.append(record.residuals[0])
     except (gimpx.ConvergenceError, gimpx.GimpxError) as exc:
         failure = getattr(exc, "cause", str(exc))
     finally:
@@ -244,6 +244,7 @@ def flow_profile(threshold: float = 0.01, line_search: int = 0, d_settle: float 
         solver.close()
     return {"threshold": threshold, "line_search": line_search, "d_settle": d_settle,
             "settlement_reached": reached, "N": loads, "failure": failure,
+            "first_residuals": first,
             "failing_step_solves": attempt["solves"] if failure else None}
 
 
@@ -254,6 +255,9 @@ def main() -> None:
     p.add_argument("--again", action="store_true", help="recompute the stored cases")
     p.add_argument("--flow", action="store_true",
                    help="only the profile of the cut's flow beyond collapse")
+    p.add_argument("--flow-case", type=int, default=None,
+                   help="with --flow: only this case (0-3), e.g. to run them side by side "
+                        "into separate --out files")
     p.add_argument("--out", default=str(HERE / "results" / "empty_cells.json"))
     args = p.parse_args()
     stabs = args.stabs.split(",")
@@ -274,10 +278,13 @@ def main() -> None:
         return {f"{d:g}": first_condition_number(column_with_a_sliver(d, stab)) for d in deltas}
 
     if args.flow:
-        record("flow_profile_threshold0.01", lambda: flow_profile(0.01, 0))
-        record("flow_profile_threshold0.01_line_search", lambda: flow_profile(0.01, 8))
-        record("flow_profile_threshold0.01_d0.005", lambda: flow_profile(0.01, 0, 0.005, 80))
-        record("flow_profile_threshold0.2", lambda: flow_profile(0.2, 0))
+        cases = [("flow_profile_threshold0.01", (0.01, 0)),
+                 ("flow_profile_threshold0.01_line_search", (0.01, 8)),
+                 ("flow_profile_threshold0.01_d0.005", (0.01, 0, 0.005, 80)),
+                 ("flow_profile_threshold0.2", (0.2, 0))]
+        for k, (key, arguments) in enumerate(cases):
+            if args.flow_case is None or args.flow_case == k:
+                record(key, lambda a=arguments: flow_profile(*a))
         return
     for stab in ("none", "ghost0.1", "extension"):
         record(f"small_cut_condition_{stab}", lambda: conditions(stab))  # noqa: B023
