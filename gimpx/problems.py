@@ -743,14 +743,17 @@ def shear_band_block(cells: int, gradient: bool, width: float = SHEAR_BAND_WIDTH
                      imperfection: float = SHEAR_BAND_IMPERFECTION,
                      hardening: float = SHEAR_BAND_H, empty_cells: int = 0,
                      residual_yield: float = 0.0, move_points: bool = False,
-                     finite_strain: bool = False) -> Problem:
+                     finite_strain: bool = False, following_platen: bool = False) -> Problem:
     """The von Mises block W x H = 1 x 2 (E = 1000, nu = 0.3, sigma_y = 1, linear softening)
     on a ``cells`` x 2 ``cells`` grid between smooth platens, with a weak square (sigma_y0 =
     0.9) of side ``imperfection`` at the corner x = y = 0; the load factor scales the top
     displacement ``max(displacements)``. ``gradient``: add the gradient effect of band width
     ``width`` (:meth:`GradientPlasticity.from_band_width`). ``empty_cells`` columns of empty
     cells beyond the free side x = 1 let the material spread (moving points);
-    ``residual_yield`` floors the softening; ``finite_strain`` adds the finite-strain effect.
+    ``residual_yield`` floors the softening; ``finite_strain`` adds the finite-strain effect;
+    ``following_platen`` puts the top platen on the top row of particles
+    (:class:`gimpx.ParticleDisplacement` at their upper faces) instead of the grid plane y = 2,
+    so that it follows the block through large deformation.
 
     Returns:
         The scene and ``{"band_width", "H", "displacements"}`` (the band width w = 2 pi l is
@@ -766,9 +769,12 @@ def shear_band_block(cells: int, gradient: bool, width: float = SHEAR_BAND_WIDTH
     weak = (points.x[:, 0] < imperfection) & (points.x[:, 1] < imperfection)
     points.state["sigma_y0"][weak] = 0.9
     total = float(max(displacements))
-    effects = [Dirichlet(1, 0.0, "roller"), Dirichlet(0, 0.0, "roller"),
-               Dirichlet(1, 2.0, "displacement", components=[1], value=-total,
-                         name=SHEAR_BAND_TOP)]
+    top = Dirichlet(1, 2.0, "displacement", components=[1], value=-total, name=SHEAR_BAND_TOP)
+    if following_platen:
+        row = 0.5 * h / points_per_cell
+        top = ParticleDisplacement([1], value=-total, face="+y", name=SHEAR_BAND_TOP,
+                                   box=([0.0, 2.0 - row], [1.0, 2.0]))
+    effects = [Dirichlet(1, 0.0, "roller"), Dirichlet(0, 0.0, "roller"), top]
     if gradient:
         effects.append(GradientPlasticity.from_band_width(width, hardening))
     if finite_strain:

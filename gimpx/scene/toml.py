@@ -124,7 +124,8 @@ def scene_arguments(data: dict[str, Any]) -> dict[str, Any]:
                     required=("ids", "signs", "component", "total"))
         control = IndirectControl(**control)
     solver = _section(data, "solver", ("rtol", "max_iterations", "max_cuts", "line_search",
-                                        "predictor", "petsc_options"))
+                                        "predictor", "adaptive", "easy", "growth",
+                                        "petsc_options"))
     output = _section(data, "output", ("directory", "every", "grid_fields", "checkpoint"))
     return dict(
         grid=grid,

@@ -46,6 +46,13 @@ class SolverSettings:
             leads to inverts points or fails in the material update, or (after the first
             correction of a step) raises the free residual norm; 0 takes every full Newton
             correction.
+        adaptive: sub-step each load step with an increment that adapts: it starts at the
+            step's own increment, is halved after a failure (as without adaptivity) and
+            grows by ``growth`` after a sub-step that converged within ``easy`` Newton
+            iterations; the size is kept from step to step (never beyond the step's own
+            increment). The scene's steps then set only where the output is written.
+        easy: the Newton iterations below which a sub-step counts as easy (adaptive).
+        growth: the factor an easy sub-step's increment grows by (adaptive).
         petsc_options: PETSc options of the KSP without the prefix ``gimpx_`` (command-line
             ``-gimpx_...`` options take precedence; gimpx.solver.linear).
     """
@@ -55,6 +62,9 @@ class SolverSettings:
     max_cuts: int = 6
     line_search: int = 0
     predictor: str = "zero"
+    adaptive: bool = False
+    easy: int = 5
+    growth: float = 1.5
     petsc_options: dict = field(default_factory=dict)
 
     def check(self) -> None:
@@ -67,6 +77,12 @@ class SolverSettings:
         if self.predictor not in ("zero", "secant"):
             raise GimpxError(f"solver predictor must be 'zero' or 'secant' (got "
                              f"{self.predictor!r}).")
+        if not isinstance(self.adaptive, bool):
+            raise GimpxError(f"solver adaptive must be true or false (got {self.adaptive!r}).")
+        self.easy = as_int(self.easy, "solver easy", 1)
+        growth = as_float(self.growth, "solver growth")
+        if not growth >= 1.0:
+            raise GimpxError(f"solver growth must be >= 1 (got {self.growth}).")
         if not isinstance(self.petsc_options, dict):
             raise GimpxError(
                 "solver petsc_options must be a table of PETSc options, e.g. "
@@ -183,6 +199,8 @@ class Solver:
         self.reactions: dict[str, npt.NDArray[np.float64]] = {}
         self._linear: LinearSolver | None = None
         self._attempt: StepData | None = None  # the data of the last attempted (sub-)step
+        #: the adaptive sub-step size (SolverSettings.adaptive), None before the first step
+        self._substep: float | None = None
         #: the last converged (sub-)step's grid increment and path increment (predictor)
         self._last_step: tuple[npt.NDArray[np.float64], float] | None = None
         #: reuse the last step's pattern when no point changed its stencil group
@@ -277,18 +295,34 @@ class Solver:
         cuts, iterations, residuals, linear = 0, 0, [], []
         active = 0
         self.step_increment.x.array[:] = 0.0
+        adaptive = self.settings.adaptive
+        failed = 0  # failures since the last converged sub-step
         while pending:
             goal = pending[-1]
+            if adaptive and self._substep is not None and abs(goal - self.path) > (
+                    1.0 + 1e-12) * self._substep:
+                goal = self.path + np.sign(goal - self.path) * self._substep
+                pending.append(goal)
+            before = self.path
             try:
                 result = self._load_step(self.path, goal, step)
             except ConvergenceError as exc:
-                if cuts >= self.settings.max_cuts:
+                if (failed if adaptive else cuts) >= self.settings.max_cuts:
                     error = self._failure(step, start, target, cuts, goal, exc)
                     error.cause = str(exc)  # the reason of the last attempt, without advice
                     raise error from exc
                 cuts += 1
+                failed += 1
                 pending.append(0.5 * (self.path + goal))
+                if adaptive:
+                    self._substep = abs(pending[-1] - self.path)
                 continue
+            if adaptive:
+                size = abs(goal - before)
+                easy = failed == 0 and result[0] <= self.settings.easy
+                self._substep = min(size * self.settings.growth, abs(target - start)) if easy \
+                    else size
+                failed = 0
             pending.pop()
             iterations += result[0]
             residuals.extend(result[1])
