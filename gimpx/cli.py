@@ -270,10 +270,12 @@ def _override_steps(scene, steps: int) -> None:
 def _check_field(plot, scene, field: str) -> None:
     """Fail before the run when the screenshot field does not exist for this scene."""
     from gimpx.io import point_arrays
+    from gimpx.materials.dispatch import as_material, initial_state
 
-    probe = scene.points.select(np.arange(scene.points.count) < 1)
+    _, first = np.unique(scene.points.material, return_index=True)  # a point per material
+    probe = scene.points.select(np.isin(np.arange(scene.points.count), first))
     if not probe.state:
-        probe.state = scene.material.initial_state(probe.count)
+        probe.state = initial_state(as_material(scene.material), probe.material)
     plot.field_values(point_arrays(probe), field)
 
 

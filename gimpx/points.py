@@ -33,6 +33,8 @@ class MaterialPoints:
             (N, 3, 3).
         ids: stable ids (N,).
         be: elastic left Cauchy-Green tensor (N, 3, 3), finite strain only.
+        material: the index of each point's material (N,) int64: its position in the scene's
+            materials (:class:`gimpx.MaterialSet` names, in order); 0 with one material.
         state: internal variables of the material and the terms (name -> (N, ...)).
     """
 
@@ -48,6 +50,7 @@ class MaterialPoints:
     strain: npt.NDArray[np.float64] = field(default=None)  # type: ignore[assignment]
     ids: npt.NDArray[np.int64] = field(default=None)  # type: ignore[assignment]
     be: npt.NDArray[np.float64] = field(default=None)  # type: ignore[assignment]
+    material: npt.NDArray[np.int64] = field(default=None)  # type: ignore[assignment]
     state: dict[str, npt.NDArray[np.float64]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -67,6 +70,14 @@ class MaterialPoints:
         self.strain = np.zeros((n, 3, 3)) if self.strain is None else np.asarray(self.strain)
         self.ids = np.arange(n, dtype=np.int64) if self.ids is None else np.asarray(self.ids)
         self.be = eye.copy() if self.be is None else np.asarray(self.be, float)
+        if self.material is None:
+            self.material = np.zeros(n, dtype=np.int64)
+        else:
+            material = np.asarray(self.material)
+            if material.dtype.kind not in "iu" or material.shape not in ((), (n,)):
+                raise GimpxError(f"points' material must be an integer index, one per point "
+                                 f"or one for all (got {material.dtype} {material.shape}).")
+            self.material = np.broadcast_to(material.astype(np.int64), (n,)).copy()
 
     @property
     def count(self) -> int:
@@ -82,7 +93,7 @@ class MaterialPoints:
 
     # -- arrays that travel together (commit/rollback, checkpoint, output) ---------------------
     ARRAYS = ("x", "half_width", "volume", "mass", "x0", "half_width0", "volume0", "F",
-              "stress", "strain", "ids", "be")
+              "stress", "strain", "ids", "be", "material")
 
     def copy(self) -> MaterialPoints:
         """A deep copy of every array and of the state.
@@ -131,6 +142,7 @@ class MaterialPoints:
         region: Region | None = None,
         box: tuple[Sequence[float], Sequence[float]] | None = None,
         clip: bool = False,
+        material: int = 0,
     ) -> MaterialPoints:
         """n^d points per cell at the centres of an n^d sub-division of each cell.
 
@@ -147,6 +159,8 @@ class MaterialPoints:
                 the grid unless ``clip`` is true.
             clip: keep only the part of ``box`` inside the grid instead of refusing a box
                 that reaches outside it.
+            material: the index of the body's material in the scene's materials
+                (:class:`gimpx.MaterialSet`; 0 for a scene with one material).
 
         Returns:
             The seeded points.
@@ -197,7 +211,12 @@ class MaterialPoints:
         if x.shape[0] == 0:
             raise GimpxError("the seeding region holds no points: check the box/region.")
         volume = float(np.prod(sub))
-        return cls(x=x, half_width=sub / 2.0, volume=volume, mass=density * volume)
+        if isinstance(material, bool) or not isinstance(material, int | np.integer) \
+                or material < 0:
+            raise GimpxError(f"the body's material index must be an integer >= 0 "
+                             f"(got {material!r}).")
+        return cls(x=x, half_width=sub / 2.0, volume=volume, mass=density * volume,
+                   material=int(material))
 
 
 def _check_box(grid: BackgroundGrid, lower: npt.NDArray[np.float64],

@@ -36,6 +36,7 @@ import numpy.typing as npt
 from gimpx.dispatch import use_compiled
 from gimpx.errors import ConvergenceError, GimpxError
 from gimpx.materials.base import Material
+from gimpx.materials.dispatch import by_material
 from gimpx.materials.kernels import (
     INVERTED,
     INVERTED_STEP,
@@ -346,9 +347,10 @@ def hencky_update_numpy(
 class Hencky:
     """Updated-Lagrangian finite strain, Hencky elasticity (:func:`hencky_update`).
 
-    The material law runs in logarithmic strain through ``material.update_elastic`` (3D); the
-    internal force uses the current gradients and volumes the update returns, with the
-    standard strain operator.
+    The material law runs in logarithmic strain through ``material.update_elastic`` (3D),
+    each material of a scene with several on its own points
+    (:func:`gimpx.materials.dispatch.by_material`); the internal force uses the current
+    gradients and volumes the update returns, with the standard strain operator.
     """
 
     name = "hencky"
@@ -361,8 +363,9 @@ class Hencky:
 
         points = step.points
         grad = step.stencil.gradient(it.du)
-        with collectively(step.grid.comm):
-            fs = hencky_update(law.material, grad, step.stencil.gradients, points.F,
-                               points.be, points.volume, points.state, step.grid.dim)
+        with collectively(step.grid.comm):  # each material on its own points
+            fs = by_material(law.material, points.material, hencky_update, grad,
+                             step.stencil.gradients, points.F, points.be, points.volume,
+                             points.state, dim=step.grid.dim)
         return PointResponse(fs.stress, fs.tangent, fs.gradients, fs.volume, fs.state,
                              fs.elastic_strain, fs.F, fs.be)

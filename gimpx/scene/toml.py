@@ -23,7 +23,15 @@ from gimpx.points import MaterialPoints
 from gimpx.scene.settings import Loading, OutputSettings
 from gimpx.solver import SolverSettings
 from gimpx.solver.control import IndirectControl
-from gimpx.terms import Dirichlet, GhostPenalty, Gravity, PointLoad, SmallSupportExtension, Traction
+from gimpx.terms import (
+    Dirichlet,
+    Geostatic,
+    GhostPenalty,
+    Gravity,
+    PointLoad,
+    SmallSupportExtension,
+    Traction,
+)
 
 MATERIALS: dict[str, type] = {"linear_elastic": LinearElastic, "von_mises": VonMises,
                               "drucker_prager": DruckerPrager, "mohr_coulomb": MohrCoulomb}
@@ -37,6 +45,7 @@ EFFECTS: dict[str, type] = {
     "small_support_extension": SmallSupportExtension,
     "bbar": BBar,
     "traction": Traction,
+    "geostatic": Geostatic,
 }
 
 
@@ -82,7 +91,8 @@ def scene_arguments(data: dict[str, Any]) -> dict[str, Any]:
         grid, points, material, effects, scheme, kinematics, move_points, loading, solver and
         output, as :class:`gimpx.Scene` takes them.
     """
-    _check_keys("the scene", data, SCENE_KEYS, required=("grid", "material", "body"))
+    _check_keys("the scene", data, SCENE_KEYS, required=("grid", "body"))
+    material, names = _materials(data)
     grid_cfg = _section(data, "grid", ("lower", "upper", "cells", "ghost_layers"),
                         ("lower", "upper", "cells"))
     bodies = data["body"] if isinstance(data["body"], list) else [data["body"]]
@@ -93,17 +103,19 @@ def scene_arguments(data: dict[str, Any]) -> dict[str, Any]:
         raise GimpxError("the scene needs at least one [[body]] of material points.")
     parts = []
     for i, body in enumerate(bodies):
-        _check_keys(f"[[body]] {i + 1}", body, ("points_per_cell", "density", "box", "clip"),
+        _check_keys(f"[[body]] {i + 1}", body,
+                    ("points_per_cell", "density", "box", "clip", "material"),
                     required=("points_per_cell", "density"))
+        index = _body_material(i, body, names)
         box = body.get("box")
         if box is not None:
             _check_keys(f"[[body]] {i + 1} box", box, ("lower", "upper"),
                         required=("lower", "upper"))
             box = (box["lower"], box["upper"])
         parts.append(MaterialPoints.seed(grid, body["points_per_cell"], body["density"],
-                                         box=box, clip=body.get("clip", False)))
+                                         box=box, clip=body.get("clip", False),
+                                         material=index))
     points = parts[0] if len(parts) == 1 else MaterialPoints.concatenate(parts)
-    material = _build("material", data["material"], MATERIALS)
     effects = [_build("effects", e, EFFECTS) for e in data.get("effects", [])]
     method = _section(data, "method", ("scheme", "move_points", "kinematics", "small_supports"))
     loading = _section(data, "loading", ("steps", "factors", "control"))
@@ -158,7 +170,57 @@ def _particle_weights(grid_cfg: dict, bodies: list) -> npt.NDArray[np.float64] |
     return counts if counts.sum() > 0 else None
 
 
-SCENE_KEYS = ("grid", "body", "material", "effects", "method", "loading", "solver", "output")
+SCENE_KEYS = ("grid", "body", "material", "materials", "effects", "method", "loading", "solver",
+              "output")
+
+
+def _materials(data: dict) -> tuple[Any, list[str] | None]:
+    """The scene's material (one ``[material]`` table) or :class:`gimpx.MaterialSet` (named
+    ``[materials.NAME]`` tables), and the names (None for the single table)."""
+    from gimpx.materials.dispatch import MaterialSet
+
+    if "material" in data and "materials" in data:
+        raise GimpxError("the scene has both a [material] table and [materials.NAME] tables: "
+                         "keep one (name every material in [materials.NAME] when there are "
+                         "several).")
+    if "material" in data:
+        return _build("material", data["material"], MATERIALS), None
+    if "materials" not in data:
+        raise GimpxError("the scene needs a [material] table (or [materials.NAME] tables, one "
+                         "per material, with [[body]] material = \"NAME\").")
+    tables = data["materials"]
+    if not isinstance(tables, dict) or not tables or not all(
+            isinstance(t, dict) for t in tables.values()):
+        raise GimpxError("[materials] must hold one table per material, [materials.NAME] "
+                         "with its type and parameters (e.g. [materials.soil] type = "
+                         "\"mohr_coulomb\").")
+    built = {name: _build(f"materials.{name}", table, MATERIALS)
+             for name, table in tables.items()}
+    return MaterialSet(built), list(built)
+
+
+def _body_material(i: int, body: dict, names: list[str] | None) -> int:
+    """The material index of the (i+1)-th body: the position of its ``material`` name."""
+    name = body.get("material")
+    if names is None:
+        if name is not None:
+            raise GimpxError(f"[[body]] {i + 1} names the material {name!r}, but the scene has "
+                             "a single [material] table: remove the body's material, or name "
+                             "the materials in [materials.NAME] tables.")
+        return 0
+    if name is None:
+        if len(names) == 1:
+            return 0
+        raise GimpxError(f"[[body]] {i + 1} has no material, and the scene has several "
+                         f"({', '.join(names)}): add material = \"NAME\" to the body.")
+    if not isinstance(name, str) or name not in names:
+        import difflib
+
+        close = difflib.get_close_matches(str(name), names, n=1)
+        hint = f" Did you mean '{close[0]}'?" if close else ""
+        raise GimpxError(f"[[body]] {i + 1} has the material {name!r}, which is not one of "
+                         f"the scene's [materials] ({', '.join(names)}).{hint}")
+    return names.index(name)
 
 
 def _check_keys(where: str, data: Any, allowed: Sequence[str], required: Sequence[str] = ()):

@@ -20,6 +20,7 @@ from gimpx.basis.gimp import SCHEMES
 from gimpx.errors import GimpxError
 from gimpx.kinematics import KINEMATICS, SmallStrain, StandardOperator
 from gimpx.materials import locking_warning
+from gimpx.materials.dispatch import as_material, check_index
 from gimpx.parallel import collectively, distribute
 from gimpx.stencil import Stencil, build_stencil, check_points_in_grid
 from gimpx.terms import (
@@ -152,7 +153,8 @@ def prepare(scene) -> PreparedScene:
     check_points_in_grid(scene.grid, scene.points)
     points = distribute(scene.grid, scene.points)
     global_ids = (np.concatenate(comm.allgather(points.ids)) if comm.size > 1 else points.ids)
-    run = PreparedScene(scene, scene.grid, points, scene.material, list(scene.effects),
+    run = PreparedScene(scene, scene.grid, points, as_material(scene.material),
+                        list(scene.effects),
                         scene.scheme, scene.move_points, scene.loading, scene.solver,
                         scene.output, scene.name, global_ids, kinematics)
     with collectively(comm):
@@ -204,13 +206,18 @@ def _check_settings(scene, kinematics) -> None:
         raise GimpxError(
             f"points are {scene.points.dim}D but the grid is {scene.grid.dim}D."
         )
-    scene.material.check()
+    material = as_material(scene.material)
+    if not hasattr(material, "update"):
+        raise GimpxError(f"the scene's material must be a gimpx material (or a MaterialSet of "
+                         f"named ones); got {type(material).__name__}.")
+    material.check()
     scene.loading.check()
     scene.solver.check()
     scene.output.check()
 
 
 def _check_points(scene) -> None:
+    check_index(scene.material, scene.points.material, scene.points.count)
     for name in ("volume", "mass"):
         values = getattr(scene.points, name)
         bad = ~np.isfinite(values) | (values <= 0.0 if name == "volume" else values < 0.0)

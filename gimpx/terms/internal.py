@@ -13,18 +13,27 @@ import numpy as np
 
 from gimpx._dolfinx import MPI
 from gimpx.errors import ConvergenceError
+from gimpx.materials.dispatch import by_material
 from gimpx.terms.base import Iterate, LawResponse, Residual, StepData, Tangent, Term
 
 
 class MaterialLaw:
-    """The material's own small-strain update: ``material.update(strain, state, dim)``."""
+    """The material's own small-strain update: ``material.update(strain, state, dim)``, per
+    material on its own points when the scene has several (``step.points.material``,
+    :func:`gimpx.materials.dispatch.by_material`)."""
 
     def __init__(self, material) -> None:
         self.material = material
 
     def __call__(self, strain, state, dim: int, step: StepData, it: Iterate) -> LawResponse:
-        response = self.material.update(strain, state, dim)
-        return LawResponse(response.stress, response.tangent, response.state)
+        return by_material(self.material, step.points.material, _update, strain, state,
+                           dim=dim)
+
+
+def _update(material, strain, state, dim: int) -> LawResponse:
+    """One material's small-strain update as a LawResponse."""
+    response = material.update(strain, state, dim)
+    return LawResponse(response.stress, response.tangent, response.state)
 
 
 class InternalForce(Term):
