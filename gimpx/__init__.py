@@ -15,6 +15,7 @@ from gimpx.materials import (
     LinearElastic,
     Material,
     MaterialResponse,
+    MaterialSet,
     MohrCoulomb,
     VonMises,
 )
@@ -26,6 +27,7 @@ from gimpx.stencil import Stencil, build_stencil
 from gimpx.terms import (
     Dirichlet,
     Effect,
+    Geostatic,
     GhostPenalty,
     Gravity,
     PointLoad,
@@ -44,6 +46,7 @@ __all__ = [
     "DruckerPrager",
     "Effect",
     "FiniteStrain",
+    "Geostatic",
     "GhostPenalty",
     "GimpxError",
     "GradientPlasticity",
@@ -54,6 +57,7 @@ __all__ = [
     "Material",
     "MaterialPoints",
     "MaterialResponse",
+    "MaterialSet",
     "MohrCoulomb",
     "OutputSettings",
     "PointLoad",

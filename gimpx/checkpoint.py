@@ -78,6 +78,7 @@ class Checkpoint:
     resumed_from: list[int] = field(default_factory=list)
     meta: dict = field(default_factory=dict)
     description: dict[str, Any] = field(default_factory=dict)
+    initial_step: StepRecord | None = None
 
 
 def checkpoint_directory(directory: str | Path) -> Path:
@@ -176,6 +177,8 @@ def write_checkpoint(
             "load_factor": float(solver.load_factor),
             "path": float(solver.path),
             "history": [dataclasses.asdict(r) for r in solver.history],
+            "initial_step": (None if solver.initial_step is None
+                             else dataclasses.asdict(solver.initial_step)),
             "reactions": {k: np.asarray(v).tolist() for k, v in solver.reactions.items()},
             "pvd_entries": [[float(t), str(f)] for t, f in entries],
             "timer": {k: float(v) for k, v in solver.timer.totals.items()},
@@ -249,6 +252,9 @@ def read_checkpoint(directory: str | Path, comm=None) -> Checkpoint:
     names = {f.name for f in dataclasses.fields(StepRecord)}
     history = [StepRecord(**{k: v for k, v in r.items() if k in names})
                for r in index["history"]]
+    initial = index.get("initial_step")
+    initial = None if not initial else StepRecord(
+        **{k: v for k, v in initial.items() if k in names})
     return Checkpoint(
         step_index=int(index["step_index"]),
         load_factor=float(index["load_factor"]),
@@ -263,6 +269,7 @@ def read_checkpoint(directory: str | Path, comm=None) -> Checkpoint:
         resumed_from=[int(k) for k in index.get("resumed_from", [])],
         meta=index.get("scene") or {},
         description=index.get("description") or {},
+        initial_step=initial,
     )
 
 
@@ -561,13 +568,14 @@ def restore(solver: Solver, checkpoint: Checkpoint) -> Solver:
     arrays = checkpoint.arrays
     mine = grid.owner_of(arrays["x"]) == grid.comm.rank
     points = MaterialPoints(**{name: np.array(arrays[name][mine], copy=True)
-                               for name in MaterialPoints.ARRAYS})
+                               for name in MaterialPoints.ARRAYS if name in arrays})
     points.state = {k: np.array(v[mine], copy=True) for k, v in checkpoint.state.items()}
     solver.points = solver.scene.points = points
     solver.step_index = checkpoint.step_index
     solver.load_factor = checkpoint.load_factor
     solver.path = checkpoint.path
     solver.history = list(checkpoint.history)
+    solver.initial_step = checkpoint.initial_step
     solver.reactions = {k: np.array(v, copy=True) for k, v in checkpoint.reactions.items()}
     solver.timer.totals.clear()
     solver.timer.totals.update(checkpoint.timer)

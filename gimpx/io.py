@@ -24,6 +24,7 @@ global counts."""
 from __future__ import annotations
 
 import base64
+import dataclasses
 import logging
 import platform
 import re
@@ -75,6 +76,7 @@ def point_arrays(points: MaterialPoints) -> dict[str, npt.NDArray]:
         "volume": points.volume,
         "volume0": points.volume0,
         "half_width": vec3(points.half_width),
+        "material": points.material,
     }
     for name, value in points.state.items():
         if value.ndim == 3 and value.shape[1:] == (3, 3):
@@ -463,7 +465,7 @@ class OutputWriter:
         if grid_fields:
             self._write_grid(solver, step, increment, field_data)
         self.write_summary(solver)
-        if self.checkpoint:
+        if self.checkpoint and step > 0:  # step 0 is made again by a run from the start
             from gimpx.checkpoint import write_checkpoint
 
             write_checkpoint(self.directory, solver, self.entries, self.elapsed(),
@@ -543,6 +545,8 @@ class OutputWriter:
                 }
                 for r in solver.history
             ],
+            "initial_step": (None if getattr(solver, "initial_step", None) is None
+                             else dataclasses.asdict(solver.initial_step)),
             "wall_time_by_phase": dict(solver.timer.totals),
             "wall_time_total": self.elapsed(),
             "resumed_from_steps": list(self.resumed_from),

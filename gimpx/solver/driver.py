@@ -21,6 +21,7 @@ import numpy.typing as npt
 from gimpx._dolfinx import MPI, dolfinx
 from gimpx.assembly import StencilAssembler
 from gimpx.errors import ConvergenceError, GimpxError, as_float, as_int
+from gimpx.materials.dispatch import initial_state
 from gimpx.parallel import migrate
 from gimpx.points import MaterialPoints
 from gimpx.solver.control import LoadControl
@@ -154,6 +155,8 @@ class Solver:
         self.progress = progress
         self.timer = PhaseTimer()
         self.history: list[StepRecord] = []
+        #: step 0, the initial state a term set before the loading (None: none)
+        self.initial_step: StepRecord | None = None
         self.load_factor = 0.0
         self.path = 0.0  # load factor, or the controlled measure under indirect control
         self._path_name = self.control.name
@@ -173,7 +176,7 @@ class Solver:
         self._kept_key = None
         self._ksp = self.linear.ksp
         if not self.points.state:
-            self.points.state = self.material.initial_state(self.points.count)
+            self.points.state = initial_state(self.material, self.points.material)
         self.fields = {}
         for term in self.terms:
             for key, value in term.initial_state(self.points.count).items():
@@ -227,6 +230,8 @@ class Solver:
         """
         factors = self.scene.loading.factors()
         done = self.step_index
+        if done == 0 and self.initial_step is None:
+            self.before_loading()
         for k, target in enumerate(factors[done:], start=done + 1):
             record = self.advance(target, step=k)
             if self.writer is not None:
@@ -235,6 +240,32 @@ class Solver:
             if self.progress is not None:
                 self.progress(record, len(factors))
         return self.history
+
+    def before_loading(self) -> StepRecord | None:
+        """Step 0: let every term set the points' initial state (``Term.before_loading``);
+        the first term that does gives :attr:`initial_step`, which is written as step 0.
+
+        Returns:
+            The record of step 0, or None when no term has one.
+        """
+        for term in self.terms:
+            t0 = time.perf_counter()
+            report = term.before_loading(self)
+            if report is None:
+                continue
+            names = ("iterations", "residuals", "active_nodes", "reactions",
+                     "linear_iterations")
+            values = {k: report[k] for k in names if k in report}
+            self.initial_step = StepRecord(
+                0, 0.0, values.get("iterations", 0), list(values.get("residuals", [])), 0,
+                time.perf_counter() - t0, values.get("active_nodes", 0),
+                dict(values.get("reactions", {})), 0.0,
+                list(values.get("linear_iterations", [])))
+            if self.writer is not None:
+                with self.timer("output"):
+                    self.writer.write_step(self, self.initial_step)
+            return self.initial_step
+        return None
 
     def advance(self, target: float, step: int) -> StepRecord:
         """Go from the current path parameter to ``target``, cutting the increment on failure.

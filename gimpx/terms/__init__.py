@@ -18,6 +18,7 @@ from gimpx.terms.base import (
 )
 from gimpx.terms.dirichlet import Dirichlet, constrained_dofs, reaction_labels
 from gimpx.terms.extension import SmallSupportExtension
+from gimpx.terms.geostatic import Geostatic
 from gimpx.terms.ghost import GhostPenalty
 from gimpx.terms.internal import InternalForce, MaterialLaw
 from gimpx.terms.loads import Gravity, Load, PointLoad, Traction
@@ -29,6 +30,7 @@ __all__ = [
     "Effect",
     "FieldSpace",
     "GhostPenalty",
+    "Geostatic",
     "Gravity",
     "InternalForce",
     "Iterate",

@@ -321,6 +321,19 @@ class Term:
         """
         return None
 
+    def before_loading(self, solver) -> dict | None:
+        """Set the points' initial state before the first load step of a run (not when it
+        resumes); the run reports it as step 0 (e.g. the in-situ stress).
+
+        Args:
+            solver: the :class:`gimpx.Solver` before its first step.
+
+        Returns:
+            None (nothing done), or what step 0 reports: a dict with any of ``iterations``,
+            ``residuals``, ``active_nodes``, ``reactions``, ``linear_iterations``.
+        """
+        return None
+
     # -- per load step ------------------------------------------------------------------------
     def begin_step(self, step: StepData) -> None:  # noqa: B027 - optional hook
         """Per-step evaluations, after the points are located and weighed (e.g. basis values

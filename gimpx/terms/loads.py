@@ -62,12 +62,46 @@ class Gravity(Load):
 
     Args:
         g: the gravitational acceleration (d,), scaled by the load factor.
+        dead: act in full in every load step instead (a dead load, not scaled by the load
+            factor): the self-weight of ground whose in-situ stress was set before the
+            loading (:class:`gimpx.Geostatic` makes the scene's gravity dead).
     """
 
     name = "gravity"
 
-    def __init__(self, g: Sequence[float]) -> None:
+    def __init__(self, g: Sequence[float], dead: bool = False) -> None:
         self.g = as_vector(g, "gravity g")
+        if not isinstance(dead, bool):
+            raise GimpxError(f"gravity dead must be true or false (got {dead!r}).")
+        self.dead = dead
+        self._dead_force: tuple[StepData, npt.NDArray] | None = None
+
+    def unit_load(self, step: StepData) -> npt.NDArray[np.float64] | None:
+        """The force the load factor scales: the body force, or None for a dead load.
+
+        Args:
+            step: the step's data.
+
+        Returns:
+            (n_nodes, d) nodal forces at load factor 1, or None.
+        """
+        return None if self.dead else super().unit_load(step)
+
+    def residual(self, step: StepData, it, r) -> None:
+        """A dead load adds its full force -f_g (ghosts summed) to every residual.
+
+        Args:
+            step: the step's data.
+            it: the Newton iterate.
+            r: the residual being assembled.
+        """
+        if not self.dead:
+            return
+        if self._dead_force is None or self._dead_force[0] is not step:
+            force = step.assembler.nodal_sum(self.external_force(step.grid, step.points,
+                                                                 step.stencil))
+            self._dead_force = (step, force)
+        r.add(self._dead_force[1], self.name, scale=True, sign=-1.0)
 
     def check(self, scene) -> None:
         if self.g.size != scene.grid.dim or not np.all(np.isfinite(self.g)):
