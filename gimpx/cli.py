@@ -379,6 +379,40 @@ def cmd_run(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_safety(args: argparse.Namespace) -> int:
+    """``gimpx safety SCENE``: the factor of safety by strength reduction
+    (:func:`gimpx.safety.factor_of_safety`), written to DIR/safety.json with the mechanism
+    picture DIR/safety_mechanism.png."""
+    from gimpx.safety import factor_of_safety, write_safety
+    from gimpx.scene import Scene
+
+    path = resolve_scene(args.scene)
+    table = read_scene_table(path)
+    out = Path(args.out) if args.out else Path("results") / f"{path.stem}_safety"
+    scene = Scene.from_dict(table)
+    scene.name = path.stem
+    scene.output.directory = None
+    if args.steps is not None:
+        _override_steps(scene, args.steps)
+    scene.validate()  # report bad input before any trial
+
+    def progress(trial) -> None:
+        state = "stable" if trial.stable else f"fails ({trial.reason})"
+        _say(f"  F = {trial.F:.4f}: {state}, {trial.steps} steps, {trial.wall_time:.1f} s")
+
+    _say(f"strength reduction of {path} (tolerance {args.tolerance:g})")
+    result = factor_of_safety(scene, lower=args.lower, upper=args.upper,
+                              tolerance=args.tolerance, control=args.control,
+                              runaway=args.runaway,
+                              progress=None if args.quiet or _rank() != 0 else progress)
+    files = write_safety(result, out, picture=not args.no_picture) if _rank() == 0 else {}
+    _say(f"factor of safety F = {result.factor:.4f} (fails at {result.failed_at:.4f}, "
+         f"{len(result.trials)} trials)", sys.stdout)
+    for name in files.values():
+        _say(str(name), sys.stdout)
+    return EXIT_OK
+
+
 def cmd_scenes(args: argparse.Namespace) -> int:
     scenes = find_scenes()
     if not scenes:
@@ -565,6 +599,34 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--steps", type=int, metavar="N",
                      help="N equal load steps instead of the scene's loading")
     run.set_defaults(func=cmd_run)
+
+    safety = sub.add_parser(
+        "safety", help="the factor of safety of a scene by strength reduction",
+        description="The factor of safety by strength reduction: the scene is run with c and "
+        "tan(phi) (von Mises: sigma_y) divided by F, bisecting F until its loading (its "
+        "gravity) no longer converges; writes DIR/safety.json and DIR/safety_mechanism.png.",
+        parents=[quiet])
+    safety.add_argument("scene", metavar="SCENE", help="the scene file, or a shipped scene's "
+                        "name")
+    safety.add_argument("--out", metavar="DIR",
+                        help="output directory (default results/NAME_safety)")
+    safety.add_argument("--lower", type=float, default=1.0, metavar="F",
+                        help="the first trial F (default 1; halved until stable)")
+    safety.add_argument("--upper", type=float, metavar="F",
+                        help="a trial F expected to fail (default: 1.5 times the stable one)")
+    safety.add_argument("--tolerance", type=float, default=0.01, metavar="TOL",
+                        help="relative width of the final bracket (default 0.01)")
+    safety.add_argument("--control", type=float, nargs="+", metavar="X",
+                        help="reference position of the control point (default: the point "
+                        "that moves most)")
+    safety.add_argument("--runaway", type=float, metavar="RATIO",
+                        help="a trial also fails when the control point moves RATIO times "
+                        "more than in the first stable trial")
+    safety.add_argument("--steps", type=int, metavar="N",
+                        help="N equal load steps instead of the scene's loading")
+    safety.add_argument("--no-picture", action="store_true",
+                        help="do not draw the mechanism")
+    safety.set_defaults(func=cmd_safety)
 
     scenes = sub.add_parser("scenes", help="list the shipped scenes (run one: gimpx run NAME)",
                             description="List the scenes that ship with gimpx.")

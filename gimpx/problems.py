@@ -36,7 +36,7 @@ from gimpx.materials import LinearElastic, VonMises
 from gimpx.parallel import gather_points, global_count
 from gimpx.points import MaterialPoints
 from gimpx.scene import Loading, PreparedScene, Scene
-from gimpx.solver import Solver, convergence_rate
+from gimpx.solver import Solver, SolverSettings, convergence_rate
 from gimpx.terms import Dirichlet, GhostPenalty, Gravity, PointLoad
 
 COMM = MPI.COMM_WORLD
@@ -964,3 +964,55 @@ def vertical_cut(cells_per_height: int = 10, points_per_cell: int = 1, empty: in
                   name="vertical_cut")
     return Problem(scene, {"height": 1.0, "c_u": 1.0, "face": nx * h, "h": h,
                            "n_max": CUT_N_MAX})
+
+
+# -- a homogeneous slope on a rigid base (demos/slope_safety.py) ----------------------------------
+#: Griffiths & Lane (1999), example 1: a 2:1 slope of height H with c' / (gamma H) = 0.05 and
+#: phi' = 20 degrees, the crest 1.2 H behind the top of the face, the toe on a rigid base
+GL_SLOPE = {"height": 10.0, "run": 20.0, "crest": 12.0, "gamma": 20.0, "c_over_gamma_H": 0.05,
+            "phi": 20.0, "E": 1.0e5, "nu": 0.3}
+
+
+def homogeneous_slope(cells_per_height: int = 10, points_per_cell: int = 1,
+                      material: str = "mc", dilation: float | None = None,
+                      factors=(0.5, 0.8, 1.0), max_cuts: int = 4) -> Problem:
+    """The slope of :data:`GL_SLOPE` under its self-weight (gravity grows with the load
+    factor to 1), plane strain, Mohr-Coulomb ("mc") or plane-strain-fitted Drucker-Prager
+    ("dp"), associated unless ``dilation`` is given; the base fixed, a roller at the back
+    x = 0, the face and the crest free; points seeded below the face (a staircase of cells
+    of h = H / cells_per_height), kept as fixed quadrature points (small strain).
+
+    Args:
+        cells_per_height: H / h.
+        points_per_cell: points per cell and axis.
+        material: "mc" or "dp".
+        dilation: the dilation angle in degrees (None: the friction angle).
+        factors: the load factors of gravity.
+        max_cuts: step halvings before a step counts as failed.
+
+    Returns:
+        The scene and :data:`GL_SLOPE` with ``h`` and ``cohesion``.
+    """
+    from gimpx.materials import DruckerPrager, MohrCoulomb
+
+    s = GL_SLOPE
+    H, h = s["height"], s["height"] / cells_per_height
+    width = s["crest"] + s["run"]
+    nx, ny = round(width / h), cells_per_height + 1
+    grid = BackgroundGrid.box([0.0, 0.0], [nx * h, ny * h], [nx, ny])
+
+    def below_face(x):
+        return x[:, 1] <= H * (1.0 - (x[:, 0] - s["crest"]) / s["run"])
+
+    g = 10.0
+    points = MaterialPoints.seed(grid, points_per_cell, s["gamma"] / g,
+                                 box=([0.0, 0.0], [width, H]), region=below_face)
+    c = s["c_over_gamma_H"] * s["gamma"] * H
+    soil = (MohrCoulomb(s["E"], s["nu"], c, s["phi"], dilation) if material == "mc" else
+            DruckerPrager(s["E"], s["nu"], c, s["phi"], dilation, match="plane_strain"))
+    scene = Scene(grid=grid, points=points, material=soil,
+                  effects=[Gravity([0.0, -g]), Dirichlet(0, 0.0, "roller"),
+                           Dirichlet(1, 0.0, "fixed")],
+                  loading=Loading(factors_=list(factors)), move_points=False,
+                  solver=SolverSettings(max_cuts=max_cuts), name=f"slope_{material}")
+    return Problem(scene, {**s, "h": h, "cohesion": c})

@@ -88,7 +88,14 @@ class Geostatic(Term):
 
     @staticmethod
     def gravity(scene) -> Array:
-        """The sum of the scene's gravity vectors g (d,)."""
+        """The sum of the scene's gravity vectors.
+
+        Args:
+            scene: the scene or prepared scene.
+
+        Returns:
+            g (d,).
+        """
         return np.sum([e.g for e in scene.effects if isinstance(e, Gravity)], axis=0)
 
     def before_loading(self, solver) -> dict:
