@@ -459,8 +459,8 @@ def scene_changes(scene, checkpoint: Checkpoint) -> tuple[list[str], list[str]]:
 
 
 def _particle_changes(scene, checkpoint: Checkpoint) -> list[str]:
-    """Masses and reference volumes of the particles (ids and reference positions are checked
-    by :func:`check_compatible`)."""
+    """Material indices, masses and reference volumes of the particles (ids and reference
+    positions are checked by :func:`check_compatible`)."""
     points, arrays, comm = scene.points, checkpoint.arrays, scene.grid.comm
     if any(name not in arrays for name in ("ids", "mass", "volume0")):
         return []
@@ -469,6 +469,11 @@ def _particle_changes(scene, checkpoint: Checkpoint) -> list[str]:
         return []  # other particles altogether: check_compatible says so
     mine = np.searchsorted(arrays["ids"], points.ids)
     changes = []
+    if "material" in arrays:
+        moved = int(np.sum(arrays["material"][mine] != points.material))
+        moved = comm.allreduce(moved) if comm.size > 1 else moved
+        if moved:
+            changes.append(f"points.material (the material of {moved} point(s)) changed")
     for name in ("mass", "volume0"):
         theirs, ours = arrays[name][mine], getattr(points, name)
         differ = not np.allclose(theirs, ours, rtol=1e-12, atol=0.0)

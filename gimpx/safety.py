@@ -126,6 +126,9 @@ class SafetyResult:
         stable_points: the points of the stable trial at ``factor``.
         failed_points: the last converged points of the trial at ``failed_at``.
         first_points: the points of the first stable trial.
+        stable_displacement: the displacement (N, d) of the stable trial at ``factor`` (the
+            grid's, interpolated, when the points are fixed).
+        first_displacement: that of the first stable trial (N, d).
         settings: the arguments of the study.
     """
 
@@ -136,6 +139,8 @@ class SafetyResult:
     stable_points: MaterialPoints
     failed_points: MaterialPoints
     first_points: MaterialPoints
+    stable_displacement: npt.NDArray[np.float64]
+    first_displacement: npt.NDArray[np.float64]
     settings: dict[str, Any] = field(default_factory=dict)
 
     def mechanism(self) -> npt.NDArray[np.float64]:
@@ -143,8 +148,8 @@ class SafetyResult:
         less that of the first stable trial (by point id)."""
         a, b = self.stable_points, self.first_points
         order_a, order_b = np.argsort(a.ids), np.argsort(b.ids)
-        out = np.zeros_like(a.displacement)
-        out[order_a] = a.displacement[order_a] - b.displacement[order_b]
+        out = np.zeros_like(self.stable_displacement)
+        out[order_a] = self.stable_displacement[order_a] - self.first_displacement[order_b]
         return out
 
     def to_dict(self) -> dict[str, Any]:
@@ -163,7 +168,8 @@ def _control_index(points: MaterialPoints, control) -> int:
     return int(np.argmin(np.sum((x0 - target) ** 2, axis=1)))
 
 
-def run_reduced(scene, F: float, control: int | None = None) -> tuple[Trial, MaterialPoints]:
+def run_reduced(scene, F: float, control: int | None = None
+                ) -> tuple[Trial, MaterialPoints, npt.NDArray[np.float64]]:
     """Run ``scene`` once with its strength divided by F (the scene is not changed).
 
     Args:
@@ -172,9 +178,12 @@ def run_reduced(scene, F: float, control: int | None = None) -> tuple[Trial, Mat
         control: the index of the control point (None: the largest displacement).
 
     Returns:
-        The :class:`Trial` and the last converged points.
+        The :class:`Trial`, the last converged points and their displacement (N, d): the
+        points' own (x - X) when they move, else the grid displacement interpolated at the
+        fixed points (the sum of the steps' increments).
     """
     from gimpx.solver import Solver
+    from gimpx.stencil import build_stencil
 
     points = scene.points.copy()
     for key in STRENGTH_STATE:
@@ -185,7 +194,15 @@ def run_reduced(scene, F: float, control: int | None = None) -> tuple[Trial, Mat
                                       effects=[copy.copy(e) for e in scene.effects])
     trial_scene.output = dataclasses.replace(scene.output, directory=None)
     t0 = time.perf_counter()
-    solver = Solver(trial_scene)
+    fixed = np.zeros_like(points.x)
+    stencil = None if scene.move_points else build_stencil(scene.grid, points, scene.scheme)
+
+    def accumulate(record, n_steps) -> None:  # fixed points: add the step's grid increment
+        if stencil is not None:
+            du = solver.step_increment.x.array.reshape(-1, scene.grid.dim)
+            fixed[:] += stencil.interpolate(du)
+
+    solver = Solver(trial_scene, progress=accumulate)
     reason = None
     try:
         solver.run()
@@ -194,11 +211,12 @@ def run_reduced(scene, F: float, control: int | None = None) -> tuple[Trial, Mat
     finally:
         solver.close()
     p = solver.points
-    u = np.linalg.norm(p.displacement, axis=1)
+    displacement = p.displacement if stencil is None else fixed
+    u = np.linalg.norm(displacement, axis=1)
     k = int(np.argmax(u)) if control is None else control
     trial = Trial(float(F), reason is None, reason, float(u[k]), len(solver.history),
                   int(sum(r.iterations for r in solver.history)), time.perf_counter() - t0)
-    return trial, p
+    return trial, p, displacement
 
 
 def factor_of_safety(scene, lower: float = 1.0, upper: float | None = None,
@@ -248,9 +266,10 @@ def factor_of_safety(scene, lower: float = 1.0, upper: float | None = None,
         if len(trials) >= max_trials:
             raise GimpxError(f"strength reduction did not close the bracket in {max_trials} "
                              "trials: loosen the tolerance or give max_trials.")
-        trial, points = run_reduced(scene, F, index)
+        trial, p, u = run_reduced(scene, F, index)
+        points = (p, u)
         if index is None and trial.stable:
-            index = int(np.argmax(np.linalg.norm(points.displacement, axis=1)))
+            index = int(np.argmax(np.linalg.norm(u, axis=1)))
         if trial.stable and reference is None:
             reference, first = trial.control_displacement, points
         elif (trial.stable and runaway is not None
@@ -297,7 +316,7 @@ def factor_of_safety(scene, lower: float = 1.0, upper: float | None = None,
     control_x = scene.points.x0[index] if index is not None else np.zeros(scene.points.dim)
     settings = {"lower": lower, "upper": upper, "tolerance": tolerance, "runaway": runaway}
     return SafetyResult(F_stable, F_failed, trials, np.asarray(control_x, dtype=float),
-                        stable, failed, first, settings)
+                        stable[0], failed[0], first[0], stable[1], first[1], settings)
 
 
 def mechanism_picture(result: SafetyResult, path: str | Path, title: str = "") -> Path:

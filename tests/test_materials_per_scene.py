@@ -311,3 +311,7 @@ def test_resume_restores_the_materials_and_refuses_a_changed_one(tmp_path):
     changed = toml_scene(tmp_path, materials=MATERIALS.replace("E = 2.5e5", "E = 3.0e5"))
     with pytest.raises(gimpx.GimpxError, match="material.materials.clay.E 250000.0 -> 300000.0"):
         resume(changed, tmp_path / "cut")
+    # every point (10 cells x 2 x 2) gets the other material
+    swapped = toml_scene(tmp_path, body1='material = "clay"', body2='material = "rock"')
+    with pytest.raises(gimpx.GimpxError, match="the material of 40 point"):
+        resume(swapped, tmp_path / "cut")

@@ -168,3 +168,19 @@ def test_write_safety_files(tmp_path):
     result = factor_of_safety(cut(4), tolerance=0.05)
     files = write_safety(result, tmp_path, picture=False)
     assert json.loads(files["json"].read_text())["trials"][0]["F"] == 1.0
+
+
+def test_griffiths_lanes_slope_on_a_coarse_grid_against_bishop():
+    """The slope of demos/slope_safety.py on its coarsest grid (H / h = 10, fixed points):
+    F within 5 % of Bishop's 1.384 (the demo measures +0.2 % here, -0.35 % at H / h = 40),
+    and a mechanism that the fixed points carry (the grid's displacement)."""
+    from gimpx.problems import homogeneous_slope
+
+    result = factor_of_safety(homogeneous_slope(10).scene, tolerance=0.02)
+    assert result.factor == pytest.approx(1.384, rel=0.05)
+    assert all(t.control_displacement > 0.0 for t in result.trials if t.stable)
+    m = np.linalg.norm(result.mechanism(), axis=1)
+    assert m.max() > 0.0
+    toe = np.argmin(np.linalg.norm(result.stable_points.x0 - [31.0, 0.5], axis=1))
+    back = np.argmin(np.linalg.norm(result.stable_points.x0 - [1.0, 5.0], axis=1))
+    assert m[toe] > 10 * m[back]  # the toe slides, the back of the slope stays
