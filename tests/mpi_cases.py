@@ -89,9 +89,29 @@ def gradient_block() -> Scene:
                  move_points=False, loading=Loading(factors_=factors), name="gradient_block")
 
 
+def layers_geostatic() -> Scene:
+    """Two materials (elastic rock under Mohr-Coulomb clay), the K0 in-situ stress as step 0
+    (its columns of points span the ranks), then a footing pushed into the clay."""
+    from gimpx import Geostatic, LinearElastic, MaterialSet, MohrCoulomb
+
+    grid = BackgroundGrid.box([0.0, 0.0], [3.0, 2.5], [6, 5])
+    rock = MaterialPoints.seed(grid, 2, 2.0, box=([0.0, 0.0], [3.0, 1.0]), material=0)
+    clay = MaterialPoints.seed(grid, 2, 1.6, box=([0.0, 1.0], [3.0, 2.0]), material=1)
+    points = MaterialPoints.concatenate([rock, clay])
+    material = MaterialSet({"rock": LinearElastic(1e4, 0.3),
+                            "clay": MohrCoulomb(2e3, 0.3, 1.0, 25.0, 5.0)})
+    effects = [Gravity([0.0, -10.0]), Geostatic(0.6), Dirichlet(0, 0.0, "roller"),
+               Dirichlet(0, 3.0, "roller"), Dirichlet(1, 0.0, "fixed"),
+               Dirichlet(1, 2.0, "displacement", components=[1], value=-0.03,
+                         within=([0.0, 2.0], [1.0, 2.0]))]
+    return Scene(grid=grid, points=points, material=material, effects=effects,
+                 loading=Loading(steps=3), name="layers_geostatic")
+
+
 CASES = {"column_finite_strain": column_finite_strain, "column_cg_gamg": column_cg_gamg,
          "plastic_block": plastic_block, "ghost_penalty_empty_rank": ghost_penalty_empty_rank,
-         "gradient_bar": gradient_bar, "gradient_block": gradient_block}
+         "gradient_bar": gradient_bar, "gradient_block": gradient_block,
+         "layers_geostatic": layers_geostatic}
 
 
 def run_case(name: str, out: Path) -> None:
