@@ -89,14 +89,21 @@ def _footing(material, index=None, finite=False):
     return dataclasses.replace(scene, material=material, effects=effects)
 
 
+def _von_mises_compiled():
+    vm = gimpx.VonMises(1e3, 0.3, 1.7)
+    vm.compiled = True  # the compiled Hencky kernel at finite strain
+    return vm
+
+
 @pytest.mark.parametrize("finite", [False, True])
-def test_two_materials_equal_one_material_split_in_two(finite):
-    """The same Mohr-Coulomb soil as one material, and as two named materials on
-    interleaved points, gives the same run to 1e-12 (plastic points in both)."""
-    mc = gimpx.MohrCoulomb(1e3, 0.3, 1.0, 20.0, 5.0)
-    one = _footing(mc, finite=finite)
-    two = _footing(MaterialSet({"a": mc, "b": gimpx.MohrCoulomb(1e3, 0.3, 1.0, 20.0, 5.0)}),
-                   index=lambda p: p.ids % 2, finite=finite)
+@pytest.mark.parametrize("make", [lambda: gimpx.MohrCoulomb(1e3, 0.3, 1.0, 20.0, 5.0),
+                                  _von_mises_compiled], ids=["mohr_coulomb", "von_mises"])
+def test_two_materials_equal_one_material_split_in_two(finite, make):
+    """The same soil as one material, and as two named materials on interleaved points,
+    gives the same run to 1e-12 (plastic points in both)."""
+    one = _footing(make(), finite=finite)
+    two = _footing(MaterialSet({"a": make(), "b": make()}), index=lambda p: p.ids % 2,
+                   finite=finite)
     one.run()
     two.run()
     a, b = one.points, two.points
