@@ -57,6 +57,23 @@ def test_by_material_slices_calls_and_scatters_by_hand():
     assert np.array_equal(out.state["m"], [1.0, 0.0, 1.0, 1.0, 0.0])
 
 
+def test_by_material_gathers_nested_results_and_extras():
+    @dataclasses.dataclass
+    class Inner:
+        value: np.ndarray
+        label: str
+
+    def fn(material, x):
+        return LawResponse(material.k * x, np.full((1, 1, 1, 1, 1), material.k), {},
+                           {"inner": Inner(material.k * x[:, 0], "same")})
+
+    x = np.arange(8.0).reshape(4, 2)
+    out = by_material([Scaled(2.0), Scaled(5.0)], np.array([0, 1, 1, 0]), fn, x)
+    assert np.array_equal(out.extras["inner"].value, [0.0, 10.0, 20.0, 12.0])
+    assert out.extras["inner"].label == "same"
+    assert out.tangent.shape == (4, 1, 1, 1, 1)
+
+
 def test_by_material_with_one_material_present_is_the_plain_call():
     strain = np.ones((4, 3, 3))
     r = by_material([Scaled(2.0), Scaled(3.0)], np.ones(4, dtype=int),

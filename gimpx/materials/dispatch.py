@@ -252,7 +252,8 @@ def by_material(materials: Sequence[Material] | Material, index: npt.ArrayLike,
       array; an array of one row (a tangent shared by the material's points, (1, d, d, d, d))
       is broadcast to its rows; when every material returns the same shared array the result
       keeps it as one row;
-    - a dict (a state) is scattered key by key; a key that a material does not return keeps,
+    - a dict (a state, or extras holding further results) is gathered key by key; a key
+      that a material does not return keeps,
       on that material's rows, the value of the same key in the first dict of
       ``point_arrays`` that has it (its committed state), else zero;
     - None stays None (it must then be None for every material); other values (numbers,
@@ -316,6 +317,10 @@ def _gather(results: list, rows: list, n: int, committed: list[dict], where: str
         keys = list(dict.fromkeys(k for r in results for k in r))
         out = {}
         for key in keys:
+            if all(key in r for r in results):  # arrays, or nested results (extras)
+                out[key] = _gather([r[key] for r in results], rows, n, committed,
+                                   f"{where} '{key}'")
+                continue
             base = next((c[key] for c in committed if key in c), None)
             parts = [r[key] if key in r else (None if base is None else np.asarray(base)[i])
                      for r, i in zip(results, rows, strict=True)]
