@@ -299,7 +299,15 @@ class GradientPlasticity(Term):
         if not np.isfinite(self.c) or self.c <= 0:
             raise GimpxError(f"gradient_plasticity c must be finite and > 0 (got {self.c}); "
                              "c = 0 is the local model: remove the effect.")
+        from gimpx.materials.dispatch import members
+
         material = scene.material
+        if len(members(material)) > 1:
+            raise GimpxError(
+                "gradient_plasticity regularises the scene's one material; a scene with "
+                "several materials is not supported yet: use one material (a weak zone can "
+                "be a per-point sigma_y0).")
+        material = members(material)[0]
         variable = getattr(material, "hardening_variable", None)
         if variable is None:
             raise GimpxError(
@@ -377,8 +385,10 @@ class GradientPlasticity(Term):
         Returns:
             The point law.
         """
-        self.material = material
-        return GradientLaw(self, material)
+        from gimpx.materials.dispatch import members
+
+        self.material = members(material)[0]  # one material (check)
+        return GradientLaw(self, self.material)
 
     def begin_step(self, step: StepData) -> None:
         """Evaluate the Hermite functions at the points.

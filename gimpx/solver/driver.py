@@ -64,7 +64,7 @@ class SolverSettings:
     line_search: int = 0
     predictor: str = "zero"
     adaptive: bool = False
-    easy: int = 5
+    easy: int = 6
     growth: float = 1.5
     petsc_options: dict = field(default_factory=dict)
 
@@ -330,10 +330,12 @@ class Solver:
         failed = 0  # failures since the last converged sub-step
         while pending:
             goal = pending[-1]
+            remainder = True  # the sub-step ends where the step (or a cut) asks, not shorter
             if adaptive and self._substep is not None and abs(goal - self.path) > (
                     1.0 + 1e-12) * self._substep:
                 goal = self.path + np.sign(goal - self.path) * self._substep
                 pending.append(goal)
+                remainder = False
             before = self.path
             try:
                 result = self._load_step(self.path, goal, step)
@@ -350,6 +352,8 @@ class Solver:
                 continue
             if adaptive:
                 size = abs(goal - before)
+                if remainder and self._substep is not None:
+                    size = max(size, self._substep)  # a short remainder does not shrink it
                 easy = failed == 0 and result[0] <= self.settings.easy
                 self._substep = min(size * self.settings.growth, abs(target - start)) if easy \
                     else size
