@@ -543,6 +543,7 @@ class OutputWriter:
                     "reactions": r.reactions,
                     "linear_iterations": list(r.linear_iterations),
                     **({"terms": r.terms} if r.terms else {}),
+                    "substeps": list(r.substeps),
                 }
                 for r in solver.history
             ],

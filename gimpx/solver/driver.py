@@ -107,6 +107,7 @@ class StepRecord:
         path: the path parameter at the end (load factor, or the controlled measure).
         linear_iterations: KSP iterations of each Newton iteration (1 per solve with LU).
         terms: the terms' reports of the step (:meth:`gimpx.terms.Term.report`).
+        substeps: the Newton iterations of each converged sub-step.
     """
 
     step: int
@@ -121,6 +122,8 @@ class StepRecord:
     linear_iterations: list[int] = field(default_factory=list)  # KSP its per Newton iteration
     #: what the terms report about the step (term name -> numbers), e.g. Kuhn-Tucker
     terms: dict = field(default_factory=dict)
+    #: Newton iterations of each converged sub-step (one entry without cuts or adaptivity)
+    substeps: list[int] = field(default_factory=list)
 
 
 class PhaseTimer:
@@ -323,7 +326,7 @@ class Solver:
         t0 = time.perf_counter()
         start = self.path
         pending = [target]
-        cuts, iterations, residuals, linear = 0, 0, [], []
+        cuts, iterations, residuals, linear, substeps = 0, 0, [], [], []
         active = 0
         self.step_increment.x.array[:] = 0.0
         adaptive = self.settings.adaptive
@@ -359,6 +362,7 @@ class Solver:
                     else size
                 failed = 0
             pending.pop()
+            substeps.append(result[0])
             iterations += result[0]
             residuals.extend(result[1])
             active = result[2]
@@ -367,7 +371,8 @@ class Solver:
         record = StepRecord(step, self.load_factor, iterations, residuals, cuts,
                             time.perf_counter() - t0, active,
                             {k: v.tolist() for k, v in self.reactions.items()}, target, linear,
-                            {t.name: r for t in self.terms if (r := t.report()) is not None})
+                            {t.name: r for t in self.terms if (r := t.report()) is not None},
+                            substeps)
         self.history.append(record)
         return record
 

@@ -1,0 +1,241 @@
+# %% [markdown]
+# # A regularised shear band to 20 % axial strain: plane-strain compression at finite strain
+#
+# The softening von Mises block of `demos/shear_band.py` (W x H = 1 x 2, E = 1000, nu = 0.3,
+# sigma_y = 1, H = -20 down to a residual yield stress of 0.3, a weak corner square of side
+# 0.1 at sigma_y0 = 0.9; 3 x 3 points per cell, uGIMP), now as an MPM computation: moving
+# points, Hencky finite strain (`gimpx.FiniteStrain()`), empty cells beside the free side so
+# that the block can spread and its upper part slide off along the band, and a smooth top
+# platen that follows the material (`gimpx.ParticleDisplacement` on the top row of
+# particles, at their upper faces). It is pushed down by 0.4 = 20 % of H in 20 output steps;
+# the solver sub-steps each of them adaptively (`[solver] adaptive = true`: halve after a
+# failure, grow after easy sub-steps).
+#
+# **Gradient model**: `GradientPlasticity.from_band_width(0.6, -20)`, the micromorphic form
+# of de Borst & Muehlhaus (docs/gradient_plasticity.md): the 1D softening zone of this c is
+# 0.6 wide. **Local model**: the same block without it.
+#
+# **What is measured.** The platen force per unit width against the top displacement; the
+# band in the reference configuration (the points' initial positions, rows of points
+# 0.3 <= Y <= 0.75): its angle and its width normal to the band, 2 x the full width at half
+# maximum of the plastic strain across it (`gimpx.problems.band_geometry`); the Newton
+# iterations of every sub-step and the observed order of the last iterations of the
+# sub-steps past the peak; the Kuhn-Tucker report of every step. On four grids (8, 12, 16 and
+# 24 cells across the width) the band width and the force at 5, 10 and 20 % are fitted by
+# q(h) = q_0 + C h^p (three parameters, four grids: one degree of freedom left, whose residual
+# is reported), for the gradient model; the local model's band width follows h.
+#
+# Run: `python demos/compression_band.py` (all grids; `--grids 8 12` for some; the result is
+# `docs/results/compression_band.json`, the pictures `docs/images/compression_band_*.png`).
+
+# %%
+"""Plane-strain compression to 20 % axial strain with a regularised band (finite strain,
+moving points, a following platen, adaptive sub-steps)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import time
+from pathlib import Path
+
+import matplotlib
+import numpy as np
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+from gimpx import problems  # noqa: E402
+from gimpx.errors import ConvergenceError  # noqa: E402
+from gimpx.solver import Solver  # noqa: E402
+
+GRIDS = (8, 12, 16, 24)
+TOTAL = 0.4  # top displacement: 20 % of H = 2
+STEPS = 20  # output steps (the solver sub-steps them)
+WIDTH = 0.6  # the 1D zone width of the gradient model
+HARDENING = -20.0
+RESIDUAL = 0.3
+FIT_AT = (0.1, 0.2, 0.4)  # top displacements where the force is fitted (5, 10, 20 %)
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def block(cells: int, gradient: bool, total: float = TOTAL, steps: int = STEPS):
+    """The block of the demo on a grid of ``cells`` across the width."""
+    displacements = [0.002] + list(np.linspace(0.002, total, steps + 1)[1:])
+    problem = problems.shear_band_block(
+        cells, gradient=gradient, width=WIDTH, hardening=HARDENING,
+        displacements=displacements, empty_cells=cells // 2 + 2, residual_yield=RESIDUAL,
+        move_points=True, finite_strain=True, following_platen=True)
+    scene = problem.scene
+    scene.solver.adaptive = True
+    scene.solver.max_cuts = 8
+    scene.solver.line_search = 8
+    return problem
+
+
+def observed_order(residuals: list[float]) -> float:
+    """The order of the last three residuals above 1e-13 of a sub-step (NaN if fewer)."""
+    r = [x for x in residuals[1:] if x > 1e-13]
+    if len(r) < 3 or not r[-3] > r[-2] > r[-1]:
+        return float("nan")
+    return float(np.log(r[-1] / r[-2]) / np.log(r[-2] / r[-3]))
+
+
+def run(cells: int, gradient: bool, total: float = TOTAL, steps: int = STEPS,
+        stages: tuple[float, ...] = (0.1, 0.2, 0.4)) -> dict:
+    """Run one grid and model; returns the curve, the band, the Newton record and the
+    points at ``stages`` (top displacements)."""
+    problem = block(cells, gradient, total, steps)
+    scene = problem.scene
+    solver = Solver(scene)
+    total_u = float(max(problem.parameters["displacements"]))
+    rows: dict = {"cells": cells, "gradient": gradient, "u": [0.0], "force": [0.0],
+                  "substeps": [], "orders": [], "kuhn_tucker": [], "failure": None,
+                  "kept": []}
+    t0 = time.perf_counter()
+    peak = 0.0
+    try:
+        for k, factor in enumerate(scene.loading.factors(), start=1):
+            record = solver.advance(factor, k)
+            u = factor * total_u
+            force = -record.reactions[problems.SHEAR_BAND_TOP][1]
+            rows["u"].append(u)
+            rows["force"].append(force)
+            peak = max(peak, force)
+            past = force < peak
+            start = 0
+            for n in record.substeps:
+                if past:
+                    rows["substeps"].append(n)
+                    rows["orders"].append(observed_order(record.residuals[start:start + n + 1]))
+                start += n + 1
+            rows["kuhn_tucker"].append(record.terms.get("gradient_plasticity"))
+            if any(abs(u - s) < 1e-9 for s in stages):
+                rows["kept"].append((u, solver.points.copy()))
+            print(f"  {cells} cells {'gradient' if gradient else 'local'}: u = {u:.3f}, "
+                  f"F = {force:.4f}, sub-steps {record.substeps}", flush=True)
+    except ConvergenceError as exc:
+        rows["failure"] = problems.failure_reason(exc)
+    rows["time_s"] = time.perf_counter() - t0
+    points = solver.points
+    kappa = points.state["eq_plastic_strain"]
+    rows["band"] = problems.band_geometry(points.x0, kappa)
+    rows["kappa_max"] = float(kappa.max())
+    solver.close()
+    return rows
+
+
+def fit(h: np.ndarray, q: np.ndarray) -> dict:
+    """q(h) = q0 + C h^p through four (h, q): the best p on a grid of exponents (0.25..4),
+    q0 and C by least squares for each; the residual is the misfit left (one degree of
+    freedom)."""
+    best = None
+    for p in np.linspace(0.25, 4.0, 376):
+        A = np.stack([np.ones_like(h), h**p], axis=1)
+        coef, *_ = np.linalg.lstsq(A, q, rcond=None)
+        misfit = float(np.linalg.norm(A @ coef - q))
+        if best is None or misfit < best[0]:
+            best = (misfit, p, coef)
+    misfit, p, (q0, C) = best
+    return {"limit": float(q0), "C": float(C), "order": float(p), "residual": misfit,
+            "degrees_of_freedom_left": int(h.size - 3)}
+
+
+def force_at(row: dict, u: float) -> float:
+    """The platen force at top displacement u (linear between output steps; NaN if the run
+    did not get there)."""
+    us = np.array(row["u"])
+    if us[-1] < u - 1e-12:
+        return float("nan")
+    return float(np.interp(u, us, row["force"]))
+
+
+def summarise(runs: list[dict]) -> dict:
+    out: dict = {"grids": {}}
+    for r in runs:
+        key = f"{'gradient' if r['gradient'] else 'local'}_{r['cells']}"
+        orders = [o for o in r["orders"] if np.isfinite(o)]
+        kt = [k for k in r["kuhn_tucker"] if k]
+        out["grids"][key] = {
+            "cells": r["cells"], "gradient": r["gradient"], "u": r["u"], "force": r["force"],
+            "reached_u": r["u"][-1], "failure": r["failure"], "time_s": r["time_s"],
+            "band": r["band"], "kappa_max": r["kappa_max"],
+            "median_iterations_past_peak": (float(np.median(r["substeps"]))
+                                            if r["substeps"] else None),
+            "substeps_past_peak": len(r["substeps"]),
+            "median_observed_order": float(np.median(orders)) if orders else None,
+            "force_at": {f"{u:g}": force_at(r, u) for u in FIT_AT},
+            "max_yield_elastic": max((k["max_yield_elastic"] for k in kt), default=None),
+            "min_increment": min((k["min_increment"] for k in kt), default=None),
+            "max_consistency": max((k["max_consistency"] for k in kt), default=None),
+        }
+    grad = sorted((r for r in runs if r["gradient"] and r["u"][-1] >= TOTAL - 1e-9),
+                  key=lambda r: r["cells"])
+    if len(grad) >= 4:
+        h = np.array([1.0 / r["cells"] for r in grad])
+        out["fit_band_width"] = fit(h, np.array([r["band"]["width_half"] for r in grad]))
+        out["fit_force"] = {f"{u:g}": fit(h, np.array([force_at(r, u) for r in grad]))
+                            for u in FIT_AT}
+    return out
+
+
+def curve(runs: list[dict], path: Path) -> None:
+    fig, ax = plt.subplots(figsize=(6.4, 4.4))
+    for r in sorted(runs, key=lambda r: (not r["gradient"], r["cells"])):
+        style = "-" if r["gradient"] else "--"
+        label = f"{'gradient' if r['gradient'] else 'local'}, {r['cells']} cells"
+        ax.plot(np.array(r["u"]) / 2.0 * 100, r["force"], style, label=label)
+    ax.set_xlabel("nominal axial strain (%)")
+    ax.set_ylabel("platen force per unit width / sigma_y")
+    ax.set_title("plane-strain compression, finite strain, moving points")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def pictures(run_: dict, out: Path) -> list[str]:
+    from gimpx.plot import plot_points
+
+    names = []
+    for u, points in run_["kept"]:
+        name = (f"compression_band_{'gradient' if run_['gradient'] else 'local'}_"
+                f"{run_['cells']}_{int(round(50 * u)):02d}.png")
+        plotter = plot_points(points, field="eq_plastic_strain", screenshot=out / name,
+                              cmap="magma", window_size=(700, 900),
+                              title=f"{run_['cells']} cells, axial strain {50 * u:.0f} %")
+        plotter.close()
+        names.append(name)
+    return names
+
+
+def main(grids=GRIDS, local_grids=(8, 16), out: str | Path = "results/compression_band",
+         screenshot: bool = True, images: Path | None = None) -> dict:
+    out = problems.prepare(out)
+    started = problems.provenance()
+    runs = [run(n, True) for n in grids] + [run(n, False) for n in local_grids]
+    result = {"demo": "compression_band", "total_displacement": TOTAL, "width": WIDTH,
+              "hardening": HARDENING, "residual_yield": RESIDUAL, **summarise(runs)}
+    curve(runs, out / "compression_band_curve.png")
+    names = ["compression_band_curve.png"]
+    if screenshot:
+        for r in runs:
+            if r["cells"] in (min(grids), max(grids)) or not r["gradient"]:
+                names += pictures(r, out)
+    problems.write_result(out, result, started)
+    (out / "compression_band.json").write_text(json.dumps(result, indent=1))
+    if images is not None:
+        images.mkdir(parents=True, exist_ok=True)
+        for name in names:
+            shutil.copy(out / name, images)
+    return result
+
+
+if __name__ == "__main__":
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--grids", type=int, nargs="*", default=list(GRIDS))
+    parser.add_argument("--local-grids", type=int, nargs="*", default=[8, 16])
+    parser.add_argument("--out", default="results/compression_band")
+    args = parser.parse_args()
+    main(args.grids, args.local_grids, args.out, images=ROOT / "docs" / "images")
