@@ -10,8 +10,9 @@ a patch:
 which relaxes the constraints to one per patch. gimpx averages over the points of a stencil
 group (points whose weights reach the same grid nodes, about the points of one cell): the
 averaged strain then lives on each point's own stencil, so the assembly pattern is unchanged.
-Small strain only. The strain operator and its stiffness are in
-:func:`bbar_force` and :func:`bbar_stiffness` below.
+The strain operator and its stiffness are in :func:`bbar_force` and :func:`bbar_stiffness`
+below. With finite strain the same effect selects F-bar (:mod:`gimpx.kinematics.fbar`), its
+finite-strain counterpart: det(dF) of the step averaged over the same groups.
 """
 
 from __future__ import annotations
@@ -20,21 +21,20 @@ import numpy as np
 import numpy.typing as npt
 
 from gimpx.errors import GimpxError
+from gimpx.kinematics.fbar import FBarOperator
 from gimpx.kinematics.small import StandardOperator, pad3
 from gimpx.terms.base import StepData, Term
 
 
 class BBar(Term):
-    """Average the volumetric strain over stencil groups (see the module docstring)."""
+    """Average the volumetric deformation over stencil groups: B-bar at small strain, F-bar
+    with ``finite_strain`` (see the module docstring and :mod:`gimpx.kinematics.fbar`)."""
 
     name = "bbar"
 
     def check(self, scene) -> None:
         if scene.grid.dim == 1:
             raise GimpxError("bbar has no meaning in 1D (uniaxial stress): remove it.")
-        if scene.finite_strain:
-            raise GimpxError("bbar is the small-strain anti-locking method; F-bar for finite "
-                             "strain is not implemented: remove 'bbar' or 'finite_strain'.")
         if any(e.point_law(scene.material) is not None for e in scene.effects):
             raise GimpxError("bbar is not combined with a term that owns the point update "
                              "(gradient_plasticity): remove one.")
@@ -48,6 +48,10 @@ class BBarOperator(StandardOperator):
     volume mean over its stencil group; the material law sees the full 3D strain."""
 
     name = "bbar"
+
+    def finite_strain(self) -> FBarOperator:
+        """The finite-strain counterpart: F-bar over the same groups."""
+        return FBarOperator()
 
     def strain(self, step: StepData, grad: npt.NDArray) -> tuple[npt.NDArray, int, dict]:
         asm, points = step.assembler, step.points

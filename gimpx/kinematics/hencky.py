@@ -347,8 +347,10 @@ class Hencky:
     """Updated-Lagrangian finite strain, Hencky elasticity (:func:`hencky_update`).
 
     The material law runs in logarithmic strain through ``material.update_elastic`` (3D); the
-    internal force uses the current gradients and volumes the update returns, with the
-    standard strain operator.
+    internal force uses the current gradients and volumes the update returns. The strain
+    operator runs the update (``operator.finite_update``): the standard one is
+    :func:`hencky_update`, F-bar (:mod:`gimpx.kinematics.fbar`) first averages det(dF) over
+    the stencil groups.
     """
 
     name = "hencky"
@@ -359,10 +361,8 @@ class Hencky:
         rank stops every rank)."""
         from gimpx.parallel import collectively
 
-        points = step.points
         grad = step.stencil.gradient(it.du)
         with collectively(step.grid.comm):
-            fs = hencky_update(law.material, grad, step.stencil.gradients, points.F,
-                               points.be, points.volume, points.state, step.grid.dim)
+            fs, extras = operator.finite_update(law.material, step, grad)
         return PointResponse(fs.stress, fs.tangent, fs.gradients, fs.volume, fs.state,
-                             fs.elastic_strain, fs.F, fs.be)
+                             fs.elastic_strain, fs.F, fs.be, extras=extras)

@@ -36,6 +36,29 @@ class StandardOperator:
         strain = step.points.strain + pad3(0.5 * (grad + grad.transpose(0, 2, 1)))
         return strain, step.grid.dim, {}
 
+    def finite_strain(self) -> StandardOperator | None:
+        """The operator a finite-strain run uses in place of this one (None: there is none).
+        The standard operator is the same at finite strain (current gradients, volumes)."""
+        return self
+
+    def finite_update(self, material, step: StepData, grad: Array):
+        """The Hencky update of the step's points (finite strain) and the operator's extras.
+
+        Args:
+            material: the scene's material.
+            step: the step's data.
+            grad: the increment's gradient at the points w.r.t. the configuration at the
+                start of the step (N, d, d).
+
+        Returns:
+            (:class:`gimpx.kinematics.hencky.FiniteStrainResponse`, extras dict).
+        """
+        from gimpx.kinematics.hencky import hencky_update
+
+        points = step.points
+        return hencky_update(material, grad, step.stencil.gradients, points.F, points.be,
+                             points.volume, points.state, step.grid.dim), {}
+
     def force(self, step: StepData, trial) -> Array:
         """The nodal internal force (n_nodes, d), fused over the points."""
         return step.assembler.internal_force(trial.gradients, trial.stress, trial.volume)

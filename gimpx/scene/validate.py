@@ -119,8 +119,8 @@ def choose_kinematics(scene) -> Any:
 
 
 def internal_force(scene, kinematics) -> InternalForce:
-    """The internal-force term: the kinematics, the strain operator an effect provides (B-bar)
-    or the standard one, and the point law a term owns (gradient plasticity) or the
+    """The internal-force term: the kinematics, the strain operator an effect provides (B-bar;
+    at finite strain its counterpart, F-bar) or the standard one, and the point law a term owns (gradient plasticity) or the
     material's."""
     operators = [op for op in (e.strain_operator() for e in scene.effects) if op is not None]
     laws = [law for law in (e.point_law(scene.material) for e in scene.effects)
@@ -131,7 +131,14 @@ def internal_force(scene, kinematics) -> InternalForce:
     if laws and kinematics.finite:
         raise GimpxError("the point update of this effect is implemented at small strain "
                          "only: remove 'finite_strain' or the effect.")
-    return InternalForce(kinematics, operators[0] if operators else StandardOperator(),
+    operator = operators[0] if operators else StandardOperator()
+    if kinematics.finite:  # e.g. B-bar becomes F-bar
+        finite = getattr(operator, "finite_strain", lambda: None)()
+        if finite is None:
+            raise GimpxError(f"the strain operator '{operator.name}' has no finite-strain "
+                             "form: remove 'finite_strain' or the effect that provides it.")
+        operator = finite
+    return InternalForce(kinematics, operator,
                          laws[0] if laws else MaterialLaw(scene.material))
 
 

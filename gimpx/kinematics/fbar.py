@@ -1,0 +1,191 @@
+"""F-bar: the finite-strain counterpart of the B-bar group average (anti-locking).
+
+At finite strain the volumetric constraint of each point is det(dF) (the volume change of
+the step), not tr(eps). The F-bar method (de Souza Neto, Peric, Dutko & Owen 1996, IJSS 33;
+for the material point method Coombs, Charlton, Cortis & Augarde 2018, CMAME 333) gives the
+material a deformation gradient whose volume change is the mean over a patch:
+
+    dF_bar = (J_bar / j)^(1/d) dF,    j = det(dF),    J_bar = sum_q v_n,q j_q / sum_q v_n,q,
+
+with dF the deformation gradient of the load step at a point (relative to the configuration
+at the start of the step), v_n the volumes at the start of the step and the patch the
+point's stencil group (the points whose weights reach the same grid nodes, about the points
+of one cell: the group :class:`gimpx.kinematics.bbar.BBarOperator` averages over). J_bar is
+the group's current volume over its volume at the start of the step. The exponent is 1/d:
+in plane strain (d = 2) only the in-plane block is scaled, by (J_bar / j)^(1/2), and dF_zz
+stays 1, so that det(dF_bar) = J_bar and the plane-strain condition holds; in 3D it is 1/3.
+The incremental form is the one a material point method needs (points change groups from
+step to step): F_bar = dF_bar F_n with F_n the committed deformation gradient.
+
+The material sees only dF_bar: the trial elastic left Cauchy-Green tensor is
+b^e_tr = dF_bar b^e_n dF_bar^T, the return map gives tau, and the Cauchy stress is
+sigma = tau / det(F_bar) (Hencky, :func:`gimpx.kinematics.hencky.hencky_update`, run with
+dF_bar). The points themselves follow the grid: their F = dF F_n, current volume
+v = j v_n and current basis gradients G = G_n dF^-1 are those of the actual motion, and
+the internal force is the standard one of the current configuration (de Souza Neto's form),
+
+    f_ai = v sigma_ij G_aj.
+
+Its exact linearisation (dh = sum_b du_b (x) G_b, the increment's current gradient) is
+
+    K_ai,bk = v G_aj A_ijkl G_bl + v G_aj Q_ij (Gbar_bk - G_bk),
+    Q_ij = (1/d) A_ijmm - (1 - 1/d) sigma_ij,
+    Gbar_b = sum_q v_q G_q,b / sum_q v_q   (the group mean of the current gradients,
+                                            weighted by the current volumes),
+
+with A the spatial tangent Hencky returns for dF_bar (the material part taken with
+det(F_bar); m summed over the d in-plane indices), because d ln J_bar = sum_b Gbar_b . du_b.
+The second term couples every point to its whole group; it is not symmetric (F-bar has no
+potential). A group of one point, or a homogeneous deformation (every j equal), gives
+J_bar = j, dF_bar = dF and the standard Hencky result.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import numpy.typing as npt
+
+from gimpx.errors import ConvergenceError, GimpxError
+from gimpx.kinematics.hencky import FiniteStrainResponse, hencky_update
+from gimpx.kinematics.small import StandardOperator
+from gimpx.terms.base import StepData
+
+Array = npt.NDArray[np.float64]
+
+
+def group_mean_numpy(values: Array, weights: Array, order: npt.NDArray[np.int64],
+                     starts: npt.NDArray[np.int64]) -> Array:
+    """The weighted mean of ``values`` (N, ...) over each point's group, per point (N, ...).
+
+    Groups are ``order`` split at ``starts`` (as :class:`gimpx.assembly.StencilAssembler`
+    holds them); the same as :meth:`gimpx.assembly.StencilAssembler.group_mean`.
+    """
+    w = weights[order].reshape(-1, *([1] * (values.ndim - 1)))
+    sums = np.add.reduceat(values[order] * w, starts[:-1], axis=0)
+    totals = np.add.reduceat(w, starts[:-1], axis=0)
+    out = np.empty_like(values)
+    out[order] = np.repeat(sums / totals, np.diff(starts), axis=0)
+    return out
+
+
+def fbar_update(material, grad_du: Array, gradients_n: Array, F_n: Array, be_n: Array,
+                volume_n: Array, state: dict[str, Array], dim: int,
+                order: npt.NDArray[np.int64], starts: npt.NDArray[np.int64],
+                compiled: bool | None = None) -> tuple[FiniteStrainResponse, Array, Array]:
+    """The F-bar finite-strain update of the points (the module docstring).
+
+    Args:
+        material: the scene's material (any material :func:`hencky_update` takes).
+        grad_du: the increment's gradient w.r.t. the configuration at the start of the
+            step (N, d, d) (``stencil.gradient(du)``).
+        gradients_n: basis gradients at the start of the step G_n (N, nn, d).
+        F_n: committed deformation gradients (N, 3, 3).
+        be_n: committed elastic left Cauchy-Green tensors (N, 3, 3).
+        volume_n: committed volumes (N,).
+        state: the committed material state.
+        dim: 2 (plane strain) or 3.
+        order: the points sorted by group (N,).
+        starts: where each group starts in ``order``, and N at the end (G + 1,).
+        compiled: passed to :func:`hencky_update` (None: its own choice).
+
+    Returns:
+        The response (stress sigma = tau / det(F_bar), the spatial tangent A of dF_bar, the
+        material state, b^e, and the actual F = dF F_n, current gradients G = G_n dF^-1 and
+        volumes v = j v_n), the group-mean current gradients Gbar (N, nn, d) and
+        Q (N, d, d) of the coupling term.
+
+    Raises:
+        GimpxError: for a 1D grid or arrays of the wrong shape.
+        ConvergenceError: when a point inverts in the step (det dF <= 0), or as
+            :func:`hencky_update` does.
+    """
+    if dim not in (2, 3):
+        raise GimpxError(f"F-bar needs a 2D or 3D grid (got dim = {dim}).")
+    grad_du = np.asarray(grad_du, dtype=float)
+    gradients_n = np.asarray(gradients_n, dtype=float)
+    volume_n = np.asarray(volume_n, dtype=float)
+    n = grad_du.shape[0]
+    if grad_du.shape != (n, dim, dim) or gradients_n.shape[0] != n or volume_n.shape != (n,):
+        raise GimpxError(f"fbar_update expects grad_du (N, {dim}, {dim}), gradients_n "
+                         f"(N, nn, {dim}) and volume_n (N,); got {grad_du.shape}, "
+                         f"{gradients_n.shape} and {volume_n.shape}.")
+    if not np.all(np.isfinite(grad_du)):
+        raise ConvergenceError("the displacement increment gradient has NaN or Inf")
+    eye = np.eye(dim)
+    dF = eye + grad_du
+    j = np.linalg.det(dF)
+    if np.any(j <= 0.0):
+        raise ConvergenceError(
+            f"{int((j <= 0.0).sum())} material point(s) inverted in the step "
+            f"(det dF = {j.min():.3e} <= 0); use smaller load steps."
+        )
+    j_bar = group_mean_numpy(j, volume_n, order, starts)
+    scale = (j_bar / j) ** (1.0 / dim)
+    fs = hencky_update(material, scale[:, None, None] * dF - eye, gradients_n, F_n, be_n,
+                       volume_n, state, dim, compiled)
+    # the points follow the actual motion of the grid
+    F = np.broadcast_to(np.eye(3), (n, 3, 3)).copy()
+    F[:, :dim, :dim] = dF
+    fs.F = F @ np.asarray(F_n, dtype=float)
+    fs.gradients = gradients_n @ np.linalg.inv(dF)
+    fs.volume = volume_n * j
+    mean_gradients = group_mean_numpy(fs.gradients, fs.volume, order, starts)
+    q = np.einsum("pijmm->pij", fs.tangent) / dim \
+        - (1.0 - 1.0 / dim) * fs.stress[:, :dim, :dim]
+    return fs, mean_gradients, q
+
+
+def fbar_coupling(gradients: Array, mean_gradients: Array, q: Array, volume: Array,
+                  order: npt.NDArray[np.int64], starts: npt.NDArray[np.int64]) -> Array:
+    """The group sums of the F-bar coupling v (G_aj Q_ij) (Gbar - G)_bk: (G, nn d, nn d).
+
+    Per point a rank-one matrix u (x) w with u_ai = v G_aj Q_ij and w = Gbar - G, so a
+    group's sum is U^T W over its points (the module docstring).
+    """
+    n, nn, d = gradients.shape
+    u = np.einsum("paj,pij->pai", gradients, q) * volume[:, None, None]
+    w = mean_gradients - gradients
+    u, w = u.reshape(n, nn * d)[order], w.reshape(n, nn * d)[order]
+    outer = u[:, :, None] * w[:, None, :]
+    return np.add.reduceat(outer, starts[:-1], axis=0)
+
+
+class FBarOperator(StandardOperator):
+    """The F-bar operator of a finite-strain run (what ``bbar`` becomes with
+    ``finite_strain``): the update :func:`fbar_update`, the standard force with the current
+    gradients and volumes, and the stiffness with the group coupling (:func:`fbar_coupling`).
+    """
+
+    name = "fbar"
+
+    def finite_strain(self) -> FBarOperator:
+        """Already the finite-strain operator."""
+        return self
+
+    def strain(self, step: StepData, grad):
+        """Not a small-strain operator: B-bar is (:class:`gimpx.kinematics.bbar.BBarOperator`).
+
+        Raises:
+            GimpxError: always.
+        """
+        raise GimpxError("F-bar is the finite-strain operator; at small strain use B-bar "
+                         "(the 'bbar' effect without 'finite_strain').")
+
+    def finite_update(self, material, step: StepData, grad) -> tuple[FiniteStrainResponse, dict]:
+        """The F-bar update of the step's points (:func:`fbar_update`) and the extras the
+        stiffness needs (``mean_gradients``, ``fbar_q``)."""
+        points, asm = step.points, step.assembler
+        fs, mean_gradients, q = fbar_update(
+            material, grad, step.stencil.gradients, points.F, points.be, points.volume,
+            points.state, step.grid.dim, asm.order, asm.group_starts)
+        return fs, {"mean_gradients": mean_gradients, "fbar_q": q}
+
+    def stiffness(self, step: StepData, trial):
+        """The standard stiffness (pair blocks) plus the group coupling summed onto them."""
+        asm = step.assembler
+        blocks = asm.group_stiffness(trial.gradients, trial.tangent, trial.volume)
+        coupling = fbar_coupling(trial.gradients, trial.extras["mean_gradients"],
+                                 trial.extras["fbar_q"], trial.volume, asm.order,
+                                 asm.group_starts)
+        blocks.values += asm.pairs.sum_blocks(coupling, asm.dim)
+        return blocks
