@@ -41,9 +41,13 @@ def test_bbar_removes_locking_from_the_footing_limit_load():
 
 
 def test_bbar_checks_its_context():
-    scene = strip_footing(2, 1, steps=2).scene
-    scene.effects += [gimpx.BBar(), gimpx.FiniteStrain()]
-    with pytest.raises(gimpx.GimpxError, match="F-bar for finite strain is not implemented"):
+    """In 1D (uniaxial stress) there is no volumetric constraint to relax: refused. With
+    finite strain the effect selects F-bar (tests/test_fbar.py)."""
+    from gimpx.problems import hardening_bar
+
+    scene = hardening_bar()
+    scene.effects.append(gimpx.BBar())
+    with pytest.raises(gimpx.GimpxError, match="bbar has no meaning in 1D"):
         scene.validate()
 
 

@@ -15,12 +15,15 @@ the group's current volume over its volume at the start of the step. The exponen
 in plane strain (d = 2) only the in-plane block is scaled, by (J_bar / j)^(1/2), and dF_zz
 stays 1, so that det(dF_bar) = J_bar and the plane-strain condition holds; in 3D it is 1/3.
 The incremental form is the one a material point method needs (points change groups from
-step to step): F_bar = dF_bar F_n with F_n the committed deformation gradient.
+step to step): the material sees F_bar = dF_bar F_bar_n.
 
 The material sees only dF_bar: the trial elastic left Cauchy-Green tensor is
-b^e_tr = dF_bar b^e_n dF_bar^T, the return map gives tau, and the Cauchy stress is
-sigma = tau / det(F_bar) (Hencky, :func:`gimpx.kinematics.hencky.hencky_update`, run with
-dF_bar). The points themselves follow the grid: their F = dF F_n, current volume
+b^e_tr = dF_bar b^e_n dF_bar^T, the return map gives tau (Hencky,
+:func:`gimpx.kinematics.hencky.hencky_update`, run with dF_bar), and the Cauchy stress is
+sigma = tau / det(F_bar), det(F_bar) = J_bar det(F_bar_n), which each point carries in its
+state as ``fbar_J`` (det(F_n) when absent: 1 at the start). With isochoric plastic flow
+det(F_bar) = sqrt(det b^e), so the pressure is the same at every point of a group that
+shares its history, as with B-bar. The points themselves follow the grid: their F = dF F_n, current volume
 v = j v_n and current basis gradients G = G_n dF^-1 are those of the actual motion, and
 the internal force is the standard one of the current configuration (de Souza Neto's form),
 
@@ -52,6 +55,11 @@ from gimpx.terms.base import StepData
 
 Array = npt.NDArray[np.float64]
 
+#: the point state that carries det(F_bar), the volume ratio the material has seen
+FBAR_J = "fbar_J"
+#: the volumetric splits of dF: exponent 1/3 on the 3D tensor, or 1/d on the in-plane block
+SPLITS = ("3d", "plane")
+
 
 def group_mean_numpy(values: Array, weights: Array, order: npt.NDArray[np.int64],
                      starts: npt.NDArray[np.int64]) -> Array:
@@ -71,6 +79,7 @@ def group_mean_numpy(values: Array, weights: Array, order: npt.NDArray[np.int64]
 def fbar_update(material, grad_du: Array, gradients_n: Array, F_n: Array, be_n: Array,
                 volume_n: Array, state: dict[str, Array], dim: int,
                 order: npt.NDArray[np.int64], starts: npt.NDArray[np.int64],
+                split: str = "3d",
                 compiled: bool | None = None) -> tuple[FiniteStrainResponse, Array, Array]:
     """The F-bar finite-strain update of the points (the module docstring).
 
@@ -82,15 +91,18 @@ def fbar_update(material, grad_du: Array, gradients_n: Array, F_n: Array, be_n: 
         F_n: committed deformation gradients (N, 3, 3).
         be_n: committed elastic left Cauchy-Green tensors (N, 3, 3).
         volume_n: committed volumes (N,).
-        state: the committed material state.
+        state: the committed material state, with ``fbar_J`` = det(F_bar_n) (N,) (when
+            absent, det(F_n)).
         dim: 2 (plane strain) or 3.
         order: the points sorted by group (N,).
         starts: where each group starts in ``order``, and N at the end (G + 1,).
+        split: "3d" (exponent 1/3, also in plane strain) or "plane" (exponent 1/d on the
+            in-plane block); see the module docstring.
         compiled: passed to :func:`hencky_update` (None: its own choice).
 
     Returns:
         The response (stress sigma = tau / det(F_bar), the spatial tangent A of dF_bar, the
-        material state, b^e, and the actual F = dF F_n, current gradients G = G_n dF^-1 and
+        material state with ``fbar_J`` = det(F_bar), b^e, and the actual F = dF F_n, current gradients G = G_n dF^-1 and
         volumes v = j v_n), the group-mean current gradients Gbar (N, nn, d) and
         Q (N, d, d) of the coupling term.
 
@@ -101,6 +113,8 @@ def fbar_update(material, grad_du: Array, gradients_n: Array, F_n: Array, be_n: 
     """
     if dim not in (2, 3):
         raise GimpxError(f"F-bar needs a 2D or 3D grid (got dim = {dim}).")
+    if split not in SPLITS:
+        raise GimpxError(f"unknown F-bar split '{split}'; use one of {', '.join(SPLITS)}.")
     grad_du = np.asarray(grad_du, dtype=float)
     gradients_n = np.asarray(gradients_n, dtype=float)
     volume_n = np.asarray(volume_n, dtype=float)
@@ -111,8 +125,7 @@ def fbar_update(material, grad_du: Array, gradients_n: Array, F_n: Array, be_n: 
                          f"{gradients_n.shape} and {volume_n.shape}.")
     if not np.all(np.isfinite(grad_du)):
         raise ConvergenceError("the displacement increment gradient has NaN or Inf")
-    eye = np.eye(dim)
-    dF = eye + grad_du
+    dF = np.eye(dim) + grad_du
     j = np.linalg.det(dF)
     if np.any(j <= 0.0):
         raise ConvergenceError(
@@ -120,18 +133,43 @@ def fbar_update(material, grad_du: Array, gradients_n: Array, F_n: Array, be_n: 
             f"(det dF = {j.min():.3e} <= 0); use smaller load steps."
         )
     j_bar = group_mean_numpy(j, volume_n, order, starts)
-    scale = (j_bar / j) ** (1.0 / dim)
-    fs = hencky_update(material, scale[:, None, None] * dF - eye, gradients_n, F_n, be_n,
-                       volume_n, state, dim, compiled)
+    m = 3 if split == "3d" else dim  # the exponent is 1/m, applied to the first m axes
+    dF_m = np.broadcast_to(np.eye(m), (n, m, m)).copy()
+    dF_m[:, :dim, :dim] = dF
+    G_m = np.zeros((*gradients_n.shape[:2], m))
+    G_m[:, :, :dim] = gradients_n
+    F_n = np.asarray(F_n, dtype=float)
+    det_n = np.linalg.det(F_n)
+    det_bar_n = np.asarray(state[FBAR_J], dtype=float) if FBAR_J in state else det_n
+    material_state = {k: v for k, v in state.items() if k != FBAR_J}
+    scale = (j_bar / j) ** (1.0 / m)
+    fs = hencky_update(material, scale[:, None, None] * dF_m - np.eye(m), G_m, F_n, be_n,
+                       volume_n, material_state, m, compiled)
+    # hencky_update divides tau by det(dF_bar F_n) = J_bar det(F_n); F-bar by det(F_bar) =
+    # J_bar det(F_bar_n): rescale sigma and the material part of A (A + sigma_il delta_jk)
+    ratio = (det_n / det_bar_n)[:, None, None]
+    sm = slice(0, m)
+    A = fs.tangent.copy()  # (N, m, m, m, m)
+    for k in range(m):
+        A[:, :, k, k, :] += fs.stress[:, sm, sm]
+    fs.stress = fs.stress * ratio
+    A *= ratio[:, :, :, None, None]
+    for k in range(m):
+        A[:, :, k, k, :] -= fs.stress[:, sm, sm]
+    s = slice(0, dim)
+    q = (np.einsum("pijkk->pij", A) / m - (1.0 - 1.0 / m) * fs.stress[:, sm, sm])[:, s, s]
+    fs.tangent = np.ascontiguousarray(A[:, s, s, s, s])
+    new_state = {k: np.array(v, copy=True) for k, v in state.items()}
+    new_state.update(fs.state)
+    new_state[FBAR_J] = det_bar_n * j_bar
+    fs.state = new_state
     # the points follow the actual motion of the grid
     F = np.broadcast_to(np.eye(3), (n, 3, 3)).copy()
     F[:, :dim, :dim] = dF
-    fs.F = F @ np.asarray(F_n, dtype=float)
+    fs.F = F @ F_n
     fs.gradients = gradients_n @ np.linalg.inv(dF)
     fs.volume = volume_n * j
     mean_gradients = group_mean_numpy(fs.gradients, fs.volume, order, starts)
-    q = np.einsum("pijmm->pij", fs.tangent) / dim \
-        - (1.0 - 1.0 / dim) * fs.stress[:, :dim, :dim]
     return fs, mean_gradients, q
 
 
@@ -158,6 +196,11 @@ class FBarOperator(StandardOperator):
 
     name = "fbar"
 
+    def __init__(self, split: str = "3d") -> None:
+        if split not in SPLITS:
+            raise GimpxError(f"unknown F-bar split '{split}'; use one of {', '.join(SPLITS)}.")
+        self.split = split
+
     def finite_strain(self) -> FBarOperator:
         """Already the finite-strain operator."""
         return self
@@ -177,7 +220,7 @@ class FBarOperator(StandardOperator):
         points, asm = step.points, step.assembler
         fs, mean_gradients, q = fbar_update(
             material, grad, step.stencil.gradients, points.F, points.be, points.volume,
-            points.state, step.grid.dim, asm.order, asm.group_starts)
+            points.state, step.grid.dim, asm.order, asm.group_starts, self.split)
         return fs, {"mean_gradients": mean_gradients, "fbar_q": q}
 
     def stiffness(self, step: StepData, trial):

@@ -1,0 +1,224 @@
+"""F-bar (the finite-strain counterpart of B-bar): selection by ``bbar`` + ``finite_strain``,
+the homogeneous patch test against the closed-form Hencky stress, the group coupling of the
+tangent against central differences of the internal force, and the update's limits."""
+
+import numpy as np
+import pytest
+
+import gimpx
+from gimpx.assembly import StencilAssembler
+from gimpx.kinematics.fbar import FBAR_J, fbar_coupling, fbar_update, group_mean_numpy
+from gimpx.kinematics.hencky import hencky_update
+from gimpx.terms import Iterate, StepData, Tangent
+
+
+def test_bbar_with_finite_strain_selects_fbar():
+    """The ``bbar`` effect means B-bar at small strain and F-bar with ``finite_strain``
+    (before: the combination was refused)."""
+    from gimpx.problems import strip_footing
+
+    scene = strip_footing(2, 2, steps=2).scene
+    scene.effects.append(gimpx.BBar())
+    assert scene.validate().internal.operator.name == "bbar"
+    scene.effects.append(gimpx.FiniteStrain())
+    assert scene.validate().internal.operator.name == "fbar"
+
+
+def test_fbar_from_toml_and_its_refusals(tmp_path):
+    text = """
+[grid]
+lower = [0.0, 0.0]
+upper = [1.0, 1.0]
+cells = [2, 2]
+
+[[body]]
+points_per_cell = 2
+density = 0.0
+
+[material]
+type = "linear_elastic"
+E = 1.0e3
+nu = 0.499
+
+[[effects]]
+type = "dirichlet"
+axis = 1
+position = 0.0
+kind = "fixed"
+
+[[effects]]
+type = "finite_strain"
+
+[[effects]]
+type = "bbar"
+"""
+    path = tmp_path / "scene.toml"
+    path.write_text(text)
+    assert gimpx.Scene.from_toml(path).validate().internal.operator.name == "fbar"
+    op = gimpx.kinematics.FBarOperator()
+    with pytest.raises(gimpx.GimpxError, match="at small strain use B-bar"):
+        op.strain(None, None)
+
+
+def tiling(rng, dim: int, n: int) -> gimpx.MaterialPoints:
+    """Points whose domains tile the unit box: a random tensor tiling with n per axis."""
+    edges = [np.r_[0.0, np.sort(rng.uniform(0.0, 1.0, n - 1)), 1.0] for _ in range(dim)]
+    centres = [0.5 * (e[1:] + e[:-1]) for e in edges]
+    halves = [0.5 * (e[1:] - e[:-1]) for e in edges]
+    x = np.stack(np.meshgrid(*centres, indexing="ij"), -1).reshape(-1, dim)
+    hw = np.stack(np.meshgrid(*halves, indexing="ij"), -1).reshape(-1, dim)
+    return gimpx.MaterialPoints(x=x, half_width=hw, volume=np.prod(2 * hw, axis=1), mass=0.0)
+
+
+def homogeneous_run(rng, F: np.ndarray, fbar: bool) -> tuple:
+    """The unit box (random tiling, several points per cell, uGIMP, nu = 0.45) inside a
+    larger grid, its whole boundary moved by u = (F - I) X in one load step."""
+    dim = F.shape[0]
+    grid = gimpx.BackgroundGrid.box([-1.0] * dim, [2.0] * dim, [9 if dim == 2 else 6] * dim)
+    points = tiling(rng, dim, 7 if dim == 2 else 4)
+    box = ([0.0] * dim, [1.0] * dim)
+    effects = [gimpx.Dirichlet(a, p, "displacement", components=range(dim),
+                               value=lambda x: x @ (F - np.eye(dim)).T, within=box)
+               for a in range(dim) for p in (0.0, 1.0)] + [gimpx.FiniteStrain()]
+    if fbar:
+        effects.append(gimpx.BBar())
+    material = gimpx.LinearElastic(1e3, 0.45)
+    scene = gimpx.Scene(grid=grid, points=points, material=material, effects=effects)
+    return scene.run().points, material
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_fbar_homogeneous_deformation_is_the_hencky_result(rng, dim):
+    """A homogeneous finite deformation (stretches 0.8-0.9 with shear, det F = 0.71 in 2D):
+    every point has the closed-form Hencky stress sigma = (lam tr(eps) I + 2 mu eps) / J,
+    eps = 1/2 log(F F^T), with and without F-bar."""
+    F = np.array([[0.9, 0.15, 0.0], [0.05, 0.8, 0.1], [-0.05, 0.1, 0.85]])[:dim, :dim]
+    F3 = np.eye(3)
+    F3[:dim, :dim] = F
+    lam_b, q = np.linalg.eigh(F3 @ F3.T)
+    eps = q @ np.diag(0.5 * np.log(lam_b)) @ q.T
+    E, nu = 1e3, 0.45
+    lam, mu = E * nu / ((1 + nu) * (1 - 2 * nu)), E / (2 * (1 + nu))
+    exact = (lam * np.trace(eps) * np.eye(3) + 2.0 * mu * eps) / np.linalg.det(F3)
+    for fbar in (False, True):
+        points, _ = homogeneous_run(rng, F, fbar)
+        assert np.abs(points.F - F3).max() < 1e-10
+        assert np.abs(points.stress - exact).max() < 1e-9 * np.abs(exact).max()
+        if fbar:
+            np.testing.assert_allclose(points.state[FBAR_J], np.linalg.det(F), rtol=1e-10)
+
+
+def fbar_system(material, dim: int, scheme: str, ppc: int = 2, committed: bool = True):
+    """A solver on a 3^d grid (2x2 points per cell, bbar + finite_strain), after one
+    committed step when ``committed``; returns the step data, the internal-force term and a
+    function (du -> force, iterate)."""
+    grid = gimpx.BackgroundGrid.box([0.0] * dim, [1.0] * dim, [3] * dim)
+    points = gimpx.MaterialPoints.seed(grid, ppc, 0.0)
+    top = dim - 1
+    effects = [gimpx.Dirichlet(top, 0.0, "fixed"),
+               gimpx.Dirichlet(top, 1.0, "displacement", components=range(dim),
+                               value=lambda x: 0.04 * np.sin(3.0 * x) - 0.02),
+               gimpx.FiniteStrain(), gimpx.BBar()]
+    scene = gimpx.Scene(grid=grid, points=points, material=material, effects=effects,
+                        scheme=scheme)
+    solver = gimpx.Solver(scene.validate())
+    if committed:
+        solver.advance(1.0, 1)
+    grid, points = solver.grid, solver.points
+    stencil = gimpx.build_stencil(grid, points, scheme)
+    data = StepData(2, grid, points, stencil, stencil.active_nodes(0.0), solver.material)
+    data.assembler = StencilAssembler(grid, stencil)
+    term = solver.scene.internal
+    assert term.operator.name == "fbar"
+
+    def force(du):
+        it = Iterate(du)
+        term.evaluate(data, it)
+        return term.operator.force(data, it.trial), it
+
+    return data, term, force
+
+
+@pytest.mark.parametrize("case", ["2d_von_mises_ugimp", "2d_elastic_cpgimp", "3d_elastic_ugimp"])
+def test_fbar_tangent_against_central_differences(rng, case):
+    """K v against central differences of the internal force (h = 1e-6) at a finite
+    increment (strains of ~10 %) from a committed state with det(F_bar) != det(F): relative
+    error below 1e-6; without the group coupling the error is of order one."""
+    dim = 3 if case.startswith("3d") else 2
+    material = (gimpx.VonMises(1e3, 0.45, 5.0) if "von_mises" in case
+                else gimpx.LinearElastic(1e3, 0.49))
+    scheme = case.rsplit("_", 1)[1]
+    data, term, force = fbar_system(material, dim, scheme)
+    asm = data.assembler
+    points = data.points
+    assert np.abs(points.state[FBAR_J] - np.linalg.det(points.F)).max() > 1e-4
+    du = rng.uniform(-0.03, 0.03, (asm.n_nodes, dim))
+    _, it = force(du)
+    if "von_mises" in case:
+        assert np.all(it.trial.state["eq_plastic_strain"] > points.state["eq_plastic_strain"])
+    k = Tangent()
+    term.tangent(data, it, k)
+    K = asm.assemble_matrix(k.displacement, np.zeros(asm.n_owned_nodes * dim))
+    K = K.copy().convert("dense").getDenseArray()
+    v = rng.uniform(-1.0, 1.0, (asm.n_nodes, dim)).ravel()
+    h = 1e-6
+    fd = (force(du + h * v.reshape(-1, dim))[0] - force(du - h * v.reshape(-1, dim))[0]).ravel()
+    fd /= 2 * h
+    error = np.abs(K @ v - fd).max() / np.abs(fd).max()
+    assert error < 1e-6, error
+    # the coupling matters: the standard stiffness alone is far off
+    blocks = asm.group_stiffness(it.trial.gradients, it.trial.tangent, it.trial.volume)
+    K0 = asm.assemble_matrix(blocks, np.zeros(asm.n_owned_nodes * dim))
+    K0 = K0.copy().convert("dense").getDenseArray()
+    assert np.abs(K0 @ v - fd).max() / np.abs(fd).max() > 1e-2
+    asm.destroy()
+
+
+def test_fbar_update_limits(rng):
+    """A homogeneous increment, or groups of one point, give exactly the Hencky update; a
+    group's det(F_bar) increment is its volume-weighted mean of det(dF), and the in-plane
+    exponent 1/2 keeps dF_zz = 1 (plane strain)."""
+    material = gimpx.VonMises(1e3, 0.3, 2.0)
+    n, nn, dim = 6, 9, 2
+    G_n = rng.normal(size=(n, nn, dim))
+    F_n = np.broadcast_to(np.eye(3), (n, 3, 3)).copy()
+    v_n = rng.uniform(0.5, 2.0, n)
+    state = material.initial_state(n)
+    order, starts = np.arange(n), np.array([0, 3, n])
+    grad = np.broadcast_to(0.1 * rng.normal(size=(dim, dim)), (n, dim, dim)).copy()
+    ref = hencky_update(material, grad, G_n, F_n, F_n, v_n, state, dim)
+    fs, mean_g, q = fbar_update(material, grad, G_n, F_n, F_n, v_n, state, dim, order, starts)
+    for name in ("stress", "tangent", "gradients", "volume", "F", "be"):
+        np.testing.assert_allclose(getattr(fs, name), getattr(ref, name), rtol=1e-12,
+                                   atol=1e-12 * np.abs(getattr(ref, name)).max())
+    # each point its own group: nothing changes for any increment
+    grad = 0.1 * rng.normal(size=(n, dim, dim))
+    ref = hencky_update(material, grad, G_n, F_n, F_n, v_n, state, dim)
+    fs, mean_g, q = fbar_update(material, grad, G_n, F_n, F_n, v_n, state, dim, order,
+                                np.arange(n + 1))
+    np.testing.assert_allclose(fs.stress, ref.stress, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(mean_g, fs.gradients, rtol=1e-13)
+    coupling = fbar_coupling(fs.gradients, mean_g, q, fs.volume, order, np.arange(n + 1))
+    assert np.abs(coupling).max() < 1e-14 * np.abs(q).max()
+    # two groups of three: det(F_bar) = the v_n-weighted mean of det(dF) over each
+    fs, *_ = fbar_update(material, grad, G_n, F_n, F_n, v_n, state, dim, order, starts)
+    j = np.linalg.det(np.eye(2) + grad)
+    for lo, hi in ((0, 3), (3, 6)):
+        mean = np.sum(v_n[lo:hi] * j[lo:hi]) / np.sum(v_n[lo:hi])
+        np.testing.assert_allclose(fs.state[FBAR_J][lo:hi], mean, rtol=1e-13)
+    b = fs.be
+    np.testing.assert_allclose(b[:, 2, :2], 0.0, atol=1e-14)
+    # the actual motion: F = dF F_n and v = det(dF) v_n
+    np.testing.assert_allclose(fs.volume, j * v_n, rtol=1e-13)
+    np.testing.assert_allclose(fs.F[:, :2, :2], np.eye(2) + grad, rtol=1e-13)
+    np.testing.assert_allclose(fs.F[:, 2, 2], 1.0)
+    # the group mean against a hand sum
+    values = rng.normal(size=(n, 2))
+    mean = group_mean_numpy(values, v_n, np.array([5, 1, 0, 2, 3, 4]), np.array([0, 2, n]))
+    np.testing.assert_allclose(mean[1], (v_n[5] * values[5] + v_n[1] * values[1])
+                               / (v_n[5] + v_n[1]))
+    with pytest.raises(gimpx.ConvergenceError, match="inverted in the step"):
+        bad = grad.copy()
+        bad[0] = -2.0 * np.eye(2)
+        bad[0, 0, 0] = 0.0
+        fbar_update(material, bad, G_n, F_n, F_n, v_n, state, dim, order, starts)
