@@ -152,6 +152,8 @@ def test_fbar_tangent_against_central_differences(rng, case):
     asm = data.assembler
     points = data.points
     assert np.abs(points.state[FBAR_J] - np.linalg.det(points.F)).max() > 1e-4
+    # a group whose points came from different groups: det(F_bar_n) differs within it
+    points.state[FBAR_J] = points.state[FBAR_J] * rng.uniform(0.99, 1.01, points.count)
     du = rng.uniform(-0.03, 0.03, (asm.n_nodes, dim))
     _, it = force(du)
     if "von_mises" in case:

@@ -1,5 +1,6 @@
 """Kinematics strategies (small strain, updated-Lagrangian Hencky) and strain operators
-(standard, B-bar; F-bar, B-bar's finite-strain counterpart). A scene chooses one kinematics; the internal-force term uses it."""
+(standard, B-bar; F-bar, B-bar's finite-strain counterpart). A scene chooses one
+kinematics; the internal-force term uses it."""
 
 from gimpx.kinematics.bbar import BBar, BBarOperator
 from gimpx.kinematics.fbar import FBarOperator, fbar_update

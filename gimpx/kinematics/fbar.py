@@ -3,44 +3,51 @@
 At finite strain the volumetric constraint of each point is det(dF) (the volume change of
 the step), not tr(eps). The F-bar method (de Souza Neto, Peric, Dutko & Owen 1996, IJSS 33;
 for the material point method Coombs, Charlton, Cortis & Augarde 2018, CMAME 333) gives the
-material a deformation gradient whose volume change is the mean over a patch:
+material a deformation gradient whose volume change is a mean over a patch. gimpx's patch
+is the point's stencil group (the points whose weights reach the same grid nodes, about the
+points of one cell: the group :class:`gimpx.kinematics.bbar.BBarOperator` averages over):
 
-    dF_bar = (J_bar / j)^(1/d) dF,    j = det(dF),    J_bar = sum_q v_n,q j_q / sum_q v_n,q,
+    dF_bar = (J_bar / (c j))^(1/3) dF,    j = det(dF),    c = det(F_bar_n),
+    J_bar = sum_q V_q c_q j_q / sum_q V_q    (V = v_n / det(F_n), the reference volumes),
 
 with dF the deformation gradient of the load step at a point (relative to the configuration
-at the start of the step), v_n the volumes at the start of the step and the patch the
-point's stencil group (the points whose weights reach the same grid nodes, about the points
-of one cell: the group :class:`gimpx.kinematics.bbar.BBarOperator` averages over). J_bar is
-the group's current volume over its volume at the start of the step. The exponent is 1/d:
-in plane strain (d = 2) only the in-plane block is scaled, by (J_bar / j)^(1/2), and dF_zz
-stays 1, so that det(dF_bar) = J_bar and the plane-strain condition holds; in 3D it is 1/3.
-The incremental form is the one a material point method needs (points change groups from
-step to step): the material sees F_bar = dF_bar F_bar_n.
+at the start of the step, dF_zz = 1 in plane strain) and c the volume ratio the material
+has seen up to the step (``fbar_J`` in the point state; det(F_n) when absent, 1 at the
+start). So every point of a group ends the step with det(F_bar) = c det(dF_bar) = J_bar,
+the group's F-bar volume over its reference volume. Averaging the total volume ratio, not
+only the step's det(dF), matters in a material point method: points change groups as they
+move, and with the step's average alone a group would hold points whose volumetric history
+(and pressure) differ; the standard F-bar force would then carry those differences (the
+strip footing's limit load came out 2.9 % above the B-bar one, docs/results/fbar_locking.json),
+where averaging the total makes the pressure uniform over each group, as B-bar's is. A group
+that receives points of other groups averages their volume ratios at once, also in a step
+with no motion (a projection of the volumetric state onto the new groups).
 
-The material sees only dF_bar: the trial elastic left Cauchy-Green tensor is
+Exponent: 1/3 by default also in plane strain (``split = "3d"``: dF_bar_zz becomes
+(J_bar / (c j))^(1/3), while the points' own F stays plane), which linearises to gimpx's
+B-bar strain eps - (tr eps - theta_bar) I / 3; ``split = "plane"`` scales only the in-plane
+block by the power 1/d (dF_bar_zz = 1). Both give det(dF_bar) = J_bar / c.
+
+The material sees only F_bar: the trial elastic left Cauchy-Green tensor is
 b^e_tr = dF_bar b^e_n dF_bar^T, the return map gives tau (Hencky,
 :func:`gimpx.kinematics.hencky.hencky_update`, run with dF_bar), and the Cauchy stress is
-sigma = tau / det(F_bar), det(F_bar) = J_bar det(F_bar_n), which each point carries in its
-state as ``fbar_J`` (det(F_n) when absent: 1 at the start). With isochoric plastic flow
-det(F_bar) = sqrt(det b^e), so the pressure is the same at every point of a group that
-shares its history, as with B-bar. The points themselves follow the grid: their F = dF F_n, current volume
-v = j v_n and current basis gradients G = G_n dF^-1 are those of the actual motion, and
-the internal force is the standard one of the current configuration (de Souza Neto's form),
+sigma = tau / det(F_bar) = tau / J_bar. The points themselves follow the grid: their
+F = dF F_n, current volume v = j v_n and current basis gradients G = G_n dF^-1 are those of
+the actual motion, and the internal force is the standard one of the current configuration
+(de Souza Neto's form),
 
     f_ai = v sigma_ij G_aj.
 
 Its exact linearisation (dh = sum_b du_b (x) G_b, the increment's current gradient) is
 
     K_ai,bk = v G_aj A_ijkl G_bl + v G_aj Q_ij (Gbar_bk - G_bk),
-    Q_ij = (1/d) A_ijmm - (1 - 1/d) sigma_ij,
-    Gbar_b = sum_q v_q G_q,b / sum_q v_q   (the group mean of the current gradients,
-                                            weighted by the current volumes),
+    Q_ij = (1/m) A_ijnn - (1 - 1/m) sigma_ij      (n summed over the m scaled axes),
+    Gbar_b = sum_q w_q G_q,b / sum_q w_q,   w_q = V_q c_q j_q,
 
-with A the spatial tangent Hencky returns for dF_bar (the material part taken with
-det(F_bar); m summed over the d in-plane indices), because d ln J_bar = sum_b Gbar_b . du_b.
-The second term couples every point to its whole group; it is not symmetric (F-bar has no
-potential). A group of one point, or a homogeneous deformation (every j equal), gives
-J_bar = j, dF_bar = dF and the standard Hencky result.
+with m = 3 (or d), A the spatial tangent of dF_bar (its material part divided by
+det(F_bar)), because d ln J_bar = sum_b Gbar_b . du_b. The second term couples every point
+to its whole group; it is not symmetric (F-bar has no potential). A group of one point, or
+a homogeneous deformation, gives dF_bar = dF and the standard Hencky result.
 """
 
 from __future__ import annotations
@@ -102,8 +109,8 @@ def fbar_update(material, grad_du: Array, gradients_n: Array, F_n: Array, be_n: 
 
     Returns:
         The response (stress sigma = tau / det(F_bar), the spatial tangent A of dF_bar, the
-        material state with ``fbar_J`` = det(F_bar), b^e, and the actual F = dF F_n, current gradients G = G_n dF^-1 and
-        volumes v = j v_n), the group-mean current gradients Gbar (N, nn, d) and
+        material state with ``fbar_J`` = det(F_bar), b^e, and the actual F = dF F_n,
+        current gradients G = G_n dF^-1 and volumes v = j v_n), the group-mean current gradients Gbar (N, nn, d) and
         Q (N, d, d) of the coupling term.
 
     Raises:
@@ -132,7 +139,6 @@ def fbar_update(material, grad_du: Array, gradients_n: Array, F_n: Array, be_n: 
             f"{int((j <= 0.0).sum())} material point(s) inverted in the step "
             f"(det dF = {j.min():.3e} <= 0); use smaller load steps."
         )
-    j_bar = group_mean_numpy(j, volume_n, order, starts)
     m = 3 if split == "3d" else dim  # the exponent is 1/m, applied to the first m axes
     dF_m = np.broadcast_to(np.eye(m), (n, m, m)).copy()
     dF_m[:, :dim, :dim] = dF
@@ -142,7 +148,11 @@ def fbar_update(material, grad_du: Array, gradients_n: Array, F_n: Array, be_n: 
     det_n = np.linalg.det(F_n)
     det_bar_n = np.asarray(state[FBAR_J], dtype=float) if FBAR_J in state else det_n
     material_state = {k: v for k, v in state.items() if k != FBAR_J}
-    scale = (j_bar / j) ** (1.0 / m)
+    # det(F_bar) of every point of a group: the mean over the group of det(F_bar_n) j,
+    # weighted by the reference volumes V_0 = v_n / det(F_n)
+    volume_0 = volume_n / det_n
+    j_bar = group_mean_numpy(det_bar_n * j, volume_0, order, starts)
+    scale = (j_bar / (det_bar_n * j)) ** (1.0 / m)
     fs = hencky_update(material, scale[:, None, None] * dF_m - np.eye(m), G_m, F_n, be_n,
                        volume_n, material_state, m, compiled)
     # hencky_update divides tau by det(dF_bar F_n) = J_bar det(F_n); F-bar by det(F_bar) =
@@ -161,7 +171,7 @@ def fbar_update(material, grad_du: Array, gradients_n: Array, F_n: Array, be_n: 
     fs.tangent = np.ascontiguousarray(A[:, s, s, s, s])
     new_state = {k: np.array(v, copy=True) for k, v in state.items()}
     new_state.update(fs.state)
-    new_state[FBAR_J] = det_bar_n * j_bar
+    new_state[FBAR_J] = j_bar
     fs.state = new_state
     # the points follow the actual motion of the grid
     F = np.broadcast_to(np.eye(3), (n, 3, 3)).copy()
@@ -169,7 +179,8 @@ def fbar_update(material, grad_du: Array, gradients_n: Array, F_n: Array, be_n: 
     fs.F = F @ F_n
     fs.gradients = gradients_n @ np.linalg.inv(dF)
     fs.volume = volume_n * j
-    mean_gradients = group_mean_numpy(fs.gradients, fs.volume, order, starts)
+    # d ln(J_bar) = sum_b Gbar_b . du_b, Gbar weighted by the F-bar volumes V_0 det(F_bar_n) j
+    mean_gradients = group_mean_numpy(fs.gradients, volume_0 * det_bar_n * j, order, starts)
     return fs, mean_gradients, q
 
 

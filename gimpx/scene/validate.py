@@ -120,8 +120,8 @@ def choose_kinematics(scene) -> Any:
 
 def internal_force(scene, kinematics) -> InternalForce:
     """The internal-force term: the kinematics, the strain operator an effect provides (B-bar;
-    at finite strain its counterpart, F-bar) or the standard one, and the point law a term owns (gradient plasticity) or the
-    material's."""
+    at finite strain its counterpart, F-bar) or the standard one, and the point law a term
+    owns (gradient plasticity) or the material's."""
     operators = [op for op in (e.strain_operator() for e in scene.effects) if op is not None]
     laws = [law for law in (e.point_law(scene.material) for e in scene.effects)
             if law is not None]
