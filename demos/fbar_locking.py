@@ -12,8 +12,9 @@
 #    per cell without and with F-bar, against the elastica of the same load (one point per
 #    cell is no reference here: its hourglass modes invert points in the second step).
 # 2. **Prandtl's smooth strip footing** (von Mises, isochoric flow; h = B/8, 2 x 2 points
-#    per cell, uGIMP): the limit load at finite strain with F-bar against the small-strain
-#    B-bar run, and at finite strain without F-bar.
+#    per cell, uGIMP, settlement 0.006 B in 30 steps): the limit load at finite strain with
+#    F-bar (default options, and the in-plane split and the step average) against the
+#    small-strain B-bar run, and without either (locked).
 
 # %%
 """F-bar against locking at finite strain: a nearly incompressible cantilever and the
@@ -67,12 +68,24 @@ def cantilever(cells_through: int, ppc: int, fbar: bool, k: float = 1.0,
             "time_s": time.perf_counter() - t0}
 
 
+#: the footing runs: (B-bar / F-bar options or None, finite strain)
+FOOTINGS = {
+    "bbar_small": ({}, False),
+    "fbar_finite": ({}, True),
+    "fbar_finite_plane_split": ({"fbar_split": "plane"}, True),
+    "fbar_finite_step_average": ({"fbar_average": "step"}, True),
+    "plain_finite": (None, True),
+    "plain_small": (None, False),
+}
+
+
 def footing(kind: str, steps: int = 30) -> dict:
     """The peak q / c_u of the smooth footing, h = B/8, 2 x 2 points per cell, uGIMP."""
     problem = strip_footing(4, 2, steps=steps)
-    if kind in ("bbar_small", "fbar_finite"):
-        problem.scene.effects.append(gimpx.BBar())
-    if kind in ("fbar_finite", "plain_finite"):
+    options, finite = FOOTINGS[kind]
+    if options is not None:
+        problem.scene.effects.append(gimpx.BBar(**options))
+    if finite:
         problem.scene.effects.append(gimpx.FiniteStrain())
     _, rows = run_footing(problem)
     return {"kind": kind, "peak_q_over_c_u": rows["peak"], "error_vs_prandtl": rows["error"],
@@ -92,14 +105,15 @@ def main(out: str | Path = "results/fbar_locking", grids=(2, 4)) -> dict:
             result["cantilever"].append(row)
             say(f"cantilever t/h = {n}, {ppc}x{ppc}{' F-bar' if fbar else ''}: tip "
                 f"{row['dv']:.4f} (elastica {row['dv_elastica']:.4f}), {row['time_s']:.1f} s")
-    for kind in ("bbar_small", "fbar_finite", "plain_finite"):
+    for kind in FOOTINGS:
         row = footing(kind)
         result["footing"][kind] = row
         say(f"footing {kind}: peak q = {row['peak_q_over_c_u']:.4f} c_u "
             f"({100 * row['error_vs_prandtl']:+.2f} % vs Prandtl), {row['time_s']:.1f} s")
     f = result["footing"]
-    result["footing_fbar_vs_bbar"] = (f["fbar_finite"]["peak_q_over_c_u"]
-                                      / f["bbar_small"]["peak_q_over_c_u"] - 1.0)
+    result["footing_peak_vs_bbar_small"] = {
+        kind: f[kind]["peak_q_over_c_u"] / f["bbar_small"]["peak_q_over_c_u"] - 1.0
+        for kind in FOOTINGS}
     if is_root():
         write_result(out, result, started)
     return result

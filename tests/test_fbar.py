@@ -58,6 +58,12 @@ type = "bbar"
     op = gimpx.kinematics.FBarOperator()
     with pytest.raises(gimpx.GimpxError, match="at small strain use B-bar"):
         op.strain(None, None)
+    with pytest.raises(gimpx.GimpxError, match="unknown F-bar split 'xy'; use one of 3d"):
+        gimpx.BBar(fbar_split="xy")
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text.replace('type = "bbar"', 'type = "bbar"\nfbar_average = "all"'))
+    with pytest.raises(gimpx.GimpxError, match="unknown F-bar average 'all'"):
+        gimpx.Scene.from_toml(bad)
 
 
 def tiling(rng, dim: int, n: int) -> gimpx.MaterialPoints:
@@ -108,7 +114,8 @@ def test_fbar_homogeneous_deformation_is_the_hencky_result(rng, dim):
             np.testing.assert_allclose(points.state[FBAR_J], np.linalg.det(F), rtol=1e-10)
 
 
-def fbar_system(material, dim: int, scheme: str, ppc: int = 2, committed: bool = True):
+def fbar_system(material, dim: int, scheme: str, options: dict, ppc: int = 2,
+                committed: bool = True):
     """A solver on a 3^d grid (2x2 points per cell, bbar + finite_strain), after one
     committed step when ``committed``; returns the step data, the internal-force term and a
     function (du -> force, iterate)."""
@@ -118,7 +125,7 @@ def fbar_system(material, dim: int, scheme: str, ppc: int = 2, committed: bool =
     effects = [gimpx.Dirichlet(top, 0.0, "fixed"),
                gimpx.Dirichlet(top, 1.0, "displacement", components=range(dim),
                                value=lambda x: 0.04 * np.sin(3.0 * x) - 0.02),
-               gimpx.FiniteStrain(), gimpx.BBar()]
+               gimpx.FiniteStrain(), gimpx.BBar(**options)]
     scene = gimpx.Scene(grid=grid, points=points, material=material, effects=effects,
                         scheme=scheme)
     solver = gimpx.Solver(scene.validate())
@@ -130,6 +137,8 @@ def fbar_system(material, dim: int, scheme: str, ppc: int = 2, committed: bool =
     data.assembler = StencilAssembler(grid, stencil)
     term = solver.scene.internal
     assert term.operator.name == "fbar"
+    assert term.operator.split == options.get("fbar_split", "3d")
+    assert term.operator.average == options.get("fbar_average", "total")
 
     def force(du):
         it = Iterate(du)
@@ -139,8 +148,12 @@ def fbar_system(material, dim: int, scheme: str, ppc: int = 2, committed: bool =
     return data, term, force
 
 
-@pytest.mark.parametrize("case", ["2d_von_mises_ugimp", "2d_elastic_cpgimp", "3d_elastic_ugimp"])
-def test_fbar_tangent_against_central_differences(rng, case):
+@pytest.mark.parametrize("case, options", [
+    ("2d_von_mises_ugimp", {}), ("2d_elastic_cpgimp", {}), ("3d_elastic_ugimp", {}),
+    ("2d_von_mises_ugimp", {"fbar_split": "plane"}),
+    ("2d_von_mises_ugimp", {"fbar_average": "step"}),
+    ("3d_elastic_ugimp", {"fbar_average": "step"})])
+def test_fbar_tangent_against_central_differences(rng, case, options):
     """K v against central differences of the internal force (h = 1e-6) at a finite
     increment (strains of ~10 %) from a committed state with det(F_bar) != det(F): relative
     error below 1e-6; without the group coupling the error is of order one."""
@@ -148,7 +161,7 @@ def test_fbar_tangent_against_central_differences(rng, case):
     material = (gimpx.VonMises(1e3, 0.45, 5.0) if "von_mises" in case
                 else gimpx.LinearElastic(1e3, 0.49))
     scheme = case.rsplit("_", 1)[1]
-    data, term, force = fbar_system(material, dim, scheme)
+    data, term, force = fbar_system(material, dim, scheme, options)
     asm = data.assembler
     points = data.points
     assert np.abs(points.state[FBAR_J] - np.linalg.det(points.F)).max() > 1e-4

@@ -21,16 +21,30 @@ import numpy as np
 import numpy.typing as npt
 
 from gimpx.errors import GimpxError
-from gimpx.kinematics.fbar import FBarOperator
+from gimpx.kinematics.fbar import FBarOperator, check_options
 from gimpx.kinematics.small import StandardOperator, pad3
 from gimpx.terms.base import StepData, Term
 
 
 class BBar(Term):
     """Average the volumetric deformation over stencil groups: B-bar at small strain, F-bar
-    with ``finite_strain`` (see the module docstring and :mod:`gimpx.kinematics.fbar`)."""
+    with ``finite_strain`` (see the module docstring and :mod:`gimpx.kinematics.fbar`).
+
+    Args:
+        fbar_split: with finite strain, the exponent of F-bar: "3d" (1/3, also in plane
+            strain: the counterpart of this B-bar) or "plane" (1/d on the in-plane block).
+        fbar_average: with finite strain, what F-bar averages: "total" (the volume ratio the
+            material has seen) or "step" (the step's det(dF) only).
+
+    Raises:
+        GimpxError: for an unknown choice.
+    """
 
     name = "bbar"
+
+    def __init__(self, fbar_split: str = "3d", fbar_average: str = "total") -> None:
+        check_options(fbar_split, fbar_average)
+        self.fbar_split, self.fbar_average = fbar_split, fbar_average
 
     def check(self, scene) -> None:
         if scene.grid.dim == 1:
@@ -40,18 +54,26 @@ class BBar(Term):
                              "(gradient_plasticity): remove one.")
 
     def strain_operator(self) -> BBarOperator:
-        return BBarOperator()
+        return BBarOperator(self.fbar_split, self.fbar_average)
 
 
 class BBarOperator(StandardOperator):
     """The B-bar strain operator: the volumetric strain increment of each point is the
-    volume mean over its stencil group; the material law sees the full 3D strain."""
+    volume mean over its stencil group; the material law sees the full 3D strain.
+
+    Args:
+        fbar_split, fbar_average: the options of its finite-strain counterpart
+            (:class:`gimpx.kinematics.fbar.FBarOperator`).
+    """
 
     name = "bbar"
 
+    def __init__(self, fbar_split: str = "3d", fbar_average: str = "total") -> None:
+        self.fbar_options = (fbar_split, fbar_average)
+
     def finite_strain(self) -> FBarOperator:
         """The finite-strain counterpart: F-bar over the same groups."""
-        return FBarOperator()
+        return FBarOperator(*self.fbar_options)
 
     def strain(self, step: StepData, grad: npt.NDArray) -> tuple[npt.NDArray, int, dict]:
         asm, points = step.assembler, step.points

@@ -21,7 +21,9 @@ move, and with the step's average alone a group would hold points whose volumetr
 strip footing's limit load came out 2.9 % above the B-bar one, docs/results/fbar_locking.json),
 where averaging the total makes the pressure uniform over each group, as B-bar's is. A group
 that receives points of other groups averages their volume ratios at once, also in a step
-with no motion (a projection of the volumetric state onto the new groups).
+with no motion (a projection of the volumetric state onto the new groups). ``average =
+"step"`` gives the classical incremental form instead: J_bar / c = the v_n-weighted mean of
+j alone, each point keeping its own c.
 
 Exponent: 1/3 by default also in plane strain (``split = "3d"``: dF_bar_zz becomes
 (J_bar / (c j))^(1/3), while the points' own F stays plane), which linearises to gimpx's
@@ -66,6 +68,21 @@ Array = npt.NDArray[np.float64]
 FBAR_J = "fbar_J"
 #: the volumetric splits of dF: exponent 1/3 on the 3D tensor, or 1/d on the in-plane block
 SPLITS = ("3d", "plane")
+#: what is averaged: the total volume ratio det(F_bar_n) det(dF), or the step's det(dF)
+AVERAGES = ("total", "step")
+
+
+def check_options(split: str, average: str) -> None:
+    """Refuse an unknown split or average.
+
+    Raises:
+        GimpxError: naming the choices.
+    """
+    if split not in SPLITS:
+        raise GimpxError(f"unknown F-bar split '{split}'; use one of {', '.join(SPLITS)}.")
+    if average not in AVERAGES:
+        raise GimpxError(f"unknown F-bar average '{average}'; use one of "
+                         f"{', '.join(AVERAGES)}.")
 
 
 def group_mean_numpy(values: Array, weights: Array, order: npt.NDArray[np.int64],
@@ -86,7 +103,7 @@ def group_mean_numpy(values: Array, weights: Array, order: npt.NDArray[np.int64]
 def fbar_update(material, grad_du: Array, gradients_n: Array, F_n: Array, be_n: Array,
                 volume_n: Array, state: dict[str, Array], dim: int,
                 order: npt.NDArray[np.int64], starts: npt.NDArray[np.int64],
-                split: str = "3d",
+                split: str = "3d", average: str = "total",
                 compiled: bool | None = None) -> tuple[FiniteStrainResponse, Array, Array]:
     """The F-bar finite-strain update of the points (the module docstring).
 
@@ -105,13 +122,15 @@ def fbar_update(material, grad_du: Array, gradients_n: Array, F_n: Array, be_n: 
         starts: where each group starts in ``order``, and N at the end (G + 1,).
         split: "3d" (exponent 1/3, also in plane strain) or "plane" (exponent 1/d on the
             in-plane block); see the module docstring.
+        average: "total" (the group mean of det(F_bar_n) det(dF)) or "step" (the group mean
+            of det(dF) alone, each point keeping its own history); the module docstring.
         compiled: passed to :func:`hencky_update` (None: its own choice).
 
     Returns:
         The response (stress sigma = tau / det(F_bar), the spatial tangent A of dF_bar, the
         material state with ``fbar_J`` = det(F_bar), b^e, and the actual F = dF F_n,
-        current gradients G = G_n dF^-1 and volumes v = j v_n), the group-mean current gradients Gbar (N, nn, d) and
-        Q (N, d, d) of the coupling term.
+        current gradients G = G_n dF^-1 and volumes v = j v_n), the group-mean current
+        gradients Gbar (N, nn, d) and Q (N, d, d) of the coupling term.
 
     Raises:
         GimpxError: for a 1D grid or arrays of the wrong shape.
@@ -120,8 +139,7 @@ def fbar_update(material, grad_du: Array, gradients_n: Array, F_n: Array, be_n: 
     """
     if dim not in (2, 3):
         raise GimpxError(f"F-bar needs a 2D or 3D grid (got dim = {dim}).")
-    if split not in SPLITS:
-        raise GimpxError(f"unknown F-bar split '{split}'; use one of {', '.join(SPLITS)}.")
+    check_options(split, average)
     grad_du = np.asarray(grad_du, dtype=float)
     gradients_n = np.asarray(gradients_n, dtype=float)
     volume_n = np.asarray(volume_n, dtype=float)
@@ -150,8 +168,12 @@ def fbar_update(material, grad_du: Array, gradients_n: Array, F_n: Array, be_n: 
     material_state = {k: v for k, v in state.items() if k != FBAR_J}
     # det(F_bar) of every point of a group: the mean over the group of det(F_bar_n) j,
     # weighted by the reference volumes V_0 = v_n / det(F_n)
-    volume_0 = volume_n / det_n
-    j_bar = group_mean_numpy(det_bar_n * j, volume_0, order, starts)
+    if average == "total":
+        weights = volume_n / det_n * det_bar_n * j  # V_0 c j
+        j_bar = group_mean_numpy(det_bar_n * j, volume_n / det_n, order, starts)
+    else:  # the step's mean: det(F_bar) = c J_step, J_step the v_n-weighted mean of j
+        weights = volume_n * j
+        j_bar = det_bar_n * group_mean_numpy(j, volume_n, order, starts)
     scale = (j_bar / (det_bar_n * j)) ** (1.0 / m)
     fs = hencky_update(material, scale[:, None, None] * dF_m - np.eye(m), G_m, F_n, be_n,
                        volume_n, material_state, m, compiled)
@@ -179,8 +201,9 @@ def fbar_update(material, grad_du: Array, gradients_n: Array, F_n: Array, be_n: 
     fs.F = F @ F_n
     fs.gradients = gradients_n @ np.linalg.inv(dF)
     fs.volume = volume_n * j
-    # d ln(J_bar) = sum_b Gbar_b . du_b, Gbar weighted by the F-bar volumes V_0 det(F_bar_n) j
-    mean_gradients = group_mean_numpy(fs.gradients, volume_0 * det_bar_n * j, order, starts)
+    # d ln(J_bar) = sum_b Gbar_b . du_b, Gbar weighted by the F-bar volumes V_0 c j (total)
+    # or by the current volumes v_n j (step)
+    mean_gradients = group_mean_numpy(fs.gradients, weights, order, starts)
     return fs, mean_gradients, q
 
 
@@ -203,14 +226,20 @@ class FBarOperator(StandardOperator):
     """The F-bar operator of a finite-strain run (what ``bbar`` becomes with
     ``finite_strain``): the update :func:`fbar_update`, the standard force with the current
     gradients and volumes, and the stiffness with the group coupling (:func:`fbar_coupling`).
+
+    Args:
+        split: "3d" or "plane" (:func:`fbar_update`).
+        average: "total" or "step" (:func:`fbar_update`).
+
+    Raises:
+        GimpxError: for an unknown choice.
     """
 
     name = "fbar"
 
-    def __init__(self, split: str = "3d") -> None:
-        if split not in SPLITS:
-            raise GimpxError(f"unknown F-bar split '{split}'; use one of {', '.join(SPLITS)}.")
-        self.split = split
+    def __init__(self, split: str = "3d", average: str = "total") -> None:
+        check_options(split, average)
+        self.split, self.average = split, average
 
     def finite_strain(self) -> FBarOperator:
         """Already the finite-strain operator."""
@@ -231,7 +260,8 @@ class FBarOperator(StandardOperator):
         points, asm = step.points, step.assembler
         fs, mean_gradients, q = fbar_update(
             material, grad, step.stencil.gradients, points.F, points.be, points.volume,
-            points.state, step.grid.dim, asm.order, asm.group_starts, self.split)
+            points.state, step.grid.dim, asm.order, asm.group_starts, self.split,
+            self.average)
         return fs, {"mean_gradients": mean_gradients, "fbar_q": q}
 
     def stiffness(self, step: StepData, trial):
