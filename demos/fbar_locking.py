@@ -22,16 +22,12 @@ smooth strip footing (results in docs/results/fbar_locking.json)."""
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
-import numpy as np
-
 import gimpx
-from gimpx.analytical import elastica_tip
 from gimpx.problems import (
     PRANDTL,
-    cantilever_scene,
+    incompressible_cantilever,
     is_root,
     prepare,
     provenance,
@@ -40,33 +36,6 @@ from gimpx.problems import (
     strip_footing,
     write_result,
 )
-
-NU = 0.499
-
-
-def cantilever(cells_through: int, ppc: int, fbar: bool, k: float = 1.0,
-               steps: int = 4) -> dict:
-    """Tip deflection / X* of the nearly incompressible cantilever (see the header)."""
-    problem = cantilever_scene(cells_through, ppc, "cpgimp", steps=steps, k_max=k)
-    scene, info = problem.scene, problem.parameters
-    E = 1.0e5
-    scene.material = gimpx.LinearElastic(E, NU)
-    # the load of k for the plane-strain bending stiffness E' = E / (1 - nu^2)
-    load = next(e for e in scene.effects if isinstance(e, gimpx.PointLoad))
-    load.force = load.force / (1.0 - NU**2)
-    if fbar:
-        scene.effects.append(gimpx.BBar())
-    t0 = time.perf_counter()
-    scene.run()
-    p = scene.points
-    loaded = np.isin(p.ids, info["ids"])
-    tip = (p.x - p.x0)[loaded].mean(axis=0)
-    x_star = info["X_load"]
-    dv_ref = elastica_tip(k * (x_star / info["length"]) ** 2)[0]
-    return {"cells_through": cells_through, "points_per_cell": ppc * ppc, "fbar": fbar,
-            "points": int(p.count), "dv": float(-tip[1] / x_star), "dv_elastica": dv_ref,
-            "time_s": time.perf_counter() - t0}
-
 
 #: the footing runs: (B-bar / F-bar options or None, finite strain)
 FOOTINGS = {
@@ -94,14 +63,14 @@ def footing(kind: str, steps: int = 30) -> dict:
             "time_s": rows["time"]}
 
 
-def main(out: str | Path = "results/fbar_locking", grids=(2, 4)) -> dict:
+def main(out: str | Path = "results/fbar_locking", grids=(2, 4, 8, 16)) -> dict:
     out = prepare(out)
     started = provenance()
-    result: dict = {"demo": "fbar_locking", "nu_cantilever": NU, "prandtl": PRANDTL,
+    result: dict = {"demo": "fbar_locking", "nu_cantilever": 0.499, "prandtl": PRANDTL,
                     "cantilever": [], "footing": {}}
     for n in grids:
         for ppc, fbar in ((2, False), (2, True)):
-            row = cantilever(n, ppc, fbar)
+            row = incompressible_cantilever(n, ppc, fbar)
             result["cantilever"].append(row)
             say(f"cantilever t/h = {n}, {ppc}x{ppc}{' F-bar' if fbar else ''}: tip "
                 f"{row['dv']:.4f} (elastica {row['dv_elastica']:.4f}), {row['time_s']:.1f} s")

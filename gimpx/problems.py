@@ -797,6 +797,41 @@ def run_cantilever(**kwargs) -> dict:
 
 
 
+
+def incompressible_cantilever(cells_through: int, points_per_cell: int = 2,
+                              fbar: bool = True, k: float = 1.0, steps: int = 4,
+                              nu: float = 0.499) -> dict:
+    """The cantilever of :func:`cantilever_scene` (cpGIMP, finite strain, L/t = 10) nearly
+    incompressible: Hencky elasticity with Poisson's ratio ``nu``, the end load
+    P = k EI' / L^2 of the plane-strain bending stiffness EI' = E t^3 / (12 (1 - nu^2)),
+    with the ``bbar`` effect (F-bar) when ``fbar``; run to the end (demos/fbar_locking.py).
+
+    Returns:
+        ``cells_through``, ``points_per_cell`` (per cell), ``fbar``, ``points``, ``dv`` (the
+        loaded points' mean downward tip deflection over their reference abscissa X*),
+        ``dv_elastica`` (the elastica's for k (X*/L)^2) and ``time_s``.
+    """
+    from gimpx.kinematics import BBar
+
+    problem = cantilever_scene(cells_through, points_per_cell, "cpgimp", steps=steps, k_max=k)
+    scene, info = problem.scene, problem.parameters
+    scene.material = LinearElastic(scene.material.E, nu)
+    load = next(e for e in scene.effects if isinstance(e, PointLoad))
+    load.force = load.force / (1.0 - nu**2)
+    if fbar:
+        scene.effects.append(BBar())
+    t0 = time.perf_counter()
+    scene.run()
+    p = scene.points
+    comm = scene.grid.comm
+    loaded = np.isin(p.ids, info["ids"])
+    tip = rank_sum(comm, (p.x - p.x0)[loaded].sum(axis=0)) / rank_sum(comm, int(loaded.sum()))
+    x_star = info["X_load"]
+    dv_ref = float(elastica_tip(k * (x_star / info["length"]) ** 2)[0])
+    return {"cells_through": cells_through, "points_per_cell": points_per_cell**2,
+            "fbar": fbar, "points": global_count(comm, p), "dv": float(-tip[1] / x_star),
+            "dv_elastica": dv_ref, "time_s": time.perf_counter() - t0}
+
 # -- output helpers shared by the demos ------------------------------------------------------------
 def is_root(comm=COMM) -> bool:
     """True on rank 0 (always in serial)."""

@@ -237,3 +237,41 @@ def test_fbar_update_limits(rng):
         bad[0] = -2.0 * np.eye(2)
         bad[0, 0, 0] = 0.0
         fbar_update(material, bad, G_n, F_n, F_n, v_n, state, dim, order, starts)
+
+
+def test_fbar_unlocks_a_nearly_incompressible_cantilever():
+    """The cantilever of demos/fbar_locking.py (nu = 0.499, finite strain, 2 x 2 points per
+    cell, cpGIMP, k = 1) against the elastica: measured tip deflection over the elastica's
+    at t/h = 2 and 4: without F-bar 0.072 and 0.478 (locked), with F-bar 0.960 and 0.9993."""
+    from gimpx.problems import incompressible_cantilever
+
+    ratio = {}
+    for n in (2, 4):
+        for fbar in (False, True):
+            row = incompressible_cantilever(n, 2, fbar)
+            ratio[n, fbar] = row["dv"] / row["dv_elastica"]
+    assert ratio[2, False] < 0.1 and ratio[4, False] < 0.5
+    assert abs(ratio[2, True] - 1.0) < 0.045
+    assert abs(ratio[4, True] - 1.0) < 0.002
+
+
+def test_fbar_footing_reaches_the_bbar_limit_load():
+    """Prandtl's smooth footing (von Mises, 2 x 2 points per cell, uGIMP, h = B/4, 15
+    steps): at finite strain with F-bar the peak pressure is the small-strain B-bar one
+    (measured 5.6640 against 5.6570 c_u, +0.12 %); at finite strain without it the grid
+    locks (7.8047 c_u, +38 %). The h = B/8 runs are in demos/fbar_locking.py."""
+    from gimpx.problems import run_footing, strip_footing
+
+    def peak(bbar: bool, finite: bool) -> float:
+        problem = strip_footing(2, 2, steps=15)
+        if bbar:
+            problem.scene.effects.append(gimpx.BBar())
+        if finite:
+            problem.scene.effects.append(gimpx.FiniteStrain())
+        rows = run_footing(problem)[1]
+        assert rows["failure"] is None
+        return rows["peak"]
+
+    reference = peak(True, False)
+    assert abs(peak(True, True) / reference - 1.0) < 0.002
+    assert peak(False, True) / reference > 1.3
