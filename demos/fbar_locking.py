@@ -63,7 +63,7 @@ def footing(kind: str, steps: int = 30) -> dict:
             "time_s": rows["time"]}
 
 
-def main(out: str | Path = "results/fbar_locking", grids=(2, 4, 8, 16)) -> dict:
+def main(out: str | Path = "results/fbar_locking", grids=(2, 4, 8)) -> dict:
     out = prepare(out)
     started = provenance()
     result: dict = {"demo": "fbar_locking", "nu_cantilever": 0.499, "prandtl": PRANDTL,
