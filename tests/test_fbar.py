@@ -215,6 +215,17 @@ def test_fbar_update_limits(rng):
     np.testing.assert_allclose(mean_g, fs.gradients, rtol=1e-13)
     coupling = fbar_coupling(fs.gradients, mean_g, q, fs.volume, order, np.arange(n + 1))
     assert np.abs(coupling).max() < 1e-14 * np.abs(q).max()
+    # chunks that cut a group give the same sums as one pass: U^T W per group by hand
+    w = rng.uniform(0.5, 2.0, n)
+    g = rng.normal(size=(n, nn, dim))
+    mean_g = g + rng.normal(size=(n, nn, dim))
+    mixed = np.array([4, 0, 2, 5, 1, 3])
+    u = np.einsum("paj,pij->pai", g, q).reshape(n, -1) * w[:, None]
+    dw = (mean_g - g).reshape(n, -1)
+    for chunk in (1, 2, 4096):
+        sums = fbar_coupling(g, mean_g, q, w, mixed, starts, chunk=chunk)
+        np.testing.assert_allclose(sums[0], u[[4, 0, 2]].T @ dw[[4, 0, 2]], rtol=1e-12)
+        np.testing.assert_allclose(sums[1], u[[5, 1, 3]].T @ dw[[5, 1, 3]], rtol=1e-12)
     # two groups of three: det(F_bar) = the v_n-weighted mean of det(dF) over each
     fs, *_ = fbar_update(material, grad, G_n, F_n, F_n, v_n, state, dim, order, starts)
     j = np.linalg.det(np.eye(2) + grad)

@@ -208,18 +208,28 @@ def fbar_update(material, grad_du: Array, gradients_n: Array, F_n: Array, be_n: 
 
 
 def fbar_coupling(gradients: Array, mean_gradients: Array, q: Array, volume: Array,
-                  order: npt.NDArray[np.int64], starts: npt.NDArray[np.int64]) -> Array:
+                  order: npt.NDArray[np.int64], starts: npt.NDArray[np.int64],
+                  chunk: int = 4096) -> Array:
     """The group sums of the F-bar coupling v (G_aj Q_ij) (Gbar - G)_bk: (G, nn d, nn d).
 
     Per point a rank-one matrix u (x) w with u_ai = v G_aj Q_ij and w = Gbar - G, so a
-    group's sum is U^T W over its points (the module docstring).
+    group's sum is U^T W over its points (the module docstring); formed ``chunk`` points at
+    a time.
     """
     n, nn, d = gradients.shape
-    u = np.einsum("paj,pij->pai", gradients, q) * volume[:, None, None]
-    w = mean_gradients - gradients
-    u, w = u.reshape(n, nn * d)[order], w.reshape(n, nn * d)[order]
-    outer = u[:, :, None] * w[:, None, :]
-    return np.add.reduceat(outer, starts[:-1], axis=0)
+    ne = nn * d
+    n_groups = starts.size - 1
+    group_of = np.repeat(np.arange(n_groups), np.diff(starts))  # group of order[i]
+    out = np.zeros((n_groups, ne, ne))
+    for lo in range(0, n, chunk):
+        idx = order[lo:lo + chunk]
+        u = np.einsum("paj,pij->pai", gradients[idx], q[idx]) * volume[idx][:, None, None]
+        w = mean_gradients[idx] - gradients[idx]
+        outer = u.reshape(-1, ne, 1) * w.reshape(-1, 1, ne)
+        g = group_of[lo:lo + chunk]
+        first = np.flatnonzero(np.r_[True, g[1:] != g[:-1]])
+        out[g[first]] += np.add.reduceat(outer, first, axis=0)
+    return out
 
 
 class FBarOperator(StandardOperator):
