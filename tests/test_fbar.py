@@ -286,3 +286,29 @@ def test_fbar_footing_reaches_the_bbar_limit_load():
     reference = peak(True, False)
     assert abs(peak(True, True) / reference - 1.0) < 0.002
     assert peak(False, True) / reference > 1.3
+
+
+def test_fbar_state_survives_a_checkpoint(tmp_path):
+    """det(F_bar) (``fbar_J``) is point state: a run resumed from a checkpoint ends where the
+    uninterrupted one does."""
+    from gimpx.checkpoint import resume, write_checkpoint
+    from gimpx.problems import strip_footing
+
+    def scene():
+        s = strip_footing(2, 2, steps=6).scene
+        s.effects += [gimpx.FiniteStrain(), gimpx.BBar()]
+        return s
+
+    reference = scene().run()
+    assert np.ptp(reference.points.state[FBAR_J]) > 1e-5
+    prepared = scene().validate()
+    solver = gimpx.Solver(prepared)
+    for step, target in enumerate(prepared.loading.factors()[:3], start=1):
+        solver.advance(target, step)
+    write_checkpoint(tmp_path, solver)
+    resumed = resume(scene(), tmp_path)
+    resumed.run()
+    np.testing.assert_allclose(resumed.points.state[FBAR_J], reference.points.state[FBAR_J],
+                               rtol=1e-12)
+    np.testing.assert_allclose(resumed.points.stress, reference.points.stress, rtol=0,
+                               atol=1e-10 * np.abs(reference.points.stress).max())
