@@ -88,6 +88,18 @@ def tip_rounded(label: str, sep: str) -> str:
     return f"{100 * run['dv_error'][-1]:.1f}%{sep}{100 * run['dh_error'][-1]:.1f}%"
 
 
+def fbar_peak(kind: str) -> str:
+    """The footing's peak q / c_u of a run of demos/fbar_locking.py: '5.4065'."""
+    return f"{load('docs/results/fbar_locking.json')['footing'][kind]['peak_q_over_c_u']:.4f}"
+
+
+def fbar_tips(fbar: bool, fmts: tuple[str, ...]) -> str:
+    """The cantilever's tip deflections over the elastica's, as the table prints them."""
+    rows = [r for r in load("docs/results/fbar_locking.json")["cantilever"] if r["fbar"] == fbar]
+    return " | ".join(format(r["dv"] / r["dv_elastica"], f) for r, f in zip(rows, fmts,
+                                                                           strict=True))
+
+
 def demo(name: str) -> dict:
     return load(f"docs/results/{name}.json")
 
@@ -404,6 +416,17 @@ CLAIMS = [
      f"{fixed_span(bar('gradient', 'curve_error_over_sigma_y_weak'))}% "
      "(cell mean, 4 points per cell); seed's point value " + " / ".join(
          point_percent(v) for v in bar("gradient_point", "curve_error_over_sigma_y_weak")) + "%"),
+    ("docs/finite_strain.md", lambda: "| 2 x 2 points, no F-bar | "
+     + fbar_tips(False, (".3f", ".3f", ".3f")) + " |"),
+    ("docs/finite_strain.md", lambda: "| 2 x 2 points, F-bar | "
+     + fbar_tips(True, (".3f", ".4f", ".4f")) + " |"),
+    ("docs/finite_strain.md", lambda: "| small strain, B-bar | " + fbar_peak("bbar_small")),
+    ("docs/finite_strain.md", lambda: "| finite strain, F-bar (defaults) | "
+     + fbar_peak("fbar_finite")),
+    ("docs/finite_strain.md", lambda: "| finite strain, F-bar, `fbar_average = \"step\"` | "
+     + fbar_peak("fbar_finite_step_average")),
+    ("docs/hard_cases.md", lambda: f"reaches {fbar_peak('fbar_finite')} c_u against "
+     f"{fbar_peak('bbar_small')} c_u with B-bar"),
 ]
 
 
