@@ -41,7 +41,8 @@ from gimpx.problems import (
 FOOTINGS = {
     "bbar_small": ({}, False),
     "fbar_finite": ({}, True),
-    "fbar_finite_plane_split": ({"fbar_split": "plane"}, True),
+    "fbar_finite_plane_split_step_average": ({"fbar_split": "plane", "fbar_average": "step"},
+                                             True),
     "fbar_finite_step_average": ({"fbar_average": "step"}, True),
     "plain_finite": (None, True),
     "plain_small": (None, False),

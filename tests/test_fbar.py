@@ -60,6 +60,8 @@ type = "bbar"
         op.strain(None, None)
     with pytest.raises(gimpx.GimpxError, match="unknown F-bar split 'xy'; use one of 3d"):
         gimpx.BBar(fbar_split="xy")
+    with pytest.raises(gimpx.GimpxError, match="'plane' is offered with fbar_average = 'step'"):
+        gimpx.BBar(fbar_split="plane")
     bad = tmp_path / "bad.toml"
     bad.write_text(text.replace('type = "bbar"', 'type = "bbar"\nfbar_average = "all"'))
     with pytest.raises(gimpx.GimpxError, match="unknown F-bar average 'all'"):
@@ -150,7 +152,7 @@ def fbar_system(material, dim: int, scheme: str, options: dict, ppc: int = 2,
 
 @pytest.mark.parametrize("case, options", [
     ("2d_von_mises_ugimp", {}), ("2d_elastic_cpgimp", {}), ("3d_elastic_ugimp", {}),
-    ("2d_von_mises_ugimp", {"fbar_split": "plane"}),
+    ("2d_von_mises_ugimp", {"fbar_split": "plane", "fbar_average": "step"}),
     ("2d_von_mises_ugimp", {"fbar_average": "step"}),
     ("3d_elastic_ugimp", {"fbar_average": "step"})])
 def test_fbar_tangent_against_central_differences(rng, case, options):

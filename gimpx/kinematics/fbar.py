@@ -28,7 +28,8 @@ j alone, each point keeping its own c.
 Exponent: 1/3 by default also in plane strain (``split = "3d"``: dF_bar_zz becomes
 (J_bar / (c j))^(1/3), while the points' own F stays plane), which linearises to gimpx's
 B-bar strain eps - (tr eps - theta_bar) I / 3; ``split = "plane"`` scales only the in-plane
-block by the power 1/d (dF_bar_zz = 1). Both give det(dF_bar) = J_bar / c.
+block by the power 1/d (dF_bar_zz = 1), offered with ``average = "step"`` only. Both give
+det(dF_bar) = J_bar / c.
 
 The material sees only F_bar: the trial elastic left Cauchy-Green tensor is
 b^e_tr = dF_bar b^e_n dF_bar^T, the return map gives tau (Hencky,
@@ -83,6 +84,11 @@ def check_options(split: str, average: str) -> None:
     if average not in AVERAGES:
         raise GimpxError(f"unknown F-bar average '{average}'; use one of "
                          f"{', '.join(AVERAGES)}.")
+    if split == "plane" and average == "total":
+        raise GimpxError("fbar_split = 'plane' is offered with fbar_average = 'step' only (with "
+                         "the total average the strip footing stops well below its limit "
+                         "load, a Newton iterate inverting points at any step size): use "
+                         "fbar_split = '3d' (the default) or fbar_average = 'step'.")
 
 
 def group_mean_numpy(values: Array, weights: Array, order: npt.NDArray[np.int64],
