@@ -425,6 +425,8 @@ CLAIMS = [
      + fbar_peak("fbar_finite")),
     ("docs/finite_strain.md", lambda: "| finite strain, F-bar, `fbar_average = \"step\"` | "
      + fbar_peak("fbar_finite_step_average")),
+    ("docs/finite_strain.md", lambda: "`fbar_split = \"plane\"`, `fbar_average = \"step\"` | "
+     + fbar_peak("fbar_finite_plane_split_step_average")),
     ("docs/hard_cases.md", lambda: f"reaches {fbar_peak('fbar_finite')} c_u against "
      f"{fbar_peak('bbar_small')} c_u with B-bar"),
 ]
