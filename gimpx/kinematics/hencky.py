@@ -36,7 +36,6 @@ import numpy.typing as npt
 from gimpx.dispatch import use_compiled
 from gimpx.errors import ConvergenceError, GimpxError
 from gimpx.materials.base import Coupling, Material, Nonlocal
-from gimpx.materials.dispatch import by_material
 from gimpx.materials.kernels import (
     INVERTED,
     INVERTED_STEP,
@@ -372,7 +371,9 @@ class Hencky:
     The material law runs in logarithmic strain through ``material.update_elastic`` (3D),
     each material of a scene with several on its own points
     (:func:`gimpx.materials.dispatch.by_material`); the internal force uses the current
-    gradients and volumes the update returns, with the standard strain operator. A point law
+    gradients and volumes the update returns. The strain operator runs the update
+    (``operator.finite_update``): the standard one is :func:`hencky_update`, F-bar
+    (:mod:`gimpx.kinematics.fbar`) first averages det(dF) over the stencil groups. A point law
     with a ``regularisation(step, it, state)`` method (gradient plasticity's) passes its
     nonlocal input to the return map; the coupling comes back in the response's extras.
     """
@@ -385,25 +386,12 @@ class Hencky:
         rank stops every rank)."""
         from gimpx.parallel import collectively
 
-        points = step.points
         grad = step.stencil.gradient(it.du)
         regularise = getattr(law, "regularisation", None)  # a regularised point law
-        dim = step.grid.dim
-        with collectively(step.grid.comm):  # each material on its own points
-            if regularise is None:
-                fs = by_material(law.material, points.material, hencky_update, grad,
-                                 step.stencil.gradients, points.F, points.be, points.volume,
-                                 points.state, dim=dim)
-            else:
-                given = regularise(step, it, points.state)
-
-                def update(material, g, g_n, F_n, be_n, v_n, state, kappa_bar):
-                    return hencky_update(material, g, g_n, F_n, be_n, v_n, state, dim,
-                                         regularisation=Nonlocal(kappa_bar, given.modulus))
-
-                fs = by_material(law.material, points.material, update, grad,
-                                 step.stencil.gradients, points.F, points.be, points.volume,
-                                 points.state, given.kappa_bar)
-        extras = {} if fs.coupling is None else {"coupling": fs.coupling}
+        regularisation = None if regularise is None else regularise(step, it, step.points.state)
+        with collectively(step.grid.comm):
+            fs, extras = operator.finite_update(law.material, step, grad, regularisation)
+        if fs.coupling is not None:
+            extras = {**extras, "coupling": fs.coupling}
         return PointResponse(fs.stress, fs.tangent, fs.gradients, fs.volume, fs.state,
                              fs.elastic_strain, fs.F, fs.be, extras=extras)

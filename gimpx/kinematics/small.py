@@ -36,6 +36,46 @@ class StandardOperator:
         strain = step.points.strain + pad3(0.5 * (grad + grad.transpose(0, 2, 1)))
         return strain, step.grid.dim, {}
 
+    def finite_strain(self) -> StandardOperator | None:
+        """The operator a finite-strain run uses in place of this one (None: there is none).
+        The standard operator is the same at finite strain (current gradients, volumes)."""
+        return self
+
+    def finite_update(self, material, step: StepData, grad: Array, regularisation=None):
+        """The Hencky update of the step's points (finite strain) and the operator's extras,
+        each material of the scene on its own points (:func:`gimpx.materials.dispatch.
+        by_material`).
+
+        Args:
+            material: the scene's material (or :class:`gimpx.MaterialSet`).
+            step: the step's data.
+            grad: the increment's gradient at the points w.r.t. the configuration at the
+                start of the step (N, d, d).
+            regularisation: the nonlocal input of a regularised point law
+                (:class:`gimpx.materials.base.Nonlocal`), or None.
+
+        Returns:
+            (:class:`gimpx.kinematics.hencky.FiniteStrainResponse`, extras dict).
+        """
+        from gimpx.kinematics.hencky import hencky_update
+        from gimpx.materials.base import Nonlocal
+        from gimpx.materials.dispatch import by_material
+
+        points, dim = step.points, step.grid.dim
+        if regularisation is None:
+            return by_material(material, points.material, hencky_update, grad,
+                               step.stencil.gradients, points.F, points.be, points.volume,
+                               points.state, dim=dim), {}
+        modulus = regularisation.modulus
+
+        def update(one, g, g_n, F_n, be_n, v_n, state, kappa_bar):
+            return hencky_update(one, g, g_n, F_n, be_n, v_n, state, dim,
+                                 regularisation=Nonlocal(kappa_bar, modulus))
+
+        return by_material(material, points.material, update, grad, step.stencil.gradients,
+                           points.F, points.be, points.volume, points.state,
+                           regularisation.kappa_bar), {}
+
     def force(self, step: StepData, trial) -> Array:
         """The nodal internal force (n_nodes, d), fused over the points."""
         return step.assembler.internal_force(trial.gradients, trial.stress, trial.volume)
