@@ -546,14 +546,15 @@ def penetrating_footing(cells_per_half_width: int = 4, points_per_cell: int = 2,
                         B: float = 2.0, width: float = 3.0, depth: float = 2.5,
                         headroom: float = 0.75, E: float = 1e4, nu: float = 0.3,
                         c_u: float = 1.0, penalty: float = 1e3,
-                        scheme: str = "ugimp") -> Problem:
+                        scheme: str = "cpgimp", face: str | None = None) -> Problem:
     """The strip footing of :func:`strip_footing` pushed by a rigid footing of particles to
     ``penetration`` * B: the soil's top row of points under the half-footing (x < B/2)
     carries a :class:`gimpx.ParticleDisplacement` (u_y = -penetration B times the load
     factor, and u_x = 0 when ``rough``), which follows the points down; the grid reaches
     ``headroom`` B above the surface for the heave. Incremental small strain with moving
     points and B-bar (finite strain refuses B-bar, and F-bar is not implemented; with one
-    point per cell the perfectly plastic footing stalls at a few percent of B).
+    point per cell the perfectly plastic footing stalls at a few percent of B). ``face``:
+    where the penalty acts (None: the points' centres; "+y": their top faces).
 
     Returns:
         The scene and ``{"B", "c_u", "penetration", "h"}`` (the penetration in length units).
@@ -568,7 +569,7 @@ def penetrating_footing(cells_per_half_width: int = 4, points_per_cell: int = 2,
     s = penetration * B
     footing = ParticleDisplacement(
         [0, 1] if rough else [1], value=[0.0, -s] if rough else [-s], penalty=penalty,
-        face="+y", box=([0.0, -0.5 * h / points_per_cell], [0.5 * B, 0.0]), name=FOOTING)
+        face=face, box=([0.0, -0.5 * h / points_per_cell], [0.5 * B, 0.0]), name=FOOTING)
     effects = [Dirichlet(0, 0.0, "roller"), Dirichlet(0, lx, "roller"),
                Dirichlet(1, -ly, "roller"), footing, BBar()]
     scene = Scene(grid=grid, points=points, material=VonMises(E, nu, np.sqrt(3.0) * c_u),

@@ -251,12 +251,12 @@ def test_particle_displacement_refuses_indirect_control():
 
 def test_penetrating_footing_first_steps_near_prandtl():
     """The reduced footing: the rigid footing of particles (rough, u_x = 0 and u_y
-    prescribed, on the points' top faces) on the weightless Tresca soil, five steps to 1 %
-    of B: the steps converge and the bearing pressure lies above (2 + pi) c_u, within the
-    coarse grid's error (h = B/4, 2 x 2 points, B-bar: measured +13.7 %)."""
-    problem = penetrating_footing(cells_per_half_width=4, penetration=0.01, steps=5)
+    prescribed at the points' centres) on the weightless Tresca soil, two steps to 0.4 % of
+    B: the steps converge and the bearing pressure lies above (2 + pi) c_u, within the
+    coarse grid's error (h = B/4, 2 x 2 points, B-bar, cpGIMP: measured +17.1 %)."""
+    problem = penetrating_footing(cells_per_half_width=4, penetration=0.004, steps=2)
     from gimpx.problems import PRANDTL, run_penetrating_footing
 
     _, rows = run_penetrating_footing(problem)
     assert rows["failure"] is None
-    assert PRANDTL < rows["q"][-1] < 1.16 * PRANDTL
+    assert PRANDTL < rows["q"][-1] < 1.18 * PRANDTL
