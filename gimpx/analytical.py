@@ -361,7 +361,7 @@ def hencky_plane_strain_compression(E: float, nu: float, sigma_y: float, hardeni
     The motion keeps its principal axes, so the logarithmic strains add and the Hencky model
     is the small-strain model in the logarithmic strain e = ln(l): with e_yy = ln(l_y),
     e_zz = 0 and e_xx such that tau_xx = 0, the Kirchhoff stress follows the small-strain
-    plane-strain response (tau = lambda tr(e^e) I + 2 mu e^e, f = sqrt(3/2)|dev tau| -
+    plane-strain response (tau = lambda tr(e^e) I + 2 mu e^e, f = sqrt(3/2) norm(dev tau) -
     (sigma_y + H kappa)). That response is integrated here by the radial return in
     ``substeps`` equal steps of e_yy from 0 to the smallest ln(stretch) (backward Euler
     converges to the continuum response as 1/substeps: 2e3 and 2e4 steps differ by 1.5e-3 at

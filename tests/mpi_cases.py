@@ -89,9 +89,18 @@ def gradient_block() -> Scene:
                  move_points=False, loading=Loading(factors_=factors), name="gradient_block")
 
 
+def following_platen() -> Scene:
+    """A hardening block at finite strain pushed 1.2 cells by a platen of particles (a
+    penalty on their faces, through stencils built on each rank; its reaction summed)."""
+    from gimpx.problems import following_platen_block
+
+    return following_platen_block(cells=4, push_cells=1.2, steps=4).scene
+
+
 CASES = {"column_finite_strain": column_finite_strain, "column_cg_gamg": column_cg_gamg,
          "plastic_block": plastic_block, "ghost_penalty_empty_rank": ghost_penalty_empty_rank,
-         "gradient_bar": gradient_bar, "gradient_block": gradient_block}
+         "gradient_bar": gradient_bar, "gradient_block": gradient_block,
+         "following_platen": following_platen}
 
 
 def run_case(name: str, out: Path) -> None:

@@ -58,7 +58,8 @@ def relative_difference(a: np.ndarray, b: np.ndarray) -> float:
 
 @pytest.mark.parametrize("ranks", [2, 3])
 @pytest.mark.parametrize("case", ["column_finite_strain", "plastic_block", "gradient_bar",
-                                  "gradient_block", "ghost_penalty_empty_rank"])
+                                  "gradient_block", "ghost_penalty_empty_rank",
+                                  "following_platen"])
 def test_same_results_on_1_2_and_3_ranks(case_results, case, ranks):
     serial, parallel = case_results[1][case], case_results[ranks][case]
     assert np.array_equal(serial["ids"], parallel["ids"])

@@ -41,11 +41,13 @@ def _elastic_block(penalty=1e3, cells=4, E=1e3, nu=0.3, delta=0.01, steps=1, **k
                  loading=Loading(steps=steps)), platen
 
 
-def test_penalty_tangent_is_the_derivative_of_its_residual():
+@pytest.mark.parametrize("face", [None, "+y"])
+def test_penalty_tangent_is_the_derivative_of_its_residual(face):
     """Central differences of the penalty's residual (its part constant in the step plus the
     constant blocks' K du) against K v, after a committed step (u^n != 0), at load factor
-    0.7 of a finite-strain scene."""
-    scene, platen = _elastic_block()
+    0.7 of a finite-strain cpGIMP scene, at the points' centres and on their faces."""
+    scene, platen = _elastic_block(face=face)
+    scene.scheme = "cpgimp"
     scene.effects.append(FiniteStrain())
     solver = Solver(scene.validate())
     solver.advance(0.5, 1)
@@ -150,6 +152,23 @@ def test_block_pushed_past_a_cell_follows_the_platen_and_the_hencky_closed_form(
             assert error[-1] < -0.4
         else:
             assert np.abs(error).max() < 0.015
+
+
+def test_a_body_held_only_by_the_penalty_is_not_a_rigid_body_mode():
+    """The penalty holds the dofs its points reach (supported_dofs): a block with no
+    Dirichlet condition, every point prescribed in both components, validates and moves by
+    the prescribed rigid translation (up to round-off: no stress)."""
+    grid = BackgroundGrid.box([0.0, 0.0], [2.0, 1.0], [4, 2])
+    points = MaterialPoints.seed(grid, 2, 0.0, box=([0.0, 0.0], [1.0, 1.0]))
+    term = ParticleDisplacement([0, 1], value=[0.3, -0.1], box=([0.0, 0.0], [1.0, 1.0]))
+    scene = Scene(grid=grid, points=points, material=LinearElastic(1e3, 0.3), effects=[term])
+    solver = scene.run()
+    u = solver.points.displacement
+    np.testing.assert_allclose(u, np.broadcast_to([0.3, -0.1], u.shape), rtol=0, atol=1e-12)
+    assert np.abs(solver.points.stress).max() < 1e-9
+    with pytest.raises(GimpxError, match="rigid-body mode"):
+        Scene(grid=grid, points=points.copy(), material=LinearElastic(1e3, 0.3),
+              effects=[ParticleDisplacement([1], -0.1, box=([0, 0], [1, 1]))]).validate()
 
 
 def test_traction_on_particles_is_carried_to_the_base():

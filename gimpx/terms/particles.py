@@ -14,7 +14,7 @@ The penalty. With u_p = x_p - X_p the displacement of particle p, g_p(lambda) = 
 its prescribed value and P the projection on the prescribed components, the penalty energy
 is
 
-    Pi = 1/2 sum_p k_p |P (u_p - g_p)|^2,     k_p = beta E V0_p / h^2,
+    Pi = 1/2 sum_p k_p norm(P (u_p - g_p))^2,     k_p = beta E V0_p / h^2,
 
 with V0_p the particle's reference volume, h the smallest grid spacing, E the material's
 Young's modulus (or the given ``stiffness``) and beta the dimensionless penalty (default
@@ -29,11 +29,11 @@ The penalty's reaction (the force the condition exerts on the body) is its own f
 R = sum_p k_p P (g_p - u_p), reported under the condition's name.
 
 The error of the penalty. The particles miss their prescribed displacement by
-|P (u_p - g_p)| = |f_p| / k_p, where f_p is the force the particle carries: for a particle
+norm(P (u_p - g_p)) = norm(f_p) / k_p, where f_p is the force the particle carries: for a particle
 of a loaded surface with traction t and facet area A_p = V0_p / l_p (l_p its domain length
-normal to the surface), |u_p - g_p| / h = (|t| / (beta E)) (h / l_p). The relative errors
+normal to the surface), norm(u_p - g_p) / h = (norm(t) / (beta E)) (h / l_p). The relative errors
 of displacements and forces are therefore O(1 / beta), of the order of the elastic strain
-|t| / E over beta (measured: ``python demos/following_platen.py``, docs/results/
+norm(t) / E over beta (measured: ``python demos/following_platen.py``, docs/results/
 following_platen.json, the error against beta). beta = 1e3 keeps them near 1e-3 of an
 elastic strain, far below the discretisation error, and adds three orders of magnitude to
 the condition number of the stiffness, which the direct solver does not notice.
@@ -385,7 +385,7 @@ class ParticleDisplacement(Term):
         return -self._gap_force(step, it.du).sum(axis=0)
 
     def gap(self, step: StepData, it: Iterate) -> float:
-        """The largest |P (u_p - g_p)| of the chosen points on this rank (the penalty's
+        """The largest norm(P (u_p - g_p)) of the chosen points on this rank (the penalty's
         error in displacement).
 
         Args:
