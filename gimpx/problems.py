@@ -466,8 +466,9 @@ def following_platen_block(cells: int = 10, push_cells: float = 5.0, steps: int 
                            material: dict | None = None) -> Problem:
     """A unit hardening von Mises block (finite strain) compressed between smooth platens by
     ``push_cells`` cells: a roller on the base (y = 0) and on the symmetry plane (x = 0),
-    and on top a platen of particles (:class:`gimpx.ParticleDisplacement` on the top row of
-    points, u_y = -delta Y / H, the homogeneous field, so the block's vertical stretch is
+    and on top a platen of particles (:class:`gimpx.ParticleDisplacement` on the top faces
+    of the top row of points, u_y = -delta Y / H, the homogeneous field, so the block's
+    vertical stretch is
     l_y = 1 - delta / H) or, with ``grid_platen``, the same motion on the grid plane y = H.
     The grid reaches past the width the block spreads to (l_x ~ 1 / l_y).
 
