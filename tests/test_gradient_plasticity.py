@@ -445,3 +445,49 @@ def test_a_softened_body_rotated_rigidly_keeps_its_plastic_strain():
     np.testing.assert_allclose(p.x, (x0 - centre) @ R.T + centre, atol=1e-10)
     kbar = p.state["kappa_nonlocal"]
     assert np.linalg.norm(kbar - kbar0) < 0.02 * np.linalg.norm(kbar0)
+
+
+def test_a_bar_translated_by_two_and_a_half_cells_then_softened_keeps_its_curve():
+    """Moving points inside a larger grid, the bar held at its end particles
+    (gimpx.ParticleDisplacement): softened past the peak, then translated rigidly by 2.5
+    cells (the points cross cells carrying kappa and kappa_bar, the grid reset every step),
+    then softened on; the force history of the last phase equals that of the same bar
+    softened without the translation within 1 % (measured 0.9 % at 320 cells, 1.2 % at 160,
+    3.5 % at 80: the points' stresses, not uniform in a cell of the zone, are out of balance
+    on the grid of the new positions), and so does kappa (within 5 % of its peak, measured
+    3.8 %)."""
+    H, L, cells = -50.0, 10.0, 320
+    h = L / cells
+    grid = gimpx.BackgroundGrid.box([-1.0], [14.0], [int(round(15.0 / h))])
+
+    def fresh():
+        points = gimpx.MaterialPoints.seed(grid, 4, 0.0, box=([0.0], [L]))
+        material = gimpx.VonMises(1000.0, 0.0, 1.0, hardening=H)
+        points.state = material.initial_state(points.count)
+        points.state["sigma_y0"][np.abs(points.x[:, 0] - 5.0) < 0.5] = 0.9
+        return points, material
+
+    def phase(points, material, left, right, steps):
+        points.x0 = points.x.copy()  # the ends' displacements from here
+        ends = [int(points.ids[np.argmin(points.x[:, 0])]),
+                int(points.ids[np.argmax(points.x[:, 0])])]
+        effects = [gimpx.ParticleDisplacement([0], value=left, ids=[ends[0]], name="left"),
+                   gimpx.ParticleDisplacement([0], value=right, ids=[ends[1]], name="right"),
+                   GradientPlasticity.from_band_width(1.0, H)]
+        scene = gimpx.Scene(grid=grid, points=points, material=material, effects=effects,
+                            move_points=True, loading=gimpx.Loading(steps=steps))
+        solver = scene.run()
+        return solver.points, np.array([-r.reactions["right"][0] for r in solver.history])
+
+    p, m = fresh()
+    p, _ = phase(p, m, 0.0, -0.0105, 21)  # past the peak (0.009)
+    p, reference = phase(p, m, 0.0, -0.002, 4)
+    q, m2 = fresh()
+    q, _ = phase(q, m2, 0.0, -0.0105, 21)
+    q, _ = phase(q, m2, 2.5 * h, 2.5 * h, 5)  # rigid, half a cell a step
+    q, moved = phase(q, m2, 0.0, -0.002, 4)
+    assert np.abs(moved - reference).max() < 0.01 * reference.min()
+    a, b = np.argsort(p.ids), np.argsort(q.ids)
+    assert np.mean(q.x[b, 0] - p.x[a, 0]) == pytest.approx(2.5 * h, rel=1e-3)
+    kappa_p, kappa_q = p.state["eq_plastic_strain"][a], q.state["eq_plastic_strain"][b]
+    assert np.abs(kappa_q - kappa_p).max() < 0.05 * kappa_p.max()
