@@ -174,8 +174,9 @@ def step_at(solver, step_index):
     return data, asm, system
 
 
-@pytest.mark.parametrize("finite", [False, True])
-def test_coupled_tangent_against_finite_differences(rng, finite):
+@pytest.mark.parametrize("finite, scheme", [(False, "ugimp"), (True, "ugimp"),
+                                            (True, "cpgimp")])
+def test_coupled_tangent_against_finite_differences(rng, finite, scheme):
     """The assembled matrix of the coupled [u, kappa_bar] system (material tangent, coupled
     blocks, at finite strain the geometric terms of the micro-force balance in the current
     configuration) equals central differences of the assembled residual, at a plastic state
@@ -184,6 +185,7 @@ def test_coupled_tangent_against_finite_differences(rng, finite):
         3, gradient=True, width=0.6, hardening=-20.0, displacements=[2.0e-3, 2.6e-3, 3.2e-3],
         empty_cells=1, residual_yield=0.3, move_points=True, finite_strain=finite,
         imperfection=0.4)
+    problem.scene.scheme = scheme
     solver = gimpx.Solver(problem.scene.validate())
     for k, factor in enumerate(problem.scene.loading.factors(), 1):
         solver.advance(factor, k)
