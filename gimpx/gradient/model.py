@@ -431,8 +431,8 @@ class GradientPlasticity(Term):
             d = step.grid.dim
             dF = np.eye(d) + step.stencil.gradient(it.du)
             inverse = np.linalg.inv(dF)
-            grad = np.einsum("pj,pjk->pk", grad, inverse)
-            grad_h = np.einsum("pbj,pjk->pbk", grad_h, inverse)
+            grad = (grad[:, None, :] @ inverse)[:, 0]
+            grad_h = grad_h @ inverse
         return kbar, grad, grad_h, it.trial.volume
 
     def residual(self, step: StepData, it: Iterate, r: Residual) -> None:

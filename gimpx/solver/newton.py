@@ -233,7 +233,9 @@ def _iterate(terms, step, system, control, settings, linear, timer, lam, it, fie
             while True:  # backtracking on the last correction (settings.line_search)
                 try:
                     r, r_norm, reference = evaluate()
-                    worse = (last is not None and halvings and iteration >= 2
+                    # a rise of the displacement residual alone says nothing of a coupled
+                    # system's progress: with a second field only failures backtrack
+                    worse = (last is not None and halvings and iteration >= 2 and not fields
                              and np.isfinite(r_norm) and r_norm > last[5])
                     if not (worse or (halvings and not np.isfinite(r_norm))):
                         break
