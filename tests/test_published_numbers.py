@@ -190,6 +190,21 @@ def point_percent(v: float) -> str:
 GRADIENT_GRIDS = ["20x40", "30x60", "40x80"]
 LOCAL_GRIDS = ["10x20", "20x40", "30x60", "40x80"]
 
+def flow() -> dict:
+    return demo("cut_flow")
+
+
+def flow_stage_row(k: int) -> str:
+    x = flow()["stages"][k]
+    return (f"| {x['crest_settlement']:.3f} H | {x['N_flow']:.3f} | "
+            f"{x['N_frozen_same_threshold']:.3f} | {percent(x['flow_vs_frozen'])} | "
+            f"{x['N_frozen_default_threshold']:.3f} | {percent(x['frozen_vs_linear_plateau'])} |")
+
+
+def empty_cells_column(case: str, key: str) -> str:
+    return sci(load("benchmarks/results/empty_cells.json")[f"column_E2e4_{case}"][key], 7)
+
+
 #: (page, the text it must contain, built from the stored value)
 CLAIMS = [
     ("README.md", lambda: f"{throughput(2, 'ugimp')['per_iteration_ratio']:.3f}x for uGIMP's"),
@@ -404,6 +419,25 @@ CLAIMS = [
      f"{fixed_span(bar('gradient', 'curve_error_over_sigma_y_weak'))}% "
      "(cell mean, 4 points per cell); seed's point value " + " / ".join(
          point_percent(v) for v in bar("gradient_point", "curve_error_over_sigma_y_weak")) + "%"),
+    ("docs/empty_cells.md", lambda: f"a crest settlement of "
+     f"{flow()['flow']['crest_settlement_final']:.3f} H in {flow()['flow']['steps']} steps"),
+    ("docs/demos.md", lambda: f"the crest settles by "
+     f"{flow()['flow']['crest_settlement_final']:.3f} H in {flow()['flow']['steps']} steps"),
+    ("docs/empty_cells.md", lambda: flow_stage_row(0)),
+    ("docs/empty_cells.md", lambda: flow_stage_row(1)),
+    ("docs/empty_cells.md", lambda: flow_stage_row(2)),
+    ("docs/empty_cells.md", lambda: f"stays between {flow()['linear']['N_min']:.3f} and "
+     f"{flow()['linear']['N_max']:.3f} up to a mean settlement of "
+     f"{flow()['linear']['mean_settlement_final']:.2f} H"),
+    ("docs/empty_cells.md", lambda: f"it reaches {flow()['flow']['N_max']:.3f}"),
+    ("docs/empty_cells.md", lambda: f"The first step carries {flow()['flow']['N_first_step']:.3f}"),
+    ("docs/empty_cells.md", lambda: f"{empty_cells_column('cpgimp_small', 'extend_headroom0')} "
+     "on both grids"),
+    ("docs/empty_cells.md", lambda: f"{empty_cells_column('ugimp_finite', 'extend_headroom0')} "
+     "(difference"),
+    ("docs/empty_cells.md", lambda: f"the errors are "
+     f"{empty_cells_column('cpgimp_small', 'drop_headroom0')} (cpGIMP, small strain) and "
+     f"{empty_cells_column('ugimp_finite', 'drop_headroom0')} (uGIMP, finite strain)"),
 ]
 
 
