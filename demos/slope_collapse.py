@@ -31,9 +31,9 @@
 #
 # The deformation at collapse stays small under load control (here below 1 % of H): a
 # perfectly plastic mechanism has no equilibrium beyond the collapse load. Following the
-# mechanism into large deformation needs path following (indirect displacement control on a
-# crest point): with :class:`gimpx.IndirectControl` the run stopped at the plateau
-# in our trials (see docs/plasticity.md).
+# mechanism into large deformation needs path following: `demos/cut_flow.py` follows it
+# with :class:`gimpx.IndirectControl` on a grid with empty cells in front of the face, at
+# finite strain, to a crest settlement of 0.3 H (docs/empty_cells.md).
 
 # %%
 """Vertical cut in undrained clay: collapse under growing gravity, gamma H / c_u ~ 3.8."""
