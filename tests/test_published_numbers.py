@@ -438,6 +438,15 @@ CLAIMS = [
     ("docs/empty_cells.md", lambda: f"the errors are "
      f"{empty_cells_column('cpgimp_small', 'drop_headroom0')} (cpGIMP, small strain) and "
      f"{empty_cells_column('ugimp_finite', 'drop_headroom0')} (uGIMP, finite strain)"),
+    ("docs/empty_cells.md", lambda: "is 8.6e-3" if round(load(
+        "benchmarks/results/empty_cells.json")["flow_profile_threshold0.01_line_search"][
+        "first_residuals"][1], 4) == 0.0086 else "not quoted"),
+    ("docs/empty_cells.md", lambda: "stops at {:.2f} H; there the softest modes".format(load(
+        "benchmarks/results/empty_cells.json")["flow_profile_threshold0.01_line_search"][
+        "settlement_reached"])),
+    ("docs/empty_cells.md", lambda: "stops ({:.2f} H, \"".format(load(
+        "benchmarks/results/empty_cells.json")["flow_profile_threshold0.2"][
+        "settlement_reached"])),
 ]
 
 
