@@ -352,3 +352,20 @@ def test_solver_settings_check_line_search_and_predictor():
         gimpx.SolverSettings(line_search=-1).check()
     with pytest.raises(gimpx.GimpxError, match="predictor must be 'zero' or 'secant'"):
         gimpx.SolverSettings(predictor="linear").check()
+
+
+def test_damp_takes_a_fraction_of_the_last_correction():
+    """damp: du = du_prev + alpha a on free dofs, alpha of the way to the targets on the
+    prescribed dofs, load factor lam_prev + alpha (lam_full - lam_prev) (hand values)."""
+    from types import SimpleNamespace
+
+    from gimpx.solver.newton import damp
+    from gimpx.terms.base import Iterate
+
+    du_prev = np.array([[0.0, 1.0], [2.0, 3.0]])
+    a = np.array([[4.0, -2.0], [1.0, 1.0]])
+    system = SimpleNamespace(dofs=np.array([1]), target=np.array([5.0]))
+    it = Iterate(np.zeros((2, 2)))
+    lam = damp(it, (du_prev, a, None, None, (1.0, 3.0), 0.0), 0.25, system)
+    np.testing.assert_array_equal(it.du, [[1.0, 2.0], [2.25, 3.25]])
+    assert lam == 1.5

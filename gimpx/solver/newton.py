@@ -165,6 +165,14 @@ def newton(terms, step: StepData, system: NewtonSystem, control, settings,
     Returns:
         The converged :class:`NewtonResult`.
 
+    With ``settings.line_search`` = n > 0 a correction whose iterate inverts points or fails
+    in the material update (ConvergenceError from a term's ``evaluate``), or, from the second
+    correction on, raises the free residual norm |r_free| (the bordered Newton direction is a
+    descent direction of |r_free|^2 once the linear path constraint holds), is halved up to n
+    times (:func:`damp`); the smallest trial is then kept (or its error raised). With
+    ``system.predictor`` the first iterate is that increment (expanded by the dof map;
+    prescribed dofs at zero, lifted by the first solve) instead of zero.
+
     Raises:
         ConvergenceError: no convergence within ``settings.max_iterations`` (with the reason),
             a NaN residual, or a failed linear solve.
@@ -213,7 +221,7 @@ def _iterate(terms, step, system, control, settings, linear, timer, lam, it, fie
         return asm.owned_norm(values, comm)
 
     halvings = getattr(settings, "line_search", 0)
-    last = None  # the last correction (du before it, a, a_f, lam before it, d_lam)
+    last = None  # the last correction: see damp()
 
     def evaluate():
         with timer("material"):
