@@ -202,6 +202,21 @@ def point_percent(v: float) -> str:
 GRADIENT_GRIDS = ["20x40", "30x60", "40x80"]
 LOCAL_GRIDS = ["10x20", "20x40", "30x60", "40x80"]
 
+def flow() -> dict:
+    return demo("cut_flow")
+
+
+def flow_stage_row(k: int) -> str:
+    x = flow()["stages"][k]
+    return (f"| {x['crest_settlement']:.3f} H | {x['N_flow']:.3f} | "
+            f"{x['N_frozen_same_threshold']:.3f} | {percent(x['flow_vs_frozen'])} | "
+            f"{x['N_frozen_default_threshold']:.3f} | {percent(x['frozen_vs_linear_plateau'])} |")
+
+
+def empty_cells_column(case: str, key: str) -> str:
+    return sci(load("benchmarks/results/empty_cells.json")[f"column_E2e4_{case}"][key], 7)
+
+
 #: (page, the text it must contain, built from the stored value)
 CLAIMS = [
     ("README.md", lambda: f"{throughput(2, 'ugimp')['per_iteration_ratio']:.3f}x for uGIMP's"),
@@ -429,6 +444,34 @@ CLAIMS = [
      + fbar_peak("fbar_finite_plane_split_step_average")),
     ("docs/hard_cases.md", lambda: f"reaches {fbar_peak('fbar_finite')} c_u against "
      f"{fbar_peak('bbar_small')} c_u with B-bar"),
+    ("docs/empty_cells.md", lambda: f"a crest settlement of "
+     f"{flow()['flow']['crest_settlement_final']:.3f} H in {flow()['flow']['steps']} steps"),
+    ("docs/demos.md", lambda: f"the crest settles by "
+     f"{flow()['flow']['crest_settlement_final']:.3f} H in {flow()['flow']['steps']} steps"),
+    ("docs/empty_cells.md", lambda: flow_stage_row(0)),
+    ("docs/empty_cells.md", lambda: flow_stage_row(1)),
+    ("docs/empty_cells.md", lambda: flow_stage_row(2)),
+    ("docs/empty_cells.md", lambda: f"stays between {flow()['linear']['N_min']:.3f} and "
+     f"{flow()['linear']['N_max']:.3f} up to a mean settlement of "
+     f"{flow()['linear']['mean_settlement_final']:.2f} H"),
+    ("docs/empty_cells.md", lambda: f"it reaches {flow()['flow']['N_max']:.3f}"),
+    ("docs/empty_cells.md", lambda: f"The first step carries {flow()['flow']['N_first_step']:.3f}"),
+    ("docs/empty_cells.md", lambda: f"{empty_cells_column('cpgimp_small', 'extend_headroom0')} "
+     "on both grids"),
+    ("docs/empty_cells.md", lambda: f"{empty_cells_column('ugimp_finite', 'extend_headroom0')} "
+     "(difference"),
+    ("docs/empty_cells.md", lambda: f"the errors are "
+     f"{empty_cells_column('cpgimp_small', 'drop_headroom0')} (cpGIMP, small strain) and "
+     f"{empty_cells_column('ugimp_finite', 'drop_headroom0')} (uGIMP, finite strain)"),
+    ("docs/empty_cells.md", lambda: "is 8.6e-3" if round(load(
+        "benchmarks/results/empty_cells.json")["flow_profile_threshold0.01_line_search"][
+        "first_residuals"][1], 4) == 0.0086 else "not quoted"),
+    ("docs/empty_cells.md", lambda: "stops at {:.2f} H; there the softest modes".format(load(
+        "benchmarks/results/empty_cells.json")["flow_profile_threshold0.01_line_search"][
+        "settlement_reached"])),
+    ("docs/empty_cells.md", lambda: "stops ({:.2f} H, \"".format(load(
+        "benchmarks/results/empty_cells.json")["flow_profile_threshold0.2"][
+        "settlement_reached"])),
 ]
 
 
