@@ -214,7 +214,11 @@ def main(grids=GRIDS, local_grids=(8, 16), out: str | Path = "results/compressio
          screenshot: bool = True, images: Path | None = None) -> dict:
     out = problems.prepare(out)
     started = problems.provenance()
-    runs = [run(n, True) for n in grids] + [run(n, False) for n in local_grids]
+    runs = []
+    for n, gradient in [(n, True) for n in grids] + [(n, False) for n in local_grids]:
+        runs.append(run(n, gradient))
+        partial = {"demo": "compression_band", "partial": True, **summarise(runs)}
+        (out / "compression_band_partial.json").write_text(json.dumps(partial, indent=1))
     result = {"demo": "compression_band", "total_displacement": TOTAL, "width": WIDTH,
               "hardening": HARDENING, "residual_yield": RESIDUAL, **summarise(runs)}
     curve(runs, out / "compression_band_curve.png")
