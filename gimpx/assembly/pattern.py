@@ -10,6 +10,7 @@ import numpy.typing as npt
 
 from gimpx.assembly.kernels import pair_stiffness, sum_pairs
 from gimpx.basis.gimp import stencil_offsets
+from gimpx.dispatch import numba, use_compiled
 from gimpx.errors import GimpxError
 from gimpx.grid import BackgroundGrid
 
@@ -57,10 +58,20 @@ class NodePairPattern:
     where the (a, b) node block of group g lands among the unique pairs (``rows``, ``cols``:
     lattice indices). PETSc then receives each nonzero once instead of once per group.
     ``slabs`` orders the groups for the compiled kernels (two phases without write conflicts).
+
+    Args:
+        grid: the background grid.
+        starts: the flat lattice index of each group's first stencil node (G,), increasing.
+        widths: the stencil width per axis.
+        diagonal: also hold the pair (n, n) of every lattice node, in a group's stencil or
+            not (the CSR matrix of :func:`csr_pattern` then needs no other entry).
+        compiled: force the compiled marking (True) or its numpy reference (False);
+            None chooses by size (:func:`mark_pairs`).
     """
 
     def __init__(self, grid: BackgroundGrid, starts: npt.NDArray[np.int64],
-                 widths: list[int]) -> None:
+                 widths: list[int], diagonal: bool = False,
+                 compiled: bool | None = None) -> None:
         nodes_per_axis = grid.nodes_per_axis
         start_ijk = np.stack(np.unravel_index(starts, tuple(nodes_per_axis[::-1]))[::-1], -1)
         offsets = stencil_offsets(widths)  # (nn, d)
@@ -76,17 +87,14 @@ class NodePairPattern:
         node_of = grid.lattice_flat(start_ijk[:, None, :] + offsets[None, :, :])  # (G, nn)
         # mark[n, t]: lattice node first + n couples to lattice node first + n + flat_delta[t].
         # Pairs are numbered row by row in lattice order, so that the blocks of neighbouring
-        # groups (the kernels' order) lie next to each other in memory.
-        first = int(node_of.min(initial=0))
-        row_key = node_of - first
-        mark = np.zeros((int(row_key.max(initial=-1)) + 1, flat_delta.size), dtype=bool)
-        mark[row_key[:, :, None], pair_delta[None, :, :]] = True
-        number = np.cumsum(mark.ravel(), dtype=np.int64).reshape(mark.shape) - 1
-        self.position = number[row_key[:, :, None], pair_delta[None, :, :]]
-        if number.size < 2**31:  # half the memory traffic in the kernels
-            self.position = self.position.astype(np.int32)
-        del number, row_key
-        row_idx, t_idx = np.nonzero(mark)
+        # groups (the kernels' order) lie next to each other in memory. With ``diagonal``
+        # the rows span the whole lattice and every node couples to itself (delta 0).
+        n_lattice = int(np.prod(nodes_per_axis))
+        first = 0 if diagonal else int(node_of.min(initial=0))
+        n_rows = n_lattice if diagonal else int(node_of.max(initial=-1)) + 1 - first
+        zero = int(np.searchsorted(flat_delta, 0)) if diagonal else -1
+        self.position, row_idx, t_idx = mark_pairs(node_of - first, pair_delta, n_rows,
+                                                   flat_delta.size, zero, compiled)
         self.rows = row_idx + first
         self.cols = self.rows + flat_delta[t_idx]
         self.size = int(row_idx.size)
@@ -126,3 +134,255 @@ class NodePairPattern:
         out = np.empty((self.size, d, d)) if out is None else out
         return pair_stiffness(gradients, tangent, volume, order, starts, self.position,
                               self.slabs, out, compiled)
+
+
+# -- the pair pattern by lattice arithmetic, and its CSR matrix ----------------------------------
+
+
+def _position_type(n_rows: int, n_delta: int):
+    """int32 pair positions when every pair number fits (half the kernels' memory traffic)."""
+    return np.int32 if n_rows * n_delta < 2**31 else np.int64
+
+
+def mark_pairs_numpy(row_key, pair_delta, n_rows: int, n_delta: int, zero: int = -1):
+    """The unique node pairs of the groups, numbered row by row (numpy reference).
+
+    Node ``row_key[g, a]`` (a lattice row, offset to the first) couples to the node
+    ``flat_delta[pair_delta[a, b]]`` further on for every group g and stencil nodes a, b:
+    mark[r, t] is set for each such (row, delta), the marks are numbered in row-major order,
+    and the number of mark (row_key[g, a], pair_delta[a, b]) is the pair of block (a, b).
+
+    Args:
+        row_key: the rows of each group's stencil nodes (G, nn).
+        pair_delta: the delta of each node pair of a stencil (nn, nn), in [0, n_delta).
+        n_rows: the number of rows (every row_key below it).
+        n_delta: the number of distinct deltas.
+        zero: with zero >= 0, every row also couples through delta ``zero`` (its diagonal).
+
+    Returns:
+        ``position`` (G, nn, nn) (int32 when the numbers fit), and per pair its row (P,) and
+        its delta (P,), in pair order.
+    """
+    mark = np.zeros((n_rows, n_delta), dtype=bool)
+    mark[row_key[:, :, None], pair_delta[None, :, :]] = True
+    if zero >= 0:
+        mark[:, zero] = True
+    number = np.cumsum(mark.ravel(), dtype=np.int64).reshape(mark.shape) - 1
+    position = number[row_key[:, :, None], pair_delta[None, :, :]]
+    position = position.astype(_position_type(n_rows, n_delta))
+    row_idx, t_idx = np.nonzero(mark)
+    return position, row_idx.astype(np.int64), t_idx.astype(np.int64)
+
+
+def mark_pairs(row_key, pair_delta, n_rows: int, n_delta: int, zero: int = -1,
+               compiled: bool | None = None):
+    """:func:`mark_pairs_numpy`, compiled for large problems (the same arrays)."""
+    row_key = np.ascontiguousarray(row_key, dtype=np.int64)
+    pair_delta = np.ascontiguousarray(pair_delta, dtype=np.int64)
+    if not use_compiled(row_key.shape[0] * 4, compiled):
+        return mark_pairs_numpy(row_key, pair_delta, n_rows, n_delta, zero)
+    position = np.empty(row_key.shape + (pair_delta.shape[1],),
+                        dtype=_position_type(n_rows, n_delta))
+    number = np.empty((n_rows, n_delta), dtype=np.int64)
+    size = _mark_pairs(row_key, pair_delta, zero, number, position)
+    row_idx = np.empty(size, dtype=np.int64)
+    t_idx = np.empty(size, dtype=np.int64)
+    _pair_list(number, row_idx, t_idx)
+    return position, row_idx, t_idx
+
+
+def csr_pattern_numpy(rows, cols, node_of_lattice, dim: int, n_nodes: int):
+    """The CSR matrix of the node pairs in dof numbering (numpy reference).
+
+    Every dof row ``n d + i`` of node n holds the dofs ``c d + j`` of the nodes c that n couples
+    to, in increasing order: its pairs (in increasing column node) times the components.
+    Pair p's (i, j) entry lies at ``base[p] + i * row_length[p] + j``.
+
+    Args:
+        rows, cols: the lattice row and column of each pair (P,); every node needs its
+            diagonal pair.
+        node_of_lattice: the node of each lattice index.
+        dim: the components per node.
+        n_nodes: the number of nodes.
+
+    Returns:
+        ``indptr`` (n_nodes d + 1,), ``indices`` (P d^2,), ``base`` (P,), ``row_length`` (P,)
+        and ``diagonal`` (n_nodes d,): the entry of each dof's diagonal.
+
+    Raises:
+        GimpxError: a node without its diagonal pair.
+    """
+    d = dim
+    rn, cn = node_of_lattice[rows], node_of_lattice[cols]
+    count = np.bincount(rn, minlength=n_nodes)
+    node_ptr = np.r_[0, np.cumsum(count)]
+    order = np.lexsort((cn, rn))
+    rank = np.empty(rows.size, dtype=np.int64)
+    rank[order] = np.arange(rows.size) - node_ptr[rn[order]]
+    base = d * d * node_ptr[rn] + d * rank
+    row_length = d * count[rn]
+    indptr = np.r_[(d * d * node_ptr[:-1, None] + np.arange(d) * d * count[:, None]).ravel(),
+                   d * d * rows.size]
+    comp = np.arange(d)
+    where = base[:, None, None] + comp[:, None] * row_length[:, None, None] + comp
+    indices = np.empty(d * d * rows.size, dtype=np.int64)
+    indices[where.ravel()] = np.broadcast_to((cn[:, None] * d + comp)[:, None, :],
+                                             where.shape).ravel()
+    own = np.flatnonzero(rn == cn)
+    if np.unique(rn[own]).size != n_nodes:
+        raise GimpxError("csr_pattern needs the diagonal pair of every node "
+                         "(NodePairPattern(..., diagonal=True)).")
+    diagonal = np.empty(n_nodes * d, dtype=np.int64)
+    diagonal[(rn[own, None] * d + comp).ravel()] = (base[own, None]
+                                                     + comp * (row_length[own, None] + 1)).ravel()
+    return indptr, indices, base, row_length, diagonal
+
+
+def csr_pattern(rows, cols, node_of_lattice, dim: int, n_nodes: int,
+                compiled: bool | None = None):
+    """:func:`csr_pattern_numpy`, compiled for large problems (the same arrays; ``indptr``
+    and ``indices`` in PETSc's integer type)."""
+    from gimpx._dolfinx import PETSc
+
+    rows = np.ascontiguousarray(rows, dtype=np.int64)
+    cols = np.ascontiguousarray(cols, dtype=np.int64)
+    if dim * dim * rows.size >= np.iinfo(PETSc.IntType).max:
+        raise GimpxError(f"the matrix has {dim * dim * rows.size} nonzeros, more than PETSc's "
+                         f"{np.dtype(PETSc.IntType).name} indices hold: build PETSc with 64-bit "
+                         "indices or run on more MPI processes.")
+    if not use_compiled(rows.size, compiled):
+        out = csr_pattern_numpy(rows, cols, node_of_lattice, dim, n_nodes)
+        return (out[0].astype(PETSc.IntType), out[1].astype(PETSc.IntType), *out[2:])
+    if rows.size > 1 and np.any(rows[1:] < rows[:-1]):
+        raise GimpxError("csr_pattern needs the pairs in row order (as NodePairPattern "
+                         "numbers them).")
+    indptr = np.empty(n_nodes * dim + 1, dtype=PETSc.IntType)
+    indices = np.empty(dim * dim * rows.size, dtype=PETSc.IntType)
+    base = np.empty(rows.size, dtype=np.int64)
+    row_length = np.empty(rows.size, dtype=np.int64)
+    diagonal = np.full(n_nodes * dim, -1, dtype=np.int64)
+    _csr_pattern(rows, cols, np.ascontiguousarray(node_of_lattice, dtype=np.int64), dim,
+                 n_nodes, indptr, indices, base, row_length, diagonal)
+    if np.any(diagonal < 0):
+        raise GimpxError("csr_pattern needs the diagonal pair of every node "
+                         "(NodePairPattern(..., diagonal=True)).")
+    return indptr, indices, base, row_length, diagonal
+
+
+def pairs_to_csr_numpy(values, base, row_length, out) -> npt.NDArray[np.float64]:
+    """Pair blocks (P, d, d) written into the CSR values ``out`` (:func:`csr_pattern`):
+    out[base[p] + i row_length[p] + j] = values[p, i, j] (numpy reference)."""
+    d = values.shape[1]
+    comp = np.arange(d)
+    where = base[:, None, None] + comp[:, None] * row_length[:, None, None] + comp
+    out[where.ravel()] = values.ravel()
+    return out
+
+
+def pairs_to_csr(values, base, row_length, out,
+                 compiled: bool | None = None) -> npt.NDArray[np.float64]:
+    """:func:`pairs_to_csr_numpy`, compiled for large problems."""
+    if not use_compiled(values.shape[0], compiled):
+        return pairs_to_csr_numpy(values, base, row_length, out)
+    _pairs_to_csr(values, base, row_length, out)
+    return out
+
+
+if numba is not None:
+
+    @numba.njit(cache=True)
+    def _mark_pairs(row_key, pair_delta, zero, number, position):  # pragma: no cover
+        """number[r, t]: the pair of mark (r, t) (-1: none); position[g, a, b]; returns the
+        number of pairs (:func:`mark_pairs_numpy`)."""
+        n_rows, n_delta = number.shape
+        g_count, nn = row_key.shape
+        number[:] = -1
+        for g in range(g_count):
+            for a in range(nn):
+                r = row_key[g, a]
+                for b in range(nn):
+                    number[r, pair_delta[a, b]] = 0
+        if zero >= 0:
+            for r in range(n_rows):
+                number[r, zero] = 0
+        size = 0
+        for r in range(n_rows):
+            for t in range(n_delta):
+                if number[r, t] == 0:
+                    number[r, t] = size
+                    size += 1
+        for g in range(g_count):
+            for a in range(nn):
+                r = row_key[g, a]
+                for b in range(nn):
+                    position[g, a, b] = number[r, pair_delta[a, b]]
+        return size
+
+    @numba.njit(cache=True)
+    def _pair_list(number, row_idx, t_idx):  # pragma: no cover - compiled
+        n_rows, n_delta = number.shape
+        for r in range(n_rows):
+            for t in range(n_delta):
+                p = number[r, t]
+                if p >= 0:
+                    row_idx[p] = r
+                    t_idx[p] = t
+
+    @numba.njit(cache=True)
+    def _csr_pattern(rows, cols, node_of_lattice, d, n_nodes, indptr, indices, base,
+                     row_length, diagonal):  # pragma: no cover - compiled
+        """:func:`csr_pattern_numpy` for pairs in row order (each lattice row's pairs
+        contiguous): row lengths, then per row its column nodes sorted (insertion, a few
+        dozen) and its entries written in one contiguous piece."""
+        n_pairs = rows.size
+        count = np.zeros(n_nodes, dtype=np.int64)
+        for p in range(n_pairs):
+            count[node_of_lattice[rows[p]]] += 1
+        node_ptr = np.zeros(n_nodes + 1, dtype=np.int64)
+        for n in range(n_nodes):
+            node_ptr[n + 1] = node_ptr[n] + count[n]
+            for i in range(d):
+                indptr[n * d + i] = d * d * node_ptr[n] + i * d * count[n]
+        indptr[n_nodes * d] = d * d * node_ptr[n_nodes]
+        column = np.empty(64, dtype=np.int64)
+        pair = np.empty(64, dtype=np.int64)
+        lo = 0
+        while lo < n_pairs:
+            hi = lo + 1
+            while hi < n_pairs and rows[hi] == rows[lo]:
+                hi += 1
+            m = hi - lo
+            if m > column.size:
+                column = np.empty(2 * m, dtype=np.int64)
+                pair = np.empty(2 * m, dtype=np.int64)
+            for q in range(m):  # insertion by column node
+                c = node_of_lattice[cols[lo + q]]
+                k = q
+                while k > 0 and column[k - 1] > c:
+                    column[k] = column[k - 1]
+                    pair[k] = pair[k - 1]
+                    k -= 1
+                column[k] = c
+                pair[k] = lo + q
+            n = node_of_lattice[rows[lo]]
+            start = d * d * node_ptr[n]
+            for k in range(m):
+                b = start + d * k
+                base[pair[k]] = b
+                row_length[pair[k]] = d * m
+                for i in range(d):
+                    for j in range(d):
+                        indices[b + i * d * m + j] = column[k] * d + j
+                if column[k] == n:
+                    for i in range(d):
+                        diagonal[n * d + i] = b + i * (d * m + 1)
+            lo = hi
+
+    @numba.njit(cache=True)
+    def _pairs_to_csr(values, base, row_length, out):  # pragma: no cover - compiled
+        d = values.shape[1]
+        for p in range(values.shape[0]):
+            b, m = base[p], row_length[p]
+            for i in range(d):
+                for j in range(d):
+                    out[b + i * m + j] = values[p, i, j]

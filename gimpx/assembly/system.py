@@ -4,6 +4,11 @@ The COO pattern of a load step (every particle's stencil dofs, the constant bloc
 stabilising terms, the coupled blocks of a second field, and the diagonal of every owned dof)
 is given to PETSc once (``setPreallocationCOO``); each Newton iteration only inserts values
 (``setValuesCOO``), which PETSc sums, including rows owned by other ranks.
+
+On one process, with the displacement field alone and no constant blocks, the matrix is
+instead PETSc's AIJ on gimpx's own CSR arrays (``createAIJWithArrays``: the exact row lengths
+and column indices of the node pairs, :func:`gimpx.assembly.pattern.csr_pattern`, no sorting of
+COO entries); each Newton iteration writes the pair blocks into its values in place.
 """
 
 from __future__ import annotations
@@ -13,7 +18,13 @@ import numpy.typing as npt
 
 from gimpx._dolfinx import MPI, PETSc, dolfinx
 from gimpx.assembly.kernels import dof_vector, force_vector
-from gimpx.assembly.pattern import NodePairPattern, PairBlocks, combined_numbering
+from gimpx.assembly.pattern import (
+    NodePairPattern,
+    PairBlocks,
+    combined_numbering,
+    csr_pattern,
+    pairs_to_csr,
+)
 from gimpx.errors import GimpxError
 from gimpx.grid import BackgroundGrid
 from gimpx.stencil import Stencil
@@ -53,13 +64,17 @@ class StencilAssembler:
         self.group_starts = np.r_[0, np.flatnonzero(np.diff(sorted_key)) + 1, n].astype(np.int64)
         if n == 0:  # a rank that holds no particles (MPI): no groups
             self.group_starts = np.zeros(1, dtype=np.int64)
+        sets = [] if extra is None else [extra] if isinstance(extra, tuple) else list(extra)
+        #: the matrix is the CSR of the node pairs (one process, displacement only, no
+        #: constant blocks); otherwise PETSc's COO assembly
+        self.csr = (self.comm.size == 1 and hermite is None
+                    and not any(nodes.size for nodes, _ in sets))
         self.pairs = NodePairPattern(grid, key[self.order[self.group_starts[:-1]]],
-                                     stencil.widths)
+                                     stencil.widths, diagonal=self.csr)
         self.node_of_lattice = grid.node_of_lattice
         # constant blocks of stabilising effects: (node blocks (M, m), matrices (M, md, md))
         # constant blocks (of stabilising or elastic-support terms): a list of (node blocks
         # (M, m), matrices (M, m d, m d)), each set with its own m
-        sets = [] if extra is None else [extra] if isinstance(extra, tuple) else list(extra)
         self.extra_sets: list[tuple[npt.NDArray[np.int64], npt.NDArray[np.float64]]] = []
         for nodes, values in sets:
             if nodes.size:
@@ -137,7 +152,11 @@ class StencilAssembler:
     # -- matrix -------------------------------------------------------------------------------
     def _create_matrix(self, coupled: npt.NDArray[np.int64]) -> None:
         """COO pattern: every particle's displacement block, the coupled blocks of the groups
-        ``coupled`` (:meth:`_coupled_groups`), and the diagonal of every owned row."""
+        ``coupled`` (:meth:`_coupled_groups`), and the diagonal of every owned row (or the CSR
+        matrix of the pairs, :meth:`_create_csr_matrix`)."""
+        if self.csr:
+            self._create_csr_matrix()
+            return
         d = self.dim
         comp = np.arange(d)
         row_nodes = self.node_of_lattice[self.pairs.rows]
@@ -179,6 +198,23 @@ class StencilAssembler:
             self.coupled_slot[coupled] = np.arange(coupled.size)
             ne, nh = self.coupled_u.shape[1], self.coupled_l.shape[1]
             self._coupled_size = coupled.size * (2 * ne * nh + nh * nh)
+
+    def _create_csr_matrix(self) -> None:
+        """The AIJ matrix on the CSR arrays of the node pairs (their diagonals included):
+        exact row lengths and column indices, values in ``self._csr_values`` (PETSc uses the
+        arrays themselves, :func:`gimpx.assembly.pattern.csr_pattern`)."""
+        d = self.dim
+        if not np.array_equal(self.global_dofs, np.arange(self.n_nodes * d)):
+            raise GimpxError("the CSR matrix needs the serial numbering of the dofs.")
+        (indptr, indices, self._csr_base, self._csr_row_length,
+         self._csr_diagonal) = csr_pattern(self.pairs.rows, self.pairs.cols,
+                                           self.node_of_lattice, d, self.n_nodes)
+        self._csr_values = np.zeros(indices.size)
+        self._csr_arrays = (indptr, indices, self._csr_values)  # PETSc holds no copy
+        n = self.n_nodes * d
+        self.matrix = PETSc.Mat().createAIJWithArrays((n, n), self._csr_arrays, bsize=d,
+                                                      comm=self.comm)
+        self._values = np.empty(self.pairs.size * d * d)
 
     def group_stiffness(self, gradients, tangent, volume) -> PairBlocks:
         """The displacement block (eq 14) summed per stencil group and onto the unique node
@@ -235,6 +271,11 @@ class StencilAssembler:
                 head[...] = local.values
         else:
             self.pairs.sum_blocks(local, d, out=head)
+        if self.csr:
+            pairs_to_csr(head, self._csr_base, self._csr_row_length, self._csr_values)
+            self._csr_values[self._csr_diagonal] += diagonal
+            self.matrix.stateIncrease()  # the values changed in place
+            return self.matrix
         parts = []
         for _, values in self.extra_sets:
             parts.append(values.ravel())

@@ -1,0 +1,123 @@
+"""The node-pair pattern by lattice arithmetic and its CSR matrix: the compiled kernels equal
+their numpy references, and the CSR matrix holds exactly the dof pairs some point couples."""
+
+import numpy as np
+import pytest
+
+import gimpx
+from gimpx._dolfinx import PETSc
+from gimpx.assembly import StencilAssembler, particle_stiffness
+from gimpx.assembly import pattern as pattern_module
+from gimpx.assembly.pattern import NodePairPattern, csr_pattern, mark_pairs, pairs_to_csr
+
+pytest.importorskip("numba")
+
+CASES = [([9], "mpm", 0.3), ([7, 6], "mpm", 0.3), ([7, 6], "ugimp", 0.24),
+         ([3, 9], "ugimp", 0.6), ([4, 3, 4], "mpm", 0.3), ([4, 3, 4], "ugimp", 0.3)]
+
+
+def random_points(rng, grid, n, max_half_width):
+    dim = grid.dim
+    hw = rng.uniform(0.01, max_half_width, (n, dim)) * grid.spacing
+    x = grid.lower + rng.uniform(0, 1, (n, dim)) * (grid.upper - grid.lower)
+    return gimpx.MaterialPoints(x=x, half_width=hw, volume=rng.uniform(0.5, 1, n), mass=1.0)
+
+
+def setup(rng, cells, scheme, max_half_width, n=300):
+    dim = len(cells)
+    grid = gimpx.BackgroundGrid.box([0.0] * dim, [1.0] * dim, cells)
+    points = random_points(rng, grid, n, max_half_width)
+    return grid, points, gimpx.build_stencil(grid, points, scheme)
+
+
+def starts_of(stencil):
+    return np.unique(stencil.lattice[:, 0])
+
+
+@pytest.mark.parametrize("cells, scheme, max_half_width", CASES)
+def test_compiled_pattern_equals_the_numpy_reference(rng, cells, scheme, max_half_width):
+    grid, _, stencil = setup(rng, cells, scheme, max_half_width)
+    for diagonal in (False, True):
+        fast = NodePairPattern(grid, starts_of(stencil), stencil.widths, diagonal, True)
+        slow = NodePairPattern(grid, starts_of(stencil), stencil.widths, diagonal, False)
+        np.testing.assert_array_equal(fast.position, slow.position)
+        np.testing.assert_array_equal(fast.rows, slow.rows)
+        np.testing.assert_array_equal(fast.cols, slow.cols)
+        np.testing.assert_array_equal(fast.slabs, slow.slabs)
+    n_nodes = grid.node_of_lattice.size
+    d = grid.dim
+    fast = csr_pattern(slow.rows, slow.cols, grid.node_of_lattice, d, n_nodes, True)
+    slow_csr = csr_pattern(slow.rows, slow.cols, grid.node_of_lattice, d, n_nodes, False)
+    for a, b in zip(fast, slow_csr, strict=True):
+        np.testing.assert_array_equal(a, b)
+    values = rng.standard_normal((slow.size, d, d))
+    out_fast = pairs_to_csr(values, fast[2], fast[3], np.zeros(fast[1].size), True)
+    out_slow = pairs_to_csr(values, fast[2], fast[3], np.zeros(fast[1].size), False)
+    np.testing.assert_array_equal(out_fast, out_slow)
+
+
+@pytest.mark.parametrize("cells, scheme, max_half_width", CASES)
+def test_csr_pattern_holds_exactly_the_coupled_dof_pairs(rng, cells, scheme, max_half_width):
+    """Independent reference: the set of (row dof, column dof) of every point's stencil,
+    plus every diagonal; each CSR row sorted, each pair's block where ``base`` says."""
+    grid, _, stencil = setup(rng, cells, scheme, max_half_width)
+    pairs = NodePairPattern(grid, starts_of(stencil), stencil.widths, diagonal=True)
+    d, n_nodes = grid.dim, grid.node_of_lattice.size
+    for compiled in (True, False):
+        indptr, indices, base, length, diag = csr_pattern(
+            pairs.rows, pairs.cols, grid.node_of_lattice, d, n_nodes, compiled)
+        dofs = (stencil.nodes[:, :, None] * d + np.arange(d)).reshape(len(stencil.nodes), -1)
+        expected = {(int(r), int(c)) for row in dofs for r in row for c in row}
+        expected |= {(i, i) for i in range(n_nodes * d)}
+        got = {(r, int(c)) for r in range(n_nodes * d) for c in indices[indptr[r]:indptr[r + 1]]}
+        assert got == expected
+        assert all(np.all(np.diff(indices[indptr[r]:indptr[r + 1]]) > 0)
+                   for r in range(n_nodes * d))
+        np.testing.assert_array_equal(indices[diag], np.arange(n_nodes * d))
+        rn = grid.node_of_lattice[pairs.rows]
+        cn = grid.node_of_lattice[pairs.cols]
+        for i in range(d):
+            for j in range(d):
+                at = base + i * length + j
+                assert np.all(indices[at] == cn * d + j)
+                assert np.all((at >= indptr[rn * d + i]) & (at < indptr[rn * d + i + 1]))
+
+
+def test_mark_pairs_numbers_marks_row_by_row():
+    """A hand-made case: rows 0 and 2 of three, deltas {0, 1}; row 1 only by its diagonal."""
+    row_key = np.array([[0, 2]])
+    pair_delta = np.array([[0, 1], [1, 0]])
+    for compiled in (True, False):
+        position, rows, deltas = mark_pairs(row_key, pair_delta, 3, 2, -1, compiled)
+        np.testing.assert_array_equal(rows, [0, 0, 2, 2])
+        np.testing.assert_array_equal(deltas, [0, 1, 0, 1])
+        np.testing.assert_array_equal(position, [[[0, 1], [3, 2]]])
+        position, rows, deltas = mark_pairs(row_key, pair_delta, 3, 2, 0, compiled)
+        np.testing.assert_array_equal(rows, [0, 0, 1, 2, 2])
+        np.testing.assert_array_equal(position, [[[0, 1], [4, 3]]])
+
+
+def test_serial_assembler_builds_the_csr_matrix_with_the_particle_sum(rng, monkeypatch):
+    """On one process without constant blocks the matrix is the CSR of the pairs (no COO),
+    with the plain sum of the particle matrices (eq 14) plus the added diagonal; its nonzeros
+    are exactly the coupled dofs and every diagonal."""
+    monkeypatch.setattr(pattern_module, "use_compiled", lambda n, c, small=0: True)
+    grid, points, stencil = setup(rng, [6, 5], "ugimp", 0.3, n=200)
+    asm = StencilAssembler(grid, stencil)
+    assert asm.csr
+    d = grid.dim
+    tangent = rng.uniform(-1, 1, (points.count, d, d, d, d))
+    k = particle_stiffness(stencil.gradients, tangent, points.volume)
+    reference = np.zeros((asm.n_nodes * d,) * 2)
+    for p in range(points.count):
+        reference[np.ix_(asm.local_dofs[p], asm.local_dofs[p])] += k[p]
+    diagonal = rng.uniform(1, 2, asm.n_owned_nodes * d)
+    reference[np.diag_indices_from(reference)] += diagonal
+    for _ in range(2):  # values written again in place
+        matrix = asm.assemble_matrix(asm.group_stiffness(stencil.gradients, tangent,
+                                                         points.volume), diagonal)
+        dense = matrix.convert("dense", PETSc.Mat()).getDenseArray()
+        assert np.abs(dense - reference).max() < 1e-13 * np.abs(reference).max()
+    assert matrix.getType() == PETSc.Mat.Type.SEQAIJ
+    assert matrix.getInfo()["nz_used"] == asm.pairs.size * d * d
+    asm.destroy()
