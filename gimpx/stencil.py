@@ -19,6 +19,7 @@ from gimpx.basis.gimp import (
     stencil_width,
     tensor_weights,
 )
+from gimpx.dispatch import numba, use_compiled
 from gimpx.errors import GimpxError
 from gimpx.grid import BackgroundGrid
 from gimpx.points import MaterialPoints
@@ -150,9 +151,10 @@ def build_stencil(grid: BackgroundGrid, points: MaterialPoints, scheme: str) -> 
 
 
 def _local_stencil(grid: BackgroundGrid, points: MaterialPoints, scheme: str,
-                   a_max: float) -> Stencil:
+                   a_max: float, compiled: bool | None = None) -> Stencil:
     """The stencils of this rank's points; ``a_max``: the largest domain half-width in cells
-    over all ranks (it sets the stencil width)."""
+    over all ranks (it sets the stencil width). ``compiled``: the compiled kernel
+    (:func:`_weigh`, one pass over the points) or the numpy reference; None: by size."""
     if scheme not in SCHEMES:
         raise GimpxError(f"unknown scheme '{scheme}'; use one of {', '.join(SCHEMES)}.")
     s = grid.to_grid_units(points.x)
@@ -161,6 +163,8 @@ def _local_stencil(grid: BackgroundGrid, points: MaterialPoints, scheme: str,
     if scheme != "mpm" and np.any(a <= 0.0):
         raise GimpxError("GIMP needs positive domain half-widths; use scheme 'mpm' for points.")
     widths = [min(width, int(n) + 1) for n in grid.cells]
+    if use_compiled(points.count, compiled):
+        return _compiled_stencil(grid, points, scheme, s, a, widths)
     starts, w1, g1 = [], [], []
     for axis in range(grid.dim):
         n_cells = int(grid.cells[axis])
@@ -177,15 +181,128 @@ def _local_stencil(grid: BackgroundGrid, points: MaterialPoints, scheme: str,
     lattice = grid.lattice_flat(ijk)
     nodes = grid.node_of_lattice[lattice]
     if np.any(nodes < 0):
-        layers = grid.ghost_layers
-        raise GimpxError(
-            f"a particle stencil reaches grid nodes beyond this rank's {layers} ghost layer(s) "
-            "of cells (particle domains larger than the ghost layers, or a mesh partitioned "
-            "without ghost cells): build the grid with BackgroundGrid.box(..., ghost_layers="
-            f"{layers + 1}) (TOML: grid.ghost_layers = {layers + 1})."
-        )
+        raise _beyond_ghosts(grid)
     n_nodes = grid.space.dofmap.index_map.size_local + grid.space.dofmap.index_map.num_ghosts
     node_volume = np.bincount(
         nodes.ravel(), weights=(weights * points.volume[:, None]).ravel(), minlength=n_nodes
     )
     return Stencil(scheme, widths, lattice, nodes, weights, gradients, node_volume)
+
+
+def _beyond_ghosts(grid: BackgroundGrid) -> GimpxError:
+    """The error of a stencil that reaches nodes this rank does not hold."""
+    layers = grid.ghost_layers
+    return GimpxError(
+        f"a particle stencil reaches grid nodes beyond this rank's {layers} ghost layer(s) "
+        "of cells (particle domains larger than the ghost layers, or a mesh partitioned "
+        "without ghost cells): build the grid with BackgroundGrid.box(..., ghost_layers="
+        f"{layers + 1}) (TOML: grid.ghost_layers = {layers + 1})."
+    )
+
+
+def _compiled_stencil(grid: BackgroundGrid, points: MaterialPoints, scheme: str,
+                      s: npt.NDArray[np.float64], a: npt.NDArray[np.float64],
+                      widths: list[int]) -> Stencil:
+    """The numpy path of :func:`_local_stencil` in one compiled pass over the points
+    (:func:`_weigh`): the same starts, weights (eqs 1, 3, 5), gradients (eqs 2, 4), lattice
+    and local nodes, and node volumes."""
+    n, d = s.shape
+    nn = int(np.prod(widths))
+    n_nodes = grid.space.dofmap.index_map.size_local + grid.space.dofmap.index_map.num_ghosts
+    weights = np.empty((n, nn))
+    gradients = np.empty((n, nn, d))
+    lattice = np.empty((n, nn), dtype=np.int64)
+    nodes = np.empty((n, nn), dtype=np.int64)
+    node_volume = np.zeros(n_nodes)
+    missing = _weigh(np.ascontiguousarray(s), np.ascontiguousarray(a), scheme == "mpm",
+                     np.asarray(widths, dtype=np.int64), np.asarray(grid.cells, dtype=np.int64),
+                     np.asarray(grid.spacing, dtype=float),
+                     np.asarray(grid.nodes_per_axis, dtype=np.int64),
+                     np.ascontiguousarray(grid.node_of_lattice, dtype=np.int64),
+                     np.ascontiguousarray(points.volume, dtype=float),
+                     weights, gradients, lattice, nodes, node_volume)
+    if missing:
+        raise _beyond_ghosts(grid)
+    return Stencil(scheme, widths, lattice, nodes, weights, gradients, node_volume)
+
+
+if numba is not None:
+
+    @numba.njit(cache=True)
+    def _antiderivative(t):  # pragma: no cover - compiled
+        """gimpx.basis.gimp.hat_antiderivative of one value."""
+        t = min(max(t, -1.0), 1.0)
+        if t < 0.0:
+            return 0.5 * (t + 1.0) ** 2
+        return 1.0 - 0.5 * (1.0 - t) ** 2
+
+    @numba.njit(cache=True)
+    def _hat(t):  # pragma: no cover - compiled
+        return max(0.0, 1.0 - abs(t))
+
+    @numba.njit(cache=True)
+    def _weigh(s, a, mpm, widths, cells, spacing, nodes_per_axis, node_of_lattice, volume,
+               weights, gradients, lattice, nodes, node_volume):  # pragma: no cover
+        """Per point: the stencil start per axis (:func:`stencil_start`), the 1D weights and
+        gradients (:func:`gimp_weights_1d`, divided by the spacing), their tensor products
+        (:func:`tensor_weights`, axis 0 fastest), the lattice and local nodes and the node
+        volumes sum_p S_vp v_p. Returns the number of stencil nodes this rank does not
+        hold."""
+        n, d = s.shape
+        w_max = 0
+        for axis in range(d):
+            w_max = max(w_max, widths[axis])
+        w1 = np.empty((d, w_max))
+        g1 = np.empty((d, w_max))
+        start = np.empty(d, dtype=np.int64)
+        nn = weights.shape[1]
+        missing = 0
+        for p in range(n):
+            for axis in range(d):
+                w = widths[axis]
+                sp, ap = s[p, axis], a[p, axis]
+                first = np.floor(sp) if mpm else np.floor(max(sp - ap, 0.0))
+                last_start = max(cells[axis] + 1 - w, 0)
+                st = min(max(np.int64(first), 0), last_start)
+                start[axis] = st
+                if mpm:
+                    for k in range(w):
+                        w1[axis, k] = _hat(sp - (st + k))
+                        g1[axis, k] = (-1.0 if k == 0 else 1.0) / spacing[axis]
+                else:
+                    lo = max(sp - ap, 0.0)
+                    hi = min(sp + ap, float(cells[axis]))
+                    inv = 1.0 / (hi - lo)
+                    for k in range(w):
+                        node = st + k
+                        t_lo, t_hi = lo - node, hi - node
+                        w1[axis, k] = (_antiderivative(t_hi) - _antiderivative(t_lo)) * inv
+                        g1[axis, k] = (_hat(t_hi) - _hat(t_lo)) * inv / spacing[axis]
+            for k in range(nn):
+                rest = k
+                flat = 0
+                stride = 1
+                weight = 1.0
+                for axis in range(d):
+                    i = rest % widths[axis]
+                    rest //= widths[axis]
+                    weight *= w1[axis, i]
+                    flat += (start[axis] + i) * stride
+                    stride *= nodes_per_axis[axis]
+                weights[p, k] = weight
+                for j in range(d):
+                    rest = k
+                    value = 1.0
+                    for axis in range(d):
+                        i = rest % widths[axis]
+                        rest //= widths[axis]
+                        value *= g1[axis, i] if axis == j else w1[axis, i]
+                    gradients[p, k, j] = value
+                lattice[p, k] = flat
+                node = node_of_lattice[flat]
+                nodes[p, k] = node
+                if node < 0:
+                    missing += 1
+                else:
+                    node_volume[node] += weight * volume[p]
+        return missing
