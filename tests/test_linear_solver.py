@@ -51,7 +51,7 @@ def spd_solve(ksp, matrix, rhs_values):
 def test_defaults_are_mumps_lu():
     ksp = create_ksp(MPI.COMM_SELF, {})
     assert describe_ksp(ksp) == {"ksp_type": "preonly", "pc_type": "lu",
-                                 "factor_solver_type": "mumps"}
+                                 "factor_solver_type": "mumps", "choice": "default MUMPS LU"}
 
 
 def test_global_option_reaches_the_ksp_and_survives_the_defaults(global_options):
@@ -73,7 +73,7 @@ def test_global_pc_type_drops_the_direct_solver_defaults(global_options):
 def test_scene_options_override_the_defaults_and_leave_the_database(global_options):
     ksp = create_ksp(MPI.COMM_SELF, {"pc_factor_mat_solver_type": "petsc"})
     assert describe_ksp(ksp) == {"ksp_type": "preonly", "pc_type": "lu",
-                                 "factor_solver_type": "petsc"}
+                                 "factor_solver_type": "petsc", "choice": "default MUMPS LU"}
     ksp = create_ksp(MPI.COMM_SELF, {"ksp_type": "cg", "pc_type": "jacobi"})
     assert (ksp.getType(), ksp.getPC().getType()) == ("cg", "jacobi")
     assert gimpx_options(global_options) == {}
@@ -85,7 +85,8 @@ def test_command_line_overrides_the_scene(global_options):
     ksp = create_ksp(MPI.COMM_SELF, {"ksp_type": "cg", "pc_type": "jacobi", "ksp_rtol": 1e-9,
                                      "ksp_max_it": 33})
     assert describe_ksp(ksp) == {"ksp_type": "gmres", "pc_type": "jacobi", "rtol": 1e-4,
-                                 "atol": 1e-50, "max_it": 33}
+                                 "atol": 1e-50, "max_it": 33,
+                                 "choice": "the user's options (pc_type set)"}
     assert gimpx_options(global_options) == {"gimpx_ksp_type": "gmres",
                                              "gimpx_ksp_rtol": "1e-4"}
 
@@ -111,7 +112,8 @@ def test_real_command_line_reaches_the_ksp(tmp_path):
                           "-gimpx_pc_type", "gamg"], capture_output=True, text=True, env=env,
                          timeout=120, check=True)
     assert json.loads(run.stdout.strip().splitlines()[-1]) == {
-        "ksp_type": "cg", "pc_type": "gamg", "rtol": 1e-9, "atol": 1e-50, "max_it": 10000}
+        "ksp_type": "cg", "pc_type": "gamg", "rtol": 1e-9, "atol": 1e-50, "max_it": 10000,
+        "choice": "the user's options (pc_type set)"}
 
 
 # -- unused and unknown options ------------------------------------------------------------------
@@ -165,7 +167,8 @@ def test_describe_cg_gamg():
     ksp = create_ksp(MPI.COMM_SELF, {"ksp_type": "cg", "pc_type": "gamg", "ksp_rtol": 1e-7,
                                      "ksp_max_it": 50})
     assert describe_ksp(ksp) == {"ksp_type": "cg", "pc_type": "gamg", "rtol": 1e-7,
-                                 "atol": 1e-50, "max_it": 50}
+                                 "atol": 1e-50, "max_it": 50,
+                                 "choice": "the user's options (pc_type set)"}
 
 
 def test_cg_iterations_equal_the_number_of_distinct_eigenvalues():

@@ -53,6 +53,7 @@ class StencilAssembler:
         self.dim = d
         self.comm = grid.comm
         self.index_map = imap
+        self.space = grid.space
         self.n_owned_nodes = imap.size_local
         self.n_nodes = imap.size_local + imap.num_ghosts
         n, nn = stencil.nodes.shape

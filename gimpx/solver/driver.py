@@ -171,7 +171,6 @@ class Solver:
         self.pattern_reuses = 0
         self._kept: StencilAssembler | None = None
         self._kept_key = None
-        self._ksp = self.linear.ksp
         if not self.points.state:
             self.points.state = self.material.initial_state(self.points.count)
         self.fields = {}
@@ -184,6 +183,7 @@ class Solver:
         if len(self.fields) > 1:
             raise GimpxError(f"a run holds one extra unknown field; these terms bring "
                              f"{sorted(self.fields)}: list one of them.")
+        self._ksp = self.linear.ksp
 
     # -- PETSc objects ------------------------------------------------------------------------
     @property
@@ -191,11 +191,39 @@ class Solver:
         """The linear solver actually used: KSP and PC types, factor package, tolerances."""
         return self._description
 
+    def linear_problem(self) -> dict:
+        """The size and kind of the linear systems, from which the default linear solver is
+        chosen (:func:`gimpx.solver.linear.default_solver`): ``dofs`` (displacement unknowns,
+        all ranks), ``dim``, ``spd`` and, when not, ``why_not_spd``.
+
+        The system is taken as symmetric positive definite only for linear elasticity at
+        small strain, with the displacement the only unknown field and gimpx's own terms
+        (plasticity can make the tangent indefinite, non-associated flow non-symmetric,
+        finite strain adds a geometric stiffness that compression makes indefinite, and the
+        gradient model's multiplier field makes the system a saddle point)."""
+        from gimpx.materials.linear_elastic import LinearElastic
+
+        reasons = []
+        if not isinstance(self.material, LinearElastic):
+            reasons.append(f"material {type(self.material).__name__}")
+        if self.scene.finite_strain:
+            reasons.append("finite strain")
+        if self.fields:
+            reasons.append(f"the extra field {', '.join(sorted(self.fields))}")
+        own = [type(t).__name__ for t in self.terms
+               if not type(t).__module__.startswith("gimpx.")]
+        if own:
+            reasons.append(f"the user's terms {', '.join(own)}")
+        dofs = int(self.grid.space.dofmap.index_map.size_global * self.grid.dim)
+        return {"dofs": dofs, "dim": self.grid.dim, "spd": not reasons,
+                "why_not_spd": ", ".join(reasons)}
+
     @property
     def linear(self) -> LinearSolver:
         """The run's linear solver (created on first use, again after :meth:`close`)."""
         if self._linear is None:
-            self._linear = LinearSolver(self.grid.comm, self.settings.petsc_options)
+            self._linear = LinearSolver(self.grid.comm, self.settings.petsc_options,
+                                        self.linear_problem())
             self._ksp = self._linear.ksp
             self._description = self._linear.description
         return self._linear

@@ -7,9 +7,13 @@ options prefix (``gimpx_``). Three sources are merged, highest precedence first:
    ``PETSC_OPTIONS`` environment variable, or ``PETSc.Options()["gimpx_ksp_type"] = "cg"``
    set before the solver is created;
 2. the scene's ``[solver] petsc_options`` table (keys without the prefix);
-3. the defaults, a MUMPS LU factorisation (:data:`DEFAULT_PETSC_OPTIONS`), applied only when
-   neither of the above picks a preconditioner (``pc_type``), and then key by key only where
-   neither sets that key.
+3. the defaults, applied only when neither of the above picks a preconditioner (``pc_type``),
+   and then key by key only where neither sets that key: a MUMPS LU factorisation
+   (:data:`DEFAULT_PETSC_OPTIONS`), or, when neither source picks the Krylov method or the
+   preconditioner and the system is a symmetric positive definite displacement system (linear
+   elasticity at small strain, no extra field) of at least :data:`ITERATIVE_FROM` unknowns,
+   CG + GAMG with the rigid-body near-nullspace (:data:`ITERATIVE_PETSC_OPTIONS`,
+   :func:`default_solver`). The KSP records which and why (:func:`describe_ksp`, ``choice``).
 
 No source overwrites a higher one. The scene's options (and the defaults) are removed from the
 global database once the KSP has read them, so that they do not leak into another solver; the
@@ -32,6 +36,8 @@ import logging
 import sys
 from collections.abc import Mapping, Sequence
 
+import numpy as np
+
 from gimpx._dolfinx import MPI, PETSc
 from gimpx.errors import GimpxError
 
@@ -43,10 +49,62 @@ DEFAULT_PETSC_OPTIONS = {
     "pc_factor_mat_solver_type": "mumps",
 }
 
+#: CG + GAMG (with the rigid-body modes as near-nullspace, :func:`rigid_body_modes`) for large
+#: symmetric positive definite displacement systems; the residual norm is the true one, so that
+#: one solve of an elastic step meets Newton's tolerance; the aggregation threshold 0.02 (weak
+#: couplings of the wide GIMP stencils dropped from the aggregation graph) took 20-40 % fewer
+#: iterations and 15-20 % less time than PETSc's 0 on the elastic block of
+#: benchmarks/solver_crossover.py
+ITERATIVE_PETSC_OPTIONS = {
+    "ksp_type": "cg",
+    "pc_type": "gamg",
+    "ksp_rtol": 1e-10,
+    "ksp_norm_type": "unpreconditioned",
+    "pc_gamg_threshold": 0.02,
+}
+
+#: unknowns from which CG + GAMG beats MUMPS LU on one elastic load step, per dimension; None:
+#: always direct. Measured by ``benchmarks/solver_crossover.py`` (benchmarks/results/
+#: solver_crossover.json, CPU time of the whole step, uGIMP): in 2D LU was 2 % faster at
+#: 66 248 unknowns and GAMG 10 % faster at 132 098; in 3D LU 21 % faster at 14 739 and GAMG
+#: 17 % faster at 27 783. Above the crossover GAMG also needs far less memory.
+ITERATIVE_FROM: dict[int, int | None] = {1: None, 2: 100_000, 3: 20_000}
+
+
+def default_solver(dofs: int, dim: int, spd: bool, why_not_spd: str = "") -> tuple[dict, str]:
+    """The default linear solver of a system and the reason, in words.
+
+    Args:
+        dofs: the number of unknowns (all ranks).
+        dim: the spatial dimension.
+        spd: whether the system is known to be symmetric positive definite and of the
+            displacement alone (CG needs symmetry and definiteness; GAMG's rigid-body
+            near-nullspace the displacement).
+        why_not_spd: what makes it not so (for the reason).
+
+    Returns:
+        The options (:data:`ITERATIVE_PETSC_OPTIONS` or :data:`DEFAULT_PETSC_OPTIONS`) and
+        the reason.
+    """
+    limit = ITERATIVE_FROM.get(dim)
+    if not spd:
+        return DEFAULT_PETSC_OPTIONS, (
+            f"default MUMPS LU: the system is not known to be symmetric positive definite "
+            f"({why_not_spd or 'not a linear-elastic displacement system'}), where CG + GAMG "
+            "may fail")
+    if limit is None or dofs < limit:
+        where = "in 1D" if limit is None else f"below the {dim}D crossover of {limit}"
+        return DEFAULT_PETSC_OPTIONS, f"default MUMPS LU: {dofs} unknowns, {where}"
+    return ITERATIVE_PETSC_OPTIONS, (
+        f"default CG + GAMG with the rigid-body near-nullspace: a symmetric positive definite "
+        f"displacement system of {dofs} unknowns, at least the {dim}D crossover of {limit}")
+
+
 # option families read by KSPSetFromOptions / PCSetFromOptions (checked at creation)
 _READ_AT_CREATION = ("ksp_", "pc_")
 _DEFERRED_ATTR = "gimpx_setup_options"
 _CHECKED_ATTR = "gimpx_setup_options_checked"
+_CHOICE_ATTR = "gimpx_solver_choice"
 
 # common option names, for the close-match suggestion of a misspelt key
 KNOWN_OPTIONS = (
@@ -142,7 +200,8 @@ def _unused_error(keys: Sequence[str], ksp: PETSc.KSP, when: str) -> GimpxError:
 
 
 def create_ksp(comm: MPI.Comm, petsc_options: Mapping[str, object] | None,
-               prefix: str = "gimpx_") -> PETSc.KSP:
+               prefix: str = "gimpx_", problem: Mapping[str, object] | None = None
+               ) -> PETSc.KSP:
     """A PETSc KSP configured from the user's global options, the scene's and the defaults.
 
     Precedence: command line / global options database (``-gimpx_<name>``, ``PETSC_OPTIONS``,
@@ -159,9 +218,12 @@ def create_ksp(comm: MPI.Comm, petsc_options: Mapping[str, object] | None,
         petsc_options: the scene's options, name (without prefix) -> value (str, number or
             bool; "" for a flag). None or {} for none.
         prefix: the options prefix of the KSP.
+        problem: ``{"dofs", "dim", "spd", "why_not_spd"}`` of the system
+            (:func:`default_solver`); None: the MUMPS defaults.
 
     Returns:
-        The KSP (operators not set).
+        The KSP (operators not set); ``describe_ksp(ksp)["choice"]`` says which source chose
+        the solver and why.
 
     Raises:
         GimpxError: a value that is not a string/number/bool, an unknown ``ksp_type`` or
@@ -178,13 +240,24 @@ def create_ksp(comm: MPI.Comm, petsc_options: Mapping[str, object] | None,
     values = {key: _as_option_value(key, value) for key, value in scene.items()}
     _insert_command_line(prefix)
     options = PETSc.Options()
-    user_global = {key for key in {*values, *DEFAULT_PETSC_OPTIONS}
+    user_global = {key for key in {*values, *DEFAULT_PETSC_OPTIONS, *ITERATIVE_PETSC_OPTIONS}
                    if options.hasName(prefix + key)}
     for key in sorted(user_global & set(values)):
         LOGGER.info("PETSc option %s%s = %s from the command line overrides the scene's %s",
                     prefix, key, options.getString(prefix + key), values[key])
     picks_pc = "pc_type" in values or "pc_type" in user_global
-    defaults = {} if picks_pc else DEFAULT_PETSC_OPTIONS
+    picks_ksp = "ksp_type" in values or "ksp_type" in user_global
+    if picks_pc:
+        defaults, choice = {}, "the user's options (pc_type set)"
+    elif picks_ksp or problem is None:
+        defaults = DEFAULT_PETSC_OPTIONS
+        choice = ("the user's ksp_type with the default MUMPS LU" if picks_ksp
+                  else "default MUMPS LU")
+    else:
+        defaults, choice = default_solver(int(problem["dofs"]), int(problem["dim"]),
+                                          bool(problem["spd"]),
+                                          str(problem.get("why_not_spd", "")))
+    LOGGER.info("linear solver: %s", choice)
     merged = {**defaults, **values}
     inserted = {key: value for key, value in merged.items() if key not in user_global}
     for key, types in (("ksp_type", PETSc.KSP.Type), ("pc_type", PETSc.PC.Type)):
@@ -210,6 +283,7 @@ def create_ksp(comm: MPI.Comm, petsc_options: Mapping[str, object] | None,
     if now:
         raise _unused_error(now, ksp, "when it was created")
     ksp.setAttr(_DEFERRED_ATTR, {key: inserted[key] for key in unused})
+    ksp.setAttr(_CHOICE_ATTR, choice)
     ksp.setAttr(_CHECKED_ATTR, False)
     return ksp
 
@@ -272,13 +346,57 @@ def describe_ksp(ksp: PETSc.KSP) -> dict:
     Returns:
         ``{"ksp_type", "pc_type"}`` plus ``"factor_solver_type"`` (e.g. "mumps") when the
         preconditioner is a factorisation (lu, cholesky, ilu, icc), and ``"rtol"``,
-        ``"atol"``, ``"max_it"`` when the KSP iterates (not preonly).
+        ``"atol"``, ``"max_it"`` when the KSP iterates (not preonly), and ``"choice"``: which
+        source chose the solver and why (:func:`create_ksp`).
     """
     pc = ksp.getPC()
     out: dict = {"ksp_type": str(ksp.getType()), "pc_type": str(pc.getType())}
+    choice = ksp.getAttr(_CHOICE_ATTR)
+    if choice is not None:
+        out["choice"] = str(choice)
     if out["pc_type"] in ("lu", "cholesky", "ilu", "icc"):
         out["factor_solver_type"] = str(pc.getFactorSolverType())
     if out["ksp_type"] != "preonly":
         rtol, atol, _divtol, max_it = ksp.getTolerances()
         out.update(rtol=float(rtol), atol=float(atol), max_it=int(max_it))
     return out
+
+
+def rigid_body_modes(coordinates, dim: int, template: PETSc.Vec) -> PETSc.NullSpace:
+    """The rigid-body modes of a displacement field, orthonormal, as PETSc's near-nullspace
+    (GAMG builds its coarse spaces from them).
+
+    Translations e_i and rotations (in 2D (-y, x); in 3D the three infinitesimal rotations
+    about the axes through the origin), on the owned nodes, orthonormalised by modified
+    Gram-Schmidt over all ranks.
+
+    Args:
+        coordinates: the owned nodes' coordinates (n_owned, >= dim), in the order of the
+            owned rows (node n: rows n d ... n d + d - 1).
+        dim: the spatial dimension.
+        template: a vector of the matrix's layout (its local size n_owned d).
+
+    Returns:
+        The near-nullspace (d (d + 1) / 2 vectors; 1 in 1D).
+    """
+    x = coordinates[:, :dim]  # (no centring per rank: the rotations must be global)
+    n = x.shape[0]
+    modes = []
+    for i in range(dim):
+        m = np.zeros((n, dim))
+        m[:, i] = 1.0
+        modes.append(m)
+    rotations = [(0, 1)] if dim == 2 else [(0, 1), (1, 2), (2, 0)] if dim == 3 else []
+    for a, b in rotations:
+        m = np.zeros((n, dim))
+        m[:, a], m[:, b] = -x[:, b], x[:, a]
+        modes.append(m)
+    vectors = []
+    for m in modes:
+        v = template.duplicate()
+        v.getArray()[:] = m.ravel()
+        for w in vectors:
+            v.axpy(-v.dot(w), w)
+        v.normalize()
+        vectors.append(v)
+    return PETSc.NullSpace().create(vectors=vectors, comm=template.getComm())

@@ -22,7 +22,7 @@ import numpy.typing as npt
 
 from gimpx._dolfinx import PETSc
 from gimpx.errors import ConvergenceError
-from gimpx.solver.linear import create_ksp, describe_ksp
+from gimpx.solver.linear import create_ksp, describe_ksp, rigid_body_modes
 from gimpx.solver.linear import solve as solve_linear
 from gimpx.solver.reduction import Reduction
 from gimpx.terms.base import Iterate, Residual, StepData, Tangent
@@ -40,8 +40,8 @@ class LinearSolver:
 
     prefix = "gimpx_"
 
-    def __init__(self, comm, petsc_options: dict) -> None:
-        self.ksp = create_ksp(comm, petsc_options, self.prefix)
+    def __init__(self, comm, petsc_options: dict, problem: dict | None = None) -> None:
+        self.ksp = create_ksp(comm, petsc_options, self.prefix, problem)
         self.description = describe_ksp(self.ksp)
         #: KSP iterations of each Newton iteration of the current attempt
         self.iterations: list[int] = []
@@ -68,6 +68,7 @@ class LinearSolver:
         values.ravel()[dofs[owned]] = remaining[owned]
         asm.pack(x_bc, values)
         matrix.zeroRowsColumns(bc_rows, 1.0, x_bc, rhs)
+        self._near_nullspace(asm, matrix, x_bc)
         self.ksp.setOperators(matrix)
         self.iterations.append(solve_linear(self.ksp, rhs, solution))
         reason = self.ksp.getConvergedReason()
@@ -77,6 +78,17 @@ class LinearSolver:
         if not np.all(np.isfinite(solution.getArray(readonly=True))):
             raise ConvergenceError("the linear solve returned NaN or Inf", kind="singular")
         return self._unpack(asm, solution)
+
+    def _near_nullspace(self, asm, matrix, template) -> None:
+        """With GAMG on the displacement alone, the rigid-body modes as the matrix's
+        near-nullspace (once per matrix; :func:`gimpx.solver.linear.rigid_body_modes`)."""
+        if (asm.hermite is not None or self.ksp.getPC().getType() != "gamg"
+                or matrix.getAttr("gimpx_near_nullspace")):
+            return
+        coordinates = asm.space.tabulate_dof_coordinates()[: asm.n_owned_nodes]
+        space = rigid_body_modes(coordinates, asm.dim, template)
+        matrix.setNearNullSpace(space)
+        matrix.setAttr("gimpx_near_nullspace", space)
 
     def _unpack(self, asm, solution):
         nodal, field = asm.unpack(solution)
