@@ -79,6 +79,20 @@ def measure(dim: int, cells: int, scheme: str, repeats: int) -> dict:
         lambda: _local_stencil(grid, points, scheme, a_max, compiled=False), max(1, repeats - 1))
     out["gimpx_build_stencil"] = cpu_times(
         lambda: gimpx.build_stencil(grid, points, scheme), repeats)
+    # the values of one Newton iteration into either matrix (pair blocks already formed)
+    i = np.eye(dim)  # a shared isotropic tangent (lambda 0.6, mu 0.4)
+    tangent = (0.6 * np.einsum("ij,kl->ijkl", i, i) + 0.4 * np.einsum("ik,jl->ijkl", i, i)
+               + 0.4 * np.einsum("il,jk->ijkl", i, i))[None]
+    for name, kwargs in (("csr", {}), ("coo", {"extra": one})):
+        asm = StencilAssembler(grid, stencil, **kwargs)
+        diagonal = np.zeros(asm.n_owned_nodes * dim)
+
+        def set_values(asm=asm, diagonal=diagonal):
+            blocks = asm.group_stiffness(stencil.gradients, tangent, points.volume)
+            asm.assemble_matrix(blocks, diagonal).assemble()
+
+        out[f"gimpx_matrix_values_{name}"] = cpu_times(set_values, repeats)
+        asm.destroy()
     A = dolfinx.fem.petsc.create_matrix(a_form)
     asm = StencilAssembler(grid, stencil)
     out["dolfinx_nnz"] = int(A.getInfo()["nz_allocated"])  # preallocated, not yet set
@@ -96,6 +110,8 @@ def measure(dim: int, cells: int, scheme: str, repeats: int) -> dict:
         "locate_numpy_over_compiled": out["gimpx_locate_numpy"]["best"]
         / out["gimpx_locate_compiled"]["best"],
         "coo_over_csr": out["gimpx_pattern_coo"]["best"] / out["gimpx_pattern_csr"]["best"],
+        "matrix_values_coo_over_csr": out["gimpx_matrix_values_coo"]["best"]
+        / out["gimpx_matrix_values_csr"]["best"],
     }
     return out
 
@@ -118,7 +134,9 @@ def main(argv: list[str] | None = None) -> dict:
               f"{row['gimpx_pattern_coo']['best']:.3f} s ({r['pattern_coo']:.1f}x); locate "
               f"compiled {row['gimpx_locate_compiled']['best']:.3f} s, numpy "
               f"{row['gimpx_locate_numpy']['best']:.3f} s "
-              f"({r['locate_numpy_over_compiled']:.1f}x)", flush=True)
+              f"({r['locate_numpy_over_compiled']:.1f}x); matrix values per iteration CSR "
+              f"{row['gimpx_matrix_values_csr']['best']:.3f} s, COO "
+              f"{row['gimpx_matrix_values_coo']['best']:.3f} s", flush=True)
         rows.append(row)
     save(args.out, NAME, machine,
          {"cases": QUICK if args.quick else FULL, "repeats": args.repeats,
