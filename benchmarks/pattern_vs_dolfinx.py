@@ -89,7 +89,7 @@ def measure(dim: int, cells: int, scheme: str, repeats: int) -> dict:
 
         def set_values(asm=asm, diagonal=diagonal):
             blocks = asm.group_stiffness(stencil.gradients, tangent, points.volume)
-            asm.assemble_matrix(blocks, diagonal).assemble()
+            asm.assemble_matrix(blocks, diagonal)  # as the solver calls it
 
         out[f"gimpx_matrix_values_{name}"] = cpu_times(set_values, repeats)
         asm.destroy()
