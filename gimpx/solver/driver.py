@@ -24,6 +24,7 @@ from gimpx.errors import ConvergenceError, GimpxError, as_float, as_int
 from gimpx.parallel import migrate
 from gimpx.points import MaterialPoints
 from gimpx.solver.control import LoadControl
+from gimpx.solver.linear import system_kind
 from gimpx.solver.newton import LinearSolver, NewtonResult, NewtonSystem, newton, reactions
 from gimpx.stencil import build_stencil, check_points_in_grid
 from gimpx.terms.base import StepData
@@ -193,30 +194,8 @@ class Solver:
 
     def linear_problem(self) -> dict:
         """The size and kind of the linear systems, from which the default linear solver is
-        chosen (:func:`gimpx.solver.linear.default_solver`): ``dofs`` (displacement unknowns,
-        all ranks), ``dim``, ``spd`` and, when not, ``why_not_spd``.
-
-        The system is taken as symmetric positive definite only for linear elasticity at
-        small strain, with the displacement the only unknown field and gimpx's own terms
-        (plasticity can make the tangent indefinite, non-associated flow non-symmetric,
-        finite strain adds a geometric stiffness that compression makes indefinite, and the
-        gradient model's multiplier field makes the system a saddle point)."""
-        from gimpx.materials.linear_elastic import LinearElastic
-
-        reasons = []
-        if not isinstance(self.material, LinearElastic):
-            reasons.append(f"material {type(self.material).__name__}")
-        if self.scene.finite_strain:
-            reasons.append("finite strain")
-        if self.fields:
-            reasons.append(f"the extra field {', '.join(sorted(self.fields))}")
-        own = [type(t).__name__ for t in self.terms
-               if not type(t).__module__.startswith("gimpx.")]
-        if own:
-            reasons.append(f"the user's terms {', '.join(own)}")
-        dofs = int(self.grid.space.dofmap.index_map.size_global * self.grid.dim)
-        return {"dofs": dofs, "dim": self.grid.dim, "spd": not reasons,
-                "why_not_spd": ", ".join(reasons)}
+        chosen (:func:`gimpx.solver.linear.system_kind`)."""
+        return system_kind(self.scene, self.material, self.terms, self.fields, self.grid)
 
     @property
     def linear(self) -> LinearSolver:

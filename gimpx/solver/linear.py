@@ -100,6 +100,43 @@ def default_solver(dofs: int, dim: int, spd: bool, why_not_spd: str = "") -> tup
         f"displacement system of {dofs} unknowns, at least the {dim}D crossover of {limit}")
 
 
+def system_kind(run, material, terms, fields, grid) -> dict:
+    """The size and kind of a run's linear systems (for :func:`default_solver`).
+
+    The system is taken as symmetric positive definite only for linear elasticity at small
+    strain, with the displacement the only unknown field and gimpx's own terms: plasticity
+    can make the tangent indefinite (softening) and non-associated flow non-symmetric, finite
+    strain adds a geometric stiffness that compression makes indefinite, and the gradient
+    model's multiplier field makes the system a saddle point; a user's term may be anything.
+
+    Args:
+        run: the prepared scene (its ``finite_strain``).
+        material: the run's material.
+        terms: the run's terms.
+        fields: the extra unknown fields, name -> space (empty for none).
+        grid: the background grid.
+
+    Returns:
+        ``{"dofs", "dim", "spd", "why_not_spd"}``: the displacement unknowns (all ranks), the
+        dimension, whether the system is known to be SPD and, if not, why.
+    """
+    from gimpx.materials.linear_elastic import LinearElastic
+
+    reasons = []
+    if not isinstance(material, LinearElastic):
+        reasons.append(f"material {type(material).__name__}")
+    if run.finite_strain:
+        reasons.append("finite strain")
+    if fields:
+        reasons.append(f"the extra field {', '.join(sorted(fields))}")
+    own = [type(t).__name__ for t in terms if not type(t).__module__.startswith("gimpx.")]
+    if own:
+        reasons.append(f"the user's terms {', '.join(own)}")
+    dofs = int(grid.space.dofmap.index_map.size_global * grid.dim)
+    return {"dofs": dofs, "dim": grid.dim, "spd": not reasons,
+            "why_not_spd": ", ".join(reasons)}
+
+
 # option families read by KSPSetFromOptions / PCSetFromOptions (checked at creation)
 _READ_AT_CREATION = ("ksp_", "pc_")
 _DEFERRED_ATTR = "gimpx_setup_options"
