@@ -176,7 +176,16 @@ def mark_pairs_numpy(row_key, pair_delta, n_rows: int, n_delta: int, zero: int =
 
 def mark_pairs(row_key, pair_delta, n_rows: int, n_delta: int, zero: int = -1,
                compiled: bool | None = None):
-    """:func:`mark_pairs_numpy`, compiled for large problems (the same arrays)."""
+    """:func:`mark_pairs_numpy`, compiled for large problems (the same arrays).
+
+    Args:
+        row_key, pair_delta, n_rows, n_delta, zero: as :func:`mark_pairs_numpy`.
+        compiled: True / False to force the compiled kernel / the numpy reference; None
+            chooses by size (:func:`gimpx.dispatch.use_compiled`).
+
+    Returns:
+        ``position`` (G, nn, nn), the pairs' rows (P,) and deltas (P,).
+    """
     row_key = np.ascontiguousarray(row_key, dtype=np.int64)
     pair_delta = np.ascontiguousarray(pair_delta, dtype=np.int64)
     if not use_compiled(row_key.shape[0] * 4, compiled):
@@ -241,7 +250,22 @@ def csr_pattern_numpy(rows, cols, node_of_lattice, dim: int, n_nodes: int):
 def csr_pattern(rows, cols, node_of_lattice, dim: int, n_nodes: int,
                 compiled: bool | None = None):
     """:func:`csr_pattern_numpy`, compiled for large problems (the same arrays; ``indptr``
-    and ``indices`` in PETSc's integer type)."""
+    and ``indices`` in PETSc's integer type).
+
+    Args:
+        rows, cols, node_of_lattice, dim, n_nodes: as :func:`csr_pattern_numpy`; the
+            compiled kernel needs the pairs in row order (as :class:`NodePairPattern`
+            numbers them).
+        compiled: True / False to force the compiled kernel / the numpy reference; None
+            chooses by size.
+
+    Returns:
+        ``indptr``, ``indices``, ``base``, ``row_length``, ``diagonal``.
+
+    Raises:
+        GimpxError: more nonzeros than PETSc's indices hold, pairs out of row order, or a
+            node without its diagonal pair.
+    """
     from gimpx._dolfinx import PETSc
 
     rows = np.ascontiguousarray(rows, dtype=np.int64)
@@ -270,8 +294,16 @@ def csr_pattern(rows, cols, node_of_lattice, dim: int, n_nodes: int,
 
 
 def pairs_to_csr_numpy(values, base, row_length, out) -> npt.NDArray[np.float64]:
-    """Pair blocks (P, d, d) written into the CSR values ``out`` (:func:`csr_pattern`):
-    out[base[p] + i row_length[p] + j] = values[p, i, j] (numpy reference)."""
+    """Pair blocks written into the CSR values (numpy reference).
+
+    Args:
+        values: the pair blocks (P, d, d).
+        base, row_length: the pairs' places (P,) (:func:`csr_pattern`).
+        out: the CSR values (P d^2,), overwritten at every pair's entries.
+
+    Returns:
+        ``out``, with out[base[p] + i row_length[p] + j] = values[p, i, j].
+    """
     d = values.shape[1]
     comp = np.arange(d)
     where = base[:, None, None] + comp[:, None] * row_length[:, None, None] + comp
@@ -281,7 +313,16 @@ def pairs_to_csr_numpy(values, base, row_length, out) -> npt.NDArray[np.float64]
 
 def pairs_to_csr(values, base, row_length, out,
                  compiled: bool | None = None) -> npt.NDArray[np.float64]:
-    """:func:`pairs_to_csr_numpy`, compiled for large problems."""
+    """:func:`pairs_to_csr_numpy`, compiled for large problems.
+
+    Args:
+        values, base, row_length, out: as :func:`pairs_to_csr_numpy`.
+        compiled: True / False to force the compiled kernel / the numpy reference; None
+            chooses by size.
+
+    Returns:
+        ``out``.
+    """
     if not use_compiled(values.shape[0], compiled):
         return pairs_to_csr_numpy(values, base, row_length, out)
     _pairs_to_csr(values, base, row_length, out)
