@@ -118,6 +118,6 @@ def test_serial_assembler_builds_the_csr_matrix_with_the_particle_sum(rng, monke
                                                          points.volume), diagonal)
         dense = matrix.convert("dense", PETSc.Mat()).getDenseArray()
         assert np.abs(dense - reference).max() < 1e-13 * np.abs(reference).max()
-    assert matrix.getType() == PETSc.Mat.Type.SEQAIJ
+    assert matrix.getType() == PETSc.Mat.Type.SEQAIJ and matrix.getBlockSize() == d
     assert matrix.getInfo()["nz_used"] == asm.pairs.size * d * d
     asm.destroy()

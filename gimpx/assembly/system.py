@@ -213,8 +213,9 @@ class StencilAssembler:
         self._csr_values = np.zeros(indices.size)
         self._csr_arrays = (indptr, indices, self._csr_values)  # PETSc holds no copy
         n = self.n_nodes * d
-        self.matrix = PETSc.Mat().createAIJWithArrays((n, n), self._csr_arrays, bsize=d,
-                                                      comm=self.comm)
+        self.matrix = PETSc.Mat().createAIJWithArrays((n, n), self._csr_arrays, comm=self.comm)
+        self.matrix.setBlockSize(d)  # (createAIJWithArrays ignores its bsize): MUMPS, GAMG
+        self.matrix.setAttr("gimpx_new_pattern", True)  # (gimpx.solver.newton.LinearSolver)
         self._values = np.empty(self.pairs.size * d * d)
 
     def group_stiffness(self, gradients, tangent, volume) -> PairBlocks:

@@ -69,6 +69,12 @@ class LinearSolver:
         asm.pack(x_bc, values)
         matrix.zeroRowsColumns(bc_rows, 1.0, x_bc, rhs)
         self._near_nullspace(asm, matrix, x_bc)
+        if matrix.getAttr("gimpx_new_pattern"):
+            # PETSc tells patterns apart by a per-matrix counter, which a matrix on new CSR
+            # arrays shares with the last one: start the preconditioner (the factorisation's
+            # analysis) afresh
+            self.ksp.reset()
+            matrix.setAttr("gimpx_new_pattern", False)
         self.ksp.setOperators(matrix)
         self.iterations.append(solve_linear(self.ksp, rhs, solution))
         reason = self.ksp.getConvergedReason()
