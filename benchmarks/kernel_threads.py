@@ -1,0 +1,80 @@
+"""One against two numba threads on the hot kernels of a Newton iteration: the stiffness values
+onto the node pairs (``pair_stiffness``) and the fused internal force (``force_vector``), uGIMP
+2D, from 1e3 to 1e6 points (2 points per cell and axis). Best wall time of the repeats per
+thread count, in one process (``numba.set_num_threads``); gimpx runs these kernels on one thread
+below ``gimpx.dispatch.PARALLEL`` points whatever the setting, so at small sizes the two
+columns time the same serial code (the check that two threads never slow small problems)."""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import block_scene, machine_info, parser, save  # noqa: E402
+
+NAME = "kernel_threads"
+FULL = (16, 50, 158, 500)
+QUICK = (16, 50)
+
+
+def best(fn, repeats):
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return min(times), times
+
+
+def main(argv: list[str] | None = None) -> dict:
+    import numba
+
+    import gimpx
+    from gimpx.assembly import StencilAssembler
+
+    p = parser(__doc__.splitlines()[0])
+    p.add_argument("--repeats", type=int, default=5)
+    args = p.parse_args(argv)
+    machine = machine_info()
+    rows = []
+    for cells in (QUICK if args.quick else FULL):
+        scene = block_scene(2, cells)
+        st = gimpx.build_stencil(scene.grid, scene.points, "ugimp")
+        asm = StencilAssembler(scene.grid, st)
+        i = np.eye(2)
+        tangent = (0.6 * np.einsum("ij,kl->ijkl", i, i) + 0.4 * np.einsum("ik,jl->ijkl", i, i)
+                   + 0.4 * np.einsum("il,jk->ijkl", i, i))[None]
+        stress = np.ones((scene.points.count, 3, 3))
+        v = scene.points.volume
+        row = {"points": scene.points.count}
+        for threads in (1, 2):
+            numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+            asm.group_stiffness(st.gradients, tangent, v)  # compiled, warm
+            row[f"pair_stiffness_{threads}"], _ = best(
+                lambda a=asm, g=st.gradients, t=tangent, w=v: a.group_stiffness(g, t, w),
+                args.repeats)
+            row[f"force_vector_{threads}"], _ = best(
+                lambda a=asm, g=st.gradients, s=stress, w=v: a.internal_force(g, s, w),
+                args.repeats)
+        row["speedup_pair_stiffness"] = row["pair_stiffness_1"] / row["pair_stiffness_2"]
+        row["speedup_force_vector"] = row["force_vector_1"] / row["force_vector_2"]
+        asm.destroy()
+        rows.append(row)
+        print(f"{row['points']:8d} points: pair_stiffness 1/2 threads "
+              f"{row['pair_stiffness_1']:.4f} / {row['pair_stiffness_2']:.4f} s "
+              f"({row['speedup_pair_stiffness']:.2f}x), force_vector "
+              f"{row['force_vector_1']:.4f} / {row['force_vector_2']:.4f} s "
+              f"({row['speedup_force_vector']:.2f}x)", flush=True)
+    save(args.out, NAME, machine,
+         {"cells": QUICK if args.quick else FULL, "repeats": args.repeats, "scheme": "ugimp",
+          "command": "python benchmarks/kernel_threads.py " + " ".join(argv or sys.argv[1:])},
+         {"rows": rows})
+    return {"rows": rows}
+
+
+if __name__ == "__main__":
+    main()
