@@ -25,6 +25,7 @@ from gimpx.materials.dispatch import initial_state
 from gimpx.parallel import migrate
 from gimpx.points import MaterialPoints
 from gimpx.solver.control import LoadControl
+from gimpx.solver.linear import system_kind
 from gimpx.solver.newton import LinearSolver, NewtonResult, NewtonSystem, newton, reactions
 from gimpx.stencil import build_stencil, check_points_in_grid
 from gimpx.terms.base import StepData
@@ -217,7 +218,6 @@ class Solver:
         self.pattern_reuses = 0
         self._kept: StencilAssembler | None = None
         self._kept_key = None
-        self._ksp = self.linear.ksp
         if not self.points.state:
             self.points.state = initial_state(self.material, self.points.material)
         self.fields = {}
@@ -230,6 +230,7 @@ class Solver:
         if len(self.fields) > 1:
             raise GimpxError(f"a run holds one extra unknown field; these terms bring "
                              f"{sorted(self.fields)}: list one of them.")
+        self._ksp = self.linear.ksp
 
     # -- PETSc objects ------------------------------------------------------------------------
     @property
@@ -237,11 +238,17 @@ class Solver:
         """The linear solver actually used: KSP and PC types, factor package, tolerances."""
         return self._description
 
+    def linear_problem(self) -> dict:
+        """The size and kind of the linear systems, from which the default linear solver is
+        chosen (:func:`gimpx.solver.linear.system_kind`)."""
+        return system_kind(self.scene, self.material, self.terms, self.fields, self.grid)
+
     @property
     def linear(self) -> LinearSolver:
         """The run's linear solver (created on first use, again after :meth:`close`)."""
         if self._linear is None:
-            self._linear = LinearSolver(self.grid.comm, self.settings.petsc_options)
+            self._linear = LinearSolver(self.grid.comm, self.settings.petsc_options,
+                                        self.linear_problem())
             self._ksp = self._linear.ksp
             self._description = self._linear.description
         return self._linear

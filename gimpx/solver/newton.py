@@ -22,7 +22,7 @@ import numpy.typing as npt
 
 from gimpx._dolfinx import PETSc
 from gimpx.errors import ConvergenceError
-from gimpx.solver.linear import create_ksp, describe_ksp
+from gimpx.solver.linear import create_ksp, describe_ksp, rigid_body_modes
 from gimpx.solver.linear import solve as solve_linear
 from gimpx.solver.reduction import Reduction
 from gimpx.terms.base import Iterate, Residual, StepData, Tangent, Term
@@ -40,8 +40,8 @@ class LinearSolver:
 
     prefix = "gimpx_"
 
-    def __init__(self, comm, petsc_options: dict) -> None:
-        self.ksp = create_ksp(comm, petsc_options, self.prefix)
+    def __init__(self, comm, petsc_options: dict, problem: dict | None = None) -> None:
+        self.ksp = create_ksp(comm, petsc_options, self.prefix, problem)
         self.description = describe_ksp(self.ksp)
         #: KSP iterations of each Newton iteration of the current attempt
         self.iterations: list[int] = []
@@ -68,6 +68,13 @@ class LinearSolver:
         values.ravel()[dofs[owned]] = remaining[owned]
         asm.pack(x_bc, values)
         matrix.zeroRowsColumns(bc_rows, 1.0, x_bc, rhs)
+        self._near_nullspace(asm, matrix, x_bc)
+        if matrix.getAttr("gimpx_new_pattern"):
+            # PETSc tells patterns apart by a per-matrix counter, which a matrix on new CSR
+            # arrays shares with the last one: start the preconditioner (the factorisation's
+            # analysis) afresh
+            self.ksp.reset()
+            matrix.setAttr("gimpx_new_pattern", False)
         self.ksp.setOperators(matrix)
         self.iterations.append(solve_linear(self.ksp, rhs, solution))
         reason = self.ksp.getConvergedReason()
@@ -77,6 +84,17 @@ class LinearSolver:
         if not np.all(np.isfinite(solution.getArray(readonly=True))):
             raise ConvergenceError("the linear solve returned NaN or Inf", kind="singular")
         return self._unpack(asm, solution)
+
+    def _near_nullspace(self, asm, matrix, template) -> None:
+        """With GAMG on the displacement alone, the rigid-body modes as the matrix's
+        near-nullspace (once per matrix; :func:`gimpx.solver.linear.rigid_body_modes`)."""
+        if (asm.hermite is not None or self.ksp.getPC().getType() != "gamg"
+                or matrix.getAttr("gimpx_near_nullspace")):
+            return
+        coordinates = asm.space.tabulate_dof_coordinates()[: asm.n_owned_nodes]
+        space = rigid_body_modes(coordinates, asm.dim, template)
+        matrix.setNearNullSpace(space)
+        matrix.setAttr("gimpx_near_nullspace", space)
 
     def _unpack(self, asm, solution):
         nodal, field = asm.unpack(solution)
