@@ -7,8 +7,9 @@
   finite-strain effect, 20 load steps, the same error measure (the Cauchy stress stays exact
   at large strain); the displacement error against the closed form is recorded too;
 * ``bar``: the 1D gradient-plasticity softening bar (:func:`gimpx.problems.softening_bar`,
-  c = ``GradientPlasticity.from_band_width(1.0, -50).c``, 25 steps); error = max over the
-  steps of |sigma - sigma_exact| (:func:`gimpx.problems.softening_bar_stress`).
+  ``gradient=True``: c = ``GradientPlasticity.from_band_width(1.0, -50).c``, 25 steps);
+  error = max over the steps of |sigma - sigma_exact|
+  (:func:`gimpx.problems.softening_bar_stress`, with the zone's effective width W).
 
 Over the scheme, the grid spacing and the points per cell (per direction): the error, the
 wall time of ``scene.run()`` (best of 3 for runs under 2 s) and its split by solver phase
@@ -132,13 +133,14 @@ def main(argv: list[str] | None = None) -> dict:
                              h=10.0 / cells)
                     runs.append(r)
                     _print(r)
-    c = GradientPlasticity.from_band_width(BAR["band_width"], BAR["H"]).c
     for ppc in sizes["bar_ppc"]:
         for cells in sizes["bar_cells"]:
             reference = problems.softening_bar_problem(
-                cells, points_per_cell=ppc, gradient_c=c, hardening=BAR["H"]).parameters
+                cells, points_per_cell=ppc, gradient=True, hardening=BAR["H"],
+                weak_width=BAR["band_width"]).parameters
             r = run_case(lambda n=cells, p=ppc: problems.softening_bar(
-                n, points_per_cell=p, gradient_c=c, hardening=BAR["H"]),
+                n, points_per_cell=p, gradient=True, hardening=BAR["H"],
+                weak_width=BAR["band_width"]),
                 lambda s, sol, b=reference: {"error": bar_error(b, sol)}, repeats=3)
             r.update(problem="bar", scheme="ugimp", ppc=ppc, cells=cells, h=10.0 / cells)
             runs.append(r)
@@ -159,7 +161,8 @@ def main(argv: list[str] | None = None) -> dict:
     _convergence_figure(runs, args.out / f"{NAME}_convergence.png")
     save(args.out, NAME, machine,
          {**sizes, "column_small": {"E": 1e6, "steps": 1, "nu": 0.0}, "column_large": LARGE,
-          "bar": {**BAR, "c": c, "steps": 25}, "schemes": SCHEMES,
+          "bar": {**BAR, "c": GradientPlasticity.from_band_width(
+              BAR["band_width"], BAR["H"]).c, "steps": 25}, "schemes": SCHEMES,
           "timing": "wall time of scene.run(), best of 3 for runs under 2 s"},
          {"runs": runs, "orders": orders, "pareto_front": fronts})
     return {"runs": runs, "orders": orders}

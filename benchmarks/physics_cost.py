@@ -81,11 +81,13 @@ def timed(make, repeats: int = 3, short: float = 2.0) -> dict:
     return best
 
 
-def step_bar(cells: int, gradient_c: float | None, perturbed: bool = False) -> dict:
+def step_bar(cells: int, gradient: bool, perturbed: bool = False) -> dict:
     """Step the bar until the end or the first failed step (after the solver's cuts); with
     ``perturbed`` the cell [L/2, L/2 + h] is made PERTURBATION weaker (as in
-    demos/softening_bar.py), which breaks the symmetry of the weak zone."""
-    problem = problems.softening_bar_problem(cells, gradient_c=gradient_c, hardening=H)
+    demos/softening_bar.py), which breaks the symmetry of the weak zone. ``gradient``: with
+    the gradient effect whose 1D zone is the weak zone (WIDTH)."""
+    problem = problems.softening_bar_problem(cells, gradient=gradient, hardening=H,
+                                             weak_width=WIDTH)
     scene, b = problem.scene, problem.parameters
     if perturbed:
         length = b["length"]
@@ -129,7 +131,7 @@ def bar_study(cells_list) -> dict:
     gradient = []
     chosen = None
     for cells in cells_list:
-        runs = [step_bar(cells, c) for _ in range(3)]
+        runs = [step_bar(cells, True) for _ in range(3)]
         r = min(runs, key=lambda x: x["total_time"])
         r["relative_error"] = r["max_error"] / PEAK if r["max_error"] is not None else None
         gradient.append(r)
@@ -143,13 +145,13 @@ def bar_study(cells_list) -> dict:
         chosen = gradient[-1]
         print(f"gradient bar: {ACCURACY:.0%} not reached up to {chosen['cells']} cells; the "
               "finest grid is compared")
-    def best(cells, gradient_c, perturbed=False):
-        runs = [step_bar(cells, gradient_c, perturbed) for _ in range(3)]
+    def best(cells, gradient, perturbed=False):
+        runs = [step_bar(cells, gradient, perturbed) for _ in range(3)]
         return min(runs, key=lambda x: x["total_time"])
 
-    local = best(chosen["cells"], None)
-    local_perturbed = best(chosen["cells"], None, True)
-    gradient_perturbed = best(chosen["cells"], c, True)
+    local = best(chosen["cells"], False)
+    local_perturbed = best(chosen["cells"], False, True)
+    gradient_perturbed = best(chosen["cells"], True, True)
     # the local model on every grid of the list, with and without the perturbation: where it
     # fails, and whether it followed the uniformly softening branch (the closed form)
     local_refinement = []
@@ -158,7 +160,7 @@ def bar_study(cells_list) -> dict:
             if cells == chosen["cells"]:
                 r = local_perturbed if perturbed else local
             else:
-                r = step_bar(cells, None, perturbed)
+                r = step_bar(cells, False, perturbed)
             local_refinement.append({"perturbed": perturbed, **{k: r[k] for k in (
                 "cells", "steps_converged", "failure", "max_error", "time_per_converged_step")}})
             f = r["failure"]

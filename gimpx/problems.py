@@ -588,6 +588,26 @@ SHEAR_BAND_DISPLACEMENTS = tuple(np.round(np.concatenate(
     [[1.8e-3], 1.8e-3 + 1.2e-4 * np.arange(1, 16)]), 10))
 SHEAR_BAND_ROWS = (0.3, 0.75)  # the rows of points where the band is measured
 SHEAR_BAND_TOP = "platen"  # the name of the platen condition: its reaction is reported under it
+#: the large-deformation band of demos/shear_band.py: moving points with finite strain, 3
+#: columns of empty cells beyond the free side, softening H = -20 down to 0.3 sigma_y
+SHEAR_BAND_LARGE = {"hardening": -20.0, "residual_yield": 0.3, "empty_cells": 3,
+                    "move_points": True, "finite_strain": True}
+
+
+def shear_band_displacements(end: float) -> tuple[float, ...]:
+    """Top displacements of the large-deformation band: an elastic step to 1.8e-3, 5 steps
+    of 2e-4 over the peak (at about 2.6e-3), then steps of 1e-3 up to ``end``.
+
+    Args:
+        end: the last top displacement (>= 2.8e-3; the platen is a grid plane, so with moving
+            points it stays below about half a cell of the grid).
+
+    Returns:
+        The displacements, increasing.
+    """
+    tail = np.arange(3.8e-3, end + 1e-9, 1e-3)
+    return tuple(float(u) for u in np.round(np.concatenate(
+        [[1.8e-3], 1.8e-3 + 2e-4 * np.arange(1, 6), tail]), 10))
 
 
 def shear_band_block(cells: int, gradient: bool, width: float = SHEAR_BAND_WIDTH,

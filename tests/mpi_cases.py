@@ -63,11 +63,8 @@ def ghost_penalty_empty_rank() -> Scene:
 
 
 def gradient_bar() -> Scene:
-    """The 1D gradient-plasticity softening bar past its peak (coupled [u, kappa] system)."""
-    from gimpx.gradient import GradientPlasticity
-
-    c = GradientPlasticity.from_band_width(1.0, -50.0).c
-    return softening_bar(40, points_per_cell=4, gradient_c=c, steps=10)
+    """The 1D gradient-plasticity softening bar past its peak (coupled [u, kappa_bar] system)."""
+    return softening_bar(40, points_per_cell=4, gradient=True, steps=10)
 
 
 def gradient_block() -> Scene:

@@ -57,7 +57,7 @@ def column():
 
 def plastic_bar():
     # von Mises with linear softening, no regularisation: plastic state from step 9 on
-    return softening_bar(10, gradient_c=None, steps=12)
+    return softening_bar(10, steps=12)
 
 
 def test_resumed_column_equals_uninterrupted_run(tmp_path):

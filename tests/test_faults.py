@@ -66,7 +66,7 @@ def all_finite(points: gimpx.MaterialPoints) -> bool:
 
 # -- (a) a step that does not converge -------------------------------------------------------------
 def test_nonconvergence_names_step_cuts_and_load_factor_and_keeps_state():
-    scene = softening_bar(10, gradient_c=None, steps=12)  # first plastic step: 9
+    scene = softening_bar(10, steps=12)  # first plastic step: 9
     scene.solver.max_iterations = 1  # enough for an elastic step, never for a plastic one
     scene.solver.max_cuts = 2
     solver = gimpx.Solver(scene.validate())
@@ -86,7 +86,7 @@ def test_nonconvergence_names_step_cuts_and_load_factor_and_keeps_state():
 
 
 def test_a_failure_in_the_plastic_range_keeps_the_last_converged_substep():
-    scene = softening_bar(10, gradient_c=None, steps=12)
+    scene = softening_bar(10, steps=12)
     solver = gimpx.Solver(scene.validate())
     factors = scene.loading.factors()
     for step in range(1, 10):  # through the first plastic step

@@ -39,6 +39,14 @@ EFFECTS: dict[str, type] = {
     "traction": Traction,
 }
 
+#: keys an effect no longer takes, with what replaced them: (type, key) -> the fix
+REMOVED_KEYS: dict[tuple[str, str], str] = {
+    ("gradient_plasticity", "form"): "the micromorphic model has one form (the micro-force "
+    "balance, docs/gradient_plasticity.md): remove the key",
+    ("gradient_plasticity", "plastic_strain"): "each point's return map gives its own plastic "
+    "strain now (docs/gradient_plasticity.md): remove the key",
+}
+
 
 def register_material(name: str, cls: type) -> None:
     """Make a material class available to TOML scenes as ``type = name``.
@@ -192,6 +200,10 @@ def _build(where: str, cfg: dict, registry: dict[str, type]):
         raise unknown_key_error(f"[{where}] type", kind, registry)
     cls = registry[kind]
     params = {k: v for k, v in cfg.items() if k != "type"}
+    for key in params:
+        if (kind, key) in REMOVED_KEYS:
+            raise GimpxError(f"[{where}] type '{kind}' has no key '{key}' any more: "
+                             f"{REMOVED_KEYS[kind, key]}.")
     signature = inspect.signature(cls.__init__).parameters
     allowed = [p for p in signature if p != "self"]
     required = [name for name, p in signature.items()

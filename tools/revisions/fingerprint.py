@@ -60,7 +60,7 @@ DEMO_SETTINGS: dict[str, dict] = {
 #: the demos reach only partly (B-bar, traction, indirect control, finite-strain plasticity)
 RUNS = ("column2d_ugimp", "column2d_cpgimp", "column2d_mpm", "column3d_ugimp",
         "block_vm_ugimp", "block_vm_hardening_bbar", "softbar_gradient",
-        "softbar_gradient_laplacian", "softbar_local", "softbar_gradient_indirect",
+        "softbar_gradient_moving", "softbar_local", "softbar_gradient_indirect",
         "pointload_indirect_mpm", "finite_column_cpgimp", "finite_block_vm", "traction_block",
         # over gimpx.kernels.SMALL (2000) points: the compiled (numba) path
         "large_column2d_ugimp", "large_column2d_mpm", "large_column3d_ugimp",
@@ -292,7 +292,6 @@ def build_run(name: str):
                            effects=effects, scheme=scheme,
                            loading=gimpx.Loading(factors_=list(factors)), name="block")
 
-    c = gimpx.GradientPlasticity.from_band_width(1.0, -50.0).c
     if name == "column2d_ugimp":
         return problems.self_weight_column(2, 40, steps=3)
     if name == "column2d_cpgimp":
@@ -306,16 +305,15 @@ def build_run(name: str):
     if name == "block_vm_hardening_bbar":
         return block(scheme="mpm", hardening=100.0, bbar=True)
     if name == "softbar_gradient":
-        return problems.softening_bar(40, gradient_c=c, steps=12, end_displacement=0.015)
-    if name == "softbar_gradient_laplacian":
-        return problems.softening_bar(40, gradient_c=c, steps=12, end_displacement=0.015,
-                                      gradient_form="laplacian")
+        return problems.softening_bar(40, gradient=True, steps=12, end_displacement=0.015)
+    if name == "softbar_gradient_moving":  # moving points, the weak zone off the grid
+        return problems.softening_bar(40, gradient=True, steps=12, end_displacement=0.015,
+                                      offset=0.1, move_points=True)
     if name == "softbar_local":
         return problems.softening_bar(41, steps=12, end_displacement=0.011)
     if name == "softbar_gradient_indirect":
         H, w, L = -200.0, 1.0, 10.0
-        scene = problems.softening_bar(80, gradient_c=gimpx.GradientPlasticity.from_band_width(
-            w, H).c, hardening=H)
+        scene = problems.softening_bar(80, gradient=True, hardening=H, weak_width=w)
         x = scene.points.x0[:, 0]
         ia = int(np.argmin(np.abs(x - (L / 2 - w))))
         ib = int(np.argmin(np.abs(x - (L / 2 + w))))
@@ -364,7 +362,7 @@ def build_run(name: str):
         return block(scheme="mpm", cells=(24, 24), hardening=100.0, bbar=True,
                      factors=(0.5, 1.5, 3.0, 6.0))
     if name == "large_softbar_gradient":
-        return problems.softening_bar(600, gradient_c=c, steps=12, end_displacement=0.015)
+        return problems.softening_bar(600, gradient=True, steps=12, end_displacement=0.015)
     if name == "large_finite_column_cpgimp":
         scene = problems.self_weight_column(2, 600, scheme="cpgimp", E=2.5e4, steps=4)
         scene.effects.append(gimpx.FiniteStrain())

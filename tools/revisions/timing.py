@@ -35,8 +35,8 @@ Cases:
            demos/compression_block.build_scene), uGIMP, E = 1e3, 50 x 50 cells, 2 x 2 points
            per cell: 10000 points; load factors (delta / delta_y) 0.5 untimed, then 1.5, 2,
            3, 4 timed (all plastic)
-  softbar  1D gradient-plasticity softening bar, problems.softening_bar(2560, gradient_c of
-           from_band_width(1, -50)), 4 points per cell: 10240 points, 25 steps; steps 1-16
+  softbar  1D gradient-plasticity softening bar, problems.softening_bar(2560, gradient=True:
+           c of from_band_width(1, -50)), 4 points per cell: 10240 points, 25 steps; steps 1-16
            untimed, 17-22 timed (peak load at step 18, softening from step 19)
   finite   2D cpGIMP self-weight column with gimpx.FiniteStrain (E = 2.5e4: 12 % settlement
            at the end), self_weight_column(2, 2500, scheme="cpgimp", steps=8): 10000
@@ -93,8 +93,7 @@ def case_spec(case: str, small: bool):
     if case == "block":
         return block_scene(24 if small else 50, (0.5, 1.5, 2.0, 3.0, 4.0)), 1
     if case == "softbar":
-        c = gimpx.GradientPlasticity.from_band_width(1.0, -50.0).c
-        scene = problems.softening_bar(640 if small else 2560, gradient_c=c)
+        scene = problems.softening_bar(640 if small else 2560, gradient=True)
         if small:  # the same path, fewer steps: elastic, then past the peak
             f = scene.loading.factors()
             scene.loading = gimpx.Loading(factors_=[float(f[15]), *map(float, f[16:21])])
