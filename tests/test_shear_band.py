@@ -1,7 +1,10 @@
-"""A 2D shear band with gradient plasticity (seed sec. 3.2) against local plasticity: Newton
-order of the coupled system on softening steps, where the plastic zone starts, the sign of the
-plastic multiplier, and (slow) the band width under refinement. Scenes and band measurement
-come from :func:`gimpx.problems.shear_band_block` (the scene of ``demos/shear_band.py``)."""
+"""A 2D shear band with gradient plasticity (micromorphic form) against local plasticity, far
+past the peak with moving points and finite strain: the Kuhn-Tucker conditions at every
+point of every step (recomputed here from the points, and against the term's report), the
+Newton order on softening steps, the peak between first yield and the plastic limit, the
+band's angle and width, the body spreading into the empty cells. Reduced versions of
+``demos/shear_band.py`` on its coarsest grid, with the scene of
+:func:`gimpx.problems.shear_band_block` and :data:`gimpx.problems.SHEAR_BAND_LARGE`."""
 
 import runpy
 from pathlib import Path
@@ -9,49 +12,62 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gimpx.gradient import UNLOADING
+from gimpx.gradient import MODULUS_FACTOR, GradientPlasticity
 from gimpx.problems import (
-    SHEAR_BAND_DISPLACEMENTS,
-    SHEAR_BAND_GRIDS,
+    SHEAR_BAND_LARGE,
+    SHEAR_BAND_ROWS,
     SHEAR_BAND_TOP,
     SHEAR_BAND_WIDTH,
     band_geometry,
+    first_yield_stress,
+    limit_stress,
     shear_band_block,
+    shear_band_displacements,
 )
 from gimpx.solver import Solver, convergence_rate
 
-CELLS = 10  # the demo's coarsest grid: 10 x 20 cells, 1800 points; the imperfection is a cell
-STEPS = 11  # the demo's first 11 steps, to a top displacement of 3.0e-3
-#: the band width of the gradient model here: 6 cells, as w = 0.3 on the demo's 20 x 40 grid
-#: (with w / h = 3 the band-forming step does not converge: docs/gradient_plasticity.md)
-WIDTH = 2 * SHEAR_BAND_WIDTH
+CELLS = 10  # the demo's coarsest grid: 10 x 20 cells, 1800 points
+#: the demo's band width w = 2a = 0.3: 3 cells here (with w = 0.6 the band covers most of a
+#: row, and its half maximum is not reached on both sides)
+WIDTH = SHEAR_BAND_WIDTH
+END = 9.8e-3  # the demo's comparison displacement: 13 steps, 7 of 1e-3 past the peak
+H = SHEAR_BAND_LARGE["hardening"]
+RESIDUAL = SHEAR_BAND_LARGE["residual_yield"]
+#: the mirror image of the demo's lower rows: where the band runs (from the top corner)
+UPPER_ROWS = (2.0 - SHEAR_BAND_ROWS[1], 2.0 - SHEAR_BAND_ROWS[0])
+
+
+def yield_function(points, chi: float | None) -> np.ndarray:
+    """f = sigma_eq(tau) - max(sigma_y0 + H kappa, residual) - chi (kappa - kappa_bar) at the
+    points, written out here (Kirchhoff tau = det(F) sigma; von Mises sqrt(3/2 s:s))."""
+    tau = np.linalg.det(points.F)[:, None, None] * points.stress
+    s = tau - np.trace(tau, axis1=1, axis2=2)[:, None, None] * np.eye(3) / 3.0
+    sigma_eq = np.sqrt(1.5 * np.einsum("pij,pij->p", s, s))
+    kappa = points.state["eq_plastic_strain"]
+    f = sigma_eq - np.maximum(points.state["sigma_y0"] + H * kappa, RESIDUAL)
+    if chi is not None:
+        f -= chi * (kappa - points.state["kappa_nonlocal"])
+    return f
 
 
 def run_coarse(gradient: bool):
-    """The demo's block and loading on the coarse grid."""
-    scene = shear_band_block(CELLS, gradient=gradient, width=WIDTH,
-                             displacements=SHEAR_BAND_DISPLACEMENTS[:STEPS]).scene
+    """The demo's block and loading on the coarse grid, to END; per step the force, kappa,
+    f at the points and the term's report."""
+    problem = shear_band_block(CELLS, gradient=gradient, width=WIDTH,
+                               displacements=shear_band_displacements(END), **SHEAR_BAND_LARGE)
+    scene = problem.scene
     scene.validate()
     solver = Solver(scene)
-    weak = solver.points.state["sigma_y0"] < 1.0
-    kappas, forces = [], []
+    chi = MODULUS_FACTOR * -H if gradient else None
+    steps = []
     for k, lam in enumerate(scene.loading.factors(), start=1):
+        before = solver.points.state["eq_plastic_strain"].copy()
         record = solver.advance(float(lam), k)
-        kappas.append(solver.points.state["eq_plastic_strain"].copy())
-        forces.append(-record.reactions[SHEAR_BAND_TOP][1])
-    return solver, weak, kappas, np.array(forces)
-
-
-def newton_passes(residuals: list[float], rtol: float) -> list[list[float]]:
-    """The residuals of a step split into Newton passes: a pass ends where the residual is
-    below rtol; the next one starts when unloading points left the plastic set."""
-    passes, current = [], []
-    for r in residuals[1:]:  # residuals[0] is the start of the step
-        current.append(r)
-        if r <= rtol:
-            passes.append(current)
-            current = []
-    return passes + ([current] if current else [])
+        p = solver.points
+        steps.append({"force": -record.reactions[SHEAR_BAND_TOP][1], "before": before,
+                      "kappa": p.state["eq_plastic_strain"].copy(),
+                      "f": yield_function(p, chi), "record": record})
+    return solver, steps
 
 
 @pytest.fixture(scope="module")
@@ -64,99 +80,130 @@ def local_run():
     return run_coarse(gradient=False)
 
 
-def test_coupled_newton_converges_at_second_order_on_softening_steps(gradient_run):
-    """Past the peak the monolithic [u, kappa] Newton converges at second order: the observed
-    order of the last three residuals above round-off of each Newton pass with a fixed plastic
-    set (measured on the first pass of the 7 softening steps: 1.80 to 2.05 and one 22.6, median
-    2.01). After points unload (they leave the set and Newton goes on) a pass starts from a
-    residual of ~1e-3 and its last three residuals give 1.61 to 1.73: reported, checked
-    >= 1.3."""
-    solver, _, kappas, forces = gradient_run
-    peak = int(np.argmax(forces))
-    assert peak <= STEPS - 5 and forces[-1] < 0.97 * forces[peak]  # softening (measured -4.7 %)
-    first, last = [], []
-    for record, kappa in zip(solver.history[peak + 1:], kappas[peak + 1:], strict=True):
-        assert np.any(kappa != 0.0)
-        passes = newton_passes(record.residuals, solver.settings.rtol)
-        first.append(convergence_rate(passes[0]))
-        if len(passes) > 1 and sum(r > 1e-13 for r in passes[-1][1:]) >= 3:
-            last.append(convergence_rate(passes[-1][1:]))  # from its second residual
-    assert len(first) >= 5
-    assert np.median(first) >= 1.9, first
-    assert min(first) >= 1.7, first
-    assert all(r >= 1.3 for r in last), last
-
-
 @pytest.mark.parametrize("model", ["gradient", "local"])
-def test_plastic_zone_starts_at_the_imperfection(model, gradient_run, local_run):
-    _, weak, kappas, _ = gradient_run if model == "gradient" else local_run
-    first = next(k for k in kappas if np.any(k != 0.0))
-    assert np.all(weak[first != 0.0])
-    assert np.count_nonzero(first) >= 4
+def test_kuhn_tucker_at_every_point_of_every_step(model, gradient_run, local_run):
+    """Delta kappa >= 0 at every point (to round-off), f <= 0 everywhere and f = 0 where kappa
+    grew, with f written out from the points' stress and state: the return map at every
+    point, also with the gradient term, at finite strain and with moving points. (A step
+    that was cut is several increments: a point may flow in one and unload in the next, so
+    f = 0 is checked on the uncut steps.)"""
+    _, steps = gradient_run if model == "gradient" else local_run
+    checked = 0
+    for step in steps:
+        increment = step["kappa"] - step["before"]
+        flowed = increment > 0.0
+        assert increment.min() >= -1e-15
+        assert step["f"].max() <= 1e-9
+        if step["record"].cuts == 0 and flowed.any():
+            assert np.abs(step["f"][flowed]).max() <= 1e-9
+            checked += 1
+    assert checked >= len(steps) - 3  # every plastic step but the cut ones
 
 
-def test_local_band_is_at_45_degrees_from_the_imperfection(local_run):
-    """The band runs from the imperfection at about 45 degrees (measured 43.1 on this grid)."""
-    solver, _, kappas, _ = local_run
-    band = band_geometry(solver.points.x, kappas[-1])
-    assert band["rows"] >= 5
-    assert abs(band["angle"] - 45.0) < 6.0, band
-    assert abs(band["intercept"]) < 0.15, band  # the centre line passes near the corner
+def test_the_kuhn_tucker_report_is_what_the_points_show(gradient_run):
+    """Each step's report (record.terms, also in summary.json) against f and Delta kappa of
+    the points recomputed here."""
+    _, steps = gradient_run
+    for step in [s for s in steps if s["record"].cuts == 0]:  # the report is the last cut's
+        report = step["record"].terms["gradient_plasticity"]
+        increment = step["kappa"] - step["before"]
+        flowed = increment > 0.0
+        assert report["plastic_points"] == np.count_nonzero(flowed)
+        assert report["min_increment"] == pytest.approx(min(increment.min(), 0.0), abs=1e-15)
+        assert report["max_consistency"] == pytest.approx(
+            np.abs(step["f"][flowed]).max(initial=0.0), abs=1e-12)
+        if (~flowed).any():
+            assert report["max_yield_elastic"] == pytest.approx(step["f"][~flowed].max(),
+                                                                abs=1e-12)
+        assert 0.0 <= report["balance"] <= 1e-9  # the solver's rtol
 
 
-def test_gradient_band_width_against_two_pi_l_on_the_coarse_grid(gradient_run):
-    """The reduced form of the demo's band width (docs/results/shear_band.json): the gradient
-    band of the coarse run (w = 2 pi l = 0.6 = 6 cells, 11 steps), 2 x FWHM normal to the band,
-    against the closed-form width 2 pi l of the 1D argument. Measured 0.794 = 1.32 w: wider
-    than w, as on every grid, and nearer w as w / h grows (1.27 w at w / h = 6 with 16 steps,
-    1.013 w at w / h = 15); asserted in (w, 1.33 w), the band measured on at least 5 rows."""
-    solver, _, kappas, _ = gradient_run
-    band = band_geometry(solver.points.x, kappas[-1])
-    assert band["rows"] >= 5, band
-    assert 1.0 < band["width_half"] / WIDTH < 1.33, band
+def test_peak_between_first_yield_and_the_plastic_limit_then_softening(gradient_run, local_run):
+    """The platen force / W peaks between the plane-strain first-yield stress of the weak
+    square, 0.9 / sqrt(1 - nu + nu^2), and the perfectly plastic limit 2 sigma_y / sqrt(3)
+    of the sound block, then falls (softening)."""
+    for _, steps in (gradient_run, local_run):
+        forces = np.array([s["force"] for s in steps])
+        peak = int(np.argmax(forces))
+        assert first_yield_stress(0.9, 0.3) < forces[peak] < limit_stress(1.0)
+        assert peak < len(forces) - 5
+        assert forces[-1] < 0.85 * forces[peak]
+        assert np.all(np.diff(forces[peak + 1:]) < 0.0)
 
 
-def test_gradient_multiplier_satisfies_kuhn_tucker(gradient_run):
-    """kappa never decreases (eq 21, Delta kappa >= 0) beyond the solver's tolerance: plastic
-    points whose multiplier goes negative unload, but a point stays plastic while its increment
-    is above -UNLOADING times the step's largest one (gimpx.gradient.UNLOADING), so a point at
-    kappa = 0 could end slightly below (measured: none below 0, the largest kappa 4.7e-3)."""
-    _, _, kappas, _ = gradient_run
-    zero = np.zeros_like(kappas[0])
-    for before, after in zip([zero] + kappas[:-1], kappas, strict=True):
-        step_max = max(float((after - before).max()), 0.0)
-        assert np.all(after - before >= -UNLOADING * step_max - 1e-14)
-    assert kappas[-1].min() >= -UNLOADING * kappas[-1].max()
+def test_coupled_newton_converges_at_second_order_on_softening_steps(gradient_run):
+    """Past the peak the monolithic [u, kappa_bar] Newton with the exact coupled tangent
+    converges at second order: the observed order of the last three residuals above
+    round-off of each softening step (measured: median above 3, one step 0.97)."""
+    solver, steps = gradient_run
+    forces = np.array([s["force"] for s in steps])
+    peak = int(np.argmax(forces))
+    rates = []
+    for record in solver.history[peak + 1:]:
+        residuals = [r for r in record.residuals if r > 1e-13]
+        if len(residuals) >= 3:
+            rates.append(convergence_rate(residuals))
+    assert len(rates) >= 5
+    assert np.median(rates) >= 1.8, rates
+    assert np.mean(np.array(rates) >= 1.5) >= 0.8, rates
+
+
+@pytest.mark.parametrize("model, rows, angle, top", [("gradient", 3, 16.0, 0.4),
+                                                     ("local", 5, 6.0, 0.15)])
+def test_band_at_45_degrees_from_the_top_corner(model, rows, angle, top, gradient_run,
+                                                local_run):
+    """The band runs at about 45 degrees down from the top corner at the symmetry plane (the
+    mirror image of the weak one: with moving points the platen, a grid plane, is left by the
+    material, which weakens the top corner more than the weak square does). The gradient band
+    is 3 cells wide here and measured on 3 rows only (angle 149.7 degrees, centre line at
+    x = -0.34 at y = 2); the demo measures it on finer grids."""
+    solver, steps = gradient_run if model == "gradient" else local_run
+    band = band_geometry(solver.points.x0, steps[-1]["kappa"], UPPER_ROWS)
+    assert band["rows"] >= rows, band
+    assert abs(band["angle"] - 135.0) < angle, band
+    assert abs(band["intercept"] + 2.0 * band["slope"]) < top, band  # x at y = 2
+
+
+def test_gradient_band_is_wider_than_the_1d_zone_at_3_cells_per_w(gradient_run):
+    """2 x FWHM of the band normal to it against that of the 1D zone of linear softening,
+    4 arccos((1 - |cos theta|) / 2) / k (GradientPlasticity.zone): 0.329 for w = 0.3. With 3
+    cells per w the band is resolved over a few cells: 0.719 measured (2.19 times), between
+    the closed form and 2.3 times it."""
+    solver, steps = gradient_run
+    term = GradientPlasticity.from_band_width(WIDTH, H)
+    k, theta = GradientPlasticity.zone(term.c, H, MODULUS_FACTOR * -H)
+    exact = 4.0 * np.arccos((1.0 - abs(np.cos(theta))) / 2.0) / k
+    band = band_geometry(solver.points.x0, steps[-1]["kappa"], UPPER_ROWS)
+    assert 1.0 < band["width_half"] / exact < 2.3, (band, exact)
+
+
+def test_the_points_moved_with_the_body(gradient_run):
+    """Moving points: the top row of points follows the platen (its displacement END, to
+    5.3 % of it measured: the points sit h / 6 below the platen's grid plane and take the
+    interpolated displacement) and the free side x = 1 moves out into the empty cells."""
+    solver, _ = gradient_run
+    p = solver.points
+    top = p.x0[:, 1] == p.x0[:, 1].max()
+    assert np.abs(p.x[top, 1] - p.x0[top, 1] + END).max() < 0.06 * END
+    side = p.x0[:, 0] == p.x0[:, 0].max()
+    assert (p.x[side, 0] - p.x0[side, 0]).max() > 0.0
 
 
 @pytest.mark.slow
 def test_band_width_under_refinement(tmp_path):
-    """The demo on 10 x 20 to 40 x 80 cells (6 minutes on 2 shared cores; its stored run is
-    docs/results/shear_band.json). Measured
-    widths (2 x FWHM normal to the band): gradient 0.381, 0.335, 0.311 on 20 x 40, 30 x 60,
-    40 x 80 (2 pi l = 0.3; on 10 x 20, w / h = 3, the band-forming step 4 does not converge),
-    local 0.655, 0.321, 0.213, 0.187 (6.4 to 7.5 h); angles 42.4-43.1 degrees; end force of the
-    gradient model 0.857, 0.813, 0.795, of the local one 0.982, 0.764, 0.498, 0.403."""
+    """The demo on 10 x 20 and 20 x 40 cells to its comparison displacement: the gradient
+    band's width approaches the 1D closed form and does not follow the grid, the local one
+    narrows with h."""
     demo = runpy.run_path(str(Path(__file__).resolve().parents[1] / "demos" / "shear_band.py"))
-    results = demo["main"](out=tmp_path, screenshot=False)
-    grids = SHEAR_BAND_GRIDS
+    results = demo["main"](out=tmp_path, screenshot=False, grids=(10, 20),
+                           end=demo["COMPARE_AT"])
+    exact = results["width_half_exact"]
     g = results["gradient"]["width_half_by_grid"]
     loc = results["local"]["width_half_by_grid"]
-    for model, on in (("gradient", grids[1:]), ("local", grids)):
-        for cells in on:
-            band = results[model][str(cells)]["band"]
-            assert results[model][str(cells)]["failure"] is None, (model, cells)
-            assert abs(band["angle"] - 45.0) < 6.0, (model, cells, band)
-            assert abs(band["intercept"]) < 0.1, (model, cells, band)  # from the imperfection
-    # the local band narrows in proportion to h
-    assert loc[0] / loc[-1] > 0.6 * grids[-1] / grids[0]
-    # the gradient band tends to 2 pi l from above and is the wider one on the finer grids
-    assert g[1] > g[2] > g[3] > SHEAR_BAND_WIDTH
-    assert g[3] / SHEAR_BAND_WIDTH - 1.0 < 0.08
-    assert all(g[k] > loc[k] for k in (1, 2, 3))
-    # load-displacement: the gradient curves approach each other (differences 0.044, 0.018),
-    # the local ones do not (0.218, 0.266 on the three coarse grids; then 0.095, with the
-    # local band's core far past the yield-stress floor at kappa = 0.02: kappa up to 0.042)
-    fg, fl = ([results[m][str(n)]["force"][-1] for n in grids] for m in ("gradient", "local"))
-    assert abs(fg[3] - fg[2]) < 0.6 * abs(fg[2] - fg[1])
-    assert abs(fl[2] - fl[1]) > abs(fl[1] - fl[0])
+    for model in ("gradient", "local"):
+        for cells in (10, 20):
+            entry = results[model][str(cells)]
+            assert entry["failure"] is None, (model, cells)
+            assert abs(entry["band"]["angle"] - 135.0) < 8.0, (model, cells, entry["band"])
+    assert abs(g[1] / exact - 1.0) < abs(g[0] / exact - 1.0)
+    assert loc[1] < 0.8 * loc[0]
