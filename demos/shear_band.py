@@ -15,9 +15,9 @@
 # displacement of 1.8e-3, 5 steps of 2e-4 over the peak (about 2.6e-3), then steps of 1e-3.
 # The platen is a grid plane: with moving points the material leaves it, and the run stops
 # with a clear message once the top nodes keep too little support (about half a cell), so
-# each grid can go to about h / 2: ``END`` (1.58e-2) is below half a cell of the finest
-# grid of the refinement, 30 x 60 (``--end`` for others). The bands of all grids are compared
-# at ``COMPARE_AT`` = 9.8e-3, which the 50 x 100 run (h / 2 = 0.01) reaches too.
+# each grid can go to about h / 2: ``END`` (1.58e-2) is below half a cell of 30 x 60, the
+# finest grid run (``--grids 30``, a separate run; ``--end`` for other ends). The bands of all
+# grids are compared at ``COMPARE_AT`` = 9.8e-3 too.
 #
 # **Gradient model**: ``GradientPlasticity.from_band_width(0.3, -20)``: the c for which the 1D
 # plastic zone of linear softening is 2a = w = 0.3 wide, with the default coupling modulus
@@ -78,13 +78,13 @@ from gimpx.problems import (  # noqa: E402
 )
 from gimpx.solver import Solver, convergence_rate  # noqa: E402
 
-GRIDS = (10, 20, 30)  # cells across the width (the height has twice as many)
+GRIDS = (10, 20)  # cells across the width (the height has twice as many)
 BAND_WIDTH = SHEAR_BAND_WIDTH  # 2a = w of the gradient model's 1D zone
 H = SHEAR_BAND_LARGE["hardening"]
 RESIDUAL = SHEAR_BAND_LARGE["residual_yield"]
 IMPERFECTION = SHEAR_BAND_IMPERFECTION  # side of the weak square at the corner
 POINTS_PER_CELL = SHEAR_BAND_POINTS_PER_CELL
-END = 1.58e-2  # the last top displacement: below half a cell of 30 x 60
+END = 1.58e-2  # the last top displacement: below half a cell of 30 x 60 (the finest run)
 COMPARE_AT = 9.8e-3  # the top displacement at which the bands of all grids are compared
 #: the y ranges of the rows of points (initial positions) where the band is measured: a band
 #: from the weak corner (0, 0) and its mirror image from the top corner (0, 2)
