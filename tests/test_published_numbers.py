@@ -162,7 +162,7 @@ def local_bar_excess() -> list[float]:
             for c in LOCAL_GRIDS_1D for k in ("slope", "dissipated")]
 
 
-BAR_GRIDS = ["80", "160", "320", "640"]
+BAR_GRIDS = ["40", "80", "160", "320"]
 
 
 def bar(model: str, key: str) -> list:
@@ -183,12 +183,75 @@ def fixed_span(values) -> str:
     return f"{fixed(100 * min(values))}-{fixed(100 * max(values))}"
 
 
-def point_percent(v: float) -> str:
-    return f"{100 * v:.1f}" if v >= 0.01 else fixed(100 * v)
+def bar_kuhn_tucker(key: str, worst) -> str:
+    """The worst of a Kuhn-Tucker entry over the gradient runs of the bar, as printed."""
+    models = demo("softening_bar")["models"]
+    values = [models[m][n]["kuhn_tucker"][key] for m in models if m.startswith("gradient")
+              for n in BAR_GRIDS]
+    return sci(worst(v for v in values if v is not None))
 
 
-GRADIENT_GRIDS = ["20x40", "30x60", "40x80"]
-LOCAL_GRIDS = ["10x20", "20x40", "30x60", "40x80"]
+def bar_effect(key: str) -> str:
+    return ", ".join(sci(v) for v in demo("softening_bar")[key])
+
+
+#: the columns of docs/gradient_plasticity.md 5's table: (model, grid, stored file)
+BAND_COLUMNS = [("gradient", "10x20", "shear_band"), ("gradient", "20x40", "shear_band"),
+                ("gradient", "30x60", "shear_band_30"), ("local", "10x20", "shear_band"),
+                ("local", "20x40", "shear_band")]
+
+
+def band_entry(model: str, grid: str, name: str) -> dict:
+    return load(f"docs/results/{name}.json")["models"][model][grid]
+
+
+def band_value(entry: dict, key: str, fmt: str) -> str:
+    value = entry[key]
+    return "-" if value is None else f"{value:{fmt}}"
+
+
+def band_row(label: str, cell) -> str:
+    """A row of docs/gradient_plasticity.md 5's table: ``cell(entry)`` per column."""
+    return f"| {label} | " + " | ".join(cell(band_entry(*c)) for c in BAND_COLUMNS) + " |"
+
+
+def band_kt(entry: dict, key: str) -> str:
+    kt = entry["kuhn_tucker"]
+    return "" if kt is None or kt[key] is None else sci(kt[key])
+
+
+def band_widths(model: str, sep: str = ", ") -> str:
+    """The widths 2 x FWHM at u = 9.8e-3 of a model's columns, as the pages print them."""
+    return sep.join(band_value(band_entry(*c), "width_half_at_compare", ".3f")
+                    for c in BAND_COLUMNS if c[0] == model)
+
+
+BAND_ROWS = [
+    ("points", lambda e: f"{e['points']}"),
+    ("band angle at the end (degrees from x)", lambda e: band_value(e, "angle_deg", ".1f")),
+    ("centre line at y = 2 (x)", lambda e: band_value(e, "intercept_top", ".3f")),
+    ("**width 2 x FWHM at u = 9.8e-3**", lambda e: "**" + band_value(
+        e, "width_half_at_compare", ".3f") + "**"),
+    ("angle at u = 9.8e-3", lambda e: band_value(e, "angle_at_compare", ".1f")),
+    ("largest kappa at u = 9.8e-3", lambda e: "-" if e["kappa_max_at_compare"] is None
+     else sci(e["kappa_max_at_compare"])),
+    ("width 2 x FWHM at the end", lambda e: band_value(e, "width_half", ".3f")),
+    ("full plastic width at the end", lambda e: band_value(e, "width_support", ".3f")),
+    ("width of the last step's increment", lambda e: band_value(e, "active_width_half", ".3f")),
+    ("peak force / W (at top displacement)", lambda e: f"{e['peak_force']:.3f} "
+     f"({sci(e['peak_force_at_u'])})"),
+    ("force / W at the end (top displacement)", lambda e: f"{e['end_force']:.3f} "
+     f"({sci(e['end_u'])})"),
+    ("largest kappa at the end", lambda e: sci(e["kappa_max"])),
+    ("largest x of the body (free side at 1)", lambda e: band_value(e, "largest_x", ".4f")),
+    ("Kuhn-Tucker: largest f / sigma_y, not flowed", lambda e: band_kt(e, "max_yield_elastic")),
+    ("largest abs(f) / sigma_y, flowed", lambda e: band_kt(e, "max_consistency")),
+    ("smallest Delta kappa", lambda e: band_kt(e, "min_increment")),
+    ("micro-force balance (relative)", lambda e: band_kt(e, "max_balance")),
+    ("Newton iterations (cuts), most in a step", lambda e: f"{e['newton_iterations']} "
+     f"({e['cuts']}), {e['max_newton_iterations']}"),
+    ("run time (2 shared cores, loaded)", lambda e: f"{e['time_s']:.0f} s"),
+]
 
 #: (page, the text it must contain, built from the stored value)
 CLAIMS = [
@@ -215,23 +278,6 @@ CLAIMS = [
     ("docs/finite_strain.md", lambda: "**" + tip("cpgimp, 4 cells/t, ghost penalty") + "**"),
     ("docs/finite_strain.md", lambda: "**" + tip("cpgimp, 8 cells/t, ghost penalty") + "**"),
     ("docs/finite_strain.md", lambda: "**" + tip("cpgimp, 4 cells/t", sep=", ", unit="") + "**"),
-    ("docs/gradient_plasticity.md", lambda: " | ".join(
-        f"**{band('gradient', g):.3f}**" for g in GRADIENT_GRIDS)),
-    ("docs/gradient_plasticity.md",
-     lambda: f"gradient band width**: {widths('gradient', GRADIENT_GRIDS, ', ')}"),
-    ("docs/gradient_plasticity.md", lambda: f"local band**: {widths('local', LOCAL_GRIDS, ', ')}"),
-    ("docs/gradient_plasticity.md",
-     lambda: f"width {band('gradient', '50x100', name='shear_band_50'):.3f} "
-     f"({band('gradient', '50x100', 'width_half_over_w', 'shear_band_50'):.3f} w)"),
-    ("docs/gradient_plasticity.md", lambda: "50 x 100: "
-     f"{100 * (band('gradient', '50x100', 'width_half_over_w', 'shear_band_50') - 1):+.1f} %"),
-    ("docs/demos.md",
-     lambda: f"is {widths('gradient', GRADIENT_GRIDS, ', ')} on 20x40, 30x60, 40x80"),
-    ("docs/demos.md", lambda: f"({widths('local', LOCAL_GRIDS, ', ')})"),
-    ("docs/demos.md", lambda: f"gives {band('gradient', '50x100', name='shear_band_50'):.3f} "
-     f"({band('gradient', '50x100', 'width_half_over_w', 'shear_band_50'):.3f} w)"),
-    ("docs/theory.md", lambda: widths("gradient", GRADIENT_GRIDS, " / ")
-     + f" / {band('gradient', '50x100', name='shear_band_50'):.3f} on 20x40 ... 50x100"),
     # the cantilever, as docs/hard_cases.md and docs/theory.md round it
     ("docs/hard_cases.md", lambda: "tip errors "
      + tip_rounded("cpgimp, 8 cells/t, ghost penalty", "/") + " at PL^2/EI = 10"),
@@ -342,46 +388,49 @@ CLAIMS = [
     ("docs/plasticity.md", lambda: "the plastic strain in the zone "
      f"({100 * max(local_bar(c)['max_eq_plastic_strain'] for c in LOCAL_GRIDS_1D):.2f} %)"),
     # the gradient softening bar
-    ("docs/gradient_plasticity.md", lambda: "| **gradient form** (default): curve error / "
-     "sigma_y_weak | " + bar_percent("gradient")),
-    ("docs/gradient_plasticity.md", lambda: "| profile error | " + bar_percent("gradient",
-                                                                               "profile_error")),
-    ("docs/gradient_plasticity.md", lambda: "| post-peak slope (exact -100) | "
-     + bar_row("gradient", "post_peak_slope", lambda v: f"{v:.2f}")),
-    ("docs/gradient_plasticity.md", lambda: "| **Laplacian form**: curve error / sigma_y_weak | "
-     + bar_percent("gradient_laplacian")),
+    ("docs/gradient_plasticity.md", lambda: "| **curve error / sigma_y_weak** | "
+     + bar_percent("gradient")),
     ("docs/gradient_plasticity.md", lambda: "| observed order | | " + " | ".join(
-        f"{v:.2f}" for v in demo("softening_bar")["curve_error_orders_laplacian"]) + " |"),
+        f"{v:.2f}" for v in demo("softening_bar")["curve_error_orders"]) + " |"),
     ("docs/gradient_plasticity.md", lambda: "| profile error | "
-     + bar_percent("gradient_laplacian", "profile_error")),
-    ("docs/gradient_plasticity.md", lambda: "| post-peak slope | "
-     + bar_row("gradient_laplacian", "post_peak_slope", lambda v: f"{v:.2f}")),
-    ("docs/gradient_plasticity.md", lambda: "| plastic zone (kappa > 0), both forms | "
-     + bar_row("gradient", "zone_width", lambda v: f"{v:.3f}")
-     if bar("gradient", "zone_width") == bar("gradient_laplacian", "zone_width") else "differ"),
-    ("docs/gradient_plasticity.md", lambda: "gradient form: curve error | "
-     + bar_row("gradient_point", "curve_error_over_sigma_y_weak",
-               lambda v: f"{point_percent(v)} %")),
-    ("docs/gradient_plasticity.md", lambda: "the zone responds as if w_eff wide | " + " | ".join(
-        f"{s:.1f} ({w:{fmt}} w)" for s, w, fmt in zip(
-            bar("gradient_point", "post_peak_slope"), bar("gradient_point", "effective_width"),
-            (".2f", ".2f", ".2f", ".3f"), strict=True)) + " |"),
+     + bar_percent("gradient", "profile_error")),
+    ("docs/gradient_plasticity.md", lambda: "| post-peak slope (exact "
+     f"{demo('softening_bar')['exact_post_peak_slope']:.2f}) | "
+     + bar_row("gradient", "post_peak_slope", lambda v: f"{v:.2f}")),
+    ("docs/gradient_plasticity.md", lambda: "| the zone responds as if W wide (exact "
+     f"{demo('softening_bar')['effective_width']:.3f}) | "
+     + bar_row("gradient", "effective_width", lambda v: f"{v:.3f}")),
+    ("docs/gradient_plasticity.md", lambda: "| plastic zone (kappa > 0; exact 2a = "
+     f"{demo('softening_bar')['zone_width_exact']:.3g}) | "
+     + bar_row("gradient", "zone_width", lambda v: f"{v:.3f}")),
+    ("docs/gradient_plasticity.md", lambda: "| weak zone shifted by "
+     f"{demo('softening_bar')['offset']:g}: curve error / sigma_y_weak | "
+     + bar_percent("gradient_offset")),
+    ("docs/gradient_plasticity.md", lambda: "| its profile error | "
+     + bar_percent("gradient_offset", "profile_error")),
+    ("docs/gradient_plasticity.md", lambda: "| moving points: curve error / sigma_y_weak | "
+     + bar_percent("gradient_moving")),
     ("docs/gradient_plasticity.md", lambda: "| local, one-cell zone: 1/(L/E + h/H) | " + " | ".join(
         f"+{v:.0f}" for v in demo("softening_bar")["one_cell_slope"]) + " |"),
-    ("docs/gradient_plasticity.md", lambda: "point plastic strain, " + ", ".join(
-        f"{v:.3g}" for v in bar("gradient_point", "curve_error")) + ", are"),
-    ("docs/gradient_plasticity.md", lambda: "was the "
-     f"{point_percent(bar('gradient_point', 'curve_error_over_sigma_y_weak')[1])} % error of the "
-     "bar at 16 cells per w"),
-    ("docs/gradient_plasticity.md", lambda: "mean: "
-     f"{fixed_span(bar('gradient', 'curve_error_over_sigma_y_weak'))} % "
-     "from 8 cells per w on"),
-    ("docs/gradient_plasticity.md", lambda: "("
-     + ", ".join(f"{fixed(100 * v)} % at {n}" for v, n in zip(
-         bar("gradient_laplacian", "curve_error_over_sigma_y_weak")[:2], (8, 16), strict=True))
-     + " cells per w)"),
-    ("docs/gradient_plasticity.md", lambda: "force changes by at most " + ", ".join(
-        sci(v) for v in demo("softening_bar")["gradient_perturbation_effect"]) + " (the 4 grids)"),
+    ("docs/gradient_plasticity.md", lambda: "falls at orders " + ", ".join(
+        f"{v:.1f}" for v in demo("softening_bar")["curve_error_orders"]) + " to "
+     f"{fixed(100 * bar('gradient', 'curve_error_over_sigma_y_weak')[-1])} % of sigma_y_weak"),
+    ("docs/gradient_plasticity.md", lambda: "(order "
+     f"{span(demo('softening_bar')['profile_error_orders'], '.1f')})"),
+    ("docs/gradient_plasticity.md", lambda: "the force changes by at most "
+     f"{bar_effect('gradient_offset_effect')} (the 4 grids); the profile"),
+    ("docs/gradient_plasticity.md", lambda: "force changes by at most "
+     f"{bar_effect('gradient_perturbed_effect')} (the 4 grids). The local"),
+    ("docs/gradient_plasticity.md", lambda: "differs from the fixed one by "
+     f"{bar_effect('gradient_moving_effect')} in the force (the 4 grids)"),
+    ("docs/gradient_plasticity.md", lambda: "the measured zone width ("
+     + ", ".join(f"{v:g}" for v in bar("gradient_moving", "zone_width")[2:])
+     + " on 160 and 320 cells instead of 1)"),
+    ("docs/gradient_plasticity.md", lambda: "where kappa did not grow is "
+     f"{bar_kuhn_tucker('max_yield_elastic', max)}, the smallest Delta kappa is "
+     f"{bar_kuhn_tucker('min_increment', min)} and the largest abs(f) / sigma_y where it grew is "
+     f"{bar_kuhn_tucker('max_consistency', max)}; the micro-force balance converges to "
+     f"{bar_kuhn_tucker('max_balance', max)}"),
     ("docs/gradient_plasticity.md", lambda: one([
         f"(step {f['step']}, u = {f['u']:g}) on all 4 grids"
         for f in bar("local_perturbed", "failure")], "s")),
@@ -391,19 +440,23 @@ CLAIMS = [
     ("docs/gradient_plasticity.md", lambda: "takes at most "
      f"{max(v for m in demo('softening_bar')['models'] for v in bar(m, 'max_newton_iterations'))}"
      " iterations"),
-    ("docs/demos.md", lambda: "error is "
-     f"{fixed_span(bar('gradient', 'curve_error_over_sigma_y_weak'))} % "
-     f"of sigma_y_weak"),
-    ("docs/demos.md", lambda: " % to ".join(
-        fixed(100 * v) for v in bar("gradient_laplacian", "curve_error_over_sigma_y_weak")[::3])
-     + " % with the Laplacian form"),
-    ("docs/demos.md", lambda: "(" + ", ".join(
-        f"{point_percent(v)} %" for v in bar("gradient_point", "curve_error_over_sigma_y_weak"))
-     + " with the point plastic strain"),
-    ("docs/theory.md", lambda: "curve within "
-     f"{fixed_span(bar('gradient', 'curve_error_over_sigma_y_weak'))}% "
-     "(cell mean, 4 points per cell); seed's point value " + " / ".join(
-         point_percent(v) for v in bar("gradient_point", "curve_error_over_sigma_y_weak")) + "%"),
+    ("docs/demos.md", lambda: "error falls from "
+     f"{fixed(100 * bar('gradient', 'curve_error_over_sigma_y_weak')[0])} % to "
+     f"{fixed(100 * bar('gradient', 'curve_error_over_sigma_y_weak')[-1])} % of sigma_y_weak"),
+    ("docs/theory.md", lambda: "curve error "
+     + " / ".join(fixed(100 * v) for v in bar("gradient", "curve_error_over_sigma_y_weak"))
+     + " % of sigma_y_weak"),
+    # the shear band
+    *[("docs/gradient_plasticity.md", lambda label=label, cell=cell: band_row(label, cell))
+      for label, cell in BAND_ROWS],
+    ("docs/gradient_plasticity.md", lambda: "its 2 x FWHM is "
+     f"{demo('shear_band')['width_half_exact']:.3f} (section 2)"),
+    ("docs/demos.md", lambda: "the gradient band (2 x FWHM normal to it) is "
+     + band_widths("gradient") + " on 10x20 ... 30x60 against "
+     f"{demo('shear_band')['width_half_exact']:.3f}"),
+    ("docs/demos.md", lambda: "the local band " + band_widths("local") + " on 10x20, 20x40"),
+    ("docs/theory.md", lambda: band_widths("gradient", " / ") + " at u = 9.8e-3 on 10x20 ... "
+     f"30x60 against {demo('shear_band')['width_half_exact']:.3f}"),
 ]
 
 
@@ -417,7 +470,7 @@ def test_published_number_is_the_stored_one(page, claim):
 
 def test_there_are_stored_demo_results():
     names = {p.stem for p in DEMO_RESULTS}
-    assert {"strip_footing", "shear_band", "shear_band_50", "cantilever"} <= names, names
+    assert {"strip_footing", "shear_band", "shear_band_30", "cantilever"} <= names, names
 
 
 DEMOS = sorted(p.stem for p in (ROOT / "demos").glob("*.py") if p.stem != "__init__")

@@ -47,12 +47,11 @@ WORK = Path(tempfile.gettempdir()) / "gimpx-revisions"
 #: "why": the reason. Demos not listed run in full.
 DEMO_SETTINGS: dict[str, dict] = {
     "shear_band": {
-        "kwargs": {"grids": [10, 20, 30]},
-        "why": ("full demo (grids 10, 20, 30, 40; 511 s in docs/demos.md, the 40x80 runs "
-                "alone 189 s + local) is over the 2-minute limit; grids 10, 20, 30 drop only "
-                "the 40x80 pair and keep the 10x20 gradient run that fails at its "
-                "band-forming step (ConvergenceError after 6 cuts), the gradient band on "
-                "20x40 and 30x60, and the local model on all three"),
+        "kwargs": {"grids": [10], "end": 0.0098},
+        "why": ("full demo (grids 10, 20, 30 to a top displacement of 1.58e-2, gradient and "
+                "local, with moving points and finite strain) is far over the 2-minute limit; "
+                "the 10 x 20 pair to 9.8e-3 (the demo's comparison point) keeps both models, "
+                "the peak, 7 steps past it and the band measurement"),
     },
 }
 
