@@ -44,8 +44,19 @@ eps/2 int_cell c |grad Delta kappa_bar|^2 over the cells that hold points, which
 combinations at their least-energy values, changes the solution by a relative O(eps) and
 leaves a homogeneous one unchanged. In 1D with linear
 softening H < 0 the plastic zone is about 2 pi sqrt(-c / H) wide (:meth:`band_width`), exactly
-so as H_chi / |H| grows; H_chi must exceed -H for the regularisation to hold
+so as H_chi / abs(H) grows; H_chi must exceed -H for the regularisation to hold
 (:meth:`GradientPlasticity.check`).
+
+Where the micro-force exceeds a point's strength. At the flanks of a band that has softened
+to the residual strength, H_chi (kappa_bar - kappa) = c lap(kappa_bar) can exceed the yield
+stress: the regularised yield stress sigma_y(kappa) + H_chi (kappa - kappa_bar) is negative and
+no stress q >= 0 meets f = 0 (the rate-independent local problem has no solution; the radial
+return then reverses the deviator). gimpx does not hide it: the step's report counts these
+points (``overdriven_points``) and gives the consistency error of the others apart
+(``max_consistency_regular``, round-off). It appears deep in the softening: in the 1D bar
+softening to zero strength (at 8 and at 16 cells per zone width), and in 2D bands at the
+residual strength at large strain; not in the 1D bar with a residual strength of 0.3
+sigma_y up to four times the peak's shortening (tests/test_gradient_plasticity.py).
 
 Moving points and large deformation. The points carry kappa (the material's state) and
 kappa_bar and grad kappa_bar at the end of the last step (``kappa_nonlocal``,
@@ -70,7 +81,7 @@ from gimpx.terms.base import FieldSpace, Iterate, LawResponse, Residual, StepDat
 
 #: the name of the nonlocal field among the step's unknowns
 FIELD = "multiplier"
-#: the coupling modulus H_chi of a softening material by default: this times |H|
+#: the coupling modulus H_chi of a softening material by default: this times abs(H)
 MODULUS_FACTOR = 10.0
 #: a Hermite dof whose diagonal is below this fraction of the largest of its kind is fixed
 SLIVER = 1e-5
@@ -128,6 +139,11 @@ class KuhnTucker:
         max_consistency: the largest |f| / sigma_y0 at the points that flowed (f = 0).
         balance: the relative residual of the micro-force balance (the weak condition).
         plastic_points: the number of points that flowed in the step.
+        overdriven_points: points that flowed although their regularised yield stress
+            sigma_y(kappa) + H_chi (kappa - kappa_bar) is negative: the micro-force exceeds
+            their strength (module docstring), so f = 0 has no solution with q >= 0 and the
+            return leaves f = -2 (sigma_y + H_chi (kappa - kappa_bar)) > 0 there.
+        max_consistency_regular: the largest |f| / sigma_y0 at the other points that flowed.
     """
 
     max_yield_elastic: float
@@ -135,6 +151,8 @@ class KuhnTucker:
     max_consistency: float
     balance: float
     plastic_points: int
+    overdriven_points: int = 0
+    max_consistency_regular: float = 0.0
 
     def as_dict(self) -> dict[str, float]:
         """The report as plain numbers (summary.json)."""
@@ -172,8 +190,8 @@ class GradientPlasticity(Term):
 
     ``c`` is the gradient coefficient (stress x length^2); with linear softening H < 0 a 1D
     plastic zone is about ``2 pi sqrt(-c/H)`` wide (:meth:`band_width`). ``modulus`` is the
-    coupling modulus H_chi (default :data:`MODULUS_FACTOR` |H| for softening, else E / 10);
-    the model approaches de Borst & Muehlhaus' as H_chi / |H| grows (module docstring).
+    coupling modulus H_chi (default :data:`MODULUS_FACTOR` abs(H) for softening, else E / 10);
+    the model approaches de Borst & Muehlhaus' as H_chi / abs(H) grows (module docstring).
     Needs a material with a ``hardening_variable`` (von Mises), small or finite strain.
 
     Args:
@@ -194,9 +212,9 @@ class GradientPlasticity(Term):
     def zone(c: float, hardening: float, modulus: float) -> tuple[float, float]:
         """The 1D plastic zone of linear softening: the wave number k and theta = k a.
 
-        In a bar of uniform stress the zone |xi| < a of the model (module docstring) has
+        In a bar of uniform stress the zone abs(xi) < a of the model (module docstring) has
         kappa_bar = (sigma - sigma_y0) / H + A cos(k xi) inside, with k^2 = -H H_chi /
-        (c (H + H_chi)), and an exponential tail exp(-m (|xi| - a)), m^2 = H_chi / c, outside;
+        (c (H + H_chi)), and an exponential tail exp(-m (abs(xi) - a)), m^2 = H_chi / c, outside;
         C1 continuity and f = 0 with kappa = 0 at the edge give tan(k a) = -sqrt(-H / (H +
         H_chi)), so theta = pi - arctan(sqrt(-H / (H + H_chi))) (-> pi, a -> pi sqrt(-c / H),
         as H_chi -> infinity).
@@ -231,7 +249,7 @@ class GradientPlasticity(Term):
         Args:
             width: the zone width 2a.
             hardening: the softening modulus H (< 0).
-            modulus: the coupling modulus H_chi, or None for the default 10 |H|.
+            modulus: the coupling modulus H_chi, or None for the default 10 abs(H).
 
         Returns:
             The :class:`GradientPlasticity` term.
@@ -247,7 +265,7 @@ class GradientPlasticity(Term):
 
     def band_width(self, hardening: float) -> float:
         """The width 2a of the 1D plastic zone under linear softening (:meth:`zone`); it tends
-        to de Borst & Muehlhaus' 2 pi sqrt(-c / H) as H_chi / |H| grows.
+        to de Borst & Muehlhaus' 2 pi sqrt(-c / H) as H_chi / abs(H) grows.
 
         Args:
             hardening: the softening modulus H (< 0).
@@ -273,7 +291,7 @@ class GradientPlasticity(Term):
         return 2.0 * (theta - np.tan(theta)) / k
 
     def default_modulus(self, material) -> float:
-        """H_chi for ``material`` when none is given: 10 |H| for softening, else E / 10.
+        """H_chi for ``material`` when none is given: 10 abs(H) for softening, else E / 10.
 
         Args:
             material: the regularised material.
@@ -414,8 +432,17 @@ class GradientPlasticity(Term):
         return np.arange(step.points.count)
 
     def kappa_bar(self, step: StepData, it: Iterate, state) -> tuple[Array, Array]:
-        """kappa_bar (N,) and its gradient (N, d) in the configuration at the start of the
-        step, at the points, for the iterate: committed values plus the step's increment."""
+        """kappa_bar and its gradient in the configuration at the start of the step, at the
+        points, for the iterate: the committed values plus the step's increment.
+
+        Args:
+            step: the step's data.
+            it: the Newton iterate.
+            state: the points' state (``kappa_nonlocal``, ``grad_kappa_nonlocal``).
+
+        Returns:
+            kappa_bar (N,) and its gradient (N, d).
+        """
         hermite = step.field_data[FIELD]
         d = step.grid.dim
         dk, grad_dk, _ = hermite.field(it.fields[FIELD])
@@ -605,14 +632,20 @@ class GradientPlasticity(Term):
              - material.yield_stress(kappa, sigma_y0) - self.modulus * (kappa - kbar))
         scale = float(material.sigma_y)
         flowed = increment > 0.0
+        radius = material.yield_stress(kappa, sigma_y0) + self.modulus * (kappa - kbar)
+        overdriven = flowed & (radius < 0.0)
+        regular = flowed & ~overdriven
         elastic_f = f[~flowed].max(initial=-np.inf) / scale
         consistency = np.abs(f[flowed]).max(initial=0.0) / scale
+        consistency_regular = np.abs(f[regular]).max(initial=0.0) / scale
         return KuhnTucker(
             max_yield_elastic=comm.allreduce(float(elastic_f), op=MPI.MAX),
             min_increment=comm.allreduce(float(increment.min(initial=0.0)), op=MPI.MIN),
             max_consistency=comm.allreduce(float(consistency), op=MPI.MAX),
             balance=float(self._balance),
-            plastic_points=int(comm.allreduce(int(flowed.sum()))))
+            plastic_points=int(comm.allreduce(int(flowed.sum()))),
+            overdriven_points=int(comm.allreduce(int(overdriven.sum()))),
+            max_consistency_regular=comm.allreduce(float(consistency_regular), op=MPI.MAX))
 
     def report(self) -> dict[str, float] | None:
         """The last converged step's :class:`KuhnTucker` report (summary.json).
