@@ -20,8 +20,8 @@
 # 0.3 <= Y <= 0.75): its angle and its width normal to the band, 2 x the full width at half
 # maximum of the plastic strain across it (`gimpx.problems.band_geometry`); the Newton
 # iterations of every sub-step and the observed order of the last iterations of the
-# sub-steps past the peak; the Kuhn-Tucker report of every step. On four grids (8, 12, 16 and
-# 24 cells across the width) the band width and the force at 5, 10 and 20 % are fitted by
+# sub-steps past the peak; the Kuhn-Tucker report of every step. On four grids (8, 10, 12 and
+# 16 cells across the width) the band width and the force at 5, 10 and 20 % are fitted by
 # q(h) = q_0 + C h^p (three parameters, four grids: one degree of freedom left, whose residual
 # is reported), for the gradient model; the local model's band width follows h.
 #
@@ -50,7 +50,7 @@ from gimpx import problems  # noqa: E402
 from gimpx.errors import ConvergenceError  # noqa: E402
 from gimpx.solver import Solver  # noqa: E402
 
-GRIDS = (8, 12, 16, 24)
+GRIDS = (8, 10, 12, 16)
 TOTAL = 0.4  # top displacement: 20 % of H = 2
 STEPS = 20  # output steps (the solver sub-steps them)
 WIDTH = 0.6  # the 1D zone width of the gradient model
@@ -95,6 +95,7 @@ def run(cells: int, gradient: bool, total: float = TOTAL, steps: int = STEPS,
                   "kept": []}
     t0 = time.perf_counter()
     peak = 0.0
+    kappa_before = solver.points.state["eq_plastic_strain"].copy()
     try:
         for k, factor in enumerate(scene.loading.factors(), start=1):
             record = solver.advance(factor, k)
@@ -111,6 +112,9 @@ def run(cells: int, gradient: bool, total: float = TOTAL, steps: int = STEPS,
                     rows["orders"].append(observed_order(record.residuals[start:start + n + 1]))
                 start += n + 1
             rows["kuhn_tucker"].append(record.terms.get("gradient_plasticity"))
+            kappa_now = solver.points.state["eq_plastic_strain"]
+            rows["active"] = kappa_now - kappa_before  # the last output step's increment
+            kappa_before = kappa_now.copy()
             if any(abs(u - s) < 1e-9 for s in stages):
                 rows["kept"].append((u, solver.points.copy()))
             print(f"  {cells} cells {'gradient' if gradient else 'local'}: u = {u:.3f}, "
@@ -121,6 +125,8 @@ def run(cells: int, gradient: bool, total: float = TOTAL, steps: int = STEPS,
     points = solver.points
     kappa = points.state["eq_plastic_strain"]
     rows["band"] = problems.band_geometry(points.x0, kappa)
+    rows["active_band"] = problems.band_geometry(points.x0, rows.pop("active",
+                                                                   np.zeros_like(kappa)))
     rows["kappa_max"] = float(kappa.max())
     solver.close()
     return rows
@@ -160,7 +166,7 @@ def summarise(runs: list[dict]) -> dict:
         out["grids"][key] = {
             "cells": r["cells"], "gradient": r["gradient"], "u": r["u"], "force": r["force"],
             "reached_u": r["u"][-1], "failure": r["failure"], "time_s": r["time_s"],
-            "band": r["band"], "kappa_max": r["kappa_max"],
+            "band": r["band"], "active_band": r["active_band"], "kappa_max": r["kappa_max"],
             "median_iterations_past_peak": (float(np.median(r["substeps"]))
                                             if r["substeps"] else None),
             "substeps_past_peak": len(r["substeps"]),
@@ -175,6 +181,8 @@ def summarise(runs: list[dict]) -> dict:
     if len(grad) >= 4:
         h = np.array([1.0 / r["cells"] for r in grad])
         out["fit_band_width"] = fit(h, np.array([r["band"]["width_half"] for r in grad]))
+        out["fit_active_band_width"] = fit(
+            h, np.array([r["active_band"]["width_half"] for r in grad]))
         out["fit_force"] = {f"{u:g}": fit(h, np.array([force_at(r, u) for r in grad]))
                             for u in FIT_AT}
     return out
@@ -210,7 +218,7 @@ def pictures(run_: dict, out: Path) -> list[str]:
     return names
 
 
-def main(grids=GRIDS, local_grids=(8, 16), out: str | Path = "results/compression_band",
+def main(grids=GRIDS, local_grids=(8, 12), out: str | Path = "results/compression_band",
          screenshot: bool = True, images: Path | None = None) -> dict:
     out = problems.prepare(out)
     started = problems.provenance()
@@ -239,7 +247,7 @@ def main(grids=GRIDS, local_grids=(8, 16), out: str | Path = "results/compressio
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--grids", type=int, nargs="*", default=list(GRIDS))
-    parser.add_argument("--local-grids", type=int, nargs="*", default=[8, 16])
+    parser.add_argument("--local-grids", type=int, nargs="*", default=[8, 12])
     parser.add_argument("--out", default="results/compression_band")
     args = parser.parse_args()
     main(args.grids, args.local_grids, args.out, images=ROOT / "docs" / "images")
