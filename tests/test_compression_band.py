@@ -1,0 +1,43 @@
+"""Plane-strain compression at finite strain far past the peak, reduced from
+demos/compression_band.py: the regularised band with moving points, a platen of particles
+and adaptive sub-steps."""
+
+import numpy as np
+
+from gimpx import problems
+from gimpx.solver import Solver
+
+
+def test_band_to_ten_percent_axial_strain_with_a_following_platen():
+    """6 cells across (3 x 3 points per cell), pushed to 10 % axial strain in 10 output
+    steps, each sub-stepped adaptively: the run gets there; the force falls from its peak
+    to below 0.5 of it (the band at the residual strength; measured 0.35); at every point
+    of every step f <= 0 where it did not flow, no kappa decreases and, at the points whose
+    regularised yield stress is positive, f = 0 to round-off; the sub-steps past the peak
+    take a median of at most 8 Newton iterations (measured 6, over 75 sub-steps). Points
+    whose micro-force exceeds their strength appear from the third step on (4 to 69 of
+    1296; gimpx.gradient.KuhnTucker.overdriven_points)."""
+    displacements = [0.002] + list(np.linspace(0.002, 0.2, 11)[1:])
+    problem = problems.shear_band_block(
+        6, gradient=True, width=0.6, hardening=-20.0, displacements=displacements,
+        empty_cells=5, residual_yield=0.3, move_points=True, finite_strain=True,
+        following_platen=True)
+    scene = problem.scene
+    scene.solver.adaptive = True
+    scene.solver.max_cuts = 8
+    scene.solver.line_search = 8
+    solver = Solver(scene)
+    force, past_peak = [], []
+    for k, factor in enumerate(scene.loading.factors(), start=1):
+        record = solver.advance(factor, k)
+        force.append(-record.reactions[problems.SHEAR_BAND_TOP][1])
+        if force[-1] < max(force):
+            past_peak += record.substeps
+        kt = record.terms["gradient_plasticity"]
+        assert kt["max_yield_elastic"] <= 1e-9
+        assert kt["min_increment"] >= 0.0
+        assert kt["max_consistency_regular"] <= 1e-9
+    solver.close()
+    assert solver.load_factor == 1.0
+    assert force[-1] < 0.5 * max(force)
+    assert len(past_peak) >= 10 and np.median(past_peak) <= 8
