@@ -16,7 +16,7 @@ def test_band_to_ten_percent_axial_strain_with_a_following_platen():
     regularised yield stress is positive, f = 0 to round-off; the sub-steps past the peak
     take a median of at most 8 Newton iterations (measured 6, over 75 sub-steps). Points
     whose micro-force exceeds their strength appear from the third step on (4 to 69 of
-    1296; gimpx.gradient.KuhnTucker.overdriven_points)."""
+    648; gimpx.gradient.KuhnTucker.overdriven_points)."""
     displacements = [0.002] + list(np.linspace(0.002, 0.2, 11)[1:])
     problem = problems.shear_band_block(
         6, gradient=True, width=0.6, hardening=-20.0, displacements=displacements,
