@@ -218,6 +218,36 @@ def pictures(run_: dict, out: Path) -> list[str]:
     return names
 
 
+def merge(parts: list[Path], out: str | Path = "results/compression_band") -> dict:
+    """The result of several partial runs of this demo (their ``compression_band.json`` or
+    ``compression_band_partial.json``), with the fits over all their gradient grids: the
+    grids can run in separate processes."""
+    out = problems.prepare(out)
+    started = problems.provenance()
+    grids: dict = {}
+    for part in parts:
+        path = Path(part)
+        if path.is_dir():
+            final = path / "compression_band.json"
+            path = final if final.exists() else path / "compression_band_partial.json"
+        grids.update(json.loads(path.read_text())["grids"])
+    result = {"demo": "compression_band", "total_displacement": TOTAL, "width": WIDTH,
+              "hardening": HARDENING, "residual_yield": RESIDUAL, "grids": grids,
+              "merged_from": [str(p) for p in parts]}
+    grad = sorted((g for g in grids.values() if g["gradient"]
+                   and g["reached_u"] >= TOTAL - 1e-9), key=lambda g: g["cells"])
+    if len(grad) >= 4:
+        h = np.array([1.0 / g["cells"] for g in grad])
+        result["fit_band_width"] = fit(h, np.array([g["band"]["width_half"] for g in grad]))
+        result["fit_active_band_width"] = fit(
+            h, np.array([g["active_band"]["width_half"] for g in grad]))
+        result["fit_force"] = {f"{u:g}": fit(h, np.array([g["force_at"][f"{u:g}"]
+                                                          for g in grad])) for u in FIT_AT}
+    problems.write_result(out, result, started)
+    (out / "compression_band.json").write_text(json.dumps(result, indent=1))
+    return result
+
+
 def main(grids=GRIDS, local_grids=(8, 12), out: str | Path = "results/compression_band",
          screenshot: bool = True, images: Path | None = None) -> dict:
     out = problems.prepare(out)
@@ -249,5 +279,10 @@ if __name__ == "__main__":
     parser.add_argument("--grids", type=int, nargs="*", default=list(GRIDS))
     parser.add_argument("--local-grids", type=int, nargs="*", default=[8, 12])
     parser.add_argument("--out", default="results/compression_band")
+    parser.add_argument("--merge", nargs="*", default=None,
+                        help="merge the results of earlier runs (folders or files) instead")
     args = parser.parse_args()
-    main(args.grids, args.local_grids, args.out, images=ROOT / "docs" / "images")
+    if args.merge:
+        merge([Path(p) for p in args.merge], args.out)
+    else:
+        main(args.grids, args.local_grids, args.out, images=ROOT / "docs" / "images")
