@@ -67,7 +67,7 @@ class SolverSettings:
     line_search: int = 0
     predictor: str = "zero"
     adaptive: bool = False
-    easy: int = 6
+    easy: int = 10
     growth: float = 1.5
     petsc_options: dict = field(default_factory=dict)
 
