@@ -14,8 +14,8 @@ def test_band_to_ten_percent_axial_strain_with_a_following_platen():
     to below 0.5 of it (the band at the residual strength; measured 0.35); at every point
     of every step f <= 0 where it did not flow, no kappa decreases and, at the points whose
     regularised yield stress is positive, f = 0 to round-off; the sub-steps past the peak
-    take a median of at most 8 Newton iterations (measured 6, over 75 sub-steps). Points
-    whose micro-force exceeds their strength appear from the third step on (4 to 69 of
+    take a median of at most 8 Newton iterations (measured 6.5, over 54 sub-steps). Points
+    whose micro-force exceeds their strength appear from the third step on (up to 71 of
     648; gimpx.gradient.KuhnTucker.overdriven_points)."""
     displacements = [0.002] + list(np.linspace(0.002, 0.2, 11)[1:])
     problem = problems.shear_band_block(
