@@ -16,9 +16,10 @@
 # 0.6 wide. **Local model**: the same block without it.
 #
 # **What is measured.** The platen force per unit width against the top displacement; the
-# band in the reference configuration (the points' initial positions, rows of points
-# 0.3 <= Y <= 0.75): its angle and its width normal to the band, 2 x the full width at half
-# maximum of the plastic strain across it (`gimpx.problems.band_geometry`); the Newton
+# band of the points whose plastic strain exceeds half its largest value, in the reference
+# configuration (the points' initial positions and volumes) and in the current one: its
+# angle (the principal axis), its length along it and its width = area / length
+# (`gimpx.problems.band_by_area`), also for the last output step's increment; the Newton
 # iterations of every sub-step and the observed order of the last iterations of the
 # sub-steps past the peak; the Kuhn-Tucker report of every step. On four grids (8, 10, 12 and
 # 16 cells across the width) the band width and the force at 5, 10 and 20 % are fitted by
@@ -124,9 +125,10 @@ def run(cells: int, gradient: bool, total: float = TOTAL, steps: int = STEPS,
     rows["time_s"] = time.perf_counter() - t0
     points = solver.points
     kappa = points.state["eq_plastic_strain"]
-    rows["band"] = problems.band_geometry(points.x0, kappa)
-    rows["active_band"] = problems.band_geometry(points.x0, rows.pop("active",
-                                                                   np.zeros_like(kappa)))
+    active = rows.pop("active", np.zeros_like(kappa))
+    rows["band"] = problems.band_by_area(points.x0, points.volume0, kappa)
+    rows["active_band"] = problems.band_by_area(points.x0, points.volume0, active)
+    rows["band_current"] = problems.band_by_area(points.x, points.volume, kappa)
     rows["kappa_max"] = float(kappa.max())
     solver.close()
     return rows
@@ -166,7 +168,8 @@ def summarise(runs: list[dict]) -> dict:
         out["grids"][key] = {
             "cells": r["cells"], "gradient": r["gradient"], "u": r["u"], "force": r["force"],
             "reached_u": r["u"][-1], "failure": r["failure"], "time_s": r["time_s"],
-            "band": r["band"], "active_band": r["active_band"], "kappa_max": r["kappa_max"],
+            "band": r["band"], "active_band": r["active_band"],
+            "band_current": r["band_current"], "kappa_max": r["kappa_max"],
             "median_iterations_past_peak": (float(np.median(r["substeps"]))
                                             if r["substeps"] else None),
             "substeps_past_peak": len(r["substeps"]),
@@ -180,9 +183,9 @@ def summarise(runs: list[dict]) -> dict:
                   key=lambda r: r["cells"])
     if len(grad) >= 4:
         h = np.array([1.0 / r["cells"] for r in grad])
-        out["fit_band_width"] = fit(h, np.array([r["band"]["width_half"] for r in grad]))
+        out["fit_band_width"] = fit(h, np.array([r["band"]["width"] for r in grad]))
         out["fit_active_band_width"] = fit(
-            h, np.array([r["active_band"]["width_half"] for r in grad]))
+            h, np.array([r["active_band"]["width"] for r in grad]))
         out["fit_force"] = {f"{u:g}": fit(h, np.array([force_at(r, u) for r in grad]))
                             for u in FIT_AT}
     return out
@@ -238,9 +241,9 @@ def merge(parts: list[Path], out: str | Path = "results/compression_band") -> di
                    and g["reached_u"] >= TOTAL - 1e-9), key=lambda g: g["cells"])
     if len(grad) >= 4:
         h = np.array([1.0 / g["cells"] for g in grad])
-        result["fit_band_width"] = fit(h, np.array([g["band"]["width_half"] for g in grad]))
+        result["fit_band_width"] = fit(h, np.array([g["band"]["width"] for g in grad]))
         result["fit_active_band_width"] = fit(
-            h, np.array([g["active_band"]["width_half"] for g in grad]))
+            h, np.array([g["active_band"]["width"] for g in grad]))
         result["fit_force"] = {f"{u:g}": fit(h, np.array([g["force_at"][f"{u:g}"]
                                                           for g in grad])) for u in FIT_AT}
     problems.write_result(out, result, started)

@@ -841,6 +841,42 @@ def _support_width(xs: np.ndarray, k: np.ndarray, relative: float = 1e-3) -> flo
     return float(xs[hi] - xs[lo] + (xs[1] - xs[0]))
 
 
+def band_by_area(x: np.ndarray, volume: np.ndarray, kappa: np.ndarray,
+                 level: float = 0.5) -> dict:
+    """Angle, length and width of the band of ``kappa`` from the points where it exceeds
+    ``level`` times its largest value: the principal axis of those points (their positions
+    weighted by volume) gives the direction, their extent along it the length L, and their
+    area over L the width normal to the band (the full width at ``level`` of a straight band
+    of uniform profile). Robust where the row profiles of :func:`band_geometry` do not fall
+    below half on both sides (a band as wide as the body, or reflected at a boundary).
+
+    Args:
+        x: (N, 2) point positions.
+        volume: (N,) point volumes (areas in 2D).
+        kappa: (N,) the equivalent plastic strain (or its increment).
+        level: the fraction of the largest kappa that delimits the band.
+
+    Returns:
+        ``angle`` (degrees from the x axis, in [0, 180)), ``length``, ``width``, ``area``.
+    """
+    inside = kappa >= level * kappa.max(initial=0.0)
+    if not kappa.max(initial=0.0) > 0 or inside.sum() < 3:
+        return {"angle": np.nan, "length": np.nan, "width": np.nan, "area": 0.0}
+    w = volume[inside]
+    xs = x[inside]
+    centre = (w[:, None] * xs).sum(axis=0) / w.sum()
+    d = xs - centre
+    cov = (w[:, None, None] * d[:, :, None] * d[:, None, :]).sum(axis=0) / w.sum()
+    values, vectors = np.linalg.eigh(cov)
+    axis = vectors[:, 1]
+    along = d @ axis
+    length = float(along.max() - along.min())
+    area = float(w.sum())
+    angle = float(np.degrees(np.arctan2(axis[1], axis[0])) % 180.0)
+    return {"angle": angle, "length": length, "width": area / length if length > 0 else np.nan,
+            "area": area}
+
+
 def band_geometry(x: np.ndarray, kappa: np.ndarray, rows=SHEAR_BAND_ROWS) -> dict:
     """Angle (degrees from the x axis), centre line x = a + b y and normal widths of the band
     of ``kappa`` from its profiles along the rows of points with rows[0] <= y <= rows[1].
