@@ -845,10 +845,12 @@ def band_by_area(x: np.ndarray, volume: np.ndarray, kappa: np.ndarray,
                  level: float = 0.5) -> dict:
     """Angle, length and width of the band of ``kappa`` from the points where it exceeds
     ``level`` times its largest value: the principal axis of those points (their positions
-    weighted by volume) gives the direction, their extent along it the length L, and their
-    area over L the width normal to the band (the full width at ``level`` of a straight band
-    of uniform profile). Robust where the row profiles of :func:`band_geometry` do not fall
-    below half on both sides (a band as wide as the body, or reflected at a boundary).
+    weighted by volume) gives the direction, their spread along it the length L (sqrt(12)
+    times the standard deviation: exact for a uniform strip), and their area over L the width
+    normal to the band (the full width at ``level`` of a straight band). A band cut obliquely
+    by the body's edges tilts the axis by about a degree. Robust where the row profiles of
+    :func:`band_geometry` do not fall below half on both sides (a band as wide as the body,
+    or reflected at a boundary).
 
     Args:
         x: (N, 2) point positions.
@@ -869,8 +871,7 @@ def band_by_area(x: np.ndarray, volume: np.ndarray, kappa: np.ndarray,
     cov = (w[:, None, None] * d[:, :, None] * d[:, None, :]).sum(axis=0) / w.sum()
     values, vectors = np.linalg.eigh(cov)
     axis = vectors[:, 1]
-    along = d @ axis
-    length = float(along.max() - along.min())
+    length = float(np.sqrt(12.0 * values[1]))  # the length of a uniform strip of that spread
     area = float(w.sum())
     angle = float(np.degrees(np.arctan2(axis[1], axis[0])) % 180.0)
     return {"angle": angle, "length": length, "width": area / length if length > 0 else np.nan,

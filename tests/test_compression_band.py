@@ -3,6 +3,7 @@ demos/compression_band.py: the regularised band with moving points, a platen of 
 and adaptive sub-steps."""
 
 import numpy as np
+import pytest
 
 from gimpx import problems
 from gimpx.solver import Solver
@@ -41,3 +42,24 @@ def test_band_to_ten_percent_axial_strain_with_a_following_platen():
     assert solver.load_factor == 1.0
     assert force[-1] < 0.5 * max(force)
     assert len(past_peak) >= 10 and np.median(past_peak) <= 8
+
+
+def test_band_by_area_measures_a_straight_band():
+    """A band of a cosine profile of support width 0.4 at 50 degrees through the unit square
+    sampled on a fine lattice of points: its half-maximum region is 0.2 wide (within 3 %,
+    measured 0.6 %), the angle 50 degrees (within 1.5, measured 0.9: the edges cut the band
+    obliquely) and its length that of the chord through the square (within 3 %, measured
+    0.6 %)."""
+    n = 400
+    s = (np.arange(n) + 0.5) / n
+    x = np.stack(np.meshgrid(s, s, indexing="ij"), axis=-1).reshape(-1, 2)
+    volume = np.full(x.shape[0], 1.0 / n**2)
+    angle = np.radians(50.0)
+    normal = np.array([-np.sin(angle), np.cos(angle)])
+    d = (x - 0.5) @ normal
+    kappa = np.where(np.abs(d) < 0.2, 1.0 + np.cos(np.pi * d / 0.2), 0.0)
+    band = problems.band_by_area(x, volume, kappa)
+    assert band["angle"] == pytest.approx(50.0, abs=1.5)
+    assert band["width"] == pytest.approx(0.2, rel=0.03)
+    chord = 1.0 / np.sin(angle)  # from y = 0 to y = 1 through the centre
+    assert band["length"] == pytest.approx(chord, rel=0.03)
