@@ -525,6 +525,18 @@ CLAIMS = [
     ("docs/empty_cells.md", lambda: "stops ({:.2f} H, \"".format(load(
         "benchmarks/results/empty_cells.json")["flow_profile_threshold0.2"][
         "settlement_reached"])),
+    ("docs/gradient_plasticity.md", lambda: "the local model's band on 8 cells is "
+     f"{demo('compression_band')['grids']['local_8']['band']['width']:.3f} wide at "
+     f"{demo('compression_band')['grids']['local_8']['band']['angle']:.0f} degrees"),
+    ("docs/gradient_plasticity.md", lambda: "The runs on 10 and 12 cells stop at "
+     f"{50 * demo('compression_band')['grids']['gradient_10']['reached_u']:.0f} % and "
+     f"{50 * demo('compression_band')['grids']['gradient_12']['reached_u']:.0f} % axial strain"),
+    ("docs/gradient_plasticity.md", lambda: "largest consistency error "
+     f"{demo('compression_band')['grids']['gradient_16']['max_consistency']:.2f} on 16 cells"),
+    ("docs/gradient_plasticity.md", lambda: "20 % on 8 and 16 cells across ("
+     f"{demo('compression_band')['grids']['gradient_8']['median_iterations_past_peak']:g} and "
+     f"{demo('compression_band')['grids']['gradient_16']['median_iterations_past_peak']:g} "
+     "Newton iterations per sub-step past the peak, median)"),
 ]
 
 
