@@ -48,8 +48,7 @@ class SolverSettings:
             leads to inverts points or fails in the material update, or (after the first
             correction of a step, and without a second field, whose residual the
             displacement norm does not measure) raises the free residual norm; 0 takes every
-            full Newton
-            correction.
+            full Newton correction.
         adaptive: sub-step each load step with an increment that adapts: it starts at the
             step's own increment, is halved after a failure (as without adaptivity) and
             grows by ``growth`` after a sub-step that converged within ``easy`` Newton
