@@ -32,11 +32,13 @@ weak:
 
     R_l,b = sum_p v_p (c grad h_b . grad kappa_bar + h_b H_chi (kappa_bar - kappa)) = 0
 
-over all points. Every Hermite dof that some point reaches is free, except those reached so
-weakly (a point that just crossed into a cell, near its far corner) that the diagonal of
-their row, sum_p v (c |grad h_b|^2 + H_chi h_b^2), is below :data:`SLIVER` of the largest of
-their kind: such a dof is fixed for the step (its increment zero), as the small-support
-displacement dofs are extended, so that the coupled matrix stays well conditioned. Cells that
+over all points. Every Hermite dof that some point reaches is free, except the dofs of a
+vertex that the points hold so weakly (a point that just crossed into a cell, near its far
+corner) that the Gram matrix of its dofs over the points, sum_p v (c grad h_a . grad h_b +
+H_chi h_a h_b), has a smallest eigenvalue below :data:`SLIVER` of a full body's (both scaled
+by the latter's diagonal): those dofs are fixed for the step (their increment zero), as the
+small-support displacement dofs are extended, so that the coupled matrix stays well
+conditioned (:meth:`GradientPlasticity._supported`). Cells that
 hold a few points only (at a free surface that does not follow the grid) can leave
 combinations of their dofs that vanish at every point; the step's increment is therefore
 also held by a cell-integral energy of weight :data:`STABILISATION` (a relative 1e-6),
@@ -83,7 +85,8 @@ from gimpx.terms.base import FieldSpace, Iterate, LawResponse, Residual, StepDat
 FIELD = "multiplier"
 #: the coupling modulus H_chi of a softening material by default: this times abs(H)
 MODULUS_FACTOR = 10.0
-#: a Hermite dof whose diagonal is below this fraction of the largest of its kind is fixed
+#: a vertex whose scaled Gram matrix has its smallest eigenvalue below this fraction of a
+#: full body's has its Hermite dofs fixed for the step
 SLIVER = 1e-5
 #: the weight of the cell-integral stabilisation of the step's field (module docstring)
 STABILISATION = 1e-6
@@ -375,12 +378,6 @@ class GradientPlasticity(Term):
         self.space = HermiteSpace(grid)
         self.increment = self.space.create_function("kappa_bar_increment")
         self._cell_matrices = cell_matrices(grid.spacing)
-        n_local = self.space.index_map.size_local + self.space.index_map.num_ghosts
-        self._kind_of_dof = np.full(n_local, -1, dtype=np.int64)
-        lattice = self.space.dofs_of_lattice
-        for kind in range(lattice.shape[1]):
-            valid = lattice[:, kind] >= 0
-            self._kind_of_dof[lattice[valid, kind]] = kind
         return FieldSpace(FIELD, self.space)
 
     def initial_state(self, n: int) -> dict[str, Array]:
@@ -450,7 +447,18 @@ class GradientPlasticity(Term):
 
     def _current(self, step: StepData, it: Iterate):
         """kappa_bar, its gradient and the Hermite gradients in the current configuration
-        (finite strain: pushed forward with dF^-T), and the volumes, of the iterate."""
+        (finite strain: pushed forward with dF^-T), and the volumes, of the iterate: formed
+        once per evaluation of the points (the residual, the tangent and the commit of one
+        iterate share them; a new trial response forms them again)."""
+        cached = getattr(self, "_values_of", None)
+        if cached is not None and cached[0] is it.trial:
+            return cached[1]
+        values = self._form_current(step, it)
+        self._values_of = (it.trial, values)
+        return values
+
+    def _form_current(self, step: StepData, it: Iterate):
+        """:meth:`_current` without the reuse."""
         hermite = step.field_data[FIELD]
         kbar, grad = self.kappa_bar(step, it, step.points.state)
         grad_h = hermite.gradients
