@@ -179,16 +179,29 @@ def summarise(runs: list[dict]) -> dict:
             "min_increment": min((k["min_increment"] for k in kt), default=None),
             "max_consistency": max((k["max_consistency"] for k in kt), default=None),
         }
-    grad = sorted((r for r in runs if r["gradient"] and r["u"][-1] >= TOTAL - 1e-9),
-                  key=lambda r: r["cells"])
-    if len(grad) >= 4:
-        h = np.array([1.0 / r["cells"] for r in grad])
-        out["fit_band_width"] = fit(h, np.array([r["band"]["width"] for r in grad]))
-        out["fit_active_band_width"] = fit(
-            h, np.array([r["active_band"]["width"] for r in grad]))
-        out["fit_force"] = {f"{u:g}": fit(h, np.array([force_at(r, u) for r in grad]))
-                            for u in FIT_AT}
-    return out
+    return {**out, **fits(out["grids"])}
+
+
+def fits(grids: dict) -> dict:
+    """The fits over the gradient grids that reached the full displacement (at least four):
+    the band width, the active band's width and the force at :data:`FIT_AT`.
+
+    Args:
+        grids: the per-grid summaries of :func:`summarise` (name -> record).
+
+    Returns:
+        ``fit_band_width``, ``fit_active_band_width``, ``fit_force``, or nothing.
+    """
+    grad = sorted((g for g in grids.values() if g["gradient"]
+                   and g["reached_u"] >= TOTAL - 1e-9), key=lambda g: g["cells"])
+    if len(grad) < 4:
+        return {}
+    h = np.array([1.0 / g["cells"] for g in grad])
+    return {"fit_band_width": fit(h, np.array([g["band"]["width"] for g in grad])),
+            "fit_active_band_width": fit(h, np.array([g["active_band"]["width"]
+                                                      for g in grad])),
+            "fit_force": {f"{u:g}": fit(h, np.array([g["force_at"][f"{u:g}"] for g in grad]))
+                          for u in FIT_AT}}
 
 
 def curve(runs: list[dict], path: Path) -> None:
@@ -236,16 +249,7 @@ def merge(parts: list[Path], out: str | Path = "results/compression_band") -> di
         grids.update(json.loads(path.read_text())["grids"])
     result = {"demo": "compression_band", "total_displacement": TOTAL, "width": WIDTH,
               "hardening": HARDENING, "residual_yield": RESIDUAL, "grids": grids,
-              "merged_from": [str(p) for p in parts]}
-    grad = sorted((g for g in grids.values() if g["gradient"]
-                   and g["reached_u"] >= TOTAL - 1e-9), key=lambda g: g["cells"])
-    if len(grad) >= 4:
-        h = np.array([1.0 / g["cells"] for g in grad])
-        result["fit_band_width"] = fit(h, np.array([g["band"]["width"] for g in grad]))
-        result["fit_active_band_width"] = fit(
-            h, np.array([g["active_band"]["width"] for g in grad]))
-        result["fit_force"] = {f"{u:g}": fit(h, np.array([g["force_at"][f"{u:g}"]
-                                                          for g in grad])) for u in FIT_AT}
+              "merged_from": [str(p) for p in parts], **fits(grids)}
     problems.write_result(out, result, started)
     (out / "compression_band.json").write_text(json.dumps(result, indent=1))
     return result
