@@ -13,11 +13,10 @@ def test_band_to_ten_percent_axial_strain_with_a_following_platen():
     """6 cells across (3 x 3 points per cell), pushed to 10 % axial strain in 10 output
     steps, each sub-stepped adaptively: the run gets there; the force falls from its peak
     to below 0.5 of it (the band at the residual strength; measured 0.35); at every point
-    of every step f <= 0 where it did not flow, no kappa decreases and, at the points whose
-    regularised yield stress is positive, f = 0 to round-off; the sub-steps past the peak
-    take a median of at most 8 Newton iterations (measured 6.5, over 54 sub-steps). Points
-    whose micro-force exceeds their strength appear from the third step on (up to 71 of
-    648; gimpx.gradient.KuhnTucker.overdriven_points)."""
+    of every step f <= 0 where it did not flow, no kappa decreases and f = 0 to round-off
+    where it flowed, at the floored points too (gimpx.gradient.KuhnTucker.floored_points,
+    where the micro-force exceeds the strength above the residual one); the sub-steps past
+    the peak take a median of at most 8 Newton iterations."""
     displacements = [0.002] + list(np.linspace(0.002, 0.2, 11)[1:])
     problem = problems.shear_band_block(
         6, gradient=True, width=0.6, hardening=-20.0, displacements=displacements,
@@ -37,7 +36,7 @@ def test_band_to_ten_percent_axial_strain_with_a_following_platen():
         kt = record.terms["gradient_plasticity"]
         assert kt["max_yield_elastic"] <= 1e-9
         assert kt["min_increment"] >= 0.0
-        assert kt["max_consistency_regular"] <= 1e-9
+        assert kt["max_consistency"] <= 1e-9
     solver.close()
     assert solver.load_factor == 1.0
     assert force[-1] < 0.5 * max(force)

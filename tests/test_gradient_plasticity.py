@@ -91,6 +91,54 @@ def test_regularised_return_is_the_local_one_with_a_shifted_yield_stress(rng):
     assert not np.any(low.coupling.dkappa_dstrain) and not np.any(low.coupling.dkappa_dkbar)
 
 
+@pytest.mark.parametrize("dim", [1, 2, 3])
+def test_floored_return_flows_at_the_residual_strength(rng, dim):
+    """Where the micro-force H_chi (kappa_bar - kappa) exceeds sigma_y(kappa) minus the
+    residual strength the regularised yield stress is floored: the point flows with f = 0 at
+    the residual yield stress (not below it), its kappa and stress do not depend on
+    kappa_bar (zero derivatives, equal to central differences) and its tangent at fixed
+    kappa_bar is the perfectly plastic one (central differences); the other points keep the
+    unfloored return."""
+    material = softening_material()
+    n = 8
+    state, strain, _ = plastic_state(rng, material, n, dim)
+    strain *= 3.0  # every point flows
+    over = np.arange(n) % 2 == 0
+    # kappa_bar 0.01 above kappa: 200 x 0.01 = 2 > sigma_y - residual on half the points
+    kbar = state["eq_plastic_strain"] + np.where(over, 1e-2, 0.0)
+    r = material.update(strain, state, dim, regularisation=Nonlocal(kbar, 200.0))
+    flowed = r.coupling.kappa > state["eq_plastic_strain"]
+    assert flowed.all()
+    floored = material.floored_by_regularisation(r.state, kbar, 200.0)
+    assert np.array_equal(floored, over)
+    f = material.regularised_yield_function(r.stress, r.state, kbar, 200.0, dim)
+    assert np.abs(f).max() < 1e-12
+    q = material.equivalent_stress(r.stress, dim)
+    assert np.allclose(q[over], material.residual_yield, rtol=1e-12)
+    assert not np.any(r.coupling.dkappa_dkbar[over])
+    assert not np.any(r.coupling.dstress_dkbar[over])
+    h = 1e-7
+
+    def at(strain_, kb):
+        return material.update(strain_, state, dim, regularisation=Nonlocal(kb, 200.0))
+
+    up, down = at(strain, kbar + h), at(strain, kbar - h)
+    assert np.allclose((up.coupling.kappa - down.coupling.kappa) / (2 * h),
+                       r.coupling.dkappa_dkbar, atol=1e-8)
+    for i in range(dim):
+        for j in range(dim):
+            e = np.zeros((3, 3))
+            e[i, j] += 0.5 * h
+            e[j, i] += 0.5 * h
+            up, down = at(strain + e, kbar), at(strain - e, kbar)
+            sym = (e[:dim, :dim] + e[:dim, :dim].T) / (2 * h)
+            assert np.allclose((up.coupling.kappa - down.coupling.kappa) / (2 * h),
+                               np.einsum("pkl,kl->p", r.coupling.dkappa_dstrain, sym),
+                               atol=1e-8)
+            assert np.allclose((up.stress - down.stress)[:, :dim, :dim] / (2 * h),
+                               np.einsum("pijkl,kl->pij", r.tangent, sym), atol=1e-6)
+
+
 @pytest.mark.parametrize("dim", [2, 3])
 def test_regularised_hencky_coupling_against_finite_differences(rng, dim):
     """At finite strain the coupling is in the current configuration: d kappa / d h with

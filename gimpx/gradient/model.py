@@ -50,15 +50,16 @@ so as H_chi / abs(H) grows; H_chi must exceed -H for the regularisation to hold
 (:meth:`GradientPlasticity.check`).
 
 Where the micro-force exceeds a point's strength. At the flanks of a band that has softened
-to the residual strength, H_chi (kappa_bar - kappa) = c lap(kappa_bar) can exceed the yield
-stress: the regularised yield stress sigma_y(kappa) + H_chi (kappa - kappa_bar) is negative and
-no stress q >= 0 meets f = 0 (the rate-independent local problem has no solution; the radial
-return then reverses the deviator). gimpx does not hide it: the step's report counts these
-points (``overdriven_points``) and gives the consistency error of the others apart
-(``max_consistency_regular``, round-off). It appears deep in the softening: in the 1D bar
-softening to zero strength (at 8 and at 16 cells per zone width), and in 2D bands at the
-residual strength at large strain; not in the 1D bar with a residual strength of 0.3
-sigma_y up to four times the peak's shortening (tests/test_gradient_plasticity.py).
+to the residual strength, the micro-force H_chi (kappa_bar - kappa) = c lap(kappa_bar) can
+exceed sigma_y(kappa) minus the residual strength: unbounded, the regularised yield stress
+sigma_y(kappa) + H_chi (kappa - kappa_bar) would fall below the fully softened material's, to
+zero and below, where no stress q >= 0 meets f = 0 (the local problem has no solution). The
+regularised yield stress is therefore floored at the residual strength,
+r = max(sigma_y(kappa) + H_chi (kappa - kappa_bar), residual_yield)
+(:meth:`gimpx.materials.VonMises.regularised_yield_stress`): a floored point flows at the
+residual strength, perfectly plastic, and does not depend on kappa_bar in that step. f = 0 then
+holds at every point that flows; the step's report counts the floored points
+(``floored_points``).
 
 Moving points and large deformation. The points carry kappa (the material's state) and
 kappa_bar and grad kappa_bar at the end of the last step (``kappa_nonlocal``,
@@ -142,11 +143,9 @@ class KuhnTucker:
         max_consistency: the largest |f| / sigma_y0 at the points that flowed (f = 0).
         balance: the relative residual of the micro-force balance (the weak condition).
         plastic_points: the number of points that flowed in the step.
-        overdriven_points: points that flowed although their regularised yield stress
-            sigma_y(kappa) + H_chi (kappa - kappa_bar) is negative: the micro-force exceeds
-            their strength (module docstring), so f = 0 has no solution with q >= 0 and the
-            return leaves f = -2 (sigma_y + H_chi (kappa - kappa_bar)) > 0 there.
-        max_consistency_regular: the largest |f| / sigma_y0 at the other points that flowed.
+        floored_points: points that flowed at the floor of the regularised yield stress,
+            where the micro-force H_chi (kappa_bar - kappa) exceeds sigma_y(kappa) minus the
+            residual strength (module docstring).
     """
 
     max_yield_elastic: float
@@ -154,8 +153,7 @@ class KuhnTucker:
     max_consistency: float
     balance: float
     plastic_points: int
-    overdriven_points: int = 0
-    max_consistency_regular: float = 0.0
+    floored_points: int = 0
 
     def as_dict(self) -> dict[str, float]:
         """The report as plain numbers (summary.json)."""
@@ -195,7 +193,8 @@ class GradientPlasticity(Term):
     plastic zone is about ``2 pi sqrt(-c/H)`` wide (:meth:`band_width`). ``modulus`` is the
     coupling modulus H_chi (default :data:`MODULUS_FACTOR` abs(H) for softening, else E / 10);
     the model approaches de Borst & Muehlhaus' as H_chi / abs(H) grows (module docstring).
-    Needs a material with a ``hardening_variable`` (von Mises), small or finite strain.
+    Needs a material with a ``hardening_variable`` and the regularised return (von Mises),
+    small or finite strain.
 
     Args:
         c: the gradient coefficient (stress x length^2), > 0.
@@ -635,25 +634,19 @@ class GradientPlasticity(Term):
         if self.finite:
             stress = stress * np.linalg.det(trial.F)[:, None, None]  # Kirchhoff
         dim = step.grid.dim
-        sigma_y0 = trial.state.get("sigma_y0", np.full(kappa.shape, material.sigma_y))
-        f = (material.equivalent_stress(stress, dim)
-             - material.yield_stress(kappa, sigma_y0) - self.modulus * (kappa - kbar))
-        scale = float(material.sigma_y)
+        f = material.regularised_yield_function(stress, trial.state, kbar, self.modulus, dim)
+        scale = material.strength_scale
         flowed = increment > 0.0
-        radius = material.yield_stress(kappa, sigma_y0) + self.modulus * (kappa - kbar)
-        overdriven = flowed & (radius < 0.0)
-        regular = flowed & ~overdriven
+        floored = flowed & material.floored_by_regularisation(trial.state, kbar, self.modulus)
         elastic_f = f[~flowed].max(initial=-np.inf) / scale
         consistency = np.abs(f[flowed]).max(initial=0.0) / scale
-        consistency_regular = np.abs(f[regular]).max(initial=0.0) / scale
         return KuhnTucker(
             max_yield_elastic=comm.allreduce(float(elastic_f), op=MPI.MAX),
             min_increment=comm.allreduce(float(increment.min(initial=0.0)), op=MPI.MIN),
             max_consistency=comm.allreduce(float(consistency), op=MPI.MAX),
             balance=float(self._balance),
             plastic_points=int(comm.allreduce(int(flowed.sum()))),
-            overdriven_points=int(comm.allreduce(int(overdriven.sum()))),
-            max_consistency_regular=comm.allreduce(float(consistency_regular), op=MPI.MAX))
+            floored_points=int(comm.allreduce(int(floored.sum()))))
 
     def report(self) -> dict[str, float] | None:
         """The last converged step's :class:`KuhnTucker` report (summary.json).

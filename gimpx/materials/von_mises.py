@@ -368,22 +368,105 @@ class VonMises(Material):
         stiffness: float,
         chi: float = 0.0,
         shift: npt.NDArray[np.float64] | float = 0.0,
-    ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
-        """Delta eps_bar_p and the local hardening from
-        q_trial - k Da = sigma_y(a_n + Da) + shift + chi Da.
+    ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+        """Delta eps_bar_p from q_trial - k Da = r(a_n + Da), and the slopes of r there.
 
-        k = 3 mu (3D) or E (uniaxial stress); ``chi`` and ``shift`` = chi (a_n - kappa_bar)
-        are the micromorphic term of a regularised return (zero otherwise). sigma_y is
-        piecewise linear (slopes H and 0 at the residual floor) and k + chi + min(H, 0) > 0,
-        so the root is unique: the linear branch's root is it if it lies on that branch
-        (sigma_y0 + H a >= residual_yield), else the floor's.
+        k = 3 mu (3D) or E (uniaxial stress). Without regularisation r = sigma_y, piecewise
+        linear (slopes H and 0 at the residual floor). With it (``chi`` > 0, ``shift`` = chi
+        (a_n - kappa_bar)) r is the regularised yield stress :meth:`regularised_yield_stress`,
+        max(sigma_y(a) + chi (a - kappa_bar), residual_yield): nondecreasing in a, since
+        k + chi + min(H, 0) > 0, so the root is unique. It is the floor's, Da = (q_trial -
+        residual_yield) / k, when r is floored there; otherwise the linear branch's if it lies
+        on that branch (sigma_y0 + H a >= residual_yield), else the one of sigma_y's floor.
+
+        Returns:
+            (Da, H_eff, chi_eff) (N,) each: the slopes dsigma_y/da and the coupling's d r /
+            d a at the root (H or 0; chi or 0 where r is floored).
         """
         h, r = self.hardening, self.residual_yield
         da_lin = (q_trial - (sy0 + h * a_n) - shift) / (stiffness + h + chi)
         on_linear = sy0 + h * (a_n + da_lin) >= r
         da = np.where(on_linear, da_lin, (q_trial - r - shift) / (stiffness + chi))
+        h_eff = np.where(on_linear, h, 0.0)
+        chi_eff = np.full(np.shape(q_trial), chi)
+        if chi > 0.0:
+            da_floor = (q_trial - r) / stiffness
+            regularised = self.yield_stress(a_n + da_floor, sy0) + shift + chi * da_floor
+            floored = regularised < r
+            da = np.where(floored, da_floor, da)
+            h_eff = np.where(floored, 0.0, h_eff)
+            chi_eff = np.where(floored, 0.0, chi_eff)
         # points on the yield surface to round-off flow by zero: elasto-plastic tangent
-        return np.maximum(da, 0.0), np.where(on_linear, h, 0.0)
+        return np.maximum(da, 0.0), h_eff, chi_eff
+
+    def regularised_yield_stress(
+        self, eq_plastic_strain: npt.NDArray[np.float64], sigma_y0: npt.NDArray[np.float64],
+        kappa_bar: npt.NDArray[np.float64], modulus: float,
+    ) -> npt.NDArray[np.float64]:
+        """r = max(sigma_y(a) + H_chi (a - kappa_bar), residual_yield) (N,), the yield stress
+        of the regularised return.
+
+        The floor: where the micro-force H_chi (kappa_bar - a) exceeds sigma_y(a) -
+        residual_yield (the flanks of a band softened to its residual strength), no point is
+        weakened below the fully softened material; it flows at the residual strength and its
+        yield stress does not depend on kappa_bar there.
+
+        Args:
+            eq_plastic_strain: a (N,).
+            sigma_y0: the initial yield stress of each point (N,).
+            kappa_bar: the nonlocal variable at the points (N,).
+            modulus: the coupling modulus H_chi.
+
+        Returns:
+            (N,) regularised yield stresses.
+        """
+        return np.maximum(self.yield_stress(eq_plastic_strain, sigma_y0)
+                          + modulus * (eq_plastic_strain - kappa_bar), self.residual_yield)
+
+    def regularised_yield_function(
+        self, stress: npt.NDArray[np.float64], state: dict[str, npt.NDArray],
+        kappa_bar: npt.NDArray[np.float64], modulus: float, dim: int,
+    ) -> npt.NDArray[np.float64]:
+        """f = sigma_eq - r (N,), r the :meth:`regularised_yield_stress` of the state's
+        eps_bar_p: the yield function of the regularised return (gradient plasticity's
+        Kuhn-Tucker report).
+
+        Args:
+            stress: stresses (N, 3, 3) (Kirchhoff at finite strain).
+            state: the state after the return (``eq_plastic_strain``, ``sigma_y0``).
+            kappa_bar: the nonlocal variable at the points (N,).
+            modulus: the coupling modulus H_chi.
+            dim: 1 (uniaxial stress), 2 (plane strain) or 3.
+
+        Returns:
+            (N,) values of f, stress units.
+        """
+        radius = self.regularised_yield_stress(state["eq_plastic_strain"], state["sigma_y0"],
+                                               kappa_bar, modulus)
+        return self.equivalent_stress(stress, dim) - radius
+
+    def floored_by_regularisation(
+        self, state: dict[str, npt.NDArray], kappa_bar: npt.NDArray[np.float64], modulus: float,
+    ) -> npt.NDArray[np.bool_]:
+        """Where the floor of :meth:`regularised_yield_stress` holds (N,) bool: sigma_y(a) +
+        H_chi (a - kappa_bar) < residual_yield.
+
+        Args:
+            state: the state after the return (``eq_plastic_strain``, ``sigma_y0``).
+            kappa_bar: the nonlocal variable at the points (N,).
+            modulus: the coupling modulus H_chi.
+
+        Returns:
+            (N,) booleans.
+        """
+        a = state["eq_plastic_strain"]
+        return (self.yield_stress(a, state["sigma_y0"]) + modulus * (a - kappa_bar)
+                < self.residual_yield)
+
+    @property
+    def strength_scale(self) -> float:
+        """The stress that scales the yield function in reports: sigma_y."""
+        return float(self.sigma_y)
 
     def _uniaxial(self, eps_e, state, new_state, chi: float = 0.0,
                   shift=0.0) -> MaterialResponse:
@@ -399,7 +482,8 @@ class VonMises(Material):
         sigma_trial = E * eps_e[:, 0, 0]
         a_n = state["eq_plastic_strain"]
         shift = np.broadcast_to(shift, (n,))
-        f_trial = np.abs(sigma_trial) - self.yield_stress(a_n, state["sigma_y0"]) - shift
+        f_trial = np.abs(sigma_trial) - np.maximum(
+            self.yield_stress(a_n, state["sigma_y0"]) + shift, self.residual_yield)
         stress = np.zeros((n, 3, 3))
         stress[:, 0, 0] = sigma_trial
         tangent = np.full((n, 1, 1, 1, 1), E)
@@ -408,22 +492,22 @@ class VonMises(Material):
         idx = np.nonzero(f_trial > -self._yield_tolerance(state))[0]
         if idx.size:
             sign = np.sign(sigma_trial[idx])
-            da, h_eff = self._plastic_increment(
+            da, h_eff, chi_eff = self._plastic_increment(
                 np.abs(sigma_trial[idx]), a_n[idx], state["sigma_y0"][idx], E, chi, shift[idx]
             )
             d_eps_p = np.zeros((idx.size, 3, 3))
             d_eps_p[:, 0, 0] = da * sign
             d_eps_p[:, 1, 1] = d_eps_p[:, 2, 2] = -0.5 * da * sign  # isochoric, for output
             stress[idx, 0, 0] = sigma_trial[idx] - E * da * sign
-            slope = h_eff + chi
+            slope = h_eff + chi_eff
             tangent[idx, 0, 0, 0, 0] = E * slope / (E + slope)
             eps_e_new[idx] -= d_eps_p
             new_state["plastic_strain"][idx] += d_eps_p
             new_state["eq_plastic_strain"][idx] += da
             coupling.kappa[idx] += da
             coupling.dkappa_dstrain[idx, 0, 0] = E * sign / (E + slope)
-            coupling.dkappa_dkbar[idx] = chi / (E + slope)
-            coupling.dstress_dkbar[idx, 0, 0] = -E * sign * chi / (E + slope)
+            coupling.dkappa_dkbar[idx] = chi_eff / (E + slope)
+            coupling.dstress_dkbar[idx, 0, 0] = -E * sign * chi_eff / (E + slope)
         return MaterialResponse(stress, tangent, state=new_state, elastic_strain=eps_e_new,
                                 coupling=coupling)
 
@@ -447,7 +531,8 @@ class VonMises(Material):
         q_trial = _SQRT_3_2 * norm_trial
         a_n = state["eq_plastic_strain"]
         shift = np.broadcast_to(shift, (n,))
-        f_trial = q_trial - self.yield_stress(a_n, state["sigma_y0"]) - shift
+        f_trial = q_trial - np.maximum(self.yield_stress(a_n, state["sigma_y0"]) + shift,
+                                       self.residual_yield)
         coupling = _elastic_coupling(a_n, dim)
 
         stress = s_trial.copy()
@@ -463,8 +548,8 @@ class VonMises(Material):
         if idx.size:
             q = q_trial[idx]
             normal = s_trial[idx] / norm_trial[idx, None, None]
-            da, h_eff = self._plastic_increment(q, a_n[idx], state["sigma_y0"][idx], 3.0 * mu,
-                                                chi, shift[idx])
+            da, h_eff, chi_eff = self._plastic_increment(
+                q, a_n[idx], state["sigma_y0"][idx], 3.0 * mu, chi, shift[idx])
             d_gamma = _SQRT_3_2 * da
             d_eps_p = d_gamma[:, None, None] * normal
             stress[idx] -= 2.0 * mu * d_eps_p
@@ -473,7 +558,7 @@ class VonMises(Material):
             new_state["eq_plastic_strain"][idx] += da
             # 2 mu Dg / |s_tr| = 3 mu Da / q_tr
             one_minus_theta = 3.0 * mu * da / q
-            k = 3.0 * mu + h_eff + chi
+            k = 3.0 * mu + h_eff + chi_eff
             theta_bar = 3.0 * mu / k - one_minus_theta
             nd = normal[:, :dim, :dim]
             tangent[idx] -= 2.0 * mu * (
@@ -482,7 +567,7 @@ class VonMises(Material):
             )
             coupling.kappa[idx] += da
             coupling.dkappa_dstrain[idx] = (np.sqrt(6.0) * mu / k)[:, None, None] * nd
-            coupling.dkappa_dkbar[idx] = chi / k
-            coupling.dstress_dkbar[idx] = (-np.sqrt(6.0) * mu * chi / k)[:, None, None] * nd
+            coupling.dkappa_dkbar[idx] = chi_eff / k
+            coupling.dstress_dkbar[idx] = (-np.sqrt(6.0) * mu * chi_eff / k)[:, None, None] * nd
         return MaterialResponse(stress, tangent, state=new_state, elastic_strain=eps_e_new,
                                 coupling=coupling)
