@@ -104,8 +104,8 @@ def test_floored_return_flows_at_the_residual_strength(rng, dim):
     state, strain, _ = plastic_state(rng, material, n, dim)
     strain *= 3.0  # every point flows
     over = np.arange(n) % 2 == 0
-    # kappa_bar 0.01 above kappa: 200 x 0.01 = 2 > sigma_y - residual on half the points
-    kbar = state["eq_plastic_strain"] + np.where(over, 1e-2, 0.0)
+    # kappa_bar 0.05 above kappa: 200 x 0.05 = 10 > sigma_y - residual on half the points
+    kbar = state["eq_plastic_strain"] + np.where(over, 5e-2, 0.0)
     r = material.update(strain, state, dim, regularisation=Nonlocal(kbar, 200.0))
     flowed = r.coupling.kappa > state["eq_plastic_strain"]
     assert flowed.all()
@@ -335,16 +335,18 @@ def test_zone_and_force_do_not_depend_on_where_the_grid_lies(rng):
         assert np.array_equal(solver.points.state["eq_plastic_strain"] > 0, weak)
 
 
-def test_kuhn_tucker_holds_at_every_point_and_is_reported(tmp_path):
+@pytest.mark.parametrize("residual", [0.3, 0.0])
+def test_kuhn_tucker_holds_at_every_point_and_is_reported(tmp_path, residual):
     """At every converged step: f <= 1e-9 sigma_y where the point did not flow, a
     non-negative increment everywhere, f = 0 to 1e-9 where it flowed, the micro-force balance
     below rtol; summary.json carries the report of every step. The bar softens to a residual
-    yield stress of 0.3 sigma_y and on to 4 times the peak's shortening. (Softening to zero
-    strength, the last steps leave points whose micro-force exceeds their yield stress, and
-    the report shows it: max_consistency 0.11 at 16 cells per zone, 0.15 to 0.85 at 8.)"""
+    yield stress of 0.3 sigma_y, or to zero, and on to 4 times the peak's shortening. Softened
+    to zero, the flanks of the zone reach the floor of the regularised yield stress (floored
+    points in the report; measured up to 16), where without the floor f = 0 had no solution
+    (abs(f) up to 0.11 sigma_y on this grid)."""
     problem = problems.softening_bar_problem(160, gradient=True, steps=24,
                                              end_displacement=0.04)
-    problem.scene.material.residual_yield = 0.3
+    problem.scene.material.residual_yield = residual
     problem.scene.run(tmp_path, overwrite=True)
     summary = json.loads((tmp_path / "summary.json").read_text())
     reports = [s["terms"]["gradient_plasticity"] for s in summary["steps"]]
@@ -354,6 +356,8 @@ def test_kuhn_tucker_holds_at_every_point_and_is_reported(tmp_path):
         assert r["min_increment"] >= 0.0
         assert r["max_consistency"] <= 1e-9
         assert r["balance"] <= 1e-9
+    if residual == 0.0:
+        assert max(r["floored_points"] for r in reports) > 0
 
 
 def test_kuhn_tucker_in_a_2d_band_with_moving_points():

@@ -508,6 +508,7 @@ class GradientPlasticity(Term):
         it.fields[FIELD][~free] = 0.0
         r.fields[FIELD] = r_l
         r.free[FIELD] = free
+        r.relative[FIELD] = self._balance
 
     def _supported(self, step: StepData) -> npt.NDArray[np.bool_]:
         """The step's free dofs: those of the vertices whose dofs the points hold (module

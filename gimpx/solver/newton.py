@@ -250,7 +250,9 @@ def _iterate(terms, step, system, control, settings, linear, timer, lam, it, fie
             if reduction is not None:
                 r.u = reduction.reduce(r.u)
             r_norm = norm(np.where(system.free, r.u, 0.0))
-            return r, r_norm, max(lifting, *r.scales)
+            reference = max(lifting, *r.scales)
+            relative = r_norm / reference if reference > 0 else 0.0
+            return r, r_norm, reference, max([relative, *r.relative.values()])
 
     with work_vectors(asm) as (x_bc, solution, rhs):
         for iteration in range(settings.max_iterations + 1):
@@ -258,11 +260,13 @@ def _iterate(terms, step, system, control, settings, linear, timer, lam, it, fie
             alpha = 1.0
             while True:  # backtracking on the last correction (settings.line_search)
                 try:
-                    r, r_norm, reference = evaluate()
-                    # a rise of the displacement residual alone says nothing of a coupled
-                    # system's progress: with a second field only failures backtrack
-                    worse = (last is not None and halvings and iteration >= 2 and not fields
-                             and np.isfinite(r_norm) and r_norm > last[5])
+                    r, r_norm, reference, merit = evaluate()
+                    # the merit: the displacement residual, or with a second field the
+                    # largest of the relative residuals (a rise of the displacement
+                    # residual alone says nothing of a coupled system's progress)
+                    measure = merit if fields else r_norm
+                    worse = (last is not None and halvings and iteration >= 2
+                             and np.isfinite(r_norm) and measure > last[5])
                     if not (worse or (halvings and not np.isfinite(r_norm))):
                         break
                     cause = None
@@ -316,7 +320,7 @@ def _iterate(terms, step, system, control, settings, linear, timer, lam, it, fie
                 if halvings:
                     last = (it.du.copy(), a, a_f,
                             None if not fields else it.fields[fields[0]].copy(),
-                            (lam_before, lam), r_norm)
+                            (lam_before, lam), merit if fields else r_norm)
                 it.du += a
                 it.du.ravel()[system.dofs] = system.target  # exact, not target - du + du
                 if fields:

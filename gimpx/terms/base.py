@@ -211,7 +211,8 @@ class Residual:
     test so that a state out of equilibrium passes.
     Each contribution is kept by name in ``parts`` (for inspection; the reactions are the
     whole residual on the constrained dofs). Other fields (``fields[name]``) carry their own
-    residual and the term's free dofs (``free[name]``).
+    residual and the term's free dofs (``free[name]``) and, in ``relative[name]``, the norm
+    of that residual relative to its own scale (the Newton line search's merit).
     """
 
     def __init__(self, n_nodes: int, dim: int, norm) -> None:
@@ -221,6 +222,7 @@ class Residual:
         self.parts: dict[str, Array] = {}
         self.fields: dict[str, Array] = {}
         self.free: dict[str, npt.NDArray[np.bool_]] = {}
+        self.relative: dict[str, float] = {}
 
     def add(self, values: Array, name: str, scale: bool = False, sign: float = 1.0) -> None:
         """Add ``sign * values`` (n_nodes, d) to the displacement residual.
