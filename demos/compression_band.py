@@ -61,11 +61,13 @@ FIT_AT = (0.1, 0.2, 0.4)  # top displacements where the force is fitted (5, 10, 
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def block(cells: int, gradient: bool, total: float = TOTAL, steps: int = STEPS):
-    """The block of the demo on a grid of ``cells`` across the width."""
+def block(cells: int, gradient: bool, total: float = TOTAL, steps: int = STEPS,
+          width: float = WIDTH):
+    """The block of the demo on a grid of ``cells`` across the width (``width``: the 1D zone
+    width of the gradient model)."""
     displacements = [0.002] + list(np.linspace(0.002, total, steps + 1)[1:])
     problem = problems.shear_band_block(
-        cells, gradient=gradient, width=WIDTH, hardening=HARDENING,
+        cells, gradient=gradient, width=width, hardening=HARDENING,
         displacements=displacements, empty_cells=cells // 2 + 2, residual_yield=RESIDUAL,
         move_points=True, finite_strain=True, following_platen=True)
     scene = problem.scene
@@ -75,19 +77,33 @@ def block(cells: int, gradient: bool, total: float = TOTAL, steps: int = STEPS):
     return problem
 
 
-def observed_order(residuals: list[float]) -> float:
-    """The order of the last three residuals above 1e-13 of a sub-step (NaN if fewer)."""
-    r = [x for x in residuals[1:] if x > 1e-13]
-    if len(r) < 3 or not r[-3] > r[-2] > r[-1]:
+def observed_order(residuals: list[float], changes: list[int] | None = None,
+                   balances: list[float] | None = None) -> float:
+    """The order p of the last three consecutive iterations of a sub-step whose merit is
+    above 1e-13 (r_c = C r_b^p from r_a, r_b, r_c): the merit is the displacement residual,
+    or with the gradient model the larger of it and the micro-force balance; with
+    ``changes`` (the points whose flowed or floored status changed at each iteration) only
+    a pass with a fixed plastic set counts (no change at the last two of the three). NaN if
+    there is no such triple."""
+    merit = list(residuals)
+    if balances is not None and len(balances) == len(merit):
+        merit = [max(a, b) for a, b in zip(merit, balances, strict=True)]
+    big = [k for k in range(1, len(merit)) if merit[k] > 1e-13]
+    if len(big) < 3:
         return float("nan")
-    return float(np.log(r[-1] / r[-2]) / np.log(r[-2] / r[-3]))
+    a, b, c = big[-3:]
+    if b != a + 1 or c != b + 1 or not merit[a] > merit[b] > merit[c]:
+        return float("nan")
+    if changes is not None and (len(changes) != len(merit) or changes[b] or changes[c]):
+        return float("nan")
+    return float(np.log(merit[c] / merit[b]) / np.log(merit[b] / merit[a]))
 
 
 def run(cells: int, gradient: bool, total: float = TOTAL, steps: int = STEPS,
-        stages: tuple[float, ...] = (0.1, 0.2, 0.4)) -> dict:
+        stages: tuple[float, ...] = (0.1, 0.2, 0.4), width: float = WIDTH) -> dict:
     """Run one grid and model; returns the curve, the band, the Newton record and the
     points at ``stages`` (top displacements)."""
-    problem = block(cells, gradient, total, steps)
+    problem = block(cells, gradient, total, steps, width)
     scene = problem.scene
     solver = Solver(scene)
     total_u = float(max(problem.parameters["displacements"]))
@@ -107,10 +123,14 @@ def run(cells: int, gradient: bool, total: float = TOTAL, steps: int = STEPS,
             peak = max(peak, force)
             past = force < peak
             start = 0
-            for n in record.substeps:
+            report = record.terms.get("gradient_plasticity") or {}
+            passes = report.pop("passes", None) or [{}] * len(record.substeps)
+            for n, newton in zip(record.substeps, passes, strict=True):
                 if past:
                     rows["substeps"].append(n)
-                    rows["orders"].append(observed_order(record.residuals[start:start + n + 1]))
+                    rows["orders"].append(observed_order(
+                        record.residuals[start:start + n + 1], newton.get("set_changes"),
+                        newton.get("balances")))
                 start += n + 1
             rows["kuhn_tucker"].append(record.terms.get("gradient_plasticity"))
             kappa_now = solver.points.state["eq_plastic_strain"]
@@ -174,6 +194,8 @@ def summarise(runs: list[dict]) -> dict:
                                             if r["substeps"] else None),
             "substeps_past_peak": len(r["substeps"]),
             "median_observed_order": float(np.median(orders)) if orders else None,
+            "order_sub_steps": len(orders),
+            "max_floored_points": max((k.get("floored_points", 0) for k in kt), default=None),
             "force_at": {f"{u:g}": force_at(r, u) for u in FIT_AT},
             "max_yield_elastic": max((k["max_yield_elastic"] for k in kt), default=None),
             "min_increment": min((k["min_increment"] for k in kt), default=None),
@@ -241,13 +263,18 @@ def merge(parts: list[Path], out: str | Path = "results/compression_band") -> di
     out = problems.prepare(out)
     started = problems.provenance()
     grids: dict = {}
+    widths = set()
     for part in parts:
         path = Path(part)
         if path.is_dir():
             final = path / "compression_band.json"
             path = final if final.exists() else path / "compression_band_partial.json"
-        grids.update(json.loads(path.read_text())["grids"])
-    result = {"demo": "compression_band", "total_displacement": TOTAL, "width": WIDTH,
+        data = json.loads(path.read_text())
+        grids.update(data["grids"])
+        widths.add(data.get("width", WIDTH))
+    if len(widths) != 1:
+        raise SystemExit(f"the runs to merge have different gradient widths {sorted(widths)}")
+    result = {"demo": "compression_band", "total_displacement": TOTAL, "width": widths.pop(),
               "hardening": HARDENING, "residual_yield": RESIDUAL, "grids": grids,
               "merged_from": [str(p) for p in parts], **fits(grids)}
     problems.write_result(out, result, started)
@@ -256,15 +283,16 @@ def merge(parts: list[Path], out: str | Path = "results/compression_band") -> di
 
 
 def main(grids=GRIDS, local_grids=(8, 12), out: str | Path = "results/compression_band",
-         screenshot: bool = True, images: Path | None = None) -> dict:
+         screenshot: bool = True, images: Path | None = None, width: float = WIDTH) -> dict:
     out = problems.prepare(out)
     started = problems.provenance()
     runs = []
     for n, gradient in [(n, True) for n in grids] + [(n, False) for n in local_grids]:
-        runs.append(run(n, gradient))
-        partial = {"demo": "compression_band", "partial": True, **summarise(runs)}
+        runs.append(run(n, gradient, width=width))
+        partial = {"demo": "compression_band", "partial": True, "width": width,
+                   **summarise(runs)}
         (out / "compression_band_partial.json").write_text(json.dumps(partial, indent=1))
-    result = {"demo": "compression_band", "total_displacement": TOTAL, "width": WIDTH,
+    result = {"demo": "compression_band", "total_displacement": TOTAL, "width": width,
               "hardening": HARDENING, "residual_yield": RESIDUAL, **summarise(runs)}
     curve(runs, out / "compression_band_curve.png")
     names = ["compression_band_curve.png"]
@@ -286,10 +314,15 @@ if __name__ == "__main__":
     parser.add_argument("--grids", type=int, nargs="*", default=list(GRIDS))
     parser.add_argument("--local-grids", type=int, nargs="*", default=[8, 12])
     parser.add_argument("--out", default="results/compression_band")
+    parser.add_argument("--width", type=float, default=WIDTH,
+                        help="the 1D zone width of the gradient model")
+    parser.add_argument("--images", default=str(ROOT / "docs" / "images"),
+                        help="where the pictures are copied ('' for nowhere)")
     parser.add_argument("--merge", nargs="*", default=None,
                         help="merge the results of earlier runs (folders or files) instead")
     args = parser.parse_args()
     if args.merge:
         merge([Path(p) for p in args.merge], args.out)
     else:
-        main(args.grids, args.local_grids, args.out, images=ROOT / "docs" / "images")
+        main(args.grids, args.local_grids, args.out,
+             images=Path(args.images) if args.images else None, width=args.width)

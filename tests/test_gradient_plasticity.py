@@ -360,6 +360,25 @@ def test_kuhn_tucker_holds_at_every_point_and_is_reported(tmp_path, residual):
         assert max(r["floored_points"] for r in reports) > 0
 
 
+def test_a_failed_step_says_what_the_gradient_model_saw():
+    """A plastic step whose Newton runs out of iterations (2, no cuts) names the micro-force
+    balance at the last iteration and the points that flowed, with the advice."""
+    problem = problems.shear_band_block(4, gradient=True, width=0.6, hardening=-20.0,
+                                        displacements=[2.0e-3, 4.0e-3], empty_cells=1,
+                                        residual_yield=0.3)
+    scene = problem.scene
+    scene.solver.max_iterations = 2
+    scene.solver.max_cuts = 0
+    solver = gimpx.Solver(scene.validate())
+    with pytest.raises(gimpx.ConvergenceError) as caught:
+        for k, factor in enumerate(scene.loading.factors(), 1):
+            solver.advance(factor, k)
+    message = str(caught.value)
+    assert "micro-force balance had a relative residual of" in message
+    assert "flowed" in message and "max_cuts" in message
+    solver.close()
+
+
 def test_kuhn_tucker_in_a_2d_band_with_moving_points():
     """The block in plane-strain compression past the peak, points moving, finite strain,
     empty cells beside it: Kuhn-Tucker at every point of every step and few Newton

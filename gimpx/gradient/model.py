@@ -209,6 +209,9 @@ class GradientPlasticity(Term):
         self.modulus = self.modulus_given
         self.finite = False
         self.report_of_step: KuhnTucker | None = None
+        #: per converged sub-step since the last report: the points whose status (flowed,
+        #: floored) changed at each iteration, and the balance's relative residual there
+        self._passes: list[dict[str, list]] = []
 
     @staticmethod
     def zone(c: float, hardening: float, modulus: float) -> tuple[float, float]:
@@ -415,6 +418,9 @@ class GradientPlasticity(Term):
         self._kappa_start = np.array(step.points.state[self.material.hardening_variable])
         self._converged = True
         self._balance = 0.0
+        self._last = None  # the last evaluated iterate's (trial, kappa_bar): diagnose()
+        self._statuses: list = []  # each iteration's (flowed, floored) masks
+        self._attempt = {"set_changes": [], "balances": []}
 
     def pattern_points(self, step: StepData) -> npt.NDArray[np.int64]:
         """Every point couples u and kappa_bar.
@@ -509,6 +515,8 @@ class GradientPlasticity(Term):
         r.fields[FIELD] = r_l
         r.free[FIELD] = free
         r.relative[FIELD] = self._balance
+        self._last = (trial, kbar)
+        self._record_status(trial, kbar, comm, int(getattr(it, 'iteration', 0)))
 
     def _supported(self, step: StepData) -> npt.NDArray[np.bool_]:
         """The step's free dofs: those of the vertices whose dofs the points hold (module
@@ -604,6 +612,60 @@ class GradientPlasticity(Term):
         return (f"the micro-force balance of the gradient model (relative residual "
                 f"{self._balance:.3e} > rtol {step.rtol:g})")
 
+    def _record_status(self, trial, kbar: Array, comm, iteration: int) -> None:
+        """Count the points whose status (flowed in the step, at the floor of the
+        regularised yield stress) differs from the last iteration's: a Newton pass with a
+        fixed plastic set is one with no change (the observed order is measured there). A
+        line search evaluates an iteration again: its last evaluation is kept."""
+        kappa = trial.state[self.material.hardening_variable]
+        flowed = kappa - self._kappa_start > 0.0
+        floored = flowed & self.material.floored_by_regularisation(trial.state, kbar,
+                                                                   self.modulus)
+        statuses, record = self._statuses, self._attempt
+        del statuses[iteration:], record["set_changes"][iteration:]
+        del record["balances"][iteration:]
+        changes = 0
+        if iteration and len(statuses) == iteration:
+            before = statuses[-1]
+            changes = int(np.count_nonzero(flowed != before[0])
+                          + np.count_nonzero(floored != before[1]))
+        statuses.append((flowed, floored))
+        record["set_changes"].append(int(comm.allreduce(changes)))
+        record["balances"].append(float(self._balance))
+
+    def diagnose(self, step: StepData) -> str | None:
+        """What the gradient model can tell of a step whose cuts ran out: the micro-force
+        balance at the last iteration and how many of the points that flowed had their
+        regularised yield stress at its floor (the residual strength: the micro-force
+        exceeds their strength above it, at the flanks of a band that has softened to the
+        residual strength, where the rate of the plastic zone's growth jumps).
+
+        Args:
+            step: the data of the last attempt.
+
+        Returns:
+            The cause, or None before any evaluation.
+        """
+        if self._last is None:
+            return None
+        trial, kbar = self._last
+        comm = step.grid.comm
+        kappa = trial.state[self.material.hardening_variable]
+        flowed = kappa - self._kappa_start > 0.0
+        floored = flowed & self.material.floored_by_regularisation(trial.state, kbar,
+                                                                   self.modulus)
+        n_flowed = int(comm.allreduce(int(flowed.sum())))
+        n_floored = int(comm.allreduce(int(floored.sum())))
+        text = (f"at the last iteration the gradient model's micro-force balance had a "
+                f"relative residual of {self._balance:.2e} and {n_flowed} "
+                f"point{'' if n_flowed == 1 else 's'} flowed")
+        if n_floored:
+            text += (f", {n_floored} of them at the floor of the regularised yield stress "
+                     "(the band's flanks softened to the residual strength: the plastic set "
+                     "and the floored set change from iteration to iteration)")
+        return (text + "; try more cuts (solver max_cuts), a finer grid across the band "
+                "(5 or more cells per band width)")
+
     def commit(self, step: StepData, it: Iterate) -> None:
         """Keep kappa_bar and its (pushed-forward) gradient at the points, the step's field
         for the output, and the step's Kuhn-Tucker report (:class:`KuhnTucker`).
@@ -622,6 +684,7 @@ class GradientPlasticity(Term):
         state["grad_kappa_nonlocal"] = grad3
         self.increment.x.array[:] = it.fields[FIELD]
         self.report_of_step = self._kuhn_tucker(step, it, kbar)
+        self._passes.append(self._attempt)
 
     def _kuhn_tucker(self, step: StepData, it: Iterate, kbar: Array) -> KuhnTucker:
         """The step's :class:`KuhnTucker` report from the converged trial response."""
@@ -649,13 +712,21 @@ class GradientPlasticity(Term):
             plastic_points=int(comm.allreduce(int(flowed.sum()))),
             floored_points=int(comm.allreduce(int(floored.sum()))))
 
-    def report(self) -> dict[str, float] | None:
-        """The last converged step's :class:`KuhnTucker` report (summary.json).
+    def report(self) -> dict | None:
+        """The last converged step's :class:`KuhnTucker` report (summary.json), with the
+        Newton record of every sub-step converged since the last report: ``passes``, a list
+        of {``set_changes``: the points whose status (flowed, floored) changed at each
+        iteration (0 at the first), ``balances``: the micro-force balance's relative
+        residual at each iteration}.
 
         Returns:
             The report as a dict, or None before the first step.
         """
-        return None if self.report_of_step is None else self.report_of_step.as_dict()
+        if self.report_of_step is None:
+            return None
+        report: dict = self.report_of_step.as_dict()
+        report["passes"], self._passes = self._passes, []
+        return report
 
     def outputs(self) -> list:
         """The grid field written with the output.
