@@ -51,10 +51,10 @@ from gimpx import problems  # noqa: E402
 from gimpx.errors import ConvergenceError  # noqa: E402
 from gimpx.solver import Solver  # noqa: E402
 
-GRIDS = (8, 10, 12, 16)
+GRIDS = (8, 12, 16, 20)
 TOTAL = 0.4  # top displacement: 20 % of H = 2
 STEPS = 20  # output steps (the solver sub-steps them)
-WIDTH = 0.6  # the 1D zone width of the gradient model
+WIDTH = 0.4  # the 1D zone width of the gradient model
 HARDENING = -20.0
 RESIDUAL = 0.3
 FIT_AT = (0.1, 0.2, 0.4)  # top displacements where the force is fitted (5, 10, 20 %)
@@ -282,7 +282,7 @@ def merge(parts: list[Path], out: str | Path = "results/compression_band") -> di
     return result
 
 
-def main(grids=GRIDS, local_grids=(8, 12), out: str | Path = "results/compression_band",
+def main(grids=GRIDS, local_grids=(8, 12, 16), out: str | Path = "results/compression_band",
          screenshot: bool = True, images: Path | None = None, width: float = WIDTH) -> dict:
     out = problems.prepare(out)
     started = problems.provenance()
@@ -312,7 +312,7 @@ def main(grids=GRIDS, local_grids=(8, 12), out: str | Path = "results/compressio
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--grids", type=int, nargs="*", default=list(GRIDS))
-    parser.add_argument("--local-grids", type=int, nargs="*", default=[8, 12])
+    parser.add_argument("--local-grids", type=int, nargs="*", default=[8, 12, 16])
     parser.add_argument("--out", default="results/compression_band")
     parser.add_argument("--width", type=float, default=WIDTH,
                         help="the 1D zone width of the gradient model")
