@@ -11,9 +11,12 @@
 # the solver sub-steps each of them adaptively (`[solver] adaptive = true`: halve after a
 # failure, grow after easy sub-steps).
 #
-# **Gradient model**: `GradientPlasticity.from_band_width(0.6, -20)`, the micromorphic form
+# **Gradient model**: `GradientPlasticity.from_band_width(0.4, -20)`, the micromorphic form
 # of de Borst & Muehlhaus (docs/gradient_plasticity.md): the 1D softening zone of this c is
-# 0.6 wide. **Local model**: the same block without it.
+# 0.4 wide, well inside the block (`--width` for another). Where the micro-force exceeds a
+# point's strength above the residual one, its regularised yield stress is floored at the
+# residual strength (`floored_points` in the Kuhn-Tucker report). **Local model**: the same
+# block without it.
 #
 # **What is measured.** The platen force per unit width against the top displacement; the
 # band of the points whose plastic strain exceeds half its largest value, in the reference
@@ -21,12 +24,14 @@
 # angle (the principal axis), its length along it and its width = area / length
 # (`gimpx.problems.band_by_area`), also for the last output step's increment; the Newton
 # iterations of every sub-step and the observed order of the last iterations of the
-# sub-steps past the peak; the Kuhn-Tucker report of every step. On four grids (8, 10, 12 and
-# 16 cells across the width) the band width and the force at 5, 10 and 20 % are fitted by
+# sub-steps past the peak, on passes where no point changed its status (flowed, floored):
+# a fixed plastic set; the Kuhn-Tucker report of every step. On four grids (8, 12, 16 and
+# 20 cells across the width) the band width and the force at 5, 10 and 20 % are fitted by
 # q(h) = q_0 + C h^p (three parameters, four grids: one degree of freedom left, whose residual
 # is reported), for the gradient model; the local model's band width follows h.
 #
-# Run: `python demos/compression_band.py` (all grids; `--grids 8 12` for some; the result is
+# Run: `python demos/compression_band.py` (all grids; `--grids 8 12` for some, `--merge` to
+# join runs made in separate processes; the result is `results/compression_band/`, stored as
 # `docs/results/compression_band.json`, the pictures `docs/images/compression_band_*.png`).
 
 # %%
