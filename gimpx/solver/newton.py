@@ -228,6 +228,13 @@ def dof_reduction(terms, step: StepData, system: NewtonSystem) -> Reduction | No
     return reduction
 
 
+#: with a coupled field the line search starts at this iteration: the field's relative
+#: residual may rise several-fold on the way to quadratic convergence, and backtracking there
+#: slows a Newton that converges; one that has not converged by then (cycling between plastic
+#: sets) backtracks on the merit
+COUPLED_SEARCH_FROM = 6
+
+
 def _iterate(terms, step, system, control, settings, linear, timer, lam, it, fields,
              reduction) -> NewtonResult:
     """The iterations of :func:`newton` (``reduction``: the dof map, or None)."""
@@ -265,7 +272,8 @@ def _iterate(terms, step, system, control, settings, linear, timer, lam, it, fie
                     # largest of the relative residuals (a rise of the displacement
                     # residual alone says nothing of a coupled system's progress)
                     measure = merit if fields else r_norm
-                    worse = (last is not None and halvings and iteration >= 2
+                    worse = (last is not None and halvings
+                             and iteration >= (COUPLED_SEARCH_FROM if fields else 2)
                              and np.isfinite(r_norm) and measure > last[5])
                     if not (worse or (halvings and not np.isfinite(r_norm))):
                         break
