@@ -24,7 +24,8 @@
 # angle (the principal axis), its length along it and its width = area / length
 # (`gimpx.problems.band_by_area`), also for the last output step's increment; the Newton
 # iterations of every sub-step and the observed order of the last iterations of the
-# sub-steps past the peak, on passes where no point changed its status (flowed, floored):
+# sub-steps past the peak, on passes where no point changed its status (flowed, floored,
+# at the residual strength) and above the round-off floor:
 # a fixed plastic set; the Kuhn-Tucker report of every step. On four grids (8, 12, 16 and
 # 20 cells across the width) the band width and the force at 5, 10 and 20 % are fitted by
 # q(h) = q_0 + C h^p (three parameters, four grids: one degree of freedom left, whose residual
@@ -85,7 +86,8 @@ def block(cells: int, gradient: bool, total: float = TOTAL, steps: int = STEPS,
 def observed_order(residuals: list[float], changes: list[int] | None = None,
                    balances: list[float] | None = None) -> float:
     """The order p of the last three consecutive iterations of a sub-step whose merit is
-    above 1e-13 (r_c = C r_b^p from r_a, r_b, r_c): the merit is the displacement residual,
+    above 1e-11, clear of the round-off floor (about 5e-13 here) (r_c = C r_b^p from r_a,
+    r_b, r_c): the merit is the displacement residual,
     or with the gradient model the larger of it and the micro-force balance; with
     ``changes`` (the points whose flowed or floored status changed at each iteration) only
     a pass with a fixed plastic set counts (no change at the last two of the three). NaN if
@@ -93,7 +95,7 @@ def observed_order(residuals: list[float], changes: list[int] | None = None,
     merit = list(residuals)
     if balances is not None and len(balances) == len(merit):
         merit = [max(a, b) for a, b in zip(merit, balances, strict=True)]
-    big = [k for k in range(1, len(merit)) if merit[k] > 1e-13]
+    big = [k for k in range(1, len(merit)) if merit[k] > 1e-11]
     if len(big) < 3:
         return float("nan")
     a, b, c = big[-3:]

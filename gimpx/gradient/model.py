@@ -614,22 +614,25 @@ class GradientPlasticity(Term):
 
     def _record_status(self, trial, kbar: Array, comm, iteration: int) -> None:
         """Count the points whose status (flowed in the step, at the floor of the
-        regularised yield stress) differs from the last iteration's: a Newton pass with a
-        fixed plastic set is one with no change (the observed order is measured there). A
-        line search evaluates an iteration again: its last evaluation is kept."""
+        regularised yield stress, and where the material declares it, at its residual
+        strength: ``at_residual_strength``) differs from the last iteration's: a Newton pass
+        with a fixed plastic set is one with no change (the observed order is measured
+        there). A line search evaluates an iteration again: its last evaluation is kept."""
         kappa = trial.state[self.material.hardening_variable]
         flowed = kappa - self._kappa_start > 0.0
         floored = flowed & self.material.floored_by_regularisation(trial.state, kbar,
                                                                    self.modulus)
+        residual = getattr(self.material, "at_residual_strength", None)
+        status = (flowed, floored) if residual is None else (flowed, floored,
+                                                             flowed & residual(trial.state))
         statuses, record = self._statuses, self._attempt
         del statuses[iteration:], record["set_changes"][iteration:]
         del record["balances"][iteration:]
         changes = 0
         if iteration and len(statuses) == iteration:
-            before = statuses[-1]
-            changes = int(np.count_nonzero(flowed != before[0])
-                          + np.count_nonzero(floored != before[1]))
-        statuses.append((flowed, floored))
+            changes = sum(int(np.count_nonzero(now != before))
+                          for now, before in zip(status, statuses[-1], strict=True))
+        statuses.append(status)
         record["set_changes"].append(int(comm.allreduce(changes)))
         record["balances"].append(float(self._balance))
 

@@ -463,6 +463,21 @@ class VonMises(Material):
         return (self.yield_stress(a, state["sigma_y0"]) + modulus * (a - kappa_bar)
                 < self.residual_yield)
 
+    def at_residual_strength(self, state: dict[str, npt.NDArray]) -> npt.NDArray[np.bool_]:
+        """Where sigma_y(a) has reached its floor, sigma_y0 + H a <= residual_yield (N,)
+        bool (softening only): the local hardening slope is 0 there.
+
+        Args:
+            state: the points' state (``eq_plastic_strain``, ``sigma_y0``).
+
+        Returns:
+            (N,) booleans.
+        """
+        if self.hardening >= 0.0:
+            return np.zeros(state["eq_plastic_strain"].shape, dtype=bool)
+        return (state["sigma_y0"] + self.hardening * state["eq_plastic_strain"]
+                <= self.residual_yield)
+
     @property
     def strength_scale(self) -> float:
         """The stress that scales the yield function in reports: sigma_y."""
