@@ -56,10 +56,12 @@ sigma_y(kappa) + H_chi (kappa - kappa_bar) would fall below the fully softened m
 zero and below, where no stress q >= 0 meets f = 0 (the local problem has no solution). The
 regularised yield stress is therefore floored at the residual strength,
 r = max(sigma_y(kappa) + H_chi (kappa - kappa_bar), residual_yield)
-(:meth:`gimpx.materials.VonMises.regularised_yield_stress`): a floored point flows at the
+(:meth:`gimpx.materials.VonMises.regularised_yield_stress`; for the frictional materials the
+cohesion, max(c(kappa) + H_chi (kappa - kappa_bar), residual_cohesion):
+:meth:`gimpx.materials.DruckerPrager.regularised_cohesion`): a floored point flows at the
 residual strength, perfectly plastic, and does not depend on kappa_bar in that step. f = 0 then
 holds at every point that flows; the step's report counts the floored points
-(``floored_points``).
+(``floored_points``) through the material's ``floored_by_regularisation``.
 
 Moving points and large deformation. The points carry kappa (the material's state) and
 kappa_bar and grad kappa_bar at the end of the last step (``kappa_nonlocal``,
@@ -91,6 +93,10 @@ MODULUS_FACTOR = 10.0
 SLIVER = 1e-5
 #: the weight of the cell-integral stabilisation of the step's field (module docstring)
 STABILISATION = 1e-6
+#: what :meth:`GradientPlasticity.check` asks of a regularised material besides
+#: ``hardening_variable`` and ``update(..., regularisation=)`` (docs/extending.md)
+REGULARISED_INTERFACE = ("hardening", "E", "strength_scale", "regularised_yield_function",
+                         "floored_by_regularisation")
 Array = npt.NDArray[np.float64]
 
 
@@ -193,8 +199,9 @@ class GradientPlasticity(Term):
     plastic zone is about ``2 pi sqrt(-c/H)`` wide (:meth:`band_width`). ``modulus`` is the
     coupling modulus H_chi (default :data:`MODULUS_FACTOR` abs(H) for softening, else E / 10);
     the model approaches de Borst & Muehlhaus' as H_chi / abs(H) grows (module docstring).
-    Needs a material with a ``hardening_variable`` and the regularised return (von Mises),
-    small or finite strain.
+    Needs a material with a ``hardening_variable`` and the regularised return (von Mises,
+    Drucker-Prager, Mohr-Coulomb: docs/extending.md lists the interface), small or finite
+    strain.
 
     Args:
         c: the gradient coefficient (stress x length^2), > 0.
@@ -294,6 +301,9 @@ class GradientPlasticity(Term):
 
     def default_modulus(self, material) -> float:
         """H_chi for ``material`` when none is given: 10 abs(H) for softening, else E / 10.
+        H is the material's ``hardening`` attribute, the slope of its strength (the yield
+        stress of von Mises, the cohesion of Drucker-Prager and Mohr-Coulomb) in the hardening
+        variable on the linear branch, in the units of H_chi (docs/extending.md).
 
         Args:
             material: the regularised material.
@@ -333,7 +343,14 @@ class GradientPlasticity(Term):
             raise GimpxError(
                 f"gradient_plasticity regularises a material's scalar hardening variable; "
                 f"{type(material).__name__} declares none (hardening_variable). Use "
-                "type 'von_mises', or see docs/extending.md for the interface.")
+                "type 'von_mises', 'drucker_prager' or 'mohr_coulomb', or see "
+                "docs/extending.md for the interface.")
+        missing = [name for name in REGULARISED_INTERFACE if not hasattr(material, name)]
+        if missing:
+            raise GimpxError(
+                f"gradient_plasticity needs the regularised-material interface; "
+                f"{type(material).__name__} lacks {', '.join(missing)} (docs/extending.md, "
+                "'A material that gradient plasticity can regularise').")
         self.modulus = (self.default_modulus(material) if self.modulus_given is None
                         else self.modulus_given)
         if not np.isfinite(self.modulus) or self.modulus <= 0:

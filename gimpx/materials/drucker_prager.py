@@ -39,6 +39,24 @@ and A = 1 / (G + K eta eta_bar + xi^2 H):
 * apex: K (1 - K / (K + alpha beta H)) 1 x 1 (zero for perfect plasticity).
 
 The cone tangent is not symmetric for non-associated flow (eta_bar != eta).
+
+Regularised return (``regularisation=`` :class:`gimpx.materials.base.Nonlocal`, gradient
+plasticity on a: :class:`gimpx.GradientPlasticity`). The cohesion becomes
+
+    c_reg = max(c(a) + H_chi (a - a_bar), residual_cohesion)
+
+with a_bar the nonlocal variable at the point and H_chi the coupling modulus: the returns
+above with the cohesion's slope H + H_chi (H_chi once c is at its residual, 0 where c_reg
+is floored) and c_n shifted by H_chi (a_n - a_bar) (:meth:`FrictionalMaterial._branch`
+chooses the branch). The floor: where the micro-force H_chi (a_bar - a) exceeds
+c(a) - residual_cohesion no point is weaker than the fully softened material; it flows at the
+residual cohesion, perfectly plastic, and does not depend on a_bar. The response then carries
+the :class:`gimpx.materials.base.Coupling`: with A = 1 / (G + K eta eta_bar + xi^2 slope) and
+chi_eff = H_chi (0 where floored), on the cone d a / d eps = xi A (sqrt(2) G n + eta K 1),
+d a / d a_bar = xi^2 chi_eff A, d sigma / d a_bar = -xi chi_eff A (sqrt(2) G n + eta_bar K 1);
+at the apex (eta_bar > 0, B = K + alpha beta slope) d a / d eps = alpha K / B 1,
+d a / d a_bar = alpha beta chi_eff / B, d sigma / d a_bar = -K beta chi_eff / B 1, and without
+dilation (a kept) d sigma / d a_bar = -beta chi_eff 1. Numpy only (no compiled twin).
 """
 
 from __future__ import annotations
@@ -47,7 +65,7 @@ import numpy as np
 import numpy.typing as npt
 
 from gimpx.errors import GimpxError
-from gimpx.materials.base import Material, MaterialResponse
+from gimpx.materials.base import Coupling, Material, MaterialResponse, Nonlocal
 
 Array = npt.NDArray[np.float64]
 
@@ -55,6 +73,8 @@ YIELD_TOLERANCE = 1e-10  # relative to the stress scale: |f_trial| below it is o
 MATCHES = ("plane_strain", "outer", "inner")
 _STATE_KEYS = ("plastic_strain", "eq_plastic_strain", "cohesion0")
 _SQRT2 = np.sqrt(2.0)
+#: return regions, as reported by :meth:`DruckerPrager.regions`
+ELASTIC, CONE, APEX = 0, 1, 2
 
 
 def deviator(t: Array) -> Array:
@@ -135,8 +155,11 @@ def check_frictional(E: float, nu: float, cohesion: float, phi: float, psi: floa
 class FrictionalMaterial(Material):
     """What the frictional materials share (Drucker-Prager, Mohr-Coulomb): the elastic and
     strength parameters, the state (plastic strain, equivalent plastic strain a, per-point
-    initial cohesion), the cohesion law c(a) = max(c0 + H a, residual_cohesion), and the
-    small-strain update through the return map of ``update_elastic``.
+    initial cohesion), the cohesion law c(a) = max(c0 + H a, residual_cohesion), the
+    small-strain update through the return map of ``update_elastic``, and the interface of a
+    regularised material (gradient plasticity on a, ``hardening_variable``; docs/extending.md):
+    the floored regularised cohesion max(c(a) + H_chi (a - a_bar), residual_cohesion) and its
+    yield function.
 
     Args:
         E: Young's modulus.
@@ -149,6 +172,7 @@ class FrictionalMaterial(Material):
     """
 
     linear = False
+    hardening_variable = "eq_plastic_strain"
 
     def __init__(self, E: float, nu: float, cohesion: float, friction_angle: float,
                  dilation_angle: float | None = None, hardening: float = 0.0,
@@ -201,19 +225,161 @@ class FrictionalMaterial(Material):
         return np.maximum(cohesion0 + self.hardening * eq_plastic_strain,
                           self.residual_cohesion)
 
-    def update(self, strain: Array, state: dict[str, Array], dim: int) -> MaterialResponse:
+    def regularised_cohesion(self, state: dict[str, Array], kappa_bar: Array,
+                             modulus: float) -> Array:
+        """The cohesion of the regularised yield function (N,),
+
+            c_reg = max(c(a) + H_chi (a - a_bar), residual_cohesion),
+
+        with a the state's equivalent plastic strain. The floor: where the micro-force
+        H_chi (a_bar - a) exceeds c(a) - residual_cohesion (the flanks of a band softened to
+        its residual strength) no point is weakened below the fully softened material; it
+        flows at the residual strength, perfectly plastic, independent of a_bar.
+
+        Args:
+            state: the points' state (``eq_plastic_strain``, ``cohesion0``).
+            kappa_bar: the nonlocal variable a_bar at the points (N,).
+            modulus: the coupling modulus H_chi.
+
+        Returns:
+            (N,) regularised cohesions.
+        """
+        a = state["eq_plastic_strain"]
+        return np.maximum(self.cohesion_of(a, state["cohesion0"]) + modulus * (a - kappa_bar),
+                          self.residual_cohesion)
+
+    def regularised_yield_function(self, stress: Array, state: dict[str, Array],
+                                   kappa_bar: Array, modulus: float, dim: int) -> Array:
+        """The yield function with the cohesion :meth:`regularised_cohesion` (N,), stress
+        units (:meth:`yield_function` with the regularised cohesion; gradient plasticity's
+        Kuhn-Tucker report).
+
+        Args:
+            stress: stresses (N, 3, 3) (Kirchhoff at finite strain).
+            state: the state after the return (``eq_plastic_strain``, ``cohesion0``).
+            kappa_bar: the nonlocal variable at the points (N,).
+            modulus: the coupling modulus H_chi.
+            dim: 2 or 3 (unused: the stress carries its zz component).
+
+        Returns:
+            (N,) values of f.
+        """
+        return self._yield_of(stress, self.regularised_cohesion(state, kappa_bar, modulus))
+
+    def floored_by_regularisation(self, state: dict[str, Array], kappa_bar: Array,
+                                  modulus: float) -> npt.NDArray[np.bool_]:
+        """Where the floor of :meth:`regularised_cohesion` holds (N,) bool: c(a) + H_chi (a -
+        a_bar) < residual_cohesion.
+
+        Args:
+            state: the state after the return (``eq_plastic_strain``, ``cohesion0``).
+            kappa_bar: the nonlocal variable at the points (N,).
+            modulus: the coupling modulus H_chi.
+
+        Returns:
+            (N,) booleans.
+        """
+        a = state["eq_plastic_strain"]
+        return (self.cohesion_of(a, state["cohesion0"]) + modulus * (a - kappa_bar)
+                < self.residual_cohesion)
+
+    @property
+    def strength_scale(self) -> float:
+        """The stress that scales the yield function in reports: the initial cohesion c0."""
+        return float(self.cohesion)
+
+    def _branch(self, c_lin: Array, shift: Array, chi: float, solve):
+        """The branch of the (regularised) cohesion on which a return ends, and its solution.
+
+        The return's cohesion after a plastic increment Da from a_n is
+        max(max(c_lin + H Da, c_r) + shift + chi Da, c_r) (c_lin = c0 + H a_n, shift =
+        chi (a_n - a_bar); chi = shift = 0 for the local return), nondecreasing in Da when
+        chi > -H, so the consistency condition has one root. It lies on one of three linear
+        branches c_start + slope Da: the linear one (c_lin + shift, H + chi), the residual
+        one of c (c_r + shift, chi) and the floor of the regularised cohesion (c_r, 0). The
+        floor holds if its root leaves the unfloored cohesion below c_r; otherwise the linear
+        branch if its root keeps c_lin + H Da >= c_r; otherwise the residual one.
+
+        Args:
+            c_lin: c0 + H a_n at the points (m,).
+            shift: chi (a_n - a_bar) (m,).
+            chi: the coupling modulus (0: local).
+            solve: (c_start (m,), slope (m,)) -> (x, Da): the return's multipliers x
+                (m, ...) and the increment Da (m,) of a on that branch.
+
+        Returns:
+            (x, Da, slope (m,), chi_eff (m,)): the solution, the slope of the cohesion in Da
+            (H + chi, chi or 0) and the part of it that a_bar drives (chi, or 0 where
+            floored: d c_reg / d a_bar = -chi_eff).
+        """
+        h, c_r = self.hardening, self.residual_cohesion
+        m = c_lin.shape[0]
+
+        def pick(mask, a, b):
+            return np.where(mask.reshape(mask.shape + (1,) * (np.ndim(a) - 1)), a, b)
+
+        x_lin, da_lin = solve(c_lin + shift, np.full(m, h + chi))
+        x_res, da_res = solve(c_r + shift, np.full(m, chi))
+        linear = c_lin + h * da_lin >= c_r
+        x, da = pick(linear, x_lin, x_res), np.where(linear, da_lin, da_res)
+        slope = np.where(linear, h + chi, chi)
+        chi_eff = np.full(m, chi)
+        if chi > 0.0:
+            x_flo, da_flo = solve(np.full(m, c_r), np.zeros(m))
+            floored = (np.maximum(c_lin + h * da_flo, c_r) + shift + chi * da_flo) < c_r
+            x, da = pick(floored, x_flo, x), np.where(floored, da_flo, da)
+            slope = np.where(floored, 0.0, slope)
+            chi_eff = np.where(floored, 0.0, chi_eff)
+        return x, da, slope, chi_eff
+
+    def update(self, strain: Array, state: dict[str, Array], dim: int,
+               regularisation: Nonlocal | None = None) -> MaterialResponse:
         """Response to the trial total strain (N, 3, 3): trial elastic = strain - eps_p_n.
 
         Args:
             strain: the trial total strain (N, 3, 3).
             state: the state committed at the end of the last step (never written into).
             dim: 1 (uniaxial stress), 2 (plane strain) or 3.
+            regularisation: the regularisation input (the material's module docstring,
+                "Regularised return"), or None.
 
         Returns:
-            A :class:`gimpx.MaterialResponse` (stress, tangent, trial state, elastic strain).
+            A :class:`gimpx.MaterialResponse` (stress, tangent, trial state, elastic strain;
+            with ``regularisation`` the coupling, whose derivatives with respect to the total
+            strain are those with respect to the elastic one: d eps_e = d eps at fixed
+            eps_p_n).
         """
         self._check_state(state, strain.shape[0])
-        return self.update_elastic(strain - state["plastic_strain"], state, dim)
+        return self.update_elastic(strain - state["plastic_strain"], state, dim,
+                                   regularisation=regularisation)
+
+    def _yield_of(self, stress: Array, cohesion: Array) -> Array:
+        """The yield function of the stresses (N, 3, 3) with the cohesions (N,)."""
+        raise NotImplementedError
+
+    def _prepare(self, elastic_strain: Array, state: dict[str, Array], dim: int,
+                 regularisation: Nonlocal | None):
+        """The checked input of a return: the strain (N, 3, 3), a fresh copy of the state, the
+        coupling modulus chi and the shift chi (a_n - kappa_bar) (N,) (0 and 0 without
+        regularisation)."""
+        if dim not in (2, 3):
+            raise GimpxError(
+                f"{type(self).__name__} supports dim 2 (plane strain) or 3 (got dim = {dim}); "
+                "uniaxial stress (1D) is not implemented for frictional materials."
+            )
+        eps = np.asarray(elastic_strain, dtype=float)
+        n = eps.shape[0]
+        self._check_state(state, n)
+        new_state = {key: np.array(value, copy=True) for key, value in state.items()}
+        chi, shift = 0.0, np.zeros(n)
+        if regularisation is not None:
+            chi = float(regularisation.modulus)
+            kappa_bar = np.asarray(regularisation.kappa_bar, dtype=float)
+            if kappa_bar.shape != (n,) or not chi > 0.0 or not np.isfinite(chi):
+                raise GimpxError(f"the nonlocal input needs kappa_bar of shape ({n},) and a "
+                                 f"finite modulus > 0 (got {kappa_bar.shape}, {chi}).")
+            shift = chi * (state["eq_plastic_strain"] - kappa_bar)
+        return eps, new_state, chi, shift
 
     def _check_state(self, state: dict[str, Array], n: int) -> None:
         missing = [key for key in _STATE_KEYS if key not in state]
@@ -294,56 +460,87 @@ class DruckerPrager(FrictionalMaterial):
         Returns:
             (N,) values of f.
         """
+        return self._yield_of(stress, self.cohesion_of(state["eq_plastic_strain"],
+                                                       state["cohesion0"]))
+
+    def _yield_of(self, stress: Array, cohesion: Array) -> Array:
+        """sqrt(J2) + eta p - xi c (N,) with the cohesions c (N,)."""
         eta, xi, _ = self.constants
         s = deviator(stress)
         sqrt_j2 = np.sqrt(0.5 * np.einsum("pij,pij->p", s, s))
         p = np.trace(stress, axis1=1, axis2=2) / 3.0
-        c = self.cohesion_of(state["eq_plastic_strain"], state["cohesion0"])
-        return sqrt_j2 + eta * p - xi * c
+        return sqrt_j2 + eta * p - xi * cohesion
 
     # -- return map ----------------------------------------------------------------------------
-    def update_elastic(self, elastic_strain: Array, state: dict[str, Array],
-                       dim: int) -> MaterialResponse:
+    def update_elastic(self, elastic_strain: Array, state: dict[str, Array], dim: int,
+                       regularisation: Nonlocal | None = None) -> MaterialResponse:
         """Return map from the trial elastic strain (N, 3, 3) and the state of step n.
 
         Args:
             elastic_strain: trial elastic strain (N, 3, 3).
             state: the committed state (see :meth:`initial_state`).
             dim: 2 (plane strain) or 3.
+            regularisation: the regularisation input (module docstring, "Regularised
+                return"), or None.
 
         Returns:
             Stress (N, 3, 3), consistent tangent (N, dim, dim, dim, dim), the new state and the
-            elastic strain after the return (N, 3, 3).
+            elastic strain after the return (N, 3, 3); with ``regularisation`` the
+            :class:`gimpx.materials.base.Coupling` (the tangent is then at fixed kappa_bar).
 
         Raises:
             GimpxError: for dim 1 (uniaxial stress is not supported) or a bad state.
         """
-        if dim not in (2, 3):
-            raise GimpxError(
-                f"{type(self).__name__} supports dim 2 (plane strain) or 3 (got dim = {dim}); "
-                "uniaxial stress (1D) is not implemented for frictional materials."
-            )
-        eps = np.asarray(elastic_strain, dtype=float)
-        n = eps.shape[0]
-        self._check_state(state, n)
-        new_state = {key: np.array(value, copy=True) for key, value in state.items()}
-        stress, tangent, plastic = self._return_map(eps, state, new_state)
+        eps, new_state, chi, shift = self._prepare(elastic_strain, state, dim, regularisation)
+        stress, tangent, region, coupling = self._return_map(eps, state, new_state, chi, shift)
+        return self._response(eps, state, new_state, stress, tangent, region, coupling, dim,
+                              regularisation is not None)
+
+    def regions(self, elastic_strain: Array, state: dict[str, Array],
+                regularisation: Nonlocal | None = None) -> Array:
+        """The return region of each trial elastic strain (N,) int: :data:`ELASTIC`,
+        :data:`CONE` or :data:`APEX`.
+
+        Args:
+            elastic_strain: the trial elastic strain (N, 3, 3) (logarithmic at finite strain).
+            state: the state committed at the end of the last step (never written into).
+            regularisation: the regularisation input, or None.
+
+        Returns:
+            (N,) region codes.
+        """
+        eps, new_state, chi, shift = self._prepare(elastic_strain, state, 3, regularisation)
+        return self._return_map(eps, state, new_state, chi, shift)[2]
+
+    def _response(self, eps: Array, state: dict[str, Array], new_state: dict[str, Array],
+                  stress: Array, tangent: Array, region: Array, coupling, dim: int,
+                  regularised: bool) -> MaterialResponse:
+        """The response of the return at the points: the elastic strain from the stress at
+        the plastic points (exactly the trial strain at the others), the plastic strain, the
+        tangent and the coupling restricted to the dim axes."""
         K, G = self.bulk_modulus, self.shear_modulus
         eps_e = np.array(eps, copy=True)  # elastic points: exactly the trial strain
-        ip = np.nonzero(plastic)[0]
+        ip = np.nonzero(region != ELASTIC)[0]
         sp = stress[ip]
         ep = deviator(sp) / (2.0 * G)
         ep[:, [0, 1, 2], [0, 1, 2]] += (np.trace(sp, axis1=1, axis2=2) / (9.0 * K))[:, None]
         eps_e[ip] = ep
         new_state["plastic_strain"][ip] += eps[ip] - ep
         s = slice(0, dim)
+        out = None
+        if regularised:
+            kappa, dk_de, dk_dkbar, ds_dkbar = coupling
+            out = Coupling(kappa, np.ascontiguousarray(dk_de[:, s, s]), dk_dkbar,
+                           np.ascontiguousarray(ds_dkbar[:, s, s]))
         return MaterialResponse(stress, np.ascontiguousarray(tangent[:, s, s, s, s]),
-                                state=new_state, elastic_strain=eps_e)
+                                state=new_state, elastic_strain=eps_e, coupling=out)
 
-    def _return_map(self, eps: Array, state: dict[str, Array],
-                    new_state: dict[str, Array]) -> tuple[Array, Array, Array]:
-        """Stress (N, 3, 3), 3D tangent (N, 3, 3, 3, 3) and the plastic points (N, bool);
-        updates new_state's a."""
+    def _return_map(self, eps: Array, state: dict[str, Array], new_state: dict[str, Array],
+                    chi: float = 0.0, shift: Array | float = 0.0):
+        """Stress (N, 3, 3), 3D tangent (N, 3, 3, 3, 3), the region (N, int: 0 elastic, 1 cone,
+        2 apex) and the 3D coupling (kappa (N,), dkappa/deps (N, 3, 3), dkappa/dkappa_bar (N,),
+        dsigma/dkappa_bar (N, 3, 3)); updates new_state's a. ``chi`` and ``shift`` =
+        chi (a_n - kappa_bar) are the micromorphic term (zero: the local return)."""
         K, G = self.bulk_modulus, self.shear_modulus
         eta, xi, eta_bar = self.constants
         h, c_r = self.hardening, self.residual_cohesion
@@ -353,28 +550,36 @@ class DruckerPrager(FrictionalMaterial):
         sqrt_j2_tr = _SQRT2 * G * e_norm
         p_tr = K * np.trace(eps, axis1=1, axis2=2)
         a_n = state["eq_plastic_strain"]
+        shift = np.broadcast_to(shift, (n,))
         c_lin = state["cohesion0"] + h * a_n  # linear branch of c at the start
         c_n = np.maximum(c_lin, c_r)
-        f_tr = sqrt_j2_tr + eta * p_tr - xi * c_n
+        f_tr = sqrt_j2_tr + eta * p_tr - xi * np.maximum(c_n + shift, c_r)
 
         stress = 2.0 * G * e_dev
         stress[:, [0, 1, 2], [0, 1, 2]] += p_tr[:, None]
         one_one, i_sym = fourth_order_bases(3)
         i_dev = i_sym - one_one / 3.0
         tangent = np.repeat((K * one_one + 2.0 * G * i_dev)[None], n, axis=0)
+        eye = np.eye(3)
+        coupling = (np.array(a_n, dtype=float, copy=True), np.zeros((n, 3, 3)), np.zeros(n),
+                    np.zeros((n, 3, 3)))
+        kappa, dk_de, dk_dkbar, ds_dkbar = coupling
 
         scale = np.maximum(xi * state["cohesion0"], sqrt_j2_tr + np.abs(p_tr))
         plastic = f_tr > -YIELD_TOLERANCE * scale
+        region = plastic.astype(int)
         idx = np.nonzero(plastic)[0]
         if idx.size == 0:
-            return stress, tangent, plastic
-        # smooth cone: Dg on the linear branch, then the floor branch when it undershoots c_r
-        dg_lin = (sqrt_j2_tr[idx] + eta * p_tr[idx] - xi * c_lin[idx]) / (
-            G + K * eta * eta_bar + xi * xi * h)
-        on_linear = c_lin[idx] + h * xi * dg_lin >= c_r
-        dg_floor = (sqrt_j2_tr[idx] + eta * p_tr[idx] - xi * c_r) / (G + K * eta * eta_bar)
-        dg = np.maximum(np.where(on_linear, dg_lin, dg_floor), 0.0)
-        h_cone = np.where(on_linear, h, 0.0)
+            return stress, tangent, region, coupling
+        # smooth cone: Dg on the branch of the cohesion where the return ends (_branch)
+        f0 = sqrt_j2_tr[idx] + eta * p_tr[idx]
+
+        def cone_solve(c_start, slope):
+            dg_ = (f0 - xi * c_start) / (G + K * eta * eta_bar + xi * xi * slope)
+            return dg_, xi * dg_
+
+        dg, _, slope, chi_eff = self._branch(c_lin[idx], shift[idx], chi, cone_solve)
+        dg = np.maximum(dg, 0.0)
         cone = sqrt_j2_tr[idx] - G * dg >= 0.0
         if eta == 0.0:
             cone[:] = True  # a cylinder (phi = 0) has no apex
@@ -382,7 +587,6 @@ class DruckerPrager(FrictionalMaterial):
         ic = idx[cone]
         if ic.size:
             dgc = dg[cone]
-            hc = h_cone[cone]
             norm = e_norm[ic]
             safe = np.where(norm > 0.0, norm, 1.0)
             nrm = e_dev[ic] / safe[:, None, None]
@@ -390,11 +594,10 @@ class DruckerPrager(FrictionalMaterial):
                 sqrt_j2_tr[ic] > 0.0, sqrt_j2_tr[ic], 1.0), 0.0)
             p = p_tr[ic] - K * eta_bar * dgc
             stress[ic] = factor[:, None, None] * 2.0 * G * e_dev[ic]
-            stress[ic] += p[:, None, None] * np.eye(3)
+            stress[ic] += p[:, None, None] * eye
             new_state["eq_plastic_strain"][ic] = a_n[ic] + xi * dgc
-            A = 1.0 / (G + K * eta * eta_bar + xi * xi * hc)
+            A = 1.0 / (G + K * eta * eta_bar + xi * xi * slope[cone])
             r = np.where(norm > 0.0, dgc / (_SQRT2 * safe), 0.0)
-            eye = np.eye(3)
             nn = np.einsum("pij,pkl->pijkl", nrm, nrm)
             n1 = np.einsum("pij,kl->pijkl", nrm, eye)
             one_n = np.einsum("ij,pkl->pijkl", eye, nrm)
@@ -406,25 +609,42 @@ class DruckerPrager(FrictionalMaterial):
                            + 2.0 * G * w(r - G * A) * nn
                            - _SQRT2 * G * K * w(A) * (eta * n1 + eta_bar * one_n)
                            + K * w(1.0 - K * eta * eta_bar * A) * one_one[None])
+            # Dg = f_tr A with d f_tr / d eps = sqrt(2) G n + eta K 1 and d f_tr / d kappa_bar
+            # = xi chi_eff; d sigma / d Dg = -(sqrt(2) G n + eta_bar K 1) (a point on the
+            # surface to round-off flows by zero: the plastic derivatives, as its tangent)
+            ce = chi_eff[cone]
+            kappa[ic] = a_n[ic] + xi * dgc
+            dk_de[ic] = (xi * A)[:, None, None] * (_SQRT2 * G * nrm + eta * K * eye)
+            dk_dkbar[ic] = xi * xi * ce * A
+            ds_dkbar[ic] = (-xi * ce * A)[:, None, None] * (_SQRT2 * G * nrm + eta_bar * K * eye)
         # -- apex
         ia = idx[~cone]
         if ia.size:
+            region[ia] = APEX
             beta = xi / eta
             ptr = p_tr[ia]
             if eta_bar > 0.0:
                 alpha = xi / eta_bar
-                de_lin = (ptr - beta * c_lin[ia]) / (K + alpha * beta * h)
-                lin = c_lin[ia] + h * alpha * de_lin >= c_r
-                de_floor = (ptr - beta * c_r) / K
-                de = np.where(lin, de_lin, de_floor)
-                ha = np.where(lin, h, 0.0)
-                new_state["eq_plastic_strain"][ia] = a_n[ia] + alpha * de
-                dpde = K * (1.0 - K / (K + alpha * beta * ha))
-            else:  # no dilation: the stress sits at the apex, a is unchanged
-                de = (ptr - beta * c_n[ia]) / K
-                dpde = np.zeros(ia.size)
-            p = ptr - K * de
-            stress[ia] = p[:, None, None] * np.eye(3)
-            tangent[ia] = dpde[:, None, None, None, None] * one_one[None]
-        return stress, tangent, plastic
 
+                def apex_solve(c_start, slope):
+                    de_ = (ptr - beta * c_start) / (K + alpha * beta * slope)
+                    return de_, alpha * de_
+
+                de, _, slope_a, ce = self._branch(c_lin[ia], shift[ia], chi, apex_solve)
+                new_state["eq_plastic_strain"][ia] = a_n[ia] + alpha * de
+                denominator = K + alpha * beta * slope_a
+                dpde = K * (1.0 - K / denominator)
+                kappa[ia] = a_n[ia] + alpha * de
+                dk_de[ia] = (alpha * K / denominator)[:, None, None] * eye
+                dk_dkbar[ia] = alpha * beta * ce / denominator
+                ds_dkbar[ia] = (-K * beta * ce / denominator)[:, None, None] * eye
+            else:  # no dilation: the stress sits at the apex, a is unchanged
+                unfloored = c_n[ia] + shift[ia]
+                de = (ptr - beta * np.maximum(unfloored, c_r)) / K
+                dpde = np.zeros(ia.size)
+                # p = beta max(c(a_n) + chi (a_n - kappa_bar), c_r)
+                ds_dkbar[ia] = np.where(unfloored >= c_r, -beta * chi, 0.0)[:, None, None] * eye
+            p = ptr - K * de
+            stress[ia] = p[:, None, None] * eye
+            tangent[ia] = dpde[:, None, None, None, None] * one_one[None]
+        return stress, tangent, region, coupling

@@ -33,6 +33,14 @@ on a plane or an edge, K (1 - K / (K + alpha cot(phi) H)) 1 x 1 at the apex
 
 M_ab = n_a x n_b, G_ab = (s_a - s_b) / (e_a - e_b) (the eigenvector terms), which for
 (nearly) equal principal trial strains takes its limit D^p_aa - D^p_ab.
+
+Regularised return (``regularisation=`` :class:`gimpx.materials.base.Nonlocal`, gradient
+plasticity on a): the cohesion c_reg = max(c(a) + H_chi (a - a_bar), residual_cohesion) of
+:mod:`gimpx.materials.drucker_prager` ("Regularised return"), i.e. the returns above with the
+slope H + H_chi (H_chi, or 0 where floored) in M and the shifted cohesion in f_tr. The
+coupling follows in principal components (:meth:`MohrCoulomb._commit`) and is rotated with the
+eigenvectors of eps_tr, whose derivatives are coaxial with it: d a / d eps = sum_a
+(d a / d e_a) n_a x n_a, d sigma / d a_bar = sum_a (d s_a / d a_bar) n_a x n_a. Numpy only.
 """
 
 from __future__ import annotations
@@ -41,7 +49,7 @@ import numpy as np
 import numpy.typing as npt
 
 from gimpx.errors import GimpxError
-from gimpx.materials.base import MaterialResponse
+from gimpx.materials.base import Coupling, MaterialResponse, Nonlocal
 from gimpx.materials.drucker_prager import YIELD_TOLERANCE, FrictionalMaterial, check_frictional
 
 Array = npt.NDArray[np.float64]
@@ -93,41 +101,40 @@ class MohrCoulomb(FrictionalMaterial):
         Returns:
             (N,) values of f.
         """
+        return self._yield_of(stress, self.cohesion_of(state["eq_plastic_strain"],
+                                                       state["cohesion0"]))
+
+    def _yield_of(self, stress: Array, cohesion: Array) -> Array:
+        """f_13 (N,) of the stresses (N, 3, 3) with the cohesions c (N,)."""
         s = np.linalg.eigvalsh(0.5 * (stress + stress.transpose(0, 2, 1)))  # ascending
         sp, cp = np.sin(np.radians(self.friction_angle)), np.cos(np.radians(self.friction_angle))
-        c = self.cohesion_of(state["eq_plastic_strain"], state["cohesion0"])
-        return (s[:, 2] - s[:, 0]) + (s[:, 2] + s[:, 0]) * sp - 2.0 * c * cp
+        return (s[:, 2] - s[:, 0]) + (s[:, 2] + s[:, 0]) * sp - 2.0 * cohesion * cp
 
-    def update_elastic(self, elastic_strain: Array, state: dict[str, Array],
-                       dim: int) -> MaterialResponse:
+    def update_elastic(self, elastic_strain: Array, state: dict[str, Array], dim: int,
+                       regularisation: Nonlocal | None = None) -> MaterialResponse:
         """Return map from the trial elastic strain (N, 3, 3) and the state of step n.
 
         Args:
             elastic_strain: trial elastic strain (N, 3, 3).
             state: the committed state (see :meth:`initial_state`).
             dim: 2 (plane strain) or 3.
+            regularisation: the regularisation input (module docstring, "Regularised
+                return"), or None.
 
         Returns:
             Stress (N, 3, 3), consistent tangent (N, dim, dim, dim, dim), the new state and the
             elastic strain after the return (N, 3, 3); :meth:`regions` tells the return
-            region.
+            region. With ``regularisation`` the :class:`gimpx.materials.base.Coupling` (the
+            tangent is then at fixed kappa_bar).
 
         Raises:
             GimpxError: for dim 1 (uniaxial stress is not supported) or a bad state.
         """
-        if dim not in (2, 3):
-            raise GimpxError(
-                f"MohrCoulomb supports dim 2 (plane strain) or 3 (got dim = {dim}); uniaxial "
-                "stress (1D) is not implemented for frictional materials."
-            )
-        eps = np.asarray(elastic_strain, dtype=float)
-        n = eps.shape[0]
-        self._check_state(state, n)
-        new_state = {key: np.array(value, copy=True) for key, value in state.items()}
+        eps, new_state, chi, shift = self._prepare(elastic_strain, state, dim, regularisation)
         lam_e, q = np.linalg.eigh(0.5 * (eps + eps.transpose(0, 2, 1)))
         e = lam_e[:, ::-1]  # descending: e1 >= e2 >= e3
         q = q[:, :, ::-1]
-        sig, Dp, a_new, region = self._principal_return(e, state)
+        sig, Dp, a_new, region, principal = self._principal_return(e, state, chi, shift)
         new_state["eq_plastic_strain"] = a_new
         stress = (q * sig[:, None, :]) @ q.transpose(0, 2, 1)
         tangent = _rotate_tangent(e, sig, Dp, q)
@@ -139,10 +146,21 @@ class MohrCoulomb(FrictionalMaterial):
         eps_e[elastic] = eps[elastic]  # exactly the trial strain
         new_state["plastic_strain"] = state["plastic_strain"] + (eps - eps_e)
         s = slice(0, dim)
+        coupling = None
+        if regularisation is not None:
+            # isotropic functions of the strain: their derivatives are coaxial with it,
+            # d kappa / d eps = sum_a (d kappa / d e_a) n_a x n_a, and at fixed strain the
+            # eigenvectors stay: d sigma / d kappa_bar = sum_a (d s_a / d kappa_bar) n_a x n_a
+            dk_de, dk_dkbar, ds_dkbar = principal
+            qd = q[:, s, :]
+            coupling = Coupling(
+                np.array(a_new, copy=True), (qd * dk_de[:, None, :]) @ qd.transpose(0, 2, 1),
+                dk_dkbar, (qd * ds_dkbar[:, None, :]) @ qd.transpose(0, 2, 1))
         return MaterialResponse(stress, np.ascontiguousarray(tangent[:, s, s, s, s]),
-                                state=new_state, elastic_strain=eps_e)
+                                state=new_state, elastic_strain=eps_e, coupling=coupling)
 
-    def regions(self, elastic_strain: Array, state: dict[str, Array]) -> Array:
+    def regions(self, elastic_strain: Array, state: dict[str, Array],
+                regularisation: Nonlocal | None = None) -> Array:
         """The return region of each trial elastic strain (N,) int: :data:`ELASTIC`,
         :data:`MAIN_PLANE`, :data:`EDGE_COMPRESSION` (s1 = s2, triaxial compression),
         :data:`EDGE_EXTENSION` (s2 = s3, triaxial extension) or :data:`APEX`.
@@ -150,16 +168,22 @@ class MohrCoulomb(FrictionalMaterial):
         Args:
             elastic_strain: the trial elastic strain (N, 3, 3) (logarithmic at finite strain).
             state: the state committed at the end of the last step (never written into).
+            regularisation: the regularisation input, or None.
 
         Returns:
             (N,) region codes.
         """
-        e = np.linalg.eigvalsh(0.5 * (elastic_strain + elastic_strain.transpose(0, 2, 1)))
-        return self._principal_return(e[:, ::-1], state)[3]
+        eps, _, chi, shift = self._prepare(elastic_strain, state, 3, regularisation)
+        e = np.linalg.eigvalsh(0.5 * (eps + eps.transpose(0, 2, 1)))
+        return self._principal_return(e[:, ::-1], state, chi, shift)[3]
 
     # -- the return in principal space ---------------------------------------------------------
-    def _principal_return(self, e: Array, state: dict[str, Array]):
-        """Principal stresses (N, 3), principal tangent (N, 3, 3), new a (N,), region (N,)."""
+    def _principal_return(self, e: Array, state: dict[str, Array], chi: float = 0.0,
+                          shift: Array | float = 0.0):
+        """Principal stresses (N, 3), principal tangent (N, 3, 3), new a (N,), region (N,)
+        and the principal coupling (d a / d e (N, 3), d a / d kappa_bar (N,), d s / d
+        kappa_bar (N, 3)). ``chi`` and ``shift`` = chi (a_n - kappa_bar) are the
+        micromorphic term (zero: the local return)."""
         K, G = self.bulk_modulus, self.shear_modulus
         lam = K - 2.0 * G / 3.0
         phi, psi = np.radians(self.friction_angle), np.radians(self.dilation_angle)
@@ -169,6 +193,7 @@ class MohrCoulomb(FrictionalMaterial):
         De = lam * np.ones((3, 3)) + 2.0 * G * np.eye(3)
         s_tr = e @ De  # De symmetric
         a_n = state["eq_plastic_strain"]
+        shift = np.broadcast_to(shift, (n,))
         c_lin = state["cohesion0"] + h * a_n
         c_n = np.maximum(c_lin, c_r)
 
@@ -179,46 +204,53 @@ class MohrCoulomb(FrictionalMaterial):
 
         g13, g12, g23 = plane(0, 2, sp), plane(0, 1, sp), plane(1, 2, sp)
         n13, n12, n23 = plane(0, 2, ss), plane(0, 1, ss), plane(1, 2, ss)
-        f_tr = s_tr @ g13 - 2.0 * c_n * cp
+        f_tr = s_tr @ g13 - 2.0 * np.maximum(c_n + shift, c_r) * cp
         scale = np.maximum(2.0 * cp * state["cohesion0"], np.abs(s_tr).max(axis=1))
 
         sig = s_tr.copy()
         Dp = np.repeat(De[None], n, axis=0)
         a_new = np.array(a_n, copy=True)
         region = np.zeros(n, dtype=int)
+        principal = (np.zeros((n, 3)), np.zeros(n), np.zeros((n, 3)))
         todo = np.nonzero(f_tr > -YIELD_TOLERANCE * scale)[0]
         if todo.size == 0:
-            return sig, Dp, a_new, region
+            return sig, Dp, a_new, region, principal
         hc = 4.0 * cp * cp  # d(2 c cos(phi)) / d(Dg) per unit H
 
         def planes_return(idx: Array, gs: list[Array], ns: list[Array]):
-            """Multipliers, stresses, slope of c for planes gs with flows ns (linear branch,
-            then the floor where the linear branch ends below c_r)."""
+            """Multipliers, stresses, the cohesion's slope and its a_bar part for planes gs
+            with flows ns, on the branch of the cohesion where the return ends
+            (:meth:`FrictionalMaterial._branch`)."""
             m = len(gs)
             DN = [De @ nv for nv in ns]
             M0 = np.array([[gs[a] @ DN[b] for b in range(m)] for a in range(m)])
-            ftr_lin = np.stack([s_tr[idx] @ g - 2.0 * c_lin[idx] * cp for g in gs], axis=1)
-            ftr_flo = np.stack([s_tr[idx] @ g - 2.0 * c_r * cp for g in gs], axis=1)
-            dg_lin = np.linalg.solve(M0 + hc * h, ftr_lin[..., None])[..., 0]
-            dg_flo = np.linalg.solve(M0, ftr_flo[..., None])[..., 0]
-            lin = c_lin[idx] + h * 2.0 * cp * dg_lin.sum(axis=1) >= c_r
-            dg = np.where(lin[:, None], dg_lin, dg_flo)
-            slope = np.where(lin, h, 0.0)
+            g_tr = np.stack([s_tr[idx] @ g for g in gs], axis=1)
+
+            def solve(c_start, slope):
+                rhs = g_tr - 2.0 * cp * c_start[:, None]
+                M = M0[None] + hc * slope[:, None, None] * np.ones((m, m))[None]
+                dg_ = np.linalg.solve(M, rhs[..., None])[..., 0]
+                return dg_, 2.0 * cp * dg_.sum(axis=1)
+
+            dg, _, slope, chi_eff = self._branch(c_lin[idx], shift[idx], chi, solve)
             s = s_tr[idx] - dg @ np.stack(DN)
-            return dg, s, slope, M0, DN
+            return dg, s, slope, chi_eff, M0, DN
+
+        def commit(idx, s, dg_sum, slope, chi_eff, gs, DN, M0) -> None:
+            self._commit(idx, s, dg_sum, slope, gs, DN, M0, sig, Dp, a_new, a_n, De, hc,
+                         chi_eff, principal)
 
         # main plane
-        dg, s, slope, M0, DN = planes_return(todo, [g13], [n13])
+        dg, s, slope, chi_eff, M0, DN = planes_return(todo, [g13], [n13])
         dg = np.maximum(dg, 0.0)
         s = s_tr[todo] - dg @ np.stack(DN)
         tol = 1e-12 * np.maximum(np.abs(s).max(axis=1), scale[todo])
         ok = (s[:, 0] - s[:, 1] >= -tol) & (s[:, 1] - s[:, 2] >= -tol)
-        self._commit(todo[ok], s[ok], dg[ok].sum(axis=1), slope[ok], [g13], DN, M0, sig, Dp,
-                     a_new, a_n, De, hc)
+        commit(todo[ok], s[ok], dg[ok].sum(axis=1), slope[ok], chi_eff[ok], [g13], DN, M0)
         region[todo[ok]] = MAIN_PLANE
         rest = todo[~ok]
         if rest.size == 0:
-            return sig, Dp, a_new, region
+            return sig, Dp, a_new, region, principal
         # edges
         st = s_tr[rest]
         s2_is_s3 = (1.0 - ss) * st[:, 0] - 2.0 * st[:, 1] + (1.0 + ss) * st[:, 2] > 0.0
@@ -228,38 +260,56 @@ class MohrCoulomb(FrictionalMaterial):
             idx = rest[mask]
             if idx.size == 0:
                 continue
-            dg, s, slope, M0, DN = planes_return(idx, [g13, g2], [n13, n2])
+            dg, s, slope, chi_eff, M0, DN = planes_return(idx, [g13, g2], [n13, n2])
             tol = 1e-12 * np.maximum(np.abs(s).max(axis=1), scale[idx])
             ok = s[:, 0] - s[:, 2] >= -tol
             if sp == 0.0:
                 ok[:] = True  # Tresca: no apex
-            self._commit(idx[ok], s[ok], dg[ok].sum(axis=1), slope[ok], [g13, g2], DN, M0, sig,
-                         Dp, a_new, a_n, De, hc)
+            commit(idx[ok], s[ok], dg[ok].sum(axis=1), slope[ok], chi_eff[ok], [g13, g2], DN,
+                   M0)
             region[idx[ok]] = code
             apex_candidates.append(idx[~ok])
         ia = np.concatenate(apex_candidates) if apex_candidates else np.zeros(0, dtype=int)
         if ia.size:
+            dk_de, dk_dkbar, ds_dkbar = principal
             cot = cp / sp
             p_tr = K * e[ia].sum(axis=1)
             if ss > 0.0:
                 alpha = cp / ss
-                de_lin = (p_tr - cot * c_lin[ia]) / (K + alpha * cot * h)
-                lin = c_lin[ia] + h * alpha * de_lin >= c_r
-                de = np.where(lin, de_lin, (p_tr - cot * c_r) / K)
-                slope = np.where(lin, h, 0.0)
+
+                def apex_solve(c_start, slope):
+                    de_ = (p_tr - cot * c_start) / (K + alpha * cot * slope)
+                    return de_, alpha * de_
+
+                de, _, slope, ce = self._branch(c_lin[ia], shift[ia], chi, apex_solve)
                 a_new[ia] = a_n[ia] + alpha * de
-                dpde = K * (1.0 - K / (K + alpha * cot * slope))
+                denominator = K + alpha * cot * slope
+                dpde = K * (1.0 - K / denominator)
+                dk_de[ia] = (alpha * K / denominator)[:, None]
+                dk_dkbar[ia] = alpha * cot * ce / denominator
+                ds_dkbar[ia] = (-K * cot * ce / denominator)[:, None]
             else:  # no dilation: the stress sits at the apex, a is unchanged
-                de = (p_tr - cot * c_n[ia]) / K
+                unfloored = c_n[ia] + shift[ia]
+                de = (p_tr - cot * np.maximum(unfloored, c_r)) / K
                 dpde = np.zeros(ia.size)
+                # p = cot(phi) max(c(a_n) + chi (a_n - kappa_bar), c_r)
+                ds_dkbar[ia] = np.where(unfloored >= c_r, -cot * chi, 0.0)[:, None]
             sig[ia] = (p_tr - K * de)[:, None]
             Dp[ia] = dpde[:, None, None] * np.ones((3, 3))
             region[ia] = APEX
-        return sig, Dp, a_new, region
+        return sig, Dp, a_new, region, principal
 
     @staticmethod
-    def _commit(idx, s, dg_sum, slope, gs, DN, M0, sig, Dp, a_new, a_n, De, hc) -> None:
-        """Write the stresses, tangent and a of a plane or edge return at the points idx."""
+    def _commit(idx, s, dg_sum, slope, gs, DN, M0, sig, Dp, a_new, a_n, De, hc,
+                chi_eff=None, principal=None) -> None:
+        """Write the stresses, tangent, a and the principal coupling of a plane or edge
+        return at the points idx: with M = M0 + 4 cos^2(phi) slope 1 1^T (slope the
+        cohesion's, H + chi, chi or 0: :meth:`FrictionalMaterial._branch`) and
+        f_tr,a = g_a . D^e e - 2 cos(phi) c_start (d c_start / d kappa_bar = -chi_eff),
+        Dg = M^-1 f_tr and a = a_n + 2 cos(phi) 1 . Dg give
+        d a / d e = 2 cos(phi) 1^T M^-1 (g D^e),
+        d a / d kappa_bar = 4 cos^2(phi) chi_eff 1^T M^-1 1 and
+        d s / d kappa_bar = -(D^e N) M^-1 1 2 cos(phi) chi_eff."""
         if idx.size == 0:
             return
         cp2 = hc / 4.0
@@ -271,6 +321,14 @@ class MohrCoulomb(FrictionalMaterial):
         DNs = np.stack(DN, axis=1)  # (3, m)
         gD = np.stack([De @ g for g in gs])  # (m, 3)
         Dp[idx] = De[None] - np.einsum("ia,pab,bj->pij", DNs, Minv, gD)
+        if principal is not None:
+            dk_de, dk_dkbar, ds_dkbar = principal
+            cp = np.sqrt(cp2)
+            row = Minv.sum(axis=1)  # 1^T M^-1 (p, m)
+            column = Minv.sum(axis=2)  # M^-1 1 (p, m)
+            dk_de[idx] = 2.0 * cp * row @ gD
+            dk_dkbar[idx] = hc * chi_eff * row.sum(axis=1)
+            ds_dkbar[idx] = -2.0 * cp * chi_eff[:, None] * (column @ DNs.T)
 
 
 def _rotate_tangent(e: Array, sig: Array, Dp: Array, q: Array) -> Array:
