@@ -33,6 +33,7 @@ from gimpx.gradient import GradientPlasticity
 from gimpx.grid import BackgroundGrid
 from gimpx.kinematics import FiniteStrain
 from gimpx.materials import LinearElastic, VonMises
+from gimpx.materials.base import Material
 from gimpx.parallel import gather_points, global_count
 from gimpx.points import MaterialPoints
 from gimpx.scene import Loading, PreparedScene, Scene
@@ -765,7 +766,8 @@ def shear_band_block(cells: int, gradient: bool, width: float = SHEAR_BAND_WIDTH
                      imperfection: float = SHEAR_BAND_IMPERFECTION,
                      hardening: float = SHEAR_BAND_H, empty_cells: int = 0,
                      residual_yield: float = 0.0, move_points: bool = False,
-                     finite_strain: bool = False, following_platen: bool = False) -> Problem:
+                     finite_strain: bool = False, following_platen: bool = False,
+                     material: Material | None = None) -> Problem:
     """The von Mises block W x H = 1 x 2 (E = 1000, nu = 0.3, sigma_y = 1, linear softening)
     on a ``cells`` x 2 ``cells`` grid between smooth platens, with a weak square (sigma_y0 =
     0.9) of side ``imperfection`` at the corner x = y = 0; the load factor scales the top
@@ -775,7 +777,10 @@ def shear_band_block(cells: int, gradient: bool, width: float = SHEAR_BAND_WIDTH
     ``residual_yield`` floors the softening; ``finite_strain`` adds the finite-strain effect;
     ``following_platen`` puts the top platen on the top row of particles
     (:class:`gimpx.ParticleDisplacement` at their upper faces) instead of the grid plane y = 2,
-    so that it follows the block through large deformation.
+    so that it follows the block through large deformation. ``material``: another softening
+    material in place of the von Mises one (``hardening`` and ``residual_yield`` are then
+    its own): a frictional one (:class:`gimpx.DruckerPrager`, :class:`gimpx.MohrCoulomb`)
+    has its weak square's per-point cohesion ``cohesion0`` at 0.9 c0.
 
     Returns:
         The scene and ``{"band_width", "H", "displacements"}`` (the band width w = 2 pi l is
@@ -785,11 +790,14 @@ def shear_band_block(cells: int, gradient: bool, width: float = SHEAR_BAND_WIDTH
     grid = BackgroundGrid.box([0.0, 0.0], [1.0 + empty_cells * h, 2.0],
                               [cells + empty_cells, 2 * cells])
     points = MaterialPoints.seed(grid, points_per_cell, 0.0, box=([0.0, 0.0], [1.0, 2.0]))
-    material = VonMises(E=1000.0, nu=0.3, sigma_y=1.0, hardening=hardening,
-                        residual_yield=residual_yield)
+    if material is None:
+        material = VonMises(E=1000.0, nu=0.3, sigma_y=1.0, hardening=hardening,
+                            residual_yield=residual_yield)
+    hardening = float(material.hardening)
     points.state = material.initial_state(points.count)
     weak = (points.x[:, 0] < imperfection) & (points.x[:, 1] < imperfection)
-    points.state["sigma_y0"][weak] = 0.9
+    strength = "sigma_y0" if "sigma_y0" in points.state else "cohesion0"
+    points.state[strength][weak] *= 0.9
     total = float(max(displacements))
     top = Dirichlet(1, 2.0, "displacement", components=[1], value=-total, name=SHEAR_BAND_TOP)
     if following_platen:

@@ -1,12 +1,17 @@
 """The regularised return maps of the frictional materials (Drucker-Prager: cone and apex;
 Mohr-Coulomb: main plane, edges and apex): every entry of the coupling and the tangent at
-fixed kappa_bar against central differences in every return region, 2D and 3D, small strain
-and through the Hencky update; the local limit (no regularisation: the local return; kappa_bar
-at the fixed point kappa_bar = kappa: the local stress)."""
+fixed kappa_bar against central differences in every return region, floored and not, 2D and
+3D, small strain and through the Hencky update; the local limits (no regularisation: the
+local return; kappa_bar at the fixed point kappa_bar = kappa: the local stress; a virgin point
+with kappa_bar = 0: the local return with hardening H + H_chi); the coupled tangent of the
+assembled [u, kappa_bar] system of a Drucker-Prager block against finite differences; the
+Kuhn-Tucker conditions at every point of a softening Drucker-Prager and Mohr-Coulomb band."""
 
 import numpy as np
 import pytest
 
+import gimpx
+from gimpx import problems
 from gimpx.assembly import particle_force, particle_stiffness
 from gimpx.errors import GimpxError
 from gimpx.kinematics.hencky import hencky_update_numpy, increment_gradient
@@ -318,3 +323,96 @@ def test_regularised_input_is_checked(cls):
     with pytest.raises(GimpxError, match="modulus > 0"):
         m.update(eps, state, 2, regularisation=Nonlocal(np.zeros(3), 0.0))
     assert m.hardening_variable == "eq_plastic_strain"
+
+
+# -- the assembled system and the Kuhn-Tucker conditions in a Drucker-Prager block ------------
+def dp_block_material():
+    """Drucker-Prager (plane-strain fit, phi = 30, psi = 10) whose cohesion softens from 0.3
+    to 0.09 over a = 0.0105 (E = 1000, nu = 0.3: the von Mises band block's elasticity)."""
+    return DruckerPrager(1000.0, 0.3, 0.3, 30.0, 10.0, hardening=-20.0, residual_cohesion=0.09)
+
+
+@pytest.mark.parametrize("finite", [False, True])
+def test_coupled_tangent_of_a_drucker_prager_block_against_finite_differences(rng, finite):
+    """The assembled matrix of the coupled [u, kappa_bar] system with the regularised
+    Drucker-Prager return (material tangent at fixed kappa_bar, coupled blocks from the
+    coupling, at finite strain the current configuration) equals central differences of the
+    assembled residual at a plastic state with moving points inside a larger grid
+    (tests/test_gradient_plasticity.py::test_coupled_tangent_against_finite_differences for
+    von Mises; measured 1.1e-8 of the largest entry)."""
+    from test_gradient_plasticity import step_at
+
+    from gimpx.gradient import FIELD
+    from gimpx.solver.newton import assemble_residual, assemble_tangent
+    from gimpx.terms import Iterate
+
+    problem = problems.shear_band_block(
+        3, gradient=True, width=0.6, displacements=[1.4e-3, 1.8e-3, 2.2e-3], empty_cells=1,
+        move_points=True, finite_strain=finite, imperfection=0.4, material=dp_block_material())
+    solver = gimpx.Solver(problem.scene.validate())
+    for k, factor in enumerate(problem.scene.loading.factors(), 1):
+        solver.advance(factor, k)
+    assert (solver.points.state["eq_plastic_strain"] > 0).sum() > 100
+    data, asm, system = step_at(solver, 4)
+    terms = solver.terms
+
+    def residual(du, field):
+        it = Iterate(du.copy(), {FIELD: field.copy()})
+        for term in terms:
+            term.evaluate(data, it)
+        r = assemble_residual(terms, data, it, system, 0.0,
+                              lambda v: asm.owned_norm(v, solver.grid.comm))
+        return r.u.ravel().copy(), r.fields[FIELD].copy(), r.free[FIELD].copy(), it
+
+    du = rng.uniform(-1, 1, (asm.n_nodes, 2)) * 2e-4
+    field = rng.uniform(-1, 1, asm.n_l) * 2e-4
+    free = residual(du, field)[2]
+    field[~free] = 0.0
+    *_, it = residual(du, field)
+    plastic = it.trial.state["eq_plastic_strain"] > solver.points.state["eq_plastic_strain"]
+    assert plastic.sum() > 50
+    matrix = assemble_tangent(terms, data, it, system, [FIELD])
+    K = matrix.convert("dense").getDenseArray()
+    gu, gl = asm.global_dofs[: asm.n_nodes * 2], asm.l_global[: asm.n_l]
+    active = np.repeat(data.active, 2)
+    h = 1e-7
+    for vu, vl in ((rng.uniform(-1, 1, du.shape), 0 * field),
+                   (0 * du, np.where(free, rng.uniform(-1, 1, field.shape), 0.0))):
+        up, down = residual(du + h * vu, field + h * vl), residual(du - h * vu, field - h * vl)
+        x = np.zeros(K.shape[0])
+        x[gu], x[gl] = vu.ravel(), vl
+        Kx = K @ x
+        fd_u, fd_l = (up[0] - down[0]) / (2 * h), (up[1] - down[1]) / (2 * h)
+        assert np.abs(Kx[gu][active] - fd_u[active]).max() < 3e-8 * np.abs(K).max()
+        assert np.abs(Kx[gl][free] - fd_l[free]).max() < 3e-8 * np.abs(K).max()
+    matrix.destroy()
+
+
+@pytest.mark.parametrize("kind", ["dp", "mc"])
+def test_kuhn_tucker_in_a_frictional_band(kind):
+    """The gradient-regularised frictional block (cohesion softening to a residual, psi = 10)
+    in plane-strain compression past the peak, points moving, finite strain, empty cells
+    beside it: at every converged step f <= 1e-9 c0 where a point did not flow, no negative
+    increment, f = 0 to 1e-9 c0 where it flowed (measured up to 7e-15), the micro-force
+    balance below 1e-9; the band forms (elastic unloading outside it, points floored at its
+    flanks) and the force softens."""
+    m = dp_block_material()
+    if kind == "mc":
+        m = MohrCoulomb(m.E, m.nu, m.cohesion, 30.0, 10.0, hardening=m.hardening,
+                        residual_cohesion=m.residual_cohesion)
+    displacements = ([1.0e-3] + list(1.0e-3 + 2e-4 * np.arange(1, 6))
+                     + list(2.0e-3 + 1e-3 * np.arange(1, 7)))
+    problem = problems.shear_band_block(6, gradient=True, width=0.4,
+                                        displacements=displacements, empty_cells=2,
+                                        move_points=True, finite_strain=True, material=m)
+    solver = problem.scene.run()
+    history = solver.history
+    force = [-r.reactions["platen"][1] for r in history]
+    assert force[-1] < 0.7 * max(force)  # softening
+    reports = [r.terms["gradient_plasticity"] for r in history]
+    for kt in reports:
+        assert kt["max_yield_elastic"] <= 1e-9 and kt["min_increment"] >= 0.0
+        assert kt["max_consistency"] <= 1e-9 and kt["balance"] <= 1e-9
+    last = reports[-1]
+    assert 0 < last["plastic_points"] < 0.8 * solver.points.count
+    assert max(kt["floored_points"] for kt in reports) > 10
