@@ -416,3 +416,29 @@ def test_kuhn_tucker_in_a_frictional_band(kind):
     last = reports[-1]
     assert 0 < last["plastic_points"] < 0.8 * solver.points.count
     assert max(kt["floored_points"] for kt in reports) > 10
+
+
+def test_gradient_effect_checks_a_frictional_material():
+    """GradientPlasticity.check reads the softening of the frictional materials from their
+    ``hardening`` (the cohesion's slope): the default modulus is 10 |H|, a modulus below |H|
+    is refused; a material with a hardening variable but without the rest of the interface
+    is refused, naming what it lacks."""
+    problem = problems.shear_band_block(3, gradient=True, material=dp_block_material())
+    problem.scene.validate()
+    term = next(e for e in problem.scene.effects if isinstance(e, gimpx.GradientPlasticity))
+    assert term.modulus == pytest.approx(200.0)
+    problem = problems.shear_band_block(3, gradient=True, material=dp_block_material())
+    problem.scene.effects[-1].modulus_given = 10.0
+    with pytest.raises(GimpxError, match="must exceed the softening modulus"):
+        problem.scene.validate()
+
+    class Partial(DruckerPrager):
+        def __getattribute__(self, name):
+            if name == "floored_by_regularisation":
+                raise AttributeError(name)
+            return super().__getattribute__(name)
+
+    partial = Partial(1000.0, 0.3, 0.3, 30.0, hardening=-20.0, residual_cohesion=0.09)
+    problem = problems.shear_band_block(3, gradient=True, material=partial)
+    with pytest.raises(GimpxError, match="lacks floored_by_regularisation"):
+        problem.scene.validate()
