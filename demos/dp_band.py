@@ -262,10 +262,18 @@ def _figure(runs: dict, result: dict, path: Path, grids) -> None:
     reference = result["angles_reference_deg"]
     for ax, cells in zip(axes[:n], grids, strict=True):
         r = runs[cells]
-        sc = ax.scatter(r["_x0"][:, 0], r["_x0"][:, 1], c=r["_a"], s=2.0, cmap="magma")
+        x0, a = r["_x0"], r["_a"]
+        sc = ax.scatter(x0[:, 0], x0[:, 1], c=a, s=2.0, cmap="magma")
+        # the reference angles through the centre of the band (the points above half the
+        # largest a), rising or falling as the band does
+        inside = a >= 0.5 * a.max()
+        centre = x0[inside].mean(axis=0)
+        rising = r["band"]["angle"] < 90.0
         for name, style in (("roscoe", "c--"), ("coulomb", "g:")):
             t = np.radians(reference[name])
-            ax.plot([0.0, 2.0 / np.tan(t)], [2.0, 0.0], style, lw=0.8, label=name)
+            slope = np.tan(t) if rising else -np.tan(t)
+            xs = np.array([0.0, 1.0])
+            ax.plot(xs, centre[1] + slope * (xs - centre[0]), style, lw=0.9, label=name)
         ax.set_xlim(0.0, 1.0)
         ax.set_ylim(0.0, 2.0)
         ax.set_aspect("equal")
