@@ -213,6 +213,16 @@ BAND_COLUMNS = [("gradient", "10x20", "shear_band"), ("gradient", "20x40", "shea
                 ("local", "20x40", "shear_band")]
 
 
+def dp_band(key: str, fmt: str = ".3f") -> str:
+    """A by-grid list of docs/results/dp_band.json as docs/gradient_plasticity.md 8 prints it."""
+    return ", ".join(f"{v:{fmt}}" for v in demo("dp_band")[key])
+
+
+def dp_band_grids(key: str, fmt: str = ".3f") -> str:
+    """A value of every grid of docs/results/dp_band.json as the page prints them."""
+    return ", ".join(f"{g[key]:{fmt}}" for g in demo("dp_band")["grids"].values())
+
+
 def band_entry(model: str, grid: str, name: str) -> dict:
     return load(f"docs/results/{name}.json")["models"][model][grid]
 
@@ -531,6 +541,31 @@ CLAIMS = [
     ("docs/gradient_plasticity.md", lambda: "The runs on 10 and 12 cells stop at "
      f"{50 * demo('compression_band')['grids']['gradient_10']['reached_u']:.0f} % and "
      f"{50 * demo('compression_band')['grids']['gradient_12']['reached_u']:.0f} % axial strain"),
+    ("docs/gradient_plasticity.md", lambda: "At the end the band is inclined at "
+     f"{dp_band('inclination_by_grid', '.1f')} degrees to the x axis"),
+    ("docs/gradient_plasticity.md", lambda: "at u = 4e-3 at "
+     f"{dp_band('inclination_at_compare_by_grid', '.1f')} degrees"),
+    ("docs/gradient_plasticity.md", lambda: "the width normal to the band is "
+     f"{dp_band('width_at_compare_by_grid')}: it falls under refinement"),
+    ("docs/gradient_plasticity.md", lambda: "gives p = "
+     f"{demo('dp_band')['width_fit']['at_compare']['p']:.1f} and q0 = "
+     f"{demo('dp_band')['width_fit']['at_compare']['q0']:.3f}, against the full width at half "
+     f"maximum {demo('dp_band')['fwhm_1d']:.3f} of the 1D zone"),
+    ("docs/gradient_plasticity.md", lambda: f"band widens, {dp_band('width_by_grid')} (q0 = "
+     f"{demo('dp_band')['width_fit']['end']['q0']:.3f})"),
+    ("docs/gradient_plasticity.md", lambda: "is wider, "
+     f"{dp_band('active_width_at_compare_by_grid')} at u = 4e-3 (not monotone) and "
+     f"{dp_band('active_width_by_grid')} at the end"),
+    ("docs/gradient_plasticity.md", lambda: "to at most "
+     f"{sci(max(g['kuhn_tucker']['max_consistency'] for g in demo('dp_band')['grids'].values()))}"
+     " of c0, with up to "
+     f"{demo('dp_band')['grids']['30x60']['kuhn_tucker']['max_floored_points']:.0f} points"),
+    ("docs/gradient_plasticity.md", lambda: "Peak platen force "
+     f"{dp_band_grids('peak_force')}, end force {dp_band_grids('end_force')}"),
+    ("docs/demos.md", lambda: "the band is inclined at "
+     f"{dp_band('inclination_by_grid', '.1f')} degrees"),
+    ("docs/demos.md", lambda: "its width at u = 4e-3 falls under refinement, "
+     f"{dp_band('width_at_compare_by_grid')}, not yet converged"),
     ("docs/gradient_plasticity.md", lambda: "largest consistency error "
      f"{demo('compression_band')['grids']['gradient_16']['max_consistency']:.2f} on 16 cells"),
     ("docs/gradient_plasticity.md", lambda: "20 % on 8 and 16 cells across ("
