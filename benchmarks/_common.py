@@ -170,6 +170,50 @@ def best_wall_cpu(fn: Callable[[], Any], repeats: int = 3, min_total: float = 0.
     return min(walls), min(cpus), result
 
 
+def cpu_times(fn: Callable[[], Any], repeats: int) -> dict[str, Any]:
+    """Run ``fn`` ``repeats`` times: the best process CPU time (``best``), its spread
+    (max / min), every CPU time (``all``), and the wall times (``wall_best``, ``wall_all``).
+    Process CPU time is steadier than wall time on a shared machine for serial code."""
+    times, walls = [], []
+    for _ in range(max(1, repeats)):
+        c0, t0 = time.process_time(), time.perf_counter()
+        fn()
+        times.append(max(time.process_time() - c0, 1e-9))
+        walls.append(time.perf_counter() - t0)
+    return {"best": min(times), "spread": max(times) / min(times), "all": times,
+            "wall_best": min(walls), "wall_all": walls}
+
+
+def dolfinx_elastic_forms(V, lam: float, mu: float, quadrature_degree: int, u_values=None):
+    """DOLFINx's compiled linear-elastic forms on the vector space ``V``: the bilinear form
+    inner(sigma(u), eps(v)) dx and the residual inner(sigma(u_h), eps(v)) dx of a Function
+    u_h (set to ``u_values``, flat, if given), both at ``quadrature_degree``.
+
+    Returns:
+        (bilinear form, linear form, u_h).
+    """
+    import ufl
+
+    from gimpx._dolfinx import dolfinx
+
+    dim = V.mesh.geometry.dim
+    dx = ufl.dx(metadata={"quadrature_degree": quadrature_degree})
+
+    def eps(w):
+        return ufl.sym(ufl.grad(w))
+
+    def sigma(w):
+        return 2.0 * mu * eps(w) + lam * ufl.tr(eps(w)) * ufl.Identity(dim)
+
+    u, v = ufl.TrialFunction(V), ufl.TestFunction(V)
+    uh = dolfinx.fem.Function(V)
+    if u_values is not None:
+        uh.x.array[:] = u_values
+    a_form = dolfinx.fem.form(ufl.inner(sigma(u), eps(v)) * dx)
+    L_form = dolfinx.fem.form(ufl.inner(sigma(uh), eps(v)) * dx)
+    return a_form, L_form, uh
+
+
 def repeats_for(seconds: float, short: float = 2.0, repeats: int = 3) -> int:
     """Best of ``repeats`` for measurements shorter than ``short`` seconds, else one."""
     return repeats if seconds < short else 1
@@ -325,7 +369,7 @@ def child_main(argv: list[str], measure: Callable[[dict], dict]) -> bool:
 
 __all__ = [
     "LOAD_CAVEAT", "RESULTS", "ROUND_OFF", "best_of", "best_wall_cpu", "block_scene",
-    "child_main", "fit_exponent", "machine_info", "observed_orders", "pareto_front", "parser",
-    "peak_rss_mib", "plt",
+    "child_main", "cpu_times", "dolfinx_elastic_forms", "fit_exponent", "machine_info",
+    "observed_orders", "pareto_front", "parser", "peak_rss_mib", "plt",
     "repeats_for", "run_child", "run_measurement", "save", "set_threads", "warm_up",
 ]

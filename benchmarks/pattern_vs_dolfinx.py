@@ -13,30 +13,24 @@ machine). Ratios are gimpx / DOLFINx, measured in one run.
 from __future__ import annotations
 
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import block_scene, machine_info, parser, save, set_threads, warm_up  # noqa: E402
+from _common import (  # noqa: E402
+    block_scene,
+    cpu_times,
+    machine_info,
+    parser,
+    save,
+    set_threads,
+    warm_up,
+)
 
 NAME = "pattern_vs_dolfinx"
 FULL = [(2, 500, "mpm"), (2, 500, "ugimp"), (3, 32, "mpm"), (3, 32, "ugimp")]
 QUICK = [(2, 64, "mpm"), (2, 64, "ugimp"), (3, 10, "mpm"), (3, 10, "ugimp")]
-
-
-def cpu_times(fn, repeats: int) -> dict:
-    """Best process CPU time of ``fn`` over ``repeats`` runs (``best``), its spread (max / min)
-    and every run, CPU and wall."""
-    times, walls = [], []
-    for _ in range(repeats):
-        c0, t0 = time.process_time(), time.perf_counter()
-        fn()
-        times.append(max(time.process_time() - c0, 1e-9))
-        walls.append(time.perf_counter() - t0)
-    return {"best": min(times), "spread": max(times) / min(times), "all": times,
-            "wall_best": min(walls), "wall_all": walls}
 
 
 def measure(dim: int, cells: int, scheme: str, repeats: int) -> dict:

@@ -1,0 +1,210 @@
+"""One linear-elastic load step of gimpx against DOLFINx's pattern and one assembly, by phase.
+
+gimpx, as its solver runs a load step (the same calls, on the scene's own terms): locate and
+weigh (``build_stencil`` and the active nodes), the pattern (``StencilAssembler``: the node
+pairs and, on one process, the PETSc AIJ matrix on gimpx's CSR arrays), the material update
+(the internal-force term's ``evaluate``: the increment's gradient at the points, the strain,
+the linear-elastic stress and tangent), the matrix values (``tangent`` + ``assemble_matrix``)
+and the residual (``residual``: the fused internal force). DOLFINx, on the grid's own vector
+Q1 space: ``create_matrix`` of the linear-elastic form, one ``assemble_matrix`` (with
+``zeroEntries`` and ``Mat.assemble``) and one ``assemble_vector`` of the residual form
+inner(sigma(u_h), eps(v)) dx, whose kernel evaluates grad u_h and sigma itself, at the Gauss
+rule of 2^d points per cell: as many quadrature points as gimpx has particles (2 per cell and
+axis). The linear solve is excluded on both sides.
+
+Each phase is repeated; the best process CPU time is kept, its spread (max / min) recorded,
+with the load average (a shared machine). Every case runs in a fresh process (its peak memory
+is its own; ``--quick``: in this process). The ratio is gimpx's step (the five phases) over
+DOLFINx's three, measured in the same process.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import (  # noqa: E402
+    block_scene,
+    child_main,
+    cpu_times,
+    dolfinx_elastic_forms,
+    machine_info,
+    parser,
+    run_measurement,
+    save,
+    set_threads,
+    warm_up,
+)
+
+NAME = "elastic_step_vs_dolfinx"
+TARGETS = {"mpm": 1.0, "ugimp": 1.5}  # gimpx step / DOLFINx pattern + one assembly
+FULL = [(2, 500, "mpm"), (2, 500, "ugimp"), (3, 32, "mpm"), (3, 32, "ugimp")]
+QUICK = [(2, 64, "mpm"), (2, 64, "ugimp"), (3, 10, "mpm"), (3, 10, "ugimp")]
+GIMPX_PHASES = ("stencil", "pattern", "material", "matrix", "residual")
+DOLFINX_PHASES = ("create_matrix", "matrix", "vector")
+PPC = 2  # points per cell and axis; DOLFINx's Gauss rule of degree 2 has 2 per axis too
+
+
+def measure(spec: dict) -> dict:
+    """One case: every phase of both sides (run in a child process in the full study)."""
+    import numba
+
+    import gimpx
+    from gimpx._dolfinx import PETSc, dolfinx
+    from gimpx.assembly import StencilAssembler
+    from gimpx.terms.base import Iterate, Residual, StepData, Tangent
+
+    set_threads(spec.get("threads"))
+    warm_up()
+    dim, cells, scheme, repeats = spec["dim"], spec["cells"], spec["scheme"], spec["repeats"]
+    scene = block_scene(dim, cells, points_per_cell=PPC, scheme=scheme)
+    solver = gimpx.Solver(scene)
+    grid, points, material = solver.grid, solver.points, solver.material
+    (term,) = [t for t in solver.terms if t.name == "internal_force"]
+    lam, mu = material.lame
+    n_nodes = grid.space.dofmap.index_map.size_local + grid.space.dofmap.index_map.num_ghosts
+    du = np.random.default_rng(0).standard_normal((n_nodes, dim)) * 1e-4
+    out: dict = {"dim": dim, "cells": cells, "scheme": scheme, "points": points.count,
+                 "dofs": n_nodes * dim, "numba_threads": numba.get_num_threads(),
+                 "gimpx": {}, "dolfinx": {}}
+
+    # -- DOLFINx: the pattern and one assembly of matrix and residual --------------------------
+    a_form, L_form, _ = dolfinx_elastic_forms(grid.space, lam, mu, 2 * PPC - 2, du.ravel())
+    d = out["dolfinx"]
+    d["create_matrix"] = cpu_times(
+        lambda: dolfinx.fem.petsc.create_matrix(a_form).destroy(), repeats)
+    A = dolfinx.fem.petsc.create_matrix(a_form)
+
+    def dolfinx_matrix():
+        A.zeroEntries()
+        dolfinx.fem.petsc.assemble_matrix(A, a_form)
+        A.assemble()
+
+    d["matrix"] = cpu_times(dolfinx_matrix, repeats)
+    b = dolfinx.fem.petsc.create_vector(grid.space)
+
+    def dolfinx_vector():
+        with b.localForm() as local:
+            local.set(0.0)
+        dolfinx.fem.petsc.assemble_vector(b, L_form)
+        b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+
+    d["vector"] = cpu_times(dolfinx_vector, repeats)
+    out["dolfinx_nnz"] = int(A.getInfo()["nz_used"])
+    A.destroy()
+    b.destroy()
+
+    # -- gimpx: the phases of one load step, as the solver calls them --------------------------
+    g = out["gimpx"]
+    held: dict = {}
+
+    def locate():
+        held["stencil"] = gimpx.build_stencil(grid, points, scheme)
+        held["active"] = held["stencil"].active_nodes(solver.scene.active_tolerance)
+
+    g["stencil"] = cpu_times(locate, repeats)
+    stencil, active = held["stencil"], held["active"]
+    g["pattern"] = cpu_times(lambda: StencilAssembler(grid, stencil).destroy(), repeats)
+    asm = StencilAssembler(grid, stencil)
+    data = StepData(1, grid, points, stencil, active, material)
+    data.assembler = asm
+    for t in solver.terms:
+        t.begin_step(data)
+    it = Iterate(du)
+    g["material"] = cpu_times(lambda: term.evaluate(data, it), repeats)
+    diagonal = np.zeros(asm.n_owned_nodes * dim)
+
+    def matrix():
+        k = Tangent()
+        term.tangent(data, it, k)
+        asm.assemble_matrix(k.displacement, diagonal)
+
+    g["matrix"] = cpu_times(matrix, repeats)
+
+    def norm(values):
+        return asm.owned_norm(values, grid.comm)
+
+    g["residual"] = cpu_times(lambda: term.residual(data, it, Residual(asm.n_nodes, dim, norm)),
+                              repeats)
+    out["gimpx_nnz"] = int(asm.matrix.getInfo()["nz_used"])
+    out["gimpx_csr"] = bool(asm.csr)
+    asm.destroy()
+    solver.close()
+
+    gimpx_step = sum(g[k]["best"] for k in GIMPX_PHASES)
+    dolfinx_step = sum(d[k]["best"] for k in DOLFINX_PHASES)
+    # the elastic step as Newton runs it: two evaluations (at du = 0 and after the solve),
+    # one matrix; a Newton solver on DOLFINx's forms assembles its residual twice as well
+    gimpx_newton = gimpx_step + g["material"]["best"] + g["residual"]["best"]
+    dolfinx_newton = dolfinx_step + d["vector"]["best"]
+    out["gimpx_step"], out["dolfinx_step"] = gimpx_step, dolfinx_step
+    out["ratio"] = {
+        "step": gimpx_step / dolfinx_step,
+        "step_two_residuals": gimpx_newton / dolfinx_newton,
+        "pattern_plus_stencil": (g["pattern"]["best"] + g["stencil"]["best"])
+        / d["create_matrix"]["best"],
+        "pattern": g["pattern"]["best"] / d["create_matrix"]["best"],
+        "matrix": g["matrix"]["best"] / d["matrix"]["best"],
+        "material_plus_residual": (g["material"]["best"] + g["residual"]["best"])
+        / d["vector"]["best"],
+        "nonzeros": out["gimpx_nnz"] / out["dolfinx_nnz"],
+    }
+    out["share_of_gimpx_step"] = {k: g[k]["best"] / gimpx_step for k in GIMPX_PHASES}
+    out["target"] = TARGETS[scheme]
+    out["met"] = out["ratio"]["step"] <= TARGETS[scheme]
+    return out
+
+
+def main(argv: list[str] | None = None) -> dict:
+    argv = sys.argv[1:] if argv is None else argv
+    if child_main(argv, measure):
+        return {}
+    p = parser(__doc__.splitlines()[0])
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--only", default=None,
+                   help="run only the cases of this scheme and/or dimension, e.g. 'ugimp', "
+                        "'3', '2:mpm'")
+    args = p.parse_args(argv)
+    set_threads(args.threads)
+    machine = machine_info()
+    cases = QUICK if args.quick else FULL
+    if args.only:
+        want = args.only.split(":")
+        cases = [c for c in cases if all(w in (str(c[0]), c[2]) for w in want)]
+    rows = []
+    for dim, cells, scheme in cases:
+        spec = {"dim": dim, "cells": cells, "scheme": scheme, "repeats": args.repeats,
+                "threads": args.threads}
+        row = run_measurement(Path(__file__), measure, spec, in_process=args.quick)
+        rows.append(row)
+        if "error" in row:
+            print(f"{dim}D {scheme:5s}: FAILED {row['error']}", flush=True)
+            continue
+        g, d, r = row["gimpx"], row["dolfinx"], row["ratio"]
+        print(f"{dim}D {scheme:5s} {row['points']:8d} points: gimpx step "
+              f"{row['gimpx_step']:.3f} s (" + ", ".join(
+                  f"{k} {g[k]['best']:.3f}" for k in GIMPX_PHASES) + f"); DOLFINx "
+              f"{row['dolfinx_step']:.3f} s (" + ", ".join(
+                  f"{k} {d[k]['best']:.3f}" for k in DOLFINX_PHASES) + f"): {r['step']:.2f}x "
+              f"(target <= {row['target']:.1f}x: {'met' if row['met'] else 'NOT met'}; "
+              f"two residuals {r['step_two_residuals']:.2f}x), peak "
+              f"{row['peak_rss_mib']:.0f} MiB", flush=True)
+    summary = [{"dim": r["dim"], "scheme": r["scheme"], "points": r["points"],
+                "ratio": r["ratio"]["step"], "target": r["target"], "met": r["met"]}
+               for r in rows if "error" not in r]
+    save(args.out, NAME, machine,
+         {"cases": cases, "repeats": args.repeats, "points_per_cell": PPC,
+          "quadrature_degree": 2 * PPC - 2, "targets": TARGETS,
+          "material": "LinearElastic(E = 1e6, nu = 0.3): a tangent shared by all points",
+          "gimpx_phases": list(GIMPX_PHASES), "dolfinx_phases": list(DOLFINX_PHASES),
+          "measure": "best process CPU time of the repeats; spread = max / min",
+          "command": "python benchmarks/elastic_step_vs_dolfinx.py " + " ".join(argv)},
+         {"rows": rows, "summary": summary})
+    return {"rows": rows, "summary": summary}
+
+
+if __name__ == "__main__":
+    main()
