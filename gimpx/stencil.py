@@ -84,16 +84,58 @@ class Stencil:
         """
         return np.einsum("pa,pak->pk", self.weights, nodal[self.nodes])
 
-    def gradient(self, nodal: npt.NDArray) -> npt.NDArray:
+    def gradient(self, nodal: npt.NDArray, compiled: bool | None = None) -> npt.NDArray:
         """Gradients at the points of a nodal field, sum_v u_v (x) grad S_vp (seed eq 9).
 
         Args:
             nodal: the field at the local nodes (n_nodes, k).
+            compiled: the compiled pass over the points (True), the numpy reference
+                :func:`point_gradient_numpy` (False), or by size (None).
 
         Returns:
             (N, k, d) gradients at the points.
         """
-        return np.einsum("paj,pak->pkj", self.gradients, nodal[self.nodes])
+        return point_gradient(self.gradients, self.nodes, nodal, compiled)
+
+
+def point_gradient_numpy(gradients: npt.NDArray[np.float64], nodes: npt.NDArray[np.int64],
+                         nodal: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """The gradient at the points of a nodal field (numpy reference):
+    g[p, k, j] = sum_a u[nodes[p, a], k] dS_a/dx_j (seed eq 9).
+
+    Args:
+        gradients: the basis gradients at the points (N, nn, d).
+        nodes: the local stencil nodes (N, nn).
+        nodal: the field at the local nodes (n_nodes, k).
+
+    Returns:
+        (N, k, d).
+    """
+    return np.einsum("paj,pak->pkj", gradients, nodal[nodes])
+
+
+def point_gradient(gradients: npt.NDArray[np.float64], nodes: npt.NDArray[np.int64],
+                   nodal: npt.NDArray[np.float64],
+                   compiled: bool | None = None) -> npt.NDArray[np.float64]:
+    """:func:`point_gradient_numpy` in one compiled pass over the points for large problems
+    (no (N, nn, k) gather of the nodal values).
+
+    Args:
+        gradients, nodes, nodal: as :func:`point_gradient_numpy`.
+        compiled: True / False to force the compiled kernel / the numpy reference; None
+            chooses by size (:func:`gimpx.dispatch.use_compiled`).
+
+    Returns:
+        (N, k, d).
+    """
+    nodal = np.asarray(nodal)
+    if nodal.ndim != 2 or not use_compiled(gradients.shape[0], compiled):
+        return point_gradient_numpy(gradients, nodes, nodal)
+    n, _, d = gradients.shape
+    out = np.empty((n, nodal.shape[1], d))
+    _point_gradient(np.ascontiguousarray(gradients, dtype=float), np.ascontiguousarray(nodes),
+                    np.ascontiguousarray(nodal, dtype=float), out)
+    return out
 
 
 def check_points_in_grid(grid: BackgroundGrid, points: MaterialPoints, step: int | None = None):
@@ -306,3 +348,19 @@ if numba is not None:
                 else:
                     node_volume[node] += weight * volume[p]
         return missing
+
+    @numba.njit(cache=True)
+    def _point_gradient(gradients, nodes, nodal, out):  # pragma: no cover - compiled
+        """out[p, k, j] = sum_a nodal[nodes[p, a], k] gradients[p, a, j]."""
+        n, nn, d = gradients.shape
+        m = nodal.shape[1]
+        for p in range(n):
+            for k in range(m):
+                for j in range(d):
+                    out[p, k, j] = 0.0
+            for a in range(nn):
+                node = nodes[p, a]
+                for k in range(m):
+                    u = nodal[node, k]
+                    for j in range(d):
+                        out[p, k, j] += u * gradients[p, a, j]

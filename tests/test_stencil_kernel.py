@@ -35,3 +35,23 @@ def test_compiled_stencil_equals_the_numpy_reference(rng, cells, scheme, max_hal
         assert a.shape == b.shape
         assert np.abs(a - b).max() <= 1e-14 * np.abs(b).max(), name
     np.testing.assert_allclose(fast.weights.sum(axis=1), 1.0, rtol=0, atol=1e-14)
+
+
+@pytest.mark.parametrize("dim, nn, k", [(1, 3, 1), (2, 4, 2), (2, 9, 3), (3, 27, 3)])
+def test_compiled_point_gradient_equals_the_numpy_reference(rng, dim, nn, k):
+    """sum_a u[nodes[p, a], k] dS_a/dx_j: the compiled pass against the einsum reference,
+    for repeated and scattered nodes, to 1e-15 of the largest entry."""
+    from gimpx.stencil import point_gradient, point_gradient_numpy
+
+    n, n_nodes = 300, 50
+    gradients = rng.standard_normal((n, nn, dim))
+    nodes = rng.integers(0, n_nodes, (n, nn))
+    nodal = rng.standard_normal((n_nodes, k))
+    fast = point_gradient(gradients, nodes, nodal, compiled=True)
+    slow = point_gradient_numpy(gradients, nodes, nodal)
+    assert fast.shape == slow.shape == (n, k, dim)
+    assert np.abs(fast - slow).max() <= 1e-15 * np.abs(slow).max()
+    # an independent check of one entry
+    p = 7
+    expect = sum(nodal[nodes[p, a], 0] * gradients[p, a, dim - 1] for a in range(nn))
+    assert abs(fast[p, 0, dim - 1] - expect) <= 1e-14 * max(1.0, abs(expect))

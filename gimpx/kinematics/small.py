@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
+from gimpx.dispatch import numba, use_compiled
 from gimpx.errors import GimpxError
 from gimpx.terms.base import Iterate, PointResponse, StepData, Term
 
@@ -25,6 +26,71 @@ def pad3(a: Array) -> Array:
     return out
 
 
+def small_strain_numpy(strain_n: Array, grad: Array) -> Array:
+    """The total small strain eps_n + sym(grad), embedded in 3 x 3 (numpy reference).
+
+    Args:
+        strain_n: the strain at the start of the step (N, 3, 3).
+        grad: the increment's gradient at the points (N, d, d).
+
+    Returns:
+        (N, 3, 3).
+    """
+    return strain_n + pad3(0.5 * (grad + grad.transpose(0, 2, 1)))
+
+
+def small_strain(strain_n: Array, grad: Array, compiled: bool | None = None) -> Array:
+    """:func:`small_strain_numpy` in one compiled pass for large problems.
+
+    Args:
+        strain_n, grad: as :func:`small_strain_numpy`.
+        compiled: True / False to force the compiled kernel / the numpy reference; None
+            chooses by size (:func:`gimpx.dispatch.use_compiled`).
+
+    Returns:
+        (N, 3, 3).
+    """
+    if not use_compiled(grad.shape[0], compiled):
+        return small_strain_numpy(strain_n, grad)
+    out = np.empty((grad.shape[0], 3, 3))
+    _small_strain(np.ascontiguousarray(strain_n, dtype=float),
+                  np.ascontiguousarray(grad, dtype=float), out)
+    return out
+
+
+def deformation_update_numpy(grad: Array, F_n: Array) -> Array:
+    """The deformation gradient after the increment, F = (I + grad) F_n, grad embedded in
+    3 x 3 (numpy reference).
+
+    Args:
+        grad: the increment's gradient at the points (N, d, d).
+        F_n: the deformation gradient at the start of the step (N, 3, 3).
+
+    Returns:
+        (N, 3, 3).
+    """
+    return np.einsum("pij,pjk->pik", pad3(grad) + np.eye(3), F_n)
+
+
+def deformation_update(grad: Array, F_n: Array, compiled: bool | None = None) -> Array:
+    """:func:`deformation_update_numpy` in one compiled pass for large problems.
+
+    Args:
+        grad, F_n: as :func:`deformation_update_numpy`.
+        compiled: True / False to force the compiled kernel / the numpy reference; None
+            chooses by size (:func:`gimpx.dispatch.use_compiled`).
+
+    Returns:
+        (N, 3, 3).
+    """
+    if not use_compiled(grad.shape[0], compiled):
+        return deformation_update_numpy(grad, F_n)
+    out = np.empty((grad.shape[0], 3, 3))
+    _deformation_update(np.ascontiguousarray(grad, dtype=float),
+                        np.ascontiguousarray(F_n, dtype=float), out)
+    return out
+
+
 class StandardOperator:
     """The GIMP strain operator: eps = sym(sum_a du_a (x) G_a), force and stiffness by the
     compiled kernels (eqs 13-14)."""
@@ -33,8 +99,7 @@ class StandardOperator:
 
     def strain(self, step: StepData, grad: Array) -> tuple[Array, int, dict]:
         """Trial total strain (N, 3, 3), the dimension the material law sees, extras."""
-        strain = step.points.strain + pad3(0.5 * (grad + grad.transpose(0, 2, 1)))
-        return strain, step.grid.dim, {}
+        return small_strain(step.points.strain, grad), step.grid.dim, {}
 
     def finite_strain(self) -> StandardOperator | None:
         """The operator a finite-strain run uses in place of this one (None: there is none).
@@ -97,7 +162,7 @@ class SmallStrain:
         points = step.points
         grad = step.stencil.gradient(it.du)
         strain, law_dim, extras = operator.strain(step, grad)
-        F = np.einsum("pij,pjk->pik", pad3(grad) + np.eye(3), points.F)
+        F = deformation_update(grad, points.F)
         response = law(strain, points.state, law_dim, step, it)
         return PointResponse(response.stress, response.tangent, step.stencil.gradients,
                              points.volume, response.state, strain, F, None,
@@ -123,3 +188,31 @@ class FiniteStrain(Term):
         from gimpx.kinematics.hencky import Hencky
 
         return Hencky()
+
+
+if numba is not None:
+
+    @numba.njit(cache=True)
+    def _small_strain(strain_n, grad, out):  # pragma: no cover - compiled
+        n, d = grad.shape[0], grad.shape[1]
+        for p in range(n):
+            for i in range(3):
+                for j in range(3):
+                    e = strain_n[p, i, j]
+                    if i < d and j < d:
+                        e += 0.5 * (grad[p, i, j] + grad[p, j, i])
+                    out[p, i, j] = e
+
+    @numba.njit(cache=True)
+    def _deformation_update(grad, F_n, out):  # pragma: no cover - compiled
+        n, d = grad.shape[0], grad.shape[1]
+        for p in range(n):
+            for i in range(3):
+                for k in range(3):
+                    f = 0.0  # sum_j (delta_ij + grad_ij) F_jk, in the reference's order
+                    for j in range(3):
+                        a = 1.0 if i == j else 0.0
+                        if i < d and j < d:
+                            a += grad[p, i, j]
+                        f += a * F_n[p, j, k]
+                    out[p, i, k] = f

@@ -280,10 +280,12 @@ def by_material(materials: Sequence[Material] | Material, index: npt.ArrayLike,
     if isinstance(materials, Material) and not isinstance(materials, list | tuple):
         materials = members(materials)
     materials = list(materials)
+    if len(materials) == 1:  # every index is 0 (a scene's points): no search needed
+        return fn(materials[0], *point_arrays, **fixed)
     index = np.asarray(index)
     n = index.shape[0]
     present = np.unique(index) if n else np.zeros(0, dtype=np.int64)
-    if len(materials) == 1 or present.size <= 1:
+    if present.size <= 1:
         m = int(present[0]) if present.size else 0
         return fn(materials[m], *point_arrays, **fixed)
     rows = [np.flatnonzero(index == m) for m in present]
