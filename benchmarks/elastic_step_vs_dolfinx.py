@@ -20,6 +20,7 @@ DOLFINx's three, measured in the same process.
 
 from __future__ import annotations
 
+import json
 import sys
 from pathlib import Path
 
@@ -31,6 +32,7 @@ from _common import (  # noqa: E402
     child_main,
     cpu_times,
     dolfinx_elastic_forms,
+    git_revision,
     machine_info,
     parser,
     run_measurement,
@@ -50,6 +52,8 @@ PPC = 2  # points per cell and axis; DOLFINx's Gauss rule of degree 2 has 2 per 
 
 def measure(spec: dict) -> dict:
     """One case: every phase of both sides (run in a child process in the full study)."""
+    import os
+
     import numba
 
     import gimpx
@@ -69,7 +73,7 @@ def measure(spec: dict) -> dict:
     du = np.random.default_rng(0).standard_normal((n_nodes, dim)) * 1e-4
     out: dict = {"dim": dim, "cells": cells, "scheme": scheme, "points": points.count,
                  "dofs": n_nodes * dim, "numba_threads": numba.get_num_threads(),
-                 "gimpx": {}, "dolfinx": {}}
+                 "gimpx": {}, "dolfinx": {}, "load_average": {"start": list(os.getloadavg())}}
 
     # -- DOLFINx: the pattern and one assembly of matrix and residual --------------------------
     a_form, L_form, _ = dolfinx_elastic_forms(grid.space, lam, mu, 2 * PPC - 2, du.ravel())
@@ -152,10 +156,24 @@ def measure(spec: dict) -> dict:
         / d["vector"]["best"],
         "nonzeros": out["gimpx_nnz"] / out["dolfinx_nnz"],
     }
+    gimpx_wall = sum(g[k]["wall_best"] for k in GIMPX_PHASES)
+    dolfinx_wall = sum(d[k]["wall_best"] for k in DOLFINX_PHASES)
+    out["gimpx_step_wall"], out["dolfinx_step_wall"] = gimpx_wall, dolfinx_wall
+    out["ratio_wall"] = {"step": gimpx_wall / dolfinx_wall, **{
+        k: g[k]["wall_best"] / d[v]["wall_best"]
+        for k, v in (("pattern", "create_matrix"), ("matrix", "matrix"))}}
+    out["ratio_per_phase"] = {k: g[k]["best"] / dolfinx_step for k in GIMPX_PHASES}
+    out["load_average"]["end"] = list(os.getloadavg())
     out["share_of_gimpx_step"] = {k: g[k]["best"] / gimpx_step for k in GIMPX_PHASES}
     out["target"] = TARGETS[scheme]
     out["met"] = out["ratio"]["step"] <= TARGETS[scheme]
     return out
+
+
+def _key(row: dict) -> tuple:
+    """(dim, cells, scheme) of a result row (or of a failed one's spec)."""
+    r = row.get("spec", row) if "error" in row else row
+    return (r["dim"], r["cells"], r["scheme"])
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -167,6 +185,9 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--only", default=None,
                    help="run only the cases of this scheme and/or dimension, e.g. 'ugimp', "
                         "'3', '2:mpm'")
+    p.add_argument("--merge", action="store_true",
+                   help="keep the rows of the existing result file for the cases not run now "
+                        "(to run the full sizes one case per invocation)")
     args = p.parse_args(argv)
     set_threads(args.threads)
     machine = machine_info()
@@ -179,6 +200,8 @@ def main(argv: list[str] | None = None) -> dict:
         spec = {"dim": dim, "cells": cells, "scheme": scheme, "repeats": args.repeats,
                 "threads": args.threads}
         row = run_measurement(Path(__file__), measure, spec, in_process=args.quick)
+        row["gimpx_revision"] = git_revision()
+        row["command"] = "python benchmarks/elastic_step_vs_dolfinx.py " + " ".join(argv)
         rows.append(row)
         if "error" in row:
             print(f"{dim}D {scheme:5s}: FAILED {row['error']}", flush=True)
@@ -192,8 +215,17 @@ def main(argv: list[str] | None = None) -> dict:
               f"(target <= {row['target']:.1f}x: {'met' if row['met'] else 'NOT met'}; "
               f"two residuals {r['step_two_residuals']:.2f}x), peak "
               f"{row['peak_rss_mib']:.0f} MiB", flush=True)
+    if args.merge and (args.out / f"{NAME}.json").exists():
+        ran = {_key(r) for r in rows}
+        old = json.loads((args.out / f"{NAME}.json").read_text())["results"]["rows"]
+        rows = [r for r in old if _key(r) not in ran] + rows
+        order = {c: i for i, c in enumerate(QUICK + FULL)}
+        rows.sort(key=lambda r: order.get(_key(r), len(order)))
     summary = [{"dim": r["dim"], "scheme": r["scheme"], "points": r["points"],
-                "ratio": r["ratio"]["step"], "target": r["target"], "met": r["met"]}
+                "ratio": r["ratio"]["step"], "ratio_wall": r["ratio_wall"]["step"],
+                "ratio_per_phase": r["ratio_per_phase"], "target": r["target"],
+                "met": r["met"], "load_average": r["load_average"],
+                "gimpx_revision": r.get("gimpx_revision")}
                for r in rows if "error" not in r]
     save(args.out, NAME, machine,
          {"cases": cases, "repeats": args.repeats, "points_per_cell": PPC,

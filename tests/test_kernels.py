@@ -84,6 +84,9 @@ def test_compiled_kernels_equal_the_numpy_references(rng, monkeypatch, cells, sc
     assert np.abs(fast - slow).max() <= RTOL * np.abs(slow).max()
     fast = kernels.force_vector(g, stress, v, asm.local_dofs, n_dofs, compiled=False)
     assert np.abs(fast - slow).max() <= RTOL * np.abs(slow).max()
+    for compiled in (True, False):  # the stencil nodes in place of their dofs
+        fast = kernels.force_vector(g, stress, v, stencil.nodes, n_dofs, compiled=compiled)
+        assert np.abs(fast - slow).max() <= RTOL * np.abs(slow).max()
     asm.destroy()
 
 

@@ -335,9 +335,11 @@ if numba is not None:
     @numba.njit(parallel=True, cache=True, fastmath=False)
     def _force_vector(gradients, stress, volume, dofs, buffers, out):  # pragma: no cover
         """The internal force (eq 13) of each point summed straight onto its dofs, in one pass:
-        out[dofs[p, a d + i]] += v_p sigma_ij G_paj (chunks as in :func:`_dof_vector`)."""
+        out[dof(p, a, i)] += v_p sigma_ij G_paj (chunks as in :func:`_dof_vector`); ``dofs``
+        holds the stencil dofs (N, nn d), or the stencil nodes (N, nn), dof n d + i."""
         n, nn, d = gradients.shape
         chunks, n_dofs = buffers.shape
+        by_node = dofs.shape[1] == nn
         for c in numba.prange(chunks):
             for r in range(n_dofs):
                 buffers[c, r] = 0.0
@@ -348,13 +350,13 @@ if numba is not None:
                         s = 0.0
                         for j in range(d):
                             s += gradients[p, a, j] * (stress[p, i, j] * v)
-                        buffers[c, dofs[p, a * d + i]] += s
+                        r = dofs[p, a] * d + i if by_node else dofs[p, a * d + i]
+                        buffers[c, r] += s
         for r in numba.prange(n_dofs):
             s = 0.0
             for c in range(chunks):
                 s += buffers[c, r]
             out[r] = s
-
 
 
 def sum_pairs_numpy(k_groups, position, out) -> npt.NDArray[np.float64]:
@@ -454,11 +456,28 @@ def dof_vector(local, dofs, n_dofs: int, compiled: bool | None = None) -> npt.ND
 def force_vector(gradients, stress, volume, dofs, n_dofs: int,
                  compiled: bool | None = None) -> npt.NDArray[np.float64]:
     """The internal force (eq 13) summed onto the dofs (n_dofs,): :func:`particle_force`
-    then :func:`dof_vector` fused into one compiled pass, without the (N, nn*d) array."""
-    if not use_compiled(gradients.shape[0], compiled):
+    then :func:`dof_vector` fused into one compiled pass, without the (N, nn*d) array.
+
+    Args:
+        gradients: the basis gradients at the points (N, nn, d).
+        stress: the stresses (N, d, d) (or their d x d block of (N, 3, 3)).
+        volume: the point volumes (N,).
+        dofs: the stencil dofs (N, nn d), or the stencil nodes (N, nn), whose component i
+            is the dof n d + i.
+        n_dofs: the number of dofs.
+        compiled: True / False to force the compiled kernel / the numpy reference; None
+            chooses by size.
+
+    Returns:
+        (n_dofs,).
+    """
+    n, nn, d = gradients.shape
+    if not use_compiled(n, compiled):
+        if dofs.shape[1] == nn and d > 1:  # the nodes: their dofs
+            dofs = (dofs[:, :, None] * d + np.arange(d)).reshape(n, nn * d)
         return dof_vector_numpy(particle_force_numpy(gradients, stress, volume), dofs, n_dofs)
     out = np.empty(n_dofs)
-    with threads_for(gradients.shape[0], PARALLEL) as threads:
+    with threads_for(n, PARALLEL) as threads:
         buffers = np.empty((threads, n_dofs))
         _force_vector(np.ascontiguousarray(gradients), np.ascontiguousarray(stress),
                       np.ascontiguousarray(volume), np.ascontiguousarray(dofs), buffers, out)

@@ -57,7 +57,8 @@ class StencilAssembler:
         self.n_owned_nodes = imap.size_local
         self.n_nodes = imap.size_local + imap.num_ghosts
         n, nn = stencil.nodes.shape
-        self.local_dofs = (stencil.nodes[:, :, None] * d + np.arange(d)).reshape(n, nn * d)
+        self.nodes = stencil.nodes
+        self._local_dofs: npt.NDArray[np.int64] | None = None
         # particles whose stencils start at the same node share their dofs: one block each
         key = stencil.lattice[:, 0]
         self.order = np.argsort(key, kind="stable")
@@ -109,6 +110,16 @@ class StencilAssembler:
             if coupled_points is not None and coupled_points.size:
                 self.coupled_pattern = self._reserve(self.coupled_group_of[coupled_points])
         self._create_matrix(self.coupled_pattern)
+
+    @property
+    def local_dofs(self) -> npt.NDArray[np.int64]:
+        """The stencil dofs of each point, node n's component i at n d + i (N, nn d); formed
+        on first use (the internal force and the matrix work on the nodes alone)."""
+        if self._local_dofs is None:
+            n, nn = self.nodes.shape
+            d = self.dim
+            self._local_dofs = (self.nodes[:, :, None] * d + np.arange(d)).reshape(n, nn * d)
+        return self._local_dofs
 
     # -- coupled blocks (gradient plasticity) ---------------------------------------------------
     def _coupled_groups(self, start: npt.NDArray[np.int64]) -> None:
@@ -167,7 +178,7 @@ class StencilAssembler:
                                 (row_nodes.size, d, d)).ravel()]
         cols = [np.broadcast_to(self.global_dofs[(col_nodes[:, None] * d + comp)][:, None, :],
                                 (col_nodes.size, d, d)).ravel()]
-        ne = self.local_dofs.shape[1]
+        ne = self.nodes.shape[1] * d
         for dofs, _ in self.extra_sets:
             ge = self.global_dofs[dofs]
             m = ge.shape[1]
@@ -305,7 +316,7 @@ class StencilAssembler:
         """The nodal internal force (eq 13), ghosts included: ``assemble_vector(particle_force(
         gradients, stress, volume))`` in one compiled pass
         (:func:`gimpx.assembly.kernels.force_vector`)."""
-        values = force_vector(gradients, stress, volume, self.local_dofs,
+        values = force_vector(gradients, stress, volume, self.nodes,
                               self.n_nodes * self.dim)
         return self.nodal_sum(values.reshape(self.n_nodes, self.dim))
 
