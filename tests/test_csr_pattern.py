@@ -54,6 +54,31 @@ def test_compiled_pattern_equals_the_numpy_reference(rng, cells, scheme, max_hal
     out_fast = pairs_to_csr(values, fast[2], fast[3], np.zeros(fast[1].size), True)
     out_slow = pairs_to_csr(values, fast[2], fast[3], np.zeros(fast[1].size), False)
     np.testing.assert_array_equal(out_fast, out_slow)
+    for compiled in (True, False):  # adding onto the values
+        added = pairs_to_csr(2.0 * values, fast[2], fast[3], out_slow.copy(), compiled, add=True)
+        np.testing.assert_allclose(added, 3.0 * out_slow, rtol=1e-15, atol=0)
+
+
+@pytest.mark.parametrize("cells, scheme, max_half_width", CASES)
+def test_stiffness_straight_into_the_csr_values(rng, cells, scheme, max_half_width):
+    """The group stiffness written straight into the CSR values (compiled and numpy, shared
+    and per-point tangents) equals the pair blocks placed there by pairs_to_csr, and every
+    entry of no pair's block is zero."""
+    grid, points, stencil = setup(rng, cells, scheme, max_half_width)
+    d, n = grid.dim, points.count
+    asm = StencilAssembler(grid, stencil)
+    base, length = asm._csr_base, asm._csr_row_length
+    iso = np.einsum("ij,kl->ijkl", np.eye(d), np.eye(d)) + np.einsum("ik,jl->ijkl", np.eye(d),
+                                                                     np.eye(d))
+    for tangent in (iso[None], rng.uniform(-1, 1, (n, d, d, d, d))):
+        args = (stencil.gradients, tangent, points.volume, asm.order, asm.group_starts)
+        blocks = asm.pairs.stiffness(*args, compiled=False)
+        expect = pairs_to_csr(blocks, base, length, np.zeros(asm._csr_values.size), False)
+        for compiled in (True, False):
+            got = asm.pairs.stiffness(*args, np.full(expect.size, np.nan), compiled,
+                                      csr=(base, length))
+            assert np.abs(got - expect).max() <= 1e-14 * np.abs(expect).max()
+    asm.destroy()
 
 
 @pytest.mark.parametrize("cells, scheme, max_half_width", CASES)

@@ -206,71 +206,91 @@ if numba is not None:
                 for b in range(nn - b0):
                     row[b] += c * src[b]
 
+    @numba.njit(cache=True, fastmath=False, inline="always")
+    def _place(r, d, base, row_length, csr):  # pragma: no cover - compiled
+        """Where pair r's (i, k) entry lies in the flat output: at start + i * stride + k
+        (pair blocks: r d^2 + i d + k; CSR values: base[r] + i row_length[r] + k)."""
+        if csr:
+            return base[r], row_length[r]
+        return r * d * d, d
+
     @numba.njit(cache=True, fastmath=False)
-    def _scatter_block(position, g, buf, sym, out):  # pragma: no cover - compiled
-        """Add a group's buffer onto its node pairs out[position[g, a, b], i, k] (the d x d
-        block written out for d = 2 and 3: half the time of the loops)."""
+    def _scatter_block(position, g, buf, sym, base, row_length, csr,
+                       out):  # pragma: no cover - compiled
+        """Add a group's buffer onto its node pairs, entry (i, k) of pair
+        r = position[g, a, b] at out[start + i * stride + k] (:func:`_place`: the pair blocks
+        (n_pairs, d, d) flat, or the CSR values); the d x d block written out for d = 2 and 3
+        (half the time of the loops)."""
         nn, d = buf.shape[0], buf.shape[1]
         if d == 2:
             for a in range(nn):
                 for b in range(a if sym else 0, nn):
-                    r = position[g, a, b]
-                    out[r, 0, 0] += buf[a, 0, 0, b]
-                    out[r, 0, 1] += buf[a, 0, 1, b]
-                    out[r, 1, 0] += buf[a, 1, 0, b]
-                    out[r, 1, 1] += buf[a, 1, 1, b]
+                    o, m = _place(position[g, a, b], 2, base, row_length, csr)
+                    out[o] += buf[a, 0, 0, b]
+                    out[o + 1] += buf[a, 0, 1, b]
+                    out[o + m] += buf[a, 1, 0, b]
+                    out[o + m + 1] += buf[a, 1, 1, b]
                     if sym and b > a:
-                        r = position[g, b, a]
-                        out[r, 0, 0] += buf[a, 0, 0, b]
-                        out[r, 1, 0] += buf[a, 0, 1, b]
-                        out[r, 0, 1] += buf[a, 1, 0, b]
-                        out[r, 1, 1] += buf[a, 1, 1, b]
+                        o, m = _place(position[g, b, a], 2, base, row_length, csr)
+                        out[o] += buf[a, 0, 0, b]
+                        out[o + m] += buf[a, 0, 1, b]
+                        out[o + 1] += buf[a, 1, 0, b]
+                        out[o + m + 1] += buf[a, 1, 1, b]
             return
         if d == 3:
             for a in range(nn):
                 for b in range(a if sym else 0, nn):
-                    r = position[g, a, b]
-                    out[r, 0, 0] += buf[a, 0, 0, b]
-                    out[r, 0, 1] += buf[a, 0, 1, b]
-                    out[r, 0, 2] += buf[a, 0, 2, b]
-                    out[r, 1, 0] += buf[a, 1, 0, b]
-                    out[r, 1, 1] += buf[a, 1, 1, b]
-                    out[r, 1, 2] += buf[a, 1, 2, b]
-                    out[r, 2, 0] += buf[a, 2, 0, b]
-                    out[r, 2, 1] += buf[a, 2, 1, b]
-                    out[r, 2, 2] += buf[a, 2, 2, b]
+                    o, m = _place(position[g, a, b], 3, base, row_length, csr)
+                    o1, o2 = o + m, o + 2 * m
+                    out[o] += buf[a, 0, 0, b]
+                    out[o + 1] += buf[a, 0, 1, b]
+                    out[o + 2] += buf[a, 0, 2, b]
+                    out[o1] += buf[a, 1, 0, b]
+                    out[o1 + 1] += buf[a, 1, 1, b]
+                    out[o1 + 2] += buf[a, 1, 2, b]
+                    out[o2] += buf[a, 2, 0, b]
+                    out[o2 + 1] += buf[a, 2, 1, b]
+                    out[o2 + 2] += buf[a, 2, 2, b]
                     if sym and b > a:
-                        r = position[g, b, a]
-                        out[r, 0, 0] += buf[a, 0, 0, b]
-                        out[r, 1, 0] += buf[a, 0, 1, b]
-                        out[r, 2, 0] += buf[a, 0, 2, b]
-                        out[r, 0, 1] += buf[a, 1, 0, b]
-                        out[r, 1, 1] += buf[a, 1, 1, b]
-                        out[r, 2, 1] += buf[a, 1, 2, b]
-                        out[r, 0, 2] += buf[a, 2, 0, b]
-                        out[r, 1, 2] += buf[a, 2, 1, b]
-                        out[r, 2, 2] += buf[a, 2, 2, b]
+                        o, m = _place(position[g, b, a], 3, base, row_length, csr)
+                        o1, o2 = o + m, o + 2 * m
+                        out[o] += buf[a, 0, 0, b]
+                        out[o1] += buf[a, 0, 1, b]
+                        out[o2] += buf[a, 0, 2, b]
+                        out[o + 1] += buf[a, 1, 0, b]
+                        out[o1 + 1] += buf[a, 1, 1, b]
+                        out[o2 + 1] += buf[a, 1, 2, b]
+                        out[o + 2] += buf[a, 2, 0, b]
+                        out[o1 + 2] += buf[a, 2, 1, b]
+                        out[o2 + 2] += buf[a, 2, 2, b]
             return
         for a in range(nn):
             for b in range(a if sym else 0, nn):
-                r = position[g, a, b]
+                o, m = _place(position[g, a, b], d, base, row_length, csr)
                 for i in range(d):
                     for k in range(d):
-                        out[r, i, k] += buf[a, i, k, b]
+                        out[o + i * m + k] += buf[a, i, k, b]
                 if sym and b > a:
-                    r = position[g, b, a]
+                    o, m = _place(position[g, b, a], d, base, row_length, csr)
                     for i in range(d):
                         for k in range(d):
-                            out[r, k, i] += buf[a, i, k, b]
+                            out[o + k * m + i] += buf[a, i, k, b]
 
     @numba.njit(parallel=True, cache=True, fastmath=False)
     def _pair_stiffness(gradients, tangent, volume, order, starts, position, slabs,
-                        nz_index, nz_value, shared, sym, out):  # pragma: no cover - compiled
+                        nz_index, nz_value, shared, sym, base, row_length, csr,
+                        out):  # pragma: no cover - compiled
+        """The group sums scattered onto the pairs, ``out`` flat (:func:`_scatter_block`): the
+        pair blocks, each even slab zeroing its pair range first, or (``csr``) the CSR
+        values, zeroed here whole."""
         nn, d = gradients.shape[1], gradients.shape[2]
+        if csr:
+            out[:] = 0.0
         for phase in range(2):
             for u in numba.prange((slabs.shape[0] - phase + 1) // 2):
                 s = 2 * u + phase
-                out[slabs[s, 2]:slabs[s, 3]] = 0.0
+                if not csr:
+                    out[slabs[s, 2] * d * d:slabs[s, 3] * d * d] = 0.0
                 gt = np.empty((d, nn))
                 mom = np.empty((nn, d, d, nn))
                 buf = np.empty((nn, d, d, nn))
@@ -278,13 +298,13 @@ if numba is not None:
                     if shared:
                         _block_shared(gradients, volume, order, starts[g], starts[g + 1],
                                       nz_index, nz_value, sym, gt, mom, buf)
-                        _scatter_block(position, g, buf, sym, out)
+                        _scatter_block(position, g, buf, sym, base, row_length, csr, out)
                     else:
                         sym_g = sym and _symmetric_group(tangent, order, starts[g],
                                                          starts[g + 1])
                         _block_per_point(gradients, tangent, volume, order, starts[g],
                                          starts[g + 1], sym_g, gt, buf)
-                        _scatter_block(position, g, buf, sym_g, out)
+                        _scatter_block(position, g, buf, sym_g, base, row_length, csr, out)
 
     @numba.njit(parallel=True, cache=True, fastmath=False)
     def _scatter_groups(k_groups, position, slabs, out):  # pragma: no cover - compiled
@@ -385,9 +405,9 @@ def sum_pairs(k_groups, position, slabs, out,
 
 
 def pair_stiffness(gradients, tangent, volume, order, starts, position, slabs, out,
-                   compiled: bool | None = None) -> npt.NDArray[np.float64]:
+                   compiled: bool | None = None, csr=None) -> npt.NDArray[np.float64]:
     """The particle stiffness (eq 14) summed over each group and onto the unique node pairs,
-    written into ``out`` (n_pairs, d, d) in one pass.
+    written into ``out`` in one pass.
 
     ``position[g, a, b]`` is the pair of group g's node block (a, b); ``slabs`` (S, 4) holds
     per slab its group range and the pair range it zeroes (:class:`NodePairPattern`): the even
@@ -396,19 +416,52 @@ def pair_stiffness(gradients, tangent, volume, order, starts, position, slabs, o
     moments sum_p v_p G_paj G_pbl, over its nonzero entries only; with A_ijkl = A_klij (per
     group, for a per-point tangent) only the blocks b >= a are formed and the rest mirrored.
     Without numba, or below ``SMALL`` points, the numpy reference
-    (:func:`grouped_stiffness_numpy` + :func:`sum_pairs_numpy`) does the same."""
+    (:func:`grouped_stiffness_numpy` + :func:`sum_pairs_numpy`) does the same.
+
+    Args:
+        gradients: the basis gradients at the points (N, nn, d).
+        tangent: dsigma/deps (N or 1, d, d, d, d).
+        volume: the point volumes (N,).
+        order, starts: the points in group order (N,) and the group starts (G + 1,).
+        position, slabs: as above (:class:`NodePairPattern`).
+        out: the pair blocks (n_pairs, d, d), or with ``csr`` the CSR values (nnz,).
+        compiled: True / False to force the compiled kernel / the numpy reference; None
+            chooses by size.
+        csr: None, or (base, row_length) of the pairs (:func:`csr_pattern`): pair r's (i, k)
+            entry is then out[base[r] + i row_length[r] + k] and every other entry is zeroed
+            (in one pass, without the pair blocks).
+
+    Returns:
+        ``out``.
+    """
+    d = gradients.shape[2]
     if not use_compiled(gradients.shape[0], compiled):
         k = grouped_stiffness_numpy(gradients, tangent, volume, order, starts)
-        return sum_pairs_numpy(k, position, out)
+        if csr is None:
+            return sum_pairs_numpy(k, position, out)
+        blocks = sum_pairs_numpy(k, position, np.empty((csr[0].size, d, d)))
+        out[:] = 0.0
+        comp = np.arange(d)
+        where = csr[0][:, None, None] + comp[:, None] * csr[1][:, None, None] + comp
+        out[where.ravel()] = blocks.ravel()
+        return out
     tangent = np.ascontiguousarray(tangent, dtype=float)
     shared = tangent.shape[0] == 1
     if shared:
         nz_index, nz_value, sym = shared_tangent_entries(tangent)
     else:
         nz_index, nz_value, sym = np.zeros((0, 4), np.int64), np.zeros(0), True
+    if csr is None:
+        base = row_length = np.zeros(0, dtype=np.int64)
+    else:
+        base, row_length = csr
+    flat = out.reshape(-1)
+    if not np.shares_memory(flat, out):  # pragma: no cover - callers pass contiguous arrays
+        raise ValueError("pair_stiffness needs a contiguous output array")
     with threads_for(gradients.shape[0], PARALLEL):
         _pair_stiffness(np.ascontiguousarray(gradients), tangent, np.ascontiguousarray(volume),
-                        order, starts, position, slabs, nz_index, nz_value, shared, sym, out)
+                        order, starts, position, slabs, nz_index, nz_value, shared, sym,
+                        base, row_length, csr is not None, flat)
     return out
 
 

@@ -41,12 +41,31 @@ def combined_numbering(comm, index_maps, block_sizes):
 
 @dataclass
 class PairBlocks:
-    """The displacement block already summed onto the unique node pairs (n_pairs, d, d), in
-    place in the matrix's COO values (what :meth:`StencilAssembler.group_stiffness` returns);
-    valid until the next call of ``group_stiffness`` (``generation`` tells)."""
+    """The displacement block already summed onto the unique node pairs, in place: the pair
+    blocks (n_pairs, d, d) in the matrix's COO values, or (one process, the CSR matrix) the
+    CSR values themselves (``values`` is then None). What
+    :meth:`StencilAssembler.group_stiffness` returns; valid until the next call of
+    ``group_stiffness`` (``generation`` tells)."""
 
-    values: npt.NDArray[np.float64]
+    values: npt.NDArray[np.float64] | None
     generation: int
+    #: the CSR values the blocks were written into, and the pairs' places in them
+    #: (:func:`csr_pattern`), or None
+    csr: tuple[npt.NDArray[np.float64], npt.NDArray[np.int64], npt.NDArray[np.int64]] | None = (
+        None)
+
+    def add(self, blocks: npt.NDArray[np.float64]) -> None:
+        """Add pair blocks (n_pairs, d, d) (e.g. a coupling summed onto the pairs with
+        :meth:`NodePairPattern.sum_blocks`) to these.
+
+        Args:
+            blocks: (n_pairs, d, d).
+        """
+        if self.csr is None:
+            self.values += blocks
+            return
+        values, base, row_length = self.csr
+        pairs_to_csr(blocks, base, row_length, values, add=True)
 
 
 class NodePairPattern:
@@ -126,14 +145,15 @@ class NodePairPattern:
 
     def stiffness(self, gradients, tangent, volume, order, starts,
                   out: npt.NDArray[np.float64] | None = None,
-                  compiled: bool | None = None) -> npt.NDArray[np.float64]:
+                  compiled: bool | None = None, csr=None) -> npt.NDArray[np.float64]:
         """The particle stiffness (eq 14) of the groups (``order`` split at ``starts``) summed
-        straight onto the unique pairs: (n_pairs, d, d)
+        straight onto the unique pairs: (n_pairs, d, d), or with ``csr`` = (base,
+        row_length) (:func:`csr_pattern`) into the CSR values ``out``
         (:func:`gimpx.assembly.kernels.pair_stiffness`)."""
         d = gradients.shape[2]
         out = np.empty((self.size, d, d)) if out is None else out
         return pair_stiffness(gradients, tangent, volume, order, starts, self.position,
-                              self.slabs, out, compiled)
+                              self.slabs, out, compiled, csr)
 
 
 # -- the pair pattern by lattice arithmetic, and its CSR matrix ----------------------------------
@@ -293,30 +313,35 @@ def csr_pattern(rows, cols, node_of_lattice, dim: int, n_nodes: int,
     return indptr, indices, base, row_length, diagonal
 
 
-def pairs_to_csr_numpy(values, base, row_length, out) -> npt.NDArray[np.float64]:
-    """Pair blocks written into the CSR values (numpy reference).
+def pairs_to_csr_numpy(values, base, row_length, out,
+                       add: bool = False) -> npt.NDArray[np.float64]:
+    """Pair blocks written (or added) into the CSR values (numpy reference).
 
     Args:
         values: the pair blocks (P, d, d).
         base, row_length: the pairs' places (P,) (:func:`csr_pattern`).
         out: the CSR values (P d^2,), overwritten at every pair's entries.
+        add: add the blocks to ``out`` instead.
 
     Returns:
-        ``out``, with out[base[p] + i row_length[p] + j] = values[p, i, j].
+        ``out``, with out[base[p] + i row_length[p] + j] = values[p, i, j] (+= with ``add``).
     """
     d = values.shape[1]
     comp = np.arange(d)
-    where = base[:, None, None] + comp[:, None] * row_length[:, None, None] + comp
-    out[where.ravel()] = values.ravel()
+    where = (base[:, None, None] + comp[:, None] * row_length[:, None, None] + comp).ravel()
+    if add:  # (every entry once: no repeated indices)
+        out[where] += values.ravel()
+    else:
+        out[where] = values.ravel()
     return out
 
 
-def pairs_to_csr(values, base, row_length, out,
-                 compiled: bool | None = None) -> npt.NDArray[np.float64]:
+def pairs_to_csr(values, base, row_length, out, compiled: bool | None = None,
+                 add: bool = False) -> npt.NDArray[np.float64]:
     """:func:`pairs_to_csr_numpy`, compiled for large problems.
 
     Args:
-        values, base, row_length, out: as :func:`pairs_to_csr_numpy`.
+        values, base, row_length, out, add: as :func:`pairs_to_csr_numpy`.
         compiled: True / False to force the compiled kernel / the numpy reference; None
             chooses by size.
 
@@ -324,8 +349,8 @@ def pairs_to_csr(values, base, row_length, out,
         ``out``.
     """
     if not use_compiled(values.shape[0], compiled):
-        return pairs_to_csr_numpy(values, base, row_length, out)
-    _pairs_to_csr(values, base, row_length, out)
+        return pairs_to_csr_numpy(values, base, row_length, out, add)
+    _pairs_to_csr(np.ascontiguousarray(values, dtype=float), base, row_length, out, add)
     return out
 
 
@@ -420,10 +445,13 @@ if numba is not None:
             lo = hi
 
     @numba.njit(cache=True)
-    def _pairs_to_csr(values, base, row_length, out):  # pragma: no cover - compiled
+    def _pairs_to_csr(values, base, row_length, out, add):  # pragma: no cover - compiled
         d = values.shape[1]
         for p in range(values.shape[0]):
             b, m = base[p], row_length[p]
             for i in range(d):
                 for j in range(d):
-                    out[b + i * m + j] = values[p, i, j]
+                    if add:
+                        out[b + i * m + j] += values[p, i, j]
+                    else:
+                        out[b + i * m + j] = values[p, i, j]

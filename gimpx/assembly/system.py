@@ -29,6 +29,13 @@ from gimpx.errors import GimpxError
 from gimpx.grid import BackgroundGrid
 from gimpx.stencil import Stencil
 
+#: up to this dimension :meth:`StencilAssembler.group_stiffness` writes straight into the CSR
+#: values. In 3D a pair's d x d block spans three CSR rows of 3 x 125 entries each, and the
+#: group sums scattered there cost more than the pair blocks plus one copy into the CSR values
+#: (benchmarks/elastic_step_vs_dolfinx.py: 2D uGIMP at 1e6 points 1.29 s -> 1.06 s, 3D uGIMP
+#: at 2.6e5 points 1.58 s -> 2.30 s on a loaded machine).
+CSR_DIRECT_DIM = 2
+
 
 class StencilAssembler:
     """The PETSc matrix and vectors of one load step, with the GIMP stencil pattern.
@@ -243,9 +250,15 @@ class StencilAssembler:
             A :class:`PairBlocks` for :meth:`assemble_matrix`, valid until the next call.
         """
         d, size = self.dim, self.pairs.size
+        self._pair_generation = getattr(self, "_pair_generation", 0) + 1
+        if self.csr and self.dim <= CSR_DIRECT_DIM:  # straight into the CSR values
+            places = (self._csr_base, self._csr_row_length)
+            self.pairs.stiffness(gradients, tangent, volume, self.order, self.group_starts,
+                                 self._csr_values, csr=places)
+            self._csr_diagonal_base = None  # (the values before the diagonal is added)
+            return PairBlocks(None, self._pair_generation, (self._csr_values, *places))
         head = self._values[: size * d * d].reshape(size, d, d)
         self.pairs.stiffness(gradients, tangent, volume, self.order, self.group_starts, head)
-        self._pair_generation = getattr(self, "_pair_generation", 0) + 1
         return PairBlocks(head, self._pair_generation)
 
     def group_mean(self, values: npt.NDArray[np.float64],
@@ -281,12 +294,21 @@ class StencilAssembler:
             if local.generation != getattr(self, "_pair_generation", 0):
                 raise GimpxError("these pair blocks were overwritten by a later "
                                  "group_stiffness call: assemble each one before the next.")
+            if local.csr is not None:  # already in the CSR values: add the diagonal
+                if self._csr_diagonal_base is None:  # (once: assembling again is the same)
+                    self._csr_diagonal_base = self._csr_values[self._csr_diagonal]
+                self._csr_values[self._csr_diagonal] = self._csr_diagonal_base + diagonal
+                self.matrix.stateIncrease()  # the values changed in place
+                return self.matrix
             if not np.may_share_memory(local.values, self._values):  # the pattern was rebuilt
                 head[...] = local.values
         else:
             self.pairs.sum_blocks(local, d, out=head)
         if self.csr:
             pairs_to_csr(head, self._csr_base, self._csr_row_length, self._csr_values)
+            # (pair blocks of group_stiffness assembled after this hold these values, as
+            # the pair blocks in the COO values are overwritten by these)
+            self._csr_diagonal_base = self._csr_values[self._csr_diagonal]
             self._csr_values[self._csr_diagonal] += diagonal
             self.matrix.stateIncrease()  # the values changed in place
             return self.matrix

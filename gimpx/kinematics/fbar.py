@@ -292,5 +292,5 @@ class FBarOperator(StandardOperator):
         coupling = fbar_coupling(trial.gradients, trial.extras["mean_gradients"],
                                  trial.extras["fbar_q"], trial.volume, asm.order,
                                  asm.group_starts)
-        blocks.values += asm.pairs.sum_blocks(coupling, asm.dim)
+        blocks.add(asm.pairs.sum_blocks(coupling, asm.dim))
         return blocks
