@@ -149,6 +149,9 @@ def check_points_in_grid(grid: BackgroundGrid, points: MaterialPoints, step: int
 
 def _check_points_in_grid(grid: BackgroundGrid, points: MaterialPoints, step: int | None):
     tol = 1e-12 * grid.spacing
+    if use_compiled(points.count, None) and not _count_outside(
+            np.ascontiguousarray(points.x, dtype=float), grid.lower - tol, grid.upper + tol):
+        return  # (one pass without temporaries; the message is the numpy path's)
     out = np.any((points.x < grid.lower - tol) | (points.x > grid.upper + tol), axis=1)
     out |= ~np.all(np.isfinite(points.x), axis=1)
     if np.any(out):
@@ -180,7 +183,7 @@ def build_stencil(grid: BackgroundGrid, points: MaterialPoints, scheme: str) -> 
     from gimpx.parallel import collectively
 
     check_points_in_grid(grid, points)
-    a_max = float((points.half_width / grid.spacing).max(initial=0.0))
+    a_max = largest_half_width(points.half_width, grid.spacing)
     if grid.comm.size > 1:  # one stencil width on every rank
         from gimpx._dolfinx import MPI
 
@@ -192,6 +195,24 @@ def build_stencil(grid: BackgroundGrid, points: MaterialPoints, scheme: str) -> 
     return stencil
 
 
+def largest_half_width(half_width: npt.NDArray[np.float64], spacing: npt.NDArray[np.float64],
+                       compiled: bool | None = None) -> float:
+    """The largest domain half-width in cells, max_p,i a_pi / h_i (0 without points).
+
+    Args:
+        half_width: the domain half-widths (N, d).
+        spacing: the cell size per axis (d,).
+        compiled: True / False to force the compiled pass / numpy; None chooses by size.
+
+    Returns:
+        The maximum (NaN if any ratio is NaN).
+    """
+    if not use_compiled(half_width.shape[0], compiled):
+        return float((half_width / spacing).max(initial=0.0))
+    return float(_largest_ratio(np.ascontiguousarray(half_width, dtype=float),
+                                np.asarray(spacing, dtype=float)))
+
+
 def _local_stencil(grid: BackgroundGrid, points: MaterialPoints, scheme: str,
                    a_max: float, compiled: bool | None = None) -> Stencil:
     """The stencils of this rank's points; ``a_max``: the largest domain half-width in cells
@@ -199,14 +220,14 @@ def _local_stencil(grid: BackgroundGrid, points: MaterialPoints, scheme: str,
     (:func:`_weigh`, one pass over the points) or the numpy reference; None: by size."""
     if scheme not in SCHEMES:
         raise GimpxError(f"unknown scheme '{scheme}'; use one of {', '.join(SCHEMES)}.")
-    s = grid.to_grid_units(points.x)
-    a = points.half_width / grid.spacing
     width = stencil_width(scheme, a_max)
-    if scheme != "mpm" and np.any(a <= 0.0):
-        raise GimpxError("GIMP needs positive domain half-widths; use scheme 'mpm' for points.")
     widths = [min(width, int(n) + 1) for n in grid.cells]
     if use_compiled(points.count, compiled):
-        return _compiled_stencil(grid, points, scheme, s, a, widths)
+        return _compiled_stencil(grid, points, scheme, widths)
+    s = grid.to_grid_units(points.x)
+    a = points.half_width / grid.spacing
+    if scheme != "mpm" and np.any(a <= 0.0):
+        raise _not_positive()
     starts, w1, g1 = [], [], []
     for axis in range(grid.dim):
         n_cells = int(grid.cells[axis])
@@ -231,6 +252,11 @@ def _local_stencil(grid: BackgroundGrid, points: MaterialPoints, scheme: str,
     return Stencil(scheme, widths, lattice, nodes, weights, gradients, node_volume)
 
 
+def _not_positive() -> GimpxError:
+    """The error of a GIMP point without a positive domain half-width."""
+    return GimpxError("GIMP needs positive domain half-widths; use scheme 'mpm' for points.")
+
+
 def _beyond_ghosts(grid: BackgroundGrid) -> GimpxError:
     """The error of a stencil that reaches nodes this rank does not hold."""
     layers = grid.ghost_layers
@@ -243,12 +269,11 @@ def _beyond_ghosts(grid: BackgroundGrid) -> GimpxError:
 
 
 def _compiled_stencil(grid: BackgroundGrid, points: MaterialPoints, scheme: str,
-                      s: npt.NDArray[np.float64], a: npt.NDArray[np.float64],
                       widths: list[int]) -> Stencil:
     """The numpy path of :func:`_local_stencil` in one compiled pass over the points
-    (:func:`_weigh`): the same starts, weights (eqs 1, 3, 5), gradients (eqs 2, 4), lattice
-    and local nodes, and node volumes."""
-    n, d = s.shape
+    (:func:`_weigh`): the same grid units s = (x - lower) / h and a = half_width / h, starts,
+    weights (eqs 1, 3, 5), gradients (eqs 2, 4), lattice and local nodes, and node volumes."""
+    n, d = points.x.shape
     nn = int(np.prod(widths))
     n_nodes = grid.space.dofmap.index_map.size_local + grid.space.dofmap.index_map.num_ghosts
     weights = np.empty((n, nn))
@@ -256,13 +281,17 @@ def _compiled_stencil(grid: BackgroundGrid, points: MaterialPoints, scheme: str,
     lattice = np.empty((n, nn), dtype=np.int64)
     nodes = np.empty((n, nn), dtype=np.int64)
     node_volume = np.zeros(n_nodes)
-    missing = _weigh(np.ascontiguousarray(s), np.ascontiguousarray(a), scheme == "mpm",
+    missing = _weigh(np.ascontiguousarray(points.x, dtype=float),
+                     np.ascontiguousarray(points.half_width, dtype=float),
+                     np.asarray(grid.lower, dtype=float), scheme == "mpm",
                      np.asarray(widths, dtype=np.int64), np.asarray(grid.cells, dtype=np.int64),
                      np.asarray(grid.spacing, dtype=float),
                      np.asarray(grid.nodes_per_axis, dtype=np.int64),
                      np.ascontiguousarray(grid.node_of_lattice, dtype=np.int64),
                      np.ascontiguousarray(points.volume, dtype=float),
                      weights, gradients, lattice, nodes, node_volume)
+    if missing < 0:
+        raise _not_positive()
     if missing:
         raise _beyond_ghosts(grid)
     return Stencil(scheme, widths, lattice, nodes, weights, gradients, node_volume)
@@ -283,14 +312,46 @@ if numba is not None:
         return max(0.0, 1.0 - abs(t))
 
     @numba.njit(cache=True)
-    def _weigh(s, a, mpm, widths, cells, spacing, nodes_per_axis, node_of_lattice, volume,
-               weights, gradients, lattice, nodes, node_volume):  # pragma: no cover
-        """Per point: the stencil start per axis (:func:`stencil_start`), the 1D weights and
+    def _count_outside(x, lo, hi):  # pragma: no cover - compiled
+        """The number of coordinates outside [lo, hi] per axis, or not finite."""
+        n, d = x.shape
+        count = 0
+        for p in range(n):
+            for axis in range(d):
+                if not (lo[axis] <= x[p, axis] <= hi[axis]) or not np.isfinite(x[p, axis]):
+                    count += 1
+        return count
+
+    @numba.njit(cache=True)
+    def _largest_ratio(half_width, spacing):  # pragma: no cover - compiled
+        """max(0, max_p,i half_width[p, i] / spacing[i]), NaN if any ratio is NaN."""
+        n, d = half_width.shape
+        out = 0.0
+        for p in range(n):
+            for axis in range(d):
+                r = half_width[p, axis] / spacing[axis]
+                if r != r:
+                    return r
+                if r > out:
+                    out = r
+        return out
+
+    @numba.njit(cache=True)
+    def _weigh(x, half_width, lower, mpm, widths, cells, spacing, nodes_per_axis,
+               node_of_lattice, volume, weights, gradients, lattice, nodes,
+               node_volume):  # pragma: no cover - compiled
+        """Per point: its grid units s = (x - lower) / h and a = half_width / h, the stencil
+        start per axis (:func:`stencil_start`), the 1D weights and
         gradients (:func:`gimp_weights_1d`, divided by the spacing), their tensor products
         (:func:`tensor_weights`, axis 0 fastest), the lattice and local nodes and the node
         volumes sum_p S_vp v_p. Returns the number of stencil nodes this rank does not
-        hold."""
-        n, d = s.shape
+        hold, or -1 (nothing computed) when a GIMP point has no positive half-width."""
+        n, d = x.shape
+        if not mpm:
+            for p in range(n):
+                for axis in range(d):
+                    if half_width[p, axis] / spacing[axis] <= 0.0:
+                        return -1
         w_max = 0
         for axis in range(d):
             w_max = max(w_max, widths[axis])
@@ -299,10 +360,21 @@ if numba is not None:
         start = np.empty(d, dtype=np.int64)
         nn = weights.shape[1]
         missing = 0
+        digit = np.empty((nn, d), dtype=np.int64)  # stencil node k's index on each axis
+        offset = np.zeros(nn, dtype=np.int64)  # and its lattice offset from the start node
+        for k in range(nn):
+            rest = k
+            stride = 1
+            for axis in range(d):
+                digit[k, axis] = rest % widths[axis]
+                rest //= widths[axis]
+                offset[k] += digit[k, axis] * stride
+                stride *= nodes_per_axis[axis]
         for p in range(n):
             for axis in range(d):
                 w = widths[axis]
-                sp, ap = s[p, axis], a[p, axis]
+                sp = (x[p, axis] - lower[axis]) / spacing[axis]
+                ap = half_width[p, axis] / spacing[axis]
                 first = np.floor(sp) if mpm else np.floor(max(sp - ap, 0.0))
                 last_start = max(cells[axis] + 1 - w, 0)
                 st = min(max(np.int64(first), 0), last_start)
@@ -320,26 +392,23 @@ if numba is not None:
                         t_lo, t_hi = lo - node, hi - node
                         w1[axis, k] = (_antiderivative(t_hi) - _antiderivative(t_lo)) * inv
                         g1[axis, k] = (_hat(t_hi) - _hat(t_lo)) * inv / spacing[axis]
+            first_node = 0
+            stride = 1
+            for axis in range(d):
+                first_node += start[axis] * stride
+                stride *= nodes_per_axis[axis]
             for k in range(nn):
-                rest = k
-                flat = 0
-                stride = 1
                 weight = 1.0
                 for axis in range(d):
-                    i = rest % widths[axis]
-                    rest //= widths[axis]
-                    weight *= w1[axis, i]
-                    flat += (start[axis] + i) * stride
-                    stride *= nodes_per_axis[axis]
+                    weight *= w1[axis, digit[k, axis]]
                 weights[p, k] = weight
                 for j in range(d):
-                    rest = k
                     value = 1.0
                     for axis in range(d):
-                        i = rest % widths[axis]
-                        rest //= widths[axis]
+                        i = digit[k, axis]
                         value *= g1[axis, i] if axis == j else w1[axis, i]
                     gradients[p, k, j] = value
+                flat = first_node + offset[k]
                 lattice[p, k] = flat
                 node = node_of_lattice[flat]
                 nodes[p, k] = node

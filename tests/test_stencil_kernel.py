@@ -55,3 +55,34 @@ def test_compiled_point_gradient_equals_the_numpy_reference(rng, dim, nn, k):
     p = 7
     expect = sum(nodal[nodes[p, a], 0] * gradients[p, a, dim - 1] for a in range(nn))
     assert abs(fast[p, 0, dim - 1] - expect) <= 1e-14 * max(1.0, abs(expect))
+
+
+def test_compiled_point_scans_equal_the_numpy_checks(rng):
+    """Above the compiled size: a point outside the grid or not finite, and a GIMP point
+    without a positive half-width, raise the numpy path's errors; the largest half-width in
+    cells equals numpy's max, NaN included."""
+    from gimpx.stencil import largest_half_width
+
+    grid = gimpx.BackgroundGrid.box([0.0, 0.0], [2.0, 1.0], [8, 4])
+    n = 2500
+    x = grid.lower + rng.uniform(0, 1, (n, 2)) * (grid.upper - grid.lower)
+    hw = rng.uniform(0.01, 0.3, (n, 2)) * grid.spacing
+    ok = gimpx.MaterialPoints(x=x, half_width=hw, volume=1.0, mass=1.0)
+    gimpx.build_stencil(grid, ok, "ugimp")  # inside, up to the boundary
+    for bad in (2.0 + 1e-6, np.nan, np.inf):
+        y = x.copy()
+        y[1234, 0] = bad
+        with pytest.raises(gimpx.GimpxError, match="1 material point"):
+            gimpx.build_stencil(grid, gimpx.MaterialPoints(x=y, half_width=hw, volume=1.0,
+                                                           mass=1.0), "ugimp")
+    flat = hw.copy()
+    flat[17, 1] = 0.0
+    with pytest.raises(gimpx.GimpxError, match="positive domain half-widths"):
+        gimpx.build_stencil(grid, gimpx.MaterialPoints(x=x, half_width=flat, volume=1.0,
+                                                       mass=1.0), "ugimp")
+    for h in (hw, flat, np.zeros((0, 2))):
+        assert largest_half_width(h, grid.spacing, True) == largest_half_width(
+            h, grid.spacing, False)
+    h = hw.copy()
+    h[5, 0] = np.nan
+    assert np.isnan(largest_half_width(h, grid.spacing, True))
