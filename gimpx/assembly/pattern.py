@@ -126,12 +126,15 @@ class NodePairPattern:
                              "(sort the groups by their first stencil node).")
         thick = max(widths[-1] - 1, 1)
         slab_of_group = start_ijk[:, -1] // thick
-        row_layer = self.rows // int(stride[-1])
-        n_slabs = int(row_layer.max(initial=0)) // thick + 2
+        # (the pairs are in row order: the first pair of lattice layer L is the first whose
+        # row is >= L * layer, found without dividing every row)
+        layer = int(stride[-1])
+        n_slabs = int(self.rows.max(initial=0)) // layer // thick + 2
         ids = np.arange(n_slabs + 1)
         group_ptr = np.searchsorted(slab_of_group, ids)
-        zero_ptr = np.searchsorted(row_layer, np.minimum(ids + 2, n_slabs + 1) * thick)
-        zero_lo = np.searchsorted(row_layer, ids[:-1] * thick)
+        zero_ptr = np.searchsorted(self.rows,
+                                   np.minimum(ids + 2, n_slabs + 1) * thick * layer)
+        zero_lo = np.searchsorted(self.rows, ids[:-1] * thick * layer)
         even = ids[:-1] % 2 == 0
         self.slabs = np.stack([group_ptr[:-1], group_ptr[1:], np.where(even, zero_lo, 0),
                                np.where(even, zero_ptr[:-1], 0)], axis=-1).astype(np.int64)
