@@ -98,36 +98,62 @@ if numba is not None:
         return True
 
     @numba.njit(cache=True, fastmath=False)
-    def _block_per_point(gradients, tangent, volume, order, lo, hi, sym, gt, buf):
-        """buf[a, i, k, b] = sum_p v_p G_paj A_pijkl G_pbl over order[lo:hi] (eq 14); with
-        ``sym`` only b >= a (the rest follows from A_ijkl = A_klij)."""  # pragma: no cover
+    def _active_nodes(gradients, order, lo, hi, flag, act):  # pragma: no cover - compiled
+        """The stencil nodes where some point of order[lo:hi] has a nonzero basis gradient,
+        in increasing order, into act[:m]; returns m. Only their node pairs get a nonzero
+        stiffness (eq 14 is bilinear in the gradients): a uGIMP domain inside one cell
+        weighs 2 of its 3 nodes per axis."""
         nn, d = gradients.shape[1], gradients.shape[2]
-        buf[:] = 0.0
+        flag[:] = False
+        for q in range(lo, hi):
+            p = order[q]
+            for a in range(nn):
+                if not flag[a]:
+                    for j in range(d):
+                        if gradients[p, a, j] != 0.0:
+                            flag[a] = True
+                            break
+        m = 0
+        for a in range(nn):
+            if flag[a]:
+                act[m] = a
+                m += 1
+        return m
+
+    @numba.njit(cache=True, fastmath=False)
+    def _block_per_point(gradients, tangent, volume, order, lo, hi, sym, act, m, gt, buf):
+        """buf[ia, i, k, ib] = sum_p v_p G_paj A_pijkl G_pbl over order[lo:hi] (eq 14), for
+        the active nodes a = act[ia], b = act[ib] (:func:`_active_nodes`); with ``sym`` only
+        ib >= ia (the rest follows from A_ijkl = A_klij)."""  # pragma: no cover
+        d = gradients.shape[2]
+        buf[:m, :, :, :m] = 0.0
         for q in range(lo, hi):
             p = order[q]
             v = volume[p]
-            for b in range(nn):
+            for ib in range(m):
                 for l in range(d):
-                    gt[l, b] = gradients[p, b, l]
+                    gt[l, ib] = gradients[p, act[ib], l]
             if d == 2:  # the l terms of a row in one loop over b
-                for a in range(nn):
-                    b0 = a if sym else 0
+                for ia in range(m):
+                    a = act[ia]
+                    b0 = ia if sym else 0
                     ga0, ga1 = v * gradients[p, a, 0], v * gradients[p, a, 1]
-                    g0, g1 = gt[0, b0:], gt[1, b0:]
+                    g0, g1 = gt[0, b0:m], gt[1, b0:m]
                     for i in range(2):
                         for k in range(2):
                             t0 = ga0 * tangent[p, i, 0, k, 0] + ga1 * tangent[p, i, 1, k, 0]
                             t1 = ga0 * tangent[p, i, 0, k, 1] + ga1 * tangent[p, i, 1, k, 1]
-                            row = buf[a, i, k, b0:]
-                            for b in range(nn - b0):
+                            row = buf[ia, i, k, b0:m]
+                            for b in range(m - b0):
                                 row[b] += t0 * g0[b] + t1 * g1[b]
                 continue
             if d == 3:
-                for a in range(nn):
-                    b0 = a if sym else 0
+                for ia in range(m):
+                    a = act[ia]
+                    b0 = ia if sym else 0
                     ga0, ga1 = v * gradients[p, a, 0], v * gradients[p, a, 1]
                     ga2 = v * gradients[p, a, 2]
-                    g0, g1, g2 = gt[0, b0:], gt[1, b0:], gt[2, b0:]
+                    g0, g1, g2 = gt[0, b0:m], gt[1, b0:m], gt[2, b0:m]
                     for i in range(3):
                         for k in range(3):
                             t0 = (ga0 * tangent[p, i, 0, k, 0] + ga1 * tangent[p, i, 1, k, 0]
@@ -136,16 +162,17 @@ if numba is not None:
                                   + ga2 * tangent[p, i, 2, k, 1])
                             t2 = (ga0 * tangent[p, i, 0, k, 2] + ga1 * tangent[p, i, 1, k, 2]
                                   + ga2 * tangent[p, i, 2, k, 2])
-                            row = buf[a, i, k, b0:]
-                            for b in range(nn - b0):
+                            row = buf[ia, i, k, b0:m]
+                            for b in range(m - b0):
                                 row[b] += t0 * g0[b] + t1 * g1[b] + t2 * g2[b]
                 continue
-            for a in range(nn):
-                b0 = a if sym else 0
-                m = nn - b0  # (views from b0 and a loop from 0: numba then vectorises it)
+            for ia in range(m):
+                a = act[ia]
+                b0 = ia if sym else 0
+                w = m - b0  # (views from b0 and a loop from 0: numba then vectorises it)
                 for i in range(d):
                     for k in range(d):
-                        row = buf[a, i, k, b0:]
+                        row = buf[ia, i, k, b0:m]
                         for l in range(d):
                             s = 0.0
                             for j in range(d):
@@ -153,57 +180,60 @@ if numba is not None:
                             s *= v
                             if s == 0.0:
                                 continue
-                            g = gt[l, b0:]
-                            for b in range(m):
+                            g = gt[l, b0:m]
+                            for b in range(w):
                                 row[b] += s * g[b]
 
     @numba.njit(cache=True, fastmath=False)
-    def _block_shared(gradients, volume, order, lo, hi, nz_index, nz_value, sym, gt, mom,
-                      buf):  # pragma: no cover - compiled
+    def _block_shared(gradients, volume, order, lo, hi, nz_index, nz_value, sym, act, m, gt,
+                      mom, buf):  # pragma: no cover - compiled
         """The same sum for a tangent shared by the group: first the moments
-        mom[a, j, l, b] = sum_p v_p G_paj G_pbl, then buf = A_ijkl mom over A's nonzeros."""
-        nn, d = gradients.shape[1], gradients.shape[2]
-        mom[:] = 0.0
+        mom[ia, j, l, ib] = sum_p v_p G_paj G_pbl, then buf = A_ijkl mom over A's nonzeros
+        (active nodes only, as :func:`_block_per_point`)."""
+        d = gradients.shape[2]
+        mom[:m, :, :, :m] = 0.0
         for q in range(lo, hi):
             p = order[q]
             v = volume[p]
-            for b in range(nn):
+            for ib in range(m):
                 for l in range(d):
-                    gt[l, b] = gradients[p, b, l]
+                    gt[l, ib] = gradients[p, act[ib], l]
             if d == 2:  # the d x d rows of a in one loop over b
-                for a in range(nn):
-                    b0 = a if sym else 0
+                for ia in range(m):
+                    a = act[ia]
+                    b0 = ia if sym else 0
                     s0, s1 = v * gradients[p, a, 0], v * gradients[p, a, 1]
-                    g0, g1 = gt[0, b0:], gt[1, b0:]
-                    m00, m01 = mom[a, 0, 0, b0:], mom[a, 0, 1, b0:]
-                    m10, m11 = mom[a, 1, 0, b0:], mom[a, 1, 1, b0:]
-                    for b in range(nn - b0):
+                    g0, g1 = gt[0, b0:m], gt[1, b0:m]
+                    m00, m01 = mom[ia, 0, 0, b0:m], mom[ia, 0, 1, b0:m]
+                    m10, m11 = mom[ia, 1, 0, b0:m], mom[ia, 1, 1, b0:m]
+                    for b in range(m - b0):
                         m00[b] += s0 * g0[b]
                         m01[b] += s0 * g1[b]
                         m10[b] += s1 * g0[b]
                         m11[b] += s1 * g1[b]
                 continue
-            for a in range(nn):
-                b0 = a if sym else 0
-                m = nn - b0
+            for ia in range(m):
+                a = act[ia]
+                b0 = ia if sym else 0
+                w = m - b0
                 for j in range(d):
                     s = v * gradients[p, a, j]
                     if s == 0.0:
                         continue
                     for l in range(d):
-                        row = mom[a, j, l, b0:]
-                        g = gt[l, b0:]
-                        for b in range(m):
+                        row = mom[ia, j, l, b0:m]
+                        g = gt[l, b0:m]
+                        for b in range(w):
                             row[b] += s * g[b]
-        buf[:] = 0.0
+        buf[:m, :, :, :m] = 0.0
         for e in range(nz_index.shape[0]):
             i, j, k, l = nz_index[e, 0], nz_index[e, 1], nz_index[e, 2], nz_index[e, 3]
             c = nz_value[e]
-            for a in range(nn):
-                b0 = a if sym else 0
-                row = buf[a, i, k, b0:]
-                src = mom[a, j, l, b0:]
-                for b in range(nn - b0):
+            for ia in range(m):
+                b0 = ia if sym else 0
+                row = buf[ia, i, k, b0:m]
+                src = mom[ia, j, l, b0:m]
+                for b in range(m - b0):
                     row[b] += c * src[b]
 
     @numba.njit(cache=True, fastmath=False, inline="always")
@@ -215,66 +245,73 @@ if numba is not None:
         return r * d * d, d
 
     @numba.njit(cache=True, fastmath=False)
-    def _scatter_block(position, g, buf, sym, base, row_length, csr,
+    def _scatter_block(position, g, buf, sym, act, m, base, row_length, csr,
                        out):  # pragma: no cover - compiled
-        """Add a group's buffer onto its node pairs, entry (i, k) of pair
-        r = position[g, a, b] at out[start + i * stride + k] (:func:`_place`: the pair blocks
-        (n_pairs, d, d) flat, or the CSR values); the d x d block written out for d = 2 and 3
-        (half the time of the loops)."""
-        nn, d = buf.shape[0], buf.shape[1]
+        """Add a group's buffer onto its active node pairs (a, b) = (act[ia], act[ib]),
+        entry (i, k) of pair r = position[g, a, b] at out[start + i * stride + k]
+        (:func:`_place`: the pair blocks (n_pairs, d, d) flat, or the CSR values); the d x d
+        block written out for d = 2 and 3 (half the time of the loops). The other pairs of
+        the group receive only zeros and are left alone."""
+        d = buf.shape[1]
         if d == 2:
-            for a in range(nn):
-                for b in range(a if sym else 0, nn):
-                    o, m = _place(position[g, a, b], 2, base, row_length, csr)
-                    out[o] += buf[a, 0, 0, b]
-                    out[o + 1] += buf[a, 0, 1, b]
-                    out[o + m] += buf[a, 1, 0, b]
-                    out[o + m + 1] += buf[a, 1, 1, b]
-                    if sym and b > a:
-                        o, m = _place(position[g, b, a], 2, base, row_length, csr)
-                        out[o] += buf[a, 0, 0, b]
-                        out[o + m] += buf[a, 0, 1, b]
-                        out[o + 1] += buf[a, 1, 0, b]
-                        out[o + m + 1] += buf[a, 1, 1, b]
+            for ia in range(m):
+                a = act[ia]
+                for ib in range(ia if sym else 0, m):
+                    b = act[ib]
+                    o, w = _place(position[g, a, b], 2, base, row_length, csr)
+                    out[o] += buf[ia, 0, 0, ib]
+                    out[o + 1] += buf[ia, 0, 1, ib]
+                    out[o + w] += buf[ia, 1, 0, ib]
+                    out[o + w + 1] += buf[ia, 1, 1, ib]
+                    if sym and ib > ia:
+                        o, w = _place(position[g, b, a], 2, base, row_length, csr)
+                        out[o] += buf[ia, 0, 0, ib]
+                        out[o + w] += buf[ia, 0, 1, ib]
+                        out[o + 1] += buf[ia, 1, 0, ib]
+                        out[o + w + 1] += buf[ia, 1, 1, ib]
             return
         if d == 3:
-            for a in range(nn):
-                for b in range(a if sym else 0, nn):
-                    o, m = _place(position[g, a, b], 3, base, row_length, csr)
-                    o1, o2 = o + m, o + 2 * m
-                    out[o] += buf[a, 0, 0, b]
-                    out[o + 1] += buf[a, 0, 1, b]
-                    out[o + 2] += buf[a, 0, 2, b]
-                    out[o1] += buf[a, 1, 0, b]
-                    out[o1 + 1] += buf[a, 1, 1, b]
-                    out[o1 + 2] += buf[a, 1, 2, b]
-                    out[o2] += buf[a, 2, 0, b]
-                    out[o2 + 1] += buf[a, 2, 1, b]
-                    out[o2 + 2] += buf[a, 2, 2, b]
-                    if sym and b > a:
-                        o, m = _place(position[g, b, a], 3, base, row_length, csr)
-                        o1, o2 = o + m, o + 2 * m
-                        out[o] += buf[a, 0, 0, b]
-                        out[o1] += buf[a, 0, 1, b]
-                        out[o2] += buf[a, 0, 2, b]
-                        out[o + 1] += buf[a, 1, 0, b]
-                        out[o1 + 1] += buf[a, 1, 1, b]
-                        out[o2 + 1] += buf[a, 1, 2, b]
-                        out[o + 2] += buf[a, 2, 0, b]
-                        out[o1 + 2] += buf[a, 2, 1, b]
-                        out[o2 + 2] += buf[a, 2, 2, b]
+            for ia in range(m):
+                a = act[ia]
+                for ib in range(ia if sym else 0, m):
+                    b = act[ib]
+                    o, w = _place(position[g, a, b], 3, base, row_length, csr)
+                    o1, o2 = o + w, o + 2 * w
+                    out[o] += buf[ia, 0, 0, ib]
+                    out[o + 1] += buf[ia, 0, 1, ib]
+                    out[o + 2] += buf[ia, 0, 2, ib]
+                    out[o1] += buf[ia, 1, 0, ib]
+                    out[o1 + 1] += buf[ia, 1, 1, ib]
+                    out[o1 + 2] += buf[ia, 1, 2, ib]
+                    out[o2] += buf[ia, 2, 0, ib]
+                    out[o2 + 1] += buf[ia, 2, 1, ib]
+                    out[o2 + 2] += buf[ia, 2, 2, ib]
+                    if sym and ib > ia:
+                        o, w = _place(position[g, b, a], 3, base, row_length, csr)
+                        o1, o2 = o + w, o + 2 * w
+                        out[o] += buf[ia, 0, 0, ib]
+                        out[o1] += buf[ia, 0, 1, ib]
+                        out[o2] += buf[ia, 0, 2, ib]
+                        out[o + 1] += buf[ia, 1, 0, ib]
+                        out[o1 + 1] += buf[ia, 1, 1, ib]
+                        out[o2 + 1] += buf[ia, 1, 2, ib]
+                        out[o + 2] += buf[ia, 2, 0, ib]
+                        out[o1 + 2] += buf[ia, 2, 1, ib]
+                        out[o2 + 2] += buf[ia, 2, 2, ib]
             return
-        for a in range(nn):
-            for b in range(a if sym else 0, nn):
-                o, m = _place(position[g, a, b], d, base, row_length, csr)
+        for ia in range(m):
+            a = act[ia]
+            for ib in range(ia if sym else 0, m):
+                b = act[ib]
+                o, w = _place(position[g, a, b], d, base, row_length, csr)
                 for i in range(d):
                     for k in range(d):
-                        out[o + i * m + k] += buf[a, i, k, b]
-                if sym and b > a:
-                    o, m = _place(position[g, b, a], d, base, row_length, csr)
+                        out[o + i * w + k] += buf[ia, i, k, ib]
+                if sym and ib > ia:
+                    o, w = _place(position[g, b, a], d, base, row_length, csr)
                     for i in range(d):
                         for k in range(d):
-                            out[o + k * m + i] += buf[a, i, k, b]
+                            out[o + k * w + i] += buf[ia, i, k, ib]
 
     @numba.njit(parallel=True, cache=True, fastmath=False)
     def _pair_stiffness(gradients, tangent, volume, order, starts, position, slabs,
@@ -294,17 +331,22 @@ if numba is not None:
                 gt = np.empty((d, nn))
                 mom = np.empty((nn, d, d, nn))
                 buf = np.empty((nn, d, d, nn))
+                flag = np.empty(nn, dtype=np.bool_)
+                act = np.empty(nn, dtype=np.int64)
                 for g in range(slabs[s, 0], slabs[s, 1]):
+                    lo, hi = starts[g], starts[g + 1]
+                    m = _active_nodes(gradients, order, lo, hi, flag, act)
                     if shared:
-                        _block_shared(gradients, volume, order, starts[g], starts[g + 1],
-                                      nz_index, nz_value, sym, gt, mom, buf)
-                        _scatter_block(position, g, buf, sym, base, row_length, csr, out)
+                        _block_shared(gradients, volume, order, lo, hi, nz_index, nz_value,
+                                      sym, act, m, gt, mom, buf)
+                        _scatter_block(position, g, buf, sym, act, m, base, row_length, csr,
+                                       out)
                     else:
-                        sym_g = sym and _symmetric_group(tangent, order, starts[g],
-                                                         starts[g + 1])
-                        _block_per_point(gradients, tangent, volume, order, starts[g],
-                                         starts[g + 1], sym_g, gt, buf)
-                        _scatter_block(position, g, buf, sym_g, base, row_length, csr, out)
+                        sym_g = sym and _symmetric_group(tangent, order, lo, hi)
+                        _block_per_point(gradients, tangent, volume, order, lo, hi, sym_g, act,
+                                         m, gt, buf)
+                        _scatter_block(position, g, buf, sym_g, act, m, base, row_length, csr,
+                                       out)
 
     @numba.njit(parallel=True, cache=True, fastmath=False)
     def _scatter_groups(k_groups, position, slabs, out):  # pragma: no cover - compiled
