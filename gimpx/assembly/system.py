@@ -29,13 +29,6 @@ from gimpx.errors import GimpxError
 from gimpx.grid import BackgroundGrid
 from gimpx.stencil import Stencil
 
-#: up to this dimension :meth:`StencilAssembler.group_stiffness` writes straight into the CSR
-#: values. In 3D a pair's d x d block spans three CSR rows of 3 x 125 entries each, and the
-#: group sums scattered there cost more than the pair blocks plus one copy into the CSR values
-#: (benchmarks/elastic_step_vs_dolfinx.py: 2D uGIMP at 1e6 points 1.29 s -> 1.06 s, 3D uGIMP
-#: at 2.6e5 points 1.58 s -> 2.30 s on a loaded machine).
-CSR_DIRECT_DIM = 2
-
 
 class StencilAssembler:
     """The PETSc matrix and vectors of one load step, with the GIMP stencil pattern.
@@ -251,7 +244,7 @@ class StencilAssembler:
         """
         d, size = self.dim, self.pairs.size
         self._pair_generation = getattr(self, "_pair_generation", 0) + 1
-        if self.csr and self.dim <= CSR_DIRECT_DIM:  # straight into the CSR values
+        if self.csr:  # straight into the CSR values
             places = (self._csr_base, self._csr_row_length)
             self.pairs.stiffness(gradients, tangent, volume, self.order, self.group_starts,
                                  self._csr_values, csr=places)
