@@ -98,36 +98,62 @@ if numba is not None:
         return True
 
     @numba.njit(cache=True, fastmath=False)
-    def _block_per_point(gradients, tangent, volume, order, lo, hi, sym, gt, buf):
-        """buf[a, i, k, b] = sum_p v_p G_paj A_pijkl G_pbl over order[lo:hi] (eq 14); with
-        ``sym`` only b >= a (the rest follows from A_ijkl = A_klij)."""  # pragma: no cover
+    def _active_nodes(gradients, order, lo, hi, flag, act):  # pragma: no cover - compiled
+        """The stencil nodes where some point of order[lo:hi] has a nonzero basis gradient,
+        in increasing order, into act[:m]; returns m. Only their node pairs get a nonzero
+        stiffness (eq 14 is bilinear in the gradients): a uGIMP domain inside one cell
+        weighs 2 of its 3 nodes per axis."""
         nn, d = gradients.shape[1], gradients.shape[2]
-        buf[:] = 0.0
+        flag[:] = False
+        for q in range(lo, hi):
+            p = order[q]
+            for a in range(nn):
+                if not flag[a]:
+                    for j in range(d):
+                        if gradients[p, a, j] != 0.0:
+                            flag[a] = True
+                            break
+        m = 0
+        for a in range(nn):
+            if flag[a]:
+                act[m] = a
+                m += 1
+        return m
+
+    @numba.njit(cache=True, fastmath=False)
+    def _block_per_point(gradients, tangent, volume, order, lo, hi, sym, act, m, gt, buf):
+        """buf[ia, i, k, ib] = sum_p v_p G_paj A_pijkl G_pbl over order[lo:hi] (eq 14), for
+        the active nodes a = act[ia], b = act[ib] (:func:`_active_nodes`); with ``sym`` only
+        ib >= ia (the rest follows from A_ijkl = A_klij)."""  # pragma: no cover
+        d = gradients.shape[2]
+        buf[:m, :, :, :m] = 0.0
         for q in range(lo, hi):
             p = order[q]
             v = volume[p]
-            for b in range(nn):
+            for ib in range(m):
                 for l in range(d):
-                    gt[l, b] = gradients[p, b, l]
+                    gt[l, ib] = gradients[p, act[ib], l]
             if d == 2:  # the l terms of a row in one loop over b
-                for a in range(nn):
-                    b0 = a if sym else 0
+                for ia in range(m):
+                    a = act[ia]
+                    b0 = ia if sym else 0
                     ga0, ga1 = v * gradients[p, a, 0], v * gradients[p, a, 1]
-                    g0, g1 = gt[0, b0:], gt[1, b0:]
+                    g0, g1 = gt[0, b0:m], gt[1, b0:m]
                     for i in range(2):
                         for k in range(2):
                             t0 = ga0 * tangent[p, i, 0, k, 0] + ga1 * tangent[p, i, 1, k, 0]
                             t1 = ga0 * tangent[p, i, 0, k, 1] + ga1 * tangent[p, i, 1, k, 1]
-                            row = buf[a, i, k, b0:]
-                            for b in range(nn - b0):
+                            row = buf[ia, i, k, b0:m]
+                            for b in range(m - b0):
                                 row[b] += t0 * g0[b] + t1 * g1[b]
                 continue
             if d == 3:
-                for a in range(nn):
-                    b0 = a if sym else 0
+                for ia in range(m):
+                    a = act[ia]
+                    b0 = ia if sym else 0
                     ga0, ga1 = v * gradients[p, a, 0], v * gradients[p, a, 1]
                     ga2 = v * gradients[p, a, 2]
-                    g0, g1, g2 = gt[0, b0:], gt[1, b0:], gt[2, b0:]
+                    g0, g1, g2 = gt[0, b0:m], gt[1, b0:m], gt[2, b0:m]
                     for i in range(3):
                         for k in range(3):
                             t0 = (ga0 * tangent[p, i, 0, k, 0] + ga1 * tangent[p, i, 1, k, 0]
@@ -136,16 +162,17 @@ if numba is not None:
                                   + ga2 * tangent[p, i, 2, k, 1])
                             t2 = (ga0 * tangent[p, i, 0, k, 2] + ga1 * tangent[p, i, 1, k, 2]
                                   + ga2 * tangent[p, i, 2, k, 2])
-                            row = buf[a, i, k, b0:]
-                            for b in range(nn - b0):
+                            row = buf[ia, i, k, b0:m]
+                            for b in range(m - b0):
                                 row[b] += t0 * g0[b] + t1 * g1[b] + t2 * g2[b]
                 continue
-            for a in range(nn):
-                b0 = a if sym else 0
-                m = nn - b0  # (views from b0 and a loop from 0: numba then vectorises it)
+            for ia in range(m):
+                a = act[ia]
+                b0 = ia if sym else 0
+                w = m - b0  # (views from b0 and a loop from 0: numba then vectorises it)
                 for i in range(d):
                     for k in range(d):
-                        row = buf[a, i, k, b0:]
+                        row = buf[ia, i, k, b0:m]
                         for l in range(d):
                             s = 0.0
                             for j in range(d):
@@ -153,138 +180,173 @@ if numba is not None:
                             s *= v
                             if s == 0.0:
                                 continue
-                            g = gt[l, b0:]
-                            for b in range(m):
+                            g = gt[l, b0:m]
+                            for b in range(w):
                                 row[b] += s * g[b]
 
     @numba.njit(cache=True, fastmath=False)
-    def _block_shared(gradients, volume, order, lo, hi, nz_index, nz_value, sym, gt, mom,
-                      buf):  # pragma: no cover - compiled
+    def _block_shared(gradients, volume, order, lo, hi, nz_index, nz_value, sym, act, m, gt,
+                      mom, buf):  # pragma: no cover - compiled
         """The same sum for a tangent shared by the group: first the moments
-        mom[a, j, l, b] = sum_p v_p G_paj G_pbl, then buf = A_ijkl mom over A's nonzeros."""
-        nn, d = gradients.shape[1], gradients.shape[2]
-        mom[:] = 0.0
+        mom[ia, j, l, ib] = sum_p v_p G_paj G_pbl, then buf = A_ijkl mom over A's nonzeros
+        (active nodes only, as :func:`_block_per_point`)."""
+        d = gradients.shape[2]
+        mom[:m, :, :, :m] = 0.0
         for q in range(lo, hi):
             p = order[q]
             v = volume[p]
-            for b in range(nn):
+            for ib in range(m):
                 for l in range(d):
-                    gt[l, b] = gradients[p, b, l]
+                    gt[l, ib] = gradients[p, act[ib], l]
             if d == 2:  # the d x d rows of a in one loop over b
-                for a in range(nn):
-                    b0 = a if sym else 0
+                for ia in range(m):
+                    a = act[ia]
+                    b0 = ia if sym else 0
                     s0, s1 = v * gradients[p, a, 0], v * gradients[p, a, 1]
-                    g0, g1 = gt[0, b0:], gt[1, b0:]
-                    m00, m01 = mom[a, 0, 0, b0:], mom[a, 0, 1, b0:]
-                    m10, m11 = mom[a, 1, 0, b0:], mom[a, 1, 1, b0:]
-                    for b in range(nn - b0):
+                    g0, g1 = gt[0, b0:m], gt[1, b0:m]
+                    m00, m01 = mom[ia, 0, 0, b0:m], mom[ia, 0, 1, b0:m]
+                    m10, m11 = mom[ia, 1, 0, b0:m], mom[ia, 1, 1, b0:m]
+                    for b in range(m - b0):
                         m00[b] += s0 * g0[b]
                         m01[b] += s0 * g1[b]
                         m10[b] += s1 * g0[b]
                         m11[b] += s1 * g1[b]
                 continue
-            for a in range(nn):
-                b0 = a if sym else 0
-                m = nn - b0
+            for ia in range(m):
+                a = act[ia]
+                b0 = ia if sym else 0
+                w = m - b0
                 for j in range(d):
                     s = v * gradients[p, a, j]
                     if s == 0.0:
                         continue
                     for l in range(d):
-                        row = mom[a, j, l, b0:]
-                        g = gt[l, b0:]
-                        for b in range(m):
+                        row = mom[ia, j, l, b0:m]
+                        g = gt[l, b0:m]
+                        for b in range(w):
                             row[b] += s * g[b]
-        buf[:] = 0.0
+        buf[:m, :, :, :m] = 0.0
         for e in range(nz_index.shape[0]):
             i, j, k, l = nz_index[e, 0], nz_index[e, 1], nz_index[e, 2], nz_index[e, 3]
             c = nz_value[e]
-            for a in range(nn):
-                b0 = a if sym else 0
-                row = buf[a, i, k, b0:]
-                src = mom[a, j, l, b0:]
-                for b in range(nn - b0):
+            for ia in range(m):
+                b0 = ia if sym else 0
+                row = buf[ia, i, k, b0:m]
+                src = mom[ia, j, l, b0:m]
+                for b in range(m - b0):
                     row[b] += c * src[b]
 
+    @numba.njit(cache=True, fastmath=False, inline="always")
+    def _place(r, d, base, row_length, csr):  # pragma: no cover - compiled
+        """Where pair r's (i, k) entry lies in the flat output: at start + i * stride + k
+        (pair blocks: r d^2 + i d + k; CSR values: base[r] + i row_length[r] + k)."""
+        if csr:
+            return base[r], row_length[r]
+        return r * d * d, d
+
     @numba.njit(cache=True, fastmath=False)
-    def _scatter_block(position, g, buf, sym, out):  # pragma: no cover - compiled
-        """Add a group's buffer onto its node pairs out[position[g, a, b], i, k] (the d x d
-        block written out for d = 2 and 3: half the time of the loops)."""
-        nn, d = buf.shape[0], buf.shape[1]
+    def _scatter_block(position, g, buf, sym, act, m, base, row_length, csr,
+                       out):  # pragma: no cover - compiled
+        """Add a group's buffer onto its active node pairs (a, b) = (act[ia], act[ib]),
+        entry (i, k) of pair r = position[g, a, b] at out[start + i * stride + k]
+        (:func:`_place`: the pair blocks (n_pairs, d, d) flat, or the CSR values); the d x d
+        block written out for d = 2 and 3 (half the time of the loops). The other pairs of
+        the group receive only zeros and are left alone."""
+        d = buf.shape[1]
         if d == 2:
-            for a in range(nn):
-                for b in range(a if sym else 0, nn):
-                    r = position[g, a, b]
-                    out[r, 0, 0] += buf[a, 0, 0, b]
-                    out[r, 0, 1] += buf[a, 0, 1, b]
-                    out[r, 1, 0] += buf[a, 1, 0, b]
-                    out[r, 1, 1] += buf[a, 1, 1, b]
-                    if sym and b > a:
-                        r = position[g, b, a]
-                        out[r, 0, 0] += buf[a, 0, 0, b]
-                        out[r, 1, 0] += buf[a, 0, 1, b]
-                        out[r, 0, 1] += buf[a, 1, 0, b]
-                        out[r, 1, 1] += buf[a, 1, 1, b]
+            for ia in range(m):
+                a = act[ia]
+                for ib in range(ia if sym else 0, m):
+                    b = act[ib]
+                    o, w = _place(position[g, a, b], 2, base, row_length, csr)
+                    out[o] += buf[ia, 0, 0, ib]
+                    out[o + 1] += buf[ia, 0, 1, ib]
+                    out[o + w] += buf[ia, 1, 0, ib]
+                    out[o + w + 1] += buf[ia, 1, 1, ib]
+                    if sym and ib > ia:
+                        o, w = _place(position[g, b, a], 2, base, row_length, csr)
+                        out[o] += buf[ia, 0, 0, ib]
+                        out[o + w] += buf[ia, 0, 1, ib]
+                        out[o + 1] += buf[ia, 1, 0, ib]
+                        out[o + w + 1] += buf[ia, 1, 1, ib]
             return
         if d == 3:
-            for a in range(nn):
-                for b in range(a if sym else 0, nn):
-                    r = position[g, a, b]
-                    out[r, 0, 0] += buf[a, 0, 0, b]
-                    out[r, 0, 1] += buf[a, 0, 1, b]
-                    out[r, 0, 2] += buf[a, 0, 2, b]
-                    out[r, 1, 0] += buf[a, 1, 0, b]
-                    out[r, 1, 1] += buf[a, 1, 1, b]
-                    out[r, 1, 2] += buf[a, 1, 2, b]
-                    out[r, 2, 0] += buf[a, 2, 0, b]
-                    out[r, 2, 1] += buf[a, 2, 1, b]
-                    out[r, 2, 2] += buf[a, 2, 2, b]
-                    if sym and b > a:
-                        r = position[g, b, a]
-                        out[r, 0, 0] += buf[a, 0, 0, b]
-                        out[r, 1, 0] += buf[a, 0, 1, b]
-                        out[r, 2, 0] += buf[a, 0, 2, b]
-                        out[r, 0, 1] += buf[a, 1, 0, b]
-                        out[r, 1, 1] += buf[a, 1, 1, b]
-                        out[r, 2, 1] += buf[a, 1, 2, b]
-                        out[r, 0, 2] += buf[a, 2, 0, b]
-                        out[r, 1, 2] += buf[a, 2, 1, b]
-                        out[r, 2, 2] += buf[a, 2, 2, b]
+            for ia in range(m):
+                a = act[ia]
+                for ib in range(ia if sym else 0, m):
+                    b = act[ib]
+                    o, w = _place(position[g, a, b], 3, base, row_length, csr)
+                    o1, o2 = o + w, o + 2 * w
+                    out[o] += buf[ia, 0, 0, ib]
+                    out[o + 1] += buf[ia, 0, 1, ib]
+                    out[o + 2] += buf[ia, 0, 2, ib]
+                    out[o1] += buf[ia, 1, 0, ib]
+                    out[o1 + 1] += buf[ia, 1, 1, ib]
+                    out[o1 + 2] += buf[ia, 1, 2, ib]
+                    out[o2] += buf[ia, 2, 0, ib]
+                    out[o2 + 1] += buf[ia, 2, 1, ib]
+                    out[o2 + 2] += buf[ia, 2, 2, ib]
+                    if sym and ib > ia:
+                        o, w = _place(position[g, b, a], 3, base, row_length, csr)
+                        o1, o2 = o + w, o + 2 * w
+                        out[o] += buf[ia, 0, 0, ib]
+                        out[o1] += buf[ia, 0, 1, ib]
+                        out[o2] += buf[ia, 0, 2, ib]
+                        out[o + 1] += buf[ia, 1, 0, ib]
+                        out[o1 + 1] += buf[ia, 1, 1, ib]
+                        out[o2 + 1] += buf[ia, 1, 2, ib]
+                        out[o + 2] += buf[ia, 2, 0, ib]
+                        out[o1 + 2] += buf[ia, 2, 1, ib]
+                        out[o2 + 2] += buf[ia, 2, 2, ib]
             return
-        for a in range(nn):
-            for b in range(a if sym else 0, nn):
-                r = position[g, a, b]
+        for ia in range(m):
+            a = act[ia]
+            for ib in range(ia if sym else 0, m):
+                b = act[ib]
+                o, w = _place(position[g, a, b], d, base, row_length, csr)
                 for i in range(d):
                     for k in range(d):
-                        out[r, i, k] += buf[a, i, k, b]
-                if sym and b > a:
-                    r = position[g, b, a]
+                        out[o + i * w + k] += buf[ia, i, k, ib]
+                if sym and ib > ia:
+                    o, w = _place(position[g, b, a], d, base, row_length, csr)
                     for i in range(d):
                         for k in range(d):
-                            out[r, k, i] += buf[a, i, k, b]
+                            out[o + k * w + i] += buf[ia, i, k, ib]
 
     @numba.njit(parallel=True, cache=True, fastmath=False)
     def _pair_stiffness(gradients, tangent, volume, order, starts, position, slabs,
-                        nz_index, nz_value, shared, sym, out):  # pragma: no cover - compiled
+                        nz_index, nz_value, shared, sym, base, row_length, csr,
+                        out):  # pragma: no cover - compiled
+        """The group sums scattered onto the pairs, ``out`` flat (:func:`_scatter_block`): the
+        pair blocks, each even slab zeroing its pair range first, or (``csr``) the CSR
+        values, zeroed here whole."""
         nn, d = gradients.shape[1], gradients.shape[2]
+        if csr:
+            out[:] = 0.0
         for phase in range(2):
             for u in numba.prange((slabs.shape[0] - phase + 1) // 2):
                 s = 2 * u + phase
-                out[slabs[s, 2]:slabs[s, 3]] = 0.0
+                if not csr:
+                    out[slabs[s, 2] * d * d:slabs[s, 3] * d * d] = 0.0
                 gt = np.empty((d, nn))
                 mom = np.empty((nn, d, d, nn))
                 buf = np.empty((nn, d, d, nn))
+                flag = np.empty(nn, dtype=np.bool_)
+                act = np.empty(nn, dtype=np.int64)
                 for g in range(slabs[s, 0], slabs[s, 1]):
+                    lo, hi = starts[g], starts[g + 1]
+                    m = _active_nodes(gradients, order, lo, hi, flag, act)
                     if shared:
-                        _block_shared(gradients, volume, order, starts[g], starts[g + 1],
-                                      nz_index, nz_value, sym, gt, mom, buf)
-                        _scatter_block(position, g, buf, sym, out)
+                        _block_shared(gradients, volume, order, lo, hi, nz_index, nz_value,
+                                      sym, act, m, gt, mom, buf)
+                        _scatter_block(position, g, buf, sym, act, m, base, row_length, csr,
+                                       out)
                     else:
-                        sym_g = sym and _symmetric_group(tangent, order, starts[g],
-                                                         starts[g + 1])
-                        _block_per_point(gradients, tangent, volume, order, starts[g],
-                                         starts[g + 1], sym_g, gt, buf)
-                        _scatter_block(position, g, buf, sym_g, out)
+                        sym_g = sym and _symmetric_group(tangent, order, lo, hi)
+                        _block_per_point(gradients, tangent, volume, order, lo, hi, sym_g, act,
+                                         m, gt, buf)
+                        _scatter_block(position, g, buf, sym_g, act, m, base, row_length, csr,
+                                       out)
 
     @numba.njit(parallel=True, cache=True, fastmath=False)
     def _scatter_groups(k_groups, position, slabs, out):  # pragma: no cover - compiled
@@ -335,9 +397,11 @@ if numba is not None:
     @numba.njit(parallel=True, cache=True, fastmath=False)
     def _force_vector(gradients, stress, volume, dofs, buffers, out):  # pragma: no cover
         """The internal force (eq 13) of each point summed straight onto its dofs, in one pass:
-        out[dofs[p, a d + i]] += v_p sigma_ij G_paj (chunks as in :func:`_dof_vector`)."""
+        out[dof(p, a, i)] += v_p sigma_ij G_paj (chunks as in :func:`_dof_vector`); ``dofs``
+        holds the stencil dofs (N, nn d), or the stencil nodes (N, nn), dof n d + i."""
         n, nn, d = gradients.shape
         chunks, n_dofs = buffers.shape
+        by_node = dofs.shape[1] == nn
         for c in numba.prange(chunks):
             for r in range(n_dofs):
                 buffers[c, r] = 0.0
@@ -348,13 +412,13 @@ if numba is not None:
                         s = 0.0
                         for j in range(d):
                             s += gradients[p, a, j] * (stress[p, i, j] * v)
-                        buffers[c, dofs[p, a * d + i]] += s
+                        r = dofs[p, a] * d + i if by_node else dofs[p, a * d + i]
+                        buffers[c, r] += s
         for r in numba.prange(n_dofs):
             s = 0.0
             for c in range(chunks):
                 s += buffers[c, r]
             out[r] = s
-
 
 
 def sum_pairs_numpy(k_groups, position, out) -> npt.NDArray[np.float64]:
@@ -383,9 +447,9 @@ def sum_pairs(k_groups, position, slabs, out,
 
 
 def pair_stiffness(gradients, tangent, volume, order, starts, position, slabs, out,
-                   compiled: bool | None = None) -> npt.NDArray[np.float64]:
+                   compiled: bool | None = None, csr=None) -> npt.NDArray[np.float64]:
     """The particle stiffness (eq 14) summed over each group and onto the unique node pairs,
-    written into ``out`` (n_pairs, d, d) in one pass.
+    written into ``out`` in one pass.
 
     ``position[g, a, b]`` is the pair of group g's node block (a, b); ``slabs`` (S, 4) holds
     per slab its group range and the pair range it zeroes (:class:`NodePairPattern`): the even
@@ -394,19 +458,52 @@ def pair_stiffness(gradients, tangent, volume, order, starts, position, slabs, o
     moments sum_p v_p G_paj G_pbl, over its nonzero entries only; with A_ijkl = A_klij (per
     group, for a per-point tangent) only the blocks b >= a are formed and the rest mirrored.
     Without numba, or below ``SMALL`` points, the numpy reference
-    (:func:`grouped_stiffness_numpy` + :func:`sum_pairs_numpy`) does the same."""
+    (:func:`grouped_stiffness_numpy` + :func:`sum_pairs_numpy`) does the same.
+
+    Args:
+        gradients: the basis gradients at the points (N, nn, d).
+        tangent: dsigma/deps (N or 1, d, d, d, d).
+        volume: the point volumes (N,).
+        order, starts: the points in group order (N,) and the group starts (G + 1,).
+        position, slabs: as above (:class:`NodePairPattern`).
+        out: the pair blocks (n_pairs, d, d), or with ``csr`` the CSR values (nnz,).
+        compiled: True / False to force the compiled kernel / the numpy reference; None
+            chooses by size.
+        csr: None, or (base, row_length) of the pairs (:func:`csr_pattern`): pair r's (i, k)
+            entry is then out[base[r] + i row_length[r] + k] and every other entry is zeroed
+            (in one pass, without the pair blocks).
+
+    Returns:
+        ``out``.
+    """
+    d = gradients.shape[2]
     if not use_compiled(gradients.shape[0], compiled):
         k = grouped_stiffness_numpy(gradients, tangent, volume, order, starts)
-        return sum_pairs_numpy(k, position, out)
+        if csr is None:
+            return sum_pairs_numpy(k, position, out)
+        blocks = sum_pairs_numpy(k, position, np.empty((csr[0].size, d, d)))
+        out[:] = 0.0
+        comp = np.arange(d)
+        where = csr[0][:, None, None] + comp[:, None] * csr[1][:, None, None] + comp
+        out[where.ravel()] = blocks.ravel()
+        return out
     tangent = np.ascontiguousarray(tangent, dtype=float)
     shared = tangent.shape[0] == 1
     if shared:
         nz_index, nz_value, sym = shared_tangent_entries(tangent)
     else:
         nz_index, nz_value, sym = np.zeros((0, 4), np.int64), np.zeros(0), True
+    if csr is None:
+        base = row_length = np.zeros(0, dtype=np.int64)
+    else:
+        base, row_length = csr
+    flat = out.reshape(-1)
+    if not np.shares_memory(flat, out):  # pragma: no cover - callers pass contiguous arrays
+        raise ValueError("pair_stiffness needs a contiguous output array")
     with threads_for(gradients.shape[0], PARALLEL):
         _pair_stiffness(np.ascontiguousarray(gradients), tangent, np.ascontiguousarray(volume),
-                        order, starts, position, slabs, nz_index, nz_value, shared, sym, out)
+                        order, starts, position, slabs, nz_index, nz_value, shared, sym,
+                        base, row_length, csr is not None, flat)
     return out
 
 
@@ -454,11 +551,28 @@ def dof_vector(local, dofs, n_dofs: int, compiled: bool | None = None) -> npt.ND
 def force_vector(gradients, stress, volume, dofs, n_dofs: int,
                  compiled: bool | None = None) -> npt.NDArray[np.float64]:
     """The internal force (eq 13) summed onto the dofs (n_dofs,): :func:`particle_force`
-    then :func:`dof_vector` fused into one compiled pass, without the (N, nn*d) array."""
-    if not use_compiled(gradients.shape[0], compiled):
+    then :func:`dof_vector` fused into one compiled pass, without the (N, nn*d) array.
+
+    Args:
+        gradients: the basis gradients at the points (N, nn, d).
+        stress: the stresses (N, d, d) (or their d x d block of (N, 3, 3)).
+        volume: the point volumes (N,).
+        dofs: the stencil dofs (N, nn d), or the stencil nodes (N, nn), whose component i
+            is the dof n d + i.
+        n_dofs: the number of dofs.
+        compiled: True / False to force the compiled kernel / the numpy reference; None
+            chooses by size.
+
+    Returns:
+        (n_dofs,).
+    """
+    n, nn, d = gradients.shape
+    if not use_compiled(n, compiled):
+        if dofs.shape[1] == nn and d > 1:  # the nodes: their dofs
+            dofs = (dofs[:, :, None] * d + np.arange(d)).reshape(n, nn * d)
         return dof_vector_numpy(particle_force_numpy(gradients, stress, volume), dofs, n_dofs)
     out = np.empty(n_dofs)
-    with threads_for(gradients.shape[0], PARALLEL) as threads:
+    with threads_for(n, PARALLEL) as threads:
         buffers = np.empty((threads, n_dofs))
         _force_vector(np.ascontiguousarray(gradients), np.ascontiguousarray(stress),
                       np.ascontiguousarray(volume), np.ascontiguousarray(dofs), buffers, out)

@@ -57,7 +57,8 @@ class StencilAssembler:
         self.n_owned_nodes = imap.size_local
         self.n_nodes = imap.size_local + imap.num_ghosts
         n, nn = stencil.nodes.shape
-        self.local_dofs = (stencil.nodes[:, :, None] * d + np.arange(d)).reshape(n, nn * d)
+        self.nodes = stencil.nodes
+        self._local_dofs: npt.NDArray[np.int64] | None = None
         # particles whose stencils start at the same node share their dofs: one block each
         key = stencil.lattice[:, 0]
         self.order = np.argsort(key, kind="stable")
@@ -109,6 +110,16 @@ class StencilAssembler:
             if coupled_points is not None and coupled_points.size:
                 self.coupled_pattern = self._reserve(self.coupled_group_of[coupled_points])
         self._create_matrix(self.coupled_pattern)
+
+    @property
+    def local_dofs(self) -> npt.NDArray[np.int64]:
+        """The stencil dofs of each point, node n's component i at n d + i (N, nn d); formed
+        on first use (the internal force and the matrix work on the nodes alone)."""
+        if self._local_dofs is None:
+            n, nn = self.nodes.shape
+            d = self.dim
+            self._local_dofs = (self.nodes[:, :, None] * d + np.arange(d)).reshape(n, nn * d)
+        return self._local_dofs
 
     # -- coupled blocks (gradient plasticity) ---------------------------------------------------
     def _coupled_groups(self, start: npt.NDArray[np.int64]) -> None:
@@ -167,7 +178,7 @@ class StencilAssembler:
                                 (row_nodes.size, d, d)).ravel()]
         cols = [np.broadcast_to(self.global_dofs[(col_nodes[:, None] * d + comp)][:, None, :],
                                 (col_nodes.size, d, d)).ravel()]
-        ne = self.local_dofs.shape[1]
+        ne = self.nodes.shape[1] * d
         for dofs, _ in self.extra_sets:
             ge = self.global_dofs[dofs]
             m = ge.shape[1]
@@ -232,9 +243,15 @@ class StencilAssembler:
             A :class:`PairBlocks` for :meth:`assemble_matrix`, valid until the next call.
         """
         d, size = self.dim, self.pairs.size
+        self._pair_generation = getattr(self, "_pair_generation", 0) + 1
+        if self.csr:  # straight into the CSR values
+            places = (self._csr_base, self._csr_row_length)
+            self.pairs.stiffness(gradients, tangent, volume, self.order, self.group_starts,
+                                 self._csr_values, csr=places)
+            self._csr_diagonal_base = None  # (the values before the diagonal is added)
+            return PairBlocks(None, self._pair_generation, (self._csr_values, *places))
         head = self._values[: size * d * d].reshape(size, d, d)
         self.pairs.stiffness(gradients, tangent, volume, self.order, self.group_starts, head)
-        self._pair_generation = getattr(self, "_pair_generation", 0) + 1
         return PairBlocks(head, self._pair_generation)
 
     def group_mean(self, values: npt.NDArray[np.float64],
@@ -270,12 +287,21 @@ class StencilAssembler:
             if local.generation != getattr(self, "_pair_generation", 0):
                 raise GimpxError("these pair blocks were overwritten by a later "
                                  "group_stiffness call: assemble each one before the next.")
+            if local.csr is not None:  # already in the CSR values: add the diagonal
+                if self._csr_diagonal_base is None:  # (once: assembling again is the same)
+                    self._csr_diagonal_base = self._csr_values[self._csr_diagonal]
+                self._csr_values[self._csr_diagonal] = self._csr_diagonal_base + diagonal
+                self.matrix.stateIncrease()  # the values changed in place
+                return self.matrix
             if not np.may_share_memory(local.values, self._values):  # the pattern was rebuilt
                 head[...] = local.values
         else:
             self.pairs.sum_blocks(local, d, out=head)
         if self.csr:
             pairs_to_csr(head, self._csr_base, self._csr_row_length, self._csr_values)
+            # (pair blocks of group_stiffness assembled after this hold these values, as
+            # the pair blocks in the COO values are overwritten by these)
+            self._csr_diagonal_base = self._csr_values[self._csr_diagonal]
             self._csr_values[self._csr_diagonal] += diagonal
             self.matrix.stateIncrease()  # the values changed in place
             return self.matrix
@@ -305,7 +331,7 @@ class StencilAssembler:
         """The nodal internal force (eq 13), ghosts included: ``assemble_vector(particle_force(
         gradients, stress, volume))`` in one compiled pass
         (:func:`gimpx.assembly.kernels.force_vector`)."""
-        values = force_vector(gradients, stress, volume, self.local_dofs,
+        values = force_vector(gradients, stress, volume, self.nodes,
                               self.n_nodes * self.dim)
         return self.nodal_sum(values.reshape(self.n_nodes, self.dim))
 
