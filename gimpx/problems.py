@@ -570,15 +570,21 @@ def penetrating_footing(cells_per_half_width: int = 4, points_per_cell: int = 2,
                         B: float = 2.0, width: float = 3.0, depth: float = 2.5,
                         headroom: float = 0.75, E: float = 1e4, nu: float = 0.3,
                         c_u: float = 1.0, penalty: float = 1e3,
-                        scheme: str = "cpgimp", face: str | None = None) -> Problem:
+                        scheme: str = "cpgimp", face: str | None = None,
+                        finite_strain: bool = False, line_search: int = 0,
+                        predictor: str = "zero") -> Problem:
     """The strip footing of :func:`strip_footing` pushed by a rigid footing of particles to
     ``penetration`` * B: the soil's top row of points under the half-footing (x < B/2)
     carries a :class:`gimpx.ParticleDisplacement` (u_y = -penetration B times the load
     factor, and u_x = 0 when ``rough``), which follows the points down; the grid reaches
-    ``headroom`` B above the surface for the heave. Incremental small strain with moving
-    points and B-bar (finite strain refuses B-bar, and F-bar is not implemented; with one
-    point per cell the perfectly plastic footing stalls at a few percent of B). ``face``:
-    where the penalty acts (None: the points' centres; "+y": their top faces).
+    ``headroom`` B above the surface for the heave. Moving points with B-bar (incremental
+    small strain) or, with ``finite_strain``, Hencky finite strain with its counterpart
+    F-bar (with one point per cell the perfectly plastic footing stalls at a few percent of
+    B). ``face``: where the penalty acts (None: the points' centres; "+y": their top faces).
+    ``line_search`` and ``predictor``: the solver's settings
+    (:class:`gimpx.solver.SolverSettings`); without the line search the run stops near a
+    penetration of one cell, where a step starts 25-30 % out of balance after points
+    near the footing's edge entered other stencil groups (docs/demos.md).
 
     Returns:
         The scene and ``{"B", "c_u", "penetration", "h"}`` (the penetration in length units).
@@ -596,9 +602,12 @@ def penetrating_footing(cells_per_half_width: int = 4, points_per_cell: int = 2,
         face=face, box=([0.0, -0.5 * h / points_per_cell], [0.5 * B, 0.0]), name=FOOTING)
     effects = [Dirichlet(0, 0.0, "roller"), Dirichlet(0, lx, "roller"),
                Dirichlet(1, -ly, "roller"), footing, BBar()]
+    if finite_strain:
+        effects.append(FiniteStrain())
     scene = Scene(grid=grid, points=points, material=VonMises(E, nu, np.sqrt(3.0) * c_u),
                   effects=effects, scheme=scheme, loading=Loading(steps=steps),
                   name="penetrating_footing")
+    scene.solver.line_search, scene.solver.predictor = line_search, predictor
     return Problem(scene, {"B": B, "c_u": c_u, "penetration": s, "h": h})
 
 
@@ -607,14 +616,16 @@ def run_penetrating_footing(problem: Problem) -> tuple[Solver, dict]:
 
     Returns:
         The solver and rows: ``penetration`` / B, ``q`` / c_u (the footing's reaction over
-        the half-width B/2), ``iterations``, ``failure``, ``time``.
+        the half-width B/2), ``iterations``, ``cuts``, ``failure`` (the last attempt's
+        cause), ``failure_message`` (the whole message, with the causes the solver names),
+        ``time``.
     """
     scene = problem.scene
     scene.validate()
     solver = Solver(scene)
     f = problem.parameters
-    rows: dict[str, Any] = {"penetration": [0.0], "q": [0.0], "iterations": [],
-                            "failure": None}
+    rows: dict[str, Any] = {"penetration": [0.0], "q": [0.0], "iterations": [], "cuts": [],
+                            "failure": None, "failure_message": None}
     t0 = time.perf_counter()
     try:
         for k, lam in enumerate(scene.loading.factors(), start=1):
@@ -622,8 +633,10 @@ def run_penetrating_footing(problem: Problem) -> tuple[Solver, dict]:
             rows["penetration"].append(float(lam) * f["penetration"] / f["B"])
             rows["q"].append(-record.reactions[FOOTING][1] / (0.5 * f["B"]) / f["c_u"])
             rows["iterations"].append(record.iterations)
+            rows["cuts"].append(record.cuts)
     except ConvergenceError as exc:
         rows["failure"] = failure_reason(exc)
+        rows["failure_message"] = str(exc)
     rows["time"] = time.perf_counter() - t0
     return solver, rows
 

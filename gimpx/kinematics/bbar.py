@@ -21,7 +21,7 @@ import numpy as np
 import numpy.typing as npt
 
 from gimpx.errors import GimpxError
-from gimpx.kinematics.fbar import FBarOperator, check_options
+from gimpx.kinematics.fbar import FBAR_J, FBarOperator, check_options
 from gimpx.kinematics.small import StandardOperator, pad3
 from gimpx.terms.base import StepData, Term
 
@@ -55,6 +55,47 @@ class BBar(Term):
 
     def strain_operator(self) -> BBarOperator:
         return BBarOperator(self.fbar_split, self.fbar_average)
+
+    def commit(self, step: StepData, it) -> None:
+        """Keep each point's stencil group of the converged step (its first stencil node),
+        by point id, for :meth:`diagnose`."""
+        order = np.argsort(step.points.ids)
+        self._groups = (step.points.ids[order], step.stencil.lattice[order, 0])
+
+    def diagnose(self, step: StepData) -> str | None:
+        """The points that entered other stencil groups between the last converged step and
+        the failed one: the group averages of their old and new groups (B-bar: the
+        volumetric strain, in the force through the mean gradients; F-bar: det(F_bar), in
+        the stress) jump with them, which puts the converged state out of balance before
+        any increment (a jump of the order of the pressure differences between the groups).
+
+        Args:
+            step: the data of the last attempt.
+
+        Returns:
+            The cause, or None (no point changed its group).
+        """
+        groups = getattr(self, "_groups", None)
+        if groups is None:
+            return None
+        ids, start = groups
+        points = step.points
+        n = 0
+        if ids.size:
+            where = np.clip(np.searchsorted(ids, points.ids), 0, ids.size - 1)
+            n = int(np.sum((ids[where] == points.ids)
+                           & (start[where] != step.stencil.lattice[:, 0])))
+        comm = step.grid.comm
+        if comm.size > 1:
+            n = comm.allreduce(n)
+        if n == 0:
+            return None
+        fbar = FBAR_J in points.state
+        what = ("det(F_bar), and with it the pressure of every point of those groups"
+                if fbar else "the volumetric strain, and with it the pressure force through "
+                "the groups' mean gradients")
+        return (f"{n} point(s) entered other stencil groups of {'F-bar' if fbar else 'B-bar'} "
+                f"at the start of the step: the group averages of {what}, jumped with them")
 
 
 class BBarOperator(StandardOperator):

@@ -26,9 +26,21 @@ from gimpx.parallel import migrate
 from gimpx.points import MaterialPoints
 from gimpx.solver.control import LoadControl
 from gimpx.solver.linear import system_kind
-from gimpx.solver.newton import LinearSolver, NewtonResult, NewtonSystem, newton, reactions
+from gimpx.solver.newton import (
+    LinearSolver,
+    NewtonResult,
+    NewtonSystem,
+    assemble_residual,
+    dof_reduction,
+    newton,
+    reactions,
+)
 from gimpx.stencil import build_stencil, check_points_in_grid
-from gimpx.terms.base import StepData
+from gimpx.terms.base import Iterate, StepData
+
+#: the start imbalance (:meth:`Solver.start_imbalance`) above which a failed step names it as
+#: the cause; a converged footing step of particles starts 1 to 3 % out of balance
+START_IMBALANCE = 0.05
 
 
 @dataclass
@@ -419,12 +431,82 @@ class Solver:
                 kind="collapse")
         causes = [] if self._attempt is None else [
             c for c in (t.diagnose(self._attempt) for t in self.terms) if c]
+        imbalance = self._safe_start_imbalance()
+        if imbalance is not None and imbalance > START_IMBALANCE:
+            causes.insert(0, (
+                f"the last converged state is out of balance by {imbalance:.1%} of the force "
+                "scale on the stencils of this step, before any increment (the points' move "
+                "changed the discrete forces of the same stresses: new stencils and stencil "
+                "groups), so that no cut of the increment removes it"
+                + ("" if self.settings.line_search else
+                   "; turn on the line search (solver line_search = 4), with which Newton "
+                   "restores equilibrium from such a state")))
         advice = ("; ".join(causes) if causes else
                   "try more load steps, a looser rtol or more max_iterations")
         return ConvergenceError(
             f"load step {step} ({self._path_name} {start:g} -> {target:g}) did not "
             f"converge after {cuts} cuts of the increment: {exc}. The last "
             f"converged state ({self._converged_at()}) is kept; {advice}.", kind=exc.kind)
+
+    def start_imbalance(self) -> float | None:
+        """How far the last converged state is from equilibrium on the stencils the points
+        have now: the free residual norm at zero increment and the current load factor,
+        relative to the force scale of the residual (as Newton's test), |r_free| / max
+        |r_part|.
+
+        A step ends in equilibrium on the stencils of its start; the points then move, and
+        the next step's stencils (the weights and gradients at the new positions, the
+        stencil groups of B-bar and F-bar) give the same stresses other nodal forces. This
+        is that difference, which the next step's Newton iterations must remove whatever its
+        increment (collective; the points and the state are not changed).
+
+        Returns:
+            The relative imbalance, or None (an extra unknown field, or path control other
+            than by the load factor).
+        """
+        if self.fields or self.scene.loading.control is not None:
+            return None
+        grid, points = self.grid, self.points
+        stencil = build_stencil(grid, points, self.scene.scheme)
+        active = stencil.active_nodes(self.scene.active_tolerance)
+        data = StepData(self.step_index + 1, grid, points, stencil, active, self.material,
+                        rtol=self.settings.rtol)
+        for term in self.terms:
+            term.begin_step(data)
+        extra = [b for b in (t.constant_blocks(data) for t in self.terms) if b is not None]
+        with closing(StencilAssembler(grid, stencil, None, None, extra)) as asm:
+            data.assembler = asm
+            unit_load = self._unit_load(data)
+            lam, dofs, target = self.control.begin(grid, self.terms, self.load_factor,
+                                                   self.path, self.path)
+            data.load_factor_start, data.load_factor = self.load_factor, lam
+            self.control.prepare(data, points, stencil, self.path, self.path)
+            system = NewtonSystem(data, dofs, target, unit_load)
+            reduction = dof_reduction(self.terms, data, system)
+            try:
+                it = Iterate(np.zeros((asm.n_nodes, grid.dim)), {})
+                for term in self.terms:
+                    term.evaluate(data, it)
+
+                def norm(values):
+                    return asm.owned_norm(values, grid.comm)
+
+                r = assemble_residual(self.terms, data, it, system, lam, norm)
+                if reduction is not None:
+                    r.u = reduction.reduce(r.u)
+                scale = max(r.scales, default=0.0)
+                free = norm(np.where(system.free, r.u, 0.0))
+            finally:
+                if reduction is not None:
+                    reduction.destroy()
+        return free / scale if scale > 0 else 0.0
+
+    def _safe_start_imbalance(self) -> float | None:
+        """:meth:`start_imbalance` for a failure message: None if it cannot be formed."""
+        try:
+            return self.start_imbalance()
+        except (ConvergenceError, GimpxError, ValueError, FloatingPointError):
+            return None
 
     def _converged_at(self) -> str:
         if self.scene.loading.control is None:

@@ -1,0 +1,119 @@
+"""The jump of the B-bar / F-bar group averages when a point enters another stencil group,
+and the solver's measure of the out-of-balance force it leaves (Solver.start_imbalance):
+the cause of the stop of the footing of particles near a penetration of one cell
+(demos/footing_penetration.py)."""
+
+import numpy as np
+import pytest
+
+import gimpx
+from gimpx.kinematics.fbar import FBAR_J
+from gimpx.solver import Solver
+from gimpx.stencil import build_stencil
+from gimpx.terms.base import StepData
+
+K_BULK = 1e3 / (3.0 * (1.0 - 2.0 * 0.3))  # the bulk modulus of E = 1e3, nu = 0.3
+
+
+def boxed_block(finite: bool) -> Solver:
+    """A unit block of 4 x 4 cells, 2 x 2 points per cell, fixed on its four sides, B-bar
+    (F-bar with ``finite``), cpGIMP, after one (trivial) converged step."""
+    grid = gimpx.BackgroundGrid.box([0.0, 0.0], [1.0, 1.0], [4, 4])
+    points = gimpx.MaterialPoints.seed(grid, 2, 0.0)
+    effects = [gimpx.Dirichlet(a, p, "fixed") for a in (0, 1) for p in (0.0, 1.0)]
+    effects.append(gimpx.BBar())
+    if finite:
+        effects.append(gimpx.FiniteStrain())
+    scene = gimpx.Scene(grid=grid, points=points, material=gimpx.LinearElastic(1e3, 0.3),
+                        effects=effects, scheme="cpgimp")
+    solver = Solver(scene)
+    solver.advance(1.0, 1)
+    return solver
+
+
+def hydrostatic(solver: Solver, pressure: np.ndarray) -> None:
+    """Give the points the stress -p I through their elastic state (small strain: the strain
+    -p / (3 K) I; finite strain: b^e = J^(2/3) I with ln J = -p / K, and det(F_bar) = J)."""
+    p = solver.points
+    if solver.scene.finite_strain:
+        J = np.exp(-pressure / K_BULK)
+        p.be = J[:, None, None] ** (2.0 / 3.0) * np.eye(3)
+        p.state[FBAR_J] = J
+        p.F = np.broadcast_to(np.eye(3), (p.count, 3, 3)).copy()
+    else:
+        p.strain = (-pressure / (3.0 * K_BULK))[:, None, None] * np.eye(3)
+    p.stress = -pressure[:, None, None] * np.eye(3)
+
+
+def bbar_reference(solver: Solver, pressure: np.ndarray) -> float:
+    """|f_free| / |f| of the B-bar force of a hydrostatic stress, by hand: sigma G +
+    tr(sigma)/3 (Gbar - G) = -p Gbar, Gbar the volume mean of G over the points whose
+    stencils start at the same node; free dofs: the 3 x 3 interior nodes."""
+    grid, p = solver.grid, solver.points
+    stencil = build_stencil(grid, p, "cpgimp")
+    start = stencil.lattice[:, 0]
+    gbar = np.empty_like(stencil.gradients)
+    for s in np.unique(start):
+        m = start == s
+        gbar[m] = np.einsum("p,pad->ad", p.volume[m], stencil.gradients[m]) / p.volume[m].sum()
+    f = np.zeros((stencil.node_volume.size, 2))
+    np.add.at(f, stencil.nodes.ravel(),
+              (-(p.volume * pressure)[:, None, None] * gbar).reshape(-1, 2))
+    x = grid.space.tabulate_dof_coordinates()[:, :2]
+    interior = np.all((x > 1e-9) & (x < 1.0 - 1e-9), axis=1)
+    return float(np.linalg.norm(f[interior]) / np.linalg.norm(f))
+
+
+def cross_a_grid_line(solver: Solver) -> int:
+    """Move the point of the bottom row of cell (1, 1) down by a tenth of its domain, so that
+    its domain crosses the grid line y = 0.25 and its stencil starts one node lower (another
+    group); returns its index."""
+    p = solver.points
+    i = int(np.argmin(np.linalg.norm(p.x - [0.3125, 0.3125], axis=1)))
+    p.x = p.x.copy()
+    p.x[i, 1] -= 0.1 * p.half_width[i, 1]
+    return i
+
+
+@pytest.mark.parametrize("finite", [False, True])
+def test_a_uniform_pressure_does_not_notice_the_groups(finite):
+    """-p Gbar summed over a group is -p sum v G: with one pressure everywhere the force is
+    the standard one, in equilibrium at the interior nodes of the undisturbed tiling (the
+    partition of unity), so that no grouping puts it out of balance."""
+    solver = boxed_block(finite)
+    hydrostatic(solver, np.full(solver.points.count, 2.0))
+    assert solver.start_imbalance() < 1e-9
+    assert bbar_reference(solver, np.full(solver.points.count, 2.0)) < 1e-9
+
+
+@pytest.mark.parametrize("finite", [False, True])
+def test_a_point_entering_another_group_carries_the_pressure_jump(finite):
+    """A pressure that differs between the groups (p = 1 + 10 y) is in balance neither before
+    nor after; moving one point into the group below changes the measured imbalance as the
+    by-hand B-bar force -p Gbar does (at small strain exactly; F-bar's force is v sigma G
+    with det(F_bar) the group mean, and the stress follows the mean J of the group), and the
+    B-bar term names the point that changed its group."""
+    solver = boxed_block(finite)
+    pressure = 1.0 + 10.0 * solver.points.x[:, 1]
+    hydrostatic(solver, pressure)
+    before = solver.start_imbalance()
+    if not finite:
+        assert before == pytest.approx(bbar_reference(solver, pressure), rel=1e-9)
+    cross_a_grid_line(solver)
+    after = solver.start_imbalance()
+    if not finite:
+        assert after == pytest.approx(bbar_reference(solver, pressure), rel=1e-9)
+    assert abs(after - before) > 1e-3  # one point of 64 moved by 1/80 of a cell
+    grid, points = solver.grid, solver.points
+    stencil = build_stencil(grid, points, "cpgimp")
+    data = StepData(2, grid, points, stencil, stencil.active_nodes(0.0), solver.material)
+    bbar = next(t for t in solver.terms if isinstance(t, gimpx.BBar))
+    cause = bbar.diagnose(data)
+    assert cause is not None and cause.startswith("1 point(s) entered other stencil groups")
+    assert ("F-bar" in cause) == finite
+
+
+def test_a_converged_state_that_did_not_move_is_in_balance():
+    """Without a move the next step's stencils are the last ones: the converged residual."""
+    solver = boxed_block(False)
+    assert solver.start_imbalance() < 1e-9
