@@ -57,10 +57,11 @@ class SolverSettings:
             mechanism that keeps flowing starts on its way; the prescribed increments are
             lifted by the first solve as before).
         line_search: halvings of a Newton correction (backtracking) when the iterate it
-            leads to inverts points or fails in the material update, or (after the first
-            correction of a step, and without a second field, whose residual the
-            displacement norm does not measure) raises the free residual norm; 0 takes every
-            full Newton correction.
+            leads to inverts points or fails in the material update, or raises the merit:
+            after the first correction of a step the free residual norm, and with a second
+            unknown field (whose residual the displacement norm does not measure), from
+            iteration :data:`gimpx.solver.newton.COUPLED_SEARCH_FROM` on, the largest of the
+            fields' relative residuals; 0 takes every full Newton correction.
         adaptive: sub-step each load step with an increment that adapts: it starts at the
             step's own increment, is halved after a failure (as without adaptivity) and
             grows by ``growth`` after a sub-step that converged within ``easy`` Newton
