@@ -456,7 +456,7 @@ class Solver:
         |r_part|.
 
         A step ends in equilibrium on the stencils of its start; the points then move, and
-        the next step's stencils (the weights and gradients at the new positions, the
+        the next step's stencils (the weights and their derivatives at the new positions, the
         stencil groups of B-bar and F-bar) give the same stresses other nodal forces. This
         is that difference, which the next step's Newton iterations must remove whatever its
         increment (collective; the points and the state are not changed).
