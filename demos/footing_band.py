@@ -22,7 +22,8 @@
 # (`[solver] adaptive`, `max_cuts = 8`, `line_search = 8`) within the output steps.
 #
 # **What is measured.** q / c_u (the footing's reaction over the half-width B/2) against
-# penetration / B; the peak and the residual load (the last output step), the penetration
+# penetration / B; the peak, the smallest load after it and the residual load (the last
+# output step), the penetration
 # reached (a failed step stops the run, and its cause, `gimpx.problems.failure_reason`, is
 # recorded); Newton iterations per sub-step; the Kuhn-Tucker report of every output step
 # (its last sub-step), as maxima per run (largest f / sigma_y at the points that did not flow,
@@ -180,6 +181,8 @@ def summarise(r: dict) -> dict:
         "curve": {"penetration_over_B": pen.tolist(), "q_over_cu": q.tolist()},
         "peak_q_over_cu": float(q[peak]), "peak_at_penetration_over_B": float(pen[peak]),
         "peak_over_prandtl": float(q[peak] / problems.PRANDTL),
+        "min_after_peak_q_over_cu": float(q[peak:].min()),
+        "min_after_peak_at_penetration_over_B": float(pen[peak + int(np.argmin(q[peak:]))]),
         "residual_q_over_cu": float(q[-1]),
         "residual_over_peak": float(q[-1] / q[peak]) if q[peak] > 0 else None,
         "reached_penetration_over_B": float(pen[-1]),
