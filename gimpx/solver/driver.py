@@ -222,6 +222,7 @@ class Solver:
         self._attempt: StepData | None = None  # the data of the last attempted (sub-)step
         #: the adaptive sub-step size (SolverSettings.adaptive), None before the first step
         self._substep: float | None = None
+        self._retry = False  # the attempt follows a failed one (NewtonSystem.retry)
         #: the last converged (sub-)step's grid increment and path increment (predictor)
         self._last_step: tuple[npt.NDArray[np.float64], float] | None = None
         #: reuse the last step's pattern when no point changed its stencil group
@@ -362,6 +363,7 @@ class Solver:
                 remainder = False
             before = self.path
             try:
+                self._retry = failed > 0
                 result = self._load_step(self.path, goal, step)
             except ConvergenceError as exc:
                 if (failed if adaptive else cuts) >= self.settings.max_cuts:
@@ -540,6 +542,7 @@ class Solver:
             data.load_factor_start, data.load_factor = self.load_factor, lam
             self.control.prepare(data, self.points, stencil, path_n, path)
             system = NewtonSystem(data, dofs, target, unit_load)
+            system.retry = self._retry
             if self.settings.predictor == "secant" and self._last_step is not None:
                 du_prev, d_path_prev = self._last_step
                 if d_path_prev != 0.0 and du_prev.shape == (asm.n_nodes, grid.dim):

@@ -163,6 +163,9 @@ class NewtonSystem:
         self.bc_rows = asm.global_dofs[dofs[dofs < asm.n_owned_nodes * dim]]
         #: the first iterate of the step's increment (n_nodes, d), or None (zero)
         self.predictor: npt.NDArray[np.float64] | None = None
+        #: the attempt follows a failed one of the same sub-step: with a coupled field the
+        #: line search then backtracks from the second iteration (:data:`COUPLED_SEARCH_FROM`)
+        self.retry = False
 
 
 def newton(terms, step: StepData, system: NewtonSystem, control, settings,
@@ -231,7 +234,8 @@ def dof_reduction(terms, step: StepData, system: NewtonSystem) -> Reduction | No
 #: with a coupled field the line search starts at this iteration: the field's relative
 #: residual may rise several-fold on the way to quadratic convergence, and backtracking there
 #: slows a Newton that converges; one that has not converged by then (cycling between plastic
-#: sets) backtracks on the merit
+#: sets) backtracks on the merit. An attempt after a failed one (``NewtonSystem.retry``)
+#: backtracks from the second iteration, as without a field
 COUPLED_SEARCH_FROM = 6
 
 
@@ -246,6 +250,7 @@ def _iterate(terms, step, system, control, settings, linear, timer, lam, it, fie
         return asm.owned_norm(values, comm)
 
     halvings = getattr(settings, "line_search", 0)
+    search_from = COUPLED_SEARCH_FROM if fields and not system.retry else 2
     last = None  # the last correction: see damp()
 
     def evaluate():
@@ -273,7 +278,7 @@ def _iterate(terms, step, system, control, settings, linear, timer, lam, it, fie
                     # residual alone says nothing of a coupled system's progress)
                     measure = merit if fields else r_norm
                     worse = (last is not None and halvings
-                             and iteration >= (COUPLED_SEARCH_FROM if fields else 2)
+                             and iteration >= search_from
                              and np.isfinite(r_norm) and measure > last[5])
                     if not (worse or (halvings and not np.isfinite(r_norm))):
                         break
