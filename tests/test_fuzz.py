@@ -321,12 +321,16 @@ def run_case(data: dict, directory=None) -> tuple[str, Exception | None]:
 
 #: the known reasons why a valid scene may not converge: (name, test on the scene and error)
 KNOWN_FAILURES = (
-    # MPM with one point per cell integrates each cell's Q1 stiffness at one point: its
-    # hourglass modes are zero-energy, and a grid that no boundary condition pins makes the
-    # tangent singular (uGIMP and cpGIMP domains couple the cells and do not)
-    ("MPM with one point per cell: hourglass modes, singular tangent",
-     lambda data, exc: data["method"]["scheme"] == "mpm"
-     and data["body"][0]["points_per_cell"] == 1 and "linear solver failed" in str(exc)),
+    # one point per cell integrates each cell's Q1 stiffness at one point: its hourglass
+    # modes are zero-energy, and a grid that no boundary condition pins makes the tangent
+    # singular. This holds for GIMP too: a uGIMP (or undeformed cpGIMP) domain that is the
+    # whole cell, centred in it, reaches only the cell's own nodes, and its weights and
+    # gradients are those of the Q1 functions at the centre (the average of the hat over the
+    # cell is its value at the centre). Whether the factorisation then reports the singular
+    # pivot depends on round-off (one machine's MUMPS factorises these scenes, another's not)
+    ("one point per cell: hourglass modes, singular tangent",
+     lambda data, exc: data["body"][0]["points_per_cell"] == 1
+     and "linear solver failed" in str(exc)),
     # a scene's own Newton cap below 10 iterations on a von Mises body
     ("a Newton cap below 10 iterations on a plastic body",
      lambda data, exc: data["material"]["type"] == "von_mises"

@@ -58,7 +58,12 @@ class BBar(Term):
 
     def commit(self, step: StepData, it) -> None:
         """Keep each point's stencil group of the converged step (its first stencil node),
-        by point id, for :meth:`diagnose`."""
+        by point id, for :meth:`diagnose`.
+
+        Args:
+            step: the step's data.
+            it: the converged iterate (not used).
+        """
         order = np.argsort(step.points.ids)
         self._groups = (step.points.ids[order], step.stencil.lattice[order, 0])
 

@@ -454,8 +454,8 @@ class Solver:
     def start_imbalance(self) -> float | None:
         """How far the last converged state is from equilibrium on the stencils the points
         have now: the free residual norm at zero increment and the current load factor,
-        relative to the force scale of the residual (as Newton's test), |r_free| / max
-        |r_part|.
+        relative to the force scale of the residual (as Newton's test),
+        ``norm(r_free) / max(norm(r_part))``.
 
         A step ends in equilibrium on the stencils of its start; the points then move, and
         the next step's stencils (the weights and their derivatives at the new positions, the
