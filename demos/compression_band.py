@@ -25,11 +25,13 @@
 # (`gimpx.problems.band_by_area`), also for the last output step's increment; the Newton
 # iterations of every sub-step and the observed order of the last iterations of the
 # sub-steps past the peak, on passes where no point changed its status (flowed, floored,
-# at the residual strength) and above the round-off floor:
-# a fixed plastic set; the Kuhn-Tucker report of every step. On four grids (8, 12, 16 and
-# 20 cells across the width) the band width and the force at 5, 10 and 20 % are fitted by
-# q(h) = q_0 + C h^p (three parameters, four grids: one degree of freedom left, whose residual
-# is reported), for the gradient model; the local model's band width follows h.
+# at the residual strength: a fixed plastic set) and whose merits stay 100 times above the
+# run's round-off floor (the median merit at which its sub-steps converged); every pass's
+# merits and status changes are stored; the Kuhn-Tucker report of every step. On four grids
+# (8, 12, 16 and 20 cells across the width) the band width and the force at 5, 10 and 20 %
+# are fitted by q(h) = q_0 + C h^p (three parameters, four grids: one degree of freedom
+# left, whose residual is reported), for the gradient model; the local model's band width
+# follows h.
 #
 # Run: `python demos/compression_band.py` (all grids; `--grids 8 12` for some, `--merge` to
 # join runs made in separate processes; the result is `results/compression_band/`, stored as
@@ -83,27 +85,61 @@ def block(cells: int, gradient: bool, total: float = TOTAL, steps: int = STEPS,
     return problem
 
 
-def observed_order(residuals: list[float], changes: list[int] | None = None,
-                   balances: list[float] | None = None) -> float:
-    """The order p of the last three consecutive iterations of a sub-step whose merit is
-    above 1e-11, clear of the round-off floor (about 5e-13 here) (r_c = C r_b^p from r_a,
-    r_b, r_c): the merit is the displacement residual,
-    or with the gradient model the larger of it and the micro-force balance; with
-    ``changes`` (the points whose flowed or floored status changed at each iteration) only
-    a pass with a fixed plastic set counts (no change at the last two of the three). NaN if
-    there is no such triple."""
-    merit = list(residuals)
-    if balances is not None and len(balances) == len(merit):
-        merit = [max(a, b) for a, b in zip(merit, balances, strict=True)]
-    big = [k for k in range(1, len(merit)) if merit[k] > 1e-11]
+#: a triple of merits counts for the observed order when all three exceed this factor times
+#: the run's round-off floor (the median merit at which its sub-steps past the peak converged)
+CLEAR_OF_FLOOR = 100.0
+
+
+def merits(residuals: list[float], balances: list[float] | None = None) -> list[float]:
+    """The merit of each Newton iteration of a sub-step: the displacement residual, or with
+    the gradient model the larger of it and the micro-force balance (relative)."""
+    if balances is not None and len(balances) == len(residuals):
+        return [max(a, b) for a, b in zip(residuals, balances, strict=True)]
+    return list(residuals)
+
+
+def observed_order(merit: list[float], changes: list[int] | None, floor: float) -> float:
+    """The order p of a sub-step's last three consecutive Newton iterations whose merits
+    all exceed :data:`CLEAR_OF_FLOOR` x ``floor`` (r_c = C r_b^p from r_a > r_b > r_c:
+    p = log(r_c / r_b) / log(r_b / r_a)), on a pass with a fixed plastic set: no point
+    changed its status (flowed, floored, at the residual strength) at the iterations b and
+    c (``changes``, one count per iteration). NaN if there is no such triple.
+
+    Args:
+        merit: the merits of the iterations 0..n (:func:`merits`).
+        changes: the status changes per iteration, or None (not recorded: not counted).
+        floor: the round-off floor of the run's merits.
+
+    Returns:
+        p, or NaN.
+    """
+    if changes is None or len(changes) != len(merit):
+        return float("nan")
+    big = [k for k in range(1, len(merit)) if merit[k] > CLEAR_OF_FLOOR * floor]
     if len(big) < 3:
         return float("nan")
     a, b, c = big[-3:]
     if b != a + 1 or c != b + 1 or not merit[a] > merit[b] > merit[c]:
         return float("nan")
-    if changes is not None and (len(changes) != len(merit) or changes[b] or changes[c]):
+    if changes[b] or changes[c]:
         return float("nan")
     return float(np.log(merit[c] / merit[b]) / np.log(merit[b] / merit[a]))
+
+
+def newton_orders(passes: list[dict]) -> tuple[float | None, list[float]]:
+    """The round-off floor of a run (the median of the last merits of its passes) and the
+    observed order of each pass (:func:`observed_order`; NaN where none).
+
+    Args:
+        passes: ``{"merit", "changes"}`` per sub-step.
+
+    Returns:
+        (floor or None without passes, orders).
+    """
+    if not passes:
+        return None, []
+    floor = float(np.median([p["merit"][-1] for p in passes]))
+    return floor, [observed_order(p["merit"], p["changes"], floor) for p in passes]
 
 
 def run(cells: int, gradient: bool, total: float = TOTAL, steps: int = STEPS,
@@ -115,7 +151,7 @@ def run(cells: int, gradient: bool, total: float = TOTAL, steps: int = STEPS,
     solver = Solver(scene)
     total_u = float(max(problem.parameters["displacements"]))
     rows: dict = {"cells": cells, "gradient": gradient, "u": [0.0], "force": [0.0],
-                  "substeps": [], "orders": [], "kuhn_tucker": [], "failure": None,
+                  "substeps": [], "passes": [], "kuhn_tucker": [], "failure": None,
                   "kept": []}
     t0 = time.perf_counter()
     peak = 0.0
@@ -135,9 +171,10 @@ def run(cells: int, gradient: bool, total: float = TOTAL, steps: int = STEPS,
             for n, newton in zip(record.substeps, passes, strict=True):
                 if past:
                     rows["substeps"].append(n)
-                    rows["orders"].append(observed_order(
-                        record.residuals[start:start + n + 1], newton.get("set_changes"),
-                        newton.get("balances")))
+                    merit = merits(record.residuals[start:start + n + 1],
+                                   newton.get("balances"))
+                    rows["passes"].append({"merit": [float(f"{m:.3e}") for m in merit],
+                                           "changes": newton.get("set_changes")})
                 start += n + 1
             rows["kuhn_tucker"].append(record.terms.get("gradient_plasticity"))
             kappa_now = solver.points.state["eq_plastic_strain"]
@@ -154,6 +191,8 @@ def run(cells: int, gradient: bool, total: float = TOTAL, steps: int = STEPS,
     kappa = points.state["eq_plastic_strain"]
     active = rows.pop("active", np.zeros_like(kappa))
     rows["band"] = problems.band_by_area(points.x0, points.volume0, kappa)
+    rows["band_at"] = {f"{u:g}": problems.band_by_area(
+        kept.x0, kept.volume0, kept.state["eq_plastic_strain"]) for u, kept in rows["kept"]}
     rows["active_band"] = problems.band_by_area(points.x0, points.volume0, active)
     rows["band_current"] = problems.band_by_area(points.x, points.volume, kappa)
     rows["kappa_max"] = float(kappa.max())
@@ -190,18 +229,21 @@ def summarise(runs: list[dict]) -> dict:
     out: dict = {"grids": {}}
     for r in runs:
         key = f"{'gradient' if r['gradient'] else 'local'}_{r['cells']}"
-        orders = [o for o in r["orders"] if np.isfinite(o)]
+        floor, orders = newton_orders(r["passes"])
+        orders = [o for o in orders if np.isfinite(o)]
         kt = [k for k in r["kuhn_tucker"] if k]
         out["grids"][key] = {
             "cells": r["cells"], "gradient": r["gradient"], "u": r["u"], "force": r["force"],
             "reached_u": r["u"][-1], "failure": r["failure"], "time_s": r["time_s"],
-            "band": r["band"], "active_band": r["active_band"],
+            "band": r["band"], "band_at": r["band_at"], "active_band": r["active_band"],
             "band_current": r["band_current"], "kappa_max": r["kappa_max"],
             "median_iterations_past_peak": (float(np.median(r["substeps"]))
                                             if r["substeps"] else None),
             "substeps_past_peak": len(r["substeps"]),
             "median_observed_order": float(np.median(orders)) if orders else None,
             "order_sub_steps": len(orders),
+            "round_off_floor": floor,
+            "passes_past_peak": r["passes"],
             "max_floored_points": max((k.get("floored_points", 0) for k in kt), default=None),
             "force_at": {f"{u:g}": force_at(r, u) for u in FIT_AT},
             "max_yield_elastic": max((k["max_yield_elastic"] for k in kt), default=None),
@@ -219,7 +261,9 @@ def fits(grids: dict) -> dict:
         grids: the per-grid summaries of :func:`summarise` (name -> record).
 
     Returns:
-        ``fit_band_width``, ``fit_active_band_width``, ``fit_force``, or nothing.
+        ``fit_band_width``, ``fit_active_band_width``, ``fit_force`` and
+        ``fit_band_width_at`` (the band width at the top displacements of
+        :data:`FIT_AT`), or nothing.
     """
     grad = sorted((g for g in grids.values() if g["gradient"]
                    and g["reached_u"] >= TOTAL - 1e-9), key=lambda g: g["cells"])
@@ -230,7 +274,10 @@ def fits(grids: dict) -> dict:
             "fit_active_band_width": fit(h, np.array([g["active_band"]["width"]
                                                       for g in grad])),
             "fit_force": {f"{u:g}": fit(h, np.array([g["force_at"][f"{u:g}"] for g in grad]))
-                          for u in FIT_AT}}
+                          for u in FIT_AT},
+            "fit_band_width_at": {
+                f"{u:g}": fit(h, np.array([g["band_at"][f"{u:g}"]["width"] for g in grad]))
+                for u in FIT_AT if all(f"{u:g}" in g.get("band_at", {}) for g in grad)}}
 
 
 def curve(runs: list[dict], path: Path) -> None:

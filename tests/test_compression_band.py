@@ -62,3 +62,26 @@ def test_band_by_area_measures_a_straight_band():
     assert band["width"] == pytest.approx(0.2, rel=0.03)
     chord = 1.0 / np.sin(angle)  # from y = 0 to y = 1 through the centre
     assert band["length"] == pytest.approx(chord, rel=0.03)
+
+
+def test_the_observed_order_skips_the_round_off_floor_and_set_changes():
+    """demos/compression_band.py's Newton order: on the merits 1e-1, 1e-2, 1e-4, 1e-8,
+    1e-12 (order 2) with a floor of 1e-12 the last triple clear of 100 x the floor is
+    (1e-2, 1e-4, 1e-8): p = 2; a point changing its status at the last of them voids the
+    pass; a pass converging at the floor (1e-8 then 2e-12) does not count its last merit;
+    the run's floor is the median of the passes' last merits."""
+    from demos import compression_band as demo
+
+    merit = [1.0, 1e-1, 1e-2, 1e-4, 1e-8, 1e-12]
+    assert demo.observed_order(merit, [0] * 6, 1e-12) == pytest.approx(2.0)
+    assert np.isnan(demo.observed_order(merit, [0, 5, 3, 0, 1, 0], 1e-12))
+    assert np.isnan(demo.observed_order(merit, None, 1e-12))
+    floored = [1.0, 1e-2, 1e-4, 1e-8, 2e-12]
+    assert demo.observed_order(floored, [0] * 5, 2e-12) == pytest.approx(2.0)
+    assert np.isnan(demo.observed_order([1.0, 1e-9, 1e-10, 2e-12], [0] * 4, 2e-12))
+    floor, orders = demo.newton_orders([{"merit": merit, "changes": [0] * 6},
+                                        {"merit": floored, "changes": [0] * 5},
+                                        {"merit": [1.0, 3e-12], "changes": [0, 0]}])
+    assert floor == pytest.approx(2e-12)
+    assert orders[0] == pytest.approx(2.0) and orders[1] == pytest.approx(2.0)
+    assert np.isnan(orders[2])
