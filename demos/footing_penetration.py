@@ -24,8 +24,11 @@
 # 25-30 % out of balance before any increment (`gimpx.Solver.start_imbalance`): no cut of the
 # step removes it, and full Newton steps from there diverge through the nodes of the row
 # above the footing, which keep a sliver of support (a singular LU pivot at small strain, an
-# inverted point at finite strain). With the solver's line search (`--line-search 4`)
-# Newton restores equilibrium from such states, and the footing goes on.
+# inverted point at finite strain). The solver's line search (`--line-search 4`) does not
+# carry it past: with F-bar at h = B/6 and B/8 the rough and smooth runs stop between 0.11
+# and 0.12 B (Newton stalls near a relative residual of 1, or points invert), stored in
+# `docs/results/footing_penetration_fbar.json`. Averages that do not jump when a point
+# crosses a grid line are needed to go on.
 #
 # Run: `python demos/footing_penetration.py` (B-bar, small strain, h = B/8, 250 steps,
 # `docs/results/footing_penetration.json`); `python demos/footing_penetration.py

@@ -275,6 +275,20 @@ BAND_ROWS = [
     ("run time (2 shared cores, loaded)", lambda e: f"{e['time_s']:.0f} s"),
 ]
 
+def penetration(stored: str, run: str) -> dict:
+    """One run of demos/footing_penetration.py's stored results (``footing_penetration``:
+    B-bar, ``footing_penetration_fbar``: F-bar at finite strain)."""
+    data = demo(stored)
+    return (data.get("cases") or data["runs"])[run]
+
+
+def fbar_stops() -> str:
+    """The range of penetrations / B at which the F-bar runs stop."""
+    reached = [r["reached_penetration_over_B"] for r in demo("footing_penetration_fbar")
+               ["runs"].values()]
+    return f"stop between {min(reached):.2f} and {max(reached):.2f} B"
+
+
 def flow() -> dict:
     return demo("cut_flow")
 
@@ -483,6 +497,21 @@ CLAIMS = [
     ("docs/theory.md", lambda: "curve error "
      + " / ".join(fixed(100 * v) for v in bar("gradient", "curve_error_over_sigma_y_weak"))
      + " % of sigma_y_weak"),
+    # the footing of particles (B-bar, then F-bar at finite strain)
+    ("docs/demos.md", lambda: "reaches "
+     f"{penetration('footing_penetration', 'rough')['reached_penetration_over_B']:.3f} B with q "
+     f"between {penetration('footing_penetration', 'rough')['q_over_cu_min']:.2f} and "
+     f"{penetration('footing_penetration', 'rough')['q_over_cu_max']:.2f} c_u"),
+    ("docs/demos.md", lambda: "the smooth one "
+     f"{penetration('footing_penetration', 'smooth')['reached_penetration_over_B']:.3f} B, "
+     f"with q rising to {penetration('footing_penetration', 'smooth')['q_over_cu_max']:.2f}"),
+    ("docs/demos.md", lambda: "(rough "
+     f"{penetration('footing_penetration_fbar', 'rough_4')['q_over_cu_first_step']:.2f} "
+     f"against {penetration('footing_penetration', 'rough')['q_over_cu_first_step']:.2f} c_u, "
+     f"smooth {penetration('footing_penetration_fbar', 'smooth_4')['q_over_cu_first_step']:.2f}"
+     f" against {penetration('footing_penetration', 'smooth')['q_over_cu_first_step']:.2f} at "
+     "h = B/8)"),
+    ("docs/demos.md", lambda: "but all four runs " + fbar_stops()),
     # the shear band
     *[("docs/gradient_plasticity.md", lambda label=label, cell=cell: band_row(label, cell))
       for label, cell in BAND_ROWS],
