@@ -27,11 +27,12 @@
 # sub-steps past the peak, on passes where no point changed its status (flowed, floored,
 # at the residual strength: a fixed plastic set) and whose merits stay 100 times above the
 # run's round-off floor (the median merit at which its sub-steps converged); every pass's
-# merits and status changes are stored; the Kuhn-Tucker report of every step. On four grids
-# (8, 12, 16 and 20 cells across the width) the band width and the force at 5, 10 and 20 %
-# are fitted by q(h) = q_0 + C h^p (three parameters, four grids: one degree of freedom
-# left, whose residual is reported), for the gradient model; the local model's band width
-# follows h.
+# merits and status changes are stored (the order is also given over every pass, a status
+# change at its last iterations allowed); the Kuhn-Tucker report of every step. On four
+# grids (8, 12, 16 and 20 cells across the width) the force at 5, 10 and 20 % and the band
+# width at the first output steps at or past them (5.07, 10.05 and 20 %) are fitted by
+# q(h) = q_0 + C h^p (three parameters, four grids: one degree of freedom left, whose
+# residual is reported), for the gradient model; the local model's band width follows h.
 #
 # Run: `python demos/compression_band.py` (all grids; `--grids 8 12` for some, `--merge` to
 # join runs made in separate processes; the result is `results/compression_band/`, stored as
@@ -126,12 +127,15 @@ def observed_order(merit: list[float], changes: list[int] | None, floor: float) 
     return float(np.log(merit[c] / merit[b]) / np.log(merit[b] / merit[a]))
 
 
-def newton_orders(passes: list[dict]) -> tuple[float | None, list[float]]:
+def newton_orders(passes: list[dict], fixed_set: bool = True
+                  ) -> tuple[float | None, list[float]]:
     """The round-off floor of a run (the median of the last merits of its passes) and the
     observed order of each pass (:func:`observed_order`; NaN where none).
 
     Args:
         passes: ``{"merit", "changes"}`` per sub-step.
+        fixed_set: count only passes with a fixed plastic set at the triple; False: every
+            pass (a status change at its last iterations allowed).
 
     Returns:
         (floor or None without passes, orders).
@@ -139,13 +143,14 @@ def newton_orders(passes: list[dict]) -> tuple[float | None, list[float]]:
     if not passes:
         return None, []
     floor = float(np.median([p["merit"][-1] for p in passes]))
-    return floor, [observed_order(p["merit"], p["changes"], floor) for p in passes]
+    return floor, [observed_order(p["merit"], p["changes"] if fixed_set
+                                  else [0] * len(p["merit"]), floor) for p in passes]
 
 
 def run(cells: int, gradient: bool, total: float = TOTAL, steps: int = STEPS,
         stages: tuple[float, ...] = (0.1, 0.2, 0.4), width: float = WIDTH) -> dict:
     """Run one grid and model; returns the curve, the band, the Newton record and the
-    points at ``stages`` (top displacements)."""
+    points at the first output step at or past each of ``stages`` (top displacements)."""
     problem = block(cells, gradient, total, steps, width)
     scene = problem.scene
     solver = Solver(scene)
@@ -155,6 +160,7 @@ def run(cells: int, gradient: bool, total: float = TOTAL, steps: int = STEPS,
                   "kept": []}
     t0 = time.perf_counter()
     peak = 0.0
+    waiting = sorted(stages)
     kappa_before = solver.points.state["eq_plastic_strain"].copy()
     try:
         for k, factor in enumerate(scene.loading.factors(), start=1):
@@ -180,8 +186,8 @@ def run(cells: int, gradient: bool, total: float = TOTAL, steps: int = STEPS,
             kappa_now = solver.points.state["eq_plastic_strain"]
             rows["active"] = kappa_now - kappa_before  # the last output step's increment
             kappa_before = kappa_now.copy()
-            if any(abs(u - s) < 1e-9 for s in stages):
-                rows["kept"].append((u, solver.points.copy()))
+            while waiting and u >= waiting[0] - 1e-9:  # the first output step at a stage
+                rows["kept"].append((waiting.pop(0), u, solver.points.copy()))
             print(f"  {cells} cells {'gradient' if gradient else 'local'}: u = {u:.3f}, "
                   f"F = {force:.4f}, sub-steps {record.substeps}", flush=True)
     except ConvergenceError as exc:
@@ -191,8 +197,9 @@ def run(cells: int, gradient: bool, total: float = TOTAL, steps: int = STEPS,
     kappa = points.state["eq_plastic_strain"]
     active = rows.pop("active", np.zeros_like(kappa))
     rows["band"] = problems.band_by_area(points.x0, points.volume0, kappa)
-    rows["band_at"] = {f"{u:g}": problems.band_by_area(
-        kept.x0, kept.volume0, kept.state["eq_plastic_strain"]) for u, kept in rows["kept"]}
+    rows["band_at"] = {f"{stage:g}": {"u": u, **problems.band_by_area(
+        kept.x0, kept.volume0, kept.state["eq_plastic_strain"])}
+        for stage, u, kept in rows["kept"]}
     rows["active_band"] = problems.band_by_area(points.x0, points.volume0, active)
     rows["band_current"] = problems.band_by_area(points.x, points.volume, kappa)
     rows["kappa_max"] = float(kappa.max())
@@ -231,6 +238,7 @@ def summarise(runs: list[dict]) -> dict:
         key = f"{'gradient' if r['gradient'] else 'local'}_{r['cells']}"
         floor, orders = newton_orders(r["passes"])
         orders = [o for o in orders if np.isfinite(o)]
+        every = [o for o in newton_orders(r["passes"], fixed_set=False)[1] if np.isfinite(o)]
         kt = [k for k in r["kuhn_tucker"] if k]
         out["grids"][key] = {
             "cells": r["cells"], "gradient": r["gradient"], "u": r["u"], "force": r["force"],
@@ -242,6 +250,10 @@ def summarise(runs: list[dict]) -> dict:
             "substeps_past_peak": len(r["substeps"]),
             "median_observed_order": float(np.median(orders)) if orders else None,
             "order_sub_steps": len(orders),
+            "min_observed_order": float(min(orders)) if orders else None,
+            "median_observed_order_every_pass": float(np.median(every)) if every else None,
+            "min_observed_order_every_pass": float(min(every)) if every else None,
+            "order_every_pass_sub_steps": len(every),
             "round_off_floor": floor,
             "passes_past_peak": r["passes"],
             "max_floored_points": max((k.get("floored_points", 0) for k in kt), default=None),
@@ -299,7 +311,7 @@ def pictures(run_: dict, out: Path) -> list[str]:
     from gimpx.plot import plot_points
 
     names = []
-    for u, points in run_["kept"]:
+    for _, u, points in run_["kept"]:
         name = (f"compression_band_{'gradient' if run_['gradient'] else 'local'}_"
                 f"{run_['cells']}_{int(round(50 * u)):02d}.png")
         plotter = plot_points(points, field="eq_plastic_strain", screenshot=out / name,
