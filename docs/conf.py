@@ -49,6 +49,7 @@ DOCS_RUNS: dict[str, dict] = {
     "shear_band": {"kwargs": {"grids": (20,)}, "note": "one grid (20 x 40 cells) instead of four"},
     "strip_footing": {"kwargs": {"grids": (2, 4), "locking_grids": (2,)},
                       "note": "the two coarser grids"},
+    "footing_band": {"kwargs": {"grids": (8,)}, "note": "one grid (h = B/8) instead of three"},
 }
 
 

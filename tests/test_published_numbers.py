@@ -289,6 +289,62 @@ def fbar_stops() -> str:
     return f"stop between {min(reached):.2f} and {max(reached):.2f} B"
 
 
+PUNCH_GRIDS = ["B_over_h_8", "B_over_h_12", "B_over_h_16"]
+
+
+def punch(grid: str) -> dict:
+    """One grid of demos/footing_band.py's stored run, with its perfectly plastic reference
+    (``reference``) and the gradient model's w / h (``w_over_h``)."""
+    data = demo("footing_band")
+    entry = dict(data["grids"][grid])
+    entry["reference"] = data["perfectly_plastic"][grid]
+    entry["w_over_h"] = data["gradient_width_over_B"] * entry["cells_per_B"]
+    return entry
+
+
+PUNCH_ROWS = [
+    ("points", lambda e: f"{e['points']}"),
+    ("w / h", lambda e: f"{e['w_over_h']:.1f}"),
+    ("peak q / c_u (at penetration / B)", lambda e: f"{e['peak_q_over_cu']:.2f} "
+     f"({e['peak_at_penetration_over_B']:g})"),
+    ("peak / (2 + pi)", lambda e: f"{e['peak_over_prandtl']:.3f}"),
+    ("perfectly plastic soil, same grid: q / c_u at the peak's penetration",
+     lambda e: f"{e['perfectly_plastic_at_peak_q_over_cu']:.2f}"),
+    ("its q at 0.02 B / (2 + pi) c_u (locking, a lower bound)",
+     lambda e: f"{e['reference']['locking_factor']:.3f}"),
+    ("smallest q / c_u after the peak (at penetration / B)",
+     lambda e: f"{e['min_after_peak_q_over_cu']:.2f} "
+     f"({e['min_after_peak_at_penetration_over_B']:g})"),
+    ("q / c_u at the end (penetration / B reached)", lambda e: f"{e['residual_q_over_cu']:.2f} "
+     f"({e['reached_penetration_over_B']:g})"),
+    ("highest point at the end / B (the surface started at 0)",
+     lambda e: f"{e['heave_over_B']:.3f}"),
+    ("largest kappa at the end", lambda e: f"{e['kappa_max']:.2f}"),
+    ("sub-steps; Newton iterations per sub-step, median (most)",
+     lambda e: f"{e['substeps']}; {e['median_newton_iterations_per_substep']:g} "
+     f"({e['max_newton_iterations_per_substep']})"),
+    ("Kuhn-Tucker: largest f / sigma_y, not flowed", lambda e: sci(e["max_yield_elastic"])),
+    ("largest abs(f) / sigma_y, flowed", lambda e: sci(e["max_consistency"])),
+    ("smallest Delta kappa", lambda e: sci(e["min_increment"])),
+    ("micro-force balance (relative), largest", lambda e: sci(e["max_balance"])),
+    ("floored points, most in a step", lambda e: f"{e['floored_points']}"),
+    ("run time, softening (perfectly plastic to 0.02 B)",
+     lambda e: f"{e['time_s']:.0f} s ({e['reference']['time_s']:.0f} s)"),
+]
+
+
+def punch_range(key: str, reference: bool = False) -> str:
+    """'lo-hi' of a number over the footing_band grids (of the perfectly plastic reference
+    with ``reference``)."""
+    values = [(punch(g)["reference"] if reference else punch(g))[key] for g in PUNCH_GRIDS]
+    return f"{min(values):.2f}-{max(values):.2f}"
+
+
+def punch_row(label: str, cell) -> str:
+    """A row of docs/gradient_plasticity.md 9's table: ``cell(entry)`` per grid."""
+    return f"| {label} | " + " | ".join(cell(punch(g)) for g in PUNCH_GRIDS) + " |"
+
+
 def flow() -> dict:
     return demo("cut_flow")
 
@@ -515,6 +571,16 @@ CLAIMS = [
     # the shear band
     *[("docs/gradient_plasticity.md", lambda label=label, cell=cell: band_row(label, cell))
       for label, cell in BAND_ROWS],
+    # the footing punched into a softening clay
+    *[("docs/gradient_plasticity.md", lambda label=label, cell=cell: punch_row(label, cell))
+      for label, cell in PUNCH_ROWS],
+    ("docs/gradient_plasticity.md", lambda: "falls to " + punch_range("residual_over_peak")
+     + " of the peak"),
+    ("docs/demos.md", lambda: "ends at " + punch_range("residual_over_peak") + " of its peak"),
+    ("docs/gradient_plasticity.md", lambda: "(their locking, "
+     + punch_range("locking_factor", reference=True) + " (2 + pi) c_u there"),
+    ("docs/gradient_plasticity.md", lambda: "(" + " and ".join(
+        f"{punch(g)['residual_q_over_cu']:.2f}" for g in PUNCH_GRIDS[1:]) + " c_u)"),
     ("docs/gradient_plasticity.md", lambda: "its 2 x FWHM is "
      f"{demo('shear_band')['width_half_exact']:.3f} (section 2)"),
     ("docs/demos.md", lambda: "the gradient band (2 x FWHM normal to it) is "
