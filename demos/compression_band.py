@@ -325,7 +325,8 @@ def pictures(run_: dict, out: Path) -> list[str]:
 def merge(parts: list[Path], out: str | Path = "results/compression_band") -> dict:
     """The result of several partial runs of this demo (their ``compression_band.json`` or
     ``compression_band_partial.json``), with the fits over all their gradient grids: the
-    grids can run in separate processes."""
+    grids can run in separate processes; the curves of all of them are drawn
+    (``compression_band_curve.png``)."""
     out = problems.prepare(out)
     started = problems.provenance()
     grids: dict = {}
@@ -343,6 +344,7 @@ def merge(parts: list[Path], out: str | Path = "results/compression_band") -> di
     result = {"demo": "compression_band", "total_displacement": TOTAL, "width": widths.pop(),
               "hardening": HARDENING, "residual_yield": RESIDUAL, "grids": grids,
               "merged_from": [str(p) for p in parts], **fits(grids)}
+    curve(list(grids.values()), out / "compression_band_curve.png")
     problems.write_result(out, result, started)
     (out / "compression_band.json").write_text(json.dumps(result, indent=1))
     return result
