@@ -289,6 +289,50 @@ def fbar_stops() -> str:
     return f"stop between {min(reached):.2f} and {max(reached):.2f} B"
 
 
+CBAND_GRIDS = ["gradient_8", "gradient_12", "gradient_16", "gradient_20", "local_8",
+               "local_12", "local_16"]
+
+
+def cband(grid: str) -> dict:
+    """One grid of demos/compression_band.py's stored (merged) run."""
+    return demo("compression_band")["grids"][grid]
+
+
+def opt(value, fmt: str) -> str:
+    """``value`` formatted, or '-' for None (the local model has no Kuhn-Tucker report)."""
+    return "-" if value is None else format(value, fmt)
+
+
+CBAND_ROWS = [
+    ("reached (axial strain)", lambda e: f"{50 * e['reached_u']:.0f} %"),
+    ("platen force at 5 / 10 / 20 %", lambda e: " / ".join(
+        f"{e['force_at'][u]:.3f}" for u in ("0.1", "0.2", "0.4"))),
+    ("band width at 5 / 10 / 20 %", lambda e: " / ".join(
+        f"{e['band_at'][u]['width']:.3f}" for u in ("0.1", "0.2", "0.4"))),
+    ("band angle at 5 / 20 % (degrees)", lambda e: " / ".join(
+        f"{e['band_at'][u]['angle']:.0f}" for u in ("0.1", "0.4"))),
+    ("largest kappa at 20 %", lambda e: f"{e['kappa_max']:.2f}"),
+    ("sub-steps past the peak; Newton iterations, median",
+     lambda e: f"{e['substeps_past_peak']}; {e['median_iterations_past_peak']:g}"),
+    ("Newton order, fixed plastic set: median (least; passes)",
+     lambda e: "-" if e["median_observed_order"] is None else
+     f"{e['median_observed_order']:.2f} ({e['min_observed_order']:.2f}; {e['order_sub_steps']})"),
+    ("Newton order, every pass: median (least; passes)",
+     lambda e: f"{e['median_observed_order_every_pass']:.2f} "
+     f"({e['min_observed_order_every_pass']:.2f}; {e['order_every_pass_sub_steps']})"),
+    ("round-off floor of the merit", lambda e: sci(e["round_off_floor"])),
+    ("Kuhn-Tucker: largest f / sigma_y, not flowed", lambda e: opt(e["max_yield_elastic"], ".1e")),
+    ("largest abs(f) / sigma_y, flowed", lambda e: opt(e["max_consistency"], ".1e")),
+    ("floored points, most in a step", lambda e: opt(e["max_floored_points"], ".0f")),
+    ("run time (2 shared cores, loaded)", lambda e: f"{e['time_s']:.0f} s"),
+]
+
+
+def cband_row(label: str, cell) -> str:
+    """A row of docs/gradient_plasticity.md 7's table: ``cell(entry)`` per grid."""
+    return f"| {label} | " + " | ".join(cell(cband(g)) for g in CBAND_GRIDS) + " |"
+
+
 PUNCH_GRIDS = ["B_over_h_8", "B_over_h_12", "B_over_h_16"]
 
 
@@ -571,6 +615,40 @@ CLAIMS = [
     # the shear band
     *[("docs/gradient_plasticity.md", lambda label=label, cell=cell: band_row(label, cell))
       for label, cell in BAND_ROWS],
+    # plane-strain compression to 20 % (section 7)
+    *[("docs/gradient_plasticity.md", lambda label=label, cell=cell: cband_row(label, cell))
+      for label, cell in CBAND_ROWS],
+    ("docs/gradient_plasticity.md", lambda: "its width at 5 % (" + ", ".join(
+        f"{cband(g)['band_at']['0.1']['width']:.2f}" for g in CBAND_GRIDS[1:4])
+     + " on 12, 16, 20 cells) and the force at 20 % (" + ", ".join(
+        f"{cband(g)['force_at']['0.4']:.3f}" for g in CBAND_GRIDS[1:4]) + ")"),
+    ("docs/gradient_plasticity.md", lambda: "(up to "
+     f"{cband('gradient_20')['max_floored_points']:.0f} points on 20 cells)"),
+    ("docs/gradient_plasticity.md", lambda: "spreads with the deformation ("
+     f"{cband('gradient_16')['band_at']['0.1']['width']:.2f} to "
+     f"{cband('gradient_16')['band_at']['0.4']['width']:.2f} between 5 and 20 % on 16 cells)"),
+    ("docs/gradient_plasticity.md", lambda: "narrows with the grid (" + ", ".join(
+        f"{cband(g)['band_at']['0.1']['width']:.3f}" for g in CBAND_GRIDS[4:])
+     + " at 5 %), as expected without a length scale, while its force hardly changes ("
+     + ", ".join(f"{cband(g)['force_at']['0.4']:.3f}" for g in CBAND_GRIDS[4:]) + " at 20 %)"),
+    ("docs/gradient_plasticity.md", lambda: "the order is " + "-".join(
+        f"{v:.1f}" for v in (min(cband(g)["median_observed_order"] for g in CBAND_GRIDS[:4]),
+                             max(cband(g)["median_observed_order"] for g in CBAND_GRIDS[:4])))
+     + " (median per grid), but such passes are few (" + "-".join(
+        str(v) for v in (min(cband(g)["order_sub_steps"] for g in CBAND_GRIDS[:4]),
+                         max(cband(g)["order_sub_steps"] for g in CBAND_GRIDS[:4])))
+     + " of " + "-".join(
+        str(v) for v in (min(cband(g)["substeps_past_peak"] for g in CBAND_GRIDS[:4]),
+                         max(cband(g)["substeps_past_peak"] for g in CBAND_GRIDS[:4])))
+     + " per grid)"),
+    ("docs/gradient_plasticity.md", lambda: "the least per grid, " + "-".join(
+        f"{v:.1f}" for v in (
+            min(cband(g)["min_observed_order_every_pass"] for g in CBAND_GRIDS[:4]),
+            max(cband(g)["min_observed_order_every_pass"] for g in CBAND_GRIDS[:4])))),
+    ("docs/gradient_plasticity.md", lambda: "Over every pass the median order is " + "-".join(
+        f"{v:.1f}" for v in (
+            min(cband(g)["median_observed_order_every_pass"] for g in CBAND_GRIDS[:4]),
+            max(cband(g)["median_observed_order_every_pass"] for g in CBAND_GRIDS[:4])))),
     # the footing punched into a softening clay
     *[("docs/gradient_plasticity.md", lambda label=label, cell=cell: punch_row(label, cell))
       for label, cell in PUNCH_ROWS],
@@ -630,12 +708,6 @@ CLAIMS = [
     ("docs/empty_cells.md", lambda: "stops ({:.2f} H, \"".format(load(
         "benchmarks/results/empty_cells.json")["flow_profile_threshold0.2"][
         "settlement_reached"])),
-    ("docs/gradient_plasticity.md", lambda: "the local model's band on 8 cells is "
-     f"{demo('compression_band')['grids']['local_8']['band']['width']:.3f} wide at "
-     f"{demo('compression_band')['grids']['local_8']['band']['angle']:.0f} degrees"),
-    ("docs/gradient_plasticity.md", lambda: "The runs on 10 and 12 cells stop at "
-     f"{50 * demo('compression_band')['grids']['gradient_10']['reached_u']:.0f} % and "
-     f"{50 * demo('compression_band')['grids']['gradient_12']['reached_u']:.0f} % axial strain"),
     ("docs/gradient_plasticity.md", lambda: "At the end the band is inclined at "
      f"{dp_band('inclination_by_grid', '.1f')} degrees to the x axis"),
     ("docs/gradient_plasticity.md", lambda: "at u = 4e-3 at "
@@ -661,12 +733,6 @@ CLAIMS = [
      f"{dp_band('inclination_by_grid', '.1f')} degrees"),
     ("docs/demos.md", lambda: "its width at u = 4e-3 falls under refinement, "
      f"{dp_band('width_at_compare_by_grid')}, not yet converged"),
-    ("docs/gradient_plasticity.md", lambda: "largest consistency error "
-     f"{demo('compression_band')['grids']['gradient_16']['max_consistency']:.2f} on 16 cells"),
-    ("docs/gradient_plasticity.md", lambda: "20 % on 8 and 16 cells across ("
-     f"{demo('compression_band')['grids']['gradient_8']['median_iterations_past_peak']:g} and "
-     f"{demo('compression_band')['grids']['gradient_16']['median_iterations_past_peak']:g} "
-     "Newton iterations per sub-step past the peak, median)"),
 ]
 
 
