@@ -289,6 +289,25 @@ def fbar_stops() -> str:
     return f"stop between {min(reached):.2f} and {max(reached):.2f} B"
 
 
+def elastic_step(dim: int, scheme: str) -> dict:
+    """One case of benchmarks/elastic_step_vs_dolfinx.py's stored run."""
+    rows = load("benchmarks/results/elastic_step_vs_dolfinx.json")["results"]["rows"]
+    return next(r for r in rows if r["dim"] == dim and r["scheme"] == scheme)
+
+
+def elastic_step_row(dim: int, scheme: str) -> str:
+    """The row of docs/performance.md 3b's table of one case."""
+    r = elastic_step(dim, scheme)
+    phases = " | ".join(f"{r['gimpx'][k]['best']:.3f}" for k in
+                        ("stencil", "pattern", "material", "matrix", "residual"))
+    theirs = " | ".join(f"{r['dolfinx'][k]['best']:.3f}" for k in
+                        ("create_matrix", "matrix", "vector"))
+    return (f"| {dim}D {'MPM' if scheme == 'mpm' else 'uGIMP'} | {r['points']} | {phases} | "
+            f"{r['gimpx_step']:.3f} | {theirs} | {r['dolfinx_step']:.3f} | "
+            f"**{r['ratio']['step']:.2f}x** (<= {r['target']:.1f}x) | "
+            f"{r['load_average']['start'][0]:.1f} |")
+
+
 CBAND_GRIDS = ["gradient_8", "gradient_12", "gradient_16", "gradient_20", "local_8",
                "local_12", "local_16"]
 
@@ -615,6 +634,21 @@ CLAIMS = [
     # the shear band
     *[("docs/gradient_plasticity.md", lambda label=label, cell=cell: band_row(label, cell))
       for label, cell in BAND_ROWS],
+    # one elastic load step against DOLFINx (performance.md 3b and 5)
+    *[("docs/performance.md", lambda dim=dim, scheme=scheme: elastic_step_row(dim, scheme))
+      for dim in (2, 3) for scheme in ("mpm", "ugimp")],
+    ("docs/performance.md", lambda: "3D meets the targets (MPM "
+     f"{elastic_step(3, 'mpm')['ratio']['step']:.2f}x, uGIMP "
+     f"{elastic_step(3, 'ugimp')['ratio']['step']:.2f}x)"),
+    ("docs/performance.md", lambda: "2D does not (MPM "
+     f"{elastic_step(2, 'mpm')['ratio']['step']:.2f}x against 1.0x, uGIMP "
+     f"{elastic_step(2, 'ugimp')['ratio']['step']:.2f}x against 1.5x)"),
+    ("docs/performance.md", lambda: "gimpx's pattern ("
+     f"{elastic_step(2, 'mpm')['ratio']['pattern']:.1f}x / "
+     f"{elastic_step(2, 'ugimp')['ratio']['pattern']:.1f}x `create_matrix`)"),
+    ("docs/performance.md", lambda: "(together "
+     f"{elastic_step(2, 'mpm')['ratio']['pattern_plus_stencil']:.1f}x / "
+     f"{elastic_step(2, 'ugimp')['ratio']['pattern_plus_stencil']:.1f}x DOLFINx's"),
     # plane-strain compression to 20 % (section 7)
     *[("docs/gradient_plasticity.md", lambda label=label, cell=cell: cband_row(label, cell))
       for label, cell in CBAND_ROWS],
@@ -796,7 +830,7 @@ def test_stored_demo_result_names_a_committed_revision_and_its_command(path):
 
 
 @pytest.mark.parametrize("name", ["accuracy_vs_time", "throughput_vs_dolfinx", "scaling",
-                                  "physics_cost", "strong_scaling"])
+                                  "physics_cost", "strong_scaling", "elastic_step_vs_dolfinx"])
 def test_benchmark_result_is_listed_with_its_command_and_revision(name):
     """docs/performance.md names each benchmark file with the command that regenerates it and
     the revision the file records."""
