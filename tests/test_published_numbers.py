@@ -308,6 +308,39 @@ def elastic_step_row(dim: int, scheme: str) -> str:
             f"{r['load_average']['start'][0]:.1f} |")
 
 
+LAYER_CASES = ("uniform", "strong_over_soft", "soft_over_strong")
+
+
+def layered(case: str) -> dict:
+    """One case of demos/layered_footing.py's stored run."""
+    return demo("layered_footing")["cases"][case]
+
+
+def layered_row(case: str) -> str:
+    """The first three cells of a row of docs/materials.md 7's table."""
+    c = layered(case)
+    ratio = "1" if case == "uniform" else f"{c['end_q_over_uniform']:.3f}"
+    return (f"| {c['c_upper']:g} / {c['c_lower']:g} | {c['end_q_over_cu1']:.3f} "
+            f"({c['max_q_over_cu1']:.3f}) | {ratio} |")
+
+
+def layered_ratio(case: str) -> float:
+    """A case's load over the uniform case's at the end."""
+    return layered(case)["end_q_over_uniform"]
+
+
+def layered_raw() -> float:
+    """The strong-over-soft load over the punching-shear estimate, both in c_u1."""
+    c = layered("strong_over_soft")
+    return c["end_q_over_cu1"] / c["references"]["punching"]
+
+
+def punching_over_prandtl() -> float:
+    """The punching-shear estimate in units of the uniform case's Prandtl load."""
+    c = layered("strong_over_soft")
+    return c["references"]["punching"] * c["c_upper"] / demo("layered_footing")["prandtl"]
+
+
 CBAND_GRIDS = ["gradient_8", "gradient_12", "gradient_16", "gradient_20", "local_8",
                "local_12", "local_16"]
 
@@ -649,6 +682,23 @@ CLAIMS = [
     ("docs/performance.md", lambda: "(together "
      f"{elastic_step(2, 'mpm')['ratio']['pattern_plus_stencil']:.1f}x / "
      f"{elastic_step(2, 'ugimp')['ratio']['pattern_plus_stencil']:.1f}x DOLFINx's"),
+    # the stiff footing body on two-layer clay (materials.md 7)
+    *[("docs/materials.md", lambda case=case: layered_row(case)) for case in LAYER_CASES],
+    ("docs/materials.md", lambda: f"punching estimate: {punching_over_prandtl():.3f}"),
+    ("docs/materials.md", lambda: f"**Uniform.** {layered('uniform')['end_over_prandtl']:.3f} "
+     "(2 + pi) c_u at 0.06 B"),
+    ("docs/materials.md", lambda: "The load is "
+     f"{layered('strong_over_soft')['end_q_over_uniform']:.3f} times the uniform case's where "
+     f"the punching-shear estimate (2 + pi) c_u2 + 2 c_u1 H1 / B of Meyerhof & Hanna (1978, "
+     f"Can. Geotech. J. 15) gives {punching_over_prandtl():.3f}: "
+     f"{100 * (1 - layered_ratio('strong_over_soft') / punching_over_prandtl()):.0f} % below"),
+    ("docs/materials.md", lambda: "raw, without the uniform case's correction, "
+     f"{layered_raw():.3f} of it"),
+    ("docs/materials.md", lambda: "the load is "
+     f"{layered('soft_over_strong')['end_q_over_uniform']:.3f} times the uniform case's"),
+    ("docs/demos.md", lambda: "the strong-over-soft load is "
+     f"{layered('strong_over_soft')['end_q_over_uniform']:.3f} times the uniform one against "
+     f"the punching-shear estimate's {punching_over_prandtl():.3f}"),
     # plane-strain compression to 20 % (section 7)
     *[("docs/gradient_plasticity.md", lambda label=label, cell=cell: cband_row(label, cell))
       for label, cell in CBAND_ROWS],
