@@ -11,9 +11,10 @@
 # the solver sub-steps each of them adaptively (`[solver] adaptive = true`: halve after a
 # failure, grow after easy sub-steps).
 #
-# **Gradient model**: `GradientPlasticity.from_band_width(0.4, -20)`, the micromorphic form
+# **Gradient model**: `GradientPlasticity.from_band_width(0.2, -20)`, the micromorphic form
 # of de Borst & Muehlhaus (docs/gradient_plasticity.md): the 1D softening zone of this c is
-# 0.4 wide, well inside the block (`--width` for another). Where the micro-force exceeds a
+# 0.2 wide, a fifth of the block's width (`--width` for another; at 0.4 the zone spreads
+# over much of the block). Where the micro-force exceeds a
 # point's strength above the residual one, its regularised yield stress is floored at the
 # residual strength (`floored_points` in the Kuhn-Tucker report). **Local model**: the same
 # block without it.
@@ -29,8 +30,9 @@
 # run's round-off floor (the median merit at which its sub-steps converged); every pass's
 # merits and status changes are stored (the order is also given over every pass, a status
 # change at its last iterations allowed); the Kuhn-Tucker report of every step. On four
-# grids (8, 12, 16 and 20 cells across the width) the force at 5, 10 and 20 % and the band
-# width at the first output steps at or past them (5.07, 10.05 and 20 %) are fitted by
+# grids (20, 24, 28 and 32 cells across the width, w / h = 4 to 6.4) the force at 5, 10
+# and 20 % and the band width at the first output steps at or past them (5.07, 10.05 and
+# 20 %) are fitted by
 # q(h) = q_0 + C h^p (three parameters, four grids: one degree of freedom left, whose
 # residual is reported), for the gradient model; the local model's band width follows h.
 #
@@ -57,13 +59,14 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 from gimpx import problems  # noqa: E402
-from gimpx.errors import ConvergenceError  # noqa: E402
+from gimpx.errors import ConvergenceError, GimpxError  # noqa: E402
 from gimpx.solver import Solver  # noqa: E402
 
-GRIDS = (8, 12, 16, 20)
+GRIDS = (20, 24, 28, 32)
+LOCAL_GRIDS = (20, 24, 28)
 TOTAL = 0.4  # top displacement: 20 % of H = 2
 STEPS = 20  # output steps (the solver sub-steps them)
-WIDTH = 0.4  # the 1D zone width of the gradient model
+WIDTH = 0.2  # the 1D zone width of the gradient model
 HARDENING = -20.0
 RESIDUAL = 0.3
 FIT_AT = (0.1, 0.2, 0.4)  # top displacements where the force is fitted (5, 10, 20 %)
@@ -192,6 +195,8 @@ def run(cells: int, gradient: bool, total: float = TOTAL, steps: int = STEPS,
                   f"F = {force:.4f}, sub-steps {record.substeps}", flush=True)
     except ConvergenceError as exc:
         rows["failure"] = problems.failure_reason(exc)
+    except GimpxError as exc:  # e.g. points pushed out of the grid: recorded, not fatal
+        rows["failure"] = str(exc)
     rows["time_s"] = time.perf_counter() - t0
     points = solver.points
     kappa = points.state["eq_plastic_strain"]
@@ -350,7 +355,7 @@ def merge(parts: list[Path], out: str | Path = "results/compression_band") -> di
     return result
 
 
-def main(grids=GRIDS, local_grids=(8, 12, 16), out: str | Path = "results/compression_band",
+def main(grids=GRIDS, local_grids=LOCAL_GRIDS, out: str | Path = "results/compression_band",
          screenshot: bool = True, images: Path | None = None, width: float = WIDTH) -> dict:
     out = problems.prepare(out)
     started = problems.provenance()
@@ -380,7 +385,7 @@ def main(grids=GRIDS, local_grids=(8, 12, 16), out: str | Path = "results/compre
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--grids", type=int, nargs="*", default=list(GRIDS))
-    parser.add_argument("--local-grids", type=int, nargs="*", default=[8, 12, 16])
+    parser.add_argument("--local-grids", type=int, nargs="*", default=list(LOCAL_GRIDS))
     parser.add_argument("--out", default="results/compression_band")
     parser.add_argument("--width", type=float, default=WIDTH,
                         help="the 1D zone width of the gradient model")

@@ -56,6 +56,10 @@ Array = npt.NDArray[np.float64]
 
 #: the default dimensionless penalty beta of :class:`ParticleDisplacement`
 DEFAULT_PENALTY = 1e3
+#: the point state that carries the displacement of the loaded face of a face condition
+#: (:class:`ParticleDisplacement` with ``face``), one (N, d) array per condition: the sum of
+#: the converged steps' face increments, sum over the steps of N_v(x_face) du_v
+FACE_DISPLACEMENT = "face_displacement"
 #: the faces of the particles' domains a condition may act on
 FACES = ("-x", "+x", "-y", "+y", "-z", "+z")
 
@@ -156,7 +160,14 @@ class ParticleDisplacement(Term):
             spacing inside the body, which costs a boundary layer whose error in the
             force is O(h) (measured: 5.4 %, 2.5 %, 1.2 % of the elastic plane-strain
             force for h = 1/4, 1/8, 1/16 of the height); on the face, with cpGIMP domains,
-            the force enters at the surface as a traction's does.
+            the force enters at the surface as a traction's does. The face's
+            displacement is the sum of the converged steps' increments at the face,
+            kept in the point state (:data:`FACE_DISPLACEMENT`), so that a step starts
+            from the gap the last one converged to; recomputing it from the moved centre
+            and the domain's new half-width would differ from it by what the Q1 field at
+            the face and the GIMP weights at the centre do not share, which the penalty
+            turns into an out-of-balance force (near 500 times the platen's force on a
+            softening block at 5 % axial strain, ``demos/compression_band.py``).
 
     Raises:
         GimpxError: bad arguments (at validation: a component that does not exist, a scene
@@ -292,6 +303,10 @@ class ParticleDisplacement(Term):
     def _face(self) -> tuple[float, int]:
         return (1.0 if self.face[0] == "+" else -1.0), "xyz".index(self.face[1])
 
+    def _face_key(self) -> str:
+        """The point state of this condition's face displacement."""
+        return f"{FACE_DISPLACEMENT}_{self.reaction_label()}"
+
     def begin_step(self, step: StepData) -> None:
         """The chosen points of the step, their penalties, prescribed values and
         displacements at the start of the step, and the weights the condition acts through
@@ -308,14 +323,21 @@ class ParticleDisplacement(Term):
         u_n = (points.x - points.x0)[sel]
         nodes, weights = step.stencil.nodes[sel], step.stencil.weights[sel]
         if self.face is not None:
-            sign, axis = self._face()
-            u_n[:, axis] += sign * (points.half_width[sel, axis] - points.half_width0[sel, axis])
+            key = self._face_key()
+            if key not in points.state:  # the first step: the faces where the domains put them
+                sign, axis = self._face()
+                start = points.x - points.x0
+                start[:, axis] += sign * (points.half_width[:, axis]
+                                          - points.half_width0[:, axis])
+                points.state[key] = start
+            u_n = points.state[key][sel].copy()
             nodes, weights = face_weights(grid, points, sel, self.face)
         self._step = {
             "sel": sel,
             "k": self.stiffnesses(points, sel),
             "g": self._prescribed(points, sel),
             "u_n": u_n[:, comps],
+            "u_face": u_n,  # all components (face conditions: the state at the start)
             "P": projection,
             "nodes": nodes,
             "weights": weights,
@@ -402,12 +424,18 @@ class ParticleDisplacement(Term):
         return float(np.max(np.abs(f) / s["k"][:, None]))
 
     def commit(self, step: StepData, it: Iterate) -> None:
-        """Keep the largest gap of the converged step in ``last_gap`` (over the ranks).
+        """Keep the largest gap of the converged step in ``last_gap`` (over the ranks) and,
+        for a face condition, add the step's face increments sum_v N_v(x_face) du_v to the
+        chosen points' face displacements (:data:`FACE_DISPLACEMENT`).
 
         Args:
             step: the step's data.
             it: the converged iterate.
         """
+        s = self._step
+        if self.face is not None and s["sel"].size:
+            increment = np.einsum("pa,pak->pk", s["weights"], it.du[s["nodes"]])
+            step.points.state[self._face_key()][s["sel"]] = s["u_face"] + increment
         gap = self.gap(step, it)
         comm = step.grid.comm
         self.last_gap = comm.allreduce(gap, op=MPI.MAX) if comm.size > 1 else gap
