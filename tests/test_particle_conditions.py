@@ -279,3 +279,33 @@ def test_penetrating_footing_first_steps_near_prandtl():
     _, rows = run_penetrating_footing(problem)
     assert rows["failure"] is None
     assert PRANDTL < rows["q"][-1] < 1.18 * PRANDTL
+
+
+def test_a_face_platen_starts_each_step_from_the_gap_it_converged_to():
+    """The softening block of demos/compression_band.py (8 cells, local model, finite strain,
+    moving points, uGIMP) under a platen on the top particles' faces: the face displacement
+    the penalty measures is the sum of the converged face increments (the point state
+    FACE_DISPLACEMENT), so the converged state of a step is in balance on the next step's
+    stencils up to what the moving stencils redistribute: after the elastic first step
+    3.4e-4 of the force scale (recomputing the face from the moved centre and half-width,
+    as before, left 35 times the force scale), after the next steps at most 0.55 (before:
+    120 to 1160)."""
+    from gimpx import problems
+    from gimpx.solver import Solver
+    from gimpx.terms.particles import FACE_DISPLACEMENT
+
+    displacements = [0.002] + list(np.linspace(0.002, 0.12, 7)[1:4])
+    problem = problems.shear_band_block(
+        8, gradient=False, hardening=-20.0, displacements=displacements, empty_cells=6,
+        residual_yield=0.3, move_points=True, finite_strain=True, following_platen=True)
+    scene = problem.scene
+    scene.solver.adaptive, scene.solver.max_cuts, scene.solver.line_search = True, 8, 8
+    solver = Solver(scene)
+    imbalance = []
+    for k, factor in enumerate(scene.loading.factors(), start=1):
+        solver.advance(factor, k)
+        imbalance.append(solver.start_imbalance())
+    solver.close()
+    assert any(key.startswith(FACE_DISPLACEMENT) for key in solver.points.state)
+    assert imbalance[0] < 5e-4, imbalance
+    assert max(imbalance[1:]) < 0.6, imbalance
