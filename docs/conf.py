@@ -50,6 +50,8 @@ DOCS_RUNS: dict[str, dict] = {
     "strip_footing": {"kwargs": {"grids": (2, 4), "locking_grids": (2,)},
                       "note": "the two coarser grids"},
     "footing_band": {"kwargs": {"grids": (8,)}, "note": "one grid (h = B/8) instead of three"},
+    "compression_band": {"kwargs": {"grids": (20,), "local_grids": ()},
+                         "note": "one grid (20 cells across), gradient model only"},
 }
 
 
