@@ -275,6 +275,16 @@ BAND_ROWS = [
     ("run time (2 shared cores, loaded)", lambda e: f"{e['time_s']:.0f} s"),
 ]
 
+def short_push(platen_kind: str) -> float:
+    """The largest force error of the 1.2-cell push on h = 1/4 (grid plane or particles)."""
+    return demo("following_platen")["platen_1.2_cells_h_0.25"][platen_kind]["force_error_max"]
+
+
+def platen(cells: str) -> dict:
+    """One block of demos/following_platen.py's stored run."""
+    return demo("following_platen")["blocks"][cells]
+
+
 def penetration(stored: str, run: str) -> dict:
     """One run of demos/footing_penetration.py's stored results (``footing_penetration``:
     B-bar, ``footing_penetration_fbar``: F-bar at finite strain)."""
@@ -649,6 +659,15 @@ CLAIMS = [
     ("docs/theory.md", lambda: "curve error "
      + " / ".join(fixed(100 * v) for v in bar("gradient", "curve_error_over_sigma_y_weak"))
      + " % of sigma_y_weak"),
+    # the platen of particles (demos.md)
+    ("docs/demos.md", lambda: "the platen force is within "
+     f"{100 * platen('10')['force_error_max']:.1f} % of it at every step (median "
+     f"{100 * platen('10')['force_error_median']:.2f} %, "
+     f"{100 * platen('10')['force_error_last']:.1f} % at the end"),
+    ("docs/demos.md", lambda: f"within {100 * platen('20')['force_error_max']:.2f} % "
+     f"({100 * platen('20')['force_error_last']:.3f} % at the end)"),
+    ("docs/demos.md", lambda: f"loses {100 * short_push('grid_plane'):.0f} % of the force (the "
+     f"particles' platen: within {100 * short_push('particles'):.1f} %)"),
     # the footing of particles (B-bar, then F-bar at finite strain)
     ("docs/demos.md", lambda: "reaches "
      f"{penetration('footing_penetration', 'rough')['reached_penetration_over_B']:.3f} B with q "
