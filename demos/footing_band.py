@@ -49,7 +49,6 @@
 from __future__ import annotations
 
 import argparse
-import shutil
 import time
 from pathlib import Path
 
@@ -320,13 +319,7 @@ def main(grids=GRIDS, out: str | Path = "results/footing_band", screenshot: bool
         for r in runs:
             names += pictures(r, out)
     path = problems.write_result(out, result, started)
-    if store is not None:
-        store.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copy(path, store)
-    if images is not None:
-        images.mkdir(parents=True, exist_ok=True)
-        for name in names:
-            shutil.copy(out / name, images)
+    problems.publish(out, path, names, images, store)
     return result
 
 

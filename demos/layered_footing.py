@@ -39,7 +39,6 @@ scene)."""
 from __future__ import annotations
 
 import argparse
-import shutil
 import time
 from pathlib import Path
 
@@ -275,13 +274,7 @@ def main(cases=tuple(CASES), out: str | Path = "results/layered_footing",
     if screenshot:
         names += [picture(r, out) for r in runs]
     path = problems.write_result(out, result, started)
-    if store is not None:
-        store.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copy(path, store)
-    if images is not None:
-        images.mkdir(parents=True, exist_ok=True)
-        for name in names:
-            shutil.copy(out / name, images)
+    problems.publish(out, path, names, images, store)
     return result
 
 

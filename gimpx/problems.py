@@ -17,6 +17,7 @@ import datetime
 import json
 import os
 import platform
+import shutil
 import subprocess
 import sys
 import time
@@ -1213,6 +1214,29 @@ def write_result(out: Path, result: dict, started: dict[str, Any] | None = None,
         path.write_text(json.dumps({**result, "provenance": record}, indent=1) + "\n")
     return path
 
+
+
+def publish(out: Path, result_path: Path, pictures: list[str], images: Path | None = None,
+            store: Path | None = None, comm=COMM) -> None:
+    """Copy a demo's result file to ``store`` and its pictures (names in ``out``) to the
+    folder ``images`` (rank 0; None: not copied).
+
+    Args:
+        out: the demo's output folder.
+        result_path: its result file (:func:`write_result`).
+        pictures: the file names of its pictures in ``out``.
+        images: where the pictures go (e.g. docs/images), or None.
+        store: where the result file goes (e.g. docs/results/NAME.json), or None.
+    """
+    if comm.rank != 0:
+        return
+    if store is not None:
+        Path(store).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy(result_path, store)
+    if images is not None:
+        Path(images).mkdir(parents=True, exist_ok=True)
+        for name in pictures:
+            shutil.copy(Path(out) / name, images)
 
 #: gamma H / c_u of the vertical cut at load factor 1 (beyond its collapse, about 3.8)
 CUT_N_MAX = 5.0

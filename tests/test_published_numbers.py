@@ -351,13 +351,16 @@ def punching_over_prandtl() -> float:
     return c["references"]["punching"] * c["c_upper"] / demo("layered_footing")["prandtl"]
 
 
-CBAND_GRIDS = ["gradient_8", "gradient_12", "gradient_16", "gradient_20", "local_8",
-               "local_12", "local_16"]
+#: demos/compression_band.py's stored runs: w = 0.2 (the default) and w = 0.4
+CBAND_GRIDS = {"compression_band": ["gradient_20", "gradient_24", "gradient_28", "gradient_32",
+                                    "local_20", "local_24", "local_28"],
+               "compression_band_w04": ["gradient_8", "gradient_12", "gradient_16",
+                                        "gradient_20", "local_8", "local_12", "local_16"]}
 
 
-def cband(grid: str) -> dict:
-    """One grid of demos/compression_band.py's stored (merged) run."""
-    return demo("compression_band")["grids"][grid]
+def cband(grid: str, stored: str = "compression_band") -> dict:
+    """One grid of one of demos/compression_band.py's stored runs."""
+    return demo(stored)["grids"][grid]
 
 
 def opt(value, fmt: str) -> str:
@@ -390,9 +393,10 @@ CBAND_ROWS = [
 ]
 
 
-def cband_row(label: str, cell) -> str:
-    """A row of docs/gradient_plasticity.md 7's table: ``cell(entry)`` per grid."""
-    return f"| {label} | " + " | ".join(cell(cband(g)) for g in CBAND_GRIDS) + " |"
+def cband_row(label: str, cell, stored: str = "compression_band") -> str:
+    """A row of a table of docs/gradient_plasticity.md 7: ``cell(entry)`` per grid."""
+    return f"| {label} | " + " | ".join(cell(cband(g, stored))
+                                       for g in CBAND_GRIDS[stored]) + " |"
 
 
 PUNCH_GRIDS = ["B_over_h_8", "B_over_h_12", "B_over_h_16"]
