@@ -363,19 +363,28 @@ def cband(grid: str, stored: str = "compression_band") -> dict:
     return demo(stored)["grids"][grid]
 
 
+def band_at(entry: dict, u: str, key: str, fmt: str) -> str:
+    """A quantity of the band at top displacement ``u``, or '-' where the run stopped
+    before it."""
+    band = entry["band_at"].get(u)
+    return "-" if band is None else format(band[key], fmt)
+
+
 def opt(value, fmt: str) -> str:
     """``value`` formatted, or '-' for None (the local model has no Kuhn-Tucker report)."""
     return "-" if value is None else format(value, fmt)
 
 
 CBAND_ROWS = [
-    ("reached (axial strain)", lambda e: f"{50 * e['reached_u']:.0f} %"),
+    ("reached (axial strain)", lambda e: f"{50 * e['reached_u']:.0f} %"
+     + ("" if e["failure"] is None else " (stopped)")),
     ("platen force at 5 / 10 / 20 %", lambda e: " / ".join(
-        f"{e['force_at'][u]:.3f}" for u in ("0.1", "0.2", "0.4"))),
+        "-" if e["force_at"][u] != e["force_at"][u] else f"{e['force_at'][u]:.3f}"
+        for u in ("0.1", "0.2", "0.4"))),
     ("band width at 5 / 10 / 20 %", lambda e: " / ".join(
-        f"{e['band_at'][u]['width']:.3f}" for u in ("0.1", "0.2", "0.4"))),
+        band_at(e, u, "width", ".3f") for u in ("0.1", "0.2", "0.4"))),
     ("band angle at 5 / 20 % (degrees)", lambda e: " / ".join(
-        f"{e['band_at'][u]['angle']:.0f}" for u in ("0.1", "0.4"))),
+        band_at(e, u, "angle", ".0f") for u in ("0.1", "0.4"))),
     ("largest kappa at 20 %", lambda e: f"{e['kappa_max']:.2f}"),
     ("sub-steps past the peak; Newton iterations, median",
      lambda e: f"{e['substeps_past_peak']}; {e['median_iterations_past_peak']:g}"),
@@ -762,6 +771,9 @@ CLAIMS = [
     ("docs/gradient_plasticity.md", lambda: "falls to " + punch_range("residual_over_peak")
      + " of the peak"),
     ("docs/demos.md", lambda: "ends at " + punch_range("residual_over_peak") + " of its peak"),
+    ("docs/gradient_plasticity.md", lambda: "and at most " + str(max(
+        punch(g)["max_newton_iterations_per_substep"] for g in PUNCH_GRIDS))
+     + " Newton iterations in a sub-step"),
     ("docs/gradient_plasticity.md", lambda: "(their locking, "
      + punch_range("locking_factor", reference=True) + " (2 + pi) c_u there"),
     ("docs/gradient_plasticity.md", lambda: "(" + " and ".join(
