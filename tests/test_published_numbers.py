@@ -14,6 +14,7 @@ import re
 import subprocess
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -353,7 +354,8 @@ def punching_over_prandtl() -> float:
 
 #: demos/compression_band.py's stored runs: w = 0.2 (the default) and w = 0.4
 CBAND_GRIDS = {"compression_band": ["gradient_20", "gradient_24", "gradient_28", "gradient_32",
-                                    "local_20", "local_24", "local_28"],
+                                    "gradient_36", "gradient_40", "local_20", "local_24",
+                                    "local_28"],
                "compression_band_w04": ["gradient_8", "gradient_12", "gradient_16",
                                         "gradient_20", "local_8", "local_12", "local_16"]}
 
@@ -400,6 +402,33 @@ CBAND_ROWS = [
     ("floored points, most in a step", lambda e: opt(e["max_floored_points"], ".0f")),
     ("run time (2 shared cores, loaded)", lambda e: f"{e['time_s']:.0f} s"),
 ]
+
+
+def gradient_grids() -> list[str]:
+    """The gradient grids of the stored w = 0.2 compression run."""
+    return [g for g in CBAND_GRIDS["compression_band"] if g.startswith("gradient")]
+
+
+def weak_square_grids() -> list[str]:
+    """The gradient grids of the stored w = 0.2 run whose band at 5 % starts at the weak
+    square (inclined at 30-60 degrees; the others form crossing bands first)."""
+    return [g for g in CBAND_GRIDS["compression_band"] if g.startswith("gradient")
+            and 30.0 < cband(g)["band_at"]["0.1"]["angle"] < 60.0]
+
+
+def weak_square_fit(quantity) -> dict:
+    """demos/compression_band.py's fit q0 + C h^p over :func:`weak_square_grids` of
+    ``quantity(entry)``."""
+    from demos import compression_band as cb
+
+    grids = weak_square_grids()
+    h = np.array([1.0 / cband(g)["cells"] for g in grids])
+    return cb.fit(h, np.array([quantity(cband(g)) for g in grids]))
+
+
+def listing(values, fmt: str) -> str:
+    """'a, b, c' of the values formatted."""
+    return ", ".join(format(v, fmt) for v in values)
 
 
 def cband_row(label: str, cell, stored: str = "compression_band") -> str:
@@ -731,40 +760,59 @@ CLAIMS = [
     ("docs/demos.md", lambda: "the strong-over-soft load is "
      f"{layered('strong_over_soft')['end_q_over_uniform']:.3f} times the uniform one against "
      f"the punching-shear estimate's {punching_over_prandtl():.3f}"),
-    # plane-strain compression to 20 % (section 7)
-    *[("docs/gradient_plasticity.md", lambda label=label, cell=cell: cband_row(label, cell))
-      for label, cell in CBAND_ROWS],
-    ("docs/gradient_plasticity.md", lambda: "its width at 5 % (" + ", ".join(
-        f"{cband(g)['band_at']['0.1']['width']:.2f}" for g in CBAND_GRIDS[1:4])
-     + " on 12, 16, 20 cells) and the force at 20 % (" + ", ".join(
-        f"{cband(g)['force_at']['0.4']:.3f}" for g in CBAND_GRIDS[1:4]) + ")"),
-    ("docs/gradient_plasticity.md", lambda: "(up to "
-     f"{cband('gradient_20')['max_floored_points']:.0f} points on 20 cells)"),
-    ("docs/gradient_plasticity.md", lambda: "spreads with the deformation ("
-     f"{cband('gradient_16')['band_at']['0.1']['width']:.2f} to "
-     f"{cband('gradient_16')['band_at']['0.4']['width']:.2f} between 5 and 20 % on 16 cells)"),
-    ("docs/gradient_plasticity.md", lambda: "narrows with the grid (" + ", ".join(
-        f"{cband(g)['band_at']['0.1']['width']:.3f}" for g in CBAND_GRIDS[4:])
-     + " at 5 %), as expected without a length scale, while its force hardly changes ("
-     + ", ".join(f"{cband(g)['force_at']['0.4']:.3f}" for g in CBAND_GRIDS[4:]) + " at 20 %)"),
-    ("docs/gradient_plasticity.md", lambda: "the order is " + "-".join(
-        f"{v:.1f}" for v in (min(cband(g)["median_observed_order"] for g in CBAND_GRIDS[:4]),
-                             max(cband(g)["median_observed_order"] for g in CBAND_GRIDS[:4])))
-     + " (median per grid), but such passes are few (" + "-".join(
-        str(v) for v in (min(cband(g)["order_sub_steps"] for g in CBAND_GRIDS[:4]),
-                         max(cband(g)["order_sub_steps"] for g in CBAND_GRIDS[:4])))
+    # plane-strain compression to 20 % (section 7): w = 0.2 and w = 0.4
+    *[("docs/gradient_plasticity.md",
+       lambda label=label, cell=cell, stored=stored: cband_row(label, cell, stored))
+      for label, cell in CBAND_ROWS for stored in CBAND_GRIDS],
+    ("docs/gradient_plasticity.md", lambda: "On " + ", ".join(
+        str(cband(g)["cells"]) for g in weak_square_grids()) + " cells the band starts at the "
+     "weak square, inclined at " + "-".join(f"{v:.0f}" for v in (
+         min(cband(g)["band_at"]["0.1"]["angle"] for g in weak_square_grids()),
+         max(cband(g)["band_at"]["0.1"]["angle"] for g in weak_square_grids())))
+     + " degrees at 5 %"),
+    ("docs/gradient_plasticity.md", lambda: "its width at 5 % is " + listing(
+        [cband(g)["band_at"]["0.1"]["width"] for g in weak_square_grids()], ".3f")),
+    ("docs/gradient_plasticity.md", lambda: "limit {:.3f}, order {:.1f}, residual {:.1e}".format(
+        *(weak_square_fit(lambda e: e["band_at"]["0.1"]["width"])[k]
+          for k in ("limit", "order", "residual")))),
+    ("docs/gradient_plasticity.md", lambda: "at 10 % its width still falls with h, "
+     f"{cband('gradient_20')['band_at']['0.2']['width']:.3f} to "
+     f"{cband('gradient_40')['band_at']['0.2']['width']:.3f}"),
+    ("docs/gradient_plasticity.md", lambda: "On 28 cells crossing bands form first (at "
+     f"{cband('gradient_28')['band_at']['0.1']['angle']:.0f} degrees at 5 %"),
+    ("docs/gradient_plasticity.md", lambda: "**The local model's band follows the grid**: "
+     + listing([cband(g)["band_at"]["0.1"]["width"] for g in ("local_20", "local_24",
+                                                               "local_28")], ".3f")
+     + " wide at 5 % on 20, 24, 28 cells, at " + listing(
+         [cband(g)["band_at"]["0.1"]["angle"] for g in ("local_20", "local_24", "local_28")],
+         ".0f") + " degrees"),
+    ("docs/gradient_plasticity.md", lambda: "pushed out of the grid at "
+     f"{50 * cband('local_28')['reached_u']:.0f} %"),
+    ("docs/gradient_plasticity.md", lambda: "the median order per grid is " + "-".join(
+        f"{v:.1f}" for v in (min(cband(g)["median_observed_order"] for g in gradient_grids()),
+                             max(cband(g)["median_observed_order"] for g in gradient_grids())))
+     + ", but such passes are few (" + "-".join(
+        str(v) for v in (min(cband(g)["order_sub_steps"] for g in gradient_grids()),
+                         max(cband(g)["order_sub_steps"] for g in gradient_grids())))
      + " of " + "-".join(
-        str(v) for v in (min(cband(g)["substeps_past_peak"] for g in CBAND_GRIDS[:4]),
-                         max(cband(g)["substeps_past_peak"] for g in CBAND_GRIDS[:4])))
+        str(v) for v in (min(cband(g)["substeps_past_peak"] for g in gradient_grids()),
+                         max(cband(g)["substeps_past_peak"] for g in gradient_grids())))
      + " per grid)"),
-    ("docs/gradient_plasticity.md", lambda: "the least per grid, " + "-".join(
-        f"{v:.1f}" for v in (
-            min(cband(g)["min_observed_order_every_pass"] for g in CBAND_GRIDS[:4]),
-            max(cband(g)["min_observed_order_every_pass"] for g in CBAND_GRIDS[:4])))),
-    ("docs/gradient_plasticity.md", lambda: "Over every pass the median order is " + "-".join(
-        f"{v:.1f}" for v in (
-            min(cband(g)["median_observed_order_every_pass"] for g in CBAND_GRIDS[:4]),
-            max(cband(g)["median_observed_order_every_pass"] for g in CBAND_GRIDS[:4])))),
+    ("docs/gradient_plasticity.md", lambda: "a median of " + "-".join(
+        f"{v:g}" for v in (
+            min(cband(g)["median_iterations_past_peak"] for g in gradient_grids()),
+            max(cband(g)["median_iterations_past_peak"] for g in gradient_grids())))
+     + " Newton iterations per sub-step past the peak"),
+    ("docs/demos.md", lambda: "its width at 5 % converges ("
+     f"{cband(weak_square_grids()[0])['band_at']['0.1']['width']:.3f} to "
+     f"{cband(weak_square_grids()[-1])['band_at']['0.1']['width']:.3f}) and so does the force "
+     f"at 20 % ({cband(weak_square_grids()[0])['force_at']['0.4']:.3f} to "
+     f"{cband(weak_square_grids()[-1])['force_at']['0.4']:.3f})"),
+    ("docs/gradient_plasticity.md", lambda: "the force at 20 % is " + listing(
+        [cband(g)["force_at"]["0.4"] for g in weak_square_grids()], ".3f")),
+    ("docs/gradient_plasticity.md", lambda: "limit {:.3f}, order {:.1f}, residual {:.1e})".format(
+        *(weak_square_fit(lambda e: e["force_at"]["0.4"])[k]
+          for k in ("limit", "order", "residual")))),
     # the footing punched into a softening clay
     *[("docs/gradient_plasticity.md", lambda label=label, cell=cell: punch_row(label, cell))
       for label, cell in PUNCH_ROWS],
