@@ -409,6 +409,27 @@ def gradient_grids() -> list[str]:
     return [g for g in CBAND_GRIDS["compression_band"] if g.startswith("gradient")]
 
 
+def pooled_fixed_set_orders() -> list[float]:
+    """The Newton orders of the fixed-set passes of every gradient grid of the stored w = 0.2
+    compression run, recomputed here from the stored merits and status changes: per grid the
+    floor is the median last merit; a pass counts its last three consecutive, decreasing
+    merits above 100 x the floor when no point changed status at the last two of them."""
+    orders = []
+    for g in gradient_grids():
+        passes = cband(g)["passes_past_peak"]
+        floor = float(np.median([q["merit"][-1] for q in passes]))
+        for q in passes:
+            m, changes = q["merit"], q["changes"]
+            big = [k for k in range(1, len(m)) if m[k] > 100.0 * floor]
+            if len(big) < 3:
+                continue
+            a, b, c = big[-3:]
+            if (b, c) == (a + 1, a + 2) and m[a] > m[b] > m[c] and not changes[b] \
+                    and not changes[c]:
+                orders.append(math.log(m[c] / m[b]) / math.log(m[b] / m[a]))
+    return orders
+
+
 def weak_square_grids() -> list[str]:
     """The gradient grids of the stored w = 0.2 run whose band at 5 % starts at the weak
     square (inclined at 30-60 degrees; the others form crossing bands first)."""
@@ -797,7 +818,7 @@ CLAIMS = [
      + " of " + "-".join(
         str(v) for v in (min(cband(g)["substeps_past_peak"] for g in gradient_grids()),
                          max(cband(g)["substeps_past_peak"] for g in gradient_grids())))
-     + " per grid)"),
+     + " per grid;"),
     ("docs/gradient_plasticity.md", lambda: "a median of " + "-".join(
         f"{v:g}" for v in (
             min(cband(g)["median_iterations_past_peak"] for g in gradient_grids()),
@@ -808,6 +829,9 @@ CLAIMS = [
      f"{cband(weak_square_grids()[-1])['band_at']['0.1']['width']:.3f}) and so does the force "
      f"at 20 % ({cband(weak_square_grids()[0])['force_at']['0.4']:.3f} to "
      f"{cband(weak_square_grids()[-1])['force_at']['0.4']:.3f})"),
+    ("docs/gradient_plasticity.md", lambda: "pooled over the six grids the median is "
+     f"{np.median(pooled_fixed_set_orders()):.2f} ({len(pooled_fixed_set_orders())} passes, "
+     f"the least {min(pooled_fixed_set_orders()):.2f})"),
     ("docs/gradient_plasticity.md", lambda: "the force at 20 % is " + listing(
         [cband(g)["force_at"]["0.4"] for g in weak_square_grids()], ".3f")),
     ("docs/gradient_plasticity.md", lambda: "limit {:.3f}, order {:.1f}, residual {:.1e})".format(
