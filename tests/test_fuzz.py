@@ -371,7 +371,9 @@ def test_random_scenes_run_or_are_refused_cleanly(tmp_path, clean_petsc_options)
     of KNOWN_FAILURES (counted by cause); a valid scene refused, or failing for another
     reason, is a defect. A mutated scene runs, is refused with a GimpxError or fails with a
     ConvergenceError; any other exception is a defect. Measured with SEED: 56 valid scenes,
-    55 ran, 1 failed (MPM with one point per cell); 144 mutated, 129 refused."""
+    53 ran, 3 failed (one point per cell: MPM, and uGIMP in 3D, whose singular pivot this
+    machine's MUMPS reports; another reported only the MPM one); 144 mutated, 129
+    refused."""
     rng = np.random.default_rng(SEED)
     outcomes: Counter[str] = Counter()
     causes: Counter[str] = Counter()
