@@ -166,8 +166,9 @@ class ParticleDisplacement(Term):
             from the gap the last one converged to; recomputing it from the moved centre
             and the domain's new half-width would differ from it by what the Q1 field at
             the face and the GIMP weights at the centre do not share, which the penalty
-            turns into an out-of-balance force (near 500 times the platen's force on a
-            softening block at 5 % axial strain, ``demos/compression_band.py``).
+            turns into an out-of-balance force (35 times the force scale after the
+            elastic step of the softening block of ``demos/compression_band.py``, over a
+            hundred times after the next steps).
 
     Raises:
         GimpxError: bad arguments (at validation: a component that does not exist, a scene
