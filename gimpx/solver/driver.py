@@ -383,7 +383,7 @@ class Solver:
                 easy = failed == 0 and result[0] <= self.settings.easy
                 self._substep = min(size * self.settings.growth, abs(target - start)) if easy \
                     else size
-                failed = 0
+            failed = 0
             pending.pop()
             substeps.append(result[0])
             iterations += result[0]
