@@ -340,11 +340,7 @@ def test_coupled_tangent_of_a_drucker_prager_block_against_finite_differences(rn
     assembled residual at a plastic state with moving points inside a larger grid
     (tests/test_gradient_plasticity.py::test_coupled_tangent_against_finite_differences for
     von Mises; measured 1.1e-8 of the largest entry)."""
-    from test_gradient_plasticity import step_at
-
-    from gimpx.gradient import FIELD
-    from gimpx.solver.newton import assemble_residual, assemble_tangent
-    from gimpx.terms import Iterate
+    from test_gradient_plasticity import coupled_tangent_mismatch
 
     problem = problems.shear_band_block(
         3, gradient=True, width=0.6, displacements=[1.4e-3, 1.8e-3, 2.2e-3], empty_cells=1,
@@ -353,39 +349,9 @@ def test_coupled_tangent_of_a_drucker_prager_block_against_finite_differences(rn
     for k, factor in enumerate(problem.scene.loading.factors(), 1):
         solver.advance(factor, k)
     assert (solver.points.state["eq_plastic_strain"] > 0).sum() > 100
-    data, asm, system = step_at(solver, 4)
-    terms = solver.terms
-
-    def residual(du, field):
-        it = Iterate(du.copy(), {FIELD: field.copy()})
-        for term in terms:
-            term.evaluate(data, it)
-        r = assemble_residual(terms, data, it, system, 0.0,
-                              lambda v: asm.owned_norm(v, solver.grid.comm))
-        return r.u.ravel().copy(), r.fields[FIELD].copy(), r.free[FIELD].copy(), it
-
-    du = rng.uniform(-1, 1, (asm.n_nodes, 2)) * 2e-4
-    field = rng.uniform(-1, 1, asm.n_l) * 2e-4
-    free = residual(du, field)[2]
-    field[~free] = 0.0
-    *_, it = residual(du, field)
-    plastic = it.trial.state["eq_plastic_strain"] > solver.points.state["eq_plastic_strain"]
-    assert plastic.sum() > 50
-    matrix = assemble_tangent(terms, data, it, system, [FIELD])
-    K = matrix.convert("dense").getDenseArray()
-    gu, gl = asm.global_dofs[: asm.n_nodes * 2], asm.l_global[: asm.n_l]
-    active = np.repeat(data.active, 2)
-    h = 1e-7
-    for vu, vl in ((rng.uniform(-1, 1, du.shape), 0 * field),
-                   (0 * du, np.where(free, rng.uniform(-1, 1, field.shape), 0.0))):
-        up, down = residual(du + h * vu, field + h * vl), residual(du - h * vu, field - h * vl)
-        x = np.zeros(K.shape[0])
-        x[gu], x[gl] = vu.ravel(), vl
-        Kx = K @ x
-        fd_u, fd_l = (up[0] - down[0]) / (2 * h), (up[1] - down[1]) / (2 * h)
-        assert np.abs(Kx[gu][active] - fd_u[active]).max() < 3e-8 * np.abs(K).max()
-        assert np.abs(Kx[gl][free] - fd_l[free]).max() < 3e-8 * np.abs(K).max()
-    matrix.destroy()
+    error_u, error_l, plastic = coupled_tangent_mismatch(solver, rng)
+    assert plastic > 50
+    assert error_u < 3e-8 and error_l < 3e-8, (error_u, error_l)
 
 
 @pytest.mark.parametrize("kind", ["dp", "mc"])

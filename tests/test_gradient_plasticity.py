@@ -222,22 +222,16 @@ def step_at(solver, step_index):
     return data, asm, system
 
 
-@pytest.mark.parametrize("finite, scheme", [(False, "ugimp"), (True, "ugimp"),
-                                            (True, "cpgimp")])
-def test_coupled_tangent_against_finite_differences(rng, finite, scheme):
-    """The assembled matrix of the coupled [u, kappa_bar] system (material tangent, coupled
-    blocks, at finite strain the geometric terms of the micro-force balance in the current
-    configuration) equals central differences of the assembled residual, at a plastic state
-    with moving points inside a larger grid (measured 1e-8 of the largest entry)."""
-    problem = problems.shear_band_block(
-        3, gradient=True, width=0.6, hardening=-20.0, displacements=[2.0e-3, 2.6e-3, 3.2e-3],
-        empty_cells=1, residual_yield=0.3, move_points=True, finite_strain=finite,
-        imperfection=0.4)
-    problem.scene.scheme = scheme
-    solver = gimpx.Solver(problem.scene.validate())
-    for k, factor in enumerate(problem.scene.loading.factors(), 1):
-        solver.advance(factor, k)
-    assert (solver.points.state["eq_plastic_strain"] > 0).sum() > 100
+def coupled_tangent_mismatch(solver, rng) -> tuple[float, float, int]:
+    """The assembled matrix K of the coupled [u, kappa_bar] system against central
+    differences of the assembled residual, at a random iterate of the next step of
+    ``solver`` (its displacement and field increments of size 2e-4), along a random
+    displacement direction and a random direction of the free field dofs.
+
+    Returns:
+        The largest abs(K v - FD) over the active displacement rows and over the free field
+        rows, each divided by the largest abs(K); the points that flow in the iterate.
+    """
     data, asm, system = step_at(solver, 4)
     terms = solver.terms
 
@@ -254,11 +248,15 @@ def test_coupled_tangent_against_finite_differences(rng, finite, scheme):
     free = residual(du, field)[2]
     field[~free] = 0.0
     *_, it = residual(du, field)
+    plastic = int(np.sum(it.trial.state["eq_plastic_strain"]
+                         > solver.points.state["eq_plastic_strain"]))
     matrix = assemble_tangent(terms, data, it, system, [FIELD])
-    K = matrix.convert("dense").getDenseArray()
+    K = matrix.convert("dense").getDenseArray().copy()  # a view of the matrix's memory
+    matrix.destroy()
     gu, gl = asm.global_dofs[: asm.n_nodes * 2], asm.l_global[: asm.n_l]
     active = np.repeat(data.active, 2)
-    eps = 1e-7
+    scale, eps = np.abs(K).max(), 1e-7
+    error_u = error_l = 0.0
     for vu, vl in ((rng.uniform(-1, 1, du.shape), 0 * field),
                    (0 * du, np.where(free, rng.uniform(-1, 1, field.shape), 0.0))):
         up, down = residual(du + eps * vu, field + eps * vl), residual(du - eps * vu,
@@ -267,9 +265,29 @@ def test_coupled_tangent_against_finite_differences(rng, finite, scheme):
         x[gu], x[gl] = vu.ravel(), vl
         Kx = K @ x
         fd_u, fd_l = (up[0] - down[0]) / (2 * eps), (up[1] - down[1]) / (2 * eps)
-        assert np.abs(Kx[gu][active] - fd_u[active]).max() < 1e-7 * np.abs(K).max()
-        assert np.abs(Kx[gl][free] - fd_l[free]).max() < 1e-7 * np.abs(K).max()
-    matrix.destroy()
+        error_u = max(error_u, np.abs(Kx[gu][active] - fd_u[active]).max() / scale)
+        error_l = max(error_l, np.abs(Kx[gl][free] - fd_l[free]).max() / scale)
+    return float(error_u), float(error_l), plastic
+
+
+@pytest.mark.parametrize("finite, scheme", [(False, "ugimp"), (True, "ugimp"),
+                                            (True, "cpgimp")])
+def test_coupled_tangent_against_finite_differences(rng, finite, scheme):
+    """The assembled matrix of the coupled [u, kappa_bar] system (material tangent, coupled
+    blocks, at finite strain the geometric terms of the micro-force balance in the current
+    configuration) equals central differences of the assembled residual, at a plastic state
+    with moving points inside a larger grid (measured 1e-8 of the largest entry)."""
+    problem = problems.shear_band_block(
+        3, gradient=True, width=0.6, hardening=-20.0, displacements=[2.0e-3, 2.6e-3, 3.2e-3],
+        empty_cells=1, residual_yield=0.3, move_points=True, finite_strain=finite,
+        imperfection=0.4)
+    problem.scene.scheme = scheme
+    solver = gimpx.Solver(problem.scene.validate())
+    for k, factor in enumerate(problem.scene.loading.factors(), 1):
+        solver.advance(factor, k)
+    assert (solver.points.state["eq_plastic_strain"] > 0).sum() > 100
+    error_u, error_l, _ = coupled_tangent_mismatch(solver, rng)
+    assert error_u < 1e-7 and error_l < 1e-7, (error_u, error_l)
 
 
 # -- the 1D bar against its closed form -------------------------------------------------------
