@@ -13,11 +13,11 @@ def test_punch_peaks_then_softens_with_kuhn_tucker_at_every_point():
     adaptively: at every step f <= 0 at the points that did not flow, no kappa decreases and
     f = 0 to round-off where they flowed (the Kuhn-Tucker report); the load rises to a peak
     inside the run and then falls by more than 15 % (measured: 6.21 c_u at 0.015 B, down
-    to 5.04 c_u at 0.06 B, 19 %).
+    to 5.06 c_u at 0.06 B, 19 %).
 
     The reference: the peak lies above the limit of a soil at the residual strength,
     0.3 (2 + pi) c_u, and below the load of the same discretisation with a perfectly
-    plastic soil at the same penetration (softening can only lower it; measured 6.92 c_u);
+    plastic soil at the same penetration (softening can only lower it; measured 6.90 c_u);
     that load exceeds Prandtl's (2 + pi) c_u by the locking of 3 x 3 points per cell
     without B-bar, and still rises at 0.02 B (measured there: 1.38 (2 + pi) c_u)."""
     stages = [s for s in demo.STAGES if s <= 0.06 + 1e-12]
