@@ -12,7 +12,7 @@ from gimpx.solver import Solver
 def test_band_to_ten_percent_axial_strain_with_a_following_platen():
     """6 cells across (3 x 3 points per cell), pushed to 10 % axial strain in 10 output
     steps, each sub-stepped adaptively: the run gets there; the force falls from its peak
-    to below 0.5 of it (the band at the residual strength; measured 0.35); at every point
+    to below 0.5 of it (the band at the residual strength; measured 0.41); at every point
     of every step f <= 0 where it did not flow, no kappa decreases and f = 0 to round-off
     where it flowed, at the floored points too (gimpx.gradient.KuhnTucker.floored_points,
     where the micro-force exceeds the strength above the residual one); the sub-steps past
