@@ -134,7 +134,7 @@ def test_penalty_error_falls_as_one_over_beta():
 
 def test_block_pushed_past_a_cell_follows_the_platen_and_the_hencky_closed_form():
     """A hardening von Mises block at finite strain pushed 1.2 cells by a platen of
-    particles (on their top faces) follows the Hencky closed form (measured within 1.02 %
+    particles (on their top faces) follows the Hencky closed form (measured within 1.49 %
     at every step, h = 0.25, cpGIMP), while the same motion on the grid plane loses the
     material and its force (measured -52 % at the end)."""
     exact = None
