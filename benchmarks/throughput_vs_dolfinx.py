@@ -34,6 +34,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import (  # noqa: E402
     best_wall_cpu,
     child_main,
+    dolfinx_elastic_forms,
     fit_exponent,
     machine_info,
     parser,
@@ -59,7 +60,6 @@ def measure(spec: dict) -> dict:
     """One size: gimpx and DOLFINx assembly timings (run in a child process)."""
     import basix
     import numba
-    import ufl
 
     from gimpx._dolfinx import PETSc, dolfinx
     from gimpx.assembly import StencilAssembler, particle_force
@@ -87,20 +87,8 @@ def measure(spec: dict) -> dict:
     cell = basix.CellType.quadrilateral if dim == 2 else basix.CellType.hexahedron
     n_q = basix.make_quadrature(cell, q)[0].shape[0]
     assert n_q == ppc**dim, (n_q, ppc, dim)
-    dx = ufl.dx(metadata={"quadrature_degree": q})
-
-    def eps(w):
-        return ufl.sym(ufl.grad(w))
-
-    def sigma(w):
-        return 2.0 * mu * eps(w) + lam * ufl.tr(eps(w)) * ufl.Identity(dim)
-
-    u, v = ufl.TrialFunction(V), ufl.TestFunction(V)
-    uh = dolfinx.fem.Function(V)
-    uh.x.array[:] = du.ravel()
     t0 = time.perf_counter()
-    a_form = dolfinx.fem.form(ufl.inner(sigma(u), eps(v)) * dx)
-    L_form = dolfinx.fem.form(ufl.inner(sigma(uh), eps(v)) * dx)
+    a_form, L_form, _ = dolfinx_elastic_forms(V, lam, mu, q, du.ravel())
     out["dolfinx"]["form_compile"] = time.perf_counter() - t0
 
     def timed(where: dict, key: str, fn):
