@@ -337,8 +337,7 @@ class ParticleDisplacement(Term):
             "sel": sel,
             "k": self.stiffnesses(points, sel),
             "g": self._prescribed(points, sel),
-            "u_n": u_n[:, comps],
-            "u_face": u_n,  # all components (face conditions: the state at the start)
+            "u_n": u_n,  # every component (a face condition adds to it at the commit)
             "P": projection,
             "nodes": nodes,
             "weights": weights,
@@ -368,7 +367,7 @@ class ParticleDisplacement(Term):
         part constant in the step (u_p = u_p^n)."""
         s = self._step
         sel, comps = s["sel"], self.components
-        u = s["u_n"].copy()
+        u = s["u_n"][:, comps]  # (a copy: fancy indexing)
         if du is not None and sel.size:
             u += np.einsum("pa,pak->pk", s["weights"], du[s["nodes"]])[:, comps]
         gap = u - step.load_factor * s["g"]
@@ -436,7 +435,7 @@ class ParticleDisplacement(Term):
         s = self._step
         if self.face is not None and s["sel"].size:
             increment = np.einsum("pa,pak->pk", s["weights"], it.du[s["nodes"]])
-            step.points.state[self._face_key()][s["sel"]] = s["u_face"] + increment
+            step.points.state[self._face_key()][s["sel"]] = s["u_n"] + increment
         gap = self.gap(step, it)
         comm = step.grid.comm
         self.last_gap = comm.allreduce(gap, op=MPI.MAX) if comm.size > 1 else gap
