@@ -222,7 +222,6 @@ class Solver:
         self._attempt: StepData | None = None  # the data of the last attempted (sub-)step
         #: the adaptive sub-step size (SolverSettings.adaptive), None before the first step
         self._substep: float | None = None
-        self._retry = False  # the attempt follows a failed one (NewtonSystem.retry)
         #: the last converged (sub-)step's grid increment and path increment (predictor)
         self._last_step: tuple[npt.NDArray[np.float64], float] | None = None
         #: reuse the last step's pattern when no point changed its stencil group
@@ -363,8 +362,7 @@ class Solver:
                 remainder = False
             before = self.path
             try:
-                self._retry = failed > 0
-                result = self._load_step(self.path, goal, step)
+                result = self._load_step(self.path, goal, step, retry=failed > 0)
             except ConvergenceError as exc:
                 if (failed if adaptive else cuts) >= self.settings.max_cuts:
                     error = self._failure(step, start, target, cuts, goal, exc)
@@ -516,12 +514,14 @@ class Solver:
             return f"load factor {self.load_factor:g}"
         return f"control {self.path:g}, load factor {self.load_factor:g}"
 
-    def _load_step(self, path_n: float, path: float, step: int
+    def _load_step(self, path_n: float, path: float, step: int, retry: bool = False
                    ) -> tuple[int, list[float], int, list[int]]:
         """One attempt at the step from path parameter path_n to path; commits on success.
 
         The path parameter is the load factor (load control) or the controlled displacement
         measure (indirect control, where the load factor is an unknown of the step).
+        ``retry``: the attempt follows a failed one of the same sub-step
+        (:attr:`gimpx.solver.newton.NewtonSystem.retry`).
         """
         grid, comm = self.grid, self.grid.comm
         self.linear.iterations = []
@@ -542,7 +542,7 @@ class Solver:
             data.load_factor_start, data.load_factor = self.load_factor, lam
             self.control.prepare(data, self.points, stencil, path_n, path)
             system = NewtonSystem(data, dofs, target, unit_load)
-            system.retry = self._retry
+            system.retry = retry
             if self.settings.predictor == "secant" and self._last_step is not None:
                 du_prev, d_path_prev = self._last_step
                 if d_path_prev != 0.0 and du_prev.shape == (asm.n_nodes, grid.dim):
