@@ -467,21 +467,13 @@ class Solver:
         """
         if self.fields or self.scene.loading.control is not None:
             return None
-        grid, points = self.grid, self.points
-        stencil = build_stencil(grid, points, self.scene.scheme)
-        active = stencil.active_nodes(self.scene.active_tolerance)
-        data = StepData(self.step_index + 1, grid, points, stencil, active, self.material,
-                        rtol=self.settings.rtol)
-        for term in self.terms:
-            term.begin_step(data)
+        grid = self.grid
+        data = self._step_data(self.step_index + 1)
         extra = [b for b in (t.constant_blocks(data) for t in self.terms) if b is not None]
-        with closing(StencilAssembler(grid, stencil, None, None, extra)) as asm:
+        with closing(StencilAssembler(grid, data.stencil, None, None, extra)) as asm:
             data.assembler = asm
             unit_load = self._unit_load(data)
-            lam, dofs, target = self.control.begin(grid, self.terms, self.load_factor,
-                                                   self.path, self.path)
-            data.load_factor_start, data.load_factor = self.load_factor, lam
-            self.control.prepare(data, points, stencil, self.path, self.path)
+            lam, dofs, target = self._begin_path(data, self.path, self.path)
             system = NewtonSystem(data, dofs, target, unit_load)
             reduction = dof_reduction(self.terms, data, system)
             try:
@@ -526,21 +518,14 @@ class Solver:
         grid, comm = self.grid, self.grid.comm
         self.linear.iterations = []
         with self.timer("locate_basis"):
-            stencil = build_stencil(grid, self.points, self.scene.scheme)
-            active = stencil.active_nodes(self.scene.active_tolerance)
-            data = self._attempt = StepData(step, grid, self.points, stencil, active,
-                                            self.material, rtol=self.settings.rtol)
-            for term in self.terms:
-                term.begin_step(data)
+            data = self._attempt = self._step_data(step)
+        active = data.active
         with self.timer("assembly"):
             data.assembler = self._assembler(data)
         with self._owned(data.assembler) as asm:  # destroyed on every path, unless kept
             with self.timer("assembly"):
                 unit_load = self._unit_load(data)
-            lam, dofs, target = self.control.begin(grid, self.terms, self.load_factor,
-                                                   path_n, path)
-            data.load_factor_start, data.load_factor = self.load_factor, lam
-            self.control.prepare(data, self.points, stencil, path_n, path)
+            lam, dofs, target = self._begin_path(data, path_n, path)
             system = NewtonSystem(data, dofs, target, unit_load)
             system.retry = retry
             if self.settings.predictor == "secant" and self._last_step is not None:
@@ -558,6 +543,28 @@ class Solver:
         self._last_step = (result.iterate.du.copy(), path - path_n)
         self.path = path
         return result.iterations, result.residuals, n_active, self.linear.iterations
+
+    def _step_data(self, step: int) -> StepData:
+        """The data of a step on the points as they are: their stencils, the active nodes,
+        the terms' :meth:`begin_step` done (no assembler yet)."""
+        stencil = build_stencil(self.grid, self.points, self.scene.scheme)
+        active = stencil.active_nodes(self.scene.active_tolerance)
+        data = StepData(step, self.grid, self.points, stencil, active, self.material,
+                        rtol=self.settings.rtol)
+        for term in self.terms:
+            term.begin_step(data)
+        return data
+
+    def _begin_path(self, data: StepData, path_n: float, path: float
+                    ) -> tuple[float, npt.NDArray[np.int64], npt.NDArray[np.float64]]:
+        """The path control's start of a step from path_n to path: the load factor at the
+        start of the iterations (also set in ``data``), the prescribed dofs and their
+        targets."""
+        lam, dofs, target = self.control.begin(self.grid, self.terms, self.load_factor,
+                                               path_n, path)
+        data.load_factor_start, data.load_factor = self.load_factor, lam
+        self.control.prepare(data, self.points, data.stencil, path_n, path)
+        return lam, dofs, target
 
     def _owned(self, asm: StencilAssembler):
         """The step's assembler as a context: closed at the end of the step (also when it
