@@ -50,8 +50,8 @@ def track_commits(solver: gimpx.Solver) -> list[tuple[float, dict]]:
     commits: list[tuple[float, dict]] = []
     load_step = solver._load_step
 
-    def tracked(path_n, path, step):
-        result = load_step(path_n, path, step)
+    def tracked(path_n, path, step, **options):
+        result = load_step(path_n, path, step, **options)
         commits.append((solver.path, snapshot(solver.points)))
         return result
 
