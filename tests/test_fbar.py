@@ -117,7 +117,7 @@ def test_fbar_homogeneous_deformation_is_the_hencky_result(rng, dim):
 
 
 def fbar_system(material, dim: int, scheme: str, options: dict, ppc: int = 2,
-                committed: bool = True):
+                committed: bool = True, amplitude: float = 1.0):
     """A solver on a 3^d grid (2x2 points per cell, bbar + finite_strain), after one
     committed step when ``committed``; returns the step data, the internal-force term and a
     function (du -> force, iterate)."""
@@ -126,7 +126,7 @@ def fbar_system(material, dim: int, scheme: str, options: dict, ppc: int = 2,
     top = dim - 1
     effects = [gimpx.Dirichlet(top, 0.0, "fixed"),
                gimpx.Dirichlet(top, 1.0, "displacement", components=range(dim),
-                               value=lambda x: 0.04 * np.sin(3.0 * x) - 0.02),
+                               value=lambda x: amplitude * (0.04 * np.sin(3.0 * x) - 0.02)),
                gimpx.FiniteStrain(), gimpx.BBar(**options)]
     scene = gimpx.Scene(grid=grid, points=points, material=material, effects=effects,
                         scheme=scheme)
@@ -136,8 +136,8 @@ def fbar_system(material, dim: int, scheme: str, options: dict, ppc: int = 2,
     grid, points = solver.grid, solver.points
     stencil = gimpx.build_stencil(grid, points, scheme)
     data = StepData(2, grid, points, stencil, stencil.active_nodes(0.0), solver.material)
-    data.assembler = StencilAssembler(grid, stencil)
     term = solver.scene.internal
+    data.assembler = StencilAssembler(grid, stencil, wide=term.tangent_pattern(data))
     assert term.operator.name == "fbar"
     assert term.operator.split == options.get("fbar_split", "3d")
     assert term.operator.average == options.get("fbar_average", "total")
@@ -154,7 +154,15 @@ def fbar_system(material, dim: int, scheme: str, options: dict, ppc: int = 2,
     ("2d_von_mises_ugimp", {}), ("2d_elastic_cpgimp", {}), ("3d_elastic_ugimp", {}),
     ("2d_von_mises_ugimp", {"fbar_split": "plane", "fbar_average": "step"}),
     ("2d_von_mises_ugimp", {"fbar_average": "step"}),
-    ("3d_elastic_ugimp", {"fbar_average": "step"})])
+    ("3d_elastic_ugimp", {"fbar_average": "step"}),
+    ("2d_von_mises_ugimp", {"fbar_average": "nodal"}),
+    ("2d_elastic_cpgimp", {"fbar_average": "cell"}),
+    ("2d_von_mises_ugimp", {"fbar_average": "cell"}),
+    ("2d_elastic_mpm", {"fbar_average": "cell"}),
+    ("3d_elastic_cpgimp", {"fbar_average": "cell"}),
+    ("2d_von_mises_cpgimp", {"fbar_average": "nodal"}),
+    ("2d_elastic_mpm", {"fbar_average": "nodal"}),
+    ("3d_elastic_ugimp", {"fbar_average": "nodal"})])
 def test_fbar_tangent_against_central_differences(rng, case, options):
     """K v against central differences of the internal force (h = 1e-6) at a finite
     increment (strains of ~10 %) from a committed state with det(F_bar) != det(F): relative
@@ -163,7 +171,10 @@ def test_fbar_tangent_against_central_differences(rng, case, options):
     material = (gimpx.VonMises(1e3, 0.45, 5.0) if "von_mises" in case
                 else gimpx.LinearElastic(1e3, 0.49))
     scheme = case.rsplit("_", 1)[1]
-    data, term, force = fbar_system(material, dim, scheme, options)
+    # (one constraint per cell over 3 x 3 cells nearly locks the committed step's plastic
+    # flow, where the stencil groups merge the boundary cells: a gentler step for it)
+    amplitude = 0.5 if options.get("fbar_average") == "cell" and "von_mises" in case else 1.0
+    data, term, force = fbar_system(material, dim, scheme, options, amplitude=amplitude)
     asm = data.assembler
     points = data.points
     assert np.abs(points.state[FBAR_J] - np.linalg.det(points.F)).max() > 1e-4
@@ -175,7 +186,7 @@ def test_fbar_tangent_against_central_differences(rng, case, options):
         assert np.all(it.trial.state["eq_plastic_strain"] > points.state["eq_plastic_strain"])
     k = Tangent()
     term.tangent(data, it, k)
-    K = asm.assemble_matrix(k.displacement, np.zeros(asm.n_owned_nodes * dim))
+    K = asm.assemble_matrix(k.displacement, np.zeros(asm.n_owned_nodes * dim), wide=k.wide)
     K = K.copy().convert("dense").getDenseArray()
     v = rng.uniform(-1.0, 1.0, (asm.n_nodes, dim)).ravel()
     h = 1e-6

@@ -15,13 +15,15 @@ from gimpx.terms.base import StepData
 K_BULK = 1e3 / (3.0 * (1.0 - 2.0 * 0.3))  # the bulk modulus of E = 1e3, nu = 0.3
 
 
-def boxed_block(finite: bool) -> Solver:
+def boxed_block(finite: bool, average: str | None = "total") -> Solver:
     """A unit block of 4 x 4 cells, 2 x 2 points per cell, fixed on its four sides, B-bar
-    (F-bar with ``finite``), cpGIMP, after one (trivial) converged step."""
+    (F-bar with ``finite``, with the given average; None: neither), cpGIMP, after one
+    (trivial) converged step."""
     grid = gimpx.BackgroundGrid.box([0.0, 0.0], [1.0, 1.0], [4, 4])
     points = gimpx.MaterialPoints.seed(grid, 2, 0.0)
     effects = [gimpx.Dirichlet(a, p, "fixed") for a in (0, 1) for p in (0.0, 1.0)]
-    effects.append(gimpx.BBar())
+    if average is not None:
+        effects.append(gimpx.BBar(fbar_average=average))
     if finite:
         effects.append(gimpx.FiniteStrain())
     scene = gimpx.Scene(grid=grid, points=points, material=gimpx.LinearElastic(1e3, 0.3),
@@ -33,13 +35,17 @@ def boxed_block(finite: bool) -> Solver:
 
 def hydrostatic(solver: Solver, pressure: np.ndarray) -> None:
     """Give the points the stress -p I through their elastic state (small strain: the strain
-    -p / (3 K) I; finite strain: b^e = J^(2/3) I with ln J = -p / K, and det(F_bar) = J)."""
+    -p / (3 K) I; finite strain: b^e = J^(2/3) I with ln J = -p / K, and det(F_bar) = J, or
+    without F-bar det(F) = J)."""
     p = solver.points
     if solver.scene.finite_strain:
         J = np.exp(-pressure / K_BULK)
         p.be = J[:, None, None] ** (2.0 / 3.0) * np.eye(3)
-        p.state[FBAR_J] = J
         p.F = np.broadcast_to(np.eye(3), (p.count, 3, 3)).copy()
+        if FBAR_J in p.state:
+            p.state[FBAR_J] = J
+        else:  # without F-bar the stress is tau / det(F): a plane F with det(F) = J
+            p.F[:, :2, :2] *= np.sqrt(J)[:, None, None]
     else:
         p.strain = (-pressure / (3.0 * K_BULK))[:, None, None] * np.eye(3)
     p.stress = -pressure[:, None, None] * np.eye(3)
@@ -64,14 +70,14 @@ def bbar_reference(solver: Solver, pressure: np.ndarray) -> float:
     return float(np.linalg.norm(f[interior]) / np.linalg.norm(f))
 
 
-def cross_a_grid_line(solver: Solver) -> int:
-    """Move the point of the bottom row of cell (1, 1) down by a tenth of its domain, so that
-    its domain crosses the grid line y = 0.25 and its stencil starts one node lower (another
-    group); returns its index."""
+def cross_a_grid_line(solver: Solver, fraction: float = 0.1) -> int:
+    """Move the point of the bottom row of cell (1, 1) down by ``fraction`` of its half-width,
+    so that its domain crosses the grid line y = 0.25 and its stencil starts one node lower
+    (another group); returns its index."""
     p = solver.points
     i = int(np.argmin(np.linalg.norm(p.x - [0.3125, 0.3125], axis=1)))
     p.x = p.x.copy()
-    p.x[i, 1] -= 0.1 * p.half_width[i, 1]
+    p.x[i, 1] -= fraction * p.half_width[i, 1]
     return i
 
 
@@ -111,6 +117,45 @@ def test_a_point_entering_another_group_carries_the_pressure_jump(finite):
     cause = bbar.diagnose(data)
     assert cause is not None and cause.startswith("1 point(s) entered other stencil groups")
     assert ("F-bar" in cause) == finite
+
+
+@pytest.mark.parametrize("projected", ["cell", "nodal"])
+def test_a_projected_average_does_not_jump_when_a_point_enters_another_group(projected):
+    """With ``fbar_average = "cell"`` or ``"nodal"`` a step starts from the projection of
+    det(dF) = 1, which is 1 (a point's weights sum to one), so the imbalance at its start is
+    that of the standard force of the converged stresses: the run without F-bar, before and
+    after a point crosses a grid line. It changes with the move's length (continuous in the
+    positions), where the group mean jumps by the same amount for a move 100 times shorter,
+    and the B-bar term names no cause."""
+    pressure = None
+    runs: dict = {}
+    for average in (projected, None, "total"):
+        solver = boxed_block(True, average)
+        pressure = 1.0 + 10.0 * solver.points.x[:, 1] if pressure is None else pressure
+        hydrostatic(solver, pressure)
+        runs[average] = solver
+    before = {a: s.start_imbalance() for a, s in runs.items()}
+    assert before[projected] == pytest.approx(before[None], rel=1e-12)
+    change = {}
+    for fraction in (1e-2, 1e-3):
+        moved = {}
+        for average, solver in runs.items():
+            x = solver.points.x
+            cross_a_grid_line(solver, fraction)
+            moved[average] = solver.start_imbalance()
+            solver.points.x = x
+        assert moved[projected] == pytest.approx(moved[None], rel=1e-12)
+        change[fraction] = {a: abs(moved[a] - before[a]) for a in runs}
+    # the standard force changes in proportion to the move; the group mean jumps
+    assert change[1e-3][projected] < 0.2 * change[1e-2][projected]
+    assert change[1e-3]["total"] > 100.0 * change[1e-3][projected]
+    solver = runs[projected]
+    cross_a_grid_line(solver, 1e-3)
+    grid, points = solver.grid, solver.points
+    stencil = build_stencil(grid, points, "cpgimp")
+    data = StepData(2, grid, points, stencil, stencil.active_nodes(0.0), solver.material)
+    bbar = next(t for t in solver.terms if isinstance(t, gimpx.BBar))
+    assert bbar.diagnose(data) is None
 
 
 def test_a_converged_state_that_did_not_move_is_in_balance():

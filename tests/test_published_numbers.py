@@ -94,9 +94,11 @@ def fbar_peak(kind: str) -> str:
     return f"{load('docs/results/fbar_locking.json')['footing'][kind]['peak_q_over_c_u']:.4f}"
 
 
-def fbar_tips(fbar: bool, fmts: tuple[str, ...]) -> str:
-    """The cantilever's tip deflections over the elastica's, as the table prints them."""
-    rows = [r for r in load("docs/results/fbar_locking.json")["cantilever"] if r["fbar"] == fbar]
+def fbar_tips(fbar: bool, fmts: tuple[str, ...], average: str | None = "total") -> str:
+    """The cantilever's tip deflections over the elastica's, as the table prints them (F-bar
+    with the given average)."""
+    rows = [r for r in load("docs/results/fbar_locking.json")["cantilever"]
+            if r["fbar"] == fbar and (not fbar or r.get("fbar_average", "total") == average)]
     return " | ".join(format(r["dv"] / r["dv_elastica"], f) for r, f in zip(rows, fmts,
                                                                            strict=True))
 

@@ -47,7 +47,8 @@ class StencilAssembler:
     def __init__(self, grid: BackgroundGrid, stencil: Stencil, hermite=None,
                  hermite_dofs: npt.NDArray[np.int64] | None = None,
                  extra: tuple[npt.NDArray, npt.NDArray] | list | None = None,
-                 coupled_points: npt.NDArray[np.int64] | None = None) -> None:
+                 coupled_points: npt.NDArray[np.int64] | None = None,
+                 wide: tuple[npt.NDArray, npt.NDArray] | None = None) -> None:
         imap = grid.space.dofmap.index_map
         d = grid.dim
         self.dim = d
@@ -69,8 +70,12 @@ class StencilAssembler:
         sets = [] if extra is None else [extra] if isinstance(extra, tuple) else list(extra)
         #: the matrix is the CSR of the node pairs (one process, displacement only, no
         #: constant blocks); otherwise PETSc's COO assembly
-        self.csr = (self.comm.size == 1 and hermite is None
+        self.csr = (self.comm.size == 1 and hermite is None and wide is None
                     and not any(nodes.size for nodes, _ in sets))
+        #: dof pairs (rows, cols) of local dofs whose values come with every matrix (a
+        #: term's tangent beyond the stencil pairs, :meth:`gimpx.terms.Term.tangent_pattern`)
+        self.wide = None if wide is None else (np.asarray(wide[0], dtype=np.int64),
+                                               np.asarray(wide[1], dtype=np.int64))
         self.pairs = NodePairPattern(grid, key[self.order[self.group_starts[:-1]]],
                                      stencil.widths, diagonal=self.csr)
         self.node_of_lattice = grid.node_of_lattice
@@ -184,6 +189,9 @@ class StencilAssembler:
             m = ge.shape[1]
             rows.append(np.repeat(ge, m, axis=1).ravel())
             cols.append(np.tile(ge, (1, m)).ravel())
+        if self.wide is not None:
+            rows.append(self.global_dofs[self.wide[0]])
+            cols.append(self.global_dofs[self.wide[1]])
         if self.hermite is not None and coupled.size:
             gu, gl = self.coupled_u[coupled], self.coupled_l[coupled]
             nh = gl.shape[1]
@@ -268,12 +276,17 @@ class StencilAssembler:
 
     def assemble_matrix(self, local: PairBlocks | npt.NDArray[np.float64],
                         diagonal: npt.NDArray[np.float64], coupled=None,
-                        groups=None) -> PETSc.Mat:
+                        groups=None, wide: npt.NDArray[np.float64] | None = None
+                        ) -> PETSc.Mat:
         """Insert the displacement block (:meth:`group_stiffness`: pair blocks, or group
         matrices (n_groups, ne, ne) that are summed onto the pairs here), the
         coupled blocks of the groups ``groups`` (k_ul, k_lu, k_ll from
-        :meth:`coupled_groups`; zeros in the other preallocated groups), and an added
+        :meth:`coupled_groups`; zeros in the other preallocated groups), the values of the
+        reserved dof pairs ``wide`` (the constructor's; zeros when None), and an added
         diagonal over the owned rows. A group outside the pattern rebuilds it."""
+        if wide is not None and self.wide is None:
+            raise GimpxError("this matrix reserves no dof pairs beyond the stencil pairs: "
+                             "build the assembler with wide=(rows, cols).")
         if self.hermite is not None:
             groups = np.zeros(0, np.int64) if groups is None else groups
             rebuild = bool(np.any(self.coupled_slot[groups] < 0))
@@ -308,6 +321,8 @@ class StencilAssembler:
         parts = []
         for _, values in self.extra_sets:
             parts.append(values.ravel())
+        if self.wide is not None:
+            parts.append(np.zeros(self.wide[0].size) if wide is None else wide)
         if self.hermite is not None and self.coupled_pattern.size:
             slots = self.coupled_slot[groups]
             for block in coupled if coupled is not None else ():

@@ -21,7 +21,7 @@ import numpy as np
 import numpy.typing as npt
 
 from gimpx.errors import GimpxError
-from gimpx.kinematics.fbar import FBAR_J, FBarOperator, check_options
+from gimpx.kinematics.fbar import FBAR_J, PROJECTED, FBarOperator, check_options
 from gimpx.kinematics.small import StandardOperator, pad3
 from gimpx.terms.base import StepData, Term
 
@@ -33,7 +33,9 @@ class BBar(Term):
     Args:
         fbar_split: with finite strain, the exponent of F-bar: "3d" (1/3, also in plane
             strain: the counterpart of this B-bar) or "plane" (1/d on the in-plane block).
-        fbar_average: with finite strain, what F-bar averages: "total" (the volume ratio the
+        fbar_average: with finite strain, what F-bar averages: "nodal" (the step's volume
+            change projected onto the grid nodes and back, continuous as points cross grid
+            lines: for large deformation), "total" (the volume ratio the
             material has seen) or "step" (the step's det(dF) only).
 
     Raises:
@@ -81,8 +83,8 @@ class BBar(Term):
             The cause, or None (no point changed its group).
         """
         groups = getattr(self, "_groups", None)
-        if groups is None:
-            return None
+        if groups is None or (FBAR_J in step.points.state and self.fbar_average in PROJECTED):
+            return None  # (a projected average of F-bar does not jump with the groups)
         ids, start = groups
         points = step.points
         n = 0

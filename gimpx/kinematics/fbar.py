@@ -23,7 +23,13 @@ where averaging the total makes the pressure uniform over each group, as B-bar's
 that receives points of other groups averages their volume ratios at once, also in a step
 with no motion (a projection of the volumetric state onto the new groups). ``average =
 "step"`` gives the classical incremental form instead: J_bar / c = the v_n-weighted mean of
-j alone, each point keeping its own c.
+j alone, each point keeping its own c. Both group means jump when a point enters another
+group (a new stencil), which puts a converged state out of balance at the start of the next
+step; ``average = "cell"`` or ``"nodal"`` (:class:`ProjectedAverage`) takes J_bar / c from
+the step's j projected onto the grid cells (with the fractions of the points' domains in
+them) or nodes (with the GIMP weights) and back, continuous in the point positions and equal
+to one at a zero increment, at the price of a tangent that couples the points that share a
+cell (a node).
 
 Exponent: 1/3 by default also in plane strain (``split = "3d"``: dF_bar_zz becomes
 (J_bar / (c j))^(1/3), while the points' own F stays plane), which linearises to gimpx's
@@ -57,6 +63,7 @@ from __future__ import annotations
 
 import numpy as np
 import numpy.typing as npt
+from scipy import sparse
 
 from gimpx.errors import ConvergenceError, GimpxError
 from gimpx.kinematics.hencky import FiniteStrainResponse, hencky_update
@@ -69,8 +76,12 @@ Array = npt.NDArray[np.float64]
 FBAR_J = "fbar_J"
 #: the volumetric splits of dF: exponent 1/3 on the 3D tensor, or 1/d on the in-plane block
 SPLITS = ("3d", "plane")
-#: what is averaged: the total volume ratio det(F_bar_n) det(dF), or the step's det(dF)
-AVERAGES = ("total", "step")
+#: what is averaged: the total volume ratio det(F_bar_n) det(dF) over the group, the step's
+#: det(dF) over the group, or the step's det(dF) projected onto the grid cells or nodes and
+#: back
+AVERAGES = ("total", "step", "cell", "nodal")
+#: the averages that project onto a field continuous in the point positions
+PROJECTED = ("cell", "nodal")
 
 
 def check_options(split: str, average: str) -> None:
@@ -106,11 +117,171 @@ def group_mean_numpy(values: Array, weights: Array, order: npt.NDArray[np.int64]
     return out
 
 
+def cell_overlaps(grid, x: Array, half_width: Array) -> tuple[npt.NDArray[np.int64], Array]:
+    """The fractions of each point's domain inside the grid cells it overlaps (a zero-width
+    domain: its cell; a domain is clipped to the grid).
+
+    Args:
+        grid: the :class:`gimpx.BackgroundGrid` (uniform, axis-aligned).
+        x: point centres (N, d).
+        half_width: domain half-widths (N, d) (zeros for MPM's points).
+
+    Returns:
+        Flat cell indices (N, k^d) and fractions (N, k^d) that sum to one per point, k the
+        most cells a domain spans along an axis (unused slots: cell 0, fraction 0).
+    """
+    x = np.asarray(x, dtype=float)
+    n, d = x.shape
+    n_cells = grid.cells
+    lo = np.maximum((x - half_width - grid.lower) / grid.spacing, 0.0)
+    hi = np.minimum((x + half_width - grid.lower) / grid.spacing, grid.cells)
+    first = np.clip(np.floor(lo), 0, n_cells - 1).astype(np.int64)
+    k = int(max(1, np.ceil(hi - first).max(initial=1.0))) if n else 1
+    cells = np.zeros((n, 1), dtype=np.int64)
+    fractions = np.ones((n, 1))
+    stride = 1
+    for axis in range(d):
+        c = first[:, axis:axis + 1] + np.arange(k)  # (N, k)
+        length = hi[:, axis] - lo[:, axis]
+        inside = np.clip(np.minimum(hi[:, axis:axis + 1], c + 1.0)
+                         - np.maximum(lo[:, axis:axis + 1], c), 0.0, None)
+        f = np.where(length[:, None] > 0.0, inside / np.where(length > 0.0, length, 1.0)[:, None],
+                     (np.arange(k) == 0)[None, :].astype(float))
+        f = np.where(c < n_cells[axis], f, 0.0)
+        c = np.minimum(c, n_cells[axis] - 1)
+        cells = (cells[:, :, None] + stride * c[:, None, :]).reshape(n, -1)
+        fractions = (fractions[:, :, None] * f[:, None, :]).reshape(n, -1)
+        stride *= int(n_cells[axis])
+    return cells, fractions
+
+
+class ProjectedAverage:
+    """The step's volume change projected onto a coarse field and back: onto the grid nodes
+    with the GIMP weights (``average = "nodal"``, a nodal mixed discretisation of the
+    volumetric constraint, Mast, Mackenzie-Helnwein, Arduino, Miller & Shin 2012, J. Comput.
+    Phys. 231) or onto the grid cells with the fractions of the points' domains inside them
+    (``average = "cell"``, :func:`cell_overlaps`):
+
+        j_hat_c = sum_q phi_cq v_q j_q / sum_q phi_cq v_q,     P_p = sum_c phi_cp j_hat_c,
+
+    with phi the weights of the step (fixed within it), v_q the volumes at its start and
+    j_q = det(dF_q); a point's F-bar volume ratio is then J_bar_p = c_p P_p (c_p its own
+    history). The weights are continuous in the point positions (the cell fractions of
+    uGIMP/cpGIMP domains; MPM's zero-width points jump from cell to cell), so, unlike a
+    stencil group's mean, P does not jump when a point crosses a grid line, and at a zero
+    increment P = 1 exactly (the weights of a point sum to one). Onto the cells there is one
+    constraint per cell, as with the group mean or B-bar; onto the nodes also about one per
+    cell, but each smoothed over two cells. Its linearisation
+
+        d ln P_p = sum_b Gbar_pb . du_b,
+        Gbar_pb = (1 / P_p) sum_c phi_cp (1 / W_c) sum_q phi_cq v_q j_q G_qb,
+        W_c = sum_q phi_cq v_q,
+
+    couples a point to the points that share a cell (node) with it; the coupling stiffness
+    sum_p u_p (x) Gbar_p (u_p = v_p G_p Q_p, :func:`fbar_update`) is the sum over the
+    targets c of alpha_c (x) beta_c with alpha_c = sum_p phi_cp u_p / P_p and
+    beta_c = (1 / W_c) sum_q phi_cq v_q j_q G_q, formed by sparse products
+    (:meth:`coupling`) on the dof pairs :attr:`rows`, :attr:`cols`.
+
+    Args:
+        targets: the nodes or cells each point projects onto (N, k).
+        weights: its weights phi (N, k), summing to one per point.
+        n_targets: the number of nodes or cells.
+        nodes: the points' local stencil nodes (N, nn).
+        volume: the points' volumes at the start of the step v_n (N,).
+        n_nodes: the number of local nodes.
+        dim: the grid dimension d.
+    """
+
+    def __init__(self, targets: npt.NDArray[np.int64], weights: Array, n_targets: int,
+                 nodes: npt.NDArray[np.int64], volume: Array, n_nodes: int, dim: int) -> None:
+        n, nn = nodes.shape
+        self.dim, self.n_nodes = dim, n_nodes
+        self.nodes = np.asarray(nodes, dtype=np.int64)
+        self.volume = np.asarray(volume, dtype=float)
+        k = targets.shape[1]
+        #: phi_cp as a (targets, N) matrix
+        self.weights_t = sparse.csr_matrix(
+            (np.asarray(weights, dtype=float).ravel(),
+             np.asarray(targets, dtype=np.int64).ravel(), np.arange(n + 1) * k),
+            shape=(n, n_targets)).T.tocsr()
+        support = self.weights_t @ self.volume
+        self.inverse_support = np.divide(1.0, support, out=np.zeros(n_targets),
+                                         where=support > 0.0)
+        # the node pairs (a, b) with points p at a and q at b that share a target
+        member = sparse.csr_matrix((np.ones(n * nn), self.nodes.ravel(), np.arange(n + 1) * nn),
+                                   shape=(n, n_nodes))
+        reach = self.weights_t.astype(bool).astype(float) @ member  # (targets, nodes)
+        pairs = (reach.T @ reach).tocoo()
+        comp = np.arange(dim)
+        shape = (pairs.nnz, dim, dim)
+        rows = np.broadcast_to(pairs.row.astype(np.int64)[:, None, None] * dim
+                               + comp[:, None], shape)
+        cols = np.broadcast_to(pairs.col.astype(np.int64)[:, None, None] * dim + comp, shape)
+        self.size = n_nodes * dim
+        self.keys = np.sort((rows * self.size + cols).ravel())
+        #: the dof rows and columns of the coupling (local dofs n d + i)
+        self.rows, self.cols = np.divmod(self.keys, self.size)
+
+    @classmethod
+    def onto_nodes(cls, stencil, volume: Array, dim: int) -> ProjectedAverage:
+        """The projection onto the grid nodes with the step's GIMP weights."""
+        return cls(stencil.nodes, stencil.weights, stencil.node_volume.size, stencil.nodes,
+                   volume, stencil.node_volume.size, dim)
+
+    @classmethod
+    def onto_cells(cls, grid, stencil, points, volume: Array) -> ProjectedAverage:
+        """The projection onto the grid cells with the fractions of the points' domains
+        inside them (zero-width domains with MPM)."""
+        half_width = (np.zeros_like(points.x) if stencil.scheme == "mpm"
+                      else points.half_width)
+        cells, fractions = cell_overlaps(grid, points.x, half_width)
+        return cls(cells, fractions, int(np.prod(grid.cells)), stencil.nodes, volume,
+                   stencil.node_volume.size, grid.dim)
+
+    def mean(self, values: Array) -> Array:
+        """P_p = sum_c phi_cp sum_q phi_cq v_q x_q / sum_q phi_cq v_q for x (N,): (N,)."""
+        projected = self.inverse_support * (self.weights_t @ (self.volume * values))
+        return self.weights_t.T @ projected
+
+    def _dof_rows(self, values: Array) -> sparse.csr_matrix:
+        """Per-point dof vectors (N, nn, d) as a (N, n_nodes d) sparse matrix."""
+        n = values.shape[0]
+        d = self.dim
+        cols = (self.nodes[:, :, None] * d + np.arange(d)).reshape(n, -1)
+        indptr = np.arange(n + 1, dtype=np.int64) * cols.shape[1]
+        return sparse.csr_matrix((values.reshape(n, -1).ravel(), cols.ravel(), indptr),
+                                 shape=(n, self.size))
+
+    def coupling(self, u: Array, projected: Array, gradients: Array,
+                 current_volume: Array) -> Array:
+        """The coupling stiffness sum_p u_p (x) Gbar_p on (:attr:`rows`, :attr:`cols`).
+
+        Args:
+            u: u_p,ai = v_p G_aj Q_ij per point (N, nn, d).
+            projected: P_p (N,).
+            gradients: current basis gradients G_q (N, nn, d).
+            current_volume: v_q j_q (N,).
+
+        Returns:
+            The values (M,) in the order of :attr:`rows`.
+        """
+        alpha = self.weights_t @ self._dof_rows(u / projected[:, None, None])
+        beta = sparse.diags(self.inverse_support) @ (
+            self.weights_t @ self._dof_rows(gradients * current_volume[:, None, None]))
+        product = (alpha.T @ beta).tocoo()
+        keys = product.row.astype(np.int64) * self.size + product.col
+        values = np.zeros(self.keys.size)
+        values[np.searchsorted(self.keys, keys)] = product.data
+        return values
+
+
 def fbar_update(material, grad_du: Array, gradients_n: Array, F_n: Array, be_n: Array,
                 volume_n: Array, state: dict[str, Array], dim: int,
                 order: npt.NDArray[np.int64], starts: npt.NDArray[np.int64],
                 split: str = "3d", average: str = "total",
-                compiled: bool | None = None) -> tuple[FiniteStrainResponse, Array, Array]:
+                compiled: bool | None = None, projection: ProjectedAverage | None = None
+                ) -> tuple[FiniteStrainResponse, Array | None, Array]:
     """The F-bar finite-strain update of the points (the module docstring).
 
     Args:
@@ -128,15 +299,20 @@ def fbar_update(material, grad_du: Array, gradients_n: Array, F_n: Array, be_n: 
         starts: where each group starts in ``order``, and N at the end (G + 1,).
         split: "3d" (exponent 1/3, also in plane strain) or "plane" (exponent 1/d on the
             in-plane block); see the module docstring.
-        average: "total" (the group mean of det(F_bar_n) det(dF)) or "step" (the group mean
-            of det(dF) alone, each point keeping its own history); the module docstring.
+        average: "total" (the group mean of det(F_bar_n) det(dF)), "step" (the group mean
+            of det(dF) alone, each point keeping its own history), "cell" or "nodal" (det(dF)
+            projected onto the cells or nodes and back, :class:`ProjectedAverage`); the
+            module docstring.
         compiled: passed to :func:`hencky_update` (None: its own choice).
+        projection: the step's :class:`ProjectedAverage` (with ``average = "cell"`` or
+            ``"nodal"`` only).
 
     Returns:
         The response (stress sigma = tau / det(F_bar), the spatial tangent A of dF_bar, the
         material state with ``fbar_J`` = det(F_bar), b^e, and the actual F = dF F_n,
         current gradients G = G_n dF^-1 and volumes v = j v_n), the group-mean current
-        gradients Gbar (N, nn, d) and Q (N, d, d) of the coupling term.
+        gradients Gbar (N, nn, d) (None for a projected average: the coupling is then
+        :meth:`ProjectedAverage.coupling`) and Q (N, d, d) of the coupling term.
 
     Raises:
         GimpxError: for a 1D grid or arrays of the wrong shape.
@@ -146,6 +322,9 @@ def fbar_update(material, grad_du: Array, gradients_n: Array, F_n: Array, be_n: 
     if dim not in (2, 3):
         raise GimpxError(f"F-bar needs a 2D or 3D grid (got dim = {dim}).")
     check_options(split, average)
+    if (average in PROJECTED) != (projection is not None):
+        raise GimpxError("fbar_update takes a ProjectedAverage exactly when average = 'cell' "
+                         "or 'nodal'.")
     grad_du = np.asarray(grad_du, dtype=float)
     gradients_n = np.asarray(gradients_n, dtype=float)
     volume_n = np.asarray(volume_n, dtype=float)
@@ -177,9 +356,11 @@ def fbar_update(material, grad_du: Array, gradients_n: Array, F_n: Array, be_n: 
     if average == "total":
         weights = volume_n / det_n * det_bar_n * j  # V_0 c j
         j_bar = group_mean_numpy(det_bar_n * j, volume_n / det_n, order, starts)
-    else:  # the step's mean: det(F_bar) = c J_step, J_step the v_n-weighted mean of j
+    elif average == "step":  # det(F_bar) = c J_step, J_step the v_n-weighted mean of j
         weights = volume_n * j
         j_bar = det_bar_n * group_mean_numpy(j, volume_n, order, starts)
+    else:  # det(F_bar) = c P, P the projection of j (ProjectedAverage)
+        j_bar = det_bar_n * projection.mean(j)
     scale = (j_bar / (det_bar_n * j)) ** (1.0 / m)
     fs = hencky_update(material, scale[:, None, None] * dF_m - np.eye(m), G_m, F_n, be_n,
                        volume_n, material_state, m, compiled)
@@ -207,6 +388,8 @@ def fbar_update(material, grad_du: Array, gradients_n: Array, F_n: Array, be_n: 
     fs.F = F @ F_n
     fs.gradients = gradients_n @ np.linalg.inv(dF)
     fs.volume = volume_n * j
+    if average in PROJECTED:
+        return fs, None, q
     # d ln(J_bar) = sum_b Gbar_b . du_b, Gbar weighted by the F-bar volumes V_0 c j (total)
     # or by the current volumes v_n j (step)
     mean_gradients = group_mean_numpy(fs.gradients, weights, order, starts)
@@ -241,11 +424,14 @@ def fbar_coupling(gradients: Array, mean_gradients: Array, q: Array, volume: Arr
 class FBarOperator(StandardOperator):
     """The F-bar operator of a finite-strain run (what ``bbar`` becomes with
     ``finite_strain``): the update :func:`fbar_update`, the standard force with the current
-    gradients and volumes, and the stiffness with the group coupling (:func:`fbar_coupling`).
+    gradients and volumes, and the stiffness with the group coupling (:func:`fbar_coupling`)
+    or, with a projected average ("cell", "nodal"), the coupling of the points that share a
+    cell or node (:meth:`ProjectedAverage.coupling`) on dof pairs the step's matrix reserves
+    (:meth:`tangent_pattern`).
 
     Args:
         split: "3d" or "plane" (:func:`fbar_update`).
-        average: "total" or "step" (:func:`fbar_update`).
+        average: "total", "step", "cell" or "nodal" (:func:`fbar_update`).
 
     Raises:
         GimpxError: for an unknown choice.
@@ -256,6 +442,7 @@ class FBarOperator(StandardOperator):
     def __init__(self, split: str = "3d", average: str = "total") -> None:
         check_options(split, average)
         self.split, self.average = split, average
+        self._projection: tuple[object, ProjectedAverage] | None = None
 
     def finite_strain(self) -> FBarOperator:
         """Already the finite-strain operator."""
@@ -270,27 +457,79 @@ class FBarOperator(StandardOperator):
         raise GimpxError("F-bar is the finite-strain operator; at small strain use B-bar "
                          "(the 'bbar' effect without 'finite_strain').")
 
+    def projection(self, step: StepData) -> ProjectedAverage:
+        """The step's :class:`ProjectedAverage` (built once per stencil).
+
+        Raises:
+            GimpxError: on more than one process (the projection sums over the points of
+                every rank at each cell or node, which gimpx does not do yet).
+        """
+        if self._projection is not None and self._projection[0] is step.stencil:
+            return self._projection[1]
+        if step.grid.comm.size > 1:
+            raise GimpxError(f"fbar_average = '{self.average}' runs on one process: run "
+                             "without mpiexec, or use fbar_average = 'total' or 'step'.")
+        if self.average == "nodal":
+            projection = ProjectedAverage.onto_nodes(step.stencil, step.points.volume,
+                                                     step.grid.dim)
+        else:
+            projection = ProjectedAverage.onto_cells(step.grid, step.stencil, step.points,
+                                                     step.points.volume)
+        self._projection = (step.stencil, projection)
+        return projection
+
+    def tangent_pattern(self, step: StepData) -> tuple[npt.NDArray[np.int64],
+                                                       npt.NDArray[np.int64]] | None:
+        """The dof pairs (rows, cols) beyond the stencil pairs that the tangent fills: those
+        of a projected average's coupling (None for the group averages)."""
+        if self.average not in PROJECTED:
+            return None
+        projection = self.projection(step)
+        return projection.rows, projection.cols
+
     def finite_update(self, material, step: StepData, grad,
                       regularisation=None) -> tuple[FiniteStrainResponse, dict]:
         """The F-bar update of the step's points (:func:`fbar_update`) and the extras the
-        stiffness needs (``mean_gradients``, ``fbar_q``); ``regularisation`` must be None
+        stiffness needs (``mean_gradients``, ``fbar_q``; with a projected average
+        ``fbar_projected``, P of :class:`ProjectedAverage`); ``regularisation`` must be None
         (gradient plasticity refuses B-bar and F-bar)."""
         if regularisation is not None:
             raise GimpxError("F-bar does not take a regularised point law: remove 'bbar' or "
                              "'gradient_plasticity'.")
         points, asm = step.points, step.assembler
+        projection = self.projection(step) if self.average in PROJECTED else None
         fs, mean_gradients, q = fbar_update(
             material, grad, step.stencil.gradients, points.F, points.be, points.volume,
             points.state, step.grid.dim, asm.order, asm.group_starts, self.split,
-            self.average)
-        return fs, {"mean_gradients": mean_gradients, "fbar_q": q}
+            self.average, projection=projection)
+        extras = {"mean_gradients": mean_gradients, "fbar_q": q}
+        if projection is not None:
+            history = (points.state[FBAR_J] if FBAR_J in points.state
+                       else np.linalg.det(points.F))
+            extras["fbar_projected"] = fs.state[FBAR_J] / history
+        return fs, extras
 
     def stiffness(self, step: StepData, trial):
-        """The standard stiffness (pair blocks) plus the group coupling summed onto them."""
+        """The standard stiffness (pair blocks) plus the group coupling summed onto them;
+        with a projected average, the coupling's own-point part -v G_aj Q_ij G_bk in the pair
+        blocks (a tangent A_ijkl - Q_ij delta_kl) and the rest in :meth:`wide_stiffness`."""
         asm = step.assembler
+        q = trial.extras["fbar_q"]
+        if self.average in PROJECTED:
+            tangent = trial.tangent - q[:, :, :, None, None] * np.eye(asm.dim)
+            return asm.group_stiffness(trial.gradients, tangent, trial.volume)
         blocks = asm.group_stiffness(trial.gradients, trial.tangent, trial.volume)
-        coupling = fbar_coupling(trial.gradients, trial.extras["mean_gradients"],
-                                 trial.extras["fbar_q"], trial.volume, asm.order,
-                                 asm.group_starts)
+        coupling = fbar_coupling(trial.gradients, trial.extras["mean_gradients"], q,
+                                 trial.volume, asm.order, asm.group_starts)
         blocks.add(asm.pairs.sum_blocks(coupling, asm.dim))
         return blocks
+
+    def wide_stiffness(self, step: StepData, trial) -> Array | None:
+        """A projected average's coupling sum_p v_p (G_p Q_p) (x) Gbar_p on the dof pairs of
+        :meth:`tangent_pattern` (None for the group averages)."""
+        if self.average not in PROJECTED:
+            return None
+        u = np.einsum("paj,pij->pai", trial.gradients, trial.extras["fbar_q"])
+        u *= trial.volume[:, None, None]
+        return self.projection(step).coupling(u, trial.extras["fbar_projected"],
+                                                 trial.gradients, trial.volume)

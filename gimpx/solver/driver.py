@@ -591,7 +591,12 @@ class Solver:
         turns that off.
         """
         extra = [b for b in (t.constant_blocks(data) for t in self.terms) if b is not None]
-        simple = not extra and not self.fields
+        wide = [p for p in (t.tangent_pattern(data) for t in self.terms) if p is not None]
+        if len(wide) > 1:
+            raise GimpxError("two terms fill dof pairs beyond the stencil pairs; gimpx "
+                             "reserves one such set per step.")
+        wide = wide[0] if wide else None
+        simple = not extra and not self.fields and wide is None
         if self.grid.comm.size > 1:  # a rank may have constant blocks where another has none
             simple = self.grid.comm.allreduce(bool(simple), op=MPI.LAND)
         key = (data.stencil.lattice[:, 0], tuple(data.stencil.widths))
@@ -614,10 +619,10 @@ class Solver:
             coupled = points if points is not None else coupled
         space = next(iter(self.fields.values()), None)
         if space is None:
-            return StencilAssembler(self.grid, data.stencil, None, None, extra)
+            return StencilAssembler(self.grid, data.stencil, None, None, extra, wide=wide)
         return StencilAssembler(self.grid, data.stencil, space.space,
                                 data.field_data[space.name].dofs, extra,
-                                coupled_points=coupled)
+                                coupled_points=coupled, wide=wide)
 
     def _unit_load(self, data: StepData) -> npt.NDArray[np.float64]:
         """The terms' external force at load factor 1, summed over the ranks."""

@@ -426,7 +426,7 @@ def assemble_tangent(terms, step: StepData, it: Iterate, system: NewtonSystem, f
     if fields:
         diagonal = np.concatenate([system.inactive, np.zeros(asm.n_l_owned)])
     groups, coupled = k.coupled if k.coupled is not None else (None, None)
-    return asm.assemble_matrix(k.displacement, diagonal, coupled, groups)
+    return asm.assemble_matrix(k.displacement, diagonal, coupled, groups, wide=k.wide)
 
 
 def reactions(grid, labelled, r: Residual, step: StepData | None = None,

@@ -245,11 +245,13 @@ class Tangent:
     Attributes:
         displacement: the displacement block (PairBlocks, or group matrices (G, ne, ne)).
         coupled: coupled blocks with a second field: (groups (G,), (K_uf, K_fu, K_ff)).
+        wide: values (M,) on the dof pairs of a term's :meth:`Term.tangent_pattern`, or None.
     """
 
     def __init__(self) -> None:
         self.displacement: Any = None
         self.coupled: tuple[Any, Any] | None = None
+        self.wide: Any = None
 
 
 class Term:
@@ -361,6 +363,19 @@ class Term:
 
         Returns:
             (node blocks (M, m) of local nodes, matrices (M, m d, m d)), or None.
+        """
+        return None
+
+    def tangent_pattern(self, step: StepData) -> tuple[npt.NDArray, npt.NDArray] | None:
+        """Dof pairs beyond the stencil pairs that this term's tangent fills in every
+        iteration (``Tangent.wide``), reserved in the step's matrix; unlike
+        :meth:`constant_blocks` they add nothing to the residual.
+
+        Args:
+            step: the step's data (stencil, points).
+
+        Returns:
+            (rows (M,), cols (M,)) of local dofs (node n's component i at n d + i), or None.
         """
         return None
 

@@ -69,3 +69,12 @@ class InternalForce(Term):
 
     def tangent(self, step: StepData, it: Iterate, k: Tangent) -> None:
         k.displacement = self.operator.stiffness(step, it.trial)
+        wide = getattr(self.operator, "wide_stiffness", None)
+        if wide is not None:
+            k.wide = wide(step, it.trial)
+
+    def tangent_pattern(self, step: StepData):
+        """The strain operator's dof pairs beyond the stencil pairs (F-bar's nodal average),
+        or None."""
+        pattern = getattr(self.operator, "tangent_pattern", None)
+        return pattern(step) if pattern is not None else None
