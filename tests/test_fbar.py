@@ -68,6 +68,28 @@ type = "bbar"
         gimpx.Scene.from_toml(bad)
 
 
+def test_projected_averages_refuse_several_processes():
+    """The cell and nodal averages sum over the points of one process only: on several the
+    scene is refused before the run (and the operator refuses a step), naming the choices
+    that run in parallel."""
+    from types import SimpleNamespace
+
+    from gimpx.kinematics import FBarOperator
+
+    several = SimpleNamespace(size=2)
+    for average in ("cell", "nodal"):
+        scene = SimpleNamespace(grid=SimpleNamespace(dim=2, comm=several), material=None,
+                                effects=[], finite_strain=True)
+        with pytest.raises(gimpx.GimpxError, match=f"fbar_average = '{average}' runs on one "
+                           "process: run without mpiexec, or use fbar_average = 'total'"):
+            gimpx.BBar(fbar_average=average).check(scene)
+        step = SimpleNamespace(stencil=object(), grid=scene.grid)
+        with pytest.raises(gimpx.GimpxError, match="runs on one process"):
+            FBarOperator(average=average).projection(step)
+    scene.finite_strain = False  # (B-bar at small strain does not use the average)
+    gimpx.BBar(fbar_average="cell").check(scene)
+
+
 def tiling(rng, dim: int, n: int) -> gimpx.MaterialPoints:
     """Points whose domains tile the unit box: a random tensor tiling with n per axis."""
     edges = [np.r_[0.0, np.sort(rng.uniform(0.0, 1.0, n - 1)), 1.0] for _ in range(dim)]
@@ -325,3 +347,36 @@ def test_fbar_state_survives_a_checkpoint(tmp_path):
                                rtol=1e-12)
     np.testing.assert_allclose(resumed.points.stress, reference.points.stress, rtol=0,
                                atol=1e-10 * np.abs(reference.points.stress).max())
+
+
+def test_cell_fractions_of_the_domains_against_a_loop_over_every_cell(rng):
+    """The fractions of each point's domain inside each grid cell (the weights of the cell
+    average) against a plain loop over all cells and axes: domains of 0.1 to 2.4 cells, some
+    on grid lines, clipped at the grid's edge, and zero-width points (MPM) in their cell."""
+    from gimpx.kinematics.fbar import cell_overlaps
+
+    grid = gimpx.BackgroundGrid.box([-1.0, 0.0], [2.0, 1.5], [6, 4])
+    n = 40
+    x = np.column_stack([rng.uniform(-1.0, 2.0, n), rng.uniform(0.0, 1.5, n)])
+    hw = rng.uniform(0.05, 1.2, (n, 2)) * grid.spacing
+    x[:5, 0] = -0.5 + hw[:5, 0]  # domains starting on a grid line
+    hw[-3:] = 0.0
+    cells, fractions = cell_overlaps(grid, x, hw)
+    dense = np.zeros((n, int(np.prod(grid.cells))))
+    np.add.at(dense, (np.repeat(np.arange(n), cells.shape[1]), cells.ravel()),
+              fractions.ravel())
+    expected = np.zeros_like(dense)
+    for p in range(n):
+        lo = np.maximum(x[p] - hw[p], grid.lower)
+        hi = np.minimum(x[p] + hw[p], grid.upper)
+        for j in range(grid.cells[1]):
+            for i in range(grid.cells[0]):
+                c0 = grid.lower + np.array([i, j]) * grid.spacing
+                if hw[p].max() == 0.0:
+                    inside = np.all((x[p] >= c0) & (x[p] < c0 + grid.spacing))
+                    expected[p, i + j * grid.cells[0]] = float(inside)
+                    continue
+                part = np.clip(np.minimum(hi, c0 + grid.spacing) - np.maximum(lo, c0), 0, None)
+                expected[p, i + j * grid.cells[0]] = np.prod(part / (hi - lo))
+    np.testing.assert_allclose(dense, expected, atol=1e-14)
+    np.testing.assert_allclose(dense.sum(axis=1), 1.0, atol=1e-14)

@@ -54,6 +54,10 @@ class BBar(Term):
         if any(e.point_law(scene.material) is not None for e in scene.effects):
             raise GimpxError("bbar is not combined with a term that owns the point update "
                              "(gradient_plasticity): remove one.")
+        if (self.fbar_average in PROJECTED and scene.grid.comm.size > 1
+                and scene.finite_strain):
+            raise GimpxError(f"fbar_average = '{self.fbar_average}' runs on one process: run "
+                             "without mpiexec, or use fbar_average = 'total' or 'step'.")
 
     def strain_operator(self) -> BBarOperator:
         return BBarOperator(self.fbar_split, self.fbar_average)
