@@ -9,12 +9,13 @@
 # 1. **A nearly incompressible cantilever at finite strain** (nu = 0.499, Hencky elasticity,
 #    cpGIMP, slender beam L/t = 10, end load P = k EI'/L^2 with the plane-strain
 #    EI' = E t^3 / (12 (1 - nu^2))): the tip deflection under refinement with 2 x 2 points
-#    per cell without and with F-bar (each of its averages), against the elastica of the
+#    per cell without and with F-bar (over each of its patches), against the elastica of the
 #    same load (one point per cell is no reference here: its hourglass modes invert points
 #    in the second step).
 # 2. **Prandtl's smooth strip footing** (von Mises, isochoric flow; h = B/8, 2 x 2 points
 #    per cell, uGIMP, settlement 0.006 B in 30 steps): the limit load at finite strain with
-#    F-bar (default options, the in-plane split, and the step, cell and nodal averages)
+#    F-bar (default options, the in-plane split, the step average, and the cell and nodal
+#    patches)
 #    against the small-strain B-bar run, and without either (locked).
 
 # %%
@@ -45,15 +46,17 @@ FOOTINGS = {
     "fbar_finite_plane_split_step_average": ({"fbar_split": "plane", "fbar_average": "step"},
                                              True),
     "fbar_finite_step_average": ({"fbar_average": "step"}, True),
-    "fbar_finite_cell_average": ({"fbar_average": "cell"}, True),
-    "fbar_finite_nodal_average": ({"fbar_average": "nodal"}, True),
+    "fbar_finite_cell_patch": ({"fbar_patch": "cell"}, True),
+    "fbar_finite_cell_patch_step_average": ({"fbar_patch": "cell", "fbar_average": "step"},
+                                            True),
+    "fbar_finite_nodal_patch": ({"fbar_patch": "nodal"}, True),
     "plain_finite": (None, True),
     "plain_small": (None, False),
 }
 
 
-#: the F-bar averages of the cantilever runs
-CANTILEVER_AVERAGES = ("total", "step", "cell", "nodal")
+#: the F-bar patches of the cantilever runs (the default total average)
+CANTILEVER_PATCHES = ("group", "cell", "nodal")
 
 
 def footing(kind: str, steps: int = 30) -> dict:
@@ -77,11 +80,11 @@ def main(out: str | Path = "results/fbar_locking", grids=(2, 4, 8)) -> dict:
     result: dict = {"demo": "fbar_locking", "nu_cantilever": 0.499, "prandtl": PRANDTL,
                     "cantilever": [], "footing": {}}
     for n in grids:
-        for fbar, average in ((False, None),) + tuple((True, a) for a in CANTILEVER_AVERAGES):
-            row = incompressible_cantilever(n, 2, fbar, fbar_average=average or "total")
-            row["fbar_average"] = average
+        for fbar, patch in ((False, None),) + tuple((True, a) for a in CANTILEVER_PATCHES):
+            row = incompressible_cantilever(n, 2, fbar, fbar_patch=patch or "group")
+            row["fbar_patch"] = patch
             result["cantilever"].append(row)
-            say(f"cantilever t/h = {n}, 2x2{f' F-bar ({average})' if fbar else ''}: tip "
+            say(f"cantilever t/h = {n}, 2x2{f' F-bar ({patch})' if fbar else ''}: tip "
                 f"{row['dv']:.4f} (elastica {row['dv_elastica']:.4f}), {row['time_s']:.1f} s")
     for kind in FOOTINGS:
         row = footing(kind)

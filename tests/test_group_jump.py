@@ -15,15 +15,15 @@ from gimpx.terms.base import StepData
 K_BULK = 1e3 / (3.0 * (1.0 - 2.0 * 0.3))  # the bulk modulus of E = 1e3, nu = 0.3
 
 
-def boxed_block(finite: bool, average: str | None = "total") -> Solver:
+def boxed_block(finite: bool, options: dict | bool | None = None) -> Solver:
     """A unit block of 4 x 4 cells, 2 x 2 points per cell, fixed on its four sides, B-bar
-    (F-bar with ``finite``, with the given average; None: neither), cpGIMP, after one
-    (trivial) converged step."""
+    (F-bar with ``finite``) with ``options`` (default: the defaults; False: neither),
+    cpGIMP, after one (trivial) converged step."""
     grid = gimpx.BackgroundGrid.box([0.0, 0.0], [1.0, 1.0], [4, 4])
     points = gimpx.MaterialPoints.seed(grid, 2, 0.0)
     effects = [gimpx.Dirichlet(a, p, "fixed") for a in (0, 1) for p in (0.0, 1.0)]
-    if average is not None:
-        effects.append(gimpx.BBar(fbar_average=average))
+    if options is not False:
+        effects.append(gimpx.BBar(**(options or {})))
     if finite:
         effects.append(gimpx.FiniteStrain())
     scene = gimpx.Scene(grid=grid, points=points, material=gimpx.LinearElastic(1e3, 0.3),
@@ -119,37 +119,41 @@ def test_a_point_entering_another_group_carries_the_pressure_jump(finite):
     assert ("F-bar" in cause) == finite
 
 
-@pytest.mark.parametrize("projected", ["cell", "nodal"])
-def test_a_projected_average_does_not_jump_when_a_point_enters_another_group(projected):
-    """With ``fbar_average = "cell"`` or ``"nodal"`` a step starts from the projection of
-    det(dF) = 1, which is 1 (a point's weights sum to one), so the imbalance at its start is
-    that of the standard force of the converged stresses: the run without F-bar, before and
-    after a point crosses a grid line. It changes with the move's length (continuous in the
-    positions), where the group mean jumps by the same amount for a move 100 times shorter,
-    and the B-bar term names no cause."""
+@pytest.mark.parametrize("patch", ["cell", "nodal"])
+@pytest.mark.parametrize("average", ["step", "total"])
+def test_a_projected_patch_does_not_jump_when_a_point_enters_another_group(patch, average):
+    """Over ``fbar_patch = "cell"`` or ``"nodal"`` the imbalance at the start of a step
+    changes with the length of a point's move across a grid line (continuous in the
+    positions), where the group mean jumps by as much for a move 100 times shorter, and the
+    B-bar term names no cause. With the step's average a step starts from the projection of
+    det(dF) = 1, which is 1 (a point's weights sum to one): the imbalance is that of the
+    standard force of the converged stresses, the run without F-bar's."""
+    options = {"fbar_patch": patch, "fbar_average": average}
     pressure = None
     runs: dict = {}
-    for average in (projected, None, "total"):
-        solver = boxed_block(True, average)
+    for name, opts in (("projected", options), ("plain", False), ("group", {})):
+        solver = boxed_block(True, opts)
         pressure = 1.0 + 10.0 * solver.points.x[:, 1] if pressure is None else pressure
         hydrostatic(solver, pressure)
-        runs[average] = solver
+        runs[name] = solver
     before = {a: s.start_imbalance() for a, s in runs.items()}
-    assert before[projected] == pytest.approx(before[None], rel=1e-12)
+    if average == "step":
+        assert before["projected"] == pytest.approx(before["plain"], rel=1e-12)
     change = {}
     for fraction in (1e-2, 1e-3):
         moved = {}
-        for average, solver in runs.items():
+        for name, solver in runs.items():
             x = solver.points.x
             cross_a_grid_line(solver, fraction)
-            moved[average] = solver.start_imbalance()
+            moved[name] = solver.start_imbalance()
             solver.points.x = x
-        assert moved[projected] == pytest.approx(moved[None], rel=1e-12)
+        if average == "step":
+            assert moved["projected"] == pytest.approx(moved["plain"], rel=1e-12)
         change[fraction] = {a: abs(moved[a] - before[a]) for a in runs}
-    # the standard force changes in proportion to the move; the group mean jumps
-    assert change[1e-3][projected] < 0.2 * change[1e-2][projected]
-    assert change[1e-3]["total"] > 100.0 * change[1e-3][projected]
-    solver = runs[projected]
+    # the projected patch changes in proportion to the move; the group mean jumps
+    assert change[1e-3]["projected"] < 0.2 * change[1e-2]["projected"]
+    assert change[1e-3]["group"] > 100.0 * change[1e-3]["projected"]
+    solver = runs["projected"]
     cross_a_grid_line(solver, 1e-3)
     grid, points = solver.grid, solver.points
     stencil = build_stencil(grid, points, "cpgimp")
@@ -162,3 +166,27 @@ def test_a_converged_state_that_did_not_move_is_in_balance():
     """Without a move the next step's stencils are the last ones: the converged residual."""
     solver = boxed_block(False)
     assert solver.start_imbalance() < 1e-9
+
+
+def test_a_footing_over_cells_pushed_to_one_width_keeps_its_plateau():
+    """The rigid rough footing of particles of demos/footing_penetration.py on its coarsest
+    grid (h = B/4, 2 x 2 points per cell, cpGIMP, Hencky finite strain, moving points,
+    the line search), 120 steps to a penetration of one footing width B. Over the stencil
+    groups F-bar loses its balance where points beside the footing's edge change groups:
+    q collapses (6.87 -> 4.6 c_u) and points invert at 0.18 B. Over the grid cells
+    (``fbar_patch = "cell"``) the run reaches 1 B with q / c_u between 6.51 and 7.08
+    (measured) and no cut."""
+    from gimpx.problems import penetrating_footing, run_penetrating_footing
+
+    def run(patch: str, penetration: float, steps: int) -> dict:
+        problem = penetrating_footing(2, steps=steps, penetration=penetration,
+                                      finite_strain=True, line_search=4, fbar_patch=patch)
+        return run_penetrating_footing(problem)[1]
+
+    group = run("group", 0.25, 30)
+    assert group["failure"] is not None and group["penetration"][-1] < 0.25
+    cell = run("cell", 1.0, 120)
+    assert cell["failure"] is None and cell["penetration"][-1] == pytest.approx(1.0)
+    q = np.array(cell["q"][1:])
+    assert 6.45 < q.min() and q.max() < 7.15
+    assert sum(cell["cuts"]) == 0

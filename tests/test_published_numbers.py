@@ -94,11 +94,11 @@ def fbar_peak(kind: str) -> str:
     return f"{load('docs/results/fbar_locking.json')['footing'][kind]['peak_q_over_c_u']:.4f}"
 
 
-def fbar_tips(fbar: bool, fmts: tuple[str, ...], average: str | None = "total") -> str:
+def fbar_tips(fbar: bool, fmts: tuple[str, ...], patch: str = "group") -> str:
     """The cantilever's tip deflections over the elastica's, as the table prints them (F-bar
-    with the given average)."""
+    over the given patch)."""
     rows = [r for r in load("docs/results/fbar_locking.json")["cantilever"]
-            if r["fbar"] == fbar and (not fbar or r.get("fbar_average", "total") == average)]
+            if r["fbar"] == fbar and (not fbar or r.get("fbar_patch", "group") == patch)]
     return " | ".join(format(r["dv"] / r["dv_elastica"], f) for r, f in zip(rows, fmts,
                                                                            strict=True))
 

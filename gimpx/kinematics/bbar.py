@@ -33,10 +33,12 @@ class BBar(Term):
     Args:
         fbar_split: with finite strain, the exponent of F-bar: "3d" (1/3, also in plane
             strain: the counterpart of this B-bar) or "plane" (1/d on the in-plane block).
-        fbar_average: with finite strain, what F-bar averages: "nodal" (the step's volume
-            change projected onto the grid nodes and back, continuous as points cross grid
-            lines: for large deformation), "total" (the volume ratio the
+        fbar_average: with finite strain, what F-bar averages: "total" (the volume ratio the
             material has seen) or "step" (the step's det(dF) only).
+        fbar_patch: with finite strain, over what: "group" (the stencil groups, as B-bar),
+            or, continuous as points cross grid lines (for large deformation), "cell" (the
+            grid cells, with the fractions of the points' domains in them) or "nodal" (the
+            grid nodes, with the GIMP weights).
 
     Raises:
         GimpxError: for an unknown choice.
@@ -44,9 +46,11 @@ class BBar(Term):
 
     name = "bbar"
 
-    def __init__(self, fbar_split: str = "3d", fbar_average: str = "total") -> None:
-        check_options(fbar_split, fbar_average)
+    def __init__(self, fbar_split: str = "3d", fbar_average: str = "total",
+                 fbar_patch: str = "group") -> None:
+        check_options(fbar_split, fbar_average, fbar_patch)
         self.fbar_split, self.fbar_average = fbar_split, fbar_average
+        self.fbar_patch = fbar_patch
 
     def check(self, scene) -> None:
         if scene.grid.dim == 1:
@@ -54,13 +58,13 @@ class BBar(Term):
         if any(e.point_law(scene.material) is not None for e in scene.effects):
             raise GimpxError("bbar is not combined with a term that owns the point update "
                              "(gradient_plasticity): remove one.")
-        if (self.fbar_average in PROJECTED and scene.grid.comm.size > 1
+        if (self.fbar_patch in PROJECTED and scene.grid.comm.size > 1
                 and scene.finite_strain):
-            raise GimpxError(f"fbar_average = '{self.fbar_average}' runs on one process: run "
-                             "without mpiexec, or use fbar_average = 'total' or 'step'.")
+            raise GimpxError(f"fbar_patch = '{self.fbar_patch}' runs on one process: run "
+                             "without mpiexec, or use fbar_patch = 'group'.")
 
     def strain_operator(self) -> BBarOperator:
-        return BBarOperator(self.fbar_split, self.fbar_average)
+        return BBarOperator(self.fbar_split, self.fbar_average, self.fbar_patch)
 
     def commit(self, step: StepData, it) -> None:
         """Keep each point's stencil group of the converged step (its first stencil node),
@@ -87,8 +91,8 @@ class BBar(Term):
             The cause, or None (no point changed its group).
         """
         groups = getattr(self, "_groups", None)
-        if groups is None or (FBAR_J in step.points.state and self.fbar_average in PROJECTED):
-            return None  # (a projected average of F-bar does not jump with the groups)
+        if groups is None or (FBAR_J in step.points.state and self.fbar_patch in PROJECTED):
+            return None  # (F-bar over cells or nodes does not jump with the groups)
         ids, start = groups
         points = step.points
         n = 0
@@ -114,14 +118,15 @@ class BBarOperator(StandardOperator):
     volume mean over its stencil group; the material law sees the full 3D strain.
 
     Args:
-        fbar_split, fbar_average: the options of its finite-strain counterpart
+        fbar_split, fbar_average, fbar_patch: the options of its finite-strain counterpart
             (:class:`gimpx.kinematics.fbar.FBarOperator`).
     """
 
     name = "bbar"
 
-    def __init__(self, fbar_split: str = "3d", fbar_average: str = "total") -> None:
-        self.fbar_options = (fbar_split, fbar_average)
+    def __init__(self, fbar_split: str = "3d", fbar_average: str = "total",
+                 fbar_patch: str = "group") -> None:
+        self.fbar_options = (fbar_split, fbar_average, fbar_patch)
 
     def finite_strain(self) -> FBarOperator:
         """The finite-strain counterpart: F-bar over the same groups."""

@@ -25,11 +25,10 @@ with no motion (a projection of the volumetric state onto the new groups). ``ave
 "step"`` gives the classical incremental form instead: J_bar / c = the v_n-weighted mean of
 j alone, each point keeping its own c. Both group means jump when a point enters another
 group (a new stencil), which puts a converged state out of balance at the start of the next
-step; ``average = "cell"`` or ``"nodal"`` (:class:`ProjectedAverage`) takes J_bar / c from
-the step's j projected onto the grid cells (with the fractions of the points' domains in
-them) or nodes (with the GIMP weights) and back, continuous in the point positions and equal
-to one at a zero increment, at the price of a tangent that couples the points that share a
-cell (a node).
+step; ``patch = "cell"`` or ``"nodal"`` (:class:`ProjectedAverage`) takes either average
+over the grid cells (with the fractions of the points' domains in them) or nodes (with the
+GIMP weights) instead, projected there and back: continuous in the point positions, at the
+price of a tangent that couples the points that share a cell (a node).
 
 Exponent: 1/3 by default also in plane strain (``split = "3d"``: dF_bar_zz becomes
 (J_bar / (c j))^(1/3), while the points' own F stays plane), which linearises to gimpx's
@@ -76,16 +75,17 @@ Array = npt.NDArray[np.float64]
 FBAR_J = "fbar_J"
 #: the volumetric splits of dF: exponent 1/3 on the 3D tensor, or 1/d on the in-plane block
 SPLITS = ("3d", "plane")
-#: what is averaged: the total volume ratio det(F_bar_n) det(dF) over the group, the step's
-#: det(dF) over the group, or the step's det(dF) projected onto the grid cells or nodes and
-#: back
-AVERAGES = ("total", "step", "cell", "nodal")
-#: the averages that project onto a field continuous in the point positions
+#: what is averaged: the total volume ratio det(F_bar_n) det(dF), or the step's det(dF)
+AVERAGES = ("total", "step")
+#: over what: the point's stencil group, or a field continuous in the point positions onto
+#: which the average is projected and back (the grid cells, the grid nodes)
+PATCHES = ("group", "cell", "nodal")
+#: the patches that project onto a field continuous in the point positions
 PROJECTED = ("cell", "nodal")
 
 
-def check_options(split: str, average: str) -> None:
-    """Refuse an unknown split or average.
+def check_options(split: str, average: str, patch: str = "group") -> None:
+    """Refuse an unknown split, average or patch.
 
     Raises:
         GimpxError: naming the choices.
@@ -95,6 +95,8 @@ def check_options(split: str, average: str) -> None:
     if average not in AVERAGES:
         raise GimpxError(f"unknown F-bar average '{average}'; use one of "
                          f"{', '.join(AVERAGES)}.")
+    if patch not in PATCHES:
+        raise GimpxError(f"unknown F-bar patch '{patch}'; use one of {', '.join(PATCHES)}.")
     if split == "plane" and average == "total":
         raise GimpxError("fbar_split = 'plane' is offered with fbar_average = 'step' only (with "
                          "the total average the strip footing stops well below its limit "
@@ -156,39 +158,40 @@ def cell_overlaps(grid, x: Array, half_width: Array) -> tuple[npt.NDArray[np.int
 
 
 class ProjectedAverage:
-    """The step's volume change projected onto a coarse field and back: onto the grid nodes
-    with the GIMP weights (``average = "nodal"``, a nodal mixed discretisation of the
-    volumetric constraint, Mast, Mackenzie-Helnwein, Arduino, Miller & Shin 2012, J. Comput.
-    Phys. 231) or onto the grid cells with the fractions of the points' domains inside them
-    (``average = "cell"``, :func:`cell_overlaps`):
+    """An F-bar average projected onto a coarse field and back: onto the grid cells with the
+    fractions of the points' domains inside them (``patch = "cell"``, :func:`cell_overlaps`)
+    or onto the grid nodes with the GIMP weights (``patch = "nodal"``, a nodal mixed
+    discretisation of the volumetric constraint, Mast, Mackenzie-Helnwein, Arduino, Miller &
+    Shin 2012, J. Comput. Phys. 231):
 
-        j_hat_c = sum_q phi_cq v_q j_q / sum_q phi_cq v_q,     P_p = sum_c phi_cp j_hat_c,
+        x_hat_c = sum_q phi_cq V_q x_q / sum_q phi_cq V_q,     P(x)_p = sum_c phi_cp x_hat_c,
 
-    with phi the weights of the step (fixed within it), v_q the volumes at its start and
-    j_q = det(dF_q); a point's F-bar volume ratio is then J_bar_p = c_p P_p (c_p its own
-    history). The weights are continuous in the point positions (the cell fractions of
-    uGIMP/cpGIMP domains; MPM's zero-width points jump from cell to cell), so, unlike a
-    stencil group's mean, P does not jump when a point crosses a grid line, and at a zero
-    increment P = 1 exactly (the weights of a point sum to one). Onto the cells there is one
-    constraint per cell, as with the group mean or B-bar; onto the nodes also about one per
-    cell, but each smoothed over two cells. Its linearisation
+    with phi the weights of the step (fixed within it) and V the volume weights (the
+    reference volumes V_0 for the total average x = c j, whose projection is J_bar; the
+    volumes v_n at the start of the step for the step's average x = j, J_bar = c P(j)). The
+    weights are continuous in the point positions (the cell fractions of uGIMP/cpGIMP
+    domains; MPM's zero-width points jump from cell to cell), so, unlike a stencil group's
+    mean, P does not jump when a point crosses a grid line; a point's weights sum to one, so
+    P(1) = 1 and the step average's zero increment keeps the converged stress exactly. Onto
+    the cells there is one constraint per cell, as with B-bar; onto the nodes about one per
+    cell too, each smoothed over two cells. The linearisation of ln J_bar,
 
-        d ln P_p = sum_b Gbar_pb . du_b,
-        Gbar_pb = (1 / P_p) sum_c phi_cp (1 / W_c) sum_q phi_cq v_q j_q G_qb,
-        W_c = sum_q phi_cq v_q,
+        d ln J_bar_p = sum_b Gbar_pb . du_b,
+        Gbar_pb = (1 / D_p) sum_c phi_cp (1 / W_c) sum_q phi_cq w_q G_qb,  W_c = sum_q phi_cq V_q,
 
-    couples a point to the points that share a cell (node) with it; the coupling stiffness
-    sum_p u_p (x) Gbar_p (u_p = v_p G_p Q_p, :func:`fbar_update`) is the sum over the
-    targets c of alpha_c (x) beta_c with alpha_c = sum_p phi_cp u_p / P_p and
-    beta_c = (1 / W_c) sum_q phi_cq v_q j_q G_q, formed by sparse products
-    (:meth:`coupling`) on the dof pairs :attr:`rows`, :attr:`cols`.
+    (D = J_bar and w = V_0 c j for the total average, D = J_bar / c and w = v_n j for the
+    step's) couples a point to the points that share a cell (node) with it; the coupling
+    stiffness sum_p u_p (x) Gbar_p (u_p = v_p G_p Q_p, :func:`fbar_update`) is the sum over
+    the targets c of alpha_c (x) beta_c, alpha_c = sum_p phi_cp u_p / D_p and
+    beta_c = (1 / W_c) sum_q phi_cq w_q G_q, formed by sparse products (:meth:`coupling`) on
+    the dof pairs :attr:`rows`, :attr:`cols`.
 
     Args:
-        targets: the nodes or cells each point projects onto (N, k).
+        targets: the cells or nodes each point projects onto (N, k).
         weights: its weights phi (N, k), summing to one per point.
-        n_targets: the number of nodes or cells.
+        n_targets: the number of cells or nodes.
         nodes: the points' local stencil nodes (N, nn).
-        volume: the points' volumes at the start of the step v_n (N,).
+        volume: the volume weights V (N,).
         n_nodes: the number of local nodes.
         dim: the grid dimension d.
     """
@@ -225,14 +228,15 @@ class ProjectedAverage:
 
     @classmethod
     def onto_nodes(cls, stencil, volume: Array, dim: int) -> ProjectedAverage:
-        """The projection onto the grid nodes with the step's GIMP weights."""
+        """The projection onto the grid nodes with the step's GIMP weights (volume weights
+        ``volume``)."""
         return cls(stencil.nodes, stencil.weights, stencil.node_volume.size, stencil.nodes,
                    volume, stencil.node_volume.size, dim)
 
     @classmethod
     def onto_cells(cls, grid, stencil, points, volume: Array) -> ProjectedAverage:
         """The projection onto the grid cells with the fractions of the points' domains
-        inside them (zero-width domains with MPM)."""
+        inside them (zero-width domains with MPM; volume weights ``volume``)."""
         half_width = (np.zeros_like(points.x) if stencil.scheme == "mpm"
                       else points.half_width)
         cells, fractions = cell_overlaps(grid, points.x, half_width)
@@ -240,7 +244,7 @@ class ProjectedAverage:
                    stencil.node_volume.size, grid.dim)
 
     def mean(self, values: Array) -> Array:
-        """P_p = sum_c phi_cp sum_q phi_cq v_q x_q / sum_q phi_cq v_q for x (N,): (N,)."""
+        """P(x)_p = sum_c phi_cp sum_q phi_cq V_q x_q / sum_q phi_cq V_q for x (N,): (N,)."""
         projected = self.inverse_support * (self.weights_t @ (self.volume * values))
         return self.weights_t.T @ projected
 
@@ -253,22 +257,22 @@ class ProjectedAverage:
         return sparse.csr_matrix((values.reshape(n, -1).ravel(), cols.ravel(), indptr),
                                  shape=(n, self.size))
 
-    def coupling(self, u: Array, projected: Array, gradients: Array,
-                 current_volume: Array) -> Array:
+    def coupling(self, u: Array, denominator: Array, gradients: Array,
+                 weights: Array) -> Array:
         """The coupling stiffness sum_p u_p (x) Gbar_p on (:attr:`rows`, :attr:`cols`).
 
         Args:
             u: u_p,ai = v_p G_aj Q_ij per point (N, nn, d).
-            projected: P_p (N,).
+            denominator: D_p (N,) (the class docstring).
             gradients: current basis gradients G_q (N, nn, d).
-            current_volume: v_q j_q (N,).
+            weights: w_q (N,) (the class docstring).
 
         Returns:
             The values (M,) in the order of :attr:`rows`.
         """
-        alpha = self.weights_t @ self._dof_rows(u / projected[:, None, None])
+        alpha = self.weights_t @ self._dof_rows(u / denominator[:, None, None])
         beta = sparse.diags(self.inverse_support) @ (
-            self.weights_t @ self._dof_rows(gradients * current_volume[:, None, None]))
+            self.weights_t @ self._dof_rows(gradients * weights[:, None, None]))
         product = (alpha.T @ beta).tocoo()
         keys = product.row.astype(np.int64) * self.size + product.col
         values = np.zeros(self.keys.size)
@@ -299,20 +303,21 @@ def fbar_update(material, grad_du: Array, gradients_n: Array, F_n: Array, be_n: 
         starts: where each group starts in ``order``, and N at the end (G + 1,).
         split: "3d" (exponent 1/3, also in plane strain) or "plane" (exponent 1/d on the
             in-plane block); see the module docstring.
-        average: "total" (the group mean of det(F_bar_n) det(dF)), "step" (the group mean
-            of det(dF) alone, each point keeping its own history), "cell" or "nodal" (det(dF)
-            projected onto the cells or nodes and back, :class:`ProjectedAverage`); the
-            module docstring.
+        average: "total" (the mean of det(F_bar_n) det(dF)) or "step" (the mean of det(dF)
+            alone, each point keeping its own history); the module docstring.
         compiled: passed to :func:`hencky_update` (None: its own choice).
-        projection: the step's :class:`ProjectedAverage` (with ``average = "cell"`` or
-            ``"nodal"`` only).
+        projection: the step's :class:`ProjectedAverage` (the cell or nodal patch, built
+            with the weights V_0 = v_n / det(F_n) for "total", v_n for "step"), or None
+            for the stencil groups.
 
     Returns:
         The response (stress sigma = tau / det(F_bar), the spatial tangent A of dF_bar, the
         material state with ``fbar_J`` = det(F_bar), b^e, and the actual F = dF F_n,
         current gradients G = G_n dF^-1 and volumes v = j v_n), the group-mean current
-        gradients Gbar (N, nn, d) (None for a projected average: the coupling is then
-        :meth:`ProjectedAverage.coupling`) and Q (N, d, d) of the coupling term.
+        gradients Gbar (N, nn, d) (with a projection instead the inputs of
+        :meth:`ProjectedAverage.coupling`: ``{"denominator": D (N,), "weights": w (N,)}``,
+        d ln J_bar_p = sum_c phi_cp W_c^-1 sum_q phi_cq w_q G_q . du / D_p) and Q (N, d, d)
+        of the coupling term.
 
     Raises:
         GimpxError: for a 1D grid or arrays of the wrong shape.
@@ -322,9 +327,6 @@ def fbar_update(material, grad_du: Array, gradients_n: Array, F_n: Array, be_n: 
     if dim not in (2, 3):
         raise GimpxError(f"F-bar needs a 2D or 3D grid (got dim = {dim}).")
     check_options(split, average)
-    if (average in PROJECTED) != (projection is not None):
-        raise GimpxError("fbar_update takes a ProjectedAverage exactly when average = 'cell' "
-                         "or 'nodal'.")
     grad_du = np.asarray(grad_du, dtype=float)
     gradients_n = np.asarray(gradients_n, dtype=float)
     volume_n = np.asarray(volume_n, dtype=float)
@@ -353,14 +355,17 @@ def fbar_update(material, grad_du: Array, gradients_n: Array, F_n: Array, be_n: 
     material_state = {k: v for k, v in state.items() if k != FBAR_J}
     # det(F_bar) of every point of a group: the mean over the group of det(F_bar_n) j,
     # weighted by the reference volumes V_0 = v_n / det(F_n)
+    # (or projected onto the cells or nodes and back, ProjectedAverage, with these weights)
     if average == "total":
         weights = volume_n / det_n * det_bar_n * j  # V_0 c j
-        j_bar = group_mean_numpy(det_bar_n * j, volume_n / det_n, order, starts)
-    elif average == "step":  # det(F_bar) = c J_step, J_step the v_n-weighted mean of j
+        j_bar = (group_mean_numpy(det_bar_n * j, volume_n / det_n, order, starts)
+                 if projection is None else projection.mean(det_bar_n * j))
+        denominator = j_bar
+    else:  # det(F_bar) = c J_step, J_step the v_n-weighted mean of j
         weights = volume_n * j
-        j_bar = det_bar_n * group_mean_numpy(j, volume_n, order, starts)
-    else:  # det(F_bar) = c P, P the projection of j (ProjectedAverage)
-        j_bar = det_bar_n * projection.mean(j)
+        j_bar = det_bar_n * (group_mean_numpy(j, volume_n, order, starts)
+                             if projection is None else projection.mean(j))
+        denominator = j_bar / det_bar_n
     scale = (j_bar / (det_bar_n * j)) ** (1.0 / m)
     fs = hencky_update(material, scale[:, None, None] * dF_m - np.eye(m), G_m, F_n, be_n,
                        volume_n, material_state, m, compiled)
@@ -388,8 +393,8 @@ def fbar_update(material, grad_du: Array, gradients_n: Array, F_n: Array, be_n: 
     fs.F = F @ F_n
     fs.gradients = gradients_n @ np.linalg.inv(dF)
     fs.volume = volume_n * j
-    if average in PROJECTED:
-        return fs, None, q
+    if projection is not None:
+        return fs, {"denominator": denominator, "weights": weights}, q
     # d ln(J_bar) = sum_b Gbar_b . du_b, Gbar weighted by the F-bar volumes V_0 c j (total)
     # or by the current volumes v_n j (step)
     mean_gradients = group_mean_numpy(fs.gradients, weights, order, starts)
@@ -425,13 +430,14 @@ class FBarOperator(StandardOperator):
     """The F-bar operator of a finite-strain run (what ``bbar`` becomes with
     ``finite_strain``): the update :func:`fbar_update`, the standard force with the current
     gradients and volumes, and the stiffness with the group coupling (:func:`fbar_coupling`)
-    or, with a projected average ("cell", "nodal"), the coupling of the points that share a
+    or, over a projected patch ("cell", "nodal"), the coupling of the points that share a
     cell or node (:meth:`ProjectedAverage.coupling`) on dof pairs the step's matrix reserves
     (:meth:`tangent_pattern`).
 
     Args:
         split: "3d" or "plane" (:func:`fbar_update`).
-        average: "total", "step", "cell" or "nodal" (:func:`fbar_update`).
+        average: "total" or "step" (:func:`fbar_update`).
+        patch: "group" (the stencil groups), "cell" or "nodal" (:class:`ProjectedAverage`).
 
     Raises:
         GimpxError: for an unknown choice.
@@ -439,9 +445,9 @@ class FBarOperator(StandardOperator):
 
     name = "fbar"
 
-    def __init__(self, split: str = "3d", average: str = "total") -> None:
-        check_options(split, average)
-        self.split, self.average = split, average
+    def __init__(self, split: str = "3d", average: str = "total", patch: str = "group") -> None:
+        check_options(split, average, patch)
+        self.split, self.average, self.patch = split, average, patch
         self._projection: tuple[object, ProjectedAverage] | None = None
 
     def finite_strain(self) -> FBarOperator:
@@ -458,7 +464,8 @@ class FBarOperator(StandardOperator):
                          "(the 'bbar' effect without 'finite_strain').")
 
     def projection(self, step: StepData) -> ProjectedAverage:
-        """The step's :class:`ProjectedAverage` (built once per stencil).
+        """The step's :class:`ProjectedAverage` (built once per stencil), with the volume
+        weights of the average (V_0 = v_n / det(F_n) for "total", v_n for "step").
 
         Raises:
             GimpxError: on more than one process (the projection sums over the points of
@@ -467,22 +474,24 @@ class FBarOperator(StandardOperator):
         if self._projection is not None and self._projection[0] is step.stencil:
             return self._projection[1]
         if step.grid.comm.size > 1:
-            raise GimpxError(f"fbar_average = '{self.average}' runs on one process: run "
-                             "without mpiexec, or use fbar_average = 'total' or 'step'.")
-        if self.average == "nodal":
-            projection = ProjectedAverage.onto_nodes(step.stencil, step.points.volume,
-                                                     step.grid.dim)
+            raise GimpxError(f"fbar_patch = '{self.patch}' runs on one process: run "
+                             "without mpiexec, or use fbar_patch = 'group'.")
+        points = step.points
+        volume = points.volume
+        if self.average == "total":
+            volume = volume / np.linalg.det(points.F)
+        if self.patch == "nodal":
+            projection = ProjectedAverage.onto_nodes(step.stencil, volume, step.grid.dim)
         else:
-            projection = ProjectedAverage.onto_cells(step.grid, step.stencil, step.points,
-                                                     step.points.volume)
+            projection = ProjectedAverage.onto_cells(step.grid, step.stencil, points, volume)
         self._projection = (step.stencil, projection)
         return projection
 
     def tangent_pattern(self, step: StepData) -> tuple[npt.NDArray[np.int64],
                                                        npt.NDArray[np.int64]] | None:
         """The dof pairs (rows, cols) beyond the stencil pairs that the tangent fills: those
-        of a projected average's coupling (None for the group averages)."""
-        if self.average not in PROJECTED:
+        of a projected patch's coupling (None for the stencil groups)."""
+        if self.patch not in PROJECTED:
             return None
         projection = self.projection(step)
         return projection.rows, projection.cols
@@ -490,32 +499,28 @@ class FBarOperator(StandardOperator):
     def finite_update(self, material, step: StepData, grad,
                       regularisation=None) -> tuple[FiniteStrainResponse, dict]:
         """The F-bar update of the step's points (:func:`fbar_update`) and the extras the
-        stiffness needs (``mean_gradients``, ``fbar_q``; with a projected average
-        ``fbar_projected``, P of :class:`ProjectedAverage`); ``regularisation`` must be None
-        (gradient plasticity refuses B-bar and F-bar)."""
+        stiffness needs (``mean_gradients``, or ``fbar_coupling`` over a projected patch,
+        and ``fbar_q``); ``regularisation`` must be None (gradient plasticity refuses B-bar
+        and F-bar)."""
         if regularisation is not None:
             raise GimpxError("F-bar does not take a regularised point law: remove 'bbar' or "
                              "'gradient_plasticity'.")
         points, asm = step.points, step.assembler
-        projection = self.projection(step) if self.average in PROJECTED else None
-        fs, mean_gradients, q = fbar_update(
+        projection = self.projection(step) if self.patch in PROJECTED else None
+        fs, mean, q = fbar_update(
             material, grad, step.stencil.gradients, points.F, points.be, points.volume,
             points.state, step.grid.dim, asm.order, asm.group_starts, self.split,
             self.average, projection=projection)
-        extras = {"mean_gradients": mean_gradients, "fbar_q": q}
-        if projection is not None:
-            history = (points.state[FBAR_J] if FBAR_J in points.state
-                       else np.linalg.det(points.F))
-            extras["fbar_projected"] = fs.state[FBAR_J] / history
-        return fs, extras
+        key = "mean_gradients" if projection is None else "fbar_coupling"
+        return fs, {key: mean, "fbar_q": q}
 
     def stiffness(self, step: StepData, trial):
         """The standard stiffness (pair blocks) plus the group coupling summed onto them;
-        with a projected average, the coupling's own-point part -v G_aj Q_ij G_bk in the pair
+        over a projected patch, the coupling's own-point part -v G_aj Q_ij G_bk in the pair
         blocks (a tangent A_ijkl - Q_ij delta_kl) and the rest in :meth:`wide_stiffness`."""
         asm = step.assembler
         q = trial.extras["fbar_q"]
-        if self.average in PROJECTED:
+        if self.patch in PROJECTED:
             tangent = trial.tangent - q[:, :, :, None, None] * np.eye(asm.dim)
             return asm.group_stiffness(trial.gradients, tangent, trial.volume)
         blocks = asm.group_stiffness(trial.gradients, trial.tangent, trial.volume)
@@ -525,11 +530,12 @@ class FBarOperator(StandardOperator):
         return blocks
 
     def wide_stiffness(self, step: StepData, trial) -> Array | None:
-        """A projected average's coupling sum_p v_p (G_p Q_p) (x) Gbar_p on the dof pairs of
-        :meth:`tangent_pattern` (None for the group averages)."""
-        if self.average not in PROJECTED:
+        """A projected patch's coupling sum_p v_p (G_p Q_p) (x) Gbar_p on the dof pairs of
+        :meth:`tangent_pattern` (None for the stencil groups)."""
+        if self.patch not in PROJECTED:
             return None
         u = np.einsum("paj,pij->pai", trial.gradients, trial.extras["fbar_q"])
         u *= trial.volume[:, None, None]
-        return self.projection(step).coupling(u, trial.extras["fbar_projected"],
-                                                 trial.gradients, trial.volume)
+        inputs = trial.extras["fbar_coupling"]
+        return self.projection(step).coupling(u, inputs["denominator"], trial.gradients,
+                                              inputs["weights"])
