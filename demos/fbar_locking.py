@@ -15,7 +15,7 @@
 # 2. **Prandtl's smooth strip footing** (von Mises, isochoric flow; h = B/8, 2 x 2 points
 #    per cell, uGIMP, settlement 0.006 B in 30 steps): the limit load at finite strain with
 #    F-bar (default options, the in-plane split, the step average, and the cell and nodal
-#    patches)
+#    patches, against the small-strain B-bar over the same patches)
 #    against the small-strain B-bar run, and without either (locked).
 
 # %%
@@ -42,14 +42,16 @@ from gimpx.problems import (
 #: the footing runs: (B-bar / F-bar options or None, finite strain)
 FOOTINGS = {
     "bbar_small": ({}, False),
+    "bbar_small_cell_patch": ({"patch": "cell"}, False),
+    "bbar_small_nodal_patch": ({"patch": "nodal"}, False),
     "fbar_finite": ({}, True),
     "fbar_finite_plane_split_step_average": ({"fbar_split": "plane", "fbar_average": "step"},
                                              True),
     "fbar_finite_step_average": ({"fbar_average": "step"}, True),
-    "fbar_finite_cell_patch": ({"fbar_patch": "cell"}, True),
-    "fbar_finite_cell_patch_step_average": ({"fbar_patch": "cell", "fbar_average": "step"},
+    "fbar_finite_cell_patch": ({"patch": "cell"}, True),
+    "fbar_finite_cell_patch_step_average": ({"patch": "cell", "fbar_average": "step"},
                                             True),
-    "fbar_finite_nodal_patch": ({"fbar_patch": "nodal"}, True),
+    "fbar_finite_nodal_patch": ({"patch": "nodal"}, True),
     "plain_finite": (None, True),
     "plain_small": (None, False),
 }
@@ -81,8 +83,8 @@ def main(out: str | Path = "results/fbar_locking", grids=(2, 4, 8)) -> dict:
                     "cantilever": [], "footing": {}}
     for n in grids:
         for fbar, patch in ((False, None),) + tuple((True, a) for a in CANTILEVER_PATCHES):
-            row = incompressible_cantilever(n, 2, fbar, fbar_patch=patch or "group")
-            row["fbar_patch"] = patch
+            row = incompressible_cantilever(n, 2, fbar, patch=patch or "group")
+            row["patch"] = patch
             result["cantilever"].append(row)
             say(f"cantilever t/h = {n}, 2x2{f' F-bar ({patch})' if fbar else ''}: tip "
                 f"{row['dv']:.4f} (elastica {row['dv_elastica']:.4f}), {row['time_s']:.1f} s")
@@ -95,6 +97,12 @@ def main(out: str | Path = "results/fbar_locking", grids=(2, 4, 8)) -> dict:
     result["footing_peak_vs_bbar_small"] = {
         kind: f[kind]["peak_q_over_c_u"] / f["bbar_small"]["peak_q_over_c_u"] - 1.0
         for kind in FOOTINGS}
+    # F-bar against the small-strain B-bar over the same patch
+    result["footing_fbar_vs_bbar_same_patch"] = {
+        patch: f[f"fbar_finite_{patch}_patch"]["peak_q_over_c_u"]
+        / f[f"bbar_small_{patch}_patch"]["peak_q_over_c_u"] - 1.0 for patch in ("cell", "nodal")}
+    result["footing_fbar_vs_bbar_same_patch"]["group"] = (
+        f["fbar_finite"]["peak_q_over_c_u"] / f["bbar_small"]["peak_q_over_c_u"] - 1.0)
     if is_root():
         write_result(out, result, started)
     return result

@@ -67,20 +67,20 @@ ROOT = Path(__file__).resolve().parents[1]
 def main(out: str | Path = "results/footing_penetration", screenshot: bool = True,
          images: str | Path | None = None, steps: int = 250, grids=(4,),
          cases=("rough", "smooth"), finite_strain: bool = False, line_search: int = 0,
-         predictor: str = "zero", fbar_patch: str = "group", scheme: str = "cpgimp",
+         predictor: str = "zero", patch: str = "group", scheme: str = "cpgimp",
          points_per_cell: int = 2, name: str | None = None) -> dict:
     out = prepare(out)
     started = provenance()
     if name is None:
         name = "footing_penetration_fbar" if finite_strain else "footing_penetration"
-    kinematics = (f"Hencky finite strain, moving points, F-bar (over {fbar_patch})"
+    kinematics = (f"Hencky finite strain, moving points, F-bar (over {patch})"
                   if finite_strain else "small strain, moving points, B-bar")
     result: dict = {"demo": "footing_penetration", "prandtl": PRANDTL, "steps": steps,
                     "target_penetration_over_B": 1.0, "points_per_cell": points_per_cell,
                     "scheme": scheme, "penalty_at": "centres", "kinematics": kinematics,
                     "line_search": line_search, "predictor": predictor, "runs": {}}
     if finite_strain:
-        result["fbar_patch"] = fbar_patch
+        result["patch"] = patch
     if tuple(grids) == (4,):
         result["cells_per_half_width"] = 4
     curves, ends = {}, {}
@@ -89,7 +89,7 @@ def main(out: str | Path = "results/footing_penetration", screenshot: bool = Tru
             problem = penetrating_footing(cells, steps=steps, rough=case == "rough",
                                           finite_strain=finite_strain,
                                           line_search=line_search, predictor=predictor,
-                                          fbar_patch=fbar_patch, scheme=scheme,
+                                          patch=patch, scheme=scheme,
                                           points_per_cell=points_per_cell)
             solver, rows = run_penetrating_footing(problem)
             label = f"{case}_{cells}"
@@ -180,7 +180,7 @@ if __name__ == "__main__":
     parser.add_argument("--line-search", type=int, default=0,
                         help="halvings of a Newton correction (solver line_search)")
     parser.add_argument("--predictor", default="zero", choices=("zero", "secant"))
-    parser.add_argument("--fbar-patch", default="group", choices=("group", "cell", "nodal"),
+    parser.add_argument("--patch", default="group", choices=("group", "cell", "nodal"),
                         help="what F-bar averages over, with --finite-strain (gimpx.BBar)")
     parser.add_argument("--scheme", default="cpgimp", choices=("ugimp", "cpgimp"))
     parser.add_argument("--points-per-cell", type=int, default=2)
@@ -195,5 +195,5 @@ if __name__ == "__main__":
     args = parser.parse_args()
     main(args.out, images=ROOT / "docs" / "images", steps=args.steps, grids=args.grids,
          cases=args.cases, finite_strain=args.finite_strain, line_search=args.line_search,
-         predictor=args.predictor, fbar_patch=args.fbar_patch, scheme=args.scheme,
+         predictor=args.predictor, patch=args.patch, scheme=args.scheme,
          points_per_cell=args.points_per_cell, name=args.name)

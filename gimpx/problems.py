@@ -575,7 +575,7 @@ def penetrating_footing(cells_per_half_width: int = 4, points_per_cell: int = 2,
                         scheme: str = "cpgimp", face: str | None = None,
                         finite_strain: bool = False, line_search: int = 0,
                         predictor: str = "zero", fbar_average: str = "total",
-                        fbar_patch: str = "group") -> Problem:
+                        patch: str = "group") -> Problem:
     """The strip footing of :func:`strip_footing` pushed by a rigid footing of particles to
     ``penetration`` * B: the soil's top row of points under the half-footing (x < B/2)
     carries a :class:`gimpx.ParticleDisplacement` (u_y = -penetration B times the load
@@ -584,7 +584,7 @@ def penetrating_footing(cells_per_half_width: int = 4, points_per_cell: int = 2,
     small strain) or, with ``finite_strain``, Hencky finite strain with its counterpart
     F-bar (with one point per cell the perfectly plastic footing stalls at a few percent of
     B). ``face``: where the penalty acts (None: the points' centres; "+y": their top faces).
-    ``fbar_average``, ``fbar_patch``: F-bar's options (:class:`gimpx.BBar`; finite strain
+    ``fbar_average``, ``patch``: F-bar's options (:class:`gimpx.BBar`; finite strain
     only).
     ``line_search`` and ``predictor``: the solver's settings
     (:class:`gimpx.solver.SolverSettings`); without the line search the run stops near a
@@ -607,7 +607,7 @@ def penetrating_footing(cells_per_half_width: int = 4, points_per_cell: int = 2,
         face=face, box=([0.0, -0.5 * h / points_per_cell], [0.5 * B, 0.0]), name=FOOTING)
     effects = [Dirichlet(0, 0.0, "roller"), Dirichlet(0, lx, "roller"),
                Dirichlet(1, -ly, "roller"), footing,
-               BBar(fbar_average=fbar_average, fbar_patch=fbar_patch)]
+               BBar(fbar_average=fbar_average, patch=patch)]
     if finite_strain:
         effects.append(FiniteStrain())
     scene = Scene(grid=grid, points=points, material=VonMises(E, nu, np.sqrt(3.0) * c_u),
@@ -1071,11 +1071,11 @@ def run_cantilever(**kwargs) -> dict:
 
 def incompressible_cantilever(cells_through: int, points_per_cell: int = 2,
                               fbar: bool = True, k: float = 1.0, steps: int = 4,
-                              nu: float = 0.499, fbar_patch: str = "group") -> dict:
+                              nu: float = 0.499, patch: str = "group") -> dict:
     """The cantilever of :func:`cantilever_scene` (cpGIMP, finite strain, L/t = 10) nearly
     incompressible: Hencky elasticity with Poisson's ratio ``nu``, the end load
     P = k EI' / L^2 of the plane-strain bending stiffness EI' = E t^3 / (12 (1 - nu^2)),
-    with the ``bbar`` effect (F-bar, over ``fbar_patch``) when ``fbar``; run to the end
+    with the ``bbar`` effect (F-bar, over ``patch``) when ``fbar``; run to the end
     (demos/fbar_locking.py).
 
     Returns:
@@ -1091,7 +1091,7 @@ def incompressible_cantilever(cells_through: int, points_per_cell: int = 2,
     load = next(e for e in scene.effects if isinstance(e, PointLoad))
     load.force = load.force / (1.0 - nu**2)
     if fbar:
-        scene.effects.append(BBar(fbar_patch=fbar_patch))
+        scene.effects.append(BBar(patch=patch))
     t0 = time.perf_counter()
     scene.run()
     p = scene.points

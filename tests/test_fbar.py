@@ -68,32 +68,34 @@ type = "bbar"
         gimpx.Scene.from_toml(bad)
     with pytest.raises(gimpx.GimpxError, match="unknown F-bar patch 'ring'; use one of group, "
                        "cell, nodal"):
-        gimpx.BBar(fbar_patch="ring")
+        gimpx.BBar(patch="ring")
     good = tmp_path / "cell.toml"
-    good.write_text(text.replace('type = "bbar"', 'type = "bbar"\nfbar_patch = "cell"'))
+    good.write_text(text.replace('type = "bbar"', 'type = "bbar"\npatch = "cell"'))
     assert gimpx.Scene.from_toml(good).validate().internal.operator.patch == "cell"
 
 
-def test_projected_averages_refuse_several_processes():
-    """The cell and nodal averages sum over the points of one process only: on several the
-    scene is refused before the run (and the operator refuses a step), naming the choices
-    that run in parallel."""
+def test_projected_patches_refuse_several_processes():
+    """The cell and nodal patches sum over the points of one process only: on several the
+    scene is refused before the run, at small and finite strain (and the operators refuse a
+    step), naming the choice that runs in parallel."""
     from types import SimpleNamespace
 
     from gimpx.kinematics import FBarOperator
+    from gimpx.kinematics.bbar import BBarOperator
 
     several = SimpleNamespace(size=2)
+    points = SimpleNamespace(volume=np.ones(1), F=np.eye(3)[None])
     for patch in ("cell", "nodal"):
-        scene = SimpleNamespace(grid=SimpleNamespace(dim=2, comm=several), material=None,
-                                effects=[], finite_strain=True)
-        with pytest.raises(gimpx.GimpxError, match=f"fbar_patch = '{patch}' runs on one "
-                           "process: run without mpiexec, or use fbar_patch = 'group'"):
-            gimpx.BBar(fbar_patch=patch).check(scene)
-        step = SimpleNamespace(stencil=object(), grid=scene.grid)
-        with pytest.raises(gimpx.GimpxError, match="runs on one process"):
-            FBarOperator(patch=patch).projection(step)
-    scene.finite_strain = False  # (B-bar at small strain does not use the patch)
-    gimpx.BBar(fbar_patch="cell").check(scene)
+        for finite in (True, False):
+            scene = SimpleNamespace(grid=SimpleNamespace(dim=2, comm=several),
+                                    material=None, effects=[], finite_strain=finite)
+            with pytest.raises(gimpx.GimpxError, match=f"patch = '{patch}' runs on one "
+                               "process: run without mpiexec, or use patch = 'group'"):
+                gimpx.BBar(patch=patch).check(scene)
+        step = SimpleNamespace(stencil=object(), grid=scene.grid, points=points)
+        for operator in (FBarOperator(patch=patch), BBarOperator(patch=patch)):
+            with pytest.raises(gimpx.GimpxError, match="runs on one process"):
+                operator.projection(step)
 
 
 def tiling(rng, dim: int, n: int) -> gimpx.MaterialPoints:
@@ -183,15 +185,15 @@ def fbar_system(material, dim: int, scheme: str, options: dict, ppc: int = 2,
     ("2d_von_mises_ugimp", {"fbar_split": "plane", "fbar_average": "step"}),
     ("2d_von_mises_ugimp", {"fbar_average": "step"}),
     ("3d_elastic_ugimp", {"fbar_average": "step"}),
-    ("2d_von_mises_ugimp", {"fbar_patch": "cell"}),
-    ("2d_von_mises_cpgimp", {"fbar_patch": "cell", "fbar_average": "step"}),
-    ("2d_elastic_cpgimp", {"fbar_patch": "cell"}),
-    ("2d_elastic_mpm", {"fbar_patch": "cell", "fbar_average": "step"}),
-    ("3d_elastic_cpgimp", {"fbar_patch": "cell"}),
-    ("2d_von_mises_ugimp", {"fbar_patch": "nodal", "fbar_average": "step"}),
-    ("2d_von_mises_cpgimp", {"fbar_patch": "nodal"}),
-    ("2d_elastic_mpm", {"fbar_patch": "nodal"}),
-    ("3d_elastic_ugimp", {"fbar_patch": "nodal", "fbar_average": "step"})])
+    ("2d_von_mises_ugimp", {"patch": "cell"}),
+    ("2d_von_mises_cpgimp", {"patch": "cell", "fbar_average": "step"}),
+    ("2d_elastic_cpgimp", {"patch": "cell"}),
+    ("2d_elastic_mpm", {"patch": "cell", "fbar_average": "step"}),
+    ("3d_elastic_cpgimp", {"patch": "cell"}),
+    ("2d_von_mises_ugimp", {"patch": "nodal", "fbar_average": "step"}),
+    ("2d_von_mises_cpgimp", {"patch": "nodal"}),
+    ("2d_elastic_mpm", {"patch": "nodal"}),
+    ("3d_elastic_ugimp", {"patch": "nodal", "fbar_average": "step"})])
 def test_fbar_tangent_against_central_differences(rng, case, options):
     """K v against central differences of the internal force (h = 1e-6) at a finite
     increment (strains of ~10 %) from a committed state with det(F_bar) != det(F): relative
@@ -202,7 +204,7 @@ def test_fbar_tangent_against_central_differences(rng, case, options):
     scheme = case.rsplit("_", 1)[1]
     # (one constraint per cell over 3 x 3 cells nearly locks the committed step's plastic
     # flow, where the stencil groups merge the boundary cells: a gentler step for it)
-    amplitude = 0.5 if options.get("fbar_patch") == "cell" and "von_mises" in case else 1.0
+    amplitude = 0.5 if options.get("patch") == "cell" and "von_mises" in case else 1.0
     data, term, force = fbar_system(material, dim, scheme, options, amplitude=amplitude)
     asm = data.assembler
     points = data.points

@@ -120,19 +120,21 @@ def test_a_point_entering_another_group_carries_the_pressure_jump(finite):
 
 
 @pytest.mark.parametrize("patch", ["cell", "nodal"])
-@pytest.mark.parametrize("average", ["step", "total"])
+@pytest.mark.parametrize("average", ["step", "total", "small strain"])
 def test_a_projected_patch_does_not_jump_when_a_point_enters_another_group(patch, average):
-    """Over ``fbar_patch = "cell"`` or ``"nodal"`` the imbalance at the start of a step
+    """Over ``patch = "cell"`` or ``"nodal"`` (B-bar at small strain, F-bar with either
+    average at finite strain) the imbalance at the start of a step
     changes with the length of a point's move across a grid line (continuous in the
     positions), where the group mean jumps by as much for a move 100 times shorter, and the
     B-bar term names no cause. With the step's average a step starts from the projection of
     det(dF) = 1, which is 1 (a point's weights sum to one): the imbalance is that of the
     standard force of the converged stresses, the run without F-bar's."""
-    options = {"fbar_patch": patch, "fbar_average": average}
+    finite = average != "small strain"
+    options = {"patch": patch, "fbar_average": average} if finite else {"patch": patch}
     pressure = None
     runs: dict = {}
     for name, opts in (("projected", options), ("plain", False), ("group", {})):
-        solver = boxed_block(True, opts)
+        solver = boxed_block(finite, opts)
         pressure = 1.0 + 10.0 * solver.points.x[:, 1] if pressure is None else pressure
         hydrostatic(solver, pressure)
         runs[name] = solver
@@ -174,13 +176,13 @@ def test_a_footing_over_cells_pushed_to_one_width_keeps_its_plateau():
     the line search), 120 steps to a penetration of one footing width B. Over the stencil
     groups F-bar loses its balance where points beside the footing's edge change groups:
     q collapses (6.87 -> 4.6 c_u) and points invert at 0.18 B. Over the grid cells
-    (``fbar_patch = "cell"``) the run reaches 1 B with q / c_u between 6.51 and 7.08
+    (``patch = "cell"``) the run reaches 1 B with q / c_u between 6.51 and 7.08
     (measured) and no cut."""
     from gimpx.problems import penetrating_footing, run_penetrating_footing
 
     def run(patch: str, penetration: float, steps: int) -> dict:
         problem = penetrating_footing(2, steps=steps, penetration=penetration,
-                                      finite_strain=True, line_search=4, fbar_patch=patch)
+                                      finite_strain=True, line_search=4, patch=patch)
         return run_penetrating_footing(problem)[1]
 
     group = run("group", 0.25, 30)

@@ -98,7 +98,7 @@ def fbar_tips(fbar: bool, fmts: tuple[str, ...], patch: str = "group") -> str:
     """The cantilever's tip deflections over the elastica's, as the table prints them (F-bar
     over the given patch)."""
     rows = [r for r in load("docs/results/fbar_locking.json")["cantilever"]
-            if r["fbar"] == fbar and (not fbar or r.get("fbar_patch", "group") == patch)]
+            if r["fbar"] == fbar and (not fbar or r.get("patch", "group") == patch)]
     return " | ".join(format(r["dv"] / r["dv_elastica"], f) for r, f in zip(rows, fmts,
                                                                            strict=True))
 

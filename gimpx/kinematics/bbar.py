@@ -13,15 +13,32 @@ averaged strain then lives on each point's own stencil, so the assembly pattern 
 The strain operator and its stiffness are in :func:`bbar_force` and :func:`bbar_stiffness`
 below. With finite strain the same effect selects F-bar (:mod:`gimpx.kinematics.fbar`), its
 finite-strain counterpart: det(dF) of the step averaged over the same groups.
+
+A stencil group is a discrete label (a point's first stencil node) and its mean jumps when a
+point crosses a grid line. ``patch = "cell"`` or ``"nodal"`` projects the trace of the
+increment onto the grid cells (with the fractions of the points' domains in them) or nodes
+(with the GIMP weights) and back, :class:`gimpx.kinematics.fbar.ProjectedAverage`, which is
+continuous in the positions: theta_bar = P(tr deps) with weights v. Its force is that of the
+stress with its pressure projected, sigma - s I + P(s) I (s = tr(sigma) / 3), on each point's
+own stencil (sum_p v_p s_p Gbar_p = sum_q v_q P(s)_q G_q); its stiffness
+sum_p v_p Bbar_p^T A Bbar_p, Bbar = B_dev + I (x) Gbar / 3, couples the points that share a
+cell (node), on dof pairs the step's matrix reserves (:meth:`BBarOperator.tangent_pattern`).
 """
 
 from __future__ import annotations
 
 import numpy as np
 import numpy.typing as npt
+from scipy import sparse
 
 from gimpx.errors import GimpxError
-from gimpx.kinematics.fbar import FBAR_J, PROJECTED, FBarOperator, check_options
+from gimpx.kinematics.fbar import (
+    FBAR_J,
+    PROJECTED,
+    FBarOperator,
+    ProjectedAverage,
+    check_options,
+)
 from gimpx.kinematics.small import StandardOperator, pad3
 from gimpx.terms.base import StepData, Term
 
@@ -35,10 +52,10 @@ class BBar(Term):
             strain: the counterpart of this B-bar) or "plane" (1/d on the in-plane block).
         fbar_average: with finite strain, what F-bar averages: "total" (the volume ratio the
             material has seen) or "step" (the step's det(dF) only).
-        fbar_patch: with finite strain, over what: "group" (the stencil groups, as B-bar),
-            or, continuous as points cross grid lines (for large deformation), "cell" (the
-            grid cells, with the fractions of the points' domains in them) or "nodal" (the
-            grid nodes, with the GIMP weights).
+        patch: over what B-bar and F-bar average: "group" (the stencil groups), or,
+            continuous as points cross grid lines (for large deformation), "cell" (the grid
+            cells, with the fractions of the points' domains in them) or "nodal" (the grid
+            nodes, with the GIMP weights); one process only.
 
     Raises:
         GimpxError: for an unknown choice.
@@ -47,10 +64,10 @@ class BBar(Term):
     name = "bbar"
 
     def __init__(self, fbar_split: str = "3d", fbar_average: str = "total",
-                 fbar_patch: str = "group") -> None:
-        check_options(fbar_split, fbar_average, fbar_patch)
+                 patch: str = "group") -> None:
+        check_options(fbar_split, fbar_average, patch)
         self.fbar_split, self.fbar_average = fbar_split, fbar_average
-        self.fbar_patch = fbar_patch
+        self.patch = patch
 
     def check(self, scene) -> None:
         if scene.grid.dim == 1:
@@ -58,13 +75,12 @@ class BBar(Term):
         if any(e.point_law(scene.material) is not None for e in scene.effects):
             raise GimpxError("bbar is not combined with a term that owns the point update "
                              "(gradient_plasticity): remove one.")
-        if (self.fbar_patch in PROJECTED and scene.grid.comm.size > 1
-                and scene.finite_strain):
-            raise GimpxError(f"fbar_patch = '{self.fbar_patch}' runs on one process: run "
-                             "without mpiexec, or use fbar_patch = 'group'.")
+        if self.patch in PROJECTED and scene.grid.comm.size > 1:
+            raise GimpxError(f"patch = '{self.patch}' runs on one process: run without "
+                             "mpiexec, or use patch = 'group'.")
 
     def strain_operator(self) -> BBarOperator:
-        return BBarOperator(self.fbar_split, self.fbar_average, self.fbar_patch)
+        return BBarOperator(self.fbar_split, self.fbar_average, self.patch)
 
     def commit(self, step: StepData, it) -> None:
         """Keep each point's stencil group of the converged step (its first stencil node),
@@ -91,8 +107,8 @@ class BBar(Term):
             The cause, or None (no point changed its group).
         """
         groups = getattr(self, "_groups", None)
-        if groups is None or (FBAR_J in step.points.state and self.fbar_patch in PROJECTED):
-            return None  # (F-bar over cells or nodes does not jump with the groups)
+        if groups is None or self.patch in PROJECTED:
+            return None  # (a projected patch does not jump with the groups)
         ids, start = groups
         points = step.points
         n = 0
@@ -118,37 +134,101 @@ class BBarOperator(StandardOperator):
     volume mean over its stencil group; the material law sees the full 3D strain.
 
     Args:
-        fbar_split, fbar_average, fbar_patch: the options of its finite-strain counterpart
+        fbar_split, fbar_average, patch: the options of its finite-strain counterpart
             (:class:`gimpx.kinematics.fbar.FBarOperator`).
     """
 
     name = "bbar"
 
     def __init__(self, fbar_split: str = "3d", fbar_average: str = "total",
-                 fbar_patch: str = "group") -> None:
-        self.fbar_options = (fbar_split, fbar_average, fbar_patch)
+                 patch: str = "group") -> None:
+        self.fbar_options = (fbar_split, fbar_average, patch)
+        self.patch = patch
+        self._projection: tuple[object, ProjectedAverage] | None = None
 
     def finite_strain(self) -> FBarOperator:
-        """The finite-strain counterpart: F-bar over the same groups."""
+        """The finite-strain counterpart: F-bar over the same patches."""
         return FBarOperator(*self.fbar_options)
+
+    def projection(self, step: StepData) -> ProjectedAverage:
+        """The step's projection over the patch (built once per stencil; weights v)."""
+        if self._projection is None or self._projection[0] is not step.stencil:
+            self._projection = (step.stencil, ProjectedAverage.of_step(
+                self.patch, step, step.points.volume, both_sides=True))
+        return self._projection[1]
+
+    def tangent_pattern(self, step: StepData):
+        """The dof pairs of a projected patch's coupling (None for the stencil groups)."""
+        if self.patch not in PROJECTED:
+            return None
+        projection = self.projection(step)
+        return projection.rows, projection.cols
 
     def strain(self, step: StepData, grad: npt.NDArray) -> tuple[npt.NDArray, int, dict]:
         asm, points = step.assembler, step.points
         trace = np.trace(grad, axis1=1, axis2=2)
-        mean_trace = asm.group_mean(trace, points.volume)
+        projected = self.patch in PROJECTED
+        mean_trace = (self.projection(step).mean(trace) if projected
+                      else asm.group_mean(trace, points.volume))
         d_strain = pad3(0.5 * (grad + grad.transpose(0, 2, 1)))
         d_strain += ((mean_trace - trace) / 3.0)[:, None, None] * np.eye(3)
+        if projected:
+            return points.strain + d_strain, 3, {}
         mean_gradients = asm.group_mean(step.stencil.gradients, points.volume)
         return points.strain + d_strain, 3, {"mean_gradients": mean_gradients}
 
     def force(self, step: StepData, trial) -> npt.NDArray:
+        if self.patch in PROJECTED:  # the stress with its pressure projected
+            pressure = np.trace(trial.stress, axis1=1, axis2=2) / 3.0
+            shift = self.projection(step).mean(pressure) - pressure
+            stress = trial.stress + shift[:, None, None] * np.eye(3)
+            return step.assembler.internal_force(trial.gradients, stress, trial.volume)
         return step.assembler.assemble_vector(bbar_force(
             trial.gradients, trial.extras["mean_gradients"], trial.stress, trial.volume))
 
-    def stiffness(self, step: StepData, trial) -> npt.NDArray:
+    def stiffness(self, step: StepData, trial):
         asm = step.assembler
+        if self.patch in PROJECTED:  # v B_dev^T A B_dev on the pairs; the rest is wide
+            d = asm.dim
+            deviatoric = _deviatoric_projector()
+            full = np.broadcast_to(trial.tangent, (trial.volume.size, 3, 3, 3, 3))
+            tangent = np.einsum("ijmn,pmnrs,rskl->pijkl", deviatoric, full,
+                                deviatoric, optimize=True)[:, :d, :d, :d, :d]
+            return asm.group_stiffness(trial.gradients, np.ascontiguousarray(tangent),
+                                       trial.volume)
         return bbar_stiffness(trial.gradients, trial.extras["mean_gradients"], trial.tangent,
                               trial.volume, asm.order, asm.group_starts)
+
+    def wide_stiffness(self, step: StepData, trial):
+        """A projected patch's coupling (None for the stencil groups):
+        sum_p v_p [B_dev^T A I / 3 (x) Gbar + Gbar (x) I A B_dev / 3 + (I:A:I) / 9 Gbar (x)
+        Gbar] on the dof pairs of :meth:`tangent_pattern`, with
+        Gbar_p = sum_c phi_cp W_c^-1 sum_q phi_cq v_q G_q."""
+        if self.patch not in PROJECTED:
+            return None
+        d = step.grid.dim
+        projection = self.projection(step)
+        deviatoric = _deviatoric_projector()
+        gradients, volume = trial.gradients, trial.volume
+        tangent = np.broadcast_to(trial.tangent, (volume.size, 3, 3, 3, 3))
+        eye = np.eye(3)
+        left = np.einsum("ijmn,pmnkk->pij", deviatoric, tangent)[:, :d, :d] / 3.0
+        right = np.einsum("pmmrs,rskl->pkl", tangent, deviatoric)[:, :d, :d] / 3.0
+        bulk = np.einsum("ij,pijkl,kl->p", eye, tangent, eye) / 9.0
+        u_left = np.einsum("paj,pij->pai", gradients, left) * volume[:, None, None]
+        u_right = np.einsum("pal,pkl->pak", gradients, right) * volume[:, None, None]
+        beta = projection.project(gradients * volume[:, None, None])  # rows Gbar per target
+        weighted = projection.weights_t @ sparse.diags(volume * bulk) @ projection.weights_t.T
+        matrix = (projection.gather(u_left).T @ beta + beta.T @ projection.gather(u_right)
+                  + beta.T @ (weighted @ beta))
+        return projection.on_pattern(matrix)
+
+
+def _deviatoric_projector() -> npt.NDArray[np.float64]:
+    """P_ijkl = delta_ik delta_jl - delta_ij delta_kl / 3 (3, 3, 3, 3): the deviatoric part
+    of a symmetric tensor."""
+    eye = np.eye(3)
+    return np.einsum("ik,jl->ijkl", eye, eye) - np.einsum("ij,kl->ijkl", eye, eye) / 3.0
 
 
 def bbar_operator(gradients, mean_gradients) -> npt.NDArray[np.float64]:

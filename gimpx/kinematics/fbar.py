@@ -194,10 +194,14 @@ class ProjectedAverage:
         volume: the volume weights V (N,).
         n_nodes: the number of local nodes.
         dim: the grid dimension d.
+        both_sides: reserve the pairs of a coupling projected on both sides (B-bar's
+            sum_p Gbar_p (x) Gbar_p: nodes that reach two targets of one point) besides the
+            one-sided pairs (F-bar's sum_p u_p (x) Gbar_p).
     """
 
     def __init__(self, targets: npt.NDArray[np.int64], weights: Array, n_targets: int,
-                 nodes: npt.NDArray[np.int64], volume: Array, n_nodes: int, dim: int) -> None:
+                 nodes: npt.NDArray[np.int64], volume: Array, n_nodes: int, dim: int,
+                 both_sides: bool = False) -> None:
         n, nn = nodes.shape
         self.dim, self.n_nodes = dim, n_nodes
         self.nodes = np.asarray(nodes, dtype=np.int64)
@@ -214,8 +218,12 @@ class ProjectedAverage:
         # the node pairs (a, b) with points p at a and q at b that share a target
         member = sparse.csr_matrix((np.ones(n * nn), self.nodes.ravel(), np.arange(n + 1) * nn),
                                    shape=(n, n_nodes))
-        reach = self.weights_t.astype(bool).astype(float) @ member  # (targets, nodes)
-        pairs = (reach.T @ reach).tocoo()
+        touch = self.weights_t.astype(bool).astype(float)  # (targets, N)
+        reach = touch @ member  # (targets, nodes)
+        if both_sides:  # nodes reaching targets c1, c2 that one point overlaps
+            pairs = (reach.T @ ((touch @ touch.T) @ reach)).tocoo()
+        else:
+            pairs = (reach.T @ reach).tocoo()
         comp = np.arange(dim)
         shape = (pairs.nnz, dim, dim)
         rows = np.broadcast_to(pairs.row.astype(np.int64)[:, None, None] * dim
@@ -227,26 +235,61 @@ class ProjectedAverage:
         self.rows, self.cols = np.divmod(self.keys, self.size)
 
     @classmethod
-    def onto_nodes(cls, stencil, volume: Array, dim: int) -> ProjectedAverage:
+    def onto_nodes(cls, stencil, volume: Array, dim: int,
+                   both_sides: bool = False) -> ProjectedAverage:
         """The projection onto the grid nodes with the step's GIMP weights (volume weights
         ``volume``)."""
         return cls(stencil.nodes, stencil.weights, stencil.node_volume.size, stencil.nodes,
-                   volume, stencil.node_volume.size, dim)
+                   volume, stencil.node_volume.size, dim, both_sides)
 
     @classmethod
-    def onto_cells(cls, grid, stencil, points, volume: Array) -> ProjectedAverage:
+    def onto_cells(cls, grid, stencil, points, volume: Array,
+                   both_sides: bool = False) -> ProjectedAverage:
         """The projection onto the grid cells with the fractions of the points' domains
         inside them (zero-width domains with MPM; volume weights ``volume``)."""
         half_width = (np.zeros_like(points.x) if stencil.scheme == "mpm"
                       else points.half_width)
         cells, fractions = cell_overlaps(grid, points.x, half_width)
         return cls(cells, fractions, int(np.prod(grid.cells)), stencil.nodes, volume,
-                   stencil.node_volume.size, grid.dim)
+                   stencil.node_volume.size, grid.dim, both_sides)
+
+    @classmethod
+    def of_step(cls, patch: str, step: StepData, volume: Array,
+                both_sides: bool = False) -> ProjectedAverage:
+        """The step's projection over ``patch`` ("cell" or "nodal").
+
+        Raises:
+            GimpxError: on more than one process (the projection sums over the points of
+                every rank at each cell or node, which gimpx does not do yet).
+        """
+        if step.grid.comm.size > 1:
+            raise GimpxError(f"patch = '{patch}' runs on one process: run without mpiexec, "
+                             "or use patch = 'group'.")
+        if patch == "nodal":
+            return cls.onto_nodes(step.stencil, volume, step.grid.dim, both_sides)
+        return cls.onto_cells(step.grid, step.stencil, step.points, volume, both_sides)
 
     def mean(self, values: Array) -> Array:
         """P(x)_p = sum_c phi_cp sum_q phi_cq V_q x_q / sum_q phi_cq V_q for x (N,): (N,)."""
         projected = self.inverse_support * (self.weights_t @ (self.volume * values))
         return self.weights_t.T @ projected
+
+    def gather(self, values: Array) -> sparse.csr_matrix:
+        """sum_p phi_cp x_p of per-point dof vectors x (N, nn, d): (targets, n_nodes d)."""
+        return self.weights_t @ self._dof_rows(values)
+
+    def project(self, values: Array) -> sparse.csr_matrix:
+        """(1 / W_c) sum_q phi_cq x_q of per-point dof vectors x (N, nn, d) (the volume
+        weights already in x): (targets, n_nodes d)."""
+        return sparse.diags(self.inverse_support) @ self.gather(values)
+
+    def on_pattern(self, matrix: sparse.spmatrix) -> Array:
+        """The entries of an (n_nodes d)^2 matrix on (:attr:`rows`, :attr:`cols`): (M,)."""
+        product = matrix.tocoo()
+        keys = product.row.astype(np.int64) * self.size + product.col
+        values = np.zeros(self.keys.size)
+        np.add.at(values, np.searchsorted(self.keys, keys), product.data)
+        return values
 
     def _dof_rows(self, values: Array) -> sparse.csr_matrix:
         """Per-point dof vectors (N, nn, d) as a (N, n_nodes d) sparse matrix."""
@@ -270,14 +313,9 @@ class ProjectedAverage:
         Returns:
             The values (M,) in the order of :attr:`rows`.
         """
-        alpha = self.weights_t @ self._dof_rows(u / denominator[:, None, None])
-        beta = sparse.diags(self.inverse_support) @ (
-            self.weights_t @ self._dof_rows(gradients * weights[:, None, None]))
-        product = (alpha.T @ beta).tocoo()
-        keys = product.row.astype(np.int64) * self.size + product.col
-        values = np.zeros(self.keys.size)
-        values[np.searchsorted(self.keys, keys)] = product.data
-        return values
+        alpha = self.gather(u / denominator[:, None, None])
+        beta = self.project(gradients * weights[:, None, None])
+        return self.on_pattern(alpha.T @ beta)
 
 
 def fbar_update(material, grad_du: Array, gradients_n: Array, F_n: Array, be_n: Array,
@@ -473,17 +511,10 @@ class FBarOperator(StandardOperator):
         """
         if self._projection is not None and self._projection[0] is step.stencil:
             return self._projection[1]
-        if step.grid.comm.size > 1:
-            raise GimpxError(f"fbar_patch = '{self.patch}' runs on one process: run "
-                             "without mpiexec, or use fbar_patch = 'group'.")
-        points = step.points
-        volume = points.volume
+        volume = step.points.volume
         if self.average == "total":
-            volume = volume / np.linalg.det(points.F)
-        if self.patch == "nodal":
-            projection = ProjectedAverage.onto_nodes(step.stencil, volume, step.grid.dim)
-        else:
-            projection = ProjectedAverage.onto_cells(step.grid, step.stencil, points, volume)
+            volume = volume / np.linalg.det(step.points.F)
+        projection = ProjectedAverage.of_step(self.patch, step, volume)
         self._projection = (step.stencil, projection)
         return projection
 
