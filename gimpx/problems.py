@@ -623,7 +623,8 @@ def run_penetrating_footing(problem: Problem) -> tuple[Solver, dict]:
     Returns:
         The solver and rows: ``penetration`` / B, ``q`` / c_u (the footing's reaction over
         the half-width B/2), ``iterations``, ``cuts``, ``failure`` (the last attempt's
-        cause), ``failure_message`` (the whole message, with the causes the solver names),
+        cause, or the error that stopped the run, e.g. a point leaving the grid),
+        ``failure_message`` (the whole message, with the causes the solver names),
         ``time``.
     """
     scene = problem.scene
@@ -643,6 +644,8 @@ def run_penetrating_footing(problem: Problem) -> tuple[Solver, dict]:
     except ConvergenceError as exc:
         rows["failure"] = failure_reason(exc)
         rows["failure_message"] = str(exc)
+    except GimpxError as exc:  # e.g. a point pushed out of the grid: the run stops there
+        rows["failure"] = rows["failure_message"] = str(exc)
     rows["time"] = time.perf_counter() - t0
     return solver, rows
 

@@ -94,6 +94,17 @@ def fbar_peak(kind: str) -> str:
     return f"{load('docs/results/fbar_locking.json')['footing'][kind]['peak_q_over_c_u']:.4f}"
 
 
+def fbar_excess(kind: str) -> str:
+    """A footing's peak over the small-strain B-bar one's, as the table prints it: '+1.81 %'."""
+    return f"{100 * load('docs/results/fbar_locking.json')['footing_peak_vs_bbar_small'][kind]:+.2f} %"
+
+
+def fbar_same_patch(patch: str) -> str:
+    """F-bar's peak over that of B-bar over the same patch: '+0.10 %'."""
+    ratio = load("docs/results/fbar_locking.json")["footing_fbar_vs_bbar_same_patch"][patch]
+    return f"{100 * ratio:+.2f} %"
+
+
 def fbar_tips(fbar: bool, fmts: tuple[str, ...], patch: str = "group") -> str:
     """The cantilever's tip deflections over the elastica's, as the table prints them (F-bar
     over the given patch)."""
@@ -871,6 +882,20 @@ CLAIMS = [
      + fbar_peak("fbar_finite_step_average")),
     ("docs/finite_strain.md", lambda: "`fbar_split = \"plane\"`, `fbar_average = \"step\"` | "
      + fbar_peak("fbar_finite_plane_split_step_average")),
+    ("docs/finite_strain.md", lambda: "| 2 x 2 points, F-bar, `patch = \"cell\"` | "
+     + fbar_tips(True, (".3f", ".4f", ".4f"), "cell") + " |"),
+    ("docs/finite_strain.md", lambda: "| 2 x 2 points, F-bar, `patch = \"nodal\"` | "
+     + fbar_tips(True, (".3f", ".4f", ".4f"), "nodal") + " |"),
+    ("docs/finite_strain.md", lambda: "| small strain, B-bar, `patch = \"cell\"` | "
+     + fbar_peak("bbar_small_cell_patch") + " | " + fbar_excess("bbar_small_cell_patch")),
+    ("docs/finite_strain.md", lambda: "| finite strain, F-bar, `patch = \"cell\"` | "
+     + fbar_peak("fbar_finite_cell_patch") + " | " + fbar_excess("fbar_finite_cell_patch")
+     + " (" + fbar_same_patch("cell") + " vs B-bar over cells) |"),
+    ("docs/finite_strain.md", lambda: "| small strain, B-bar, `patch = \"nodal\"` | "
+     + fbar_peak("bbar_small_nodal_patch") + " | " + fbar_excess("bbar_small_nodal_patch")),
+    ("docs/finite_strain.md", lambda: "| finite strain, F-bar, `patch = \"nodal\"` | "
+     + fbar_peak("fbar_finite_nodal_patch") + " | " + fbar_excess("fbar_finite_nodal_patch")
+     + " (" + fbar_same_patch("nodal") + " vs B-bar over nodes) |"),
     ("docs/hard_cases.md", lambda: f"reaches {fbar_peak('fbar_finite')} c_u against "
      f"{fbar_peak('bbar_small')} c_u with B-bar"),
     ("docs/empty_cells.md", lambda: f"a crest settlement of "
