@@ -96,7 +96,8 @@ def fbar_peak(kind: str) -> str:
 
 def fbar_excess(kind: str) -> str:
     """A footing's peak over the small-strain B-bar one's, as the table prints it: '+1.81 %'."""
-    return f"{100 * load('docs/results/fbar_locking.json')['footing_peak_vs_bbar_small'][kind]:+.2f} %"
+    ratio = load("docs/results/fbar_locking.json")["footing_peak_vs_bbar_small"][kind]
+    return f"{100 * ratio:+.2f} %"
 
 
 def fbar_same_patch(patch: str) -> str:
