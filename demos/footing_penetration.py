@@ -27,13 +27,26 @@
 # inverted point at finite strain). The solver's line search (`--line-search 4`) does not
 # carry it past: with F-bar at h = B/6 and B/8 the rough and smooth runs stop between 0.11
 # and 0.12 B (Newton stalls near a relative residual of 1, or points invert), stored in
-# `docs/results/footing_penetration_fbar.json`. Averages that do not jump when a point
-# crosses a grid line are needed to go on.
+# `docs/results/footing_penetration_fbar.json`.
+#
+# Averages that do not jump (`--patch cell`, `gimpx.BBar(patch="cell")`): F-bar's average
+# projected onto the grid cells with the fractions of the points' domains in them, which
+# are continuous in the positions. The footing then goes on towards one width on a plateau
+# of q: with 2 x 2 points and cpGIMP the rough footing reaches 1 B on h = B/4 and the smooth
+# one on h = B/8, the rough one on h = B/8 stops at 0.44 B on the next step's stencils (its
+# points stretched along the footing's side); with 3 x 3 points and uGIMP the rough footing
+# reaches 1 B on h = B/8 (docs/demos.md has the numbers).
 #
 # Run: `python demos/footing_penetration.py` (B-bar, small strain, h = B/8, 250 steps,
 # `docs/results/footing_penetration.json`); `python demos/footing_penetration.py
-# --finite-strain --line-search 4 --grids 3 4 --steps 100 --cases rough --out
-# results/footing_penetration_fbar` (F-bar, `docs/results/footing_penetration_fbar.json`).
+# --finite-strain --line-search 4 --grids 3 4 --steps 100 --cases rough smooth --out
+# results/footing_penetration_fbar` (F-bar over the stencil groups,
+# `docs/results/footing_penetration_fbar.json`); `python demos/footing_penetration.py
+# --finite-strain --patch cell --line-search 4 --grids 2 4 --cases rough smooth --name
+# footing_penetration_cell --out results/footing_penetration_cell` (over the cells,
+# `docs/results/footing_penetration_cell.json`) and the same with `--scheme ugimp
+# --points-per-cell 3 --grids 4 --name footing_penetration_cell_3x3 --out
+# results/footing_penetration_cell_3x3` (`docs/results/footing_penetration_cell_3x3.json`).
 
 # %%
 """A rigid strip footing of particles pushed towards a penetration of one footing width."""

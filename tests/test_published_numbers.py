@@ -307,6 +307,34 @@ def penetration(stored: str, run: str) -> dict:
     return (data.get("cases") or data["runs"])[run]
 
 
+def cell_footing(stored: str, run: str, cuts: str = "cut") -> str:
+    """How far a footing over cells got, its q range and its Newton record, as docs/demos.md
+    words it: 'reaches 1 B with q between 6.47 and 7.09 c_u (no cut, median 5 Newton'."""
+    r = penetration(stored, run)
+    n = r["cuts_total"]
+    record = "no cut" if n == 0 else f"{n} {cuts}s"
+    return (f"reaches {r['reached_penetration_over_B']:.3g} B with q between "
+            f"{r['q_over_cu_min']:.2f} and {r['q_over_cu_max']:.2f} c_u ({record}, median "
+            f"{r['newton_iterations_median']:.0f} Newton")
+
+
+def fine(run: str) -> dict:
+    """One run of the footing over cells with 3 x 3 points per cell."""
+    return penetration("footing_penetration_cell_3x3", run)
+
+
+def second_half(stored: str, run: str) -> str:
+    """q / c_u over the second half of a run: '6.73-7.14'."""
+    r = penetration(stored, run)
+    return f"{r['q_over_cu_second_half_min']:.2f}-{r['q_over_cu_second_half_max']:.2f}"
+
+
+def start_imbalance_percent(stored: str, run: str) -> str:
+    """The out-of-balance force at the start of the failed step, as the message gives it."""
+    message = penetration(stored, run)["failure_message"]
+    return re.search(r"out of balance by ([0-9.]+%)", message).group(1).replace("%", " %")
+
+
 def fbar_stops() -> str:
     """The range of penetrations / B at which the F-bar runs stop."""
     reached = [r["reached_penetration_over_B"] for r in demo("footing_penetration_fbar")
@@ -760,6 +788,27 @@ CLAIMS = [
      f" against {penetration('footing_penetration', 'smooth')['q_over_cu_first_step']:.2f} at "
      "h = B/8)"),
     ("docs/demos.md", lambda: "but all four runs " + fbar_stops()),
+    ("docs/demos.md", lambda: "on h = B/4 the rough footing "
+     + cell_footing("footing_penetration_cell", "rough_2") + " iterations)"),
+    ("docs/demos.md", lambda: "and on h = B/8 the smooth one reaches "
+     f"{penetration('footing_penetration_cell', 'smooth_4')['reached_penetration_over_B']:.3g}"
+     f" B ({second_half('footing_penetration_cell', 'smooth_4')} c_u over the second half, q "
+     "rising at first as its particles spread, "
+     f"{penetration('footing_penetration_cell', 'smooth_4')['cuts_total']} cuts)"),
+    ("docs/demos.md", lambda: "while the rough one stops at "
+     f"{penetration('footing_penetration_cell', 'rough_4')['reached_penetration_over_B']:.2f}"
+     f" B (q {penetration('footing_penetration_cell', 'rough_4')['q_over_cu_min']:.2f}-"
+     f"{penetration('footing_penetration_cell', 'rough_4')['q_over_cu_max']:.2f} c_u), where "
+     f"the converged state is {start_imbalance_percent('footing_penetration_cell', 'rough_4')}"
+     " out of balance"),
+    ("docs/demos.md", lambda: "on h = B/8 the rough footing reaches "
+     f"{fine('rough_4')['reached_penetration_over_B']:.3g} B with q between "
+     f"{fine('rough_4')['q_over_cu_min']:.2f} and {fine('rough_4')['q_over_cu_max']:.2f} c_u "
+     f"({second_half('footing_penetration_cell_3x3', 'rough_4')} over the second half, "
+     f"{fine('rough_4')['cuts_total']} cuts, median "
+     f"{fine('rough_4')['newton_iterations_median']:.0f} Newton iterations, "
+     f"{fine('rough_4')['time_s']:.0f} s) and the smooth one "
+     f"{fine('smooth_4')['reached_penetration_over_B']:.3g} B"),
     # the shear band
     *[("docs/gradient_plasticity.md", lambda label=label, cell=cell: band_row(label, cell))
       for label, cell in BAND_ROWS],
@@ -883,6 +932,9 @@ CLAIMS = [
      + fbar_peak("fbar_finite_step_average")),
     ("docs/finite_strain.md", lambda: "`fbar_split = \"plane\"`, `fbar_average = \"step\"` | "
      + fbar_peak("fbar_finite_plane_split_step_average")),
+    ("docs/hard_cases.md", lambda: f"the same footing reaches "
+     f"{fbar_peak('bbar_small_cell_patch')} c_u (B-bar) and "
+     f"{fbar_peak('fbar_finite_cell_patch')} c_u (F-bar)"),
     ("docs/finite_strain.md", lambda: "| 2 x 2 points, F-bar, `patch = \"cell\"` | "
      + fbar_tips(True, (".3f", ".4f", ".4f"), "cell") + " |"),
     ("docs/finite_strain.md", lambda: "| 2 x 2 points, F-bar, `patch = \"nodal\"` | "
