@@ -310,17 +310,19 @@ def test_fbar_unlocks_a_nearly_incompressible_cantilever():
     assert abs(ratio[4, True] - 1.0) < 0.002
 
 
-def test_fbar_footing_reaches_the_bbar_limit_load():
+@pytest.mark.parametrize("patch", ["group", "cell"])
+def test_fbar_footing_reaches_the_bbar_limit_load(patch):
     """Prandtl's smooth footing (von Mises, 2 x 2 points per cell, uGIMP, h = B/4, 15
-    steps): at finite strain with F-bar the peak pressure is the small-strain B-bar one
-    (measured 5.6640 against 5.6570 c_u, +0.12 %); at finite strain without it the grid
+    steps): at finite strain with F-bar the peak pressure is the small-strain B-bar one over
+    the same patch (measured over the stencil groups 5.6640 against 5.6570 c_u, +0.12 %;
+    over the cells 5.8651 against 5.8565 c_u, +0.15 %); at finite strain without it the grid
     locks (7.8047 c_u, +38 %). The h = B/8 runs are in demos/fbar_locking.py."""
     from gimpx.problems import run_footing, strip_footing
 
     def peak(bbar: bool, finite: bool) -> float:
         problem = strip_footing(2, 2, steps=15)
         if bbar:
-            problem.scene.effects.append(gimpx.BBar())
+            problem.scene.effects.append(gimpx.BBar(patch=patch))
         if finite:
             problem.scene.effects.append(gimpx.FiniteStrain())
         rows = run_footing(problem)[1]
@@ -329,7 +331,8 @@ def test_fbar_footing_reaches_the_bbar_limit_load():
 
     reference = peak(True, False)
     assert abs(peak(True, True) / reference - 1.0) < 0.002
-    assert peak(False, True) / reference > 1.3
+    if patch == "group":
+        assert peak(False, True) / reference > 1.3
 
 
 def test_fbar_state_survives_a_checkpoint(tmp_path):

@@ -318,9 +318,14 @@ def cell_footing(stored: str, run: str, cuts: str = "cut") -> str:
             f"{r['newton_iterations_median']:.0f} Newton")
 
 
-def fine(run: str) -> dict:
+def fine(run: str, stored: str = "footing_penetration_cell_3x3") -> dict:
     """One run of the footing over cells with 3 x 3 points per cell."""
-    return penetration("footing_penetration_cell_3x3", run)
+    return penetration(stored, run)
+
+
+def finer() -> dict:
+    """The rough footing over cells with 3 x 3 points per cell on h = B/12."""
+    return fine("rough_6", "footing_penetration_cell_3x3_fine")
 
 
 def second_half(stored: str, run: str) -> str:
@@ -801,6 +806,13 @@ CLAIMS = [
      f"{penetration('footing_penetration_cell', 'rough_4')['q_over_cu_max']:.2f} c_u), where "
      f"the converged state is {start_imbalance_percent('footing_penetration_cell', 'rough_4')}"
      " out of balance"),
+    ("docs/demos.md", lambda: "on h = B/12 (375 steps) the rough footing reaches "
+     f"{finer()['reached_penetration_over_B']:.3f} B with q between "
+     f"{finer()['q_over_cu_min']:.2f} and {finer()['q_over_cu_max']:.2f} c_u "
+     f"({finer()['q_over_cu_second_half_min']:.2f}-{finer()['q_over_cu_second_half_max']:.2f}"
+     f" over the second half, {finer()['cuts_total']} cuts, median "
+     f"{finer()['newton_iterations_median']:.0f} Newton iterations, "
+     f"{finer()['time_s']:.0f} s)"),
     ("docs/demos.md", lambda: "on h = B/8 the rough footing reaches "
      f"{fine('rough_4')['reached_penetration_over_B']:.3g} B with q between "
      f"{fine('rough_4')['q_over_cu_min']:.2f} and {fine('rough_4')['q_over_cu_max']:.2f} c_u "
