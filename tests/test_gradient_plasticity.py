@@ -290,6 +290,48 @@ def test_coupled_tangent_against_finite_differences(rng, finite, scheme):
     assert error_u < 1e-7 and error_l < 1e-7, (error_u, error_l)
 
 
+@pytest.mark.parametrize("patch, scheme", [("group", "ugimp"), ("cell", "cpgimp"),
+                                           ("nodal", "ugimp")])
+def test_coupled_tangent_with_fbar_against_finite_differences(rng, patch, scheme):
+    """With F-bar (finite strain, von Mises) the assembled matrix of the coupled
+    [u, kappa_bar] system, its F-bar coupling included (over the groups, or beyond the stencil
+    pairs over cells and nodes), equals central differences of the assembled residual at a
+    plastic state with moving points inside a larger grid."""
+    problem = problems.shear_band_block(
+        3, gradient=True, width=0.6, hardening=-20.0, displacements=[2.0e-3, 2.6e-3, 3.2e-3],
+        empty_cells=1, residual_yield=0.3, move_points=True, finite_strain=True,
+        imperfection=0.4)
+    problem.scene.scheme = scheme
+    problem.scene.effects.append(gimpx.BBar(patch=patch))
+    solver = gimpx.Solver(problem.scene.validate())
+    assert solver.scene.internal.operator.name == "fbar"
+    for k, factor in enumerate(problem.scene.loading.factors(), 1):
+        solver.advance(factor, k)
+    assert (solver.points.state["eq_plastic_strain"] > 0).sum() > 100
+    error_u, error_l, _ = coupled_tangent_mismatch(solver, rng)
+    assert error_u < 1e-7 and error_l < 1e-7, (error_u, error_l)
+
+
+def test_bbar_with_gradient_plasticity_needs_finite_strain_and_von_mises():
+    """B-bar's small-strain strain operator does not take the gradient model's point update,
+    and F-bar takes it for von Mises only (a hardening variable independent of the volume
+    change): both refused before the run, naming the fix."""
+    problem = problems.shear_band_block(3, gradient=True, width=0.6, hardening=-20.0,
+                                        displacements=[2.0e-3], residual_yield=0.3)
+    problem.scene.effects.append(gimpx.BBar())
+    with pytest.raises(gimpx.GimpxError, match="at small strain: remove one, or add "
+                       "'finite_strain'"):
+        problem.scene.validate()
+    problem.scene.effects.append(gimpx.FiniteStrain())
+    problem.scene.move_points = True
+    problem.scene.validate()
+    problem.scene.material = gimpx.DruckerPrager(1e3, 0.3, cohesion=1.0, friction_angle=20.0,
+                                                 dilation_angle=5.0, hardening=-20.0)
+    with pytest.raises(gimpx.GimpxError, match="F-bar with gradient_plasticity takes one von "
+                       "Mises material"):
+        problem.scene.validate()
+
+
 # -- the 1D bar against its closed form -------------------------------------------------------
 def run_bar(cells, **kwargs):
     problem = problems.softening_bar_problem(cells, gradient=True, **kwargs)

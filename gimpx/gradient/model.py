@@ -81,6 +81,7 @@ import numpy.typing as npt
 
 from gimpx._dolfinx import MPI
 from gimpx.errors import GimpxError
+from gimpx.kinematics.fbar import FBAR_J
 from gimpx.materials.base import Nonlocal
 from gimpx.terms.base import FieldSpace, Iterate, LawResponse, Residual, StepData, Tangent, Term
 
@@ -365,9 +366,6 @@ class GradientPlasticity(Term):
                 f"gradient_plasticity modulus {self.modulus:g} must exceed the softening "
                 f"modulus |H| = {-hardening:g}, or the softening is not regularised; leave "
                 f"it out (the default is {MODULUS_FACTOR:g} |H|).")
-        if any(type(e).__name__ == "BBar" for e in scene.effects):
-            raise GimpxError("gradient_plasticity with 'bbar' is not supported: remove "
-                             "'bbar' (the coupled blocks use the standard strain operator).")
         self.finite = bool(scene.finite_strain)
         grid, points = scene.grid, scene.points
         cells = grid.cell_of(points.x)
@@ -715,8 +713,10 @@ class GradientPlasticity(Term):
         kappa = trial.state[variable]
         increment = kappa - self._kappa_start
         stress = trial.stress
-        if self.finite:
-            stress = stress * np.linalg.det(trial.F)[:, None, None]  # Kirchhoff
+        if self.finite:  # Kirchhoff: tau = det(F) sigma, or det(F_bar) sigma with F-bar
+            ratio = trial.state.get(FBAR_J)
+            ratio = np.linalg.det(trial.F) if ratio is None else ratio
+            stress = stress * ratio[:, None, None]
         dim = step.grid.dim
         f = material.regularised_yield_function(stress, trial.state, kbar, self.modulus, dim)
         scale = material.strength_scale

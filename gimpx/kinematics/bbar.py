@@ -73,8 +73,17 @@ class BBar(Term):
         if scene.grid.dim == 1:
             raise GimpxError("bbar has no meaning in 1D (uniaxial stress): remove it.")
         if any(e.point_law(scene.material) is not None for e in scene.effects):
-            raise GimpxError("bbar is not combined with a term that owns the point update "
-                             "(gradient_plasticity): remove one.")
+            from gimpx.materials import VonMises
+
+            if not scene.finite_strain:
+                raise GimpxError("bbar is not combined with a term that owns the point update "
+                                 "(gradient_plasticity) at small strain: remove one, or add "
+                                 "'finite_strain' (F-bar takes the gradient model).")
+            if not isinstance(scene.material, VonMises):
+                raise GimpxError("F-bar with gradient_plasticity takes one von Mises material "
+                                 "(a hardening variable that does not depend on the volume "
+                                 f"change); got {type(scene.material).__name__}: remove "
+                                 "'bbar' or use von_mises.")
         if self.patch in PROJECTED and scene.grid.comm.size > 1:
             raise GimpxError(f"patch = '{self.patch}' runs on one process: run without "
                              "mpiexec, or use patch = 'group'.")

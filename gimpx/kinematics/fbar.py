@@ -66,6 +66,7 @@ from scipy import sparse
 
 from gimpx.errors import ConvergenceError, GimpxError
 from gimpx.kinematics.hencky import FiniteStrainResponse, hencky_update
+from gimpx.materials.base import Coupling, Nonlocal
 from gimpx.kinematics.small import StandardOperator
 from gimpx.terms.base import StepData
 
@@ -322,7 +323,8 @@ def fbar_update(material, grad_du: Array, gradients_n: Array, F_n: Array, be_n: 
                 volume_n: Array, state: dict[str, Array], dim: int,
                 order: npt.NDArray[np.int64], starts: npt.NDArray[np.int64],
                 split: str = "3d", average: str = "total",
-                compiled: bool | None = None, projection: ProjectedAverage | None = None
+                compiled: bool | None = None, projection: ProjectedAverage | None = None,
+                regularisation: Nonlocal | None = None
                 ) -> tuple[FiniteStrainResponse, Array | None, Array]:
     """The F-bar finite-strain update of the points (the module docstring).
 
@@ -347,6 +349,11 @@ def fbar_update(material, grad_du: Array, gradients_n: Array, F_n: Array, be_n: 
         projection: the step's :class:`ProjectedAverage` (the cell or nodal patch, built
             with the weights V_0 = v_n / det(F_n) for "total", v_n for "step"), or None
             for the stencil groups.
+        regularisation: the nonlocal input of a regularised return map (gradient
+            plasticity), for a material whose hardening variable does not depend on the
+            volume change (von Mises): its coupling is then that of dF_bar with the Cauchy
+            stress rescaled as sigma is (d kappa / d h has no trace, so the volumetric
+            scaling of dF_bar adds nothing to it).
 
     Returns:
         The response (stress sigma = tau / det(F_bar), the spatial tangent A of dF_bar, the
@@ -406,7 +413,7 @@ def fbar_update(material, grad_du: Array, gradients_n: Array, F_n: Array, be_n: 
         denominator = j_bar / det_bar_n
     scale = (j_bar / (det_bar_n * j)) ** (1.0 / m)
     fs = hencky_update(material, scale[:, None, None] * dF_m - np.eye(m), G_m, F_n, be_n,
-                       volume_n, material_state, m, compiled)
+                       volume_n, material_state, m, compiled, regularisation=regularisation)
     # hencky_update divides tau by det(dF_bar F_n) = J_bar det(F_n); F-bar by det(F_bar) =
     # J_bar det(F_bar_n): rescale sigma and the material part of A (A + sigma_il delta_jk)
     ratio = (det_n / det_bar_n)[:, None, None]
@@ -421,6 +428,10 @@ def fbar_update(material, grad_du: Array, gradients_n: Array, F_n: Array, be_n: 
     s = slice(0, dim)
     q = (np.einsum("pijkk->pij", A) / m - (1.0 - 1.0 / m) * fs.stress[:, sm, sm])[:, s, s]
     fs.tangent = np.ascontiguousarray(A[:, s, s, s, s])
+    if fs.coupling is not None:
+        c = fs.coupling
+        fs.coupling = Coupling(c.kappa, np.ascontiguousarray(c.dkappa_dstrain[:, s, s]),
+                               c.dkappa_dkbar, c.dstress_dkbar[:, s, s] * ratio)
     new_state = {k: np.array(v, copy=True) for k, v in state.items()}
     new_state.update(fs.state)
     new_state[FBAR_J] = j_bar
@@ -531,17 +542,15 @@ class FBarOperator(StandardOperator):
                       regularisation=None) -> tuple[FiniteStrainResponse, dict]:
         """The F-bar update of the step's points (:func:`fbar_update`) and the extras the
         stiffness needs (``mean_gradients``, or ``fbar_coupling`` over a projected patch,
-        and ``fbar_q``); ``regularisation`` must be None (gradient plasticity refuses B-bar
-        and F-bar)."""
-        if regularisation is not None:
-            raise GimpxError("F-bar does not take a regularised point law: remove 'bbar' or "
-                             "'gradient_plasticity'.")
+        and ``fbar_q``), with the regularised return map of gradient plasticity when
+        ``regularisation`` (its nonlocal input) is given (one von Mises material,
+        :meth:`gimpx.kinematics.BBar.check`)."""
         points, asm = step.points, step.assembler
         projection = self.projection(step) if self.patch in PROJECTED else None
         fs, mean, q = fbar_update(
             material, grad, step.stencil.gradients, points.F, points.be, points.volume,
             points.state, step.grid.dim, asm.order, asm.group_starts, self.split,
-            self.average, projection=projection)
+            self.average, projection=projection, regularisation=regularisation)
         key = "mean_gradients" if projection is None else "fbar_coupling"
         return fs, {key: mean, "fbar_q": q}
 
