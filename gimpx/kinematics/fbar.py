@@ -66,8 +66,8 @@ from scipy import sparse
 
 from gimpx.errors import ConvergenceError, GimpxError
 from gimpx.kinematics.hencky import FiniteStrainResponse, hencky_update
-from gimpx.materials.base import Coupling, Nonlocal
 from gimpx.kinematics.small import StandardOperator
+from gimpx.materials.base import Coupling, Nonlocal
 from gimpx.terms.base import StepData
 
 Array = npt.NDArray[np.float64]
