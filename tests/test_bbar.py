@@ -71,38 +71,6 @@ def test_bbar_unlocks_near_incompressible_elasticity():
     assert abs(unlocked - 1.0) < 0.0016
 
 
-def bbar_system(material, dim: int, scheme: str, patch: str, ppc: int = 2):
-    """A solver on a 3^d grid (2x2 points per cell, B-bar over ``patch``, small strain,
-    moving points) after one committed step; returns the step data of the next step, the
-    internal-force term and a function (du -> force, iterate)."""
-    from gimpx.assembly import StencilAssembler
-    from gimpx.terms import Iterate, StepData
-
-    grid = gimpx.BackgroundGrid.box([0.0] * dim, [1.0] * dim, [3] * dim)
-    points = gimpx.MaterialPoints.seed(grid, ppc, 0.0)
-    top = dim - 1
-    effects = [gimpx.Dirichlet(top, 0.0, "fixed"),
-               gimpx.Dirichlet(top, 1.0, "displacement", components=range(dim),
-                               value=lambda x: 0.002 * np.sin(3.0 * x) - 0.001),
-               gimpx.BBar(patch=patch)]
-    scene = gimpx.Scene(grid=grid, points=points, material=material, effects=effects,
-                        scheme=scheme)
-    solver = gimpx.Solver(scene.validate())
-    solver.advance(1.0, 1)
-    grid, points = solver.grid, solver.points
-    stencil = gimpx.build_stencil(grid, points, scheme)
-    data = StepData(2, grid, points, stencil, stencil.active_nodes(0.0), solver.material)
-    term = solver.scene.internal
-    data.assembler = StencilAssembler(grid, stencil, wide=term.tangent_pattern(data))
-
-    def force(du):
-        it = Iterate(du)
-        term.evaluate(data, it)
-        return term.operator.force(data, it.trial), it
-
-    return data, term, force
-
-
 @pytest.mark.parametrize("case, patch", [
     ("2d_von_mises_ugimp", "group"), ("2d_von_mises_ugimp", "cell"),
     ("2d_von_mises_cpgimp", "cell"), ("2d_elastic_mpm", "cell"),
@@ -114,13 +82,16 @@ def test_bbar_tangent_against_central_differences(rng, case, patch):
     point's cell fractions reach two cells): relative error below 1e-6, with plastic flow
     at every point for von Mises; over a projected patch the coupling beyond the stencil
     pairs matters (without it the error is of order one)."""
+    from test_fbar import fbar_system
+
     from gimpx.terms import Tangent
 
     dim = 3 if case.startswith("3d") else 2
     material = (gimpx.VonMises(1e3, 0.45, 0.5) if "von_mises" in case
                 else gimpx.LinearElastic(1e3, 0.49))
     scheme = case.rsplit("_", 1)[1]
-    data, term, force = bbar_system(material, dim, scheme, patch)
+    data, term, force = fbar_system(material, dim, scheme, {"patch": patch}, amplitude=0.05,
+                                    finite=False)
     asm = data.assembler
     du = rng.uniform(-0.003, 0.003, (asm.n_nodes, dim))
     _, it = force(du)

@@ -147,17 +147,18 @@ def test_fbar_homogeneous_deformation_is_the_hencky_result(rng, dim):
 
 
 def fbar_system(material, dim: int, scheme: str, options: dict, ppc: int = 2,
-                committed: bool = True, amplitude: float = 1.0):
-    """A solver on a 3^d grid (2x2 points per cell, bbar + finite_strain), after one
-    committed step when ``committed``; returns the step data, the internal-force term and a
-    function (du -> force, iterate)."""
+                committed: bool = True, amplitude: float = 1.0, finite: bool = True):
+    """A solver on a 3^d grid (2x2 points per cell, bbar with ``options``, and finite_strain
+    when ``finite``: F-bar), after one committed step when ``committed``; returns the step
+    data of the next step (its matrix with the operator's dof pairs beyond the stencil
+    pairs), the internal-force term and a function (du -> force, iterate)."""
     grid = gimpx.BackgroundGrid.box([0.0] * dim, [1.0] * dim, [3] * dim)
     points = gimpx.MaterialPoints.seed(grid, ppc, 0.0)
     top = dim - 1
     effects = [gimpx.Dirichlet(top, 0.0, "fixed"),
                gimpx.Dirichlet(top, 1.0, "displacement", components=range(dim),
                                value=lambda x: amplitude * (0.04 * np.sin(3.0 * x) - 0.02)),
-               gimpx.FiniteStrain(), gimpx.BBar(**options)]
+               gimpx.BBar(**options)] + ([gimpx.FiniteStrain()] if finite else [])
     scene = gimpx.Scene(grid=grid, points=points, material=material, effects=effects,
                         scheme=scheme)
     solver = gimpx.Solver(scene.validate())
@@ -168,9 +169,10 @@ def fbar_system(material, dim: int, scheme: str, options: dict, ppc: int = 2,
     data = StepData(2, grid, points, stencil, stencil.active_nodes(0.0), solver.material)
     term = solver.scene.internal
     data.assembler = StencilAssembler(grid, stencil, wide=term.tangent_pattern(data))
-    assert term.operator.name == "fbar"
-    assert term.operator.split == options.get("fbar_split", "3d")
-    assert term.operator.average == options.get("fbar_average", "total")
+    if finite:
+        assert term.operator.name == "fbar"
+        assert term.operator.split == options.get("fbar_split", "3d")
+        assert term.operator.average == options.get("fbar_average", "total")
 
     def force(du):
         it = Iterate(du)
