@@ -74,7 +74,7 @@ class InternalForce(Term):
             k.wide = wide(step, it.trial)
 
     def tangent_pattern(self, step: StepData):
-        """The strain operator's dof pairs beyond the stencil pairs (F-bar's nodal average),
-        or None."""
+        """The strain operator's dof pairs beyond the stencil pairs (B-bar and F-bar over the
+        cell or nodal patch), or None."""
         pattern = getattr(self.operator, "tangent_pattern", None)
         return pattern(step) if pattern is not None else None
