@@ -18,9 +18,10 @@
 # c_u = sigma_y / sqrt(3) and the strength falls to 0.3 of its peak at kappa = 0.035;
 # `GradientPlasticity.from_band_width(0.4, -20)` (the 1D zone is 0.4 B wide: 3.2, 4.8 and
 # 6.4 cells); Hencky finite strain (`gimpx.FiniteStrain()`), moving points, uGIMP with
-# 3 x 3 points per cell; no B-bar (the gradient model refuses it), so the soil, nearly
-# incompressible in plastic flow, locks somewhat. Adaptive sub-steps (`[solver] adaptive`,
-# `max_cuts = 8`, `line_search = 8`) within the output steps.
+# 3 x 3 points per cell; by default no F-bar, so the soil, nearly incompressible in plastic
+# flow, locks somewhat (`--patch cell`: F-bar over the grid cells, which takes the gradient
+# model for von Mises; stored apart, `docs/results/footing_band_fbar.json`). Adaptive
+# sub-steps (`[solver] adaptive`, `max_cuts = 8`, `line_search = 8`) within the output steps.
 #
 # **What is measured.** q / c_u (the footing's reaction over the half-width B/2) against
 # penetration / B; the peak, the smallest load after it and the residual load (the last
@@ -40,7 +41,9 @@
 #
 # Run: `python demos/footing_band.py` (all grids; `--grids 8` for one; writes
 # `results/footing_band/result.json`, copied to `docs/results/footing_band.json`, and the
-# pictures `docs/images/footing_band_*.png`).
+# pictures `docs/images/footing_band_*.png`); with F-bar `python demos/footing_band.py
+# --patch cell --out results/footing_band_fbar --store docs/results/footing_band_fbar.json`
+# (pictures `docs/images/footing_band_fbar_cell_*.png`).
 
 # %%
 """A rigid strip footing punched into a softening clay with the gradient regularisation
@@ -62,7 +65,7 @@ from gimpx import problems  # noqa: E402
 from gimpx.errors import ConvergenceError  # noqa: E402
 from gimpx.gradient import GradientPlasticity  # noqa: E402
 from gimpx.grid import BackgroundGrid  # noqa: E402
-from gimpx.kinematics import FiniteStrain  # noqa: E402
+from gimpx.kinematics import BBar, FiniteStrain  # noqa: E402
 from gimpx.materials import VonMises  # noqa: E402
 from gimpx.points import MaterialPoints  # noqa: E402
 from gimpx.scene import Loading, Scene  # noqa: E402
@@ -91,7 +94,7 @@ PICTURES = (0.04, 0.2, 0.5)  # penetrations / B of the pictures
 def footing_band(cells_per_B: int, penetration: float = PENETRATION, stages=STAGES,
                  width: float = WIDTH, depth: float = 2.0, extent: float = 3.0,
                  headroom: float = 0.5, max_cuts: int = 8,
-                 perfect: bool = False) -> problems.Problem:
+                 perfect: bool = False, patch: str | None = None) -> problems.Problem:
     """The punch of the demo on a grid of h = B / ``cells_per_B``.
 
     Args:
@@ -106,6 +109,8 @@ def footing_band(cells_per_B: int, penetration: float = PENETRATION, stages=STAG
         perfect: the reference of the same discretisation: the soil perfectly plastic
             (H = 0) and without the gradient effect, whose plateau is Prandtl's
             (2 + pi) c_u times the locking of the grid.
+        patch: F-bar over this patch (``gimpx.BBar(patch=...)``: "group", "cell" or
+            "nodal"), or None for none.
 
     Returns:
         The scene and ``{"B", "c_u", "penetration", "h", "width", "gradient"}`` (the
@@ -131,6 +136,8 @@ def footing_band(cells_per_B: int, penetration: float = PENETRATION, stages=STAG
                Dirichlet(1, -ly, "roller"), footing, FiniteStrain()]
     if not perfect:
         effects.append(gradient)
+    if patch is not None:
+        effects.append(BBar(patch=patch))
     factors = [float(p) / penetration for p in stages]
     scene = Scene(grid=grid, points=points, material=material, effects=effects,
                   scheme="ugimp", move_points=True, loading=Loading(factors_=factors),
@@ -230,7 +237,7 @@ def summarise(r: dict) -> dict:
     }
 
 
-def reference(n: int) -> dict:
+def reference(n: int, patch: str | None = None) -> dict:
     """The perfectly plastic soil on the same grid, kinematics and footing, without the
     gradient effect (:func:`footing_band` with ``perfect``), over :data:`REFERENCE_STAGES`:
     its q / c_u at the end over Prandtl's (2 + pi) is a lower bound of the locking factor of
@@ -238,13 +245,14 @@ def reference(n: int) -> dict:
 
     Args:
         n: B / h.
+        patch: F-bar's patch, or None.
 
     Returns:
         ``cells_per_B``, the curve, ``max_q_over_cu``, ``locking_factor``, ``failure``,
         ``time_s``.
     """
     r = run(n, pictures=(), stages=REFERENCE_STAGES, perfect=True,
-            penetration=max(REFERENCE_STAGES))
+            penetration=max(REFERENCE_STAGES), patch=patch)
     q = np.array(r["q_over_cu"])
     return {"cells_per_B": n, "curve": {"penetration_over_B": r["penetration_over_B"],
                                         "q_over_cu": q.tolist()},
@@ -252,7 +260,9 @@ def reference(n: int) -> dict:
             "failure": r["failure"], "time_s": r["time_s"]}
 
 
-def curve(runs: list[dict], path: Path, references: dict | None = None) -> None:
+def curve(runs: list[dict], path: Path, references: dict | None = None,
+          title: str = "rigid rough footing, softening clay, gradient model (w = 0.4 B)"
+          ) -> None:
     """The load-penetration curves of the runs, with Prandtl's (2 + pi) c_u and the
     perfectly plastic references (dotted)."""
     fig, ax = plt.subplots(figsize=(6.4, 4.4))
@@ -268,20 +278,20 @@ def curve(runs: list[dict], path: Path, references: dict | None = None) -> None:
                label="(2 + pi) c_u, perfectly plastic")
     ax.set_xlabel("penetration / B")
     ax.set_ylabel("q / c_u")
-    ax.set_title("rigid rough footing, softening clay, gradient model (w = 0.4 B)")
+    ax.set_title(title, fontsize=9)
     ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
 
 
-def pictures(r: dict, out: Path) -> list[str]:
+def pictures(r: dict, out: Path, prefix: str = "footing_band") -> list[str]:
     """The deformed particles coloured by kappa at the kept stages."""
     from gimpx.plot import plot_points
 
     names = []
     for pen, points in r["kept"]:
-        name = f"footing_band_{r['cells_per_B']}_{int(round(100 * pen)):02d}.png"
+        name = f"{prefix}_{r['cells_per_B']}_{int(round(100 * pen)):02d}.png"
         plotter = plot_points(points, field="eq_plastic_strain", screenshot=out / name,
                               cmap="magma", window_size=(900, 640),
                               title=f"h = B/{r['cells_per_B']}, penetration {pen:.2f} B")
@@ -291,15 +301,18 @@ def pictures(r: dict, out: Path) -> list[str]:
 
 
 def main(grids=GRIDS, out: str | Path = "results/footing_band", screenshot: bool = True,
-         images: Path | None = None, store: Path | None = None) -> dict:
+         images: Path | None = None, store: Path | None = None,
+         patch: str | None = None) -> dict:
     out = problems.prepare(out)
     started = problems.provenance()
-    runs = [run(n) for n in grids]
-    references = {f"B_over_h_{n}": reference(n) for n in grids}
+    runs = [run(n, patch=patch) for n in grids]
+    references = {f"B_over_h_{n}": reference(n, patch) for n in grids}
+    prefix = "footing_band" if patch is None else f"footing_band_fbar_{patch}"
     result = {"demo": "footing_band", "B": B, "soil": SOIL, "c_u": C_U,
               "gradient_width_over_B": WIDTH, "target_penetration_over_B": PENETRATION,
-              "points_per_cell": POINTS_PER_CELL, "scheme": "ugimp",
-              "kinematics": "finite strain (Hencky), moving points, no B-bar",
+              "points_per_cell": POINTS_PER_CELL, "scheme": "ugimp", "fbar_patch": patch,
+              "kinematics": ("finite strain (Hencky), moving points, no B-bar" if patch is None
+                             else f"finite strain (Hencky), moving points, F-bar over {patch}"),
               "footing": "rough, particles at their upper faces",
               "prandtl": problems.PRANDTL,
               "kuhn_tucker_of": "the last sub-step of every output step",
@@ -313,11 +326,13 @@ def main(grids=GRIDS, out: str | Path = "results/footing_band", screenshot: bool
         g["peak_over_perfectly_plastic"] = g["peak_q_over_cu"] / at_peak
     for name, g in result["grids"].items():
         print(name, {k: v for k, v in g.items() if k != "curve"}, flush=True)
-    curve(runs, out / "footing_band_curve.png", references)
-    names = ["footing_band_curve.png"]
+    title = "rigid rough footing, softening clay, gradient model (w = 0.4 B)"
+    curve(runs, out / f"{prefix}_curve.png", references,
+          title if patch is None else f"{title}, F-bar over {patch}")
+    names = [f"{prefix}_curve.png"]
     if screenshot:
         for r in runs:
-            names += pictures(r, out)
+            names += pictures(r, out, prefix)
     path = problems.write_result(out, result, started)
     problems.publish(out, path, names, images, store)
     return result
@@ -332,6 +347,8 @@ if __name__ == "__main__":
                         help="where the pictures are copied ('' for nowhere)")
     parser.add_argument("--store", default=str(ROOT / "docs" / "results" / "footing_band.json"),
                         help="where result.json is copied ('' for nowhere)")
+    parser.add_argument("--patch", default=None, choices=("group", "cell", "nodal"),
+                        help="F-bar over this patch (default: no F-bar)")
     args = parser.parse_args()
     main(args.grids, args.out, images=Path(args.images) if args.images else None,
-         store=Path(args.store) if args.store else None)
+         store=Path(args.store) if args.store else None, patch=args.patch)
