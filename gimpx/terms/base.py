@@ -25,6 +25,9 @@ Per load step (``StepData``: stencil, assembler, load factors):
 * ``begin_step(step)``: per-step evaluations (basis values at the points);
 * ``constant_blocks(step)``: a constant stiffness (node blocks, matrices) whose force K du is
   added to the residual (the ghost penalty);
+* ``tangent_pattern(step)``: dof pairs beyond the stencil pairs that the term's tangent fills
+  in every iteration (``Tangent.wide``; B-bar and F-bar over cells or nodes), reserved in the
+  matrix;
 * ``unit_load(step)``: the external force at load factor 1 (loads scaled by the load factor);
 * ``constraints(grid, lam_n, lam)``: prescribed increments of grid dofs (Dirichlet);
 * ``pattern_points(step)``: points whose coupled blocks the matrix pattern should hold;
