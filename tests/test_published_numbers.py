@@ -508,10 +508,11 @@ def cband_row(label: str, cell, stored: str = "compression_band") -> str:
 PUNCH_GRIDS = ["B_over_h_8", "B_over_h_12", "B_over_h_16"]
 
 
-def punch(grid: str) -> dict:
-    """One grid of demos/footing_band.py's stored run, with its perfectly plastic reference
-    (``reference``) and the gradient model's w / h (``w_over_h``)."""
-    data = demo("footing_band")
+def punch(grid: str, stored: str = "footing_band") -> dict:
+    """One grid of demos/footing_band.py's stored run (``footing_band_fbar``: with F-bar),
+    with its perfectly plastic reference (``reference``) and the gradient model's w / h
+    (``w_over_h``)."""
+    data = demo(stored)
     entry = dict(data["grids"][grid])
     entry["reference"] = data["perfectly_plastic"][grid]
     entry["w_over_h"] = data["gradient_width_over_B"] * entry["cells_per_B"]
@@ -549,6 +550,35 @@ PUNCH_ROWS = [
 ]
 
 
+def first_peak(e: dict) -> str:
+    """The largest q / c_u up to 0.05 B of a footing_band run, with where: '4.70 (0.01)'."""
+    pen = np.array(e["curve"]["penetration_over_B"])
+    q = np.array(e["curve"]["q_over_cu"])
+    early = pen <= 0.05
+    i = int(np.argmax(q[early]))
+    return f"{q[early][i]:.2f} ({pen[early][i]:g})"
+
+
+#: the rows of docs/gradient_plasticity.md 9's table of the study with F-bar over cells
+FBAR_PUNCH_ROWS = [
+    ("first peak q / c_u (at penetration / B)", first_peak),
+    ("perfectly plastic soil, same grid: its q at 0.02 B / (2 + pi) c_u",
+     lambda e: f"{e['reference']['locking_factor']:.3f}"),
+    ("largest q / c_u (at penetration / B)", lambda e: f"{e['peak_q_over_cu']:.2f} "
+     f"({e['peak_at_penetration_over_B']:g})"),
+    ("q / c_u at the end (penetration / B reached)", lambda e: f"{e['residual_q_over_cu']:.2f} "
+     f"({e['reached_penetration_over_B']:g})"),
+    ("highest point at the end / B", lambda e: f"{e['heave_over_B']:.3f}"),
+    ("sub-steps; Newton iterations per sub-step, median (most)",
+     lambda e: f"{e['substeps']}; {e['median_newton_iterations_per_substep']:g} "
+     f"({e['max_newton_iterations_per_substep']})"),
+    ("Kuhn-Tucker: largest f / sigma_y, not flowed; largest abs(f) / sigma_y, flowed",
+     lambda e: f"{sci(e['max_yield_elastic'])}; {sci(e['max_consistency'])}"),
+    ("run time, softening (perfectly plastic to 0.02 B)",
+     lambda e: f"{e['time_s']:.0f} s ({e['reference']['time_s']:.0f} s)"),
+]
+
+
 def punch_range(key: str, reference: bool = False) -> str:
     """'lo-hi' of a number over the footing_band grids (of the perfectly plastic reference
     with ``reference``)."""
@@ -556,9 +586,9 @@ def punch_range(key: str, reference: bool = False) -> str:
     return f"{min(values):.2f}-{max(values):.2f}"
 
 
-def punch_row(label: str, cell) -> str:
-    """A row of docs/gradient_plasticity.md 9's table: ``cell(entry)`` per grid."""
-    return f"| {label} | " + " | ".join(cell(punch(g)) for g in PUNCH_GRIDS) + " |"
+def punch_row(label: str, cell, stored: str = "footing_band") -> str:
+    """A row of docs/gradient_plasticity.md 9's tables: ``cell(entry)`` per grid."""
+    return f"| {label} | " + " | ".join(cell(punch(g, stored)) for g in PUNCH_GRIDS) + " |"
 
 
 def flow() -> dict:
@@ -915,6 +945,22 @@ CLAIMS = [
     # the footing punched into a softening clay
     *[("docs/gradient_plasticity.md", lambda label=label, cell=cell: punch_row(label, cell))
       for label, cell in PUNCH_ROWS],
+    *[("docs/gradient_plasticity.md",
+       lambda label=label, cell=cell: punch_row(label, cell, "footing_band_fbar"))
+      for label, cell in FBAR_PUNCH_ROWS],
+    ("docs/gradient_plasticity.md", lambda: "The first peak no longer depends on the grid**: "
+     + ", ".join(first_peak(punch(g, "footing_band_fbar")).split()[0] for g in PUNCH_GRIDS)
+     + " c_u at 0.01 B"),
+    ("docs/gradient_plasticity.md", lambda: "the perfectly plastic reference locks less ("
+     + "{:.2f}-{:.2f}".format(*sorted(
+         punch(g, "footing_band_fbar")["reference"]["locking_factor"] for g in PUNCH_GRIDS)[::2])
+     + " (2 + pi) c_u at 0.02 B"),
+    ("docs/gradient_plasticity.md", lambda: "a second, larger peak at "
+     + "{:g}-{:g}".format(*[punch(g, "footing_band_fbar")["peak_at_penetration_over_B"]
+                             for g in PUNCH_GRIDS][::2]) + " B"),
+    ("docs/gradient_plasticity.md", lambda: "the load at 0.5 B (" + ", ".join(
+        f"{punch(g, 'footing_band_fbar')['residual_q_over_cu']:.2f}" for g in PUNCH_GRIDS)
+     + " c_u)"),
     ("docs/gradient_plasticity.md", lambda: "falls to " + punch_range("residual_over_peak")
      + " of the peak"),
     ("docs/demos.md", lambda: "ends at " + punch_range("residual_over_peak") + " of its peak"),
