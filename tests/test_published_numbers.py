@@ -951,6 +951,9 @@ CLAIMS = [
     ("docs/gradient_plasticity.md", lambda: "The first peak no longer depends on the grid**: "
      + ", ".join(first_peak(punch(g, "footing_band_fbar")).split()[0] for g in PUNCH_GRIDS)
      + " c_u at 0.01 B"),
+    ("docs/demos.md", lambda: "the first peak is " + ", ".join(
+        first_peak(punch(g, "footing_band_fbar")).split()[0] for g in PUNCH_GRIDS)
+     + " c_u on the three grids"),
     ("docs/gradient_plasticity.md", lambda: "the perfectly plastic reference locks less ("
      + "{:.2f}-{:.2f}".format(*sorted(
          punch(g, "footing_band_fbar")["reference"]["locking_factor"] for g in PUNCH_GRIDS)[::2])
