@@ -161,9 +161,9 @@ def cell_overlaps(grid, x: Array, half_width: Array) -> tuple[npt.NDArray[np.int
 class ProjectedAverage:
     """A B-bar or F-bar average projected onto a coarse field and back: onto the grid cells
     with the fractions of the points' domains inside them (``patch = "cell"``,
-    :func:`cell_overlaps`) or onto the grid nodes with the GIMP weights (``patch = "nodal"``, a nodal mixed
-    discretisation of the volumetric constraint, Mast, Mackenzie-Helnwein, Arduino, Miller &
-    Shin 2012, J. Comput. Phys. 231):
+    :func:`cell_overlaps`) or onto the grid nodes with the GIMP weights (``patch = "nodal"``,
+    a nodal mixed discretisation of the volumetric constraint, Mast, Mackenzie-Helnwein,
+    Arduino, Miller & Shin 2012, J. Comput. Phys. 231):
 
         x_hat_c = sum_q phi_cq V_q x_q / sum_q phi_cq V_q,     P(x)_p = sum_c phi_cp x_hat_c,
 
