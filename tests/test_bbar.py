@@ -8,9 +8,11 @@ import gimpx
 from gimpx.problems import FOOTING, run_footing, strip_footing
 
 
+@pytest.mark.parametrize("patch", ["group", "cell", "nodal"])
 @pytest.mark.parametrize("dim", [2, 3])
-def test_bbar_passes_the_patch_test(rng, dim):
-    """A uniform strain has a uniform volumetric part: B-bar reproduces it exactly."""
+def test_bbar_passes_the_patch_test(rng, dim, patch):
+    """A uniform strain has a uniform volumetric part: B-bar reproduces it exactly over
+    every patch."""
     from test_elastic_solver import tiled_points
 
     grid = gimpx.BackgroundGrid.box([0.0] * dim, [1.0] * dim, [3] * dim)
@@ -18,7 +20,7 @@ def test_bbar_passes_the_patch_test(rng, dim):
     A = rng.uniform(-1e-3, 1e-3, (dim, dim))
     effects = [gimpx.Dirichlet(a, p, "displacement", components=range(dim),
                                value=lambda x: x @ A.T)
-               for a in range(dim) for p in (0.0, 1.0)] + [gimpx.BBar()]
+               for a in range(dim) for p in (0.0, 1.0)] + [gimpx.BBar(patch=patch)]
     scene = gimpx.Scene(grid=grid, points=points, material=gimpx.LinearElastic(1e3, 0.49),
                         effects=effects)
     solver = scene.run()

@@ -140,11 +140,13 @@ class BBar(Term):
 
 class BBarOperator(StandardOperator):
     """The B-bar strain operator: the volumetric strain increment of each point is the
-    volume mean over its stencil group; the material law sees the full 3D strain.
+    volume mean over its patch (its stencil group, or projected over the cells or nodes:
+    the module docstring); the material law sees the full 3D strain.
 
     Args:
-        fbar_split, fbar_average, patch: the options of its finite-strain counterpart
+        fbar_split, fbar_average: the options of its finite-strain counterpart
             (:class:`gimpx.kinematics.fbar.FBarOperator`).
+        patch: "group", "cell" or "nodal", for both.
     """
 
     name = "bbar"
