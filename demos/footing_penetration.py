@@ -82,7 +82,7 @@ def main(out: str | Path = "results/footing_penetration", screenshot: bool = Tru
          images: str | Path | None = None, steps: int = 250, grids=(4,),
          cases=("rough", "smooth"), finite_strain: bool = False, line_search: int = 0,
          predictor: str = "zero", patch: str = "group", scheme: str = "cpgimp",
-         points_per_cell: int = 2, name: str | None = None) -> dict:
+         points_per_cell: int = 2, name: str | None = None, depth: float = 2.5) -> dict:
     out = prepare(out)
     started = provenance()
     if name is None:
@@ -91,6 +91,7 @@ def main(out: str | Path = "results/footing_penetration", screenshot: bool = Tru
                   if finite_strain else "small strain, moving points, B-bar")
     result: dict = {"demo": "footing_penetration", "prandtl": PRANDTL, "steps": steps,
                     "target_penetration_over_B": 1.0, "points_per_cell": points_per_cell,
+                    "depth_over_B": depth,
                     "scheme": scheme, "penalty_at": "centres", "kinematics": kinematics,
                     "line_search": line_search, "predictor": predictor, "runs": {}}
     if finite_strain:
@@ -104,7 +105,7 @@ def main(out: str | Path = "results/footing_penetration", screenshot: bool = Tru
                                           finite_strain=finite_strain,
                                           line_search=line_search, predictor=predictor,
                                           patch=patch, scheme=scheme,
-                                          points_per_cell=points_per_cell)
+                                          points_per_cell=points_per_cell, depth=depth)
             solver, rows = run_penetrating_footing(problem)
             label = f"{case}_{cells}"
             curves[label] = (np.array(rows["penetration"]), np.array(rows["q"]))
@@ -198,6 +199,7 @@ if __name__ == "__main__":
                         help="what F-bar averages over, with --finite-strain (gimpx.BBar)")
     parser.add_argument("--scheme", default="cpgimp", choices=("ugimp", "cpgimp"))
     parser.add_argument("--points-per-cell", type=int, default=2)
+    parser.add_argument("--depth", type=float, default=2.5, help="the soil's depth / B")
     parser.add_argument("--name", default=None,
                         help="the result's name (default footing_penetration[_fbar])")
     parser.add_argument("--grids", type=int, nargs="*", default=[4],
@@ -210,4 +212,4 @@ if __name__ == "__main__":
     main(args.out, images=ROOT / "docs" / "images", steps=args.steps, grids=args.grids,
          cases=args.cases, finite_strain=args.finite_strain, line_search=args.line_search,
          predictor=args.predictor, patch=args.patch, scheme=args.scheme,
-         points_per_cell=args.points_per_cell, name=args.name)
+         points_per_cell=args.points_per_cell, name=args.name, depth=args.depth)
