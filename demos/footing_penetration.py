@@ -36,7 +36,8 @@
 # one on h = B/8, the rough one on h = B/8 stops at 0.44 B on the next step's stencils (its
 # points stretched along the footing's side); with 3 x 3 points and uGIMP the rough footing
 # reaches 1 B on h = B/8 and 0.979 B on h = B/12, where a point at the block's bottom corner
-# leaves the grid (docs/demos.md has the numbers).
+# leaves the grid, and 1 B on h = B/12 in a block 3.5 B deep (`--depth 3.5`; docs/demos.md
+# has the numbers).
 #
 # Run: `python demos/footing_penetration.py` (B-bar, small strain, h = B/8, 250 steps,
 # `docs/results/footing_penetration.json`); `python demos/footing_penetration.py

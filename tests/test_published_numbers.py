@@ -328,6 +328,14 @@ def finer() -> dict:
     return fine("rough_6", "footing_penetration_cell_3x3_fine")
 
 
+def deep(case: str = "rough") -> dict:
+    """A footing over cells with 3 x 3 points in the block 3.5 B deep (rough: h = B/12,
+    smooth: h = B/8)."""
+    if case == "rough":
+        return fine("rough_6", "footing_penetration_cell_3x3_fine_deep")
+    return fine("smooth_4", "footing_penetration_cell_3x3_deep")
+
+
 def second_half(stored: str, run: str) -> str:
     """q / c_u over the second half of a run: '6.73-7.14'."""
     r = penetration(stored, run)
@@ -843,6 +851,15 @@ CLAIMS = [
      f" over the second half, {finer()['cuts_total']} cuts, median "
      f"{finer()['newton_iterations_median']:.0f} Newton iterations, "
      f"{finer()['time_s']:.0f} s)"),
+    ("docs/demos.md", lambda: "block 3.5 B deep (`--depth 3.5`) the rough footing reaches "
+     f"{deep()['reached_penetration_over_B']:.3g} B on h = B/12 with q between "
+     f"{deep()['q_over_cu_min']:.2f} and {deep()['q_over_cu_max']:.2f} c_u "
+     f"({deep()['q_over_cu_second_half_min']:.2f}-{deep()['q_over_cu_second_half_max']:.2f}"
+     f" over the second half, {deep()['cuts_total']} cuts, median "
+     f"{deep()['newton_iterations_median']:.0f} Newton iterations, {deep()['time_s']:.0f} s;"),
+    ("docs/demos.md", lambda: "the smooth footing reaches "
+     f"{deep('smooth')['reached_penetration_over_B']:.3g} B on h = B/8 there, its q rising to "
+     f"{deep('smooth')['q_over_cu_max']:.2f} c_u"),
     ("docs/demos.md", lambda: "on h = B/8 the rough footing reaches "
      f"{fine('rough_4')['reached_penetration_over_B']:.3g} B with q between "
      f"{fine('rough_4')['q_over_cu_min']:.2f} and {fine('rough_4')['q_over_cu_max']:.2f} c_u "
