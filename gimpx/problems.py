@@ -584,8 +584,8 @@ def penetrating_footing(cells_per_half_width: int = 4, points_per_cell: int = 2,
     small strain) or, with ``finite_strain``, Hencky finite strain with its counterpart
     F-bar (with one point per cell the perfectly plastic footing stalls at a few percent of
     B). ``face``: where the penalty acts (None: the points' centres; "+y": their top faces).
-    ``fbar_average``, ``patch``: F-bar's options (:class:`gimpx.BBar`; finite strain
-    only).
+    ``fbar_average``, ``patch``: the options of B-bar and F-bar (:class:`gimpx.BBar`;
+    ``fbar_average`` at finite strain only).
     ``line_search`` and ``predictor``: the solver's settings
     (:class:`gimpx.solver.SolverSettings`); without the line search the run stops near a
     penetration of one cell, where a step starts 25-30 % out of balance after points
