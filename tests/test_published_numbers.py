@@ -307,12 +307,12 @@ def penetration(stored: str, run: str) -> dict:
     return (data.get("cases") or data["runs"])[run]
 
 
-def cell_footing(stored: str, run: str, cuts: str = "cut") -> str:
+def cell_footing(stored: str, run: str) -> str:
     """How far a footing over cells got, its q range and its Newton record, as docs/demos.md
     words it: 'reaches 1 B with q between 6.47 and 7.09 c_u (no cut, median 5 Newton'."""
     r = penetration(stored, run)
     n = r["cuts_total"]
-    record = "no cut" if n == 0 else f"{n} {cuts}s"
+    record = "no cut" if n == 0 else f"{n} cuts"
     return (f"reaches {r['reached_penetration_over_B']:.3g} B with q between "
             f"{r['q_over_cu_min']:.2f} and {r['q_over_cu_max']:.2f} c_u ({record}, median "
             f"{r['newton_iterations_median']:.0f} Newton")

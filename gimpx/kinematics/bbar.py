@@ -201,7 +201,7 @@ class BBarOperator(StandardOperator):
         asm = step.assembler
         if self.patch in PROJECTED:  # v B_dev^T A B_dev on the pairs; the rest is wide
             d = asm.dim
-            deviatoric = _deviatoric_projector()
+            deviatoric = DEVIATORIC
             full = np.broadcast_to(trial.tangent, (trial.volume.size, 3, 3, 3, 3))
             tangent = np.einsum("ijmn,pmnrs,rskl->pijkl", deviatoric, full,
                                 deviatoric, optimize=True)[:, :d, :d, :d, :d]
@@ -219,7 +219,7 @@ class BBarOperator(StandardOperator):
             return None
         d = step.grid.dim
         projection = self.projection(step)
-        deviatoric = _deviatoric_projector()
+        deviatoric = DEVIATORIC
         gradients, volume = trial.gradients, trial.volume
         tangent = np.broadcast_to(trial.tangent, (volume.size, 3, 3, 3, 3))
         eye = np.eye(3)
@@ -235,11 +235,10 @@ class BBarOperator(StandardOperator):
         return projection.on_pattern(matrix)
 
 
-def _deviatoric_projector() -> npt.NDArray[np.float64]:
-    """P_ijkl = delta_ik delta_jl - delta_ij delta_kl / 3 (3, 3, 3, 3): the deviatoric part
-    of a symmetric tensor."""
-    eye = np.eye(3)
-    return np.einsum("ik,jl->ijkl", eye, eye) - np.einsum("ij,kl->ijkl", eye, eye) / 3.0
+#: P_ijkl = delta_ik delta_jl - delta_ij delta_kl / 3 (3, 3, 3, 3): the deviatoric part of a
+#: symmetric tensor
+DEVIATORIC = (np.einsum("ik,jl->ijkl", np.eye(3), np.eye(3))
+              - np.einsum("ij,kl->ijkl", np.eye(3), np.eye(3)) / 3.0)
 
 
 def bbar_operator(gradients, mean_gradients) -> npt.NDArray[np.float64]:

@@ -135,10 +135,9 @@ def cell_overlaps(grid, x: Array, half_width: Array) -> tuple[npt.NDArray[np.int
     """
     x = np.asarray(x, dtype=float)
     n, d = x.shape
-    n_cells = grid.cells
     lo = np.maximum((x - half_width - grid.lower) / grid.spacing, 0.0)
     hi = np.minimum((x + half_width - grid.lower) / grid.spacing, grid.cells)
-    first = np.clip(np.floor(lo), 0, n_cells - 1).astype(np.int64)
+    first = np.clip(np.floor(lo), 0, grid.cells - 1).astype(np.int64)
     k = int(max(1, np.ceil(hi - first).max(initial=1.0))) if n else 1
     cells = np.zeros((n, 1), dtype=np.int64)
     fractions = np.ones((n, 1))
@@ -150,11 +149,11 @@ def cell_overlaps(grid, x: Array, half_width: Array) -> tuple[npt.NDArray[np.int
                          - np.maximum(lo[:, axis:axis + 1], c), 0.0, None)
         f = np.where(length[:, None] > 0.0, inside / np.where(length > 0.0, length, 1.0)[:, None],
                      (np.arange(k) == 0)[None, :].astype(float))
-        f = np.where(c < n_cells[axis], f, 0.0)
-        c = np.minimum(c, n_cells[axis] - 1)
+        f = np.where(c < grid.cells[axis], f, 0.0)
+        c = np.minimum(c, grid.cells[axis] - 1)
         cells = (cells[:, :, None] + stride * c[:, None, :]).reshape(n, -1)
         fractions = (fractions[:, :, None] * f[:, None, :]).reshape(n, -1)
-        stride *= int(n_cells[axis])
+        stride *= int(grid.cells[axis])
     return cells, fractions
 
 
