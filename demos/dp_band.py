@@ -28,9 +28,21 @@
 # non-associated Drucker-Prager material lies between Roscoe's and Coulomb's). Each step's
 # Kuhn-Tucker report of the gradient term is kept.
 #
+# **The developed band against bifurcation theory.** The band of the accumulated a keeps the
+# inclination it had as it formed at the peak, while the out-of-plane stress still had its
+# elastic value; the developed band (the last step's increment) turns as the block softens in
+# plastic plane strain. Its reference is the first band of the material's own continuum
+# tangent in plastic plane strain (:func:`gimpx.analytical.drucker_prager_band`, the acoustic
+# tensor of Rudnicki & Rice 1975: 53.96 degrees here, with h_crit = 4.9 above the model's
+# plastic modulus xi^2 H = -13.8). ``--bbar`` runs with B-bar over the stencil groups,
+# ``--aspect`` with rectangular cells (h_y / h_x), whose diagonals are not at 45 degrees.
+#
 # Run: ``python demos/dp_band.py`` (grids 10, 20 and 30 cells across the width, a few
 # minutes on one core; writes ``results/dp_band/result.json``, stored as
-# ``docs/results/dp_band.json``, and ``docs/images/dp_band.png``).
+# ``docs/results/dp_band.json``, and ``docs/images/dp_band.png``). The variants stored:
+# ``--bbar --out results/dp_band_bbar`` (``docs/results/dp_band_bbar.json``) and
+# ``--grids 20 --aspect A --out results/dp_band_aspect_A`` for A = 1.5 and 0.75
+# (``docs/results/dp_band_aspect_1.5.json``, ``..._0.75.json``).
 
 # %%
 """Gradient-regularised Drucker-Prager shear band in plane-strain compression: band angle
@@ -50,6 +62,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 import gimpx  # noqa: E402
+from gimpx.analytical import drucker_prager_band  # noqa: E402
 from gimpx.gradient import MODULUS_FACTOR, GradientPlasticity  # noqa: E402
 from gimpx.problems import (  # noqa: E402
     SHEAR_BAND_TOP,
@@ -126,18 +139,22 @@ def from_horizontal(angle: float) -> float:
 # ## One grid
 
 # %%
-def run(cells: int, psi: float) -> dict:
+def run(cells: int, psi: float, bbar: bool = False, aspect: float = 1.0) -> dict:
     """Run one grid to the last displacement (a failed step ends the run, what converged is
-    kept) and measure the band."""
+    kept) and measure the band; ``bbar``: with B-bar over the stencil groups; ``aspect``:
+    the cells' h_y / h_x (the rows are round(2 cells / aspect))."""
+    rows = int(round(2 * cells / aspect))
     problem = shear_band_block(cells, gradient=True, width=BAND_WIDTH,
                                displacements=DISPLACEMENTS, imperfection=IMPERFECTION,
-                               material=material(psi))
+                               material=material(psi), rows=rows)
+    if bbar:
+        problem.scene.effects.append(gimpx.BBar())
     scene = problem.scene.validate()
     solver = Solver(scene)
     total = float(max(DISPLACEMENTS))
-    rows: dict[str, list] = {k: [] for k in ("u", "force", "iterations", "a_max",
-                                             "inclination", "width", "active_inclination",
-                                             "active_width")}
+    series: dict[str, list] = {k: [] for k in ("u", "force", "iterations", "a_max",
+                                               "inclination", "width", "active_inclination",
+                                               "active_width")}
     reports: dict[str, list] = {k: [] for k in KUHN_TUCKER}
     failure = None
     t0 = time.perf_counter()
@@ -152,14 +169,14 @@ def run(cells: int, psi: float) -> dict:
         a = solver.points.state["eq_plastic_strain"]
         band = band_by_area(solver.points.x0, solver.points.volume0, a)
         active = band_by_area(solver.points.x0, solver.points.volume0, a - previous)
-        rows["u"].append(float(lam * total))
-        rows["force"].append(float(-record.reactions[SHEAR_BAND_TOP][1]))
-        rows["iterations"].append(int(record.iterations))
-        rows["a_max"].append(float(a.max()))
-        rows["inclination"].append(from_horizontal(band["angle"]))
-        rows["width"].append(float(band["width"]))
-        rows["active_inclination"].append(from_horizontal(active["angle"]))
-        rows["active_width"].append(float(active["width"]))
+        series["u"].append(float(lam * total))
+        series["force"].append(float(-record.reactions[SHEAR_BAND_TOP][1]))
+        series["iterations"].append(int(record.iterations))
+        series["a_max"].append(float(a.max()))
+        series["inclination"].append(from_horizontal(band["angle"]))
+        series["width"].append(float(band["width"]))
+        series["active_inclination"].append(from_horizontal(active["angle"]))
+        series["active_width"].append(float(active["width"]))
         report = record.terms["gradient_plasticity"]
         for key in KUHN_TUCKER:  # -inf (no point stayed elastic) is stored as None
             value = float(report[key])
@@ -175,57 +192,72 @@ def run(cells: int, psi: float) -> dict:
              "max_consistency": max(reports["max_consistency"], default=None),
              "max_balance": max(reports["balance"], default=None),
              "max_floored_points": max(reports["floored_points"], default=None)}
-    peak = int(np.argmax(rows["force"])) if rows["force"] else None
-    at = [i for i, u in enumerate(rows["u"]) if abs(u - COMPARE_AT) < 1e-9]
-    compare = None if not at else {key: rows[key][at[0]] for key in rows}
-    out = {"cells": [cells, 2 * cells], "points": int(points.count),
-           "time_s": time.perf_counter() - t0, "failure": failure, **rows,
+    peak = int(np.argmax(series["force"])) if series["force"] else None
+    at = [i for i, u in enumerate(series["u"]) if abs(u - COMPARE_AT) < 1e-9]
+    compare = None if not at else {key: series[key][at[0]] for key in series}
+    out = {"cells": [cells, rows], "points": int(points.count),
+           "cell_diagonal_deg": float(np.degrees(np.arctan2(2.0 / rows, 1.0 / cells))),
+           "time_s": time.perf_counter() - t0, "failure": failure, **series,
            "band": {**band, "inclination": from_horizontal(band["angle"])},
            "active_band": {**active, "inclination": from_horizontal(active["angle"])},
            "at_compare": compare, "kuhn_tucker": worst, "kuhn_tucker_per_step": reports,
            "a_max": float(a.max()), "a_min": float(a.min()),
-           "peak_force": None if peak is None else rows["force"][peak],
-           "peak_force_at_u": None if peak is None else rows["u"][peak],
-           "end_force": rows["force"][-1] if rows["force"] else None,
-           "newton_iterations": int(sum(rows["iterations"])),
-           "max_newton_iterations": max(rows["iterations"], default=None)}
+           "peak_force": None if peak is None else series["force"][peak],
+           "peak_force_at_u": None if peak is None else series["u"][peak],
+           "end_force": series["force"][-1] if series["force"] else None,
+           "newton_iterations": int(sum(series["iterations"])),
+           "max_newton_iterations": max(series["iterations"], default=None)}
     failed = "" if failure is None else f", fails at step {failure['step']}"
     c = {} if compare is None else compare
-    print(f"{cells:3d} x {2 * cells:3d}: {len(rows['u'])} steps{failed} in "
+    print(f"{cells:3d} x {rows:3d}: {len(series['u'])} steps{failed} in "
           f"{out['time_s']:.0f} s; at u = {COMPARE_AT:g}: band at "
           f"{c.get('inclination', np.nan):.1f} deg, width {c.get('width', np.nan):.3f}, "
           f"active {c.get('active_width', np.nan):.3f}; end: band at "
           f"{out['band']['inclination']:.1f} deg, width {band['width']:.3f}, active at "
           f"{out['active_band']['inclination']:.1f} deg, width {active['width']:.3f}; a in "
           f"[{out['a_min']:.2e}, {out['a_max']:.2e}]; Kuhn-Tucker {worst}", flush=True)
-    return {**out, "_x0": points.x0.copy(), "_a": a}
+    return {**out, "_x0": points.x0.copy(), "_a": a, "_da": increment}
 
 
 # %% [markdown]
 # ## All grids, the result file and the picture
 
 # %%
+def localisation(psi: float = PSI) -> dict:
+    """The first band of the material's own continuum tangent in plastic plane strain
+    (:func:`gimpx.analytical.drucker_prager_band`): its inclination and critical plastic
+    modulus, against the model's plastic modulus xi^2 H (a band can form where h_crit
+    exceeds it)."""
+    one = material(psi)
+    eta, xi, eta_bar = one.constants
+    angle, h_crit = drucker_prager_band(NU, eta, eta_bar, one.shear_modulus)
+    return {"angle_deg": angle, "h_crit": h_crit, "h_model": xi * xi * HARDENING}
+
+
 def main(out: str | Path = "results/dp_band", grids=GRIDS, psi: float = PSI,
-         images: str | Path | None = None) -> dict:
+         images: str | Path | None = None, bbar: bool = False, aspect: float = 1.0) -> dict:
     """Run ``grids``; write result.json (with its provenance) and dp_band.png."""
     out = prepare(out)
     started = provenance()
     term = GradientPlasticity.from_band_width(BAND_WIDTH, HARDENING)
-    runs = {cells: run(cells, psi) for cells in grids}
+    runs = {cells: run(cells, psi, bbar, aspect) for cells in grids}
     eta, xi, eta_bar = material(psi).constants
     result = {
         "demo": "dp_band",
         "material": {"E": E, "nu": NU, "phi": PHI, "psi": psi, "match": "plane_strain",
                      "cohesion": COHESION, "hardening": HARDENING,
                      "residual_cohesion": RESIDUAL, "eta": eta, "xi": xi, "eta_bar": eta_bar},
-        "band_width": BAND_WIDTH, "c": term.c, "modulus": MODULUS_FACTOR * -HARDENING,
+        "bbar": bool(bbar), "aspect": float(aspect), "band_width": BAND_WIDTH, "c": term.c,
+        "modulus": MODULUS_FACTOR * -HARDENING,
         "fwhm_1d": fwhm_1d(), "imperfection": IMPERFECTION,
         "displacements": list(DISPLACEMENTS),
         "angles_reference_deg": {"roscoe": 45.0 + psi / 2.0,
                                  "arthur": 45.0 + (PHI + psi) / 4.0,
                                  "coulomb": 45.0 + PHI / 2.0},
-        "grids": {f"{n}x{2 * n}": {k: v for k, v in r.items() if not k.startswith("_")}
-                  for n, r in runs.items()},
+        "localisation": localisation(psi),
+        "grids": {f"{r['cells'][0]}x{r['cells'][1]}": {k: v for k, v in r.items()
+                                                       if not k.startswith("_")}
+                  for r in runs.values()},
     }
     result["compare_at"] = COMPARE_AT
     result["residual_onset_a"] = (COHESION - RESIDUAL) / -HARDENING
@@ -247,6 +279,11 @@ def main(out: str | Path = "results/dp_band", grids=GRIDS, psi: float = PSI,
         "end": three_grid_fit(h, result["width_by_grid"])}
     result["active_width_by_grid"] = [runs[n]["active_band"]["width"] for n in grids]
     result["inclination_by_grid"] = [runs[n]["band"]["inclination"] for n in grids]
+    result["active_inclination_by_grid"] = [runs[n]["active_band"]["inclination"]
+                                            for n in grids]
+    result["active_inclination_at_compare_by_grid"] = [
+        None if runs[n]["at_compare"] is None else runs[n]["at_compare"]["active_inclination"]
+        for n in grids]
     _figure(runs, result, out / "dp_band.png", grids)
     write_result(out, result, started)
     if images is not None:
@@ -277,14 +314,26 @@ def _figure(runs: dict, result: dict, path: Path, grids) -> None:
         ax.set_xlim(0.0, 1.0)
         ax.set_ylim(0.0, 2.0)
         ax.set_aspect("equal")
-        ax.set_title(f"{cells} x {2 * cells}: {r['band']['inclination']:.1f} deg", fontsize=9)
+        # the last increment's band (the active one) and the bifurcation angle through it
+        da = r["_da"]
+        if da.max() > 0.0:
+            live = da >= 0.5 * da.max()
+            ax.scatter(x0[live, 0], x0[live, 1], s=0.6, c="c", alpha=0.5)
+            middle = x0[live].mean(axis=0)
+            t = np.radians(result["localisation"]["angle_deg"])
+            slope = np.tan(t) if r["active_band"]["angle"] < 90.0 else -np.tan(t)
+            xs = np.array([0.0, 1.0])
+            ax.plot(xs, middle[1] + slope * (xs - middle[0]), "w-", lw=0.9,
+                    label="bifurcation")
+        ax.set_title(f"{r['cells'][0]} x {r['cells'][1]}: {r['band']['inclination']:.1f} deg, "
+                     f"active {r['active_band']['inclination']:.1f}", fontsize=9)
         fig.colorbar(sc, ax=ax, shrink=0.6)
     axes[0].legend(fontsize=7, loc="lower right")
     colors = plt.cm.viridis(np.linspace(0.0, 0.8, n))
     for cells, color in zip(grids, colors, strict=True):
         r = runs[cells]
         axes[n].plot(np.array(r["u"]) * 1e3, r["force"], "o-", ms=3, color=color,
-                     label=f"{cells} x {2 * cells}")
+                     label=f"{r['cells'][0]} x {r['cells'][1]}")
     axes[n].axvline(COMPARE_AT * 1e3, color="gray", lw=0.6, ls=":")
     axes[n].set_xlabel("top displacement (1e-3)")
     axes[n].set_ylabel("platen force / W")
@@ -319,8 +368,14 @@ if __name__ == "__main__":
                         help=f"cells across the width (default {' '.join(map(str, GRIDS))})")
     parser.add_argument("--psi", type=float, default=PSI,
                         help=f"the dilation angle in degrees (default {PSI:g})")
+    parser.add_argument("--bbar", action="store_true",
+                        help="average the volumetric strain over the stencil groups (B-bar)")
+    parser.add_argument("--aspect", type=float, default=1.0,
+                        help="the cells' h_y / h_x (default 1: square cells)")
     parser.add_argument("--out", default="results/dp_band")
     args = parser.parse_args()
-    default = tuple(args.grids) == GRIDS and args.psi == PSI
-    main(out=args.out, grids=tuple(args.grids), psi=args.psi,
+    default = (tuple(args.grids) == GRIDS and args.psi == PSI and not args.bbar
+               and args.aspect == 1.0)
+    main(out=args.out, grids=tuple(args.grids), psi=args.psi, bbar=args.bbar,
+         aspect=args.aspect,
          images=Path(__file__).resolve().parents[1] / "docs" / "images" if default else None)

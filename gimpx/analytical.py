@@ -418,3 +418,115 @@ def hencky_plane_strain_compression(E: float, nu: float, sigma_y: float, hardeni
         tau, ep, kappa = update(np.array([exx, grid[k], 0.0]), ep, kappa)
         tau_yy[k] = tau[1]
     return np.interp(np.log(lam), grid[::-1], tau_yy[::-1])
+
+
+# -- localisation of a Drucker-Prager material (acoustic tensor) ------------------------------
+def critical_hardening(shear_modulus: float, nu: float, stress: Array, friction: float,
+                       dilatancy: float, band_angles_deg: npt.ArrayLike) -> Array:
+    """The hardening modulus at which a band of each inclination first forms in a
+    Drucker-Prager material (the loss of ellipticity of its continuum tangent).
+
+    With f = sqrt(J2) + mu p - ..., g = sqrt(J2) + beta p (p = tr(sigma) / 3, tension
+    positive), n = df / dsigma = s / (2 sqrt(J2)) + mu I / 3, m = dg / dsigma and the plastic
+    modulus h of the consistency condition (f' = n : sigma' - h lambda' = 0), the continuum
+    tangent is C_ep = C - (C : m) (x) (n : C) / (n : C : m + h). A band with normal N forms
+    when the acoustic tensor N . C_ep . N is singular, i.e. at
+
+        h_crit(N) = (N . n : C) . (N . C . N)^-1 . (C : m . N) - n : C : m
+
+    (Rudnicki & Rice 1975, J. Mech. Phys. Solids 23, 371; Vardoulakis & Sulem, Bifurcation
+    Analysis in Geomechanics, 1995, ch. 6): a band of that orientation is possible once h
+    falls to h_crit, and the first band to form is that of the largest h_crit. The normals
+    here lie in the x-y plane: the band is inclined at the given angle to the x axis,
+    N = (-sin t, cos t, 0).
+
+    Args:
+        shear_modulus: the elastic shear modulus G (> 0).
+        nu: Poisson's ratio.
+        stress: the stress (3, 3) (only its direction in deviatoric space enters n and m).
+        friction: mu (DruckerPrager's eta).
+        dilatancy: beta (DruckerPrager's eta_bar).
+        band_angles_deg: the bands' inclinations to the x axis (degrees) (M,).
+
+    Returns:
+        h_crit of each inclination (M,).
+    """
+    stress = np.asarray(stress, dtype=float)
+    eye = np.eye(3)
+    s = stress - np.trace(stress) / 3.0 * eye
+    tau = np.sqrt(0.5 * np.sum(s * s))
+    if not tau > 0.0:
+        raise GimpxError("critical_hardening needs a stress with a deviatoric part.")
+    G = float(shear_modulus)
+    lam = 2.0 * G * nu / (1.0 - 2.0 * nu)
+    C = (lam * np.einsum("ij,kl->ijkl", eye, eye)
+         + G * (np.einsum("ik,jl->ijkl", eye, eye) + np.einsum("il,jk->ijkl", eye, eye)))
+    n = s / (2.0 * tau) + friction / 3.0 * eye
+    m = s / (2.0 * tau) + dilatancy / 3.0 * eye
+    cm = np.einsum("ijkl,kl->ij", C, m)
+    nc = np.einsum("ij,ijkl->kl", n, C)
+    ncm = float(np.sum(n * cm))
+    angles = np.radians(np.atleast_1d(np.asarray(band_angles_deg, dtype=float)))
+    out = np.empty(angles.size)
+    for k, t in enumerate(angles):
+        normal = np.array([-np.sin(t), np.cos(t), 0.0])
+        acoustic = np.einsum("i,ijkl,l->jk", normal, C, normal)
+        out[k] = (nc @ normal) @ np.linalg.solve(acoustic, cm @ normal) - ncm
+    return out
+
+
+def plane_strain_plastic_stress(dilatancy: float) -> Array:
+    """The deviatoric stress direction of Drucker-Prager plastic flow in plane strain under
+    compression along y (3, 3), scaled to sqrt(J2) = 1.
+
+    In plane strain (x-y) the out-of-plane plastic strain rate vanishes, m_zz = 0, so
+    s_zz = -2 beta sqrt(J2) / 3; with s_xx + s_yy = -s_zz and J2 = 1 the in-plane deviators
+    are s_xx, s_yy = -s_zz / 2 +- sqrt(1 - beta^2 / 3) (s_yy the more compressive). The
+    Lode angle, and so the band angle of :func:`critical_hardening`, does not depend on the
+    confinement or the cohesion.
+
+    Args:
+        dilatancy: beta (DruckerPrager's eta_bar), with beta^2 < 3.
+
+    Returns:
+        The deviatoric stress diag(s_xx, s_yy, s_zz).
+    """
+    beta = float(dilatancy)
+    s_zz = -2.0 * beta / 3.0
+    t = np.sqrt(1.0 - beta * beta / 3.0)
+    return np.diag([-0.5 * s_zz + t, -0.5 * s_zz - t, s_zz])
+
+
+def drucker_prager_band(nu: float, friction: float, dilatancy: float,
+                        shear_modulus: float = 1.0, resolution_deg: float = 1e-3
+                        ) -> tuple[float, float]:
+    """The first band of a Drucker-Prager material in plane-strain compression along y
+    (plastic plane strain, :func:`plane_strain_plastic_stress`): the inclination to the x axis
+    with the largest critical hardening modulus, and that modulus
+    (:func:`critical_hardening`; a coarse scan, then a fine one around its maximum).
+
+    For associated flow (beta = mu) h_crit = 0 on the Coulomb planes, 45 + phi / 2 (with
+    DruckerPrager's plane-strain fit, mu = 3 tan(phi) / sqrt(9 + 12 tan^2(phi))); for
+    beta < mu, h_crit > 0 (a band forms before the peak) at an angle between Roscoe's
+    45 + psi / 2 and Coulomb's.
+
+    Args:
+        nu: Poisson's ratio.
+        friction, dilatancy: mu and beta (DruckerPrager's eta, eta_bar).
+        shear_modulus: G (h_crit scales with it).
+        resolution_deg: the fine scan's step (degrees).
+
+    Returns:
+        (inclination in degrees, h_crit).
+    """
+    stress = plane_strain_plastic_stress(dilatancy)
+
+    def h(angles):
+        return critical_hardening(shear_modulus, nu, stress, friction, dilatancy, angles)
+
+    coarse = np.arange(0.0, 90.0 + 0.25, 0.25)
+    best = float(coarse[int(np.argmax(h(coarse)))])
+    fine = np.arange(best - 0.25, best + 0.25 + resolution_deg, resolution_deg)
+    values = h(fine)
+    k = int(np.argmax(values))
+    return float(fine[k]), float(values[k])

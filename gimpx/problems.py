@@ -788,7 +788,7 @@ def shear_band_block(cells: int, gradient: bool, width: float = SHEAR_BAND_WIDTH
                      hardening: float = SHEAR_BAND_H, empty_cells: int = 0,
                      residual_yield: float = 0.0, move_points: bool = False,
                      finite_strain: bool = False, following_platen: bool = False,
-                     material: Material | None = None) -> Problem:
+                     material: Material | None = None, rows: int | None = None) -> Problem:
     """The von Mises block W x H = 1 x 2 (E = 1000, nu = 0.3, sigma_y = 1, linear softening)
     on a ``cells`` x 2 ``cells`` grid between smooth platens, with a weak square (sigma_y0 =
     0.9) of side ``imperfection`` at the corner x = y = 0; the load factor scales the top
@@ -801,15 +801,19 @@ def shear_band_block(cells: int, gradient: bool, width: float = SHEAR_BAND_WIDTH
     so that it follows the block through large deformation. ``material``: another softening
     material in place of the von Mises one (``hardening`` and ``residual_yield`` are then
     its own): a frictional one (:class:`gimpx.DruckerPrager`, :class:`gimpx.MohrCoulomb`)
-    has its weak square's per-point cohesion ``cohesion0`` at 0.9 c0.
+    has its weak square's per-point cohesion ``cohesion0`` at 0.9 c0. ``rows``: the cells
+    along the height (default 2 ``cells``: square cells); another number makes the cells
+    rectangular, h_y / h_x = 2 ``cells`` / ``rows``, and tilts the cells' diagonals away
+    from 45 degrees (a check of a band's bias towards them).
 
     Returns:
         The scene and ``{"band_width", "H", "displacements"}`` (the band width w = 2 pi l is
         the reference of :func:`band_geometry`'s ``width_half``).
     """
     h = 1.0 / cells
+    rows = 2 * cells if rows is None else int(rows)
     grid = BackgroundGrid.box([0.0, 0.0], [1.0 + empty_cells * h, 2.0],
-                              [cells + empty_cells, 2 * cells])
+                              [cells + empty_cells, rows])
     points = MaterialPoints.seed(grid, points_per_cell, 0.0, box=([0.0, 0.0], [1.0, 2.0]))
     if material is None:
         material = VonMises(E=1000.0, nu=0.3, sigma_y=1.0, hardening=hardening,
@@ -822,7 +826,7 @@ def shear_band_block(cells: int, gradient: bool, width: float = SHEAR_BAND_WIDTH
     total = float(max(displacements))
     top = Dirichlet(1, 2.0, "displacement", components=[1], value=-total, name=SHEAR_BAND_TOP)
     if following_platen:
-        row = 0.5 * h / points_per_cell
+        row = 0.5 * (2.0 / rows) / points_per_cell  # half a point row
         top = ParticleDisplacement([1], value=-total, face="+y", name=SHEAR_BAND_TOP,
                                    box=([0.0, 2.0 - row], [1.0, 2.0]))
     effects = [Dirichlet(1, 0.0, "roller"), Dirichlet(0, 0.0, "roller"), top]

@@ -408,3 +408,76 @@ def test_gradient_effect_checks_a_frictional_material():
     problem = problems.shear_band_block(3, gradient=True, material=partial)
     with pytest.raises(GimpxError, match="lacks floored_by_regularisation"):
         problem.scene.validate()
+
+
+# -- the band's inclination: bifurcation of the continuum tangent and the demo ---------------
+def rudnicki_rice_critical_hardening(G, nu, mu, beta, N):
+    """Rudnicki & Rice (1975), eq. 18: the critical plastic modulus of a Drucker-Prager
+    material, h_crit / G = (1 + nu) / (9 (1 - nu)) (beta - mu)^2 - (1 + nu) / 2
+    (N + (beta + mu) / 3)^2, with N = s_II / sqrt(J2) the intermediate principal deviator."""
+    return G * ((1 + nu) / (9 * (1 - nu)) * (beta - mu) ** 2
+                - (1 + nu) / 2 * (N + (beta + mu) / 3) ** 2)
+
+
+@pytest.mark.parametrize("phi, psi", [(20.0, 20.0), (30.0, 30.0), (40.0, 40.0), (30.0, 0.0),
+                                      (30.0, 10.0), (40.0, 15.0)])
+def test_first_band_of_drucker_prager_against_closed_forms(phi, psi):
+    """gimpx.analytical.drucker_prager_band (the acoustic tensor of the continuum tangent in
+    plastic plane strain) against closed forms: associated flow (psi = phi) bifurcates at the
+    peak (h_crit = 0) on the Coulomb planes, 45 + phi / 2; von Mises at 45 degrees; its
+    largest h_crit equals Rudnicki & Rice's closed form (1e-9 relative to G), and the angle
+    lies between Roscoe's 45 + psi / 2 and Coulomb's. A singular acoustic tensor of the
+    explicitly formed C_ep at (angle, h_crit) confirms the scan."""
+    from gimpx.analytical import drucker_prager_band, plane_strain_plastic_stress
+    from gimpx.materials.drucker_prager import cone_constants
+
+    G, nu = 1000.0 / 2.6, 0.3
+    mu, _ = cone_constants(phi, "plane_strain")
+    beta, _ = cone_constants(psi, "plane_strain")
+    angle, h_crit = drucker_prager_band(nu, mu, beta, G)
+    s = plane_strain_plastic_stress(beta)
+    N = np.sort(np.linalg.eigvalsh(s))[1]
+    assert h_crit == pytest.approx(rudnicki_rice_critical_hardening(G, nu, mu, beta, N),
+                                   abs=1e-9 * G)
+    assert 45.0 + psi / 2.0 - 1e-3 <= angle <= 45.0 + phi / 2.0 + 1e-3
+    if psi == phi:
+        assert abs(h_crit) < 1e-9 * G and angle == pytest.approx(45.0 + phi / 2.0, abs=2e-3)
+    else:
+        assert h_crit > 0.0  # a non-associated band forms before the peak
+    # C_ep at h_crit: its acoustic tensor for the band's normal is singular
+    eye = np.eye(3)
+    lam = 2 * G * nu / (1 - 2 * nu)
+    C = lam * np.einsum("ij,kl->ijkl", eye, eye) + G * (
+        np.einsum("ik,jl->ijkl", eye, eye) + np.einsum("il,jk->ijkl", eye, eye))
+    n, m = s / 2 + mu / 3 * eye, s / 2 + beta / 3 * eye
+    cm, nc = np.einsum("ijkl,kl->ij", C, m), np.einsum("ij,ijkl->kl", n, C)
+    C_ep = C - np.einsum("ij,kl->ijkl", cm, nc) / (np.sum(n * cm) + h_crit)
+    t = np.radians(angle)
+    normal = np.array([-np.sin(t), np.cos(t), 0.0])
+    acoustic = np.einsum("i,ijkl,l->jk", normal, C_ep, normal)[:2, :2]
+    assert abs(np.linalg.det(acoustic)) < 1e-6 * np.linalg.det(
+        np.einsum("i,ijkl,l->jk", normal, C, normal)[:2, :2])
+    vm_angle, vm_h = drucker_prager_band(nu, 0.0, 0.0, G)
+    assert vm_angle == pytest.approx(45.0, abs=2e-3) and abs(vm_h) < 1e-9 * G
+
+
+def test_dp_band_developed_band_lies_between_roscoe_and_coulomb():
+    """demos/dp_band.py reduced to its coarsest grid (10 x 20 cells, the stored run's first):
+    the developed band (the last step's increment of a) is inclined between Roscoe's 50 and
+    Coulomb's 60 degrees, within 4 degrees of the first band of the material's own tangent
+    (53.96; measured 57.4 here, 54.1 and 53.5 on 20 x 40 and 30 x 60), while the band of the
+    accumulated a stays at the inclination of its onset at the peak, below Roscoe's (measured
+    47.3); Kuhn-Tucker at every step."""
+    from demos import dp_band as demo
+
+    r = demo.run(10, demo.PSI)
+    reference = demo.localisation()
+    assert r["failure"] is None
+    assert reference["angle_deg"] == pytest.approx(53.96, abs=0.01)
+    assert reference["h_model"] < reference["h_crit"]  # softening beyond the bifurcation
+    active = r["active_band"]["inclination"]
+    assert 50.0 < active < 60.0 and abs(active - reference["angle_deg"]) < 4.0, active
+    assert 46.5 < r["band"]["inclination"] < 48.5
+    kt = r["kuhn_tucker"]
+    assert kt["max_yield_elastic"] <= 1e-9 and kt["min_increment"] >= 0.0
+    assert kt["max_consistency"] <= 1e-12

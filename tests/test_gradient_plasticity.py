@@ -312,15 +312,50 @@ def test_coupled_tangent_with_fbar_against_finite_differences(rng, patch, scheme
     assert error_u < 1e-7 and error_l < 1e-7, (error_u, error_l)
 
 
-def test_bbar_with_gradient_plasticity_needs_finite_strain_and_von_mises():
-    """B-bar's small-strain strain operator does not take the gradient model's point update,
-    and F-bar takes it for von Mises only (a hardening variable independent of the volume
-    change): both refused before the run, naming the fix."""
+def softening_frictional(kind: str):
+    """A softening Drucker-Prager or Mohr-Coulomb material (phi = 30, psi = 10 degrees)."""
+    cls = {"drucker_prager": gimpx.DruckerPrager, "mohr_coulomb": gimpx.MohrCoulomb}[kind]
+    extra = {"match": "plane_strain"} if kind == "drucker_prager" else {}
+    return cls(1e3, 0.3, cohesion=1.0, friction_angle=30.0, dilation_angle=10.0,
+               hardening=-20.0, residual_cohesion=0.3, **extra)
+
+
+@pytest.mark.parametrize("kind", ["von_mises", "drucker_prager", "mohr_coulomb"])
+def test_coupled_tangent_with_bbar_against_finite_differences(rng, kind):
+    """With B-bar at small strain (over the stencil groups) the assembled matrix of the
+    coupled [u, kappa_bar] system equals central differences of the assembled residual at a
+    plastic state. For a pressure-dependent material d sigma / d kappa_bar and d kappa / d eps
+    have a trace, and B-bar's volumetric part enters the coupled blocks (measured 1.2e-8,
+    2.1e-9, 1.0e-9 for von Mises, Drucker-Prager, Mohr-Coulomb; without that part Newton
+    does not converge on the Drucker-Prager block)."""
+    material = None if kind == "von_mises" else softening_frictional(kind)
+    displacements = ([2.0e-3, 2.6e-3, 3.2e-3] if material is None
+                     else [4.0e-3, 5.0e-3, 6.0e-3])
+    problem = problems.shear_band_block(3, gradient=True, width=0.6, hardening=-20.0,
+                                        displacements=displacements, residual_yield=0.3,
+                                        imperfection=0.4, material=material)
+    problem.scene.effects.append(gimpx.BBar())
+    solver = gimpx.Solver(problem.scene.validate())
+    assert solver.scene.internal.operator.name == "bbar"
+    for k, factor in enumerate(problem.scene.loading.factors(), 1):
+        solver.advance(factor, k)
+    error_u, error_l, plastic = coupled_tangent_mismatch(solver, rng)
+    assert plastic > 50
+    assert error_u < 1e-7 and error_l < 1e-7, (error_u, error_l)
+
+
+def test_bbar_with_gradient_plasticity_refusals():
+    """B-bar takes the gradient model at small strain over the stencil groups only (a
+    projected patch's volumetric coupling reaches beyond the stencil pairs), and F-bar takes
+    it for von Mises only (a hardening variable independent of the volume change): the rest is
+    refused before the run, naming the fix."""
     problem = problems.shear_band_block(3, gradient=True, width=0.6, hardening=-20.0,
                                         displacements=[2.0e-3], residual_yield=0.3)
     problem.scene.effects.append(gimpx.BBar())
-    with pytest.raises(gimpx.GimpxError, match="at small strain: remove one, or add "
-                       "'finite_strain'"):
+    problem.scene.validate()
+    problem.scene.effects[-1] = gimpx.BBar(patch="cell")
+    with pytest.raises(gimpx.GimpxError, match="patch = 'cell' is not combined with "
+                       "gradient_plasticity at small strain"):
         problem.scene.validate()
     problem.scene.effects.append(gimpx.FiniteStrain())
     problem.scene.move_points = True

@@ -597,10 +597,57 @@ class GradientPlasticity(Term):
             chi * coupling.dkappa_dstrain, chi * (1.0 - coupling.dkappa_dkbar), self.c,
             grad if geometric else None, chi * (kbar - coupling.kappa) if geometric else None,
             order, starts)
+        mean_gradients = trial.extras.get("mean_gradients")
+        if mean_gradients is not None:  # B-bar at small strain (group patch)
+            self._add_bbar_coupling(blocks, trial, mean_gradients, hermite, volume, order,
+                                    starts)
         cell_of_group = hermite.cell_index[order[starts[:-1]]]
         _, first = np.unique(cell_of_group, return_index=True)
         blocks[2][first] += self._stabilisation()
         k.coupled = (groups, blocks)
+
+    def _add_bbar_coupling(self, blocks, trial, mean_gradients, hermite, volume, order,
+                           starts) -> None:
+        """Add B-bar's volumetric part to the coupled blocks (small strain).
+
+        With B-bar the strain is eps_bar = sym(G du) + (Gbar - G) . du I / 3 (3 x 3, its
+        out-of-plane part included), so d eps_bar_kl / d u_ai = sym(G)_kl,ai + delta_kl
+        (Gbar - G)_ai / 3, and the law sees the 3D strain: its coupling is 3 x 3. The blocks
+        of :mod:`gimpx.gradient.kernels` with G take the first term over the in-plane
+        components; the second adds
+
+            K_ul[(a,i), b] += v tr(S) / 3 (Gbar - G)_ai h_b,
+            K_lu[b, (a,k)] -= v h_b tr(F) / 3 (Gbar - G)_ak,
+
+        with the 3D traces of S = d sigma / d kappa_bar and F = H_chi d kappa / d eps. These
+        are the kernels' blocks with the gradients Gbar - G, S -> tr(S) I / 3,
+        F -> tr(F) I / 3 and no K_ll (c = 0, a = 0): one more call of the same kernel. For a
+        von Mises material both traces vanish (its S and F are deviatoric); for a
+        pressure-dependent one (Drucker-Prager, Mohr-Coulomb) they do not.
+
+        Args:
+            blocks: (K_ul, K_lu, K_ll) group sums, updated in place.
+            trial: the iterate's point response (its ``coupling`` is 3 x 3).
+            mean_gradients: the group-mean gradients Gbar (N, nn, d).
+            hermite: the step's Hermite values at the points.
+            volume: the point volumes (N,).
+            order, starts: the coupled groups' point order and splits.
+        """
+        from gimpx.gradient.kernels import grouped_coupled
+
+        coupling = trial.extras["coupling"]
+        n, d = volume.size, trial.gradients.shape[2]
+        eye = np.eye(d)[None]
+        trace_s = np.trace(coupling.dstress_dkbar, axis1=1, axis2=2) / 3.0
+        trace_f = self.modulus * np.trace(coupling.dkappa_dstrain, axis1=1, axis2=2) / 3.0
+        if not (np.any(trace_s) or np.any(trace_f)):
+            return
+        extra = grouped_coupled(
+            np.ascontiguousarray(mean_gradients - trial.gradients), volume, hermite.values,
+            np.zeros_like(hermite.gradients), trace_s[:, None, None] * eye,
+            trace_f[:, None, None] * eye, np.zeros(n), 0.0, None, None, order, starts)
+        blocks[0][:] += extra[0]
+        blocks[1][:] += extra[1]
 
     def _stabilisation(self) -> Array:
         """The cell matrix eps c A of the stabilisation (nh, nh)."""

@@ -76,10 +76,13 @@ class BBar(Term):
             from gimpx.materials import VonMises
 
             if not scene.finite_strain:
-                raise GimpxError("bbar is not combined with a term that owns the point update "
-                                 "(gradient_plasticity) at small strain: remove one, or add "
-                                 "'finite_strain' (F-bar takes the gradient model).")
-            if not isinstance(scene.material, VonMises):
+                if self.patch in PROJECTED:
+                    raise GimpxError(
+                        f"bbar with patch = '{self.patch}' is not combined with "
+                        "gradient_plasticity at small strain (its volumetric coupling "
+                        "reaches beyond the stencil pairs): use patch = 'group', or add "
+                        "'finite_strain' with a von Mises material.")
+            elif not isinstance(scene.material, VonMises):
                 raise GimpxError("F-bar with gradient_plasticity takes one von Mises material "
                                  "(a hardening variable that does not depend on the volume "
                                  f"change); got {type(scene.material).__name__}: remove "
