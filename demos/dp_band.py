@@ -318,7 +318,8 @@ def _figure(runs: dict, result: dict, path: Path, grids) -> None:
         da = r["_da"]
         if da.max() > 0.0:
             live = da >= 0.5 * da.max()
-            ax.scatter(x0[live, 0], x0[live, 1], s=0.6, c="c", alpha=0.5)
+            ax.scatter(x0[live, 0], x0[live, 1], s=0.25, c="c", alpha=0.3, lw=0,
+                       label="developed band")
             middle = x0[live].mean(axis=0)
             t = np.radians(result["localisation"]["angle_deg"])
             slope = np.tan(t) if r["active_band"]["angle"] < 90.0 else -np.tan(t)

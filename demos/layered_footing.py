@@ -49,9 +49,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 from gimpx import problems  # noqa: E402
-from gimpx.errors import ConvergenceError  # noqa: E402
+from gimpx.errors import ConvergenceError, GimpxError  # noqa: E402
 from gimpx.grid import BackgroundGrid  # noqa: E402
-from gimpx.kinematics import BBar  # noqa: E402
+from gimpx.kinematics import BBar, FiniteStrain  # noqa: E402
 from gimpx.materials import LinearElastic, VonMises  # noqa: E402
 from gimpx.materials.dispatch import MaterialSet  # noqa: E402
 from gimpx.points import MaterialPoints  # noqa: E402
@@ -78,7 +78,8 @@ CASES = {"uniform": (1.0, 1.0), "strong_over_soft": (2.0, 1.0),
 def layered_footing(c_upper: float, c_lower: float, cells_per_B: int = CELLS_PER_B,
                     penetration: float = PENETRATION, steps: int = STEPS,
                     depth: float = 2.0, extent: float = 3.0,
-                    headroom: float = 0.5) -> problems.Problem:
+                    headroom: float = 0.5, finite_strain: bool = False,
+                    patch: str = "group", line_search: int = 0) -> problems.Problem:
     """The scene: two clay layers and a stiff footing body, three materials.
 
     Args:
@@ -89,6 +90,10 @@ def layered_footing(c_upper: float, c_lower: float, cells_per_B: int = CELLS_PER
         steps: load steps.
         depth, extent: the soil's depth and width, in B.
         headroom: the grid above the surface, in B (the body and the heave).
+        finite_strain: Hencky finite strain (B-bar then selects F-bar).
+        patch: over what B-bar / F-bar average (``gimpx.BBar(patch=)``): "group", or
+            "cell" for averages continuous as points cross grid lines (deep penetration).
+        line_search: halvings of a Newton correction (the solver's ``line_search``).
 
     Returns:
         The scene and ``{"B", "c_upper", "c_lower", "penetration", "h"}`` (the penetration
@@ -115,10 +120,13 @@ def layered_footing(c_upper: float, c_lower: float, cells_per_B: int = CELLS_PER
     footing = ParticleDisplacement([0, 1], value=[0.0, -s], face="+y", name=FOOTING,
                                    box=([0.0, top - row], [0.5 * B, top]))
     effects = [Dirichlet(0, 0.0, "roller"), Dirichlet(0, lx, "roller"),
-               Dirichlet(1, -ly, "roller"), footing, BBar()]
+               Dirichlet(1, -ly, "roller"), footing, BBar(patch=patch)]
+    if finite_strain:
+        effects.append(FiniteStrain())
     scene = Scene(grid=grid, points=points, material=materials, effects=effects,
                   scheme="cpgimp", move_points=True, loading=Loading(steps=steps),
                   name="layered_footing")
+    scene.solver.line_search = line_search
     return problems.Problem(scene, {"B": B, "c_upper": c_upper, "c_lower": c_lower,
                                     "penetration": s, "h": h})
 
@@ -166,7 +174,7 @@ def run(case: str, keep: bool = True, **kwargs) -> dict:
             q = -record.reactions[FOOTING][1] / (0.5 * f["B"]) / c_upper
             rows["q_over_cu1"].append(float(q))
             rows["iterations"].append(record.iterations)
-    except ConvergenceError as exc:
+    except (ConvergenceError, GimpxError) as exc:  # (GimpxError: a point left the grid)
         rows["failure"] = problems.failure_reason(exc)
         print(f"  {case}: stopped: {rows['failure']}", flush=True)
     rows["time_s"] = time.perf_counter() - t0
@@ -211,7 +219,7 @@ def summarise(r: dict, uniform: dict | None) -> dict:
     return out
 
 
-def curve(runs: list[dict], path: Path) -> None:
+def curve(runs: list[dict], path: Path, cells_per_B: int = CELLS_PER_B) -> None:
     """q / c_u1 against the penetration for every case, with the references."""
     fig, ax = plt.subplots(figsize=(6.4, 4.4))
     for r in runs:
@@ -225,19 +233,19 @@ def curve(runs: list[dict], path: Path) -> None:
     ax.axhline(problems.PRANDTL, color="k", ls="--", lw=0.8, label="(2 + pi), uniform")
     ax.set_xlabel("penetration / B")
     ax.set_ylabel("q / c_u1 (upper layer)")
-    ax.set_title(f"stiff footing body on two-layer clay, H1 = {H1:g} B, h = B/{CELLS_PER_B}")
+    ax.set_title(f"stiff footing body on two-layer clay, H1 = {H1:g} B, h = B/{cells_per_B}")
     ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
 
 
-def picture(r: dict, out: Path) -> str:
+def picture(r: dict, out: Path, name: str = "layered_footing") -> str:
     """The deformed particles at the end coloured by the equivalent plastic strain, the
     footing body in white (its strain is elastic)."""
     from gimpx.plot import plot_points
 
-    name = f"layered_footing_{r['case']}.png"
+    name = f"{name}_{r['case']}.png"
     points = r["kept"]
     plotter = plot_points(points, field="eq_plastic_strain", screenshot=out / name,
                           cmap="magma", window_size=(900, 640),
@@ -250,10 +258,26 @@ def picture(r: dict, out: Path) -> str:
 
 def main(cases=tuple(CASES), out: str | Path = "results/layered_footing",
          screenshot: bool = True, images: Path | None = None,
-         store: Path | None = None) -> dict:
+         store: Path | None = None, name: str = "layered_footing",
+         cells_per_B: int = CELLS_PER_B, penetration: float = PENETRATION,
+         steps: int = STEPS, finite_strain: bool = False, patch: str = "group",
+         line_search: int = 0) -> dict:
+    """Run ``cases``; write result.json, the curve and the pictures (``name``_*.png).
+
+    Args:
+        cases, out, screenshot, images, store: what runs and where its files go.
+        name: the prefix of the pictures' names.
+        cells_per_B, penetration, steps, finite_strain, patch, line_search: as
+            :func:`layered_footing`.
+
+    Returns:
+        The result (as written).
+    """
     out = problems.prepare(out)
     started = problems.provenance()
-    runs = [run(case, keep=screenshot) for case in cases]
+    options = {"cells_per_B": cells_per_B, "penetration": penetration, "steps": steps,
+               "finite_strain": finite_strain, "patch": patch, "line_search": line_search}
+    runs = [run(case, keep=screenshot, **options) for case in cases]
     summaries: dict = {}
     uniform = None
     for r in sorted(runs, key=lambda r: r["case"] != "uniform"):
@@ -264,15 +288,17 @@ def main(cases=tuple(CASES), out: str | Path = "results/layered_footing",
               "soil": {"E": SOIL_E, "nu": SOIL_NU},
               "footing": {"E": FOOTING_E, "nu": FOOTING_NU, "height_over_B": FOOTING_HEIGHT,
                           "load": "u_x = 0, u_y on the top row's upper faces"},
-              "cells_per_B": CELLS_PER_B, "points_per_cell": POINTS_PER_CELL,
-              "scheme": "cpgimp", "kinematics": "small strain, B-bar, moving points",
+              "cells_per_B": cells_per_B, "points_per_cell": POINTS_PER_CELL,
+              "scheme": "cpgimp", "steps": steps, "patch": patch, "line_search": line_search,
+              "kinematics": ("Hencky finite strain, F-bar" if finite_strain
+                             else "small strain, B-bar") + ", moving points",
               "prandtl": problems.PRANDTL, "cases": summaries}
     for name, s in summaries.items():
         print(name, {k: v for k, v in s.items() if k != "curve"}, flush=True)
-    curve(runs, out / "layered_footing_curve.png")
-    names = ["layered_footing_curve.png"]
+    curve(runs, out / f"{name}_curve.png", cells_per_B)
+    names = [f"{name}_curve.png"]
     if screenshot:
-        names += [picture(r, out) for r in runs]
+        names += [picture(r, out, name) for r in runs]
     path = problems.write_result(out, result, started)
     problems.publish(out, path, names, images, store)
     return result
@@ -287,6 +313,19 @@ if __name__ == "__main__":
     parser.add_argument("--store",
                         default=str(ROOT / "docs" / "results" / "layered_footing.json"),
                         help="where result.json is copied ('' for nowhere)")
+    parser.add_argument("--name", default="layered_footing",
+                        help="the prefix of the pictures' names")
+    parser.add_argument("--cells-per-B", type=int, default=CELLS_PER_B)
+    parser.add_argument("--penetration", type=float, default=PENETRATION, help="in B")
+    parser.add_argument("--steps", type=int, default=STEPS)
+    parser.add_argument("--finite-strain", action="store_true",
+                        help="Hencky finite strain (F-bar in place of B-bar)")
+    parser.add_argument("--patch", default="group", choices=["group", "cell", "nodal"],
+                        help="over what B-bar / F-bar average")
+    parser.add_argument("--line-search", type=int, default=0,
+                        help="halvings of a Newton correction (solver line_search)")
     args = parser.parse_args()
     main(args.cases, args.out, images=Path(args.images) if args.images else None,
-         store=Path(args.store) if args.store else None)
+         store=Path(args.store) if args.store else None, name=args.name,
+         cells_per_B=args.cells_per_B, penetration=args.penetration, steps=args.steps,
+         finite_strain=args.finite_strain, patch=args.patch, line_search=args.line_search)

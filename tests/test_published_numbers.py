@@ -228,9 +228,15 @@ BAND_COLUMNS = [("gradient", "10x20", "shear_band"), ("gradient", "20x40", "shea
                 ("local", "20x40", "shear_band")]
 
 
-def dp_band(key: str, fmt: str = ".3f") -> str:
-    """A by-grid list of docs/results/dp_band.json as docs/gradient_plasticity.md 8 prints it."""
-    return ", ".join(f"{v:{fmt}}" for v in demo("dp_band")[key])
+def dp_band(key: str, fmt: str = ".3f", name: str = "dp_band") -> str:
+    """A by-grid list of docs/results/dp_band.json (or a variant ``name``) as
+    docs/gradient_plasticity.md 8 prints it."""
+    return ", ".join(f"{v:{fmt}}" for v in demo(name)[key])
+
+
+def dp_band_one(name: str, key: str, fmt: str = ".3f") -> str:
+    """The one grid's value of a variant of docs/results/dp_band.json."""
+    return f"{demo(name)[key][0]:{fmt}}"
 
 
 def dp_band_grids(key: str, fmt: str = ".3f") -> str:
@@ -1057,7 +1063,7 @@ CLAIMS = [
     ("docs/empty_cells.md", lambda: "stops ({:.2f} H, \"".format(load(
         "benchmarks/results/empty_cells.json")["flow_profile_threshold0.2"][
         "settlement_reached"])),
-    ("docs/gradient_plasticity.md", lambda: "At the end the band is inclined at "
+    ("docs/gradient_plasticity.md", lambda: "At the end it is inclined at "
      f"{dp_band('inclination_by_grid', '.1f')} degrees to the x axis"),
     ("docs/gradient_plasticity.md", lambda: "at u = 4e-3 at "
      f"{dp_band('inclination_at_compare_by_grid', '.1f')} degrees"),
@@ -1078,10 +1084,44 @@ CLAIMS = [
      f"{demo('dp_band')['grids']['30x60']['kuhn_tucker']['max_floored_points']:.0f} points"),
     ("docs/gradient_plasticity.md", lambda: "Peak platen force "
      f"{dp_band_grids('peak_force')}, end force {dp_band_grids('end_force')}"),
-    ("docs/demos.md", lambda: "the band is inclined at "
+    ("docs/demos.md", lambda: "The band of the accumulated plastic strain stays at the "
      f"{dp_band('inclination_by_grid', '.1f')} degrees"),
-    ("docs/demos.md", lambda: "its width at u = 4e-3 falls under refinement, "
-     f"{dp_band('width_at_compare_by_grid')}, not yet converged"),
+    ("docs/demos.md", lambda: "developed band (the last step's increment) ends inclined at "
+     f"{dp_band('active_inclination_by_grid', '.1f')} degrees"),
+    ("docs/demos.md", lambda: "near the "
+     f"{demo('dp_band')['localisation']['angle_deg']:.2f} of the material's own bifurcation"),
+    ("docs/gradient_plasticity.md", lambda: "At u = 4e-3 it lies at "
+     f"{dp_band('active_inclination_at_compare_by_grid', '.1f')} degrees, at the end at "
+     f"{dp_band('active_inclination_by_grid', '.1f')} (and "
+     f"{dp_band_one('dp_band_40', 'active_inclination_by_grid', '.1f')} on 40 x 80"),
+    ("docs/gradient_plasticity.md", lambda: "It lies at "
+     f"{demo('dp_band')['localisation']['angle_deg']:.2f} degrees, with a critical plastic "
+     f"modulus h_crit = {demo('dp_band')['localisation']['h_crit']:.2f}, above the model's "
+     f"xi^2 H = {demo('dp_band')['localisation']['h_model']:.1f}"),
+    ("docs/gradient_plasticity.md", lambda: "the cells' diagonals lie at "
+     f"{demo('dp_band_aspect_1.5')['grids']['20x27']['cell_diagonal_deg']:.1f} and "
+     f"{demo('dp_band_aspect_0.75')['grids']['20x53']['cell_diagonal_deg']:.1f} degrees. The "
+     "developed band lies at "
+     f"{dp_band_one('dp_band_aspect_1.5', 'active_inclination_by_grid', '.1f')} and "
+     f"{dp_band_one('dp_band_aspect_0.75', 'active_inclination_by_grid', '.1f')}, the band of "
+     f"a at {dp_band_one('dp_band_aspect_1.5', 'inclination_by_grid', '.1f')} and "
+     f"{dp_band_one('dp_band_aspect_0.75', 'inclination_by_grid', '.1f')}, against "
+     f"{demo('dp_band')['active_inclination_by_grid'][1]:.1f} and "
+     f"{demo('dp_band')['inclination_by_grid'][1]:.1f} with square cells"),
+    ("docs/gradient_plasticity.md", lambda: "the developed band lies at "
+     f"{dp_band('active_inclination_by_grid', '.1f', 'dp_band_bbar')} and the band of a at "
+     f"{dp_band('inclination_by_grid', '.1f', 'dp_band_bbar')}"),
+    ("docs/gradient_plasticity.md", lambda: "the band of a is "
+     f"{dp_band_one('dp_band_40', 'width_at_compare_by_grid')} wide at u = 4e-3 and "
+     f"{dp_band_one('dp_band_40', 'width_by_grid')} at the end, its last increment "
+     f"{dp_band_one('dp_band_40', 'active_width_by_grid')}"),
+    ("docs/gradient_plasticity.md", lambda: "converges ("
+     + ", ".join(f"{v:.3f}" for v in demo('dp_band')['width_at_compare_by_grid']
+                 + demo('dp_band_40')['width_at_compare_by_grid']) + " and "
+     + ", ".join(f"{v:.3f}" for v in demo('dp_band')['width_by_grid']
+                 + demo('dp_band_40')['width_by_grid']) + " on the four grids)"),
+    ("docs/demos.md", lambda: "Its width at u = 4e-3 falls under refinement, "
+     f"{dp_band('width_at_compare_by_grid')}"),
 ]
 
 

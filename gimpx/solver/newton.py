@@ -313,7 +313,7 @@ def _iterate(terms, step, system, control, settings, linear, timer, lam, it, fie
                 if iteration == 0:
                     lifting = lifting_scale(asm, matrix, system, x_bc, norm)
                 if reduction is not None:
-                    matrix = reduction.matrix(matrix)  # a new matrix, destroyed below
+                    matrix = reduction.matrix(matrix)  # released below
             with timer("solve"):
                 asm.pack(rhs, -r.u, -r.fields[fields[0]] if fields else None)
                 rows = system.bc_rows
@@ -329,7 +329,7 @@ def _iterate(terms, step, system, control, settings, linear, timer, lam, it, fie
                                                   a_f, lam)
                 finally:
                     if reduction is not None:
-                        matrix.destroy()
+                        reduction.release(matrix)
                 if halvings:
                     last = (it.du.copy(), a, a_f,
                             None if not fields else it.fields[fields[0]].copy(),

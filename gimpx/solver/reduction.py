@@ -10,13 +10,21 @@ solves
 where D_s puts ones on the mapped rows (their reduced unknowns are zero). T^T moves the
 residual of a mapped dof onto the dofs it is expressed by (T^T T^T = T^T: a reduced vector has
 zero mapped rows); the reactions are read from the reduced residual, so the nodal force
-balance stays complete. PETSc forms T^T K T with MatPtAP.
+balance stays complete.
+
+On one process T^T K T is a fixed linear map of K's values while K's pattern stays (a load
+step): each entry K_ij goes to the entries (p, q) with T_ip T_jq != 0, weighted by their
+product. :class:`Reduction` builds that map and the reduced pattern once per pattern of K
+(:class:`ReducedPattern`) and then forms each iteration's reduced matrix as one sparse
+product with K's values, in a matrix kept for the step, so that the factorisation's analysis
+is reused too. Under MPI PETSc forms T^T K T with MatPtAP (a new matrix each time).
 """
 
 from __future__ import annotations
 
 import numpy as np
 import numpy.typing as npt
+from scipy import sparse
 
 from gimpx._dolfinx import PETSc
 
@@ -53,6 +61,7 @@ class Reduction:
         self.asm = asm
         self._owned = self.rows < asm.n_owned_nodes * d  # each row's owner acts on it
         self.T = self._matrix(template)
+        self._pattern: ReducedPattern | None = None
 
     def _matrix(self, template) -> PETSc.Mat:
         asm = self.asm
@@ -109,13 +118,112 @@ class Reduction:
         return vector.array.reshape(nodal.shape).copy()
 
     def matrix(self, K: PETSc.Mat) -> PETSc.Mat:
-        """T^T K T with ones on the diagonal of the mapped rows (a new matrix)."""
-        reduced = K.PtAP(self.T)
-        reduced.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, False)
-        for row in self.owned_rows:
-            reduced.setValue(int(row), int(row), 1.0, addv=PETSc.InsertMode.ADD_VALUES)
-        reduced.assemble()
-        return reduced
+        """T^T K T with ones on the diagonal of the mapped rows. On one process the matrix
+        of the :class:`ReducedPattern` of K's pattern, its values refreshed (it belongs to
+        this object: :meth:`release` keeps it); under MPI a new matrix (MatPtAP).
+
+        Args:
+            K: the assembled tangent of the step's layout.
+
+        Returns:
+            The reduced matrix.
+        """
+        if K.getComm().getSize() > 1:
+            reduced = K.PtAP(self.T)
+            reduced.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, False)
+            for row in self.owned_rows:
+                reduced.setValue(int(row), int(row), 1.0, addv=PETSc.InsertMode.ADD_VALUES)
+            reduced.assemble()
+            return reduced
+        indptr, indices, values = K.getValuesCSR()
+        pattern = self._pattern
+        if pattern is None or not pattern.matches(indptr, indices):
+            if pattern is not None:
+                pattern.destroy()
+            pattern = self._pattern = ReducedPattern(indptr, indices, self.T, self.owned_rows,
+                                                     K.getComm())
+        return pattern.update(values)
+
+    def release(self, reduced: PETSc.Mat) -> None:
+        """Done with a matrix of :meth:`matrix`: destroy it unless this object keeps it."""
+        if self._pattern is None or reduced is not self._pattern.matrix:
+            reduced.destroy()
 
     def destroy(self) -> None:
         self.T.destroy()
+        if self._pattern is not None:
+            self._pattern.destroy()
+            self._pattern = None
+
+
+class ReducedPattern:
+    """T^T K T + D_s as a fixed sparse map of the values of K (one process).
+
+    For the pattern of K (CSR ``indptr``, ``indices``) every entry e = (i, j) contributes
+    T_ip T_jq K_e to the reduced entry (p, q), for the nonzero T_ip (row i of T: itself for a
+    dof that is not mapped, its sources for a mapped one) and T_jq. The reduced pattern is the
+    set of those (p, q) and of the mapped rows' diagonals, in CSR order; ``map`` (nnz_R,
+    nnz_K) holds the weights, so the reduced values are map @ K_values + 1 on the mapped
+    diagonals. The PETSc matrix works on this object's own CSR arrays.
+
+    Args:
+        indptr, indices: K's CSR pattern (global numbering, one process).
+        T: the extension matrix (AIJ).
+        mapped_rows: the mapped rows (global numbering): the diagonal ones D_s.
+        comm: the matrix's communicator (one process).
+    """
+
+    def __init__(self, indptr, indices, T: PETSc.Mat, mapped_rows, comm) -> None:
+        self.k_indptr, self.k_indices = np.array(indptr), np.array(indices)
+        n = indptr.size - 1
+        t_ptr, t_col, t_val = T.getValuesCSR()
+        t_ptr = t_ptr.astype(np.int64)
+        keep = t_val != 0.0  # (T stores the padding of short source lists as zeros)
+        kept_before = np.r_[0, np.cumsum(keep)]
+        counts = kept_before[t_ptr[1:]] - kept_before[t_ptr[:-1]]
+        t_ptr = np.r_[0, np.cumsum(counts)]
+        t_col, t_val = t_col[keep].astype(np.int64), t_val[keep]
+        rows = np.repeat(np.arange(n), np.diff(indptr))
+        cols = np.asarray(indices, dtype=np.int64)
+
+        def expand(owner, dof):
+            """Each (owner, dof) pair repeated over row ``dof`` of T: (owner, col, weight)."""
+            length = counts[dof]
+            which = np.repeat(np.arange(dof.size), length)
+            offset = np.arange(which.size) - np.repeat(np.cumsum(length) - length, length)
+            slot = t_ptr[dof[which]] + offset
+            return owner[which], which, t_col[slot], t_val[slot]
+
+        entry, _, p, wp = expand(np.arange(rows.size), rows)
+        first, which, q, wq = expand(np.arange(entry.size), cols[entry])
+        entry, p, weight = entry[first], p[first], wp[first] * wq
+        mapped = np.asarray(mapped_rows, dtype=np.int64)
+        key = np.concatenate([p * n + q, mapped * n + mapped])
+        unique, slot = np.unique(key, return_inverse=True)
+        reduced_rows = unique // n
+        self.indptr = np.r_[0, np.cumsum(np.bincount(reduced_rows, minlength=n))].astype(
+            PETSc.IntType)
+        self.indices = (unique % n).astype(PETSc.IntType)
+        self.values = np.zeros(unique.size)
+        self.map = sparse.csr_matrix((weight, (slot[:entry.size], entry)),
+                                     shape=(unique.size, rows.size))
+        self.constant = np.zeros(unique.size)
+        np.add.at(self.constant, slot[entry.size:], 1.0)
+        self.matrix = PETSc.Mat().createAIJWithArrays(
+            (n, n), (self.indptr, self.indices, self.values), comm=comm)
+        self.matrix.setAttr("gimpx_new_pattern", True)  # (gimpx.solver.newton.LinearSolver)
+
+    def matches(self, indptr, indices) -> bool:
+        """Whether K's pattern is still the one this map was built for."""
+        return (np.array_equal(indptr, self.k_indptr)
+                and np.array_equal(indices, self.k_indices))
+
+    def update(self, k_values) -> PETSc.Mat:
+        """The reduced matrix of K's values ``k_values`` (nnz_K,), in place."""
+        self.values[:] = self.map @ k_values
+        self.values += self.constant
+        self.matrix.stateIncrease()  # the values changed in place
+        return self.matrix
+
+    def destroy(self) -> None:
+        self.matrix.destroy()
