@@ -597,8 +597,8 @@ class GradientPlasticity(Term):
             chi * coupling.dkappa_dstrain, chi * (1.0 - coupling.dkappa_dkbar), self.c,
             grad if geometric else None, chi * (kbar - coupling.kappa) if geometric else None,
             order, starts)
-        mean_gradients = trial.extras.get("mean_gradients")
-        if mean_gradients is not None:  # B-bar at small strain (group patch)
+        mean_gradients = None if self.finite else trial.extras.get("mean_gradients")
+        if mean_gradients is not None:  # B-bar at small strain (F-bar's are its own)
             self._add_bbar_coupling(blocks, trial, mean_gradients, hermite, volume, order,
                                     starts)
         cell_of_group = hermite.cell_index[order[starts[:-1]]]
