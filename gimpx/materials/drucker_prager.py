@@ -56,7 +56,16 @@ chi_eff = H_chi (0 where floored), on the cone d a / d eps = xi A (sqrt(2) G n +
 d a / d a_bar = xi^2 chi_eff A, d sigma / d a_bar = -xi chi_eff A (sqrt(2) G n + eta_bar K 1);
 at the apex (eta_bar > 0, B = K + alpha beta slope) d a / d eps = alpha K / B 1,
 d a / d a_bar = alpha beta chi_eff / B, d sigma / d a_bar = -K beta chi_eff / B 1, and without
-dilation (a kept) d sigma / d a_bar = -beta chi_eff 1. Numpy only (no compiled twin).
+dilation (a kept) d sigma / d a_bar = -beta chi_eff 1.
+
+Compiled twin: from ``gimpx.dispatch.SMALL`` points on :meth:`DruckerPrager.update_elastic`
+(and so ``update`` and, at finite strain, the return inside
+:func:`gimpx.kinematics.hencky.hencky_update`) runs as the compiled kernel
+:func:`gimpx.materials.dp_kernels.drucker_prager_small`, local and regularised (the coupling
+too); :meth:`DruckerPrager.update_elastic_numpy` is the reference it is tested against.
+``compiled`` (True / False, default None: by size) forces either path; a subclass of
+:class:`DruckerPrager` always runs the numpy one. :meth:`DruckerPrager.regions` and
+:class:`gimpx.MohrCoulomb` are numpy only.
 """
 
 from __future__ import annotations
@@ -64,8 +73,10 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
+from gimpx.dispatch import use_compiled
 from gimpx.errors import GimpxError
 from gimpx.materials.base import Coupling, Material, MaterialResponse, Nonlocal
+from gimpx.materials.dp_kernels import drucker_prager_small
 
 Array = npt.NDArray[np.float64]
 
@@ -362,24 +373,35 @@ class FrictionalMaterial(Material):
         """The checked input of a return: the strain (N, 3, 3), a fresh copy of the state, the
         coupling modulus chi and the shift chi (a_n - kappa_bar) (N,) (0 and 0 without
         regularisation)."""
+        eps = np.asarray(elastic_strain, dtype=float)
+        n = eps.shape[0]
+        self._check_input(dim, state, n)
+        new_state = {key: np.array(value, copy=True) for key, value in state.items()}
+        chi, shift = self._nonlocal_input(state, n, regularisation)
+        return eps, new_state, chi, shift
+
+    def _check_input(self, dim: int, state: dict[str, Array], n: int) -> None:
+        """GimpxError for a dim other than 2 or 3 or a state unfit for ``n`` points."""
         if dim not in (2, 3):
             raise GimpxError(
                 f"{type(self).__name__} supports dim 2 (plane strain) or 3 (got dim = {dim}); "
                 "uniaxial stress (1D) is not implemented for frictional materials."
             )
-        eps = np.asarray(elastic_strain, dtype=float)
-        n = eps.shape[0]
         self._check_state(state, n)
-        new_state = {key: np.array(value, copy=True) for key, value in state.items()}
-        chi, shift = 0.0, np.zeros(n)
-        if regularisation is not None:
-            chi = float(regularisation.modulus)
-            kappa_bar = np.asarray(regularisation.kappa_bar, dtype=float)
-            if kappa_bar.shape != (n,) or not chi > 0.0 or not np.isfinite(chi):
-                raise GimpxError(f"the nonlocal input needs kappa_bar of shape ({n},) and a "
-                                 f"finite modulus > 0 (got {kappa_bar.shape}, {chi}).")
-            shift = chi * (state["eq_plastic_strain"] - kappa_bar)
-        return eps, new_state, chi, shift
+
+    @staticmethod
+    def _nonlocal_input(state: dict[str, Array], n: int,
+                        regularisation: Nonlocal | None) -> tuple[float, Array]:
+        """The coupling modulus chi and the shift chi (a_n - kappa_bar) (n,) of a regularised
+        return (0 and zeros without ``regularisation``); GimpxError for a bad input."""
+        if regularisation is None:
+            return 0.0, np.zeros(n)
+        chi = float(regularisation.modulus)
+        kappa_bar = np.asarray(regularisation.kappa_bar, dtype=float)
+        if kappa_bar.shape != (n,) or not chi > 0.0 or not np.isfinite(chi):
+            raise GimpxError(f"the nonlocal input needs kappa_bar of shape ({n},) and a "
+                             f"finite modulus > 0 (got {kappa_bar.shape}, {chi}).")
+        return chi, chi * (state["eq_plastic_strain"] - kappa_bar)
 
     def _check_state(self, state: dict[str, Array], n: int) -> None:
         missing = [key for key in _STATE_KEYS if key not in state]
@@ -417,6 +439,8 @@ class DruckerPrager(FrictionalMaterial):
     """
 
     name = "drucker_prager"
+    #: True / False forces the compiled return map or the numpy reference; None chooses by size
+    compiled: bool | None = None
 
     def __init__(self, E: float, nu: float, cohesion: float, friction_angle: float,
                  dilation_angle: float | None = None, match: str = "plane_strain",
@@ -471,10 +495,29 @@ class DruckerPrager(FrictionalMaterial):
         p = np.trace(stress, axis1=1, axis2=2) / 3.0
         return sqrt_j2 + eta * p - xi * cohesion
 
+    def return_map_parameters(self) -> tuple[float, ...] | None:
+        """(K, G, eta, xi, eta_bar, H, residual_cohesion) for the compiled return map
+        (:func:`gimpx.materials.dp_kernels.drucker_prager_small`), or None for a subclass
+        (which may change the law: it runs the numpy path).
+
+        Not named ``kernel_parameters``: :func:`gimpx.kinematics.hencky.hencky_update` reads
+        that name as the von Mises constants of its own kernel.
+        """
+        if type(self) is not DruckerPrager:
+            return None
+        eta, xi, eta_bar = self.constants
+        return (self.bulk_modulus, self.shear_modulus, eta, xi, eta_bar, self.hardening,
+                self.residual_cohesion)
+
     # -- return map ----------------------------------------------------------------------------
     def update_elastic(self, elastic_strain: Array, state: dict[str, Array], dim: int,
                        regularisation: Nonlocal | None = None) -> MaterialResponse:
         """Return map from the trial elastic strain (N, 3, 3) and the state of step n.
+
+        From ``gimpx.dispatch.SMALL`` points on (``compiled`` None) it runs as the compiled
+        kernel :func:`gimpx.materials.dp_kernels.drucker_prager_small`, with or without
+        ``regularisation``; below, for a subclass, or with ``compiled = False`` as
+        :meth:`update_elastic_numpy`, the reference. Both give the same response.
 
         Args:
             elastic_strain: trial elastic strain (N, 3, 3).
@@ -489,7 +532,48 @@ class DruckerPrager(FrictionalMaterial):
             :class:`gimpx.materials.base.Coupling` (the tangent is then at fixed kappa_bar).
 
         Raises:
-            GimpxError: for dim 1 (uniaxial stress is not supported) or a bad state.
+            GimpxError: for dim 1 (uniaxial stress is not supported), a bad state or a bad
+                regularisation input.
+        """
+        n = np.shape(elastic_strain)[0] if np.ndim(elastic_strain) else 0
+        params = self.return_map_parameters()
+        if params is None or not use_compiled(n, self.compiled):
+            return self.update_elastic_numpy(elastic_strain, state, dim, regularisation)
+        self._check_input(dim, state, n)
+        if np.shape(elastic_strain) != (n, 3, 3):
+            raise GimpxError(f"the elastic strain must have shape (N, 3, 3) (got "
+                             f"{np.shape(elastic_strain)}).")
+        chi, shift = self._nonlocal_input(state, n, regularisation)
+        out = drucker_prager_small(elastic_strain, state["plastic_strain"],
+                                   state["eq_plastic_strain"], state["cohesion0"], params, dim,
+                                   chi, None if regularisation is None else shift)
+        computed = {"plastic_strain": out["plastic_strain"],
+                    "eq_plastic_strain": out["eq_plastic_strain"]}
+        new_state = {key: computed[key] if key in computed else np.array(value, copy=True)
+                     for key, value in state.items()}
+        coupling = None
+        if regularisation is not None:
+            coupling = Coupling(out["kappa"], out["dkappa_dstrain"], out["dkappa_dkbar"],
+                                out["dstress_dkbar"])
+        return MaterialResponse(out["stress"], out["tangent"], state=new_state,
+                                elastic_strain=out["elastic_strain"], coupling=coupling)
+
+    def update_elastic_numpy(self, elastic_strain: Array, state: dict[str, Array], dim: int,
+                             regularisation: Nonlocal | None = None) -> MaterialResponse:
+        """:meth:`update_elastic` in numpy: the reference of the compiled kernel.
+
+        Args:
+            elastic_strain: trial elastic strain (N, 3, 3).
+            state: the committed state (see :meth:`initial_state`).
+            dim: 2 (plane strain) or 3.
+            regularisation: the regularisation input (module docstring), or None.
+
+        Returns:
+            The same :class:`gimpx.MaterialResponse` as :meth:`update_elastic`.
+
+        Raises:
+            GimpxError: for dim 1 (uniaxial stress is not supported), a bad state or a bad
+                regularisation input.
         """
         eps, new_state, chi, shift = self._prepare(elastic_strain, state, dim, regularisation)
         stress, tangent, region, coupling = self._return_map(eps, state, new_state, chi, shift)
