@@ -610,6 +610,15 @@ def flow_stage_row(k: int) -> str:
             f"{x['N_frozen_default_threshold']:.3f} | {percent(x['frozen_vs_linear_plateau'])} |")
 
 
+def dp_update_row(case: str, n: str) -> str:
+    """The row of docs/performance.md 4c's Drucker-Prager table of one case and size."""
+    row = load("benchmarks/results/material_update_dp.json")["results"][case][n]
+    label = {"small_dp_2d": "small strain DP, plane strain", "small_dp_3d": "small strain DP, 3D"}
+    return (f"| {label[case]} | 1e{len(n) - 1} | {row['numpy']['wall_us_per_point']:.2f} | "
+            f"{row['compiled_1']['wall_us_per_point']:.2f} | "
+            f"{row['speedup']['compiled_1']:.1f}x |")
+
+
 def empty_cells_column(case: str, key: str) -> str:
     return sci(load("benchmarks/results/empty_cells.json")[f"column_E2e4_{case}"][key], 7)
 
@@ -871,6 +880,9 @@ CLAIMS = [
     # the shear band
     *[("docs/gradient_plasticity.md", lambda label=label, cell=cell: band_row(label, cell))
       for label, cell in BAND_ROWS],
+    # the Drucker-Prager return, numpy against compiled (performance.md 4c)
+    *[("docs/performance.md", lambda case=case, n=n: dp_update_row(case, n))
+      for case in ("small_dp_2d", "small_dp_3d") for n in ("10000", "100000", "1000000")],
     # one elastic load step against DOLFINx (performance.md 3b and 5)
     *[("docs/performance.md", lambda dim=dim, scheme=scheme: elastic_step_row(dim, scheme))
       for dim in (2, 3) for scheme in ("mpm", "ugimp")],
@@ -1145,15 +1157,22 @@ def test_stored_demo_result_names_a_committed_revision_and_its_command(path):
 
 
 @pytest.mark.parametrize("name", ["accuracy_vs_time", "throughput_vs_dolfinx", "scaling",
-                                  "physics_cost", "strong_scaling", "elastic_step_vs_dolfinx"])
+                                  "physics_cost", "strong_scaling", "elastic_step_vs_dolfinx",
+                                  "material_update_dp"])
 def test_benchmark_result_is_listed_with_its_command_and_revision(name):
-    """docs/performance.md names each benchmark file with the command that regenerates it and
-    the revision the file records."""
+    """docs/performance.md names each benchmark file with the command that regenerates it (the
+    one the file records, if it does; its output folder aside) and the revision the file
+    records."""
     data = load(f"benchmarks/results/{name}.json")
     text = (ROOT / "docs" / "performance.md").read_text()
     row = next((line for line in text.splitlines()
                 if line.startswith(f"| `benchmarks/results/{name}.json`")), None)
     assert row is not None, f"docs/performance.md lists no row for {name}.json"
-    assert f"python benchmarks/{name}.py" in row
+    command = data["parameters"].get("command") if isinstance(data.get("parameters"),
+                                                              dict) else None
+    script = command.split()[1] if command else f"benchmarks/{name}.py"
+    assert f"python {script}" in row
+    if command and "--out" not in command:
+        assert f"`{command}`" in row
     assert data["gimpx_revision"] in row
     assert data["machine"]["gimpx_revision_start"] in row
