@@ -234,6 +234,15 @@ def dp_band(key: str, fmt: str = ".3f", name: str = "dp_band") -> str:
     return ", ".join(f"{v:{fmt}}" for v in demo(name)[key])
 
 
+def gradient_cost(name: str, model: str) -> tuple:
+    """CPU s, Newton iterations, us per point-iteration and the assembly, material and solve
+    phases (wall s) of one model of a benchmarks/results/gradient_cost*.json."""
+    r = load(f"benchmarks/results/{name}.json")["results"][model]
+    phases = r["phases_wall_s"]
+    return (r["cpu_s"], r["iterations"], r["cpu_per_point_iteration_us"], phases["assembly"],
+            phases["material"], phases["solve"])
+
+
 def dp_band_one(name: str, key: str, fmt: str = ".3f") -> str:
     """The one grid's value of a variant of docs/results/dp_band.json."""
     return f"{demo(name)[key][0]:{fmt}}"
@@ -1096,6 +1105,19 @@ CLAIMS = [
      f"{demo('dp_band')['grids']['30x60']['kuhn_tucker']['max_floored_points']:.0f} points"),
     ("docs/gradient_plasticity.md", lambda: "Peak platen force "
      f"{dp_band_grids('peak_force')}, end force {dp_band_grids('end_force')}"),
+    ("docs/performance.md", lambda: "| local | {:.2f} | {} | {:.1f} | {:.2f} | {:.2f} | {:.2f} |"
+     .format(*gradient_cost("gradient_cost", "local"))),
+    ("docs/performance.md", lambda: "| gradient | {:.2f} | {} | {:.1f} | {:.2f} | {:.2f} | "
+     "{:.2f} |".format(*gradient_cost("gradient_cost", "gradient"))),
+    ("docs/performance.md", lambda: "costs {:.1f}x per iteration ({:.1f}x per plastic "
+     "point-iteration)".format(
+         load("benchmarks/results/gradient_cost.json")["results"]["ratios"]["cpu_per_iteration"],
+         load("benchmarks/results/gradient_cost.json")["results"]["ratios"][
+             "cpu_per_plastic_point_iteration"])),
+    ("docs/performance.md", lambda: "the gradient run took {:.2f} s (assembly {:.2f} s, solve "
+     "{:.2f} s wall), the local one {:.2f} s".format(
+         *[gradient_cost("gradient_cost_c191ce9", "gradient")[i] for i in (0, 3, 5)],
+         gradient_cost("gradient_cost_c191ce9", "local")[0])),
     ("docs/demos.md", lambda: "The band of the accumulated plastic strain stays at the "
      f"{dp_band('inclination_by_grid', '.1f')} degrees"),
     ("docs/demos.md", lambda: "developed band (the last step's increment) ends inclined at "
@@ -1196,9 +1218,14 @@ def test_stored_demo_result_names_a_committed_revision_and_its_command(path):
     assert shown.returncode == 0, shown.stderr
 
 
+#: result files of a benchmark run at another revision for comparison, and their benchmark
+BENCHMARK_OF_COMPARISON = {"gradient_cost_c191ce9": "gradient_cost"}
+
+
 @pytest.mark.parametrize("name", ["accuracy_vs_time", "throughput_vs_dolfinx", "scaling",
                                   "physics_cost", "strong_scaling", "elastic_step_vs_dolfinx",
-                                  "material_update_dp"])
+                                  "material_update_dp", "gradient_cost",
+                                  "gradient_cost_c191ce9"])
 def test_benchmark_result_is_listed_with_its_command_and_revision(name):
     """docs/performance.md names each benchmark file with the command that regenerates it (the
     one the file records, if it does; its output folder aside) and the revision the file
@@ -1210,7 +1237,8 @@ def test_benchmark_result_is_listed_with_its_command_and_revision(name):
     assert row is not None, f"docs/performance.md lists no row for {name}.json"
     command = data["parameters"].get("command") if isinstance(data.get("parameters"),
                                                               dict) else None
-    script = command.split()[1] if command else f"benchmarks/{name}.py"
+    script = (command.split()[1] if command
+              else f"benchmarks/{BENCHMARK_OF_COMPARISON.get(name, name)}.py")
     assert f"python {script}" in row
     if command and "--out" not in command:
         assert f"`{command}`" in row
