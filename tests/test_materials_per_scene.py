@@ -97,12 +97,14 @@ def test_initial_state_of_a_set_fills_each_material_on_its_points():
 
 
 # -- runs ----------------------------------------------------------------------------------------
-def _footing(material, index=None, finite=False):
+def _footing(material, index=None, finite=False, patch=None):
     problem = strip_footing(2, 2, E=1e3, settlement=0.02, steps=3)
     scene = problem.scene
     if index is not None:
         scene.points.material = index(scene.points)
-    effects = [*scene.effects, gimpx.FiniteStrain()] if finite else scene.effects
+    effects = [*scene.effects, gimpx.FiniteStrain()] if finite else list(scene.effects)
+    if patch is not None:
+        effects.append(gimpx.BBar(patch=patch))
     return dataclasses.replace(scene, material=material, effects=effects)
 
 
@@ -127,6 +129,28 @@ def test_two_materials_equal_one_material_split_in_two(finite, make):
     assert np.count_nonzero(a.state["eq_plastic_strain"]) > 5
     assert np.array_equal(np.unique(b.material), [0, 1])
     for name in ("x", "stress", "strain", "F", "be"):
+        scale = np.abs(getattr(a, name)).max()
+        assert np.abs(getattr(a, name) - getattr(b, name)).max() <= 1e-12 * scale, name
+    for key in a.state:
+        scale = max(np.abs(a.state[key]).max(), 1e-300)
+        assert np.abs(a.state[key] - b.state[key]).max() <= 1e-12 * scale, key
+
+
+@pytest.mark.parametrize("patch", ["group", "cell"])
+@pytest.mark.parametrize("make", [lambda: gimpx.MohrCoulomb(1e3, 0.3, 1.0, 20.0, 5.0),
+                                  _von_mises_compiled], ids=["mohr_coulomb", "von_mises"])
+def test_two_materials_with_fbar_equal_one_material_split_in_two(make, patch):
+    """F-bar (finite strain with B-bar) over groups and over cells: each material's Hencky
+    update runs on its own points, the average over all of them, so the split soil gives the
+    one-material run to 1e-12."""
+    one = _footing(make(), finite=True, patch=patch)
+    two = _footing(MaterialSet({"a": make(), "b": make()}), index=lambda p: p.ids % 2,
+                   finite=True, patch=patch)
+    one.run()
+    two.run()
+    a, b = one.points, two.points
+    assert np.count_nonzero(a.state["eq_plastic_strain"]) > 5
+    for name in ("x", "stress", "F", "be"):
         scale = np.abs(getattr(a, name)).max()
         assert np.abs(getattr(a, name) - getattr(b, name)).max() <= 1e-12 * scale, name
     for key in a.state:

@@ -323,7 +323,8 @@ def fbar_update(material, grad_du: Array, gradients_n: Array, F_n: Array, be_n: 
                 order: npt.NDArray[np.int64], starts: npt.NDArray[np.int64],
                 split: str = "3d", average: str = "total",
                 compiled: bool | None = None, projection: ProjectedAverage | None = None,
-                regularisation: Nonlocal | None = None
+                regularisation: Nonlocal | None = None,
+                material_index: npt.ArrayLike | None = None
                 ) -> tuple[FiniteStrainResponse, Array | None, Array]:
     """The F-bar finite-strain update of the points (the module docstring).
 
@@ -353,6 +354,9 @@ def fbar_update(material, grad_du: Array, gradients_n: Array, F_n: Array, be_n: 
             volume change (von Mises): its coupling is then that of dF_bar with the Cauchy
             stress rescaled as sigma is (d kappa / d h has no trace, so the volumetric
             scaling of dF_bar adds nothing to it).
+        material_index: with several materials (a :class:`gimpx.MaterialSet`), each
+            point's material (N,): each material's Hencky update runs on its own points
+            (:func:`gimpx.materials.dispatch.by_material`); the average is over all points.
 
     Returns:
         The response (stress sigma = tau / det(F_bar), the spatial tangent A of dF_bar, the
@@ -411,8 +415,15 @@ def fbar_update(material, grad_du: Array, gradients_n: Array, F_n: Array, be_n: 
                              if projection is None else projection.mean(j))
         denominator = j_bar / det_bar_n
     scale = (j_bar / (det_bar_n * j)) ** (1.0 / m)
-    fs = hencky_update(material, scale[:, None, None] * dF_m - np.eye(m), G_m, F_n, be_n,
-                       volume_n, material_state, m, compiled, regularisation=regularisation)
+    scaled = scale[:, None, None] * dF_m - np.eye(m)
+    if material_index is None:
+        fs = hencky_update(material, scaled, G_m, F_n, be_n, volume_n, material_state, m,
+                           compiled, regularisation=regularisation)
+    else:  # (regularisation takes one material: BBar.check)
+        from gimpx.materials.dispatch import by_material
+
+        fs = by_material(material, material_index, hencky_update, scaled, G_m, F_n, be_n,
+                         volume_n, material_state, dim=m, compiled=compiled)
     # hencky_update divides tau by det(dF_bar F_n) = J_bar det(F_n); F-bar by det(F_bar) =
     # J_bar det(F_bar_n): rescale sigma and the material part of A (A + sigma_il delta_jk)
     ratio = (det_n / det_bar_n)[:, None, None]
@@ -549,7 +560,8 @@ class FBarOperator(StandardOperator):
         fs, mean, q = fbar_update(
             material, grad, step.stencil.gradients, points.F, points.be, points.volume,
             points.state, step.grid.dim, asm.order, asm.group_starts, self.split,
-            self.average, projection=projection, regularisation=regularisation)
+            self.average, projection=projection, regularisation=regularisation,
+            material_index=None if regularisation is not None else points.material)
         key = "mean_gradients" if projection is None else "fbar_coupling"
         return fs, {key: mean, "fbar_q": q}
 
