@@ -22,8 +22,11 @@ unchanged with ``G``, ``A`` and ``v`` of a :class:`FiniteStrainResponse`.
 
 :func:`hencky_update` runs the whole update of a linear elastic or von Mises material as one
 compiled kernel (:func:`gimpx.materials.kernels.hencky_von_mises`) from
-``gimpx.dispatch.SMALL`` points on; any other material, and small problems, take
-:func:`hencky_update_numpy`, the reference (the material's own ``update_elastic``).
+``gimpx.dispatch.SMALL`` points on, the regularised von Mises update of gradient plasticity
+included (its coupling in the current configuration, d kappa / d h and the Cauchy stress's
+d sigma / d kappa_bar); any other material, and small problems, take
+:func:`hencky_update_numpy`, the reference (the material's own ``update_elastic``) that the
+tests compare the kernel with.
 """
 
 from __future__ import annotations
@@ -171,30 +174,53 @@ def hencky_update(
 ) -> FiniteStrainResponse:
     """:func:`hencky_update_numpy`, as one compiled kernel for the materials that have one.
 
-    The compiled kernel serves :class:`gimpx.materials.LinearElastic` and
-    :class:`gimpx.materials.VonMises` (exactly these classes: their ``kernel_parameters()``
-    is not None) when :func:`gimpx.dispatch.use_compiled` chooses it; ``compiled`` (or, when
-    None, the material's own ``compiled`` attribute) forces the choice. Every other material
-    runs :func:`hencky_update_numpy`, and so does a regularised update (``regularisation``
-    given). Arguments, result and errors are those of :func:`hencky_update_numpy`.
+    The compiled kernel (:func:`gimpx.materials.kernels.hencky_von_mises`) serves
+    :class:`gimpx.materials.LinearElastic` and :class:`gimpx.materials.VonMises` (exactly
+    these classes: their ``kernel_parameters()`` is not None) when
+    :func:`gimpx.dispatch.use_compiled` chooses it; ``compiled`` (or, when None, the
+    material's own ``compiled`` attribute) forces the choice. A regularised von Mises update
+    (``regularisation`` given) runs compiled too, with its coupling in the current
+    configuration. Every other material runs :func:`hencky_update_numpy` (a regularised one
+    too, or a linear elastic material given ``regularisation``: its ``update_elastic`` has
+    no such input). Arguments, result and errors are those of :func:`hencky_update_numpy`.
+
+    Args:
+        material: the material of the points.
+        grad_du: increment gradient (N, d, d) w.r.t. the configuration at the step's start.
+        gradients_n: basis gradients at the start of the step (N, nn, d).
+        F_n: committed deformation gradient (N, 3, 3).
+        be_n: committed elastic left Cauchy-Green tensor (N, 3, 3).
+        volume_n: committed volumes (N,).
+        state: the committed material state.
+        dim: 2 (plane strain) or 3.
+        compiled: True / False to force the compiled kernel or the numpy reference; None:
+            the material's ``compiled``, else by size.
+        regularisation: the nonlocal input of a regularised return map, or None.
+
+    Returns:
+        The :class:`FiniteStrainResponse` of :func:`hencky_update_numpy`.
     """
     if compiled is None:
         compiled = getattr(material, "compiled", None)
     params = getattr(material, "kernel_parameters", lambda: None)()
     n = np.shape(grad_du)[0] if np.ndim(grad_du) else 0
-    if regularisation is not None or params is None or not use_compiled(n, compiled):
+    plastic = not getattr(material, "linear", False)
+    if params is None or (regularisation is not None and not plastic) \
+            or not use_compiled(n, compiled):
         return hencky_update_numpy(material, grad_du, gradients_n, F_n, be_n, volume_n,
                                    state, dim, regularisation)
     grad_du, gradients_n = _check_increment(grad_du, gradients_n, dim)
-    plastic = not material.linear
+    chi, shift = 0.0, None
     if plastic:
         material._check_state(state, n)
+        if regularisation is not None:
+            chi, shift = material._nonlocal_input(state, n, regularisation)
         material._check_modulus(3)
         ep_n, a_n, sy0 = state["plastic_strain"], state["eq_plastic_strain"], state["sigma_y0"]
     else:
         ep_n, a_n, sy0 = np.zeros((n, 3, 3)), np.zeros(n), np.zeros(n)
     out = hencky_von_mises(grad_du, gradients_n, F_n, be_n, volume_n, ep_n, a_n, sy0, params,
-                           plastic, dim)
+                           plastic, dim, chi, shift)
     status = out["status"]
     if np.any(status != 0):
         _raise_for(status, grad_du, F_n, be_n, dim)
@@ -206,10 +232,14 @@ def hencky_update(
                      for key, value in state.items()}
     else:
         new_state = {}
+    coupling = None
+    if shift is not None:
+        coupling = Coupling(out["eq_plastic_strain"].copy(), out["dkappa_dstrain"],
+                            out["dkappa_dkbar"], out["dstress_dkbar"])
     return FiniteStrainResponse(
         stress=out["stress"], tangent=out["tangent"], gradients=out["gradients"],
         volume=out["volume"], state=new_state, be=out["be"], F=out["F"], kirchhoff=tau,
-        elastic_strain=out["elastic_strain"])
+        elastic_strain=out["elastic_strain"], coupling=coupling)
 
 
 def _raise_for(status: npt.NDArray[np.int8], grad_du: Array, F_n: Array, be_n: Array,
@@ -299,6 +329,9 @@ def hencky_update_numpy(
     it to the return map in log strain and turns the material's coupling into the current
     configuration: with K = d kappa / d eps^e_tr, d kappa / d h_kl = (K : L)_kq be_tr_ql
     (the chain of the tangent above) and d sigma / d kappa_bar = (d tau / d kappa_bar) / J.
+
+    This is the reference of the compiled kernel :func:`hencky_update` runs for linear
+    elastic and von Mises materials, local and regularised.
     """
     grad_du, gradients_n = _check_increment(grad_du, gradients_n, dim)
     n = grad_du.shape[0]

@@ -3,16 +3,20 @@
 Each kernel is the compiled twin of a numpy reference that stays the definition and that the
 tests compare it with (1e-12 relative to the largest entry):
 
-* :func:`von_mises_small` - :meth:`gimpx.materials.VonMises.update_elastic` (the radial
+* :func:`von_mises_small` - :meth:`gimpx.materials.VonMises.update_elastic_numpy` (the radial
   return in 3D / plane strain, and the uniaxial-stress return in 1D), stress, consistent
-  tangent (N, d, d, d, d), elastic strain and the new state;
+  tangent (N, d, d, d, d), elastic strain and the new state; regularised (gradient
+  plasticity: the yield stress r = max(sigma_y(a) + H_chi (a - kappa_bar), residual_yield))
+  also the :class:`gimpx.materials.base.Coupling`;
 * :func:`linear_elastic_small` - :meth:`gimpx.materials.LinearElastic.update_elastic`;
 * :func:`hencky_von_mises` - :func:`gimpx.kinematics.hencky.hencky_update_numpy` for a linear
-  elastic or von Mises material: trial b^e, its spectral decomposition (cyclic Jacobi
-  rotations, accurate for repeated eigenvalues), the return map in principal logarithmic
-  strains, exp, the Cauchy stress, the exact spatial tangent (with the divided differences of
-  log of :func:`gimpx.kinematics.hencky.log_divided_difference`, Taylor branch included),
-  the current gradients G_n dF^-1 and the current volume, in one pass per point.
+  elastic or von Mises material, the von Mises one local or regularised: trial b^e, its
+  spectral decomposition (cyclic Jacobi rotations, accurate for repeated eigenvalues), the
+  return map in principal logarithmic strains, exp, the Cauchy stress, the exact spatial
+  tangent (with the divided differences of log of
+  :func:`gimpx.kinematics.hencky.log_divided_difference`, Taylor branch included), the
+  current gradients G_n dF^-1, the current volume and, regularised, the coupling in the
+  current configuration, in one pass per point.
 
 The Hencky tangent is assembled in the eigenbasis of b^e_tr, where for an isotropic return
 map (D coaxial with b^e_tr, D = K 1x1 + 2 mu theta I_dev - 2 mu theta_bar n x n) the spatial
@@ -22,9 +26,19 @@ tangent A = (1/J) (D : L) . b^e_tr - sigma_il delta_jk has only 21 nonzero entri
     A^_abab = mu theta f_ab lam_b / J,   A^_abba = mu theta f_ab lam_a / J - sigma_a  (a != b),
 
 with f_ab = (log lam_a - log lam_b) / (lam_a - lam_b); it is then rotated back with the
-eigenvectors. The kernels run over chunks of points in parallel (numba ``prange``) on one
-thread below ``PARALLEL`` points; :func:`gimpx.dispatch.use_compiled` decides whether they run
-at all (small problems and installations without numba take the numpy references).
+eigenvectors. The regularised return (gradient plasticity) replaces H by H_eff + chi_eff in
+theta_bar (H_eff = H, chi_eff = H_chi; H_eff = 0 where sigma_y is at its floor, both 0 where
+the regularised yield stress is), and its coupling is coaxial with b^e_tr too (the diagonal
+pairs of L are 1 / lam_a):
+
+    d kappa / d h = (K : L) . b^e_tr = K = sqrt(6) mu n / k,
+    d sigma / d kappa_bar = -sqrt(6) mu chi_eff n / (k J),    k = 3 mu + H_eff + chi_eff,
+
+with n = V diag(n_a) V^T the unit deviatoric normal of the trial state.
+
+The kernels run over chunks of points in parallel (numba ``prange``) on one thread below
+``PARALLEL`` points; :func:`gimpx.dispatch.use_compiled` decides whether they run at all
+(small problems and installations without numba take the numpy references).
 """
 
 from __future__ import annotations
@@ -33,6 +47,7 @@ import numpy as np
 import numpy.typing as npt
 
 from gimpx.dispatch import PARALLEL, numba, threads_for
+from gimpx.materials.base import Coupling
 
 Array = npt.NDArray[np.float64]
 
@@ -41,6 +56,7 @@ CHUNK = 512
 #: must equal gimpx.kinematics.hencky._CLOSE (checked by the tests)
 CLOSE = 1e-5
 _SQRT_3_2 = float(np.sqrt(1.5))
+_SQRT6 = float(np.sqrt(6.0))
 _MAX_SWEEPS = 50
 
 # status codes of the Hencky kernel (per point)
@@ -54,16 +70,44 @@ if numba is not None:
 
     # -- shared pieces -------------------------------------------------------------------------
     @_jit
-    def _increment(q, a_n, sy0, h, r, stiffness):  # pragma: no cover - compiled
-        """(Delta eps_bar_p, local hardening): VonMises._plastic_increment for one point."""
-        da_lin = (q - (sy0 + h * a_n)) / (stiffness + h)
+    def _increment(q, a_n, sy0, h, r, stiffness, chi, shift):  # pragma: no cover - compiled
+        """VonMises._plastic_increment for one point: Delta eps_bar_p from q - k Da = r(a_n +
+        Da) with k = ``stiffness``, r the yield stress, or, with the micromorphic term (chi >
+        0, shift = chi (a_n - kappa_bar)), the regularised one max(sigma_y(a) + chi (a -
+        kappa_bar), residual) (the floor's root Da = (q - residual) / k where r is floored).
+
+        Returns:
+            (Da, H_eff, chi_eff): the slopes d sigma_y / da (H or 0) and d r / da - H_eff
+            (chi, or 0 on the floor) at the root.
+        """
+        da_lin = (q - (sy0 + h * a_n) - shift) / (stiffness + h + chi)
         if sy0 + h * (a_n + da_lin) >= r:
             da, h_eff = da_lin, h
         else:
-            da, h_eff = (q - r) / stiffness, 0.0
+            da, h_eff = (q - r - shift) / (stiffness + chi), 0.0
+        chi_eff = chi
+        if chi > 0.0:
+            da_floor = (q - r) / stiffness
+            ys = sy0 + h * (a_n + da_floor)
+            if ys < r:
+                ys = r
+            if ys + shift + chi * da_floor < r:
+                da, h_eff, chi_eff = da_floor, 0.0, 0.0
         if da < 0.0:
             da = 0.0
-        return da, h_eff
+        return da, h_eff, chi_eff
+
+    @_jit
+    def _trial_yield(a_n, sy0, h, r, shift):  # pragma: no cover - compiled
+        """The (regularised) yield stress of the trial state, max(max(sy0 + H a_n, r) +
+        shift, r), as VonMises._radial_return evaluates it (shift = 0: sigma_y(a_n))."""
+        ys = sy0 + h * a_n
+        if ys < r:
+            ys = r
+        ys = ys + shift
+        if ys < r:
+            ys = r
+        return ys
 
     @_jit
     def _log_dd(a, b):  # pragma: no cover - compiled
@@ -136,9 +180,12 @@ if numba is not None:
 
     # -- small strain --------------------------------------------------------------------------
     @_pjit
-    def _vm_small(eps_e, a_n, sy0, K, mu, h, r, tol_base, dim, stress, tangent, eps_new,
-                  ep_new, a_new):  # pragma: no cover - compiled
-        """VonMises._radial_return (dim 2 or 3) over the points, in place."""
+    def _vm_small(eps_e, a_n, sy0, shift, K, mu, h, r, chi, tol_base, coupled, dim, stress,
+                  tangent, eps_new, ep_new, a_new, dk_de, dk_dkbar,
+                  ds_dkbar):  # pragma: no cover - compiled
+        """VonMises._radial_return (dim 2 or 3) over the points, in place; with ``coupled``
+        (the regularised return, chi > 0) also the coupling d kappa / d eps (N, d, d),
+        d kappa / d kappa_bar (N,) and d sigma / d kappa_bar (N, d, d)."""
         n = eps_e.shape[0]
         for chunk in _prange((n + CHUNK - 1) // CHUNK):
             for p in range(chunk * CHUNK, min(n, (chunk + 1) * CHUNK)):
@@ -152,17 +199,26 @@ if numba is not None:
                         eps_new[p, i, j] = eps_e[p, i, j]
                 norm = np.sqrt(norm2)
                 q = _SQRT_3_2 * norm
-                ys = sy0[p] + h * a_n[p]
-                if ys < r:
-                    ys = r
+                ys = _trial_yield(a_n[p], sy0[p], h, r, shift[p])
                 f = q - ys
                 tol = tol_base if tol_base > sy0[p] else sy0[p]
                 plastic = f > -1e-10 * tol and norm > 0.0
-                omt, tb = 0.0, 0.0
+                omt, tb, dk, ds, dkk = 0.0, 0.0, 0.0, 0.0, 0.0
                 a_new[p] = a_n[p]
                 if plastic:
-                    da, h_eff = _increment(q, a_n[p], sy0[p], h, r, 3.0 * mu)
+                    da, h_eff, chi_eff = _increment(q, a_n[p], sy0[p], h, r, 3.0 * mu, chi,
+                                                    shift[p])
+                    k = 3.0 * mu + h_eff + chi_eff
+                    # d kappa / d eps = sqrt(6) mu n / k, d sigma / d kappa_bar = -sqrt(6) mu
+                    # chi_eff n / k (n = s_tr / |s_tr|), d kappa / d kappa_bar = chi_eff / k
+                    dk, ds, dkk = _SQRT6 * mu / k, -_SQRT6 * mu * chi_eff / k, chi_eff / k
                     dg = _SQRT_3_2 * da
+                    if coupled:
+                        for i in range(dim):
+                            for j in range(dim):
+                                nij = stress[p, i, j] / norm
+                                dk_de[p, i, j] = dk * nij
+                                ds_dkbar[p, i, j] = ds * nij
                     for i in range(3):
                         for j in range(3):
                             de = dg * stress[p, i, j] / norm
@@ -171,7 +227,14 @@ if numba is not None:
                             ep_new[p, i, j] += de
                     a_new[p] = a_n[p] + da
                     omt = 3.0 * mu * da / q
-                    tb = 3.0 * mu / (3.0 * mu + h_eff) - omt
+                    tb = 3.0 * mu / k - omt
+                elif coupled:
+                    for i in range(dim):
+                        for j in range(dim):
+                            dk_de[p, i, j] = 0.0
+                            ds_dkbar[p, i, j] = 0.0
+                if coupled:
+                    dk_dkbar[p] = dkk
                 for i in range(3):
                     stress[p, i, i] += K * vol
                 th2 = 2.0 * mu * (1.0 - omt)
@@ -190,9 +253,11 @@ if numba is not None:
                                 tangent[p, i, j, k, l] = c
 
     @_pjit
-    def _vm_uniaxial(eps_e, a_n, sy0, E, h, r, tol_base, stress, tangent, eps_new, ep_new,
-                     a_new):  # pragma: no cover - compiled
-        """VonMises._uniaxial over the points."""
+    def _vm_uniaxial(eps_e, a_n, sy0, shift, E, h, r, chi, tol_base, coupled, stress, tangent,
+                     eps_new, ep_new, a_new, dk_de, dk_dkbar,
+                     ds_dkbar):  # pragma: no cover - compiled
+        """VonMises._uniaxial over the points (with ``coupled``, the regularised return's
+        coupling, (N, 1, 1) and (N,))."""
         n = eps_e.shape[0]
         for c in _prange((n + CHUNK - 1) // CHUNK):
             for p in range(c * CHUNK, min(n, (c + 1) * CHUNK)):
@@ -204,15 +269,17 @@ if numba is not None:
                 stress[p, 0, 0] = st
                 tangent[p, 0, 0, 0, 0] = E
                 a_new[p] = a_n[p]
-                ys = sy0[p] + h * a_n[p]
-                if ys < r:
-                    ys = r
+                if coupled:
+                    dk_de[p, 0, 0], dk_dkbar[p], ds_dkbar[p, 0, 0] = 0.0, 0.0, 0.0
+                ys = _trial_yield(a_n[p], sy0[p], h, r, shift[p])
                 tol = tol_base if tol_base > sy0[p] else sy0[p]
                 if abs(st) - ys > -1e-10 * tol:
                     sign = 1.0 if st > 0.0 else (-1.0 if st < 0.0 else 0.0)
-                    da, h_eff = _increment(abs(st), a_n[p], sy0[p], h, r, E)
+                    da, h_eff, chi_eff = _increment(abs(st), a_n[p], sy0[p], h, r, E, chi,
+                                                    shift[p])
+                    slope = h_eff + chi_eff
                     stress[p, 0, 0] = st - E * da * sign
-                    tangent[p, 0, 0, 0, 0] = E * h_eff / (E + h_eff)
+                    tangent[p, 0, 0, 0, 0] = E * slope / (E + slope)
                     dxx, dyy = da * sign, -0.5 * da * sign
                     eps_new[p, 0, 0] -= dxx
                     eps_new[p, 1, 1] -= dyy
@@ -221,6 +288,10 @@ if numba is not None:
                     ep_new[p, 1, 1] += dyy
                     ep_new[p, 2, 2] += dyy
                     a_new[p] = a_n[p] + da
+                    if coupled:
+                        dk_de[p, 0, 0] = E * sign / (E + slope)
+                        dk_dkbar[p] = chi_eff / (E + slope)
+                        ds_dkbar[p, 0, 0] = -E * sign * chi_eff / (E + slope)
 
     @_pjit
     def _le_small(strain, lam, mu, E, dim, stress):  # pragma: no cover - compiled
@@ -241,11 +312,15 @@ if numba is not None:
 
     # -- Hencky finite strain ------------------------------------------------------------------
     @_pjit
-    def _hencky(grad_du, gradients_n, F_n, be_n, volume_n, ep_n, a_n, sy0, K, mu, h, r,
-                tol_base, plastic_law, dim, sigma, A, G, volume, ep_new, a_new, be, F, tau,
-                eps_e, status):  # pragma: no cover - compiled
+    def _hencky(grad_du, gradients_n, F_n, be_n, volume_n, ep_n, a_n, sy0, shift, K, mu, h,
+                r, chi, tol_base, plastic_law, coupled, dim, sigma, A, G, volume, ep_new, a_new,
+                be, F, tau, eps_e, dk_dh, dk_dkbar, ds_dkbar,
+                status):  # pragma: no cover - compiled
         """The whole Hencky update per point (see the module docstring); A is the tangent
-        flattened (N, d^4); scratch arrays per chunk of points."""
+        flattened (N, d^4); scratch arrays per chunk of points. With ``coupled`` (the
+        regularised return: chi > 0, shift = chi (a_n - kappa_bar)) also the coupling in the
+        current configuration: d kappa / d h (N, d, d), d kappa / d kappa_bar (N,) and the
+        Cauchy stress's d sigma / d kappa_bar (N, d, d)."""
         n = grad_du.shape[0]
         nn = gradients_n.shape[1]
         for chunk in _prange((n + CHUNK - 1) // CHUNK):
@@ -319,21 +394,38 @@ if numba is not None:
                     norm2 += tv[a] * tv[a]
                 norm = np.sqrt(norm2)
                 q = _SQRT_3_2 * norm
-                ys = sy0[p] + h * a_n[p]
-                if ys < r:
-                    ys = r
+                ys = _trial_yield(a_n[p], sy0[p], h, r, shift[p])
                 tol = tol_base if tol_base > sy0[p] else sy0[p]
                 plastic = plastic_law and q - ys > -1e-10 * tol and norm > 0.0
                 theta, tb = 1.0, 0.0
+                if coupled:
+                    dk_dkbar[p] = 0.0
+                    for i in range(dim):
+                        for j in range(dim):
+                            dk_dh[p, i, j] = 0.0
+                            ds_dkbar[p, i, j] = 0.0
                 for i in range(3):
                     for j in range(3):
                         ep_new[p, i, j] = ep_n[p, i, j]
                 if plastic:
-                    da, h_eff = _increment(q, a_n[p], sy0[p], h, r, 3.0 * mu)
+                    da, h_eff, chi_eff = _increment(q, a_n[p], sy0[p], h, r, 3.0 * mu, chi,
+                                                    shift[p])
+                    k_reg = 3.0 * mu + h_eff + chi_eff
                     dg = _SQRT_3_2 * da
                     for a in range(3):
                         y[0, a] = dg * tv[a] / norm  # principal plastic increment
                         dd[0, a] = tv[a] / norm  # the unit normal n_a
+                    if coupled:
+                        # d kappa / d h = (K : L) . b_tr = K = sqrt(6) mu n / k (coaxial
+                        # with b_tr), d sigma / d kappa_bar = -sqrt(6) mu chi_eff n / (k J)
+                        _compose(v, dd[0], m)
+                        dk = _SQRT6 * mu / k_reg
+                        ds = -_SQRT6 * mu * chi_eff / k_reg
+                        for i in range(dim):
+                            for j in range(dim):
+                                dk_dh[p, i, j] = dk * m[i, j]
+                                ds_dkbar[p, i, j] = ds * m[i, j] / J
+                        dk_dkbar[p] = chi_eff / k_reg
                     for a in range(3):
                         tv[a] -= 2.0 * mu * y[0, a]
                         ev[a] -= y[0, a]
@@ -344,7 +436,7 @@ if numba is not None:
                     a_new[p] = a_n[p] + da
                     omt = 3.0 * mu * da / q
                     theta = 1.0 - omt
-                    tb = 3.0 * mu / (3.0 * mu + h_eff) - omt
+                    tb = 3.0 * mu / k_reg - omt
                     for a in range(3):
                         x[0, a] = dd[0, a]
                 for a in range(3):
@@ -441,9 +533,22 @@ def linear_elastic_small(strain: Array, lam: float, mu: float, E: float, dim: in
     return stress
 
 
+def _coupling_arrays(n: int, dim: int, coupled: bool) -> tuple[Array, Array, Array]:
+    """The kernels' coupling outputs d kappa / d strain (N, d, d), d kappa / d kappa_bar (N,)
+    and d stress / d kappa_bar (N, d, d); empty (0 points) when not ``coupled``."""
+    m = n if coupled else 0
+    return np.empty((m, dim, dim)), np.empty(m), np.empty((m, dim, dim))
+
+
 def von_mises_small(eps_e: Array, plastic_strain: Array, eq_plastic_strain: Array,
-                    sigma_y0: Array, params: tuple, dim: int) -> tuple[Array, ...]:
-    """The von Mises return of :class:`gimpx.materials.VonMises`, compiled.
+                    sigma_y0: Array, params: tuple, dim: int, modulus: float = 0.0,
+                    shift: Array | None = None) -> tuple:
+    """The von Mises return of :class:`gimpx.materials.VonMises`, compiled, local or
+    regularised.
+
+    Regularised (``shift`` given): the yield stress is r = max(sigma_y(a) + H_chi (a -
+    kappa_bar), residual_yield), the return's slope H + H_chi (0 where r is floored), as
+    :meth:`gimpx.materials.VonMises.update_elastic_numpy` with ``regularisation``.
 
     Args:
         eps_e: trial elastic strain (N, 3, 3).
@@ -452,10 +557,15 @@ def von_mises_small(eps_e: Array, plastic_strain: Array, eq_plastic_strain: Arra
         sigma_y0: per-point initial yield stress (N,).
         params: ``VonMises.kernel_parameters()`` (E, K, mu, H, residual, sigma_y).
         dim: 1 (uniaxial stress), 2 (plane strain) or 3.
+        modulus: the coupling modulus H_chi of the regularised return (0: local).
+        shift: H_chi (a_n - kappa_bar) (N,) of the regularised return; None for the local
+            one (then no coupling is computed).
 
     Returns:
         stress (N, 3, 3), tangent (N, d, d, d, d), elastic strain after the return (N, 3, 3),
-        new plastic strain (N, 3, 3) and new eps_bar_p (N,).
+        new plastic strain (N, 3, 3), new eps_bar_p (N,), and the
+        :class:`gimpx.materials.base.Coupling` with ``shift`` (kappa (N,), d kappa / d eps
+        (N, d, d), d kappa / d kappa_bar (N,), d sigma / d kappa_bar (N, d, d)), else None.
     """
     E, K, mu, h, r, sy = (float(x) for x in params)
     eps_e = _c(eps_e)
@@ -466,20 +576,34 @@ def von_mises_small(eps_e: Array, plastic_strain: Array, eq_plastic_strain: Arra
     ep_new = np.array(plastic_strain, dtype=np.float64, order="C", copy=True)
     a_new = np.empty(n)
     a_n, sy0 = _c(eq_plastic_strain), _c(sigma_y0)
+    coupled = shift is not None
+    dk_de, dk_dkbar, ds_dkbar = _coupling_arrays(n, dim, coupled)
+    shift = np.zeros(n) if shift is None else _c(shift)
+    chi = float(modulus)
     with threads_for(n, PARALLEL):
         if dim == 1:
-            _vm_uniaxial(eps_e, a_n, sy0, E, h, r, sy, stress, tangent, eps_new, ep_new, a_new)
+            _vm_uniaxial(eps_e, a_n, sy0, shift, E, h, r, chi, sy, coupled, stress, tangent,
+                         eps_new, ep_new, a_new, dk_de, dk_dkbar, ds_dkbar)
         else:
-            _vm_small(eps_e, a_n, sy0, K, mu, h, r, sy, int(dim), stress, tangent, eps_new,
-                      ep_new, a_new)
-    return stress, tangent, eps_new, ep_new, a_new
+            _vm_small(eps_e, a_n, sy0, shift, K, mu, h, r, chi, sy, coupled, int(dim), stress,
+                      tangent, eps_new, ep_new, a_new, dk_de, dk_dkbar, ds_dkbar)
+    coupling = Coupling(a_new.copy(), dk_de, dk_dkbar, ds_dkbar) if coupled else None
+    return stress, tangent, eps_new, ep_new, a_new, coupling
 
 
 def hencky_von_mises(grad_du: Array, gradients_n: Array, F_n: Array, be_n: Array,
                      volume_n: Array, plastic_strain: Array, eq_plastic_strain: Array,
-                     sigma_y0: Array, params: tuple, plastic: bool,
-                     dim: int) -> dict[str, Array]:
-    """The Hencky update of a linear elastic or von Mises material, compiled.
+                     sigma_y0: Array, params: tuple, plastic: bool, dim: int,
+                     modulus: float = 0.0, shift: Array | None = None) -> dict[str, Array]:
+    """The Hencky update of a linear elastic or von Mises material, compiled, local or
+    regularised.
+
+    Regularised (``shift`` given, von Mises): the return map of :func:`von_mises_small`'s
+    regularised mode in principal logarithmic strains, and the coupling turned into the
+    current configuration as :func:`gimpx.kinematics.hencky.hencky_update_numpy` does: with
+    the return's K = d kappa / d eps^e_tr = sqrt(6) mu n / (3 mu + H_eff + chi_eff), coaxial
+    with b^e_tr, d kappa / d h = (K : L) . b^e_tr = K (L = d log b / d b), and d sigma /
+    d kappa_bar = -sqrt(6) mu chi_eff n / ((3 mu + H_eff + chi_eff) J).
 
     Args:
         grad_du: increment gradient (N, d, d).
@@ -491,6 +615,9 @@ def hencky_von_mises(grad_du: Array, gradients_n: Array, F_n: Array, be_n: Array
         params: (E, K, mu, H, residual, sigma_y) as ``kernel_parameters()`` gives them.
         plastic: False for linear elasticity (no return map).
         dim: 2 or 3.
+        modulus: the coupling modulus H_chi of the regularised return (0: local).
+        shift: H_chi (a_n - kappa_bar) (N,) of the regularised return; None for the local
+            one (then no coupling is computed).
 
     Returns:
         Arrays ``stress``, ``tangent`` (N, d, d, d, d), ``gradients``, ``volume``,
@@ -498,7 +625,9 @@ def hencky_von_mises(grad_du: Array, gradients_n: Array, F_n: Array, be_n: Array
         ``elastic_strain`` and ``status`` (N,) int8: 0 fine, 1 inverted in the step
         (det dF <= 0), 2 inverted (det F <= 0), 3 b^e_tr not positive definite, 4 the
         Kirchhoff stress or the tangent has NaN or Inf; the other
-        outputs of a point with a nonzero status are undefined.
+        outputs of a point with a nonzero status are undefined. With ``shift`` also the
+        coupling in the current configuration: ``dkappa_dstrain`` d kappa / d h (N, d, d),
+        ``dkappa_dkbar`` (N,) and ``dstress_dkbar`` the Cauchy stress's (N, d, d).
     """
     _, K, mu, h, r, sy = (float(x) for x in params)
     grad_du, gradients_n = _c(grad_du), _c(gradients_n)
@@ -516,10 +645,17 @@ def hencky_von_mises(grad_du: Array, gradients_n: Array, F_n: Array, be_n: Array
         "elastic_strain": np.empty((n, 3, 3)),
         "status": np.empty(n, dtype=np.int8),
     }
+    coupled = shift is not None
+    dk_dh, dk_dkbar, ds_dkbar = _coupling_arrays(n, dim, coupled)
+    shift = np.zeros(n) if shift is None else _c(shift)
     with threads_for(n, PARALLEL):
         _hencky(grad_du, gradients_n, _c(F_n), _c(be_n), _c(volume_n), _c(plastic_strain),
-                _c(eq_plastic_strain), _c(sigma_y0), K, mu, h, r, sy, bool(plastic), int(dim),
-                out["stress"], out["tangent"].reshape(n, dim**4), out["gradients"], out["volume"],
+                _c(eq_plastic_strain), _c(sigma_y0), shift, K, mu, h, r, float(modulus), sy,
+                bool(plastic), coupled, int(dim), out["stress"],
+                out["tangent"].reshape(n, dim**4), out["gradients"], out["volume"],
                 out["plastic_strain"], out["eq_plastic_strain"], out["be"], out["F"],
-                out["kirchhoff"], out["elastic_strain"], out["status"])
+                out["kirchhoff"], out["elastic_strain"], dk_dh, dk_dkbar, ds_dkbar,
+                out["status"])
+    if coupled:
+        out.update(dkappa_dstrain=dk_dh, dkappa_dkbar=dk_dkbar, dstress_dkbar=ds_dkbar)
     return out

@@ -33,13 +33,14 @@ plasticity): the yield stress gains the micromorphic term H_chi (eps_bar_p - kap
 the consistency condition reads q_trial - 3 mu Delta a = sigma_y(a_n + Delta a) + H_chi
 (a_n + Delta a - kappa_bar), a return with the slope H + H_chi, and the response carries the
 derivatives of eps_bar_p and of the stress with respect to kappa_bar and of eps_bar_p with
-respect to the strain (:class:`gimpx.materials.base.Coupling`). It runs in numpy.
+respect to the strain (:class:`gimpx.materials.base.Coupling`).
 
 Compiled twin: from ``gimpx.dispatch.SMALL`` points on the return runs as the compiled kernel
 :func:`gimpx.materials.kernels.von_mises_small` (and, at finite strain, the whole Hencky update
-as :func:`gimpx.materials.kernels.hencky_von_mises`); :meth:`VonMises.update_elastic_numpy` is
-the reference it is tested against. ``compiled`` (True / False, default None: by size) forces
-either path.
+as :func:`gimpx.materials.kernels.hencky_von_mises`), local and regularised (the floor of the
+regularised yield stress and the coupling included); :meth:`VonMises.update_elastic_numpy` is
+the reference it is tested against (and :func:`gimpx.kinematics.hencky.hencky_update_numpy`
+at finite strain). ``compiled`` (True / False, default None: by size) forces either path.
 """
 
 from __future__ import annotations
@@ -275,17 +276,44 @@ class VonMises(Material):
             raise GimpxError(f"VonMises supports dim 1, 2 or 3 (got dim = {dim}).")
         n = elastic_strain.shape[0]
         params = self.kernel_parameters()
-        if regularisation is not None or params is None or not use_compiled(n, self.compiled):
+        if params is None or not use_compiled(n, self.compiled):
             return self.update_elastic_numpy(elastic_strain, state, dim, regularisation)
         self._check_state(state, n)
+        chi, shift = self._nonlocal_input(state, n, regularisation)
         self._check_modulus(dim)
-        stress, tangent, eps_new, ep_new, a_new = von_mises_small(
+        stress, tangent, eps_new, ep_new, a_new, coupling = von_mises_small(
             elastic_strain, state["plastic_strain"], state["eq_plastic_strain"],
-            state["sigma_y0"], params, dim)
+            state["sigma_y0"], params, dim, chi, None if regularisation is None else shift)
         computed = {"plastic_strain": ep_new, "eq_plastic_strain": a_new}
         new_state = {key: computed[key] if key in computed else np.array(value, copy=True)
                      for key, value in state.items()}
-        return MaterialResponse(stress, tangent, state=new_state, elastic_strain=eps_new)
+        return MaterialResponse(stress, tangent, state=new_state, elastic_strain=eps_new,
+                                coupling=coupling)
+
+    @staticmethod
+    def _nonlocal_input(state: dict[str, npt.NDArray], n: int,
+                       regularisation: Nonlocal | None) -> tuple[float, npt.NDArray[np.float64]]:
+        """The coupling modulus and the shift of a regularised return.
+
+        Args:
+            state: the committed state (its ``eq_plastic_strain`` a_n).
+            n: the number of points.
+            regularisation: the regularisation input, or None.
+
+        Returns:
+            (H_chi, H_chi (a_n - kappa_bar) (n,)); (0, zeros) without ``regularisation``.
+
+        Raises:
+            GimpxError: kappa_bar is not of shape (n,) or the modulus is not > 0.
+        """
+        if regularisation is None:
+            return 0.0, np.zeros(n)
+        chi = float(regularisation.modulus)
+        kappa_bar = np.asarray(regularisation.kappa_bar, dtype=float)
+        if kappa_bar.shape != (n,) or not chi > 0.0:
+            raise GimpxError(f"the nonlocal input needs kappa_bar of shape ({n},) and a "
+                             f"modulus > 0 (got {kappa_bar.shape}, {chi}).")
+        return chi, chi * (state["eq_plastic_strain"] - kappa_bar)
 
     def _check_modulus(self, dim: int) -> None:
         """The checks of the numpy return before it runs: a unique return map."""
@@ -318,14 +346,7 @@ class VonMises(Material):
         n = elastic_strain.shape[0]
         self._check_state(state, n)
         new_state = {key: np.array(value, copy=True) for key, value in state.items()}
-        chi, shift = 0.0, np.zeros(n)
-        if regularisation is not None:
-            chi = float(regularisation.modulus)
-            kappa_bar = np.asarray(regularisation.kappa_bar, dtype=float)
-            if kappa_bar.shape != (n,) or not chi > 0.0:
-                raise GimpxError(f"the nonlocal input needs kappa_bar of shape ({n},) and a "
-                                 f"modulus > 0 (got {kappa_bar.shape}, {chi}).")
-            shift = chi * (state["eq_plastic_strain"] - kappa_bar)
+        chi, shift = self._nonlocal_input(state, n, regularisation)
         if dim == 1:
             response = self._uniaxial(elastic_strain, state, new_state, chi, shift)
         else:
