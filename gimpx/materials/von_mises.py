@@ -261,6 +261,9 @@ class VonMises(Material):
 
         Returns the stress (N, 3, 3), the consistent tangent (N, d, d, d, d) (d = dim; 1 for
         uniaxial stress), the new state (fresh arrays) and the elastic strain after the return.
+        From ``gimpx.dispatch.SMALL`` points on (``compiled`` None) it runs as the compiled
+        kernel :func:`gimpx.materials.kernels.von_mises_small`, local or regularised; below,
+        for a subclass, or with ``compiled = False`` as :meth:`update_elastic_numpy`.
 
         Args:
             elastic_strain: the trial elastic strain (N, 3, 3) (logarithmic at finite strain).
