@@ -31,6 +31,12 @@
 #
 # Run: `python demos/layered_footing.py` (writes `results/layered_footing/result.json`,
 # copied to `docs/results/layered_footing.json`, and `docs/images/layered_footing_*.png`).
+#
+# **Deep penetration.** With Hencky finite strain, F-bar averaged over the grid cells and the
+# line search the same scene goes on to half a footing width (docs/materials.md 7):
+# `python demos/layered_footing.py --finite-strain --patch cell --line-search 4
+# --cells-per-B 8 --penetration 0.5 --steps 500 --name layered_footing_deep
+# --out results/layered_footing_deep --store docs/results/layered_footing_deep.json`.
 
 # %%
 """A stiff footing body of particles pushed into two-layer clay (three materials in one
@@ -293,8 +299,8 @@ def main(cases=tuple(CASES), out: str | Path = "results/layered_footing",
               "kinematics": ("Hencky finite strain, F-bar" if finite_strain
                              else "small strain, B-bar") + ", moving points",
               "prandtl": problems.PRANDTL, "cases": summaries}
-    for name, s in summaries.items():
-        print(name, {k: v for k, v in s.items() if k != "curve"}, flush=True)
+    for case, s in summaries.items():
+        print(case, {k: v for k, v in s.items() if k != "curve"}, flush=True)
     curve(runs, out / f"{name}_curve.png", cells_per_B)
     names = [f"{name}_curve.png"]
     if screenshot:

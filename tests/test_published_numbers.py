@@ -422,6 +422,45 @@ def punching_over_prandtl() -> float:
     return c["references"]["punching"] * c["c_upper"] / demo("layered_footing")["prandtl"]
 
 
+def layered_deep(case: str) -> dict:
+    """One case of demos/layered_footing.py's deep run (finite strain, to 0.5 B)."""
+    return demo("layered_footing_deep")["cases"][case]
+
+
+def deep_row(case: str) -> str:
+    """The first four cells of a row of docs/materials.md 7's deep-penetration table."""
+    c = layered_deep(case)
+    p = np.array(c["curve"]["penetration_over_B"])
+    q = np.array(c["curve"]["q_over_cu1"])
+    late = q[p >= 0.25]
+    ratio = "1" if case == "uniform" else f"{c['end_q_over_uniform']:.3f}"
+    return (f"| {c['c_upper']:g} / {c['c_lower']:g} | {c['end_q_over_cu1']:.3f} "
+            f"({c['max_q_over_cu1']:.3f}) | {late.min():.3f}-{late.max():.3f} | {ratio} | "
+            f"{c['newton_iterations_median']:.0f} | {c['time_s']:.0f} s |")
+
+
+def deep_dips(case: str) -> list[tuple[float, float, float]]:
+    """At each grid line the deep run's footing crosses (every h): q 0.01 B before, the
+    lowest q within 0.01 B of the crossing, and the dip in per cent."""
+    run = demo("layered_footing_deep")
+    c = layered_deep(case)
+    p = np.array(c["curve"]["penetration_over_B"])
+    q = np.array(c["curve"]["q_over_cu1"])
+    h = 1.0 / run["cells_per_B"]
+    out = []
+    for k in range(1, int(round(p[-1] / h))):
+        before = q[np.argmin(np.abs(p - (k * h - 0.01)))]
+        low = q[np.abs(p - k * h) < 0.01].min()
+        out.append((float(before), float(low), float(100 * (1 - low / before))))
+    return out
+
+
+def dip_percents(case: str) -> str:
+    """The dips of :func:`deep_dips` as "a %, b % and c %"."""
+    values = [f"{d:.1f} %" for _, _, d in deep_dips(case)]
+    return ", ".join(values[:-1]) + " and " + values[-1]
+
+
 #: demos/compression_band.py's stored runs: w = 0.2 (the default) and w = 0.4
 CBAND_GRIDS = {"compression_band": ["gradient_20", "gradient_24", "gradient_28", "gradient_32",
                                     "gradient_36", "gradient_40", "local_20", "local_24",
@@ -930,6 +969,28 @@ CLAIMS = [
     ("docs/demos.md", lambda: "the strong-over-soft load is "
      f"{layered('strong_over_soft')['end_q_over_uniform']:.3f} times the uniform one against "
      f"the punching-shear estimate's {punching_over_prandtl():.3f}"),
+    # the same, to 0.5 B at finite strain
+    *[("docs/materials.md", lambda case=case: deep_row(case)) for case in LAYER_CASES],
+    ("docs/materials.md", lambda: "q settles on a plateau of "
+     f"{layered_deep('uniform')['end_over_prandtl']:.3f} (2 + pi) c_u at 0.5 B"),
+    ("docs/materials.md", lambda: "it is "
+     f"{layered_deep('soft_over_strong')['end_q_over_uniform']:.3f} times the uniform case's, "
+     "where the strong layer alone would give c_u2 / c_u1 = 2"),
+    ("docs/materials.md", lambda: "the load is "
+     f"{layered_deep('strong_over_soft')['end_q_over_uniform']:.3f} times the uniform case's\n"
+     "  (between"),
+    ("docs/materials.md", lambda: "the uniform case by "
+     f"{deep_dips('uniform')[0][2]:.1f} % at the\n  first crossing "
+     f"({deep_dips('uniform')[0][1]:.3f} against {deep_dips('uniform')[0][0]:.3f}), "
+     f"{deep_dips('uniform')[1][2]:.1f} % at the second and {deep_dips('uniform')[2][2]:.1f} % "
+     "at the third"),
+    ("docs/materials.md", lambda: f"soft\n  over strong by {dip_percents('soft_over_strong')};"
+     f" strong over soft by {dip_percents('strong_over_soft')}"),
+    ("docs/materials.md", lambda: "revision\n"
+     + demo("layered_footing_deep")["provenance"]["revision"][:7] + ", one thread, "
+     f"{demo('layered_footing_deep')['provenance']['wall_time_s']:.0f} s in all"),
+    ("docs/demos.md", lambda: "soft over strong then carries "
+     f"{layered_deep('soft_over_strong')['end_q_over_uniform']:.3f} times the uniform load"),
     # plane-strain compression to 20 % (section 7): w = 0.2 and w = 0.4
     *[("docs/gradient_plasticity.md",
        lambda label=label, cell=cell, stored=stored: cband_row(label, cell, stored))
