@@ -5,8 +5,10 @@ platen, 3 x 3 points per cell) on one grid, loaded to the peak and 8 steps of 1e
 with and without `GradientPlasticity`. Measured per model (process CPU time, one numba
 thread, the best of ``--repeats`` runs): the time of the load steps, the Newton iterations,
 the time per Newton iteration and per point-iteration, the time per plastic point-iteration
-(points that flowed in the step), and the solver's time by phase. The ratios gradient / local
-are printed and stored in benchmarks/results/gradient_cost.json.
+(points that flowed in the step), and the solver's time by phase. The two models' runs
+alternate, so that a slow spell of the shared machine falls on both; the ratios gradient /
+local of the best runs, and the CPU ratio of each pair of runs, are printed and stored in
+benchmarks/results/gradient_cost.json.
 
     PYTHONPATH=$PWD NUMBA_NUM_THREADS=1 python benchmarks/gradient_cost.py [--cells 12]
 """
@@ -60,11 +62,19 @@ def main() -> None:
     set_threads(args.threads or 1)
     machine = machine_info()
     cells = 6 if args.quick else args.cells
+    # the two models alternate (local, gradient, local, ...) so that a slow spell of the
+    # shared machine falls on both; the ratios are of the best runs, and each pair's ratio
+    # is kept to show the spread
+    runs: dict[str, list[dict]] = {"local": [], "gradient": []}
+    for gradient in (False, True):  # untimed: numba compiles or loads its kernels here
+        one_run(6, gradient)
+    for _ in range(max(1, args.repeats)):
+        for model, gradient in (("local", False), ("gradient", True)):
+            runs[model].append(one_run(cells, gradient))
     out: dict = {}
-    for model, gradient in (("local", False), ("gradient", True)):
-        runs = [one_run(cells, gradient) for _ in range(max(1, args.repeats))]
-        best = min(runs, key=lambda r: r["cpu_s"])
-        best["cpu_s_all"] = [r["cpu_s"] for r in runs]
+    for model, series in runs.items():
+        best = min(series, key=lambda r: r["cpu_s"])
+        best["cpu_s_all"] = [r["cpu_s"] for r in series]
         out[model] = best
         print(f"{model}: {best['cpu_s']:.1f} s CPU, {best['iterations']} iterations, "
               f"{best['cpu_per_point_iteration_us']:.1f} us per point-iteration")
@@ -77,7 +87,10 @@ def main() -> None:
             g["cpu_per_plastic_point_iteration_us"] / loc["cpu_per_plastic_point_iteration_us"]
             if g["cpu_per_plastic_point_iteration_us"]
             and loc["cpu_per_plastic_point_iteration_us"] else None)}
+    out["cpu_ratio_per_pair"] = [a["cpu_s"] / b["cpu_s"]
+                                 for a, b in zip(runs["gradient"], runs["local"], strict=True)]
     print("gradient / local:", {k: round(v, 3) for k, v in out["ratios"].items() if v})
+    print("CPU ratio of each pair:", [round(v, 2) for v in out["cpu_ratio_per_pair"]])
     save(args.out, "gradient_cost", machine,
          {"cells": cells, "displacements": DISPLACEMENTS, "repeats": args.repeats,
           "threads": args.threads or 1}, out)
