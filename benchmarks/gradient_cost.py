@@ -66,8 +66,8 @@ def main() -> None:
     # shared machine falls on both; the ratios are of the best runs, and each pair's ratio
     # is kept to show the spread
     runs: dict[str, list[dict]] = {"local": [], "gradient": []}
-    for gradient in (False, True):  # untimed: numba compiles or loads its kernels here
-        one_run(6, gradient)
+    for gradient in (False, True):  # untimed, on the same grid: numba compiles or loads
+        one_run(cells, gradient)     # every kernel the timed runs call
     for _ in range(max(1, args.repeats)):
         for model, gradient in (("local", False), ("gradient", True)):
             runs[model].append(one_run(cells, gradient))
