@@ -1176,9 +1176,22 @@ CLAIMS = [
          load("benchmarks/results/gradient_cost.json")["results"]["ratios"][
              "cpu_per_plastic_point_iteration"])),
     ("docs/performance.md", lambda: "the gradient run took {:.2f} s (assembly {:.2f} s, solve "
-     "{:.2f} s wall), the local one {:.2f} s".format(
+     "{:.2f} s wall), the local one {:.2f} s, against {:.2f} s and {:.2f} s at 938ba47".format(
          *[gradient_cost("gradient_cost_c191ce9", "gradient")[i] for i in (0, 3, 5)],
-         gradient_cost("gradient_cost_c191ce9", "local")[0])),
+         gradient_cost("gradient_cost_c191ce9", "local")[0], 5.88, 0.57)),
+    ("docs/performance.md", lambda: "the gradient run took {:.2f} s (material {:.2f} s, assembly "
+     "{:.2f} s, solve {:.2f} s wall), the local one {:.2f} s: {:.1f}x per run".format(
+         *[gradient_cost("gradient_cost_938ba47", "gradient")[i] for i in (0, 4, 3, 5)],
+         gradient_cost("gradient_cost_938ba47", "local")[0],
+         load("benchmarks/results/gradient_cost_938ba47.json")["results"]["ratios"]["cpu"])),
+    ("docs/performance.md", lambda: "The material phase is {:.1f}x cheaper; the run {:.2f}x"
+     .format(gradient_cost("gradient_cost_938ba47", "gradient")[4]
+             / gradient_cost("gradient_cost", "gradient")[4],
+             gradient_cost("gradient_cost_938ba47", "gradient")[0]
+             / gradient_cost("gradient_cost", "gradient")[0])),
+    ("docs/performance.md", lambda: "the CPU ratio of the five pairs of runs {:.1f}-{:.1f}"
+     .format(min(load("benchmarks/results/gradient_cost.json")["results"]["cpu_ratio_per_pair"]),
+             max(load("benchmarks/results/gradient_cost.json")["results"]["cpu_ratio_per_pair"]))),
     ("docs/demos.md", lambda: "The band of the accumulated plastic strain stays at the "
      f"{dp_band('inclination_by_grid', '.1f')} degrees"),
     ("docs/demos.md", lambda: "developed band (the last step's increment) ends inclined at "
@@ -1280,13 +1293,14 @@ def test_stored_demo_result_names_a_committed_revision_and_its_command(path):
 
 
 #: result files of a benchmark run at another revision for comparison, and their benchmark
-BENCHMARK_OF_COMPARISON = {"gradient_cost_c191ce9": "gradient_cost"}
+BENCHMARK_OF_COMPARISON = {"gradient_cost_c191ce9": "gradient_cost",
+                           "gradient_cost_938ba47": "gradient_cost"}
 
 
 @pytest.mark.parametrize("name", ["accuracy_vs_time", "throughput_vs_dolfinx", "scaling",
                                   "physics_cost", "strong_scaling", "elastic_step_vs_dolfinx",
                                   "material_update_dp", "gradient_cost",
-                                  "gradient_cost_c191ce9"])
+                                  "gradient_cost_c191ce9", "gradient_cost_938ba47"])
 def test_benchmark_result_is_listed_with_its_command_and_revision(name):
     """docs/performance.md names each benchmark file with the command that regenerates it (the
     one the file records, if it does; its output folder aside) and the revision the file
