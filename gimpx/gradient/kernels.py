@@ -31,6 +31,7 @@ import numpy as np
 import numpy.typing as npt
 
 from gimpx.dispatch import numba, use_compiled  # numba is None without it
+from gimpx.errors import ConvergenceError
 
 Array = npt.NDArray[np.float64]
 
@@ -178,3 +179,170 @@ def grouped_coupled(gradients, volume, h, grad_h, stress_kbar, kappa_strain, kba
                      contiguous(order, dtype=np.int64), contiguous(starts, dtype=np.int64),
                      k_ul, k_lu, k_ll)
     return k_ul, k_lu, k_ll
+
+
+def push_forward_numpy(increment_gradient: Array, grad_kbar: Array, grad_h: Array
+                       ) -> tuple[Array, Array]:
+    """Gradients in the configuration at the start of the step pushed to the current one,
+    grad = dF^-T grad_n with dF = I + grad_n du (the readable reference of
+    :func:`push_forward`).
+
+    Args:
+        increment_gradient: grad_n du per point (N, d, d).
+        grad_kbar: grad_n kappa_bar (N, d).
+        grad_h: the Hermite gradients grad_n h_b (N, nh, d).
+
+    Returns:
+        grad kappa_bar (N, d) and grad h_b (N, nh, d) in the current configuration (as row
+        vectors: g dF^-1).
+    """
+    d = increment_gradient.shape[-1]
+    inverse = np.linalg.inv(np.eye(d) + increment_gradient)
+    return (grad_kbar[:, None, :] @ inverse)[:, 0], grad_h @ inverse
+
+
+def push_forward(increment_gradient: Array, grad_kbar: Array, grad_h: Array,
+                 compiled: bool | None = None) -> tuple[Array, Array]:
+    """:func:`push_forward_numpy` as one compiled pass over the points (dF^-1 by its
+    cofactors, d = 1, 2, 3); ``compiled`` None: numba when available.
+
+    Raises:
+        ConvergenceError: a point whose dF is singular (det dF = 0: the step inverted it; the
+            load step is cut, as for the material update's inverted points).
+    """
+    n, d = grad_kbar.shape
+    if not use_compiled(n, compiled, small=0):
+        return push_forward_numpy(increment_gradient, grad_kbar, grad_h)
+    grad = np.empty((n, d))
+    grad_hc = np.empty(grad_h.shape)
+    contiguous = np.ascontiguousarray
+    bad = _push_forward(contiguous(increment_gradient), contiguous(grad_kbar),
+                        contiguous(grad_h), grad, grad_hc)
+    if bad >= 0:
+        raise ConvergenceError(f"material point {bad} inverted in the step (det dF = 0); use "
+                               "smaller load steps.")
+    return grad, grad_hc
+
+
+def micro_force_numpy(h: Array, grad_h: Array, grad_kbar: Array, kbar: Array, kappa: Array,
+                      volume: Array, modulus: float, c: float) -> tuple[Array, Array]:
+    """Each point's share of the micro-force residual and of its scale (the readable
+    reference of :func:`micro_force`):
+
+        r_pb = v (c grad h_b . grad kappa_bar + h_b H_chi (kappa_bar - kappa))
+        s_pb = v (H_chi |h_b| (|kappa_bar| + |kappa|) + c |grad h_b| |grad kappa_bar|)
+
+    Args:
+        h: Hermite values (N, nh); grad_h (N, nh, d), grad_kbar (N, d): current gradients.
+        kbar, kappa: kappa_bar and the local variable (N,); volume: v (N,).
+        modulus: H_chi; c: the gradient coefficient.
+
+    Returns:
+        r (N, nh) and s (N, nh).
+    """
+    local = modulus * (kbar - kappa)
+    r = volume[:, None] * (c * np.einsum("pbj,pj->pb", grad_h, grad_kbar) + h * local[:, None])
+    s = volume[:, None] * (modulus * np.abs(h) * (np.abs(kbar) + np.abs(kappa))[:, None]
+                           + c * np.linalg.norm(grad_h, axis=2)
+                           * np.linalg.norm(grad_kbar, axis=1)[:, None])
+    return r, s
+
+
+def micro_force(h: Array, grad_h: Array, grad_kbar: Array, kbar: Array, kappa: Array,
+                volume: Array, modulus: float, c: float, compiled: bool | None = None
+                ) -> tuple[Array, Array]:
+    """:func:`micro_force_numpy` as one compiled pass over the points; ``compiled`` None:
+    numba when available."""
+    n = volume.shape[0]
+    if not use_compiled(n, compiled, small=0):
+        return micro_force_numpy(h, grad_h, grad_kbar, kbar, kappa, volume, modulus, c)
+    r = np.empty(h.shape)
+    s = np.empty(h.shape)
+    contiguous = np.ascontiguousarray
+    _micro_force(contiguous(h), contiguous(grad_h), contiguous(grad_kbar), contiguous(kbar),
+                 contiguous(kappa), contiguous(volume), float(modulus), float(c), r, s)
+    return r, s
+
+
+if numba is not None:
+
+    @numba.njit(cache=True)
+    def _inverse(a, out):  # pragma: no cover - compiled; checked against numpy
+        """out = a^-1 for d = 1, 2, 3 by cofactors; returns det(a)."""
+        d = a.shape[0]
+        if d == 1:
+            det = a[0, 0]
+            if det != 0.0:
+                out[0, 0] = 1.0 / det
+            return det
+        if d == 2:
+            det = a[0, 0] * a[1, 1] - a[0, 1] * a[1, 0]
+            if det != 0.0:
+                out[0, 0] = a[1, 1] / det
+                out[0, 1] = -a[0, 1] / det
+                out[1, 0] = -a[1, 0] / det
+                out[1, 1] = a[0, 0] / det
+            return det
+        c00 = a[1, 1] * a[2, 2] - a[1, 2] * a[2, 1]
+        c01 = a[1, 2] * a[2, 0] - a[1, 0] * a[2, 2]
+        c02 = a[1, 0] * a[2, 1] - a[1, 1] * a[2, 0]
+        det = a[0, 0] * c00 + a[0, 1] * c01 + a[0, 2] * c02
+        if det != 0.0:
+            out[0, 0] = c00 / det
+            out[1, 0] = c01 / det
+            out[2, 0] = c02 / det
+            out[0, 1] = (a[0, 2] * a[2, 1] - a[0, 1] * a[2, 2]) / det
+            out[1, 1] = (a[0, 0] * a[2, 2] - a[0, 2] * a[2, 0]) / det
+            out[2, 1] = (a[0, 1] * a[2, 0] - a[0, 0] * a[2, 1]) / det
+            out[0, 2] = (a[0, 1] * a[1, 2] - a[0, 2] * a[1, 1]) / det
+            out[1, 2] = (a[0, 2] * a[1, 0] - a[0, 0] * a[1, 2]) / det
+            out[2, 2] = (a[0, 0] * a[1, 1] - a[0, 1] * a[1, 0]) / det
+        return det
+
+    @numba.njit(cache=True)
+    def _push_forward(increment_gradient, grad_kbar, grad_h, grad,
+                      grad_hc):  # pragma: no cover - compiled; checked against numpy
+        n, d = grad_kbar.shape
+        nh = grad_h.shape[1]
+        df = np.empty((d, d))
+        inverse = np.empty((d, d))
+        for p in range(n):
+            for i in range(d):
+                for j in range(d):
+                    df[i, j] = increment_gradient[p, i, j] + (1.0 if i == j else 0.0)
+            if _inverse(df, inverse) == 0.0:
+                return p
+            for j in range(d):
+                s = 0.0
+                for i in range(d):
+                    s += grad_kbar[p, i] * inverse[i, j]
+                grad[p, j] = s
+            for b in range(nh):
+                for j in range(d):
+                    s = 0.0
+                    for i in range(d):
+                        s += grad_h[p, b, i] * inverse[i, j]
+                    grad_hc[p, b, j] = s
+        return -1
+
+    @numba.njit(cache=True)
+    def _micro_force(h, grad_h, grad_kbar, kbar, kappa, volume, modulus, c, r,
+                     s):  # pragma: no cover - compiled; checked against numpy
+        n, nh = h.shape
+        d = grad_kbar.shape[1]
+        for p in range(n):
+            v = volume[p]
+            local = modulus * (kbar[p] - kappa[p])
+            magnitude = modulus * (abs(kbar[p]) + abs(kappa[p]))
+            g2 = 0.0
+            for j in range(d):
+                g2 += grad_kbar[p, j] * grad_kbar[p, j]
+            g = np.sqrt(g2)
+            for b in range(nh):
+                dot = 0.0
+                hb2 = 0.0
+                for j in range(d):
+                    dot += grad_h[p, b, j] * grad_kbar[p, j]
+                    hb2 += grad_h[p, b, j] * grad_h[p, b, j]
+                r[p, b] = v * (c * dot + h[p, b] * local)
+                s[p, b] = v * (abs(h[p, b]) * magnitude + c * np.sqrt(hb2) * g)

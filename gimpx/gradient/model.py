@@ -81,6 +81,7 @@ import numpy.typing as npt
 
 from gimpx._dolfinx import MPI
 from gimpx.errors import GimpxError
+from gimpx.gradient.kernels import micro_force, push_forward
 from gimpx.kinematics.fbar import FBAR_J
 from gimpx.materials.base import Nonlocal
 from gimpx.terms.base import FieldSpace, Iterate, LawResponse, Residual, StepData, Tangent, Term
@@ -483,11 +484,7 @@ class GradientPlasticity(Term):
         kbar, grad = self.kappa_bar(step, it, step.points.state)
         grad_h = hermite.gradients
         if self.finite:
-            d = step.grid.dim
-            dF = np.eye(d) + step.stencil.gradient(it.du)
-            inverse = np.linalg.inv(dF)
-            grad = (grad[:, None, :] @ inverse)[:, 0]
-            grad_h = grad_h @ inverse
+            grad, grad_h = push_forward(step.stencil.gradient(it.du), grad, grad_h)
         return kbar, grad, grad_h, it.trial.volume
 
     def residual(self, step: StepData, it: Iterate, r: Residual) -> None:
@@ -505,10 +502,7 @@ class GradientPlasticity(Term):
         kappa = trial.extras["coupling"].kappa
         kbar, grad, grad_h, volume = self._current(step, it)
         chi, c = self.modulus, self.c
-        local = chi * (kbar - kappa)
-        h = hermite.values
-        per_point = volume[:, None] * (c * np.einsum("pbj,pj->pb", grad_h, grad)
-                                       + h * local[:, None])
+        per_point, size = micro_force(hermite.values, grad_h, grad, kbar, kappa, volume, chi, c)
         first = self._first_in_cell(hermite)
         increments = it.fields[FIELD][hermite.dofs[first]]  # (cells, nh)
         per_point[first] += increments @ self._stabilisation().T
@@ -516,9 +510,6 @@ class GradientPlasticity(Term):
         if self._free is None:
             self._free = self._supported(step)
         free = self._free
-        size = volume[:, None] * (chi * np.abs(h) * (np.abs(kbar) + np.abs(kappa))[:, None]
-                                  + c * np.linalg.norm(grad_h, axis=2)
-                                  * np.linalg.norm(grad, axis=1)[:, None])
         scale = asm.assemble_multiplier(size, hermite.dofs)
         r_l[~free] = 0.0
         owned = slice(0, asm.n_l_owned)
