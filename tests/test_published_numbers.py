@@ -1178,17 +1178,24 @@ CLAIMS = [
     ("docs/performance.md", lambda: "the gradient run took {:.2f} s (assembly {:.2f} s, solve "
      "{:.2f} s wall), the local one {:.2f} s, against {:.2f} s and {:.2f} s at 938ba47".format(
          *[gradient_cost("gradient_cost_c191ce9", "gradient")[i] for i in (0, 3, 5)],
-         gradient_cost("gradient_cost_c191ce9", "local")[0], 5.88, 0.57)),
+         gradient_cost("gradient_cost_c191ce9", "local")[0],
+         gradient_cost("gradient_cost_reduction_map", "gradient")[0],
+         gradient_cost("gradient_cost_reduction_map", "local")[0])),
     ("docs/performance.md", lambda: "the gradient run took {:.2f} s (material {:.2f} s, assembly "
      "{:.2f} s, solve {:.2f} s wall), the local one {:.2f} s: {:.1f}x per run".format(
          *[gradient_cost("gradient_cost_938ba47", "gradient")[i] for i in (0, 4, 3, 5)],
          gradient_cost("gradient_cost_938ba47", "local")[0],
          load("benchmarks/results/gradient_cost_938ba47.json")["results"]["ratios"]["cpu"])),
-    ("docs/performance.md", lambda: "The material phase is {:.1f}x cheaper; the run {:.2f}x"
+    ("docs/performance.md", lambda: "The material phase is {:.1f}x cheaper at e5e5da1 ({:.2f} s)"
      .format(gradient_cost("gradient_cost_938ba47", "gradient")[4]
-             / gradient_cost("gradient_cost", "gradient")[4],
-             gradient_cost("gradient_cost_938ba47", "gradient")[0]
-             / gradient_cost("gradient_cost", "gradient")[0])),
+             / gradient_cost("gradient_cost_e5e5da1", "gradient")[4],
+             gradient_cost("gradient_cost_e5e5da1", "gradient")[4])),
+    ("docs/performance.md", lambda: "the gradient run took {:.2f} s (assembly {:.2f} s), the "
+     "local one {:.2f} s: {:.1f}x per run against {:.1f}x".format(
+         *[gradient_cost("gradient_cost_e5e5da1", "gradient")[i] for i in (0, 3)],
+         gradient_cost("gradient_cost_e5e5da1", "local")[0],
+         load("benchmarks/results/gradient_cost_e5e5da1.json")["results"]["ratios"]["cpu"],
+         load("benchmarks/results/gradient_cost.json")["results"]["ratios"]["cpu"])),
     ("docs/performance.md", lambda: "the CPU ratio of the five pairs of runs {:.1f}-{:.1f}"
      .format(min(load("benchmarks/results/gradient_cost.json")["results"]["cpu_ratio_per_pair"]),
              max(load("benchmarks/results/gradient_cost.json")["results"]["cpu_ratio_per_pair"]))),
@@ -1294,13 +1301,16 @@ def test_stored_demo_result_names_a_committed_revision_and_its_command(path):
 
 #: result files of a benchmark run at another revision for comparison, and their benchmark
 BENCHMARK_OF_COMPARISON = {"gradient_cost_c191ce9": "gradient_cost",
-                           "gradient_cost_938ba47": "gradient_cost"}
+                           "gradient_cost_938ba47": "gradient_cost",
+                           "gradient_cost_e5e5da1": "gradient_cost",
+                           "gradient_cost_reduction_map": "gradient_cost"}
 
 
 @pytest.mark.parametrize("name", ["accuracy_vs_time", "throughput_vs_dolfinx", "scaling",
                                   "physics_cost", "strong_scaling", "elastic_step_vs_dolfinx",
                                   "material_update_dp", "gradient_cost",
-                                  "gradient_cost_c191ce9", "gradient_cost_938ba47"])
+                                  "gradient_cost_c191ce9", "gradient_cost_938ba47",
+                                  "gradient_cost_e5e5da1", "gradient_cost_reduction_map"])
 def test_benchmark_result_is_listed_with_its_command_and_revision(name):
     """docs/performance.md names each benchmark file with the command that regenerates it (the
     one the file records, if it does; its output folder aside) and the revision the file
