@@ -11,10 +11,13 @@ user + system time), and inside it the time to import gimpx and the time of the 
 
 - **warm**: numba's cache holds the compiled kernels (a first, untimed run fills it);
 - **cold**: ``NUMBA_CACHE_DIR`` points at an empty folder, so every kernel the run calls is
-  compiled in it, as on the first run after an install.
+  compiled in it, as on the first run after an install without ``gimpx precompile``;
+- **installed**: an empty ``NUMBA_CACHE_DIR`` filled by ``gimpx precompile`` (what ``make
+  install`` runs; its own wall and CPU time are recorded as ``precompile_wall_s`` /
+  ``precompile_cpu_s``), then the run: the first run after ``make install``.
 
-The two kinds alternate (cold, warm, cold, ...) so that a slow spell of the shared machine
-falls on both. Stored in benchmarks/results/process_cost.json.
+The kinds alternate (cold, installed, warm, cold, ...) so that a slow spell of the shared
+machine falls on all. Stored in benchmarks/results/process_cost.json.
 
     PYTHONPATH=$PWD NUMBA_NUM_THREADS=1 python benchmarks/process_cost.py [--repeats 3]
 """
@@ -61,6 +64,35 @@ print(json.dumps({{"import_s": t1 - t0, "run_s": t2 - t1, "error": error,
 """
 
 
+def _child(args: list[str], cache: str | None) -> tuple[subprocess.CompletedProcess, float,
+                                                      float]:
+    """Run ``python ARGS`` with gimpx on the path and, when given, ``NUMBA_CACHE_DIR``.
+
+    Returns:
+        The finished process, its wall time and its CPU (user + system) time in seconds.
+    """
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(ROOT), env.get("PYTHONPATH", "")])
+    if cache is not None:
+        env["NUMBA_CACHE_DIR"] = cache
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    done = subprocess.run([sys.executable, *args], env=env, capture_output=True, text=True,
+                          check=False)
+    wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    if done.returncode != 0:
+        raise SystemExit(f"python {' '.join(args[:3])} failed:\n{done.stderr[-2000:]}")
+    return done, wall, cpu
+
+
+def precompile(cache: str) -> dict:
+    """``gimpx precompile`` into ``cache``: its wall and CPU time."""
+    _, wall, cpu = _child(["-m", "gimpx.cli", "precompile", "--quiet"], cache)
+    return {"precompile_wall_s": wall, "precompile_cpu_s": cpu}
+
+
 def one_process(cells: int, steps: int, cache: str | None) -> dict:
     """Run the column in a fresh process.
 
@@ -73,22 +105,10 @@ def one_process(cells: int, steps: int, cache: str | None) -> dict:
     Returns:
         The child's numbers and its wall and CPU (user + system) time in seconds.
     """
-    env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join([str(ROOT), env.get("PYTHONPATH", "")])
-    if cache is not None:
-        env["NUMBA_CACHE_DIR"] = cache
-    before = resource.getrusage(resource.RUSAGE_CHILDREN)
-    t0 = time.perf_counter()
-    done = subprocess.run([sys.executable, "-c", CHILD.format(cells=cells, steps=steps)],
-                          env=env, capture_output=True, text=True, check=False)
-    wall = time.perf_counter() - t0
-    after = resource.getrusage(resource.RUSAGE_CHILDREN)
-    if done.returncode != 0:
-        raise SystemExit(f"the column run failed:\n{done.stderr[-2000:]}")
+    done, wall, cpu = _child(["-c", CHILD.format(cells=cells, steps=steps)], cache)
     numbers = json.loads(done.stdout.strip().splitlines()[-1])
     numbers["wall_s"] = wall
-    numbers["cpu_s"] = ((after.ru_utime - before.ru_utime)
-                        + (after.ru_stime - before.ru_stime))
+    numbers["cpu_s"] = cpu
     return numbers
 
 
@@ -102,10 +122,13 @@ def main() -> None:
     machine = machine_info()
     cells = 64 if args.quick else args.cells
     one_process(cells, args.steps, None)  # untimed: fills numba's cache for the warm runs
-    runs: dict[str, list[dict]] = {"cold": [], "warm": []}
+    runs: dict[str, list[dict]] = {"cold": [], "installed": [], "warm": []}
     for _ in range(max(1, args.repeats)):
         with tempfile.TemporaryDirectory(prefix="gimpx-numba-cache-") as empty:
             runs["cold"].append(one_process(cells, args.steps, empty))
+        with tempfile.TemporaryDirectory(prefix="gimpx-numba-cache-") as empty:
+            install = precompile(empty)
+            runs["installed"].append({**one_process(cells, args.steps, empty), **install})
         runs["warm"].append(one_process(cells, args.steps, None))
     out: dict = {}
     for kind, series in runs.items():
@@ -115,9 +138,13 @@ def main() -> None:
         print(f"{kind}: {best['wall_s']:.2f} s wall, {best['cpu_s']:.2f} s CPU (import "
               f"{best['import_s']:.2f} s, run {best['run_s']:.2f} s), error {best['error']:.4e}, "
               f"{best['iterations']} Newton iterations")
-    out["cold_over_warm"] = {"wall": out["cold"]["wall_s"] / out["warm"]["wall_s"],
-                             "cpu": out["cold"]["cpu_s"] / out["warm"]["cpu_s"]}
-    print("cold / warm:", {k: round(v, 2) for k, v in out["cold_over_warm"].items()})
+    for kind in ("cold", "installed"):
+        ratio = {"wall": out[kind]["wall_s"] / out["warm"]["wall_s"],
+                 "cpu": out[kind]["cpu_s"] / out["warm"]["cpu_s"]}
+        out[f"{kind}_over_warm"] = ratio
+        print(f"{kind} / warm:", {k: round(v, 2) for k, v in ratio.items()})
+    print(f"gimpx precompile: {out['installed']['precompile_wall_s']:.1f} s wall, "
+          f"{out['installed']['precompile_cpu_s']:.1f} s CPU")
     save(args.out, "process_cost", machine,
          {"cells": cells, "steps": args.steps, "repeats": args.repeats,
           "threads": args.threads or 1, "scheme": "cpgimp", "points_per_cell": 2,

@@ -425,6 +425,28 @@ def cmd_scenes(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_precompile(args: argparse.Namespace) -> int:
+    """``gimpx precompile``: compile every kernel into numba's cache (:mod:`gimpx.precompile`),
+    one line per warm-up scene."""
+    from gimpx.precompile import precompile
+
+    quiet = getattr(args, "quiet", False)
+    if not quiet:
+        print("gimpx: compiling the kernels into numba's cache (once per install; "
+              "about a minute)", flush=True)
+    t0 = time.perf_counter()
+
+    def report(warmup) -> None:
+        if not quiet:
+            note = f" (stopped early: {warmup.failed})" if warmup.failed else ""
+            print(f"  {warmup.seconds:6.1f} s  {warmup.name}{note}", flush=True)
+
+    precompile(report)
+    if not quiet:
+        print(f"gimpx: kernels compiled in {time.perf_counter() - t0:.0f} s", flush=True)
+    return EXIT_OK
+
+
 # -- gimpx demo -----------------------------------------------------------------------------------
 def demos_directory() -> Path:
     """The demos: ``$GIMPX_DEMOS`` if set, else the installed ``gimpx.demos`` package (a
@@ -631,6 +653,12 @@ def build_parser() -> argparse.ArgumentParser:
     scenes = sub.add_parser("scenes", help="list the shipped scenes (run one: gimpx run NAME)",
                             description="List the scenes that ship with gimpx.")
     scenes.set_defaults(func=cmd_scenes)
+
+    warm = sub.add_parser("precompile", help="compile the kernels ahead of the first run",
+                          description="Compile gimpx's kernels into numba's cache by running "
+                          "small scenes (make install does it once), so that the first run "
+                          "does not pay for the compilation.", parents=[quiet])
+    warm.set_defaults(func=cmd_precompile)
 
     demo = sub.add_parser("demo", help="list the demos, or run one",
                           description="List the demos, or run demo NAME.", parents=[quiet])

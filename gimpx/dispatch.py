@@ -17,23 +17,41 @@ SMALL = 2000  # below this many points numpy beats the compiled kernels' call ov
 PARALLEL = 100_000
 
 
-def use_compiled(n: int, compiled: bool | None, small: int = SMALL) -> bool:
+def use_compiled(n: int, compiled: bool | None, small: int | None = None) -> bool:
     """The dispatch policy of every kernel pair (compiled twin vs numpy reference).
 
     Args:
         n: the size of the problem (points, or groups).
         compiled: True / False to force a path; None to choose.
         small: below this size the numpy reference runs (it beats the compiled kernel's call
-            overhead); 0 for kernels that are faster compiled at any size.
+            overhead); 0 for kernels that are faster compiled at any size; None: ``SMALL``
+            as it is at the call (:func:`compiled_at_every_size` lowers it).
 
     Returns:
         Whether to run the compiled kernel (always False without numba).
     """
     if compiled is None:
-        return numba is not None and n >= small
+        return numba is not None and n >= (SMALL if small is None else small)
     if compiled and numba is None:  # pragma: no cover
         raise ImportError("the compiled kernels need numba (pip install numba)")
     return compiled
+
+
+@contextmanager
+def compiled_at_every_size():
+    """Within the block every kernel pair left to choose (``compiled`` None) takes its compiled
+    twin whatever the size: small scenes then call, and so compile, the kernels a large one
+    calls (:mod:`gimpx.precompile`).
+
+    Yields:
+        None.
+    """
+    global SMALL
+    saved, SMALL = SMALL, 0
+    try:
+        yield
+    finally:
+        SMALL = saved
 
 
 @contextmanager
