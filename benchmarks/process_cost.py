@@ -7,7 +7,9 @@ quarters, rollers, no empty cell above, 40 load steps, Newton's rtol 1e-9; 4096 
 run is a fresh Python process that imports gimpx, builds the scene, runs it and computes the
 column error sum_p |sigma_yy,p + rho0 g (l0 - Y_p)| V0_p / (rho0 g l0 sum V0_p)
 (`gimpx.problems.column_error`). Measured per process: wall time and CPU time (the child's
-user + system time), and inside it the time to import gimpx and the time of the run.
+user + system time), and inside it the time to import gimpx, the time of the run, and the
+time numba spent compiling (``compile_s``, from numba's compile events; by kernel, callees
+included, the eight largest in ``compile_s_by_kernel``).
 
 - **warm**: numba's cache holds the compiled kernels (a first, untimed run fills it);
 - **cold**: ``NUMBA_CACHE_DIR`` points at an empty folder, so every kernel the run calls is
@@ -42,6 +44,26 @@ CHILD = """
 import json, time
 t0 = time.perf_counter()
 import dolfinx_solver  # noqa: F401  (before dolfinx and petsc4py)
+from numba.core import event
+
+compiling = []  # (name, start) of the compilations under way, outermost first
+compile_s = {{}}  # wall time of each kernel's compilation, its callees' included
+outermost = [0.0]  # the outermost compilations' total
+
+
+class Compilations(event.Listener):
+    def on_start(self, ev):
+        compiling.append(time.perf_counter())
+
+    def on_end(self, ev):
+        seconds = time.perf_counter() - compiling.pop()
+        name = ev.data["dispatcher"].py_func.__qualname__
+        compile_s[name] = compile_s.get(name, 0.0) + seconds
+        if not compiling:
+            outermost[0] += seconds
+
+
+event.register("numba:compile", Compilations())
 import gimpx
 from gimpx import problems
 from gimpx.kinematics import FiniteStrain
@@ -60,7 +82,9 @@ points = int(solver.points.count)
 solver.close()
 t2 = time.perf_counter()
 print(json.dumps({{"import_s": t1 - t0, "run_s": t2 - t1, "error": error,
-                  "iterations": iterations, "points": points}}))
+                  "iterations": iterations, "points": points, "compile_s": outermost[0],
+                  "compile_s_by_kernel": dict(sorted(compile_s.items(),
+                                                     key=lambda kv: -kv[1])[:8])}}))
 """
 
 
@@ -136,7 +160,8 @@ def main() -> None:
         out[kind] = {**best, "wall_s_all": [r["wall_s"] for r in series],
                      "cpu_s_all": [r["cpu_s"] for r in series]}
         print(f"{kind}: {best['wall_s']:.2f} s wall, {best['cpu_s']:.2f} s CPU (import "
-              f"{best['import_s']:.2f} s, run {best['run_s']:.2f} s), error {best['error']:.4e}, "
+              f"{best['import_s']:.2f} s, run {best['run_s']:.2f} s, compiling "
+              f"{best['compile_s']:.2f} s), error {best['error']:.4e}, "
               f"{best['iterations']} Newton iterations")
     for kind in ("cold", "installed"):
         ratio = {"wall": out[kind]["wall_s"] / out["warm"]["wall_s"],
