@@ -86,6 +86,8 @@ COMPARE_AT = 4.0e-3
 #: top displacements: one elastic step, steps of 2e-4 over the peak, then of 5e-4
 DISPLACEMENTS = tuple(float(u) for u in np.round(np.concatenate(
     [[1.0e-3], 1.0e-3 + 2e-4 * np.arange(1, 6), 2.0e-3 + 5e-4 * np.arange(1, 17)]), 10))
+#: ``--mpm``: columns of empty cells beyond the free side x = 1
+MPM_EMPTY_CELLS = 2
 KUHN_TUCKER = ("max_yield_elastic", "min_increment", "max_consistency", "balance",
                "plastic_points", "floored_points")
 
@@ -139,19 +141,38 @@ def from_horizontal(angle: float) -> float:
 # ## One grid
 
 # %%
-def run(cells: int, psi: float, bbar: bool = False, aspect: float = 1.0) -> dict:
+def displacements(end: float | None = None) -> tuple[float, ...]:
+    """The top displacements: ``DISPLACEMENTS``, continued beyond their last 1e-2 in steps
+    of 1e-3 up to ``end``."""
+    if end is None or end <= DISPLACEMENTS[-1]:
+        return DISPLACEMENTS
+    more = DISPLACEMENTS[-1] + 1e-3 * np.arange(1, int(round((end - DISPLACEMENTS[-1]) / 1e-3))
+                                                + 1)
+    return DISPLACEMENTS + tuple(float(u) for u in np.round(more, 10))
+
+
+def run(cells: int, psi: float, bbar: bool = False, aspect: float = 1.0, mpm: bool = False,
+        end: float | None = None) -> dict:
     """Run one grid to the last displacement (a failed step ends the run, what converged is
     kept) and measure the band; ``bbar``: with B-bar over the stencil groups; ``aspect``:
-    the cells' h_y / h_x (the rows are round(2 cells / aspect))."""
+    the cells' h_y / h_x (the rows are round(2 cells / aspect)); ``mpm``: moving points,
+    Hencky finite strain, ``MPM_EMPTY_CELLS`` columns of empty cells beyond the free side and
+    the top platen on the top row of particles (it follows them), with the line search;
+    ``end``: the last top displacement (:func:`displacements`)."""
     rows = int(round(2 * cells / aspect))
+    schedule = displacements(end)
     problem = shear_band_block(cells, gradient=True, width=BAND_WIDTH,
-                               displacements=DISPLACEMENTS, imperfection=IMPERFECTION,
-                               material=material(psi), rows=rows)
+                               displacements=schedule, imperfection=IMPERFECTION,
+                               material=material(psi), rows=rows,
+                               empty_cells=MPM_EMPTY_CELLS if mpm else 0, move_points=mpm,
+                               finite_strain=mpm, following_platen=mpm)
     if bbar:
         problem.scene.effects.append(gimpx.BBar())
+    if mpm:
+        problem.scene.solver.line_search = 8
     scene = problem.scene.validate()
     solver = Solver(scene)
-    total = float(max(DISPLACEMENTS))
+    total = float(max(schedule))
     series: dict[str, list] = {k: [] for k in ("u", "force", "iterations", "a_max",
                                                "inclination", "width", "active_inclination",
                                                "active_width")}
@@ -216,7 +237,7 @@ def run(cells: int, psi: float, bbar: bool = False, aspect: float = 1.0) -> dict
           f"{out['band']['inclination']:.1f} deg, width {band['width']:.3f}, active at "
           f"{out['active_band']['inclination']:.1f} deg, width {active['width']:.3f}; a in "
           f"[{out['a_min']:.2e}, {out['a_max']:.2e}]; Kuhn-Tucker {worst}", flush=True)
-    return {**out, "_x0": points.x0.copy(), "_a": a, "_da": increment}
+    return {**out, "_x0": points.x0.copy(), "_x": points.x.copy(), "_a": a, "_da": increment}
 
 
 # %% [markdown]
@@ -235,22 +256,25 @@ def localisation(psi: float = PSI) -> dict:
 
 
 def main(out: str | Path = "results/dp_band", grids=GRIDS, psi: float = PSI,
-         images: str | Path | None = None, bbar: bool = False, aspect: float = 1.0) -> dict:
-    """Run ``grids``; write result.json (with its provenance) and dp_band.png."""
+         images: str | Path | None = None, bbar: bool = False, aspect: float = 1.0,
+         mpm: bool = False, end: float | None = None, picture: str = "dp_band.png") -> dict:
+    """Run ``grids`` (options as :func:`run`); write result.json (with its provenance) and
+    the picture ``picture``."""
     out = prepare(out)
     started = provenance()
     term = GradientPlasticity.from_band_width(BAND_WIDTH, HARDENING)
-    runs = {cells: run(cells, psi, bbar, aspect) for cells in grids}
+    runs = {cells: run(cells, psi, bbar, aspect, mpm, end) for cells in grids}
     eta, xi, eta_bar = material(psi).constants
     result = {
         "demo": "dp_band",
         "material": {"E": E, "nu": NU, "phi": PHI, "psi": psi, "match": "plane_strain",
                      "cohesion": COHESION, "hardening": HARDENING,
                      "residual_cohesion": RESIDUAL, "eta": eta, "xi": xi, "eta_bar": eta_bar},
-        "bbar": bool(bbar), "aspect": float(aspect), "band_width": BAND_WIDTH, "c": term.c,
+        "bbar": bool(bbar), "aspect": float(aspect), "mpm": bool(mpm),
+        "empty_cells": MPM_EMPTY_CELLS if mpm else 0, "band_width": BAND_WIDTH, "c": term.c,
         "modulus": MODULUS_FACTOR * -HARDENING,
         "fwhm_1d": fwhm_1d(), "imperfection": IMPERFECTION,
-        "displacements": list(DISPLACEMENTS),
+        "displacements": list(displacements(end)),
         "angles_reference_deg": {"roscoe": 45.0 + psi / 2.0,
                                  "arthur": 45.0 + (PHI + psi) / 4.0,
                                  "coulomb": 45.0 + PHI / 2.0},
@@ -284,11 +308,11 @@ def main(out: str | Path = "results/dp_band", grids=GRIDS, psi: float = PSI,
     result["active_inclination_at_compare_by_grid"] = [
         None if runs[n]["at_compare"] is None else runs[n]["at_compare"]["active_inclination"]
         for n in grids]
-    _figure(runs, result, out / "dp_band.png", grids)
+    _figure(runs, result, out / picture, grids)
     write_result(out, result, started)
     if images is not None:
         Path(images).mkdir(parents=True, exist_ok=True)
-        shutil.copy(out / "dp_band.png", Path(images))
+        shutil.copy(out / picture, Path(images))
     return result
 
 
@@ -373,10 +397,17 @@ if __name__ == "__main__":
                         help="average the volumetric strain over the stencil groups (B-bar)")
     parser.add_argument("--aspect", type=float, default=1.0,
                         help="the cells' h_y / h_x (default 1: square cells)")
+    parser.add_argument("--mpm", action="store_true",
+                        help="moving points, finite strain, empty cells beyond the free side, "
+                        "the platen on the particles")
+    parser.add_argument("--end", type=float,
+                        help="the last top displacement (default 1e-2; beyond it steps of "
+                        "1e-3)")
     parser.add_argument("--out", default="results/dp_band")
     args = parser.parse_args()
     default = (tuple(args.grids) == GRIDS and args.psi == PSI and not args.bbar
                and args.aspect == 1.0)
+    picture = "dp_band_mpm.png" if args.mpm else "dp_band.png"
     main(out=args.out, grids=tuple(args.grids), psi=args.psi, bbar=args.bbar,
-         aspect=args.aspect,
+         aspect=args.aspect, mpm=args.mpm, end=args.end, picture=picture,
          images=Path(__file__).resolve().parents[1] / "docs" / "images" if default else None)

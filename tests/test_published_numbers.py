@@ -1199,6 +1199,20 @@ CLAIMS = [
     ("docs/performance.md", lambda: "the CPU ratio of the five pairs of runs {:.1f}-{:.1f}"
      .format(min(load("benchmarks/results/gradient_cost.json")["results"]["cpu_ratio_per_pair"]),
              max(load("benchmarks/results/gradient_cost.json")["results"]["cpu_ratio_per_pair"]))),
+    ("docs/performance.md", lambda: process_row("cold", "empty (the first run without "
+                                                "`gimpx precompile`)", ".1f", ".2f", ".1f")),
+    ("docs/performance.md", lambda: process_row("installed", "filled by `gimpx precompile` "
+                                                "(the first run after `make install`)",
+                                                ".2f", ".2f", ".2f")),
+    ("docs/performance.md", lambda: process_row("warm", "warm (a later run)", ".2f", ".2f",
+                                                ".2f")),
+    ("docs/performance.md", lambda: "which compiles all of them in {:.1f} s".format(
+        load("benchmarks/results/process_cost.json")["results"]["installed"][
+            "precompile_wall_s"])),
+    ("docs/performance.md", lambda: "the stiffness kernel `_pair_stiffness` {:.1f} s and the "
+     "Hencky kernel {:.1f} s".format(*[load("benchmarks/results/process_cost.json")[
+         "results"]["cold"]["compile_s_by_kernel"][k] for k in ("_pair_stiffness",
+                                                                 "_hencky")])),
     ("docs/demos.md", lambda: "The band of the accumulated plastic strain stays at the "
      f"{dp_band('inclination_by_grid', '.1f')} degrees"),
     ("docs/demos.md", lambda: "developed band (the last step's increment) ends inclined at "
@@ -1299,6 +1313,17 @@ def test_stored_demo_result_names_a_committed_revision_and_its_command(path):
     assert shown.returncode == 0, shown.stderr
 
 
+def process_row(kind: str, label: str, wall: str, times: str, run: str) -> str:
+    """A row of docs/performance.md's table of benchmarks/results/process_cost.json."""
+    r = load("benchmarks/results/process_cost.json")["results"]
+    k, warm = r[kind], r["warm"]["wall_s"]
+    compiling = f"{k['compile_s']:.1f} s" if k["compile_s"] > 0 else "0"
+    ratio = "1x" if kind == "warm" else f"{k['wall_s'] / warm:.{1 if kind == 'cold' else 2}f}x"
+    return (f"| {label} | {k['wall_s']:{wall}} s | {min(k['wall_s_all']):{wall}}-"
+            f"{max(k['wall_s_all']):{wall}} s | {k['cpu_s']:{wall}} s | {k['import_s']:{times}} s"
+            f" | {k['run_s']:{run}} s | {compiling} | {ratio} |")
+
+
 #: result files of a benchmark run at another revision for comparison, and their benchmark
 BENCHMARK_OF_COMPARISON = {"gradient_cost_c191ce9": "gradient_cost",
                            "gradient_cost_938ba47": "gradient_cost",
@@ -1310,7 +1335,8 @@ BENCHMARK_OF_COMPARISON = {"gradient_cost_c191ce9": "gradient_cost",
                                   "physics_cost", "strong_scaling", "elastic_step_vs_dolfinx",
                                   "material_update_dp", "gradient_cost",
                                   "gradient_cost_c191ce9", "gradient_cost_938ba47",
-                                  "gradient_cost_e5e5da1", "gradient_cost_reduction_map"])
+                                  "gradient_cost_e5e5da1", "gradient_cost_reduction_map",
+                                  "process_cost"])
 def test_benchmark_result_is_listed_with_its_command_and_revision(name):
     """docs/performance.md names each benchmark file with the command that regenerates it (the
     one the file records, if it does; its output folder aside) and the revision the file
