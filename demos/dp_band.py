@@ -43,6 +43,15 @@
 # ``--bbar --out results/dp_band_bbar`` (``docs/results/dp_band_bbar.json``) and
 # ``--grids 20 --aspect A --out results/dp_band_aspect_A`` for A = 1.5 and 0.75
 # (``docs/results/dp_band_aspect_1.5.json``, ``..._0.75.json``).
+#
+# **In the MPM proper** (``--mpm``): the same block with moving points, Hencky finite strain,
+# two columns of empty cells beyond the free side x = 1 into which the material spreads, and
+# the top platen on the top row of particles (:class:`gimpx.ParticleDisplacement`, so that it
+# follows them), with the line search; ``--end U`` continues the loading in steps of 1e-3 to
+# a top displacement U, far past the peak. Stored: ``--mpm --out results/dp_band_mpm``
+# (``docs/results/dp_band_mpm.json``, ``docs/images/dp_band_mpm.png``) and ``--mpm --end 0.05
+# --out results/dp_band_mpm_to_0.05`` (``docs/results/dp_band_mpm_to_0.05.json``,
+# ``docs/images/dp_band_mpm_to_0.05.png``).
 
 # %%
 """Gradient-regularised Drucker-Prager shear band in plane-strain compression: band angle
@@ -407,7 +416,8 @@ if __name__ == "__main__":
     args = parser.parse_args()
     default = (tuple(args.grids) == GRIDS and args.psi == PSI and not args.bbar
                and args.aspect == 1.0)
-    picture = "dp_band_mpm.png" if args.mpm else "dp_band.png"
+    picture = ("dp_band" + ("_mpm" if args.mpm else "")
+               + (f"_to_{args.end:g}" if args.end is not None else "") + ".png")
     main(out=args.out, grids=tuple(args.grids), psi=args.psi, bbar=args.bbar,
          aspect=args.aspect, mpm=args.mpm, end=args.end, picture=picture,
          images=Path(__file__).resolve().parents[1] / "docs" / "images" if default else None)
