@@ -481,3 +481,26 @@ def test_dp_band_developed_band_lies_between_roscoe_and_coulomb():
     kt = r["kuhn_tucker"]
     assert kt["max_yield_elastic"] <= 1e-9 and kt["min_increment"] >= 0.0
     assert kt["max_consistency"] <= 1e-12
+
+
+def test_dp_band_in_the_mpm_proper_forms_at_the_bifurcation_angle():
+    """demos/dp_band.py ``--mpm`` reduced to its coarsest grid (10 x 20 cells): moving points,
+    Hencky finite strain, two columns of empty cells beyond the free side and the platen on
+    the top row of particles. The developed band lies between Roscoe's 50 and Coulomb's 60
+    degrees, within half a degree of the first band of the material's own tangent (53.96;
+    measured 53.8); the band of a at its onset angle (measured 47.6); the platen's points
+    moved with it; Kuhn-Tucker at every step."""
+    from demos import dp_band as demo
+
+    r = demo.run(10, demo.PSI, mpm=True)
+    assert r["failure"] is None
+    active = r["active_band"]["inclination"]
+    assert 50.0 < active < 60.0
+    assert abs(active - demo.localisation()["angle_deg"]) < 0.5, active
+    assert 46.5 < r["band"]["inclination"] < 48.5
+    top = r["_x0"][:, 1] > 2.0 - 1.0 / 60.0  # the platen's row (3 points per cell)
+    moved = r["_x"][top, 1] - r["_x0"][top, 1]
+    assert np.allclose(moved, -max(demo.DISPLACEMENTS), rtol=2e-3), moved.min()
+    kt = r["kuhn_tucker"]
+    assert kt["max_yield_elastic"] <= 1e-9 and kt["min_increment"] >= 0.0
+    assert kt["max_consistency"] <= 1e-12

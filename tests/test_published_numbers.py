@@ -1213,6 +1213,27 @@ CLAIMS = [
      "Hencky kernel {:.1f} s".format(*[load("benchmarks/results/process_cost.json")[
          "results"]["cold"]["compile_s_by_kernel"][k] for k in ("_pair_stiffness",
                                                                  "_hencky")])),
+    ("docs/gradient_plasticity.md", lambda: "**The developed band** ends at "
+     f"{dp_band('active_inclination_by_grid', '.1f', 'dp_band_mpm')} degrees"),
+    ("docs/gradient_plasticity.md", lambda: "The band of a lies at "
+     f"{dp_band('inclination_by_grid', '.1f', 'dp_band_mpm')}: at its onset"),
+    ("docs/gradient_plasticity.md", lambda: "at the end: "
+     f"{dp_band('width_by_grid', '.3f', 'dp_band_mpm')}, falling under refinement"),
+    ("docs/gradient_plasticity.md", lambda: "the three-grid fit q0 = {:.3f} (p = {:.1f})".format(
+        demo("dp_band_mpm")["width_fit"]["end"]["q0"],
+        demo("dp_band_mpm")["width_fit"]["end"]["p"])),
+    ("docs/gradient_plasticity.md", lambda: "the peak force " + ", ".join(
+        f"{g['peak_force']:.3f}" for g in demo("dp_band_mpm")["grids"].values())),
+    ("docs/gradient_plasticity.md", lambda: "(the band of a "
+     f"{dp_band('width_by_grid', '.3f', 'dp_band_mpm_to_0.05')} wide at the end, with "
+     + ", ".join(f"{g['kuhn_tucker']['max_floored_points']:.0f}" for g in
+                 list(demo("dp_band_mpm_to_0.05")["grids"].values())[:2]) + " and "
+     f"{list(demo('dp_band_mpm_to_0.05')['grids'].values())[2]['kuhn_tucker']['max_floored_points']:.0f}"
+     " points at the floor"),
+    ("docs/gradient_plasticity.md", lambda: "The force at the end, " + ", ".join(
+        f"{g['end_force']:.3f}" for g in demo("dp_band_mpm_to_0.05")["grids"].values())),
+    ("docs/demos.md", lambda: "the developed band ends at "
+     f"{dp_band('active_inclination_by_grid', '.1f', 'dp_band_mpm')} degrees"),
     ("docs/demos.md", lambda: "The band of the accumulated plastic strain stays at the "
      f"{dp_band('inclination_by_grid', '.1f')} degrees"),
     ("docs/demos.md", lambda: "developed band (the last step's increment) ends inclined at "
