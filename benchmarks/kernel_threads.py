@@ -3,7 +3,11 @@ onto the node pairs (``pair_stiffness``) and the fused internal force (``force_v
 2D, from 1e3 to 1e6 points (2 points per cell and axis). Best wall time of the repeats per
 thread count, in one process (``numba.set_num_threads``); gimpx runs these kernels on one thread
 below ``gimpx.dispatch.PARALLEL`` points whatever the setting, so at small sizes the two
-columns time the same serial code (the check that two threads never slow small problems)."""
+columns time the same serial code (the check that two threads never slow small problems).
+
+The same run times the STREAM triad a = b + s c (numba, ``prange``) on 1 and 2 threads, in
+cache (3 x 5e5 doubles, 12 MB, within the 32 MB L3) and from memory (3 x 2e7 doubles, 480 MB): what a second
+core can add to a kernel bound by compute, and to one bound by the memory's bandwidth."""
 
 from __future__ import annotations
 
@@ -17,7 +21,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import block_scene, machine_info, parser, save  # noqa: E402
 
 NAME = "kernel_threads"
-FULL = (16, 50, 158, 500)
+FULL = (16, 50, 158, 250, 500)
 QUICK = (16, 50)
 
 
@@ -28,6 +32,40 @@ def best(fn, repeats):
         fn()
         times.append(time.perf_counter() - t0)
     return min(times), times
+
+
+def triad_rows(repeats: int) -> list[dict]:
+    """The STREAM triad a = b + 3 c on 1 and 2 threads: best time and GB/s (24 bytes per
+    entry: two reads and one write)."""
+    import numba
+
+    @numba.njit(parallel=True, cache=False)
+    def triad(a, b, c):  # pragma: no cover - compiled
+        for i in numba.prange(a.size):
+            a[i] = b[i] + 3.0 * c[i]
+
+    rows = []
+    for n, where in ((500_000, "cache"), (20_000_000, "memory")):
+        a, b, c = np.zeros(n), np.ones(n), np.ones(n)
+        row = {"entries": n, "from": where}
+        for threads in (1, 2):
+            numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+            triad(a, b, c)
+            inner = max(1, 20_000_000 // n)  # repeat small arrays to a measurable time
+
+            def run(a=a, b=b, c=c, inner=inner):
+                for _ in range(inner):
+                    triad(a, b, c)
+
+            seconds, _ = best(run, repeats)
+            row[f"seconds_{threads}"] = seconds / inner
+            row[f"gb_per_s_{threads}"] = 24.0 * n / (seconds / inner) / 1e9
+        row["speedup"] = row["seconds_1"] / row["seconds_2"]
+        rows.append(row)
+        print(f"triad, {n:9d} entries ({where}): {row['gb_per_s_1']:.1f} / "
+              f"{row['gb_per_s_2']:.1f} GB/s on 1 / 2 threads ({row['speedup']:.2f}x)",
+              flush=True)
+    return rows
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -69,11 +107,12 @@ def main(argv: list[str] | None = None) -> dict:
               f"({row['speedup_pair_stiffness']:.2f}x), force_vector "
               f"{row['force_vector_1']:.4f} / {row['force_vector_2']:.4f} s "
               f"({row['speedup_force_vector']:.2f}x)", flush=True)
+    triad = triad_rows(args.repeats)
     save(args.out, NAME, machine,
          {"cells": QUICK if args.quick else FULL, "repeats": args.repeats, "scheme": "ugimp",
           "command": "python benchmarks/kernel_threads.py " + " ".join(argv or sys.argv[1:])},
-         {"rows": rows})
-    return {"rows": rows}
+         {"rows": rows, "triad": triad})
+    return {"rows": rows, "triad": triad}
 
 
 if __name__ == "__main__":
