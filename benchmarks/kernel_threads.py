@@ -1,13 +1,15 @@
 """One against two numba threads on the hot kernels of a Newton iteration: the stiffness values
 onto the node pairs (``pair_stiffness``) and the fused internal force (``force_vector``), uGIMP
 2D, from 1e3 to 1e6 points (2 points per cell and axis). Best wall time of the repeats per
-thread count, in one process (``numba.set_num_threads``); gimpx runs these kernels on one thread
-below ``gimpx.dispatch.PARALLEL`` points whatever the setting, so at small sizes the two
-columns time the same serial code (the check that two threads never slow small problems).
+thread count, the counts alternating call by call in one process (``numba.set_num_threads``);
+gimpx runs these kernels on one thread below ``gimpx.dispatch.PARALLEL`` points whatever the
+setting, so at small sizes the two columns time the same serial code (the check that two
+threads never slow small problems).
 
 The same run times the STREAM triad a = b + s c (numba, ``prange``) on 1 and 2 threads, in
-cache (3 x 5e5 doubles, 12 MB, within the 32 MB L3) and from memory (3 x 2e7 doubles, 480 MB): what a second
-core can add to a kernel bound by compute, and to one bound by the memory's bandwidth."""
+cache (3 x 5e5 doubles, 12 MB, within the 32 MB L3) and from memory (3 x 2e7 doubles,
+480 MB): what a second core can add to a kernel bound by compute, and to one bound by the
+memory's bandwidth."""
 
 from __future__ import annotations
 
@@ -25,13 +27,27 @@ FULL = (16, 50, 158, 250, 500)
 QUICK = (16, 50)
 
 
-def best(fn, repeats):
-    times = []
+def alternated(kernel, repeats: int) -> dict[int, list[float]]:
+    """Wall times of ``kernel()`` on 1 and 2 numba threads, the counts alternating call by
+    call (1, 2, 1, 2, ...) after one untimed call each, so that a slow spell of the shared
+    machine falls on both.
+
+    Returns:
+        {threads: [seconds of each repeat]}.
+    """
+    import numba
+
+    times: dict[int, list[float]] = {1: [], 2: []}
+    for threads in (1, 2):
+        numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+        kernel()
     for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return min(times), times
+        for threads in (1, 2):
+            numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+            t0 = time.perf_counter()
+            kernel()
+            times[threads].append(time.perf_counter() - t0)
+    return times
 
 
 def triad_rows(repeats: int) -> list[dict]:
@@ -48,18 +64,16 @@ def triad_rows(repeats: int) -> list[dict]:
     for n, where in ((500_000, "cache"), (20_000_000, "memory")):
         a, b, c = np.zeros(n), np.ones(n), np.ones(n)
         row = {"entries": n, "from": where}
+        inner = max(1, 20_000_000 // n)  # repeat small arrays to a measurable time
+
+        def run(a=a, b=b, c=c, inner=inner):
+            for _ in range(inner):
+                triad(a, b, c)
+
+        times = alternated(run, repeats)
         for threads in (1, 2):
-            numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
-            triad(a, b, c)
-            inner = max(1, 20_000_000 // n)  # repeat small arrays to a measurable time
-
-            def run(a=a, b=b, c=c, inner=inner):
-                for _ in range(inner):
-                    triad(a, b, c)
-
-            seconds, _ = best(run, repeats)
-            row[f"seconds_{threads}"] = seconds / inner
-            row[f"gb_per_s_{threads}"] = 24.0 * n / (seconds / inner) / 1e9
+            row[f"seconds_{threads}"] = min(times[threads]) / inner
+            row[f"gb_per_s_{threads}"] = 24.0 * n / row[f"seconds_{threads}"] / 1e9
         row["speedup"] = row["seconds_1"] / row["seconds_2"]
         rows.append(row)
         print(f"triad, {n:9d} entries ({where}): {row['gb_per_s_1']:.1f} / "
@@ -69,8 +83,6 @@ def triad_rows(repeats: int) -> list[dict]:
 
 
 def main(argv: list[str] | None = None) -> dict:
-    import numba
-
     import gimpx
     from gimpx.assembly import StencilAssembler
 
@@ -89,15 +101,16 @@ def main(argv: list[str] | None = None) -> dict:
         stress = np.ones((scene.points.count, 3, 3))
         v = scene.points.volume
         row = {"points": scene.points.count}
-        for threads in (1, 2):
-            numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
-            asm.group_stiffness(st.gradients, tangent, v)  # compiled, warm
-            row[f"pair_stiffness_{threads}"], _ = best(
-                lambda a=asm, g=st.gradients, t=tangent, w=v: a.group_stiffness(g, t, w),
-                args.repeats)
-            row[f"force_vector_{threads}"], _ = best(
-                lambda a=asm, g=st.gradients, s=stress, w=v: a.internal_force(g, s, w),
-                args.repeats)
+        kernels = {
+            "pair_stiffness": lambda a=asm, g=st.gradients, t=tangent, w=v:
+                a.group_stiffness(g, t, w),
+            "force_vector": lambda a=asm, g=st.gradients, s=stress, w=v:
+                a.internal_force(g, s, w)}
+        for name, kernel in kernels.items():
+            times = alternated(kernel, args.repeats)
+            for threads in (1, 2):
+                row[f"{name}_{threads}"] = min(times[threads])
+                row[f"{name}_{threads}_all"] = times[threads]
         row["speedup_pair_stiffness"] = row["pair_stiffness_1"] / row["pair_stiffness_2"]
         row["speedup_force_vector"] = row["force_vector_1"] / row["force_vector_2"]
         asm.destroy()
