@@ -1349,7 +1349,9 @@ def process_row(kind: str, label: str, wall: str, times: str, run: str) -> str:
 BENCHMARK_OF_COMPARISON = {"gradient_cost_c191ce9": "gradient_cost",
                            "gradient_cost_938ba47": "gradient_cost",
                            "gradient_cost_e5e5da1": "gradient_cost",
-                           "gradient_cost_reduction_map": "gradient_cost"}
+                           "gradient_cost_reduction_map": "gradient_cost",
+                           "kernel_threads_run2": "kernel_threads",
+                           "kernel_threads_run3": "kernel_threads"}
 
 
 @pytest.mark.parametrize("name", ["accuracy_vs_time", "throughput_vs_dolfinx", "scaling",
@@ -1357,7 +1359,8 @@ BENCHMARK_OF_COMPARISON = {"gradient_cost_c191ce9": "gradient_cost",
                                   "material_update_dp", "gradient_cost",
                                   "gradient_cost_c191ce9", "gradient_cost_938ba47",
                                   "gradient_cost_e5e5da1", "gradient_cost_reduction_map",
-                                  "process_cost"])
+                                  "process_cost", "kernel_threads", "kernel_threads_run2",
+                                  "kernel_threads_run3"])
 def test_benchmark_result_is_listed_with_its_command_and_revision(name):
     """docs/performance.md names each benchmark file with the command that regenerates it (the
     one the file records, if it does; its output folder aside) and the revision the file
