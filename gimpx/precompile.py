@@ -36,7 +36,7 @@ class Warmup:
         name: what it runs.
         seconds: wall time of the run (compilation included, or loading from the cache).
         failed: the reason, when the run stopped early (the kernels it called are compiled
-            all the same).
+            all the same; the other scenes run regardless).
     """
 
     name: str
@@ -153,8 +153,10 @@ def _run(done: list[Warmup], report: Callable[[Warmup], None] | None) -> None:
             solver = Solver(scene)
             for k, factor in enumerate(scene.loading.factors(), start=1):
                 solver.advance(float(factor), k)
-        except (ConvergenceError, GimpxError) as exc:
+        except (ConvergenceError, GimpxError) as exc:  # the kernels it called are compiled
             failed = " ".join(str(exc).split())
+        except Exception as exc:  # noqa: BLE001 - a warm-up scene must not stop the others
+            failed = f"{type(exc).__name__}: " + " ".join(str(exc).split())
         finally:
             if solver is not None:
                 solver.close()

@@ -1206,6 +1206,10 @@ CLAIMS = [
                                                 ".2f", ".2f", ".2f")),
     ("docs/performance.md", lambda: process_row("warm", "warm (a later run)", ".2f", ".2f",
                                                 ".2f")),
+    ("docs/performance.md", lambda: "| 2D uGIMP | 1 000 000 | 502 002 | CG + GAMG | {} | "
+     "{:.2f} s | {:.2f} s | {:.2f} GiB |".format(*default_step(0))),
+    ("docs/performance.md", lambda: "| 3D uGIMP | 97 336 | 41 472 | CG + GAMG | {} | "
+     "{:.2f} s | {:.2f} s | {:.2f} GiB |".format(*default_step(1))),
     ("docs/performance.md", lambda: "which compiles all of them in {:.1f} s".format(
         load("benchmarks/results/process_cost.json")["results"]["installed"][
             "precompile_wall_s"])),
@@ -1334,6 +1338,13 @@ def test_stored_demo_result_names_a_committed_revision_and_its_command(path):
     assert shown.returncode == 0, shown.stderr
 
 
+def default_step(i: int) -> tuple:
+    """CG iterations, step wall and CPU seconds and peak GiB of benchmarks/results/
+    default_step.json's row ``i``."""
+    r = load("benchmarks/results/default_step.json")["results"]["rows"][i]
+    return (r["ksp_iterations"][0], r["step"], r["step_cpu"], r["peak_rss_mib"] / 1024.0)
+
+
 def process_row(kind: str, label: str, wall: str, times: str, run: str) -> str:
     """A row of docs/performance.md's table of benchmarks/results/process_cost.json."""
     r = load("benchmarks/results/process_cost.json")["results"]
@@ -1351,7 +1362,8 @@ BENCHMARK_OF_COMPARISON = {"gradient_cost_c191ce9": "gradient_cost",
                            "gradient_cost_e5e5da1": "gradient_cost",
                            "gradient_cost_reduction_map": "gradient_cost",
                            "kernel_threads_run2": "kernel_threads",
-                           "kernel_threads_run3": "kernel_threads"}
+                           "kernel_threads_run3": "kernel_threads",
+                           "default_step_0436cf7": "default_step"}
 
 
 @pytest.mark.parametrize("name", ["accuracy_vs_time", "throughput_vs_dolfinx", "scaling",
@@ -1360,7 +1372,8 @@ BENCHMARK_OF_COMPARISON = {"gradient_cost_c191ce9": "gradient_cost",
                                   "gradient_cost_c191ce9", "gradient_cost_938ba47",
                                   "gradient_cost_e5e5da1", "gradient_cost_reduction_map",
                                   "process_cost", "kernel_threads", "kernel_threads_run2",
-                                  "kernel_threads_run3"])
+                                  "kernel_threads_run3", "default_step",
+                                  "default_step_0436cf7"])
 def test_benchmark_result_is_listed_with_its_command_and_revision(name):
     """docs/performance.md names each benchmark file with the command that regenerates it (the
     one the file records, if it does; its output folder aside) and the revision the file

@@ -13,5 +13,6 @@ fi
 .venv/bin/python -m pip install --quiet --upgrade pip
 .venv/bin/python -m pip install --quiet -e ".[all]"
 # compile the kernels once into numba's cache, so that the first run does not pay for it
-.venv/bin/python -m gimpx.cli precompile
+.venv/bin/python -m gimpx.cli precompile \
+  || echo "gimpx: precompile did not finish; the kernels will compile on their first use instead"
 touch .venv/.installed
