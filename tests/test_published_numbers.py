@@ -1236,6 +1236,10 @@ CLAIMS = [
      " points at the floor"),
     ("docs/gradient_plasticity.md", lambda: "The force at the end, " + ", ".join(
         f"{g['end_force']:.3f}" for g in demo("dp_band_mpm_to_0.05")["grids"].values())),
+    ("docs/gradient_plasticity.md", lambda: "at u = 0.035, {} of the {} points (10 x 20) and {} "
+     "of the {} (20 x 40) flow in the step".format(*far_step(0.035, "plastic_points"))),
+    ("docs/gradient_plasticity.md", lambda: "fewer points flow ({}, {})".format(
+        far_step(0.040, "plastic_points")[0], far_step(0.041, "plastic_points")[2])),
     ("docs/demos.md", lambda: "the developed band ends at "
      f"{dp_band('active_inclination_by_grid', '.1f', 'dp_band_mpm')} degrees"),
     ("docs/demos.md", lambda: "The band of the accumulated plastic strain stays at the "
@@ -1336,6 +1340,17 @@ def test_stored_demo_result_names_a_committed_revision_and_its_command(path):
     # the demo's code at that revision is a committed file
     shown = _git("show", f"{record['revision']}:{record['command'].split()[1]}")
     assert shown.returncode == 0, shown.stderr
+
+
+def far_step(u: float, key: str) -> tuple:
+    """Per grid (10 x 20, 20 x 40) of docs/results/dp_band_mpm_to_0.05.json: the Kuhn-Tucker
+    report ``key`` of the step at top displacement u, and the grid's points."""
+    out = []
+    for grid in ("10x20", "20x40"):
+        g = demo("dp_band_mpm_to_0.05")["grids"][grid]
+        i = min(range(len(g["u"])), key=lambda k: abs(g["u"][k] - u))
+        out += [f"{g['kuhn_tucker_per_step'][key][i]:.0f}", str(g["points"])]
+    return tuple(out)
 
 
 def default_step(i: int) -> tuple:
