@@ -189,5 +189,95 @@ def _curves(results: dict, path: Path) -> None:
     plt.close(fig)
 
 
+# %% [markdown]
+# ## Points per cell, B-bar and the MPM set-up (``--points-per-cell``)
+#
+# The Prandtl-Reissner runs above use one point per cell and the grid-plane footing. With
+# associated flow the plastic strain dilates (its volumetric part is sin(psi) times the
+# shear), a kinematic constraint like incompressibility; with 2 x 2 points per cell the
+# grid's displacements must meet it at four points per cell. The study runs Drucker-Prager
+# phi = 20 at h = B/8 and B/16 with fixed points and the grid-plane footing (1 point per cell;
+# 2 x 2 points; 2 x 2 with B-bar over the stencil groups and over the cells), and in the MPM
+# set-up: the footing as a penalty on the top row of particles under the half-footing
+# (``gimpx.problems.penetrating_footing``, smooth), empty cells 0.75 B above the surface,
+# moving points with B-bar (uGIMP 1 point per cell; cpGIMP 2 x 2 points, group and cell
+# patch). q is the reaction over the half-width at each step of the same settlement of
+# 0.016 B. ``python demos/footing_frictional.py --points-per-cell`` writes
+# ``results/footing_frictional_ppc/result.json`` (stored as
+# ``docs/results/footing_frictional_ppc.json``).
+
+# %%
+PPC_PHI = 20.0
+#: (label, points per cell, scheme, B-bar patch or None, the MPM set-up)
+PPC_CASES = (("fixed, 1 point per cell", 1, "ugimp", None, False),
+             ("fixed, 2 x 2 points", 2, "ugimp", None, False),
+             ("fixed, 2 x 2 points, B-bar over the groups", 2, "ugimp", "group", False),
+             ("fixed, 2 x 2 points, B-bar over the cells", 2, "ugimp", "cell", False),
+             ("MPM, 1 point per cell, B-bar", 1, "ugimp", "group", True),
+             ("MPM, 2 x 2 points, B-bar over the groups", 2, "cpgimp", "group", True),
+             ("MPM, 2 x 2 points, B-bar over the cells", 2, "cpgimp", "cell", True))
+
+
+def ppc_case(n: int, ppc: int, scheme: str, patch: str | None, mpm: bool) -> Problem:
+    """One case of the points-per-cell study on ``n`` cells per half-width (module text)."""
+    from gimpx.kinematics import BBar
+    from gimpx.problems import penetrating_footing
+
+    settlement, steps = LOADING[PPC_PHI]
+    soil = DruckerPrager(E, NU, COHESION, PPC_PHI, match="plane_strain")
+    if mpm:
+        problem = penetrating_footing(n, ppc, penetration=settlement, steps=steps, rough=False,
+                                      width=WIDTH, depth=DEPTH, E=E, nu=NU, c_u=COHESION,
+                                      scheme=scheme, line_search=4, patch=patch or "group")
+        scene = problem.scene
+        scene.material = soil
+        scene.points.state = soil.initial_state(scene.points.count)
+        return problem
+    problem = strip_footing(n, ppc, width=WIDTH, depth=DEPTH, E=E, nu=NU, c_u=COHESION,
+                            settlement=settlement, steps=steps)
+    effects = list(problem.scene.effects) + ([BBar(patch=patch)] if patch else [])
+    scene = dataclasses.replace(problem.scene, material=soil, move_points=False,
+                                scheme=scheme, effects=effects)
+    scene.points.state = soil.initial_state(scene.points.count)
+    return Problem(scene, problem.parameters)
+
+
+def points_per_cell_study(out: str | Path = "results/footing_frictional_ppc",
+                          grids=(4, 8)) -> dict:
+    """Run :data:`PPC_CASES` on ``grids`` (cells per half-width); write result.json."""
+    from gimpx.problems import run_penetrating_footing
+
+    out = prepare(out)
+    started = provenance()
+    n_c = prandtl_reissner(PPC_PHI)
+    runs: dict = {}
+    for n in grids:
+        for label, ppc, scheme, patch, mpm in PPC_CASES:
+            problem = ppc_case(n, ppc, scheme, patch, mpm)
+            _, rows = (run_penetrating_footing if mpm else run_footing)(problem)
+            q = [float(v) for v in rows["q"]]
+            key = f"{label}, h = B/{2 * n}"
+            runs[key] = {"case": label, "h_over_B": 0.5 / n, "points_per_cell": ppc ** 2,
+                         "scheme": scheme, "bbar_patch": patch, "mpm": mpm, "q": q,
+                         "q_end": q[-1], "error_end": q[-1] / n_c - 1.0,
+                         "q_max": max(q), "failure": rows["failure"],
+                         "time": rows["time"]}
+            print(f"{key:55s} q = {q[-1]:.3f} c at 0.016 B ({100 * (q[-1] / n_c - 1):+.1f} %), "
+                  f"largest {max(q):.3f}" + (f" (stopped: {rows['failure']})"
+                                             if rows["failure"] else ""), flush=True)
+    result = {"demo": "footing_frictional", "study": "points_per_cell", "phi": PPC_PHI,
+              "N_c": n_c, "settlement_over_B": LOADING[PPC_PHI][0], "runs": runs}
+    write_result(out, result, started)
+    return result
+
+
 if __name__ == "__main__":
-    main(images=Path(__file__).resolve().parents[1] / "docs" / "images")
+    import argparse
+
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--points-per-cell", action="store_true",
+                        help="the study of points per cell, B-bar and the MPM set-up instead")
+    if parser.parse_args().points_per_cell:
+        points_per_cell_study()
+    else:
+        main(images=Path(__file__).resolve().parents[1] / "docs" / "images")
