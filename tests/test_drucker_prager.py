@@ -416,3 +416,18 @@ def test_elastic_points_keep_their_strain_exactly(rng):
     np.testing.assert_array_equal(r.elastic_strain[elastic], eps[elastic])
     np.testing.assert_array_equal(r.state["plastic_strain"][elastic], 0.0)
     assert np.all(np.abs(r.state["plastic_strain"][~elastic]).max(axis=(1, 2)) > 1e-8)
+
+
+def test_frictional_footing_in_the_mpm_set_up_with_one_point_per_cell():
+    """demos/footing_frictional.py --points-per-cell reduced to h = B/8, the MPM set-up with
+    one point per cell (the footing as a penalty on the top row of particles, empty cells
+    above, moving points, B-bar): q at 0.016 B within 7.5 % of Prandtl-Reissner's c N_c
+    (measured +7.2 %; +1.2 % on h = B/16, docs/results/footing_frictional_ppc.json)."""
+    from demos import footing_frictional as demo
+    from gimpx.problems import run_penetrating_footing
+
+    problem = demo.ppc_case(4, 1, "ugimp", "group", True)
+    _, rows = run_penetrating_footing(problem)
+    assert rows["failure"] is None
+    error = rows["q"][-1] / demo.prandtl_reissner(demo.PPC_PHI) - 1.0
+    assert 0.0 < error < 0.075, error

@@ -1240,6 +1240,16 @@ CLAIMS = [
      "of the {} (20 x 40) flow in the step".format(*far_step(0.035, "plastic_points"))),
     ("docs/gradient_plasticity.md", lambda: "fewer points flow ({}, {})".format(
         far_step(0.040, "plastic_points")[0], far_step(0.041, "plastic_points")[2])),
+    *[("docs/materials.md", (lambda label=label: ppc_row(label)))
+      for label in ("fixed, 1 point per cell", "fixed, 2 x 2 points",
+                    "fixed, 2 x 2 points, B-bar over the groups",
+                    "fixed, 2 x 2 points, B-bar over the cells", "MPM, 1 point per cell, B-bar",
+                    "MPM, 2 x 2 points, B-bar over the groups",
+                    "MPM, 2 x 2 points, B-bar over the cells")],
+    ("docs/demos.md", lambda: "+{:.1f} % with B-bar on h = B/16, +{:.1f} % in the MPM set-up"
+     .format(*[100 * demo("footing_frictional_ppc")["runs"][f"{k}, h = B/16"]["error_end"]
+               for k in ("fixed, 2 x 2 points, B-bar over the groups",
+                         "MPM, 2 x 2 points, B-bar over the groups")])),
     ("docs/demos.md", lambda: "the developed band ends at "
      f"{dp_band('active_inclination_by_grid', '.1f', 'dp_band_mpm')} degrees"),
     ("docs/demos.md", lambda: "The band of the accumulated plastic strain stays at the "
@@ -1340,6 +1350,14 @@ def test_stored_demo_result_names_a_committed_revision_and_its_command(path):
     # the demo's code at that revision is a committed file
     shown = _git("show", f"{record['revision']}:{record['command'].split()[1]}")
     assert shown.returncode == 0, shown.stderr
+
+
+def ppc_row(label: str) -> str:
+    """A row of docs/materials.md's table of docs/results/footing_frictional_ppc.json."""
+    runs = demo("footing_frictional_ppc")["runs"]
+    cells = [runs[f"{label}, h = B/{h}"] for h in (8, 16)]
+    return f"| {label} | " + " | ".join(
+        f"{r['q_end']:.3f} ({100 * r['error_end']:+.1f} %)" for r in cells) + " |"
 
 
 def far_step(u: float, key: str) -> tuple:
