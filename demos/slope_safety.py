@@ -57,9 +57,10 @@ def bishop_reference() -> tuple[float, tuple[float, float, float]]:
 
 # %%
 def main(out: str | Path = "results/slope_safety", grids=(10, 20, 40), tolerance=0.005,
-         images: str | Path | None = None) -> dict:
-    """Run the study on each grid (cells per H); write the mechanism picture of the finest,
-    ``slope_safety.json`` (every trial) and ``result.json`` (the key numbers).
+         images: str | Path | None = None, points_per_cell: int = 1) -> dict:
+    """Run the study on each grid (cells per H) with ``points_per_cell`` points per cell and
+    axis; write the mechanism picture of the finest, ``slope_safety.json`` (every trial) and
+    ``result.json`` (the key numbers).
 
     Returns:
         Per grid: F, the bracket, the error against Bishop's F, the trials, the time.
@@ -75,13 +76,14 @@ def main(out: str | Path = "results/slope_safety", grids=(10, 20, 40), tolerance
     print(f"Bishop's simplified method: F = {bishop:.4f} (circle {circle})")
     finest = None
     for n in grids:
-        problem = homogeneous_slope(n)
+        problem = homogeneous_slope(n, points_per_cell)
         t0 = time.perf_counter()
         result = factor_of_safety(problem.scene, lower=1.0, tolerance=tolerance)
         elapsed = time.perf_counter() - t0
         finest = result
         results["runs"][f"n{n}"] = {
-            "cells_per_H": n, "points": problem.scene.points.count,
+            "cells_per_H": n, "points_per_cell": points_per_cell ** 2,
+            "points": problem.scene.points.count,
             "factor_of_safety": result.factor, "failed_at": result.failed_at,
             "vs_bishop": result.factor / bishop - 1.0,
             "vs_griffiths_lane_fe": result.factor / GRIFFITHS_LANE_FE - 1.0,
@@ -115,4 +117,15 @@ def main(out: str | Path = "results/slope_safety", grids=(10, 20, 40), tolerance
 
 
 if __name__ == "__main__":
-    main(images=Path(__file__).resolve().parents[1] / "docs" / "images")
+    import argparse
+
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--points-per-cell", type=int, default=1,
+                        help="points per cell and axis (default 1)")
+    parser.add_argument("--grids", type=int, nargs="+", default=[10, 20, 40],
+                        help="cells over the height H (default 10 20 40)")
+    parser.add_argument("--out", default="results/slope_safety")
+    args = parser.parse_args()
+    default = args.points_per_cell == 1 and args.grids == [10, 20, 40]
+    main(out=args.out, grids=tuple(args.grids), points_per_cell=args.points_per_cell,
+         images=Path(__file__).resolve().parents[1] / "docs" / "images" if default else None)
