@@ -57,10 +57,12 @@ def bishop_reference() -> tuple[float, tuple[float, float, float]]:
 
 # %%
 def main(out: str | Path = "results/slope_safety", grids=(10, 20, 40), tolerance=0.005,
-         images: str | Path | None = None, points_per_cell: int = 1) -> dict:
+         images: str | Path | None = None, points_per_cell: int = 1,
+         dilation: float | None = None) -> dict:
     """Run the study on each grid (cells per H) with ``points_per_cell`` points per cell and
-    axis; write the mechanism picture of the finest, ``slope_safety.json`` (every trial) and
-    ``result.json`` (the key numbers).
+    axis and the dilation angle ``dilation`` (None: associated flow); write the mechanism
+    picture of the finest, ``slope_safety.json`` (every trial) and ``result.json`` (the key
+    numbers).
 
     Returns:
         Per grid: F, the bracket, the error against Bishop's F, the trials, the time.
@@ -76,13 +78,13 @@ def main(out: str | Path = "results/slope_safety", grids=(10, 20, 40), tolerance
     print(f"Bishop's simplified method: F = {bishop:.4f} (circle {circle})")
     finest = None
     for n in grids:
-        problem = homogeneous_slope(n, points_per_cell)
+        problem = homogeneous_slope(n, points_per_cell, dilation=dilation)
         t0 = time.perf_counter()
         result = factor_of_safety(problem.scene, lower=1.0, tolerance=tolerance)
         elapsed = time.perf_counter() - t0
         finest = result
         results["runs"][f"n{n}"] = {
-            "cells_per_H": n, "points_per_cell": points_per_cell ** 2,
+            "cells_per_H": n, "points_per_cell": points_per_cell ** 2, "dilation": dilation,
             "points": problem.scene.points.count,
             "factor_of_safety": result.factor, "failed_at": result.failed_at,
             "vs_bishop": result.factor / bishop - 1.0,
@@ -124,8 +126,12 @@ if __name__ == "__main__":
                         help="points per cell and axis (default 1)")
     parser.add_argument("--grids", type=int, nargs="+", default=[10, 20, 40],
                         help="cells over the height H (default 10 20 40)")
+    parser.add_argument("--dilation", type=float,
+                        help="the dilation angle in degrees (default: the friction angle)")
     parser.add_argument("--out", default="results/slope_safety")
     args = parser.parse_args()
-    default = args.points_per_cell == 1 and args.grids == [10, 20, 40]
+    default = (args.points_per_cell == 1 and args.grids == [10, 20, 40]
+               and args.dilation is None)
     main(out=args.out, grids=tuple(args.grids), points_per_cell=args.points_per_cell,
+         dilation=args.dilation,
          images=Path(__file__).resolve().parents[1] / "docs" / "images" if default else None)
