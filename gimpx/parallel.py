@@ -100,6 +100,14 @@ def global_count(comm, points: MaterialPoints) -> int:
     return int(comm.allreduce(points.count)) if comm.size > 1 else points.count
 
 
+def points_per_cell(grid: BackgroundGrid, points: MaterialPoints) -> float:
+    """The mean number of particles per occupied cell over every rank (collective)."""
+    occupied = np.unique(grid.flat_cell_of(points.x)).size
+    comm = grid.comm
+    n_points, n_cells = comm.allreduce(points.count), comm.allreduce(occupied)
+    return n_points / max(n_cells, 1)
+
+
 def gather_points(comm, points: MaterialPoints, root: int = 0) -> MaterialPoints | None:
     """All particles on ``root`` (sorted by id), None elsewhere; the points themselves in serial."""
     if comm.size == 1:

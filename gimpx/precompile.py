@@ -131,7 +131,7 @@ def precompile(report: Callable[[Warmup], None] | None = None) -> list[Warmup]:
     done: list[Warmup] = []
     logger = logging.getLogger("gimpx")
     level = logger.level
-    logger.setLevel(logging.WARNING)  # (the warm-up scenes' own messages are not the user's)
+    logger.setLevel(logging.ERROR)  # (the warm-up scenes' own messages are not the user's)
     try:
         with compiled_at_every_size():
             _run(done, report)

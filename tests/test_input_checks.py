@@ -10,7 +10,15 @@ import pytest
 import gimpx
 from gimpx.errors import GimpxError
 from gimpx.grid import GRID_BYTES_PER_CELL, check_grid_size, grid_memory_estimate
-from gimpx.materials import LinearElastic, VonMises, locking_warning
+from gimpx.materials import (
+    DruckerPrager,
+    LinearElastic,
+    MaterialSet,
+    MohrCoulomb,
+    VonMises,
+    locking_warning,
+    plastic_locking_warning,
+)
 from gimpx.points import MaterialPoints
 
 
@@ -133,3 +141,45 @@ def test_grid_size_against_the_available_memory():
 def test_normal_grid_is_built():
     grid = gimpx.BackgroundGrid.box([0.0, 0.0], [1.0, 1.0], [8.0, 4.0])
     assert grid.cells.tolist() == [8, 4]
+
+
+@pytest.mark.parametrize("material, uses_bbar, ppc, expected", [
+    (VonMises(1e6, 0.3, 1.0), False, 4.0, "no B-bar"),
+    (VonMises(1e6, 0.3, 1.0), True, 4.0, None),  # isochoric flow: B-bar relaxes it
+    (VonMises(1e6, 0.3, 1.0), False, 1.0, None),  # one point per cell
+    (LinearElastic(1e6, 0.3), False, 4.0, None),  # no plastic flow
+    (DruckerPrager(1e4, 0.3, 1.0, 20.0), False, 4.0, "no B-bar"),
+    (DruckerPrager(1e4, 0.3, 1.0, 20.0), True, 4.0, "dilation angle 20"),  # associated
+    (DruckerPrager(1e4, 0.3, 1.0, 20.0, 0.0), True, 4.0, None),  # psi = 0 with B-bar
+    (MohrCoulomb(1e4, 0.3, 1.0, 30.0, 10.0), True, 9.0, "dilation angle 10"),
+    (MaterialSet({"footing": LinearElastic(1e7, 0.2), "soil": VonMises(1e4, 0.3, 1.0)}),
+     False, 4.0, "VonMises"),
+])
+def test_plastic_locking_warning(material, uses_bbar, ppc, expected):
+    """Plastic flow with several points per cell locks: without B-bar (measured: the slope's
+    F +25 % with 2 x 2 points and psi = 0), and with B-bar when it dilates (+5.9 % on the
+    slope with associated flow, docs/materials.md)."""
+    message = plastic_locking_warning(material, uses_bbar, ppc)
+    if expected is None:
+        assert message is None
+    else:
+        assert message is not None and expected in message, message
+
+
+def test_the_solver_warns_once_of_plastic_locking(caplog):
+    """A von Mises block with 2 x 2 points per cell and no B-bar: one warning as its solver
+    starts; none once B-bar is on."""
+    from gimpx.kinematics import BBar
+    from gimpx.problems import compression_block
+    from gimpx.solver import Solver
+
+    scene = compression_block(cells=(4, 4), points_per_cell=2).scene
+    with caplog.at_level(logging.WARNING, logger="gimpx"):
+        Solver(scene).close()
+    assert caplog.text.count("locks once the material flows") == 1, caplog.text
+    caplog.clear()
+    scene = compression_block(cells=(4, 4), points_per_cell=2).scene
+    scene.effects.append(BBar())
+    with caplog.at_level(logging.WARNING, logger="gimpx"):
+        Solver(scene).close()
+    assert "locks" not in caplog.text, caplog.text

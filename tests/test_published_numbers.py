@@ -1250,6 +1250,11 @@ CLAIMS = [
      .format(*[100 * demo("footing_frictional_ppc")["runs"][f"{k}, h = B/16"]["error_end"]
                for k in ("fixed, 2 x 2 points, B-bar over the groups",
                          "MPM, 2 x 2 points, B-bar over the groups")])),
+    *[("docs/materials.md", (lambda label=label, name=name: slope_ppc_row(label, name)))
+      for label, name in (("associated, no B-bar", "slope_safety_ppc2"),
+                          ("psi = 0, no B-bar", "slope_safety_ppc2_psi0"),
+                          ("associated, B-bar over the cells", "slope_safety_ppc2_bbar"),
+                          ("psi = 0, B-bar over the cells", "slope_safety_ppc2_bbar_psi0"))],
     ("docs/demos.md", lambda: "the developed band ends at "
      f"{dp_band('active_inclination_by_grid', '.1f', 'dp_band_mpm')} degrees"),
     ("docs/demos.md", lambda: "The band of the accumulated plastic strain stays at the "
@@ -1350,6 +1355,14 @@ def test_stored_demo_result_names_a_committed_revision_and_its_command(path):
     # the demo's code at that revision is a committed file
     shown = _git("show", f"{record['revision']}:{record['command'].split()[1]}")
     assert shown.returncode == 0, shown.stderr
+
+
+def slope_ppc_row(label: str, name: str) -> str:
+    """The start of a row of docs/materials.md's table of the slope with 2 x 2 points."""
+    runs = demo(name)["runs"]
+    return f"| {label} | " + " | ".join(
+        f"{runs[n]['factor_of_safety']:.3f} ({100 * runs[n]['vs_bishop']:+.1f} %)"
+        for n in ("n10", "n20")) + " |"
 
 
 def ppc_row(label: str) -> str:

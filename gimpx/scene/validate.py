@@ -21,7 +21,7 @@ from gimpx.errors import GimpxError
 from gimpx.kinematics import KINEMATICS, SmallStrain, StandardOperator
 from gimpx.materials import locking_warning
 from gimpx.materials.dispatch import as_material, check_index
-from gimpx.parallel import collectively, distribute
+from gimpx.parallel import collectively, distribute, points_per_cell
 from gimpx.stencil import Stencil, build_stencil, check_points_in_grid
 from gimpx.terms import (
     InternalForce,
@@ -190,12 +190,9 @@ def prepare(scene) -> PreparedScene:
 def _warn_locking(run: PreparedScene) -> None:
     """Log a warning (rank 0) when a near-incompressible material runs with several points
     per cell and no volumetric relaxation (:func:`gimpx.materials.locking_warning`)."""
-    comm = run.grid.comm
-    occupied = np.unique(run.grid.flat_cell_of(run.points.x)).size
-    n_points, n_cells = comm.allreduce(run.points.count), comm.allreduce(occupied)
     relaxed = run.internal.operator.name != "standard"
-    message = locking_warning(run.material, relaxed, n_points / max(n_cells, 1))
-    if message is not None and comm.rank == 0:
+    message = locking_warning(run.material, relaxed, points_per_cell(run.grid, run.points))
+    if message is not None and run.grid.comm.rank == 0:
         LOG.warning(message)
 
 
