@@ -10,7 +10,6 @@ physics.
 
 from __future__ import annotations
 
-import logging
 import time
 from collections import defaultdict
 from contextlib import closing, contextmanager
@@ -22,9 +21,8 @@ import numpy.typing as npt
 from gimpx._dolfinx import MPI, dolfinx
 from gimpx.assembly import StencilAssembler
 from gimpx.errors import ConvergenceError, GimpxError, as_float, as_int
-from gimpx.materials.base import plastic_locking_warning
 from gimpx.materials.dispatch import initial_state
-from gimpx.parallel import migrate, points_per_cell
+from gimpx.parallel import migrate
 from gimpx.points import MaterialPoints
 from gimpx.solver.control import LoadControl
 from gimpx.solver.linear import system_kind
@@ -39,8 +37,6 @@ from gimpx.solver.newton import (
 )
 from gimpx.stencil import build_stencil, check_points_in_grid
 from gimpx.terms.base import Iterate, StepData
-
-LOG = logging.getLogger("gimpx")
 
 #: the start imbalance (:meth:`Solver.start_imbalance`) above which a failed step names it as
 #: the cause; a converged footing step of particles starts 1 to 3 % out of balance
@@ -197,20 +193,8 @@ class Solver:
     it, and it is created again if the solver is used after that.
     """
 
-    @staticmethod
-    def _warn_plastic_locking(run) -> None:
-        """Log a warning (rank 0) when a plastic material will lock
-        (:func:`gimpx.materials.plastic_locking_warning`): once per run, as its solver starts
-        (collective)."""
-        relaxed = run.internal.operator.name != "standard"
-        message = plastic_locking_warning(run.material, relaxed,
-                                          points_per_cell(run.grid, run.points))
-        if message is not None and run.grid.comm.rank == 0:
-            LOG.warning(message)
-
     def __init__(self, scene, writer=None, progress=None) -> None:
         run = scene.validate()  # a prepared scene is its own validation
-        self._warn_plastic_locking(run)
         self.scene = run
         self.grid = run.grid
         run.points = run.points  # the run advances the scene's points (this rank's, in MPI)
@@ -244,6 +228,8 @@ class Solver:
         self.reuse_pattern = True
         #: how many steps reused the last step's pattern
         self.pattern_reuses = 0
+        for term in self.terms:  # (collective: every rank starts its solver)
+            term.begin_run(self)
         self._kept: StencilAssembler | None = None
         self._kept_key = None
         if not self.points.state:

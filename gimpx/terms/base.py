@@ -279,6 +279,15 @@ class Term:
             GimpxError: naming the problem and the fix.
         """
 
+    def begin_run(self, solver) -> None:  # noqa: B027 - optional hook
+        """Called once as a solver starts on the prepared scene (a new or a resumed run),
+        after the validation and its refusals: e.g. for a warning about how the run will
+        behave (:meth:`gimpx.terms.internal.InternalForce.begin_run`). Collective.
+
+        Args:
+            solver: the :class:`gimpx.Solver`.
+        """
+
     def kinematics(self):
         """The kinematics strategy this term selects (None: no choice)."""
         return None

@@ -9,11 +9,15 @@ to the residual and the stiffness sum_p v_p G_p A_p G_p to the tangent.
 
 from __future__ import annotations
 
+import logging
+
 import numpy as np
 
 from gimpx._dolfinx import MPI
 from gimpx.errors import ConvergenceError
+from gimpx.materials.base import plastic_locking_warning
 from gimpx.materials.dispatch import by_material
+from gimpx.parallel import points_per_cell
 from gimpx.terms.base import Iterate, LawResponse, Residual, StepData, Tangent, Term
 
 
@@ -51,6 +55,15 @@ class InternalForce(Term):
         self.kinematics = kinematics
         self.operator = operator
         self.law = law
+
+    def begin_run(self, solver) -> None:
+        """Warn (rank 0) when the material's plastic flow will lock with the run's points per
+        cell (:func:`gimpx.materials.plastic_locking_warning`). Collective."""
+        relaxed = self.operator.name != "standard"
+        per_cell = points_per_cell(solver.grid, solver.points)
+        message = plastic_locking_warning(solver.material, relaxed, per_cell)
+        if message is not None and solver.grid.comm.rank == 0:
+            logging.getLogger("gimpx").warning(message)
 
     def evaluate(self, step: StepData, it: Iterate) -> None:
         trial = self.kinematics.evaluate(self.law, self.operator, step, it)
