@@ -9,6 +9,29 @@ def rng():
     return np.random.default_rng(20261213)
 
 
+def rel(a, b):
+    """max |a - b| relative to the largest entry of b (the kernel tests' measure)."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    assert a.shape == b.shape
+    return np.abs(a - b).max() / max(np.abs(b).max(), 1e-300)
+
+
+def sym(a):
+    """The symmetric part of a stack of matrices (N, k, k)."""
+    return 0.5 * (a + a.transpose(0, 2, 1))
+
+
+def both(material, call):
+    """The numpy and the compiled result of ``call(material)`` (its ``compiled`` flag forced
+    off, then on, then back to the size policy)."""
+    material.compiled = False
+    reference = call(material)
+    material.compiled = True
+    compiled = call(material)
+    material.compiled = None
+    return reference, compiled
+
+
 def column_scene(dim: int, cells: int, **kwargs):
     """The elastic column under self-weight (see gimpx.problems.self_weight_column)."""
     return self_weight_column(dim, cells, **kwargs)

@@ -8,6 +8,7 @@ errors; and whole runs of a softening block with the same Newton iterations."""
 
 import numpy as np
 import pytest
+from conftest import both, rel
 
 from gimpx.dispatch import SMALL
 from gimpx.errors import GimpxError
@@ -37,13 +38,6 @@ MATERIALS = {
 }
 
 
-def rel(a, b):
-    """max |a - b| relative to the largest entry of b."""
-    a, b = np.asarray(a, float), np.asarray(b, float)
-    assert a.shape == b.shape
-    return np.abs(a - b).max() / max(np.abs(b).max(), 1e-300)
-
-
 def dp_state(material, rng, n):
     """A committed state: some points far along the softening branch, per-point cohesion, a
     plastic strain history."""
@@ -65,16 +59,6 @@ def trial_strains(rng, n, dim):
     if dim == 2:
         eps[:, 2, :] = eps[:, :, 2] = 0.0
     return eps
-
-
-def both(material, call):
-    """The numpy and the compiled result of ``call(material)``."""
-    material.compiled = False
-    reference = call(material)
-    material.compiled = True
-    compiled = call(material)
-    material.compiled = None
-    return reference, compiled
 
 
 def assert_same(compiled, reference):

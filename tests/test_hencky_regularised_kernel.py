@@ -10,6 +10,7 @@ the same Newton iterations."""
 
 import numpy as np
 import pytest
+from conftest import both, rel, sym
 
 from gimpx import problems
 from gimpx.dispatch import SMALL
@@ -40,17 +41,6 @@ MATERIALS = {
 HENCKY_KEYS = ("stress", "tangent", "gradients", "volume", "be", "F", "kirchhoff",
                "elastic_strain")
 COUPLING_KEYS = ("kappa", "dkappa_dstrain", "dkappa_dkbar", "dstress_dkbar")
-
-
-def rel(a, b):
-    """max |a - b| relative to the largest entry of b."""
-    a, b = np.asarray(a, float), np.asarray(b, float)
-    assert a.shape == b.shape
-    return np.abs(a - b).max() / max(np.abs(b).max(), 1e-300)
-
-
-def sym(a):
-    return 0.5 * (a + a.transpose(0, 2, 1))
 
 
 def rotations(rng, n, dim):
@@ -103,16 +93,6 @@ def hencky_inputs(rng, n, dim, nn):
     return grad, G_n, F_n, be_n, rng.uniform(0.5, 2.0, n)
 
 
-def both(material, call):
-    """The numpy and the compiled result of ``call(material)``."""
-    material.compiled = False
-    reference = call(material)
-    material.compiled = True
-    compiled = call(material)
-    material.compiled = None
-    return reference, compiled
-
-
 def assert_same(compiled, reference, keys):
     for key in keys:
         assert rel(getattr(compiled, key), getattr(reference, key)) < TOL, key
@@ -135,6 +115,15 @@ def cases(material, state, reference, kappa_bar):
     return {"elastic": np.count_nonzero(~flowed),
             "linear": np.count_nonzero(flowed & ~floored & ~residual),
             "residual": np.count_nonzero(residual), "floored": np.count_nonzero(floored)}
+
+
+def assert_every_case(count, n, name):
+    """The points reach every case of the regularised return (:func:`cases`): elastic, the
+    linear branch and the floor, and (softening) the residual strength."""
+    assert count["elastic"] > 0.1 * n and count["linear"] > 0.1 * n, count
+    assert count["floored"] > 0.01 * n, count
+    if name == "softening":
+        assert count["residual"] > 0.02 * n, count
 
 
 @pytest.fixture
@@ -165,11 +154,7 @@ def test_regularised_hencky_equals_numpy(rng, counted, name, dim, nn):
     assert_same(compiled, reference, HENCKY_KEYS)
     assert compiled.coupling.dkappa_dstrain.shape == (n, dim, dim)
     assert compiled.coupling.dstress_dkbar.shape == (n, dim, dim)
-    count = cases(material, state, reference, reg.kappa_bar)
-    assert count["elastic"] > 0.1 * n and count["linear"] > 0.1 * n, count
-    assert count["floored"] > 0.01 * n, count
-    if name == "softening":
-        assert count["residual"] > 0.02 * n, count
+    assert_every_case(cases(material, state, reference, reg.kappa_bar), n, name)
 
 
 @pytest.mark.parametrize("dim", [2, 3])
@@ -224,11 +209,7 @@ def test_regularised_small_strain_equals_numpy(rng, name, dim):
     reference, compiled = both(material, lambda m: m.update(strain, state, dim, reg))
     assert_same(compiled, reference, ("stress", "tangent", "elastic_strain"))
     assert compiled.coupling.dkappa_dstrain.shape == (n, dim, dim)
-    count = cases(material, state, reference, reg.kappa_bar)
-    assert count["elastic"] > 0.1 * n and count["linear"] > 0.1 * n, count
-    assert count["floored"] > 0.01 * n, count
-    if name == "softening":
-        assert count["residual"] > 0.02 * n, count
+    assert_every_case(cases(material, state, reference, reg.kappa_bar), n, name)
     # without regularisation the kernel's coupling is not computed
     local = material.update(strain, state, dim)
     assert local.coupling is None

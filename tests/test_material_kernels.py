@@ -8,6 +8,7 @@ round-off with the same Newton iterations."""
 
 import numpy as np
 import pytest
+from conftest import both, rel, sym
 
 import gimpx
 from gimpx.dispatch import SMALL, use_compiled
@@ -21,13 +22,6 @@ pytestmark = pytest.mark.skipif(kernels.numba is None, reason="needs numba")
 
 TOL = 1e-12
 E, NU, SY = 1.0e4, 0.3, 20.0
-
-
-def rel(a, b):
-    """max |a - b| relative to the largest entry of b."""
-    a, b = np.asarray(a, float), np.asarray(b, float)
-    assert a.shape == b.shape
-    return np.abs(a - b).max() / max(np.abs(b).max(), 1e-300)
 
 
 def rotation(axis, angle):
@@ -66,20 +60,6 @@ def vm_state(material, rng, n):
     ep = rng.normal(size=(n, 3, 3)) * 1e-3
     state["plastic_strain"][:] = 0.5 * (ep + ep.transpose(0, 2, 1))
     return state
-
-
-def sym(a):
-    return 0.5 * (a + a.transpose(0, 2, 1))
-
-
-def both(material, call):
-    """The numpy and the compiled result of ``call(material)``."""
-    material.compiled = False
-    reference = call(material)
-    material.compiled = True
-    compiled = call(material)
-    material.compiled = None
-    return reference, compiled
 
 
 def assert_same(compiled, reference, keys):
