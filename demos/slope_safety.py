@@ -58,10 +58,12 @@ def bishop_reference() -> tuple[float, tuple[float, float, float]]:
 # %%
 def main(out: str | Path = "results/slope_safety", grids=(10, 20, 40), tolerance=0.005,
          images: str | Path | None = None, points_per_cell: int = 1,
-         dilation: float | None = None, bbar: str | None = None) -> dict:
+         dilation: float | None = None, bbar: str | None = None,
+         dilatancy: str = "local") -> dict:
     """Run the study on each grid (cells per H) with ``points_per_cell`` points per cell and
-    axis, the dilation angle ``dilation`` (None: associated flow) and, with ``bbar`` ("group"
-    or "cell"), B-bar over that patch; write the mechanism
+    axis, the dilation angle ``dilation`` (None: associated flow) and, with ``bbar`` ("group",
+    "cell" or "centre"), B-bar over that patch (``dilatancy = "patch"``: the plastic
+    dilatancy averaged over it too, :class:`gimpx.BBar`); write the mechanism
     picture of the finest, ``slope_safety.json`` (every trial) and ``result.json`` (the key
     numbers).
 
@@ -83,14 +85,14 @@ def main(out: str | Path = "results/slope_safety", grids=(10, 20, 40), tolerance
         if bbar is not None:
             from gimpx.kinematics import BBar
 
-            problem.scene.effects.append(BBar(patch=bbar))
+            problem.scene.effects.append(BBar(patch=bbar, dilatancy=dilatancy))
         t0 = time.perf_counter()
         result = factor_of_safety(problem.scene, lower=1.0, tolerance=tolerance)
         elapsed = time.perf_counter() - t0
         finest = result
         results["runs"][f"n{n}"] = {
             "cells_per_H": n, "points_per_cell": points_per_cell ** 2, "dilation": dilation,
-            "bbar": bbar,
+            "bbar": bbar, "dilatancy": dilatancy,
             "points": problem.scene.points.count,
             "factor_of_safety": result.factor, "failed_at": result.failed_at,
             "vs_bishop": result.factor / bishop - 1.0,
@@ -134,12 +136,17 @@ if __name__ == "__main__":
                         help="cells over the height H (default 10 20 40)")
     parser.add_argument("--dilation", type=float,
                         help="the dilation angle in degrees (default: the friction angle)")
-    parser.add_argument("--bbar", choices=("group", "cell"),
-                        help="B-bar over the stencil groups or the cells")
+    parser.add_argument("--bbar", choices=("group", "cell", "centre"),
+                        help="B-bar over the stencil groups, the cells (fractions) or the "
+                             "cells of the points' centres")
+    parser.add_argument("--dilatancy", choices=("local", "patch"), default="local",
+                        help="with --bbar group or centre: 'patch' averages the plastic "
+                             "dilatancy over the patch too (default local)")
     parser.add_argument("--out", default="results/slope_safety")
     args = parser.parse_args()
     default = (args.points_per_cell == 1 and args.grids == [10, 20, 40]
-               and args.dilation is None and args.bbar is None)
+               and args.dilation is None and args.bbar is None
+               and args.dilatancy == "local")
     main(out=args.out, grids=tuple(args.grids), points_per_cell=args.points_per_cell,
-         dilation=args.dilation, bbar=args.bbar,
+         dilation=args.dilation, bbar=args.bbar, dilatancy=args.dilatancy,
          images=Path(__file__).resolve().parents[1] / "docs" / "images" if default else None)

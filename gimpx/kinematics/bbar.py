@@ -40,7 +40,7 @@ from gimpx.kinematics.fbar import (
     check_options,
 )
 from gimpx.kinematics.small import StandardOperator, pad3
-from gimpx.terms.base import StepData, Term
+from gimpx.terms.base import LawResponse, StepData, Term
 
 
 class BBar(Term):
@@ -56,6 +56,10 @@ class BBar(Term):
             continuous as points cross grid lines (for large deformation), "cell" (the grid
             cells, with the fractions of the points' domains in them) or "nodal" (the grid
             nodes, with the GIMP weights); one process only.
+        dilatancy: "patch" also averages the plastic dilatancy of Drucker-Prager over the
+            patches (:mod:`gimpx.materials.patch_dilatancy`: the remedy of dilatant locking
+            with several points per cell; small strain, patch "group"), or "local" (each
+            point its own).
 
     Raises:
         GimpxError: for an unknown choice.
@@ -64,14 +68,24 @@ class BBar(Term):
     name = "bbar"
 
     def __init__(self, fbar_split: str = "3d", fbar_average: str = "total",
-                 patch: str = "group") -> None:
+                 patch: str = "group", dilatancy: str = "local") -> None:
         check_options(fbar_split, fbar_average, patch)
+        if dilatancy not in DILATANCY:
+            raise GimpxError(f"unknown bbar dilatancy '{dilatancy}'; use one of "
+                             f"{', '.join(DILATANCY)}.")
+        if dilatancy == "patch" and patch not in DILATANCY_PATCHES:
+            raise GimpxError("bbar dilatancy = 'patch' averages over disjoint patches: use "
+                             "patch = 'centre' (the cells of the points' centres) or 'group' "
+                             "with it, or dilatancy = 'local'.")
         self.fbar_split, self.fbar_average = fbar_split, fbar_average
         self.patch = patch
+        self.dilatancy = dilatancy
 
     def check(self, scene) -> None:
         if scene.grid.dim == 1:
             raise GimpxError("bbar has no meaning in 1D (uniaxial stress): remove it.")
+        if self.dilatancy == "patch":
+            self._check_patch_dilatancy(scene)
         if any(e.point_law(scene.material) is not None for e in scene.effects):
             from gimpx.materials import VonMises
 
@@ -91,8 +105,26 @@ class BBar(Term):
             raise GimpxError(f"patch = '{self.patch}' runs on one process: run without "
                              "mpiexec, or use patch = 'group'.")
 
+    def _check_patch_dilatancy(self, scene) -> None:
+        """GimpxError where the patch-averaged dilatancy is not built: finite strain, a
+        regularised material, no Drucker-Prager material."""
+        from gimpx.materials import DruckerPrager
+        from gimpx.materials.dispatch import members
+
+        if scene.finite_strain:
+            raise GimpxError("bbar dilatancy = 'patch' is built at small strain: remove "
+                             "'finite_strain' or use dilatancy = 'local'.")
+        if any(e.point_law(scene.material) is not None for e in scene.effects):
+            raise GimpxError("bbar dilatancy = 'patch' is not combined with a term that owns "
+                             "the point update (gradient_plasticity): use dilatancy = "
+                             "'local'.")
+        if not any(type(m) is DruckerPrager for m in members(scene.material)):
+            raise GimpxError("bbar dilatancy = 'patch' averages the dilatancy of "
+                             "Drucker-Prager materials and the scene has none: use "
+                             "dilatancy = 'local'.")
+
     def strain_operator(self) -> BBarOperator:
-        return BBarOperator(self.fbar_split, self.fbar_average, self.patch)
+        return BBarOperator(self.fbar_split, self.fbar_average, self.patch, self.dilatancy)
 
     def commit(self, step: StepData, it) -> None:
         """Keep each point's stencil group of the converged step (its first stencil node),
@@ -155,10 +187,19 @@ class BBarOperator(StandardOperator):
     name = "bbar"
 
     def __init__(self, fbar_split: str = "3d", fbar_average: str = "total",
-                 patch: str = "group") -> None:
+                 patch: str = "group", dilatancy: str = "local") -> None:
         self.fbar_options = (fbar_split, fbar_average, patch)
         self.patch = patch
+        self.dilatancy = dilatancy
         self._projection: tuple[object, ProjectedAverage] | None = None
+
+    def point_law(self, law):
+        """The point law the operator runs: ``law``, or with ``dilatancy = "patch"`` the
+        material's update with the dilatancy averaged over the groups
+        (:class:`PatchDilatancyLaw`) in place of the material's own."""
+        if self.dilatancy != "patch":
+            return law
+        return PatchDilatancyLaw(law.material, self.patch)
 
     def finite_strain(self) -> FBarOperator:
         """The finite-strain counterpart: F-bar over the same patches."""
@@ -210,8 +251,13 @@ class BBarOperator(StandardOperator):
                                 deviatoric, optimize=True)[:, :d, :d, :d, :d]
             return asm.group_stiffness(trial.gradients, np.ascontiguousarray(tangent),
                                        trial.volume)
-        return bbar_stiffness(trial.gradients, trial.extras["mean_gradients"], trial.tangent,
-                              trial.volume, asm.order, asm.group_starts)
+        out = bbar_stiffness(trial.gradients, trial.extras["mean_gradients"], trial.tangent,
+                             trial.volume, asm.order, asm.group_starts)
+        if "dilatancy_a" in trial.extras:
+            dilatancy_stiffness(out, trial.gradients, trial.extras["mean_gradients"],
+                                trial.extras["dilatancy_a"], trial.extras["dilatancy_c"],
+                                trial.volume, patches(step), asm.order, asm.group_starts)
+        return out
 
     def wide_stiffness(self, step: StepData, trial):
         """A projected patch's coupling (None for the stencil groups):
@@ -235,7 +281,150 @@ class BBarOperator(StandardOperator):
         weighted = projection.weights_t @ sparse.diags(volume * bulk) @ projection.weights_t.T
         matrix = (projection.gather(u_left).T @ beta + beta.T @ projection.gather(u_right)
                   + beta.T @ (weighted @ beta))
+        if "dilatancy_a" in trial.extras:
+            matrix = matrix + dilatancy_coupling(
+                projection, gradients, volume, beta, trial.extras["dilatancy_a"],
+                trial.extras["dilatancy_c"], patches(step, self.patch),
+                step.grid.flat_cell_of(step.points.x))
         return projection.on_pattern(matrix)
+
+
+#: the choices of B-bar's ``dilatancy``, and the patches "patch" works with
+DILATANCY = ("local", "patch")
+DILATANCY_PATCHES = ("group", "centre")
+
+
+def patches(step: StepData, patch: str = "group") -> npt.NDArray[np.int64]:
+    """The patch of every point (N,) over which :class:`PatchDilatancyLaw` averages: B-bar's
+    (its stencil group, or the cell of its centre), split by material (each material its own
+    mean)."""
+    asm, points = step.assembler, step.points
+    if patch == "centre":
+        group = step.grid.flat_cell_of(points.x)
+    else:
+        group = np.empty(points.count, dtype=np.int64)
+        group[asm.order] = np.repeat(np.arange(asm.group_starts.size - 1),
+                                     np.diff(asm.group_starts))
+    material = np.asarray(points.material, dtype=np.int64)
+    return group * (int(material.max()) + 1 if material.size else 1) + material
+
+
+class PatchDilatancyLaw:
+    """Each material's small-strain update, Drucker-Prager with its plastic dilatancy averaged
+    over the points' patches (:func:`gimpx.materials.patch_dilatancy.patch_return`); the
+    coupling vectors a, c go to the stiffness in the extras ``dilatancy_a``, ``dilatancy_c``.
+
+    Args:
+        material: the scene's material (or :class:`gimpx.MaterialSet`).
+        patch: B-bar's patch ("group" or "centre", :func:`patches`).
+    """
+
+    def __init__(self, material, patch: str = "group") -> None:
+        self.material = material
+        self.patch = patch
+
+    def __call__(self, strain, state, dim: int, step: StepData, it) -> LawResponse:
+        from gimpx.materials.dispatch import by_material
+
+        return by_material(self.material, step.points.material, _patch_update, strain,
+                           state, patches(step, self.patch), step.points.volume, dim=dim)
+
+
+def _patch_update(material, strain, state, patch, volume, dim: int) -> LawResponse:
+    """One material's update: the patch return for Drucker-Prager, else its own."""
+    from gimpx.materials import DruckerPrager
+    from gimpx.materials.patch_dilatancy import patch_return
+
+    if type(material) is not DruckerPrager:
+        response = material.update(strain, state, dim)
+        return LawResponse(response.stress, response.tangent, response.state)
+    response, a, c = patch_return(material, strain - state["plastic_strain"], state, patch,
+                                  volume)
+    return LawResponse(response.stress, response.tangent, response.state,
+                       extras={"dilatancy_a": a, "dilatancy_c": c})
+
+
+def dilatancy_stiffness(out, gradients, mean_gradients, a, c, volume, patch, order, starts,
+                        chunk: int = 16384) -> None:
+    """Add each patch's rank-one block of the averaged dilatancy to its group's block,
+    (sum_i v_i Bbar_i^T a_i) (x) (sum_j Bbar_j^T c_j) (module
+    :mod:`gimpx.materials.patch_dilatancy`), in place.
+
+    Args:
+        out: the groups' blocks (n_groups, nn d, nn d) of :func:`bbar_stiffness`.
+        gradients, mean_gradients: (N, nn, d), as :func:`bbar_operator`.
+        a, c: the coupling tensors (N, 3, 3).
+        volume: (N,).
+        patch: each point's patch (N,) int (:func:`patches`), within one group.
+        order, starts: the assembler's groups.
+    """
+    n, nn, d = gradients.shape
+    group = np.empty(n, dtype=np.int64)
+    group[order] = np.repeat(np.arange(starts.size - 1), np.diff(starts))
+    active = np.abs(c).reshape(n, -1).max(axis=1) > 0.0
+    _, label = np.unique(patch, return_inverse=True)
+    coupled = np.isin(label, label[active])
+    idx = np.flatnonzero(coupled)
+    if idx.size == 0:
+        return
+    _, local = np.unique(label[idx], return_inverse=True)
+    m = int(local.max()) + 1
+    left = np.zeros((m, nn * d))
+    right = np.zeros((m, nn * d))
+    for lo in range(0, idx.size, chunk):
+        rows = idx[lo:lo + chunk]
+        op = bbar_operator(gradients[rows], mean_gradients[rows])
+        u = np.einsum("paimn,pmn->pai", op, a[rows]) * volume[rows][:, None, None]
+        v = np.einsum("paimn,pmn->pai", op, c[rows])
+        np.add.at(left, local[lo:lo + chunk], u.reshape(rows.size, -1))
+        np.add.at(right, local[lo:lo + chunk], v.reshape(rows.size, -1))
+    first = np.zeros(m, dtype=np.int64)
+    first[local] = group[idx]
+    np.add.at(out, first, np.einsum("pi,pj->pij", left, right))
+
+
+def dilatancy_coupling(projection: ProjectedAverage, gradients, volume, beta, a, c, patch,
+                       cell) -> sparse.csr_matrix:
+    """The averaged dilatancy's stiffness over the cells of the points' centres (B-bar's
+    ``patch = "centre"``): sum over the patches l of L_l (x) R_l with
+    L_l = sum_{i in l} v_i Bbar_i^T a_i, R_l = sum_{j in l} Bbar_j^T c_j (module
+    :mod:`gimpx.materials.patch_dilatancy`) and Bbar_i^T x = dev(x) G_i + tr(x) / 3 Gbar_c
+    for a symmetric x (Gbar_c: the cell's mean gradient, ``beta``).
+
+    Args:
+        projection: B-bar's projection over the centres' cells.
+        gradients: (N, nn, d); volume: (N,).
+        beta: Gbar_c as a (cells, n_nodes d) sparse matrix.
+        a, c: the coupling tensors (N, 3, 3).
+        patch: each point's patch (N,) (its cell, split by material); cell: its cell (N,).
+
+    Returns:
+        An (n_nodes d)^2 sparse matrix on the pattern of the projection.
+    """
+    n, nn, d = gradients.shape
+    active = np.abs(c).reshape(n, -1).max(axis=1) > 0.0
+    _, label = np.unique(patch, return_inverse=True)
+    idx = np.flatnonzero(np.isin(label, label[active]))
+    size = projection.size
+    if idx.size == 0:
+        return sparse.csr_matrix((size, size))
+    _, local = np.unique(label[idx], return_inverse=True)
+    m = int(local.max()) + 1
+    member = sparse.csr_matrix((np.ones(idx.size), (local, np.arange(idx.size))),
+                               shape=(m, idx.size))
+    cell_of = np.zeros(m, dtype=np.int64)
+    cell_of[local] = cell[idx]
+    in_cell = sparse.csr_matrix((np.ones(m), (np.arange(m), cell_of)),
+                                shape=(m, beta.shape[0]))
+    g = gradients[idx]
+    sides = []
+    for tensor, weight in ((a[idx], volume[idx]), (c[idx], np.ones(idx.size))):
+        dev = tensor - (np.trace(tensor, axis1=1, axis2=2) / 3.0)[:, None, None] * np.eye(3)
+        u = np.einsum("pkj,paj->pak", dev[:, :d, :d], g) * weight[:, None, None]
+        trace = member @ (weight * np.trace(tensor, axis1=1, axis2=2) / 3.0)
+        rows = projection._dof_rows_of(idx, u)
+        sides.append(member @ rows + sparse.diags(trace) @ (in_cell @ beta))
+    return (sides[0].T @ sides[1]).tocsr()
 
 
 #: P_ijkl = delta_ik delta_jl - delta_ij delta_kl / 3 (3, 3, 3, 3): the deviatoric part of a

@@ -80,9 +80,9 @@ SPLITS = ("3d", "plane")
 AVERAGES = ("total", "step")
 #: over what: the point's stencil group, or a field continuous in the point positions onto
 #: which the average is projected and back (the grid cells, the grid nodes)
-PATCHES = ("group", "cell", "nodal")
+PATCHES = ("group", "cell", "nodal", "centre")
 #: the patches that project onto a field continuous in the point positions
-PROJECTED = ("cell", "nodal")
+PROJECTED = ("cell", "nodal", "centre")
 
 
 def check_options(split: str, average: str, patch: str = "group") -> None:
@@ -254,6 +254,16 @@ class ProjectedAverage:
                    stencil.node_volume.size, grid.dim, both_sides)
 
     @classmethod
+    def onto_centre_cells(cls, grid, stencil, points, volume: Array,
+                          both_sides: bool = False) -> ProjectedAverage:
+        """The mean over the points whose centres lie in one grid cell (``patch =
+        "centre"``: disjoint patches, each point wholly in the cell of its centre; a point
+        changes patch when its centre crosses a grid line)."""
+        cells = grid.flat_cell_of(points.x)[:, None]
+        return cls(cells, np.ones(cells.shape), int(np.prod(grid.cells)), stencil.nodes,
+                   volume, stencil.node_volume.size, grid.dim, both_sides)
+
+    @classmethod
     def of_step(cls, patch: str, step: StepData, volume: Array,
                 both_sides: bool = False) -> ProjectedAverage:
         """The step's projection over ``patch`` ("cell" or "nodal").
@@ -267,6 +277,9 @@ class ProjectedAverage:
                              "or use patch = 'group'.")
         if patch == "nodal":
             return cls.onto_nodes(step.stencil, volume, step.grid.dim, both_sides)
+        if patch == "centre":
+            return cls.onto_centre_cells(step.grid, step.stencil, step.points, volume,
+                                         both_sides)
         return cls.onto_cells(step.grid, step.stencil, step.points, volume, both_sides)
 
     def mean(self, values: Array) -> Array:
@@ -290,6 +303,15 @@ class ProjectedAverage:
         values = np.zeros(self.keys.size)
         np.add.at(values, np.searchsorted(self.keys, keys), product.data)
         return values
+
+    def _dof_rows_of(self, points: npt.NDArray[np.int64], values: Array) -> sparse.csr_matrix:
+        """Dof vectors (m, nn, d) of the points ``points`` (m,) as an (m, n_nodes d) sparse
+        matrix."""
+        m, d = values.shape[0], self.dim
+        cols = (self.nodes[points][:, :, None] * d + np.arange(d)).reshape(m, -1)
+        indptr = np.arange(m + 1, dtype=np.int64) * cols.shape[1]
+        return sparse.csr_matrix((values.reshape(m, -1).ravel(), cols.ravel(), indptr),
+                                 shape=(m, self.n_nodes * d))
 
     def _dof_rows(self, values: Array) -> sparse.csr_matrix:
         """Per-point dof vectors (N, nn, d) as a (N, n_nodes d) sparse matrix."""

@@ -141,8 +141,9 @@ def internal_force(scene, kinematics) -> InternalForce:
             raise GimpxError(f"the strain operator '{operator.name}' has no finite-strain "
                              "form: remove 'finite_strain' or the effect that provides it.")
         operator = finite
-    return InternalForce(kinematics, operator,
-                         laws[0] if laws else MaterialLaw(scene.material))
+    law = laws[0] if laws else MaterialLaw(scene.material)
+    select = getattr(operator, "point_law", None)  # an operator may run its own update
+    return InternalForce(kinematics, operator, select(law) if select is not None else law)
 
 
 def prepare(scene) -> PreparedScene:

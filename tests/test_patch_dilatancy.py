@@ -1,0 +1,141 @@
+"""Drucker-Prager with the plastic dilatancy averaged over B-bar's patches (dilatant locking):
+the return against the local one and closed-form properties, its tangent against central
+differences, the assembled stiffness against central differences of the internal force."""
+
+import numpy as np
+import pytest
+
+import gimpx
+from gimpx.materials import DruckerPrager
+from gimpx.materials.patch_dilatancy import patch_return
+
+
+def _strains(rng, n, amplitude=3e-4, compression=1e-4):
+    eps = rng.normal(size=(n, 3, 3)) * amplitude
+    eps = 0.5 * (eps + eps.transpose(0, 2, 1))
+    eps[:, [0, 1, 2], [0, 1, 2]] -= compression
+    return eps
+
+
+MATERIALS = {
+    "perfect": dict(),
+    "softening": dict(hardening=-200.0, residual_cohesion=0.5),
+    "hardening": dict(hardening=300.0),
+}
+
+
+@pytest.mark.parametrize("kind", sorted(MATERIALS))
+def test_patch_return_keeps_kuhn_tucker_and_averages_the_dilatancy(rng, kind):
+    """At every point f <= 0, and f = 0 where it flowed; every point of a patch (apex
+    points aside: returned locally, as their a = 0 shows) has the same plastic volume change eta_bar D_g, D_g the
+    volume mean of the multipliers Dg_j = (a_j - a_n,j) / xi over them."""
+    material = DruckerPrager(1e4, 0.3, 1.0, 20.0, **MATERIALS[kind])
+    n = 12
+    eps = _strains(rng, n)
+    state = material.initial_state(n)
+    state["eq_plastic_strain"][:] = rng.uniform(0.0, 2e-3, n)
+    patch = np.repeat([3, 7, 5], 4)
+    volume = rng.uniform(0.5, 1.5, n)
+    response, a, _ = patch_return(material, eps, state, patch, volume)
+    cohesion = material.cohesion_of(response.state["eq_plastic_strain"], state["cohesion0"])
+    f = material._yield_of(response.stress, cohesion)
+    flowed = response.state["eq_plastic_strain"] > state["eq_plastic_strain"]
+    assert 3 <= flowed.sum() < n
+    assert f.max() < 1e-12 and np.abs(f[flowed]).max() < 1e-12
+    _, xi, eta_bar = material.constants
+    dg = (response.state["eq_plastic_strain"] - state["eq_plastic_strain"]) / xi
+    volumetric = np.trace(response.state["plastic_strain"], axis1=1, axis2=2)
+    apex = ~np.any(a.reshape(n, -1), axis=1)  # returned locally: no patch coupling
+    assert apex.sum() < n // 2
+    for g in np.unique(patch):
+        on = (patch == g) & ~apex
+        mean = np.sum(volume[on] * dg[on]) / volume[on].sum()
+        assert np.abs(volumetric[on] - eta_bar * mean).max() < 1e-15
+
+
+@pytest.mark.parametrize("kind", sorted(MATERIALS))
+def test_patch_return_is_the_local_one_without_dilation_or_with_one_point(rng, kind):
+    """psi = 0 or patches of one point: the local return of DruckerPrager (round-off)."""
+    n = 10
+    eps = _strains(rng, n)
+    for psi, patch in ((0.0, np.zeros(n, int)), (None, np.arange(n))):
+        material = DruckerPrager(1e4, 0.3, 1.0, 20.0, dilation_angle=psi,
+                                 **MATERIALS[kind])
+        state = material.initial_state(n)
+        response, a, c = patch_return(material, eps, state, patch, np.ones(n))
+        reference = material.update_elastic_numpy(eps, state, 3)
+        assert np.abs(response.stress - reference.stress).max() < 1e-14
+        assert np.abs(response.state["plastic_strain"]
+                      - reference.state["plastic_strain"]).max() < 1e-18
+        if psi == 0.0:
+            assert np.abs(response.tangent - reference.tangent).max() < 1e-11 * 1e4
+            assert not np.any(a)
+
+
+@pytest.mark.parametrize("kind", sorted(MATERIALS))
+def test_patch_tangent_against_central_differences(rng, kind):
+    """d sigma_i = A_i d eps_i + a_i sum_j c_j : d eps_j against central differences of the
+    return (h = 1e-9), each strain component of each point: relative error below 1e-8."""
+    material = DruckerPrager(1e4, 0.3, 1.0, 20.0, **MATERIALS[kind])
+    n = 8
+    eps = _strains(rng, n)
+    state = material.initial_state(n)
+    state["eq_plastic_strain"][:] = rng.uniform(0.0, 2e-3, n)
+    patch = np.repeat([0, 1], 4)
+    volume = rng.uniform(0.5, 1.5, n)
+    response, a, c = patch_return(material, eps, state, patch, volume)
+    scale = np.abs(response.tangent).max()
+    h = 1e-9
+    for j in range(n):
+        for k, m in ((0, 0), (0, 1), (1, 1), (2, 2), (1, 2)):
+            unit = np.zeros((3, 3))
+            unit[k, m] += 0.5
+            unit[m, k] += 0.5
+            d = np.zeros((n, 3, 3))
+            d[j] = h * unit
+            plus = patch_return(material, eps + d, state, patch, volume)[0].stress
+            minus = patch_return(material, eps - d, state, patch, volume)[0].stress
+            fd = (plus - minus) / (2 * h)
+            analytic = np.zeros((n, 3, 3))
+            analytic[j] = np.einsum("ijkl,kl->ij", response.tangent[j], unit)
+            same = patch == patch[j]
+            analytic[same] += a[same] * np.einsum("kl,kl", c[j], unit)
+            assert np.abs(fd - analytic).max() < 1e-8 * scale
+
+
+@pytest.mark.parametrize("scheme, patch", [("ugimp", "group"), ("ugimp", "centre"),
+                                           ("cpgimp", "centre"), ("mpm", "centre")])
+def test_patch_dilatancy_stiffness_against_central_differences(rng, scheme, patch):
+    """K v against central differences of the internal force (h = 1e-7), 2 x 2 points per
+    cell, after a committed step whose points moved, with most points flowing: relative
+    error below 1e-6; without the patch coupling the error is of order 1e-2 or more."""
+    from test_fbar import fbar_system
+
+    from gimpx.terms import Tangent
+
+    material = DruckerPrager(1e3, 0.3, 0.5, 20.0)
+    data, term, force = fbar_system(material, 2, scheme,
+                                    {"patch": patch, "dilatancy": "patch"}, amplitude=0.05,
+                                    finite=False)
+    asm = data.assembler
+    du = rng.uniform(-0.003, 0.003, (asm.n_nodes, 2))
+    _, it = force(du)
+    flowed = it.trial.state["eq_plastic_strain"] > data.points.state["eq_plastic_strain"]
+    assert flowed.mean() > 0.5
+    k = Tangent()
+    term.tangent(data, it, k)
+    K = asm.assemble_matrix(k.displacement, np.zeros(asm.n_owned_nodes * 2), wide=k.wide)
+    K = K.copy().convert("dense").getDenseArray()
+    v = rng.uniform(-1.0, 1.0, (asm.n_nodes, 2))
+    h = 1e-7
+    fd = ((force(du + h * v)[0] - force(du - h * v)[0]) / (2 * h)).ravel()
+    error = np.abs(K @ v.ravel() - fd).max() / np.abs(fd).max()
+    assert error < 1e-6, error
+    for key in ("dilatancy_a", "dilatancy_c"):
+        it.trial.extras.pop(key)
+    k0 = Tangent()
+    term.tangent(data, it, k0)
+    K0 = asm.assemble_matrix(k0.displacement, np.zeros(asm.n_owned_nodes * 2), wide=k0.wide)
+    K0 = K0.copy().convert("dense").getDenseArray()
+    assert np.abs(K0 @ v.ravel() - fd).max() / np.abs(fd).max() > 1e-2
+    asm.destroy()
