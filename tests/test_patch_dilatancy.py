@@ -5,7 +5,6 @@ differences, the assembled stiffness against central differences of the internal
 import numpy as np
 import pytest
 
-import gimpx
 from gimpx.materials import DruckerPrager
 from gimpx.materials.patch_dilatancy import patch_return
 
@@ -27,8 +26,9 @@ MATERIALS = {
 @pytest.mark.parametrize("kind", sorted(MATERIALS))
 def test_patch_return_keeps_kuhn_tucker_and_averages_the_dilatancy(rng, kind):
     """At every point f <= 0, and f = 0 where it flowed; every point of a patch (apex
-    points aside: returned locally, as their a = 0 shows) has the same plastic volume change eta_bar D_g, D_g the
-    volume mean of the multipliers Dg_j = (a_j - a_n,j) / xi over them."""
+    points aside: returned locally, as their a = 0 shows) has the same plastic volume change
+    eta_bar D_g, D_g the volume mean of the multipliers Dg_j = (a_j - a_n,j) / xi over
+    them."""
     material = DruckerPrager(1e4, 0.3, 1.0, 20.0, **MATERIALS[kind])
     n = 12
     eps = _strains(rng, n)
