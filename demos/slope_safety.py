@@ -59,11 +59,13 @@ def bishop_reference() -> tuple[float, tuple[float, float, float]]:
 def main(out: str | Path = "results/slope_safety", grids=(10, 20, 40), tolerance=0.005,
          images: str | Path | None = None, points_per_cell: int = 1,
          dilation: float | None = None, bbar: str | None = None,
-         dilatancy: str = "local") -> dict:
+         dilatancy: str = "local", material: str = "mc") -> dict:
     """Run the study on each grid (cells per H) with ``points_per_cell`` points per cell and
     axis, the dilation angle ``dilation`` (None: associated flow) and, with ``bbar`` ("group",
     "cell" or "centre"), B-bar over that patch (``dilatancy = "patch"``: the plastic
-    dilatancy averaged over it too, :class:`gimpx.BBar`); write the mechanism
+    dilatancy averaged over it too, :class:`gimpx.BBar`; Drucker-Prager only), the soil
+    ``material`` ("mc" Mohr-Coulomb, "dp" plane-strain-fitted Drucker-Prager); write the
+    mechanism
     picture of the finest, ``slope_safety.json`` (every trial) and ``result.json`` (the key
     numbers).
 
@@ -81,7 +83,7 @@ def main(out: str | Path = "results/slope_safety", grids=(10, 20, 40), tolerance
     print(f"Bishop's simplified method: F = {bishop:.4f} (circle {circle})")
     finest = None
     for n in grids:
-        problem = homogeneous_slope(n, points_per_cell, dilation=dilation)
+        problem = homogeneous_slope(n, points_per_cell, dilation=dilation, material=material)
         if bbar is not None:
             from gimpx.kinematics import BBar
 
@@ -92,7 +94,7 @@ def main(out: str | Path = "results/slope_safety", grids=(10, 20, 40), tolerance
         finest = result
         results["runs"][f"n{n}"] = {
             "cells_per_H": n, "points_per_cell": points_per_cell ** 2, "dilation": dilation,
-            "bbar": bbar, "dilatancy": dilatancy,
+            "bbar": bbar, "dilatancy": dilatancy, "material": material,
             "points": problem.scene.points.count,
             "factor_of_safety": result.factor, "failed_at": result.failed_at,
             "vs_bishop": result.factor / bishop - 1.0,
@@ -142,11 +144,14 @@ if __name__ == "__main__":
     parser.add_argument("--dilatancy", choices=("local", "patch"), default="local",
                         help="with --bbar group or centre: 'patch' averages the plastic "
                              "dilatancy over the patch too (default local)")
+    parser.add_argument("--material", choices=("mc", "dp"), default="mc",
+                        help="Mohr-Coulomb (default) or plane-strain-fitted Drucker-Prager")
     parser.add_argument("--out", default="results/slope_safety")
     args = parser.parse_args()
     default = (args.points_per_cell == 1 and args.grids == [10, 20, 40]
                and args.dilation is None and args.bbar is None
-               and args.dilatancy == "local")
+               and args.dilatancy == "local" and args.material == "mc")
     main(out=args.out, grids=tuple(args.grids), points_per_cell=args.points_per_cell,
          dilation=args.dilation, bbar=args.bbar, dilatancy=args.dilatancy,
+         material=args.material,
          images=Path(__file__).resolve().parents[1] / "docs" / "images" if default else None)
