@@ -218,8 +218,11 @@ PPC_CASES = (("fixed, 1 point per cell", 1, "ugimp", None, False),
              ("MPM, 2 x 2 points, B-bar over the cells", 2, "cpgimp", "cell", True))
 
 
-def ppc_case(n: int, ppc: int, scheme: str, patch: str | None, mpm: bool) -> Problem:
-    """One case of the points-per-cell study on ``n`` cells per half-width (module text)."""
+def ppc_case(n: int, ppc: int, scheme: str, patch: str | None, mpm: bool,
+             dilatancy: str = "local", move: bool = True) -> Problem:
+    """One case of the points-per-cell study on ``n`` cells per half-width (module text);
+    ``dilatancy`` is B-bar's (:class:`gimpx.BBar`), ``move`` = False keeps the points of the
+    MPM set-up fixed."""
     from gimpx.kinematics import BBar
     from gimpx.problems import penetrating_footing
 
@@ -232,10 +235,14 @@ def ppc_case(n: int, ppc: int, scheme: str, patch: str | None, mpm: bool) -> Pro
         scene = problem.scene
         scene.material = soil
         scene.points.state = soil.initial_state(scene.points.count)
+        scene.effects = [BBar(patch=e.patch, dilatancy=dilatancy) if isinstance(e, BBar)
+                         else e for e in scene.effects]
+        scene.move_points = move
         return problem
     problem = strip_footing(n, ppc, width=WIDTH, depth=DEPTH, E=E, nu=NU, c_u=COHESION,
                             settlement=settlement, steps=steps)
-    effects = list(problem.scene.effects) + ([BBar(patch=patch)] if patch else [])
+    effects = list(problem.scene.effects) + ([BBar(patch=patch, dilatancy=dilatancy)]
+                                             if patch else [])
     scene = dataclasses.replace(problem.scene, material=soil, move_points=False,
                                 scheme=scheme, effects=effects)
     scene.points.state = soil.initial_state(scene.points.count)
@@ -271,13 +278,76 @@ def points_per_cell_study(out: str | Path = "results/footing_frictional_ppc",
     return result
 
 
+# %% [markdown]
+# ## The dilatancy averaged over B-bar's patches
+#
+# ``BBar(dilatancy="patch")`` (:mod:`gimpx.materials.patch_dilatancy`) gives every point of a
+# patch the patch's mean plastic volume change, which leaves one dilatancy constraint per
+# patch, as one point per cell has. The study runs the 2 x 2 cases with it: fixed points with
+# the patches of the stencil groups and of the cells of the points' centres (``"centre"``), and
+# the MPM set-up over the centres' cells with its points kept fixed and moving (cpGIMP), on
+# h = B/8, B/16, B/32 (``python demos/footing_frictional.py --patch-dilatancy``, writing
+# ``results/footing_frictional_patch/result.json``, stored as
+# ``docs/results/footing_frictional_patch.json``).
+
+# %%
+#: (label, points per cell, scheme, B-bar patch, the MPM set-up, dilatancy, moving points)
+PATCH_CASES = (
+    ("fixed, 2 x 2 points, dilatancy over the groups", 2, "ugimp", "group", False, "patch",
+     False),
+    ("fixed, 2 x 2 points, dilatancy over the centres' cells", 2, "ugimp", "centre", False,
+     "patch", False),
+    ("MPM set-up, points kept fixed, 2 x 2, dilatancy over the centres' cells", 2, "cpgimp",
+     "centre", True, "patch", False),
+    ("MPM, 2 x 2 points, dilatancy over the centres' cells", 2, "cpgimp", "centre", True,
+     "patch", True),
+    ("MPM, 2 x 2 points, B-bar over the centres' cells, local dilatancy", 2, "cpgimp",
+     "centre", True, "local", True),
+    ("MPM, 1 point per cell, B-bar", 1, "ugimp", "group", True, "local", True))
+
+
+def patch_dilatancy_study(out: str | Path = "results/footing_frictional_patch",
+                          grids=(4, 8, 16)) -> dict:
+    """Run :data:`PATCH_CASES` on ``grids`` (cells per half-width); write result.json."""
+    from gimpx.problems import run_penetrating_footing
+
+    out = prepare(out)
+    started = provenance()
+    n_c = prandtl_reissner(PPC_PHI)
+    runs: dict = {}
+    for n in grids:
+        for label, ppc, scheme, patch, mpm, dilatancy, move in PATCH_CASES:
+            problem = ppc_case(n, ppc, scheme, patch, mpm, dilatancy, move)
+            _, rows = (run_penetrating_footing if mpm else run_footing)(problem)
+            q = [float(v) for v in rows["q"]]
+            key = f"{label}, h = B/{2 * n}"
+            runs[key] = {"case": label, "h_over_B": 0.5 / n, "points_per_cell": ppc ** 2,
+                         "scheme": scheme, "bbar_patch": patch, "dilatancy": dilatancy,
+                         "mpm": mpm, "moving_points": move, "q": q, "q_end": q[-1],
+                         "error_end": q[-1] / n_c - 1.0, "q_max": max(q),
+                         "error_max": max(q) / n_c - 1.0, "failure": rows["failure"],
+                         "time": rows["time"]}
+            print(f"{key:75s} q = {q[-1]:.3f} c at 0.016 B ({100 * (q[-1] / n_c - 1):+.1f} %), "
+                  f"largest {max(q):.3f}" + (f" (stopped: {rows['failure']})"
+                                             if rows["failure"] else ""), flush=True)
+    result = {"demo": "footing_frictional", "study": "patch_dilatancy", "phi": PPC_PHI,
+              "N_c": n_c, "settlement_over_B": LOADING[PPC_PHI][0], "runs": runs}
+    write_result(out, result, started)
+    return result
+
+
 if __name__ == "__main__":
     import argparse
 
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--points-per-cell", action="store_true",
                         help="the study of points per cell, B-bar and the MPM set-up instead")
-    if parser.parse_args().points_per_cell:
+    parser.add_argument("--patch-dilatancy", action="store_true",
+                        help="the study of the dilatancy averaged over B-bar's patches")
+    args = parser.parse_args()
+    if args.patch_dilatancy:
+        patch_dilatancy_study()
+    elif args.points_per_cell:
         points_per_cell_study()
     else:
         main(images=Path(__file__).resolve().parents[1] / "docs" / "images")
