@@ -18,11 +18,19 @@ A stencil group is a discrete label (a point's first stencil node) and its mean 
 point crosses a grid line. ``patch = "cell"`` or ``"nodal"`` projects the trace of the
 increment onto the grid cells (with the fractions of the points' domains in them) or nodes
 (with the GIMP weights) and back, :class:`gimpx.kinematics.fbar.ProjectedAverage`, which is
-continuous in the positions: theta_bar = P(tr deps) with weights v. Its force is that of the
-stress with its pressure projected, sigma - s I + P(s) I (s = tr(sigma) / 3), on each point's
-own stencil (sum_p v_p s_p Gbar_p = sum_q v_q P(s)_q G_q); its stiffness
+continuous in the positions: theta_bar = P(tr deps) with weights v. ``patch = "centre"``
+projects onto the cell of each point's centre alone (a discrete label, as a group, but a
+cell's points even where their GIMP stencils differ). A projected patch's force is that of
+the stress with its pressure projected, sigma - s I + P(s) I (s = tr(sigma) / 3), on each
+point's own stencil (sum_p v_p s_p Gbar_p = sum_q v_q P(s)_q G_q); its stiffness
 sum_p v_p Bbar_p^T A Bbar_p, Bbar = B_dev + I (x) Gbar / 3, couples the points that share a
 cell (node), on dof pairs the step's matrix reserves (:meth:`BBarOperator.tangent_pattern`).
+
+Dilatant plastic flow (Drucker-Prager with psi > 0) still locks with B-bar: each point ties
+its plastic volume change to its own plastic shear. ``dilatancy = "patch"`` also averages the
+plastic dilatancy over B-bar's disjoint patches ("group" or "centre"), one constraint per
+patch (:mod:`gimpx.materials.patch_dilatancy`, :class:`PatchDilatancyLaw`); its tangent adds a
+rank-one block per patch (:func:`dilatancy_stiffness`, :func:`dilatancy_coupling`).
 """
 
 from __future__ import annotations
@@ -55,7 +63,9 @@ class BBar(Term):
         patch: over what B-bar and F-bar average: "group" (the stencil groups), or,
             continuous as points cross grid lines (for large deformation), "cell" (the grid
             cells, with the fractions of the points' domains in them) or "nodal" (the grid
-            nodes, with the GIMP weights); one process only.
+            nodes, with the GIMP weights); or "centre" (B-bar only: the points whose centres
+            lie in one cell, disjoint patches for ``dilatancy = "patch"``). All but "group"
+            on one process only.
         dilatancy: "patch" also averages the plastic dilatancy of Drucker-Prager over the
             patches (:mod:`gimpx.materials.patch_dilatancy`: the remedy of dilatant locking
             with several points per cell; small strain, patch "group"), or "local" (each
@@ -84,6 +94,9 @@ class BBar(Term):
     def check(self, scene) -> None:
         if scene.grid.dim == 1:
             raise GimpxError("bbar has no meaning in 1D (uniaxial stress): remove it.")
+        if self.patch == "centre" and scene.finite_strain:
+            raise GimpxError("patch = 'centre' is built for B-bar at small strain: with "
+                             "'finite_strain' use patch = 'cell', 'nodal' or 'group'.")
         if self.dilatancy == "patch":
             self._check_patch_dilatancy(scene)
         if any(e.point_law(scene.material) is not None for e in scene.effects):
@@ -135,7 +148,14 @@ class BBar(Term):
             it: the converged iterate (not used).
         """
         order = np.argsort(step.points.ids)
-        self._groups = (step.points.ids[order], step.stencil.lattice[order, 0])
+        self._groups = (step.points.ids[order], self._labels(step)[order])
+
+    def _labels(self, step: StepData) -> npt.NDArray[np.int64]:
+        """Each point's discrete patch: its stencil group (first stencil node), or with
+        ``patch = "centre"`` the cell of its centre."""
+        if self.patch == "centre":
+            return step.grid.flat_cell_of(step.points.x)
+        return step.stencil.lattice[:, 0]
 
     def diagnose(self, step: StepData) -> str | None:
         """The points that entered other stencil groups between the last converged step and
@@ -151,7 +171,7 @@ class BBar(Term):
             The cause, or None (no point changed its group).
         """
         groups = getattr(self, "_groups", None)
-        if groups is None or self.patch in PROJECTED:
+        if groups is None or self.patch in CONTINUOUS:
             return None  # (a projected patch does not jump with the groups)
         ids, start = groups
         points = step.points
@@ -159,7 +179,7 @@ class BBar(Term):
         if ids.size:
             where = np.clip(np.searchsorted(ids, points.ids), 0, ids.size - 1)
             n = int(np.sum((ids[where] == points.ids)
-                           & (start[where] != step.stencil.lattice[:, 0])))
+                           & (start[where] != self._labels(step))))
         comm = step.grid.comm
         if comm.size > 1:
             n = comm.allreduce(n)
@@ -169,7 +189,9 @@ class BBar(Term):
         what = ("det(F_bar), and with it the pressure of every point of those groups"
                 if fbar else "the volumetric strain, and with it the pressure force through "
                 "the groups' mean gradients")
-        return (f"{n} point(s) entered other stencil groups of {'F-bar' if fbar else 'B-bar'} "
+        where = "other cells (B-bar's patches over the points' centres)" \
+            if self.patch == "centre" else "other stencil groups"
+        return (f"{n} point(s) entered {where} of {'F-bar' if fbar else 'B-bar'} "
                 f"at the start of the step: the group averages of {what}, jumped with them")
 
 
@@ -289,6 +311,8 @@ class BBarOperator(StandardOperator):
         return projection.on_pattern(matrix)
 
 
+#: the projected patches whose averages are continuous in the point positions
+CONTINUOUS = ("cell", "nodal")
 #: the choices of B-bar's ``dilatancy``, and the patches "patch" works with
 DILATANCY = ("local", "patch")
 DILATANCY_PATCHES = ("group", "centre")
