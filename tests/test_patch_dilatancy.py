@@ -5,8 +5,25 @@ differences, the assembled stiffness against central differences of the internal
 import numpy as np
 import pytest
 
-from gimpx.materials import DruckerPrager
-from gimpx.materials.patch_dilatancy import patch_return
+from gimpx.materials import DruckerPrager, MohrCoulomb
+from gimpx.materials.patch_dilatancy import patch_return_of
+
+LAWS = {"dp": DruckerPrager, "mc": MohrCoulomb}
+
+
+def _material(law, psi=None, **kind):
+    return LAWS[law](1e4, 0.3, 1.0, 20.0, dilation_angle=psi, **kind)
+
+
+def _local(material, eps, state):
+    """The local return (the numpy reference for Drucker-Prager)."""
+    if isinstance(material, DruckerPrager):
+        return material.update_elastic_numpy(eps, state, 3)
+    return material.update_elastic(eps, state, 3)
+
+
+def patch_return(material, *args):
+    return patch_return_of(material)(material, *args)
 
 
 def _strains(rng, n, amplitude=3e-4, compression=1e-4):
@@ -23,8 +40,9 @@ MATERIALS = {
 }
 
 
+@pytest.mark.parametrize("law", sorted(LAWS))
 @pytest.mark.parametrize("kind", sorted(MATERIALS))
-def test_patch_return_keeps_kuhn_tucker_and_averages_the_dilatancy(rng, kind):
+def test_patch_return_keeps_kuhn_tucker_and_averages_the_dilatancy(rng, kind, law):
     """At every point f <= 0, and f = 0 where it flowed; every point of a patch (apex
     points aside: returned locally, as their a = 0 shows) has the same plastic volume change
     eta_bar D_g, D_g the volume mean of the multipliers Dg_j = (a_j - a_n,j) / xi over
@@ -42,41 +60,48 @@ def test_patch_return_keeps_kuhn_tucker_and_averages_the_dilatancy(rng, kind):
     flowed = response.state["eq_plastic_strain"] > state["eq_plastic_strain"]
     assert 3 <= flowed.sum() < n
     assert f.max() < 1e-12 and np.abs(f[flowed]).max() < 1e-12
-    _, xi, eta_bar = material.constants
-    dg = (response.state["eq_plastic_strain"] - state["eq_plastic_strain"]) / xi
+    da = response.state["eq_plastic_strain"] - state["eq_plastic_strain"]
+    if law == "dp":
+        _, xi, eta_bar = material.constants
+        own = eta_bar * da / xi
+    else:
+        own = np.tan(np.radians(20.0)) * da  # 2 sin(psi) Dg, a = a_n + 2 cos(phi) Dg
     volumetric = np.trace(response.state["plastic_strain"], axis1=1, axis2=2)
     apex = ~np.any(a.reshape(n, -1), axis=1)  # returned locally: no patch coupling
     assert apex.sum() < n // 2
     for g in np.unique(patch):
         on = (patch == g) & ~apex
-        mean = np.sum(volume[on] * dg[on]) / volume[on].sum()
-        assert np.abs(volumetric[on] - eta_bar * mean).max() < 1e-15
+        mean = np.sum(volume[on] * own[on]) / volume[on].sum()
+        assert np.abs(volumetric[on] - mean).max() < 1e-15
 
 
+@pytest.mark.parametrize("law", sorted(LAWS))
 @pytest.mark.parametrize("kind", sorted(MATERIALS))
-def test_patch_return_is_the_local_one_without_dilation_or_with_one_point(rng, kind):
-    """psi = 0 or patches of one point: the local return of DruckerPrager (round-off)."""
-    n = 10
+def test_patch_return_is_the_local_one_without_dilation_or_with_one_point(rng, kind, law):
+    """psi = 0 or patches of one point: the material's local return (round-off), its
+    tangent A + a (x) c (with psi = 0, a (x) c vanishes)."""
+    n = 12
     eps = _strains(rng, n)
     for psi, patch in ((0.0, np.zeros(n, int)), (None, np.arange(n))):
-        material = DruckerPrager(1e4, 0.3, 1.0, 20.0, dilation_angle=psi,
-                                 **MATERIALS[kind])
+        material = _material(law, psi, **MATERIALS[kind])
         state = material.initial_state(n)
         response, a, c = patch_return(material, eps, state, patch, np.ones(n))
-        reference = material.update_elastic_numpy(eps, state, 3)
+        reference = _local(material, eps, state)
         assert np.abs(response.stress - reference.stress).max() < 1e-14
         assert np.abs(response.state["plastic_strain"]
                       - reference.state["plastic_strain"]).max() < 1e-18
+        tangent = response.tangent + np.einsum("pij,pkl->pijkl", a, c)
+        assert np.abs(tangent - reference.tangent).max() < 1e-11 * 1e4
         if psi == 0.0:
-            assert np.abs(response.tangent - reference.tangent).max() < 1e-11 * 1e4
-            assert not np.any(a)
+            assert not np.any(np.einsum("pij,pkl->pijkl", a, c))
 
 
+@pytest.mark.parametrize("law", sorted(LAWS))
 @pytest.mark.parametrize("kind", sorted(MATERIALS))
-def test_patch_tangent_against_central_differences(rng, kind):
+def test_patch_tangent_against_central_differences(rng, kind, law):
     """d sigma_i = A_i d eps_i + a_i sum_j c_j : d eps_j against central differences of the
     return (h = 1e-9), each strain component of each point: relative error below 1e-8."""
-    material = DruckerPrager(1e4, 0.3, 1.0, 20.0, **MATERIALS[kind])
+    material = _material(law, **MATERIALS[kind])
     n = 8
     eps = _strains(rng, n)
     state = material.initial_state(n)
@@ -103,9 +128,10 @@ def test_patch_tangent_against_central_differences(rng, kind):
             assert np.abs(fd - analytic).max() < 1e-8 * scale
 
 
-@pytest.mark.parametrize("scheme, patch", [("ugimp", "group"), ("ugimp", "centre"),
-                                           ("cpgimp", "centre"), ("mpm", "centre")])
-def test_patch_dilatancy_stiffness_against_central_differences(rng, scheme, patch):
+@pytest.mark.parametrize("law, scheme, patch", [
+    ("dp", "ugimp", "group"), ("dp", "ugimp", "centre"), ("dp", "cpgimp", "centre"),
+    ("dp", "mpm", "centre"), ("mc", "ugimp", "group"), ("mc", "cpgimp", "centre")])
+def test_patch_dilatancy_stiffness_against_central_differences(rng, law, scheme, patch):
     """K v against central differences of the internal force (h = 1e-7), 2 x 2 points per
     cell, after a committed step whose points moved, with most points flowing: relative
     error below 1e-6; without the patch coupling the error is of order 1e-2 or more."""
@@ -113,7 +139,7 @@ def test_patch_dilatancy_stiffness_against_central_differences(rng, scheme, patc
 
     from gimpx.terms import Tangent
 
-    material = DruckerPrager(1e3, 0.3, 0.5, 20.0)
+    material = LAWS[law](1e3, 0.3, 0.5, 20.0)
     data, term, force = fbar_system(material, 2, scheme,
                                     {"patch": patch, "dilatancy": "patch"}, amplitude=0.05,
                                     finite=False)

@@ -26,11 +26,11 @@ point's own stencil (sum_p v_p s_p Gbar_p = sum_q v_q P(s)_q G_q); its stiffness
 sum_p v_p Bbar_p^T A Bbar_p, Bbar = B_dev + I (x) Gbar / 3, couples the points that share a
 cell (node), on dof pairs the step's matrix reserves (:meth:`BBarOperator.tangent_pattern`).
 
-Dilatant plastic flow (Drucker-Prager with psi > 0) still locks with B-bar: each point ties
-its plastic volume change to its own plastic shear. ``dilatancy = "patch"`` also averages the
-plastic dilatancy over B-bar's disjoint patches ("group" or "centre"), one constraint per
-patch (:mod:`gimpx.materials.patch_dilatancy`, :class:`PatchDilatancyLaw`); its tangent adds a
-rank-one block per patch (:func:`dilatancy_stiffness`, :func:`dilatancy_coupling`).
+Dilatant plastic flow (Drucker-Prager, Mohr-Coulomb with psi > 0) still locks with B-bar:
+each point ties its plastic volume change to its own plastic shear. ``dilatancy = "patch"``
+also averages the plastic dilatancy over B-bar's disjoint patches ("group" or "centre"), one
+constraint per patch (:mod:`gimpx.materials.patch_dilatancy`, :class:`PatchDilatancyLaw`); its
+tangent adds a rank-one block per patch (:func:`dilatancy_stiffness`, :func:`dilatancy_coupling`).
 """
 
 from __future__ import annotations
@@ -66,10 +66,10 @@ class BBar(Term):
             nodes, with the GIMP weights); or "centre" (B-bar only: the points whose centres
             lie in one cell, disjoint patches for ``dilatancy = "patch"``). All but "group"
             on one process only.
-        dilatancy: "patch" also averages the plastic dilatancy of Drucker-Prager over the
-            patches (:mod:`gimpx.materials.patch_dilatancy`: the remedy of dilatant locking
-            with several points per cell; small strain, patch "group"), or "local" (each
-            point its own).
+        dilatancy: "patch" also averages the plastic dilatancy of Drucker-Prager and
+            Mohr-Coulomb over the patches (:mod:`gimpx.materials.patch_dilatancy`: the
+            remedy of dilatant locking with several points per cell; small strain, patch
+            "centre" or "group"), or "local" (each point its own).
 
     Raises:
         GimpxError: for an unknown choice.
@@ -121,8 +121,8 @@ class BBar(Term):
     def _check_patch_dilatancy(self, scene) -> None:
         """GimpxError where the patch-averaged dilatancy is not built: finite strain, a
         regularised material, no Drucker-Prager material."""
-        from gimpx.materials import DruckerPrager
         from gimpx.materials.dispatch import members
+        from gimpx.materials.patch_dilatancy import patch_return_of
 
         if scene.finite_strain:
             raise GimpxError("bbar dilatancy = 'patch' is built at small strain: remove "
@@ -131,10 +131,10 @@ class BBar(Term):
             raise GimpxError("bbar dilatancy = 'patch' is not combined with a term that owns "
                              "the point update (gradient_plasticity): use dilatancy = "
                              "'local'.")
-        if not any(type(m) is DruckerPrager for m in members(scene.material)):
+        if not any(patch_return_of(m) is not None for m in members(scene.material)):
             raise GimpxError("bbar dilatancy = 'patch' averages the dilatancy of "
-                             "Drucker-Prager materials and the scene has none: use "
-                             "dilatancy = 'local'.")
+                             "Drucker-Prager and Mohr-Coulomb materials and the scene has "
+                             "none: use dilatancy = 'local'.")
 
     def strain_operator(self) -> BBarOperator:
         return BBarOperator(self.fbar_split, self.fbar_average, self.patch, self.dilatancy)
@@ -334,9 +334,10 @@ def patches(step: StepData, patch: str = "group") -> npt.NDArray[np.int64]:
 
 
 class PatchDilatancyLaw:
-    """Each material's small-strain update, Drucker-Prager with its plastic dilatancy averaged
-    over the points' patches (:func:`gimpx.materials.patch_dilatancy.patch_return`); the
-    coupling vectors a, c go to the stiffness in the extras ``dilatancy_a``, ``dilatancy_c``.
+    """Each material's small-strain update, Drucker-Prager and Mohr-Coulomb with their plastic
+    dilatancy averaged over the points' patches
+    (:func:`gimpx.materials.patch_dilatancy.patch_return_of`); the coupling vectors a, c go
+    to the stiffness in the extras ``dilatancy_a``, ``dilatancy_c``.
 
     Args:
         material: the scene's material (or :class:`gimpx.MaterialSet`).
@@ -355,11 +356,12 @@ class PatchDilatancyLaw:
 
 
 def _patch_update(material, strain, state, patch, volume, dim: int) -> LawResponse:
-    """One material's update: the patch return for Drucker-Prager, else its own."""
-    from gimpx.materials import DruckerPrager
-    from gimpx.materials.patch_dilatancy import patch_return
+    """One material's update: the patch return for Drucker-Prager and Mohr-Coulomb
+    (:func:`gimpx.materials.patch_dilatancy.patch_return_of`), else its own."""
+    from gimpx.materials.patch_dilatancy import patch_return_of
 
-    if type(material) is not DruckerPrager:
+    patch_return = patch_return_of(material)
+    if patch_return is None:
         response = material.update(strain, state, dim)
         return LawResponse(response.stress, response.tangent, response.state)
     response, a, c = patch_return(material, strain - state["plastic_strain"], state, patch,
