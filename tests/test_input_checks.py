@@ -145,6 +145,9 @@ def test_normal_grid_is_built():
 
 @pytest.mark.parametrize("material, uses_bbar, ppc, expected", [
     (VonMises(1e6, 0.3, 1.0), False, 4.0, "no B-bar"),
+    (DruckerPrager(1e4, 0.3, 1.0, 20.0), "patch", 4.0, None),  # dilatancy averaged
+    (MohrCoulomb(1e4, 0.3, 1.0, 30.0, 10.0), "patch", 4.0, None),
+    (DruckerPrager(1e4, 0.3, 1.0, 20.0), True, 4.0, 'add dilatancy = "patch"'),
     (VonMises(1e6, 0.3, 1.0), True, 4.0, None),  # isochoric flow: B-bar relaxes it
     (VonMises(1e6, 0.3, 1.0), False, 1.0, None),  # one point per cell
     (LinearElastic(1e6, 0.3), False, 4.0, None),  # no plastic flow
@@ -158,8 +161,9 @@ def test_normal_grid_is_built():
 def test_plastic_locking_warning(material, uses_bbar, ppc, expected):
     """Plastic flow with several points per cell locks: without B-bar (measured: the slope's
     F +25 % with 2 x 2 points and psi = 0), and with B-bar when it dilates (+5.9 % on the
-    slope with associated flow, docs/materials.md)."""
-    message = plastic_locking_warning(material, uses_bbar, ppc)
+    slope with associated flow, docs/materials.md) unless B-bar averages the dilatancy
+    ("patch")."""
+    message = plastic_locking_warning(material, bool(uses_bbar), ppc, uses_bbar == "patch")
     if expected is None:
         assert message is None
     else:

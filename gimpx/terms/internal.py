@@ -15,8 +15,8 @@ import numpy as np
 
 from gimpx._dolfinx import MPI
 from gimpx.errors import ConvergenceError
-from gimpx.materials.base import plastic_locking_warning
 from gimpx.materials.dispatch import by_material
+from gimpx.materials.locking import plastic_locking_warning
 from gimpx.parallel import points_per_cell
 from gimpx.terms.base import Iterate, LawResponse, Residual, StepData, Tangent, Term
 
@@ -60,8 +60,9 @@ class InternalForce(Term):
         """Warn (rank 0) when the material's plastic flow will lock with the run's points per
         cell (:func:`gimpx.materials.plastic_locking_warning`). Collective."""
         relaxed = self.operator.name != "standard"
+        averaged = getattr(self.operator, "dilatancy", "local") == "patch"
         per_cell = points_per_cell(solver.grid, solver.points)
-        message = plastic_locking_warning(solver.material, relaxed, per_cell)
+        message = plastic_locking_warning(solver.material, relaxed, per_cell, averaged)
         if message is not None and solver.grid.comm.rank == 0:
             logging.getLogger("gimpx").warning(message)
 
