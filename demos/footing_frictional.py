@@ -219,10 +219,11 @@ PPC_CASES = (("fixed, 1 point per cell", 1, "ugimp", None, False),
 
 
 def ppc_case(n: int, ppc: int, scheme: str, patch: str | None, mpm: bool,
-             dilatancy: str = "local", move: bool = True) -> Problem:
+             dilatancy: str = "local", move: bool = True, face: str | None = None) -> Problem:
     """One case of the points-per-cell study on ``n`` cells per half-width (module text);
     ``dilatancy`` is B-bar's (:class:`gimpx.BBar`), ``move`` = False keeps the points of the
-    MPM set-up fixed."""
+    MPM set-up fixed, ``face`` is where its footing's penalty acts (None: the points'
+    centres; "+y": their top faces)."""
     from gimpx.kinematics import BBar
     from gimpx.problems import penetrating_footing
 
@@ -231,7 +232,8 @@ def ppc_case(n: int, ppc: int, scheme: str, patch: str | None, mpm: bool,
     if mpm:
         problem = penetrating_footing(n, ppc, penetration=settlement, steps=steps, rough=False,
                                       width=WIDTH, depth=DEPTH, E=E, nu=NU, c_u=COHESION,
-                                      scheme=scheme, line_search=4, patch=patch or "group")
+                                      scheme=scheme, line_search=4, patch=patch or "group",
+                                      face=face)
         scene = problem.scene
         scene.material = soil
         scene.points.state = soil.initial_state(scene.points.count)
@@ -285,25 +287,31 @@ def points_per_cell_study(out: str | Path = "results/footing_frictional_ppc",
 # patch the patch's mean plastic volume change, which leaves one dilatancy constraint per
 # patch, as one point per cell has. The study runs the 2 x 2 cases with it: fixed points with
 # the patches of the stencil groups and of the cells of the points' centres (``"centre"``), and
-# the MPM set-up over the centres' cells with its points kept fixed and moving (cpGIMP), on
+# the MPM set-up over the centres' cells (cpGIMP, moving points, and once kept fixed) with the
+# footing's penalty on the top faces of the top row of particles (``face = "+y"``, where the
+# footing touches the soil) and on their centres (a quarter cell deeper), on
 # h = B/8, B/16, B/32 (``python demos/footing_frictional.py --patch-dilatancy``, writing
 # ``results/footing_frictional_patch/result.json``, stored as
 # ``docs/results/footing_frictional_patch.json``).
 
 # %%
-#: (label, points per cell, scheme, B-bar patch, the MPM set-up, dilatancy, moving points)
+#: (label, points per cell, scheme, B-bar patch, the MPM set-up, dilatancy, moving points,
+#: where the MPM footing acts)
 PATCH_CASES = (
     ("fixed, 2 x 2 points, dilatancy over the groups", 2, "ugimp", "group", False, "patch",
-     False),
+     False, None),
     ("fixed, 2 x 2 points, dilatancy over the centres' cells", 2, "ugimp", "centre", False,
-     "patch", False),
-    ("MPM set-up, points kept fixed, 2 x 2, dilatancy over the centres' cells", 2, "cpgimp",
-     "centre", True, "patch", False),
-    ("MPM, 2 x 2 points, dilatancy over the centres' cells", 2, "cpgimp", "centre", True,
-     "patch", True),
-    ("MPM, 2 x 2 points, B-bar over the centres' cells, local dilatancy", 2, "cpgimp",
-     "centre", True, "local", True),
-    ("MPM, 1 point per cell, B-bar", 1, "ugimp", "group", True, "local", True))
+     "patch", False, None),
+    ("MPM, 2 x 2 points, dilatancy over the centres' cells, footing on the top faces", 2,
+     "cpgimp", "centre", True, "patch", True, "+y"),
+    ("MPM, 2 x 2 points, dilatancy over the centres' cells, footing on the centres", 2,
+     "cpgimp", "centre", True, "patch", True, None),
+    ("MPM set-up, points kept fixed, 2 x 2, dilatancy over the centres' cells, footing on "
+     "the top faces", 2, "cpgimp", "centre", True, "patch", False, "+y"),
+    ("MPM, 2 x 2 points, B-bar over the centres' cells, local dilatancy, footing on the top "
+     "faces", 2, "cpgimp", "centre", True, "local", True, "+y"),
+    ("MPM, 1 point per cell, B-bar, footing on the top faces", 1, "ugimp", "group", True,
+     "local", True, "+y"))
 
 
 def patch_dilatancy_study(out: str | Path = "results/footing_frictional_patch",
@@ -316,14 +324,15 @@ def patch_dilatancy_study(out: str | Path = "results/footing_frictional_patch",
     n_c = prandtl_reissner(PPC_PHI)
     runs: dict = {}
     for n in grids:
-        for label, ppc, scheme, patch, mpm, dilatancy, move in PATCH_CASES:
-            problem = ppc_case(n, ppc, scheme, patch, mpm, dilatancy, move)
+        for label, ppc, scheme, patch, mpm, dilatancy, move, face in PATCH_CASES:
+            problem = ppc_case(n, ppc, scheme, patch, mpm, dilatancy, move, face)
             _, rows = (run_penetrating_footing if mpm else run_footing)(problem)
             q = [float(v) for v in rows["q"]]
             key = f"{label}, h = B/{2 * n}"
             runs[key] = {"case": label, "h_over_B": 0.5 / n, "points_per_cell": ppc ** 2,
                          "scheme": scheme, "bbar_patch": patch, "dilatancy": dilatancy,
-                         "mpm": mpm, "moving_points": move, "q": q, "q_end": q[-1],
+                         "mpm": mpm, "moving_points": move, "footing_face": face,
+                         "q": q, "q_end": q[-1],
                          "error_end": q[-1] / n_c - 1.0, "q_max": max(q),
                          "error_max": max(q) / n_c - 1.0, "failure": rows["failure"],
                          "time": rows["time"]}
