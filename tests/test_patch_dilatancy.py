@@ -165,3 +165,85 @@ def test_patch_dilatancy_stiffness_against_central_differences(rng, law, scheme,
     K0 = K0.copy().convert("dense").getDenseArray()
     assert np.abs(K0 @ v.ravel() - fd).max() / np.abs(fd).max() > 1e-2
     asm.destroy()
+
+
+def _block(material, *effects):
+    import gimpx
+
+    grid = gimpx.BackgroundGrid.box([0.0, 0.0], [1.0, 1.0], [2, 2])
+    points = gimpx.MaterialPoints.seed(grid, 2, 0.0)
+    return gimpx.Scene(grid=grid, points=points, material=material,
+                       effects=[gimpx.Dirichlet(1, 0.0, "fixed"), *effects])
+
+
+def test_patch_dilatancy_checks_its_context():
+    """Each unsupported combination is refused with one message naming the fix."""
+    import gimpx
+
+    dp = DruckerPrager(1e4, 0.3, 1.0, 20.0)
+    with pytest.raises(gimpx.GimpxError, match="unknown bbar dilatancy 'mean'"):
+        gimpx.BBar(dilatancy="mean")
+    with pytest.raises(gimpx.GimpxError, match="averages over disjoint patches"):
+        gimpx.BBar(patch="cell", dilatancy="patch")
+    cases = [
+        (dp, [gimpx.BBar(patch="centre", dilatancy="patch"), gimpx.FiniteStrain()],
+         "patch = 'centre' is built for B-bar at small strain"),
+        (dp, [gimpx.BBar(dilatancy="patch"), gimpx.FiniteStrain()],
+         "dilatancy = 'patch' is built at small strain"),
+        (dp, [gimpx.BBar(dilatancy="patch"), gimpx.GradientPlasticity(0.05, 100.0)],
+         "not combined with a term that owns the point update"),
+        (gimpx.VonMises(1e4, 0.3, 1.0), [gimpx.BBar(dilatancy="patch")],
+         "the scene has none"),
+    ]
+    for material, effects, message in cases:
+        with pytest.raises(gimpx.GimpxError, match=message):
+            _block(material, *effects).validate()
+    _block(dp, gimpx.BBar(patch="centre", dilatancy="patch")).validate()  # accepted
+
+
+def test_averaged_dilatancy_unlocks_the_frictional_footing_with_2x2_points():
+    """demos/footing_frictional.py --patch-dilatancy reduced to h = B/8: Drucker-Prager
+    phi = psi = 20, 2 x 2 points per cell, fixed points, B-bar over the stencil groups. With
+    the dilatancy averaged q at 0.016 B is within 2.6 % of Prandtl-Reissner's c N_c
+    (measured +2.4 %, as one point per cell's +2.2 %), with each point's own dilatancy it
+    locks (measured +14.1 %)."""
+    from demos import footing_frictional as demo
+    from gimpx.problems import run_footing
+
+    errors = {}
+    for dilatancy in ("patch", "local"):
+        problem = demo.ppc_case(4, 2, "ugimp", "group", False, dilatancy)
+        _, rows = run_footing(problem)
+        assert rows["failure"] is None
+        errors[dilatancy] = rows["q"][-1] / demo.prandtl_reissner(demo.PPC_PHI) - 1.0
+    assert 0.0 < errors["patch"] < 0.026, errors
+    assert errors["local"] > 0.12, errors
+
+
+def test_averaged_dilatancy_in_the_mpm_set_up():
+    """The MPM set-up of the same study on h = B/8: the footing a penalty on the top faces of
+    the top row of particles, empty cells above, moving points (cpGIMP), 2 x 2 points, B-bar
+    and the dilatancy over the cells of the centres: q at 0.016 B within 6.7 % of c N_c
+    (measured +6.5 %; docs/results/footing_frictional_patch.json for the finer grids)."""
+    from demos import footing_frictional as demo
+    from gimpx.problems import run_penetrating_footing
+
+    problem = demo.ppc_case(4, 2, "cpgimp", "centre", True, "patch", True, "+y")
+    _, rows = run_penetrating_footing(problem)
+    assert rows["failure"] is None
+    error = rows["q"][-1] / demo.prandtl_reissner(demo.PPC_PHI) - 1.0
+    assert 0.0 < error < 0.067, error
+
+
+def test_averaged_dilatancy_gives_the_slopes_factor_of_safety_with_2x2_points():
+    """demos/slope_safety.py --material dp --points-per-cell 2 --bbar centre --dilatancy patch
+    on its coarsest grid (H / h = 10): F within 3.2 % of Bishop's 1.384 (measured +3.0 %; with
+    B-bar alone and Mohr-Coulomb +7.6 %, docs/materials.md)."""
+    import gimpx
+    from gimpx.problems import homogeneous_slope
+    from gimpx.safety import factor_of_safety
+
+    problem = homogeneous_slope(10, 2, material="dp")
+    problem.scene.effects.append(gimpx.BBar(patch="centre", dilatancy="patch"))
+    result = factor_of_safety(problem.scene, lower=1.0, tolerance=0.005)
+    assert 0.0 < result.factor / 1.384 - 1.0 < 0.032, result.factor
