@@ -1250,6 +1250,32 @@ CLAIMS = [
      .format(*[100 * demo("footing_frictional_ppc")["runs"][f"{k}, h = B/16"]["error_end"]
                for k in ("fixed, 2 x 2 points, B-bar over the groups",
                          "MPM, 2 x 2 points, B-bar over the groups")])),
+    *[("docs/materials.md", (lambda label=label: patch_row(label)))
+      for label in dict.fromkeys(r["case"] for r in
+                                 demo("footing_frictional_patch")["runs"].values())],
+    *[("docs/materials.md", (lambda label=label, name=name: slope_patch_row(label, name)))
+      for label, name in (("Mohr-Coulomb", "slope_safety_ppc2_centre_patch"),
+                          ("Drucker-Prager (plane-strain fit)",
+                           "slope_safety_ppc2_dp_centre_patch"),
+                          ("Drucker-Prager, B-bar alone (each point's own dilatancy)",
+                           "slope_safety_ppc2_dp_centre_local"))],
+    ("docs/demos.md", lambda: "{} on h = B/16 and {} on B/32 (fixed points), and in the MPM "
+     "set-up {} on B/32 on the plateau".format(
+         patch_error("fixed, 2 x 2 points, dilatancy over the groups", 16, 8),
+         patch_error("fixed, 2 x 2 points, dilatancy over the groups", 32, 8),
+         patch_error(MPM_FACES, 32))),
+    ("README.md", lambda: "the footing within {} and the slope's F within {} on the finest "
+     "grids, the MPM set-up's footing on its plateau within {}".format(
+         patch_error("fixed, 2 x 2 points, dilatancy over the centres' cells", 32, 8)[1:],
+         f"{100 * demo('slope_safety_ppc2_centre_patch')['runs']['n40']['vs_bishop']:.1f} %",
+         patch_error(MPM_FACES, 32)[1:])),
+    ("docs/materials.md", lambda: "the load on the plateau (0.008 B) is {}, {}, {} on the three "
+     "grids (each point's own dilatancy: {}, {}, {})".format(
+         *[patch_error(MPM_FACES, h)[:-2] for h in (8, 16)], patch_error(MPM_FACES, 32),
+         *[patch_error(MPM_LOCAL, h)[:-2] for h in (8, 16)], patch_error(MPM_LOCAL, 32))),
+    ("docs/materials.md", lambda: "(on h = B/32 at 0.016 B, half a cell, "
+     f"{patch_error(MPM_FACES, 32, 8)} with the averaged dilatancy and "
+     f"{patch_error(MPM_LOCAL, 32, 8)} with each point's own)"),
     *[("docs/materials.md", (lambda label=label, name=name: slope_ppc_row(label, name)))
       for label, name in (("associated, no B-bar", "slope_safety_ppc2"),
                           ("psi = 0, no B-bar", "slope_safety_ppc2_psi0"),
@@ -1363,6 +1389,42 @@ def slope_ppc_row(label: str, name: str) -> str:
     return f"| {label} | " + " | ".join(
         f"{runs[n]['factor_of_safety']:.3f} ({100 * runs[n]['vs_bishop']:+.1f} %)"
         for n in ("n10", "n20")) + " |"
+
+
+MPM_FACES = "MPM, 2 x 2 points, dilatancy over the centres' cells, footing on the top faces"
+MPM_LOCAL = ("MPM, 2 x 2 points, B-bar over the centres' cells, local dilatancy, footing on "
+             "the top faces")
+
+
+def patch_row(label: str) -> str:
+    """A row of docs/materials.md's table of docs/results/footing_frictional_patch.json: the
+    error at 0.008 B / at 0.016 B per grid."""
+    record = demo("footing_frictional_patch")
+    cells = []
+    for h in (8, 16, 32):
+        q = record["runs"][f"{label}, h = B/{h}"]["q"]
+        if len(q) <= 4:
+            cells.append(f"stopped at {0.016 * (len(q) - 1) / 8:.3f} B")
+            continue
+        end = f"{100 * (q[-1] / record['N_c'] - 1):+.1f} %" if len(q) == 9 else "stopped"
+        cells.append(f"{100 * (q[4] / record['N_c'] - 1):+.1f} % / {end}")
+    return f"| {label} | " + " | ".join(cells) + " |"
+
+
+def slope_patch_row(label: str, name: str) -> str:
+    """The start of a row of docs/materials.md's table of the slope with the dilatancy
+    averaged."""
+    runs = demo(name)["runs"]
+    return f"| {label} | " + " | ".join(
+        f"{runs[n]['factor_of_safety']:.3f} ({100 * runs[n]['vs_bishop']:+.1f} %)"
+        if n in runs else "-" for n in ("n10", "n20", "n40")) + " |"
+
+
+def patch_error(label: str, h: int, step: int = 4) -> str:
+    """The footing's error at ``step`` of footing_frictional_patch.json's run."""
+    record = demo("footing_frictional_patch")
+    q = record["runs"][f"{label}, h = B/{h}"]["q"][step]
+    return f"{100 * (q / record['N_c'] - 1):+.1f} %"
 
 
 def ppc_row(label: str) -> str:
