@@ -152,3 +152,38 @@ def test_errors_reach_every_rank_without_a_hang(tmp_path):
                             capture_output=True, text=True, timeout=120, env=env)
     assert result.returncode != 0
     assert result.stderr.count("gimpx: error:") == 1 and "nu" in result.stderr
+
+
+def _frictional_column(folder: Path) -> Path:
+    """The column of demos/scenes/column_2d.toml with Drucker-Prager and B-bar averaging the
+    dilatancy over the cells of the centres (TOML keys ``patch``, ``dilatancy``)."""
+    text = (HERE.parent / "demos" / "scenes" / "column_2d.toml").read_text()
+    text = text.replace('type = "linear_elastic"\nE = 1.0e6\nnu = 0.0',
+                        'type = "drucker_prager"\nE = 1.0e6\nnu = 0.3\ncohesion = 500.0\n'
+                        'friction_angle = 20.0')
+    text += '\n[[effects]]\ntype = "bbar"\npatch = "group"\ndilatancy = "patch"\n'
+    path = folder / "frictional_column.toml"
+    path.write_text(text)
+    return path
+
+
+def test_patch_dilatancy_runs_from_toml_and_refuses_several_ranks(tmp_path):
+    """The scene runs on one process (the column yields at its base: Kuhn-Tucker holds at
+    the points that flowed) and is refused with one message on two ranks."""
+    import gimpx
+
+    path = _frictional_column(tmp_path)
+    scene = gimpx.Scene.from_toml(path)
+    solver = scene.run()
+    state = solver.points.state
+    assert np.any(state["eq_plastic_strain"] > 0.0)
+    material = solver.material
+    f = material.yield_function(solver.points.stress, state)
+    assert f.max() < 1e-9 * material.cohesion
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    result = subprocess.run([str(MPIEXEC), "-n", "2", sys.executable, "-m", "gimpx.cli", "run",
+                             str(path), "--out", str(tmp_path / "out")],
+                            capture_output=True, text=True, timeout=120, env=env)
+    assert result.returncode != 0
+    assert result.stderr.count("gimpx: error:") == 1
+    assert "runs on one process" in result.stderr

@@ -127,6 +127,9 @@ class BBar(Term):
         if scene.finite_strain:
             raise GimpxError("bbar dilatancy = 'patch' is built at small strain: remove "
                              "'finite_strain' or use dilatancy = 'local'.")
+        if scene.grid.comm.size > 1:  # (a patch's points may sit on two ranks)
+            raise GimpxError("bbar dilatancy = 'patch' runs on one process: run without "
+                             "mpiexec, or use dilatancy = 'local'.")
         if any(e.point_law(scene.material) is not None for e in scene.effects):
             raise GimpxError("bbar dilatancy = 'patch' is not combined with a term that owns "
                              "the point update (gradient_plasticity): use dilatancy = "
