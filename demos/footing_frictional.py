@@ -345,6 +345,76 @@ def patch_dilatancy_study(out: str | Path = "results/footing_frictional_patch",
     return result
 
 
+# %% [markdown]
+# ## Why the moving-point load rises past a quarter of a cell
+#
+# The footing of the MPM set-up is a penalty on a set of particles (those under the
+# half-footing at the start). Under a smooth footing the soil, and with it these particles,
+# slides outward; once the edge particle has passed the footing's edge the penalty pushes the
+# soil beyond it, on a wider base. ``python demos/footing_frictional.py --footing-slide``
+# (``results/footing_frictional_slide/result.json``, stored as
+# ``docs/results/footing_frictional_slide.json``) runs the 2 x 2 MPM case with the averaged
+# dilatancy on h = B/16 to 0.032 B in 16 steps, smooth and rough (u_x = 0 as well), and records
+# at each step q and the position of the footing particles' outermost centre and face.
+
+# %%
+def footing_slide_study(out: str | Path = "results/footing_frictional_slide",
+                        n: int = 8) -> dict:
+    """The smooth and the rough footing of the MPM set-up to 0.032 B (module text)."""
+    from gimpx.errors import GimpxError
+    from gimpx.problems import FOOTING, penetrating_footing
+    from gimpx.solver import Solver
+
+    out = prepare(out)
+    started = provenance()
+    n_c = prandtl_reissner(PPC_PHI)
+    runs: dict = {}
+    for rough in (False, True):
+        soil = DruckerPrager(E, NU, COHESION, PPC_PHI, match="plane_strain")
+        problem = penetrating_footing(n, 2, penetration=0.032, steps=16, rough=rough,
+                                      width=WIDTH, depth=DEPTH, E=E, nu=NU, c_u=COHESION,
+                                      scheme="cpgimp", line_search=4, patch="centre",
+                                      face="+y")
+        from gimpx.kinematics import BBar
+
+        scene = problem.scene
+        scene.material = soil
+        scene.points.state = soil.initial_state(scene.points.count)
+        scene.effects = [BBar(patch="centre", dilatancy="patch") if isinstance(e, BBar) else e
+                         for e in scene.effects]
+        scene.validate()
+        solver = Solver(scene)
+        h, half = problem.parameters["h"], 0.5 * problem.parameters["B"]
+        x0 = solver.points.x
+        footing = np.asarray(solver.points.ids)[(x0[:, 0] <= half)
+                                                 & (x0[:, 1] >= -0.25 * h)]
+        rows: dict = {"settlement_over_B": [], "q": [], "error": [],
+                      "edge_centre_x_over_half_width": [], "edge_face_x_over_half_width": [],
+                      "failure": None}
+        for k, lam in enumerate(scene.loading.factors(), start=1):
+            try:
+                record = solver.advance(float(lam), k)
+            except GimpxError as exc:  # (a ConvergenceError too) the run stops there
+                rows["failure"] = str(exc)
+                break
+            points = solver.points
+            on = np.isin(points.ids, footing)
+            q = -record.reactions[FOOTING][1] / (problem.parameters["c_u"] * half)
+            rows["settlement_over_B"].append(0.032 * float(lam))
+            rows["q"].append(float(q))
+            rows["error"].append(float(q / n_c - 1.0))
+            rows["edge_centre_x_over_half_width"].append(float(points.x[on, 0].max() / half))
+            rows["edge_face_x_over_half_width"].append(
+                float((points.x[on, 0] + points.half_width[on, 0]).max() / half))
+        runs["rough" if rough else "smooth"] = rows
+        print(f"{'rough' if rough else 'smooth'}: q / c N_c - 1 = "
+              + ", ".join(f"{100 * e:+.1f}" for e in rows["error"]) + " %", flush=True)
+    result = {"demo": "footing_frictional", "study": "footing_slide", "phi": PPC_PHI,
+              "N_c": n_c, "h_over_B": 0.5 / n, "runs": runs}
+    write_result(out, result, started)
+    return result
+
+
 if __name__ == "__main__":
     import argparse
 
@@ -353,8 +423,12 @@ if __name__ == "__main__":
                         help="the study of points per cell, B-bar and the MPM set-up instead")
     parser.add_argument("--patch-dilatancy", action="store_true",
                         help="the study of the dilatancy averaged over B-bar's patches")
+    parser.add_argument("--footing-slide", action="store_true",
+                        help="the smooth and the rough footing of particles to 0.032 B")
     args = parser.parse_args()
-    if args.patch_dilatancy:
+    if args.footing_slide:
+        footing_slide_study()
+    elif args.patch_dilatancy:
         patch_dilatancy_study()
     elif args.points_per_cell:
         points_per_cell_study()
