@@ -359,8 +359,9 @@ def patch_dilatancy_study(out: str | Path = "results/footing_frictional_patch",
 
 # %%
 def footing_slide_study(out: str | Path = "results/footing_frictional_slide",
-                        n: int = 8) -> dict:
-    """The smooth and the rough footing of the MPM set-up to 0.032 B (module text)."""
+                        n: int = 8, penetration: float = 0.032) -> dict:
+    """The smooth and the rough footing of the MPM set-up on ``n`` cells per half-width to
+    ``penetration`` B in 16 steps (module text)."""
     from gimpx.errors import GimpxError
     from gimpx.problems import FOOTING, penetrating_footing
     from gimpx.solver import Solver
@@ -371,7 +372,7 @@ def footing_slide_study(out: str | Path = "results/footing_frictional_slide",
     runs: dict = {}
     for rough in (False, True):
         soil = DruckerPrager(E, NU, COHESION, PPC_PHI, match="plane_strain")
-        problem = penetrating_footing(n, 2, penetration=0.032, steps=16, rough=rough,
+        problem = penetrating_footing(n, 2, penetration=penetration, steps=16, rough=rough,
                                       width=WIDTH, depth=DEPTH, E=E, nu=NU, c_u=COHESION,
                                       scheme="cpgimp", line_search=4, patch="centre",
                                       face="+y")
@@ -400,7 +401,7 @@ def footing_slide_study(out: str | Path = "results/footing_frictional_slide",
             points = solver.points
             on = np.isin(points.ids, footing)
             q = -record.reactions[FOOTING][1] / (problem.parameters["c_u"] * half)
-            rows["settlement_over_B"].append(0.032 * float(lam))
+            rows["settlement_over_B"].append(penetration * float(lam))
             rows["q"].append(float(q))
             rows["error"].append(float(q / n_c - 1.0))
             rows["edge_centre_x_over_half_width"].append(float(points.x[on, 0].max() / half))

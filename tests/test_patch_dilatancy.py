@@ -247,3 +247,23 @@ def test_averaged_dilatancy_gives_the_slopes_factor_of_safety_with_2x2_points():
     problem.scene.effects.append(gimpx.BBar(patch="centre", dilatancy="patch"))
     result = factor_of_safety(problem.scene, lower=1.0, tolerance=0.005)
     assert 0.0 < result.factor / 1.384 - 1.0 < 0.032, result.factor
+
+
+def test_a_smooth_footing_of_particles_widens_as_they_slide_out(tmp_path):
+    """demos/footing_frictional.py --footing-slide reduced to h = B/8 and 0.064 B: under the
+    smooth footing the outermost footing particle's centre passes x = B/2 (at 0.036 B, q
+    +8.2 %) and the load then rises far above the plateau (+31.4 % at the end: asserted 20
+    points above); the rough footing's particles stay inside and its load rises by 2.6 points
+    from 0.032 B to the end (asserted below 3). On h = B/16, to 0.032 B: smooth +18.8 %, rough
+    +6.9 % (docs/results/footing_frictional_slide.json)."""
+    from demos import footing_frictional as demo
+
+    runs = demo.footing_slide_study(tmp_path / "slide", n=4, penetration=0.064)["runs"]
+    smooth, rough = runs["smooth"], runs["rough"]
+    assert smooth["failure"] is None and rough["failure"] is None
+    passed = [x > 1.0 for x in smooth["edge_centre_x_over_half_width"]]
+    assert any(passed) and max(rough["edge_centre_x_over_half_width"]) < 1.0
+    k = passed.index(True)
+    before = smooth["error"][k]
+    assert smooth["error"][-1] > before + 0.2, smooth["error"]
+    assert abs(rough["error"][-1] - rough["error"][7]) < 0.03, rough["error"]

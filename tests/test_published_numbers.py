@@ -1273,6 +1273,13 @@ CLAIMS = [
      "grids (each point's own dilatancy: {}, {}, {})".format(
          *[patch_error(MPM_FACES, h)[:-2] for h in (8, 16)], patch_error(MPM_FACES, 32),
          *[patch_error(MPM_LOCAL, h)[:-2] for h in (8, 16)], patch_error(MPM_LOCAL, 32))),
+    ("docs/materials.md", lambda: "centre passes the footing's edge (x = B/2) at {:.3f} B, where "
+     "q is {}, and two steps later q jumps to {} ({} at 0.032 B)".format(*slide_smooth())),
+    ("docs/materials.md", lambda: "the particles stay within {:.4f} B/2) it stays on its "
+     "plateau, {} at 0.016 B and {} at 0.032 B".format(
+         max(demo("footing_frictional_slide")["runs"]["rough"]["edge_centre_x_over_half_width"]),
+         *[percent_of(demo("footing_frictional_slide")["runs"]["rough"]["error"][i])
+           for i in (7, 15)])),
     ("docs/materials.md", lambda: "(on h = B/32 at 0.016 B, half a cell, "
      f"{patch_error(MPM_FACES, 32, 8)} with the averaged dilatancy and "
      f"{patch_error(MPM_LOCAL, 32, 8)} with each point's own)"),
@@ -1389,6 +1396,20 @@ def slope_ppc_row(label: str, name: str) -> str:
     return f"| {label} | " + " | ".join(
         f"{runs[n]['factor_of_safety']:.3f} ({100 * runs[n]['vs_bishop']:+.1f} %)"
         for n in ("n10", "n20")) + " |"
+
+
+def percent_of(x: float) -> str:
+    return f"{100 * x:+.1f} %"
+
+
+def slide_smooth() -> tuple:
+    """The smooth run of docs/results/footing_frictional_slide.json: the settlement at which
+    the outermost footing particle's centre passes x = B/2, the error there, two steps later
+    and at the end."""
+    run = demo("footing_frictional_slide")["runs"]["smooth"]
+    k = next(i for i, x in enumerate(run["edge_centre_x_over_half_width"]) if x > 1.0)
+    return (run["settlement_over_B"][k], percent_of(run["error"][k]),
+            percent_of(run["error"][k + 2]), percent_of(run["error"][-1]))
 
 
 MPM_FACES = "MPM, 2 x 2 points, dilatancy over the centres' cells, footing on the top faces"
