@@ -270,10 +270,10 @@ class BBarOperator(StandardOperator):
         asm = step.assembler
         if self.patch in PROJECTED:  # v B_dev^T A B_dev on the pairs; the rest is wide
             d = asm.dim
-            deviatoric = DEVIATORIC
             full = np.broadcast_to(trial.tangent, (trial.volume.size, 3, 3, 3, 3))
-            tangent = np.einsum("ijmn,pmnrs,rskl->pijkl", deviatoric, full,
-                                deviatoric, optimize=True)[:, :d, :d, :d, :d]
+            # P A P with P = DEVIATORIC, as 9 x 9 matrices
+            tangent = (_DEV9 @ full.reshape(-1, 9, 9) @ _DEV9).reshape(
+                -1, 3, 3, 3, 3)[:, :d, :d, :d, :d]
             return asm.group_stiffness(trial.gradients, np.ascontiguousarray(tangent),
                                        trial.volume)
         out = bbar_stiffness(trial.gradients, trial.extras["mean_gradients"], trial.tangent,
@@ -293,15 +293,15 @@ class BBarOperator(StandardOperator):
             return None
         d = step.grid.dim
         projection = self.projection(step)
-        deviatoric = DEVIATORIC
         gradients, volume = trial.gradients, trial.volume
-        tangent = np.broadcast_to(trial.tangent, (volume.size, 3, 3, 3, 3))
-        eye = np.eye(3)
-        left = np.einsum("ijmn,pmnkk->pij", deviatoric, tangent)[:, :d, :d] / 3.0
-        right = np.einsum("pmmrs,rskl->pkl", tangent, deviatoric)[:, :d, :d] / 3.0
-        bulk = np.einsum("ij,pijkl,kl->p", eye, tangent, eye) / 9.0
-        u_left = np.einsum("paj,pij->pai", gradients, left) * volume[:, None, None]
-        u_right = np.einsum("pal,pkl->pak", gradients, right) * volume[:, None, None]
+        tangent = np.broadcast_to(trial.tangent, (volume.size, 3, 3, 3, 3)).reshape(-1, 9, 9)
+        eye = np.eye(3).ravel()
+        # P : A : 1 / 3, 1 : A : P / 3 and 1 : A : 1 / 9, as 9 x 9 products
+        left = (tangent @ eye @ _DEV9).reshape(-1, 3, 3)[:, :d, :d] / 3.0
+        right = (eye @ tangent @ _DEV9).reshape(-1, 3, 3)[:, :d, :d] / 3.0
+        bulk = tangent @ eye @ eye / 9.0
+        u_left = np.matmul(gradients, left.transpose(0, 2, 1)) * volume[:, None, None]
+        u_right = np.matmul(gradients, right.transpose(0, 2, 1)) * volume[:, None, None]
         beta = projection.project(gradients * volume[:, None, None])  # rows Gbar per target
         weighted = projection.weights_t @ sparse.diags(volume * bulk) @ projection.weights_t.T
         matrix = (projection.gather(u_left).T @ beta + beta.T @ projection.gather(u_right)
@@ -460,6 +460,10 @@ def dilatancy_coupling(projection: ProjectedAverage, gradients, volume, beta, a,
 #: symmetric tensor
 DEVIATORIC = (np.einsum("ik,jl->ijkl", np.eye(3), np.eye(3))
               - np.einsum("ij,kl->ijkl", np.eye(3), np.eye(3)) / 3.0)
+
+
+#: DEVIATORIC as a 9 x 9 matrix (symmetric)
+_DEV9 = DEVIATORIC.reshape(9, 9)
 
 
 def bbar_operator(gradients, mean_gradients) -> npt.NDArray[np.float64]:
