@@ -219,16 +219,17 @@ PPC_CASES = (("fixed, 1 point per cell", 1, "ugimp", None, False),
 
 
 def ppc_case(n: int, ppc: int, scheme: str, patch: str | None, mpm: bool,
-             dilatancy: str = "local", move: bool = True, face: str | None = None) -> Problem:
+             dilatancy: str = "local", move: bool = True, face: str | None = None,
+             phi: float = PPC_PHI) -> Problem:
     """One case of the points-per-cell study on ``n`` cells per half-width (module text);
     ``dilatancy`` is B-bar's (:class:`gimpx.BBar`), ``move`` = False keeps the points of the
     MPM set-up fixed, ``face`` is where its footing's penalty acts (None: the points'
-    centres; "+y": their top faces)."""
+    centres; "+y": their top faces); ``phi`` the friction (and dilation) angle."""
     from gimpx.kinematics import BBar
     from gimpx.problems import penetrating_footing
 
-    settlement, steps = LOADING[PPC_PHI]
-    soil = DruckerPrager(E, NU, COHESION, PPC_PHI, match="plane_strain")
+    settlement, steps = LOADING[phi]
+    soil = DruckerPrager(E, NU, COHESION, phi, match="plane_strain")
     if mpm:
         problem = penetrating_footing(n, ppc, penetration=settlement, steps=steps, rough=False,
                                       width=WIDTH, depth=DEPTH, E=E, nu=NU, c_u=COHESION,
@@ -314,18 +315,25 @@ PATCH_CASES = (
      "local", True, "+y"))
 
 
+#: the cases run for another friction angle (``--phi``): fixed points over the groups and the
+#: centres' cells, the MPM set-up with the footing on the top faces
+PATCH_CASES_OTHER_ANGLE = PATCH_CASES[:3]
+
+
 def patch_dilatancy_study(out: str | Path = "results/footing_frictional_patch",
-                          grids=(4, 8, 16)) -> dict:
-    """Run :data:`PATCH_CASES` on ``grids`` (cells per half-width); write result.json."""
+                          grids=(4, 8, 16), phi: float = PPC_PHI) -> dict:
+    """Run :data:`PATCH_CASES` (:data:`PATCH_CASES_OTHER_ANGLE` for a ``phi`` other than
+    :data:`PPC_PHI`) on ``grids`` (cells per half-width); write result.json."""
     from gimpx.problems import run_penetrating_footing
 
     out = prepare(out)
     started = provenance()
-    n_c = prandtl_reissner(PPC_PHI)
+    n_c = prandtl_reissner(phi)
+    cases = PATCH_CASES if phi == PPC_PHI else PATCH_CASES_OTHER_ANGLE
     runs: dict = {}
     for n in grids:
-        for label, ppc, scheme, patch, mpm, dilatancy, move, face in PATCH_CASES:
-            problem = ppc_case(n, ppc, scheme, patch, mpm, dilatancy, move, face)
+        for label, ppc, scheme, patch, mpm, dilatancy, move, face in cases:
+            problem = ppc_case(n, ppc, scheme, patch, mpm, dilatancy, move, face, phi)
             _, rows = (run_penetrating_footing if mpm else run_footing)(problem)
             q = [float(v) for v in rows["q"]]
             key = f"{label}, h = B/{2 * n}"
@@ -336,11 +344,12 @@ def patch_dilatancy_study(out: str | Path = "results/footing_frictional_patch",
                          "error_end": q[-1] / n_c - 1.0, "q_max": max(q),
                          "error_max": max(q) / n_c - 1.0, "failure": rows["failure"],
                          "time": rows["time"]}
-            print(f"{key:75s} q = {q[-1]:.3f} c at 0.016 B ({100 * (q[-1] / n_c - 1):+.1f} %), "
+            print(f"{key:75s} q = {q[-1]:.3f} c at {LOADING[phi][0]:g} B "
+                  f"({100 * (q[-1] / n_c - 1):+.1f} %), "
                   f"largest {max(q):.3f}" + (f" (stopped: {rows['failure']})"
                                              if rows["failure"] else ""), flush=True)
-    result = {"demo": "footing_frictional", "study": "patch_dilatancy", "phi": PPC_PHI,
-              "N_c": n_c, "settlement_over_B": LOADING[PPC_PHI][0], "runs": runs}
+    result = {"demo": "footing_frictional", "study": "patch_dilatancy", "phi": phi,
+              "N_c": n_c, "settlement_over_B": LOADING[phi][0], "runs": runs}
     write_result(out, result, started)
     return result
 
@@ -424,13 +433,20 @@ if __name__ == "__main__":
                         help="the study of points per cell, B-bar and the MPM set-up instead")
     parser.add_argument("--patch-dilatancy", action="store_true",
                         help="the study of the dilatancy averaged over B-bar's patches")
+    parser.add_argument("--phi", type=float, default=PPC_PHI, choices=sorted(LOADING),
+                        help="with --patch-dilatancy: the friction angle (default 20; 10 runs "
+                             "the fixed cases and the MPM one with the footing on the faces)")
     parser.add_argument("--footing-slide", action="store_true",
                         help="the smooth and the rough footing of particles to 0.032 B")
     args = parser.parse_args()
     if args.footing_slide:
         footing_slide_study()
     elif args.patch_dilatancy:
-        patch_dilatancy_study()
+        if args.phi == PPC_PHI:
+            patch_dilatancy_study()
+        else:
+            patch_dilatancy_study(f"results/footing_frictional_patch_phi{args.phi:g}",
+                                  phi=args.phi)
     elif args.points_per_cell:
         points_per_cell_study()
     else:
