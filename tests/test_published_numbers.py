@@ -1250,9 +1250,11 @@ CLAIMS = [
      .format(*[100 * demo("footing_frictional_ppc")["runs"][f"{k}, h = B/16"]["error_end"]
                for k in ("fixed, 2 x 2 points, B-bar over the groups",
                          "MPM, 2 x 2 points, B-bar over the groups")])),
-    *[("docs/materials.md", (lambda label=label: patch_row(label)))
-      for label in dict.fromkeys(r["case"] for r in
-                                 demo("footing_frictional_patch")["runs"].values())],
+    *[("docs/materials.md", (lambda label=label, name=name: patch_row(label, name)))
+      for name in ("footing_frictional_patch", "footing_frictional_patch_phi10")
+      for label in dict.fromkeys(r["case"] for r in demo(name)["runs"].values())],
+    ("docs/materials.md", lambda: "(phi = 10: {} and {} at 0.008 B on B/16 and B/32)".format(
+        *[patch_error(MPM_FACES, h, 8, "footing_frictional_patch_phi10") for h in (16, 32)])),
     *[("docs/materials.md", (lambda label=label, name=name: slope_patch_row(label, name)))
       for label, name in (("Mohr-Coulomb", "slope_safety_ppc2_centre_patch"),
                           ("Drucker-Prager (plane-strain fit)",
@@ -1264,7 +1266,8 @@ CLAIMS = [
          patch_error("fixed, 2 x 2 points, dilatancy over the groups", 16, 8),
          patch_error("fixed, 2 x 2 points, dilatancy over the groups", 32, 8),
          patch_error(MPM_FACES, 32))),
-    ("README.md", lambda: "the footing within {} and the slope's F within {} on the finest "
+    ("README.md", lambda: "the footing (phi = 20) within {} and the slope's F within {} on "
+     "the finest "
      "grids, the MPM set-up's footing on its plateau within {}".format(
          patch_error("fixed, 2 x 2 points, dilatancy over the centres' cells", 32, 8)[1:],
          f"{100 * demo('slope_safety_ppc2_centre_patch')['runs']['n40']['vs_bishop']:.1f} %",
@@ -1417,15 +1420,15 @@ MPM_LOCAL = ("MPM, 2 x 2 points, B-bar over the centres' cells, local dilatancy,
              "the top faces")
 
 
-def patch_row(label: str) -> str:
-    """A row of docs/materials.md's table of docs/results/footing_frictional_patch.json: the
-    error at 0.008 B / at 0.016 B per grid."""
-    record = demo("footing_frictional_patch")
+def patch_row(label: str, name: str = "footing_frictional_patch") -> str:
+    """A row of docs/materials.md's table of docs/results/NAME.json: the error at half the
+    settlement / at its end per grid."""
+    record = demo(name)
     cells = []
     for h in (8, 16, 32):
         q = record["runs"][f"{label}, h = B/{h}"]["q"]
         if len(q) <= 4:
-            cells.append(f"stopped at {0.016 * (len(q) - 1) / 8:.3f} B")
+            cells.append(f"stopped at {record['settlement_over_B'] * (len(q) - 1) / 8:.3f} B")
             continue
         end = f"{100 * (q[-1] / record['N_c'] - 1):+.1f} %" if len(q) == 9 else "stopped"
         cells.append(f"{100 * (q[4] / record['N_c'] - 1):+.1f} % / {end}")
@@ -1441,9 +1444,10 @@ def slope_patch_row(label: str, name: str) -> str:
         if n in runs else "-" for n in ("n10", "n20", "n40")) + " |"
 
 
-def patch_error(label: str, h: int, step: int = 4) -> str:
-    """The footing's error at ``step`` of footing_frictional_patch.json's run."""
-    record = demo("footing_frictional_patch")
+def patch_error(label: str, h: int, step: int = 4,
+                name: str = "footing_frictional_patch") -> str:
+    """The footing's error at ``step`` of the run of docs/results/NAME.json."""
+    record = demo(name)
     q = record["runs"][f"{label}, h = B/{h}"]["q"][step]
     return f"{100 * (q / record['N_c'] - 1):+.1f} %"
 
