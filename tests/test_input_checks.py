@@ -144,7 +144,8 @@ def test_normal_grid_is_built():
 
 
 @pytest.mark.parametrize("material, uses_bbar, ppc, expected", [
-    (VonMises(1e6, 0.3, 1.0), False, 4.0, "no B-bar"),
+    (VonMises(1e6, 0.3, 1.0), False, 4.0, 'type = "bbar", patch = "cell")'),
+    (DruckerPrager(1e4, 0.3, 1.0, 20.0), False, 4.0, 'dilatancy = "patch")'),
     (DruckerPrager(1e4, 0.3, 1.0, 20.0), "patch", 4.0, None),  # dilatancy averaged
     (MohrCoulomb(1e4, 0.3, 1.0, 30.0, 10.0), "patch", 4.0, None),
     (DruckerPrager(1e4, 0.3, 1.0, 20.0), True, 4.0, 'add dilatancy = "patch"'),

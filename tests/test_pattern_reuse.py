@@ -43,3 +43,30 @@ def test_moving_points_reuse_until_a_point_changes_its_group():
         assert kept.pattern_reuses == reuses and rebuilt.pattern_reuses == 0
         np.testing.assert_array_equal(kept.points.x, rebuilt.points.x)
         np.testing.assert_array_equal(kept.points.stress, rebuilt.points.stress)
+
+
+def test_gradient_scenes_reuse_the_pattern_and_give_the_same_results():
+    """With the Hermite field (the 1D softening bar past its peak, the 2D softening block
+    with a weak corner, both with fixed points): every step after the first reuses the
+    two-field pattern, grown where plastic points fell outside it; stresses, the multiplier
+    and the iterations are bit for bit those of rebuilding every step."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from mpi_cases import gradient_bar, gradient_block
+
+    for build in (gradient_bar, gradient_block):
+        def scene(build=build):
+            s = build()
+            s.move_points = False
+            return s
+
+        kept, rebuilt = run(scene(), True), run(scene(), False)
+        assert kept.pattern_reuses >= len(kept.history) - 1 > 0  # (a step may build twice)
+        assert rebuilt.pattern_reuses == 0
+        np.testing.assert_array_equal(kept.points.stress, rebuilt.points.stress)
+        for key in kept.points.state:
+            np.testing.assert_array_equal(kept.points.state[key], rebuilt.points.state[key])
+        for a, b in zip(kept.history, rebuilt.history, strict=True):
+            assert a.iterations == b.iterations and a.reactions == b.reactions

@@ -41,12 +41,15 @@ def plastic_locking_warning(material: object, uses_bbar: bool, points_per_cell: 
     if not plastic:
         return None
     if not uses_bbar:
+        averaging = any(float(getattr(m, "dilation_angle", 0.0) or 0.0) > 0.0
+                        and patch_return_of(m) is not None for m in plastic)
+        effect = ("type = \"bbar\", patch = \"centre\", dilatancy = \"patch\"" if averaging
+                  else "type = \"bbar\", patch = \"cell\"")
         return (f"a plastic material ({type(plastic[0]).__name__}) with {points_per_cell:g} "
                 "points per cell and no B-bar: the grid locks once the material flows, and "
                 "limit loads and factors of safety come out too high (+25 % on the slope of "
                 "docs/materials.md with 2 x 2 points per cell). Add the B-bar effect "
-                "([[effects]] type = \"bbar\", patch = \"centre\", dilatancy = \"patch\"), or "
-                "seed one point per cell.")
+                f"([[effects]] {effect}), or seed one point per cell.")
     dilatant = [m for m in plastic if float(getattr(m, "dilation_angle", 0.0) or 0.0) > 0.0
                 and not (averaged_dilatancy and patch_return_of(m) is not None)]
     if dilatant:

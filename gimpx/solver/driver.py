@@ -586,11 +586,13 @@ class Solver:
         """The step's matrix and vectors: the stencil pattern, the terms' constant blocks,
         the extra field and the points whose coupled blocks the pattern starts with.
 
-        A step without constant blocks and without an extra field whose points start their
-        stencils at the same nodes as the last step's (the same stencil groups: no point
-        crossed into another group) reuses the last step's assembler, pattern and PETSc
-        matrix; the values are inserted anew in every iteration. ``reuse_pattern = False``
-        turns that off.
+        A step without constant blocks and without dof pairs beyond the stencils whose
+        points start their stencils at the same nodes as the last step's (the same stencil
+        groups: no point crossed into another group) and, with an extra field, sit in the
+        same cells of it with the same coupled points, reuses the last step's assembler,
+        pattern and PETSc matrix (with a field, the pattern as the last step left it: its
+        coupled groups, grown where plastic points fell outside); the values are inserted
+        anew in every iteration. ``reuse_pattern = False`` turns that off.
         """
         extra = [b for b in (t.constant_blocks(data) for t in self.terms) if b is not None]
         wide = [p for p in (t.tangent_pattern(data) for t in self.terms) if p is not None]
@@ -598,33 +600,38 @@ class Solver:
             raise GimpxError("two terms fill dof pairs beyond the stencil pairs; gimpx "
                              "reserves one such set per step.")
         wide = wide[0] if wide else None
-        simple = not extra and not self.fields and wide is None
+        simple = not extra and wide is None
         if self.grid.comm.size > 1:  # a rank may have constant blocks where another has none
             simple = self.grid.comm.allreduce(bool(simple), op=MPI.LAND)
-        key = (data.stencil.lattice[:, 0], tuple(data.stencil.widths))
+        coupled = None
+        for term in self.terms:
+            points = term.pattern_points(data)
+            coupled = points if points is not None else coupled
+        space = next(iter(self.fields.values()), None)
+        field_dofs = None if space is None else data.field_data[space.name].dofs
+        key = (data.stencil.lattice[:, 0], tuple(data.stencil.widths), field_dofs, coupled)
         if simple and self.reuse_pattern and self._kept is not None:
-            same = (self._kept_key[1] == key[1]
-                    and np.array_equal(self._kept_key[0], key[0]))
+            same = self._kept_key[1] == key[1] and all(
+                (a is None and b is None) or (a is not None and b is not None
+                                              and np.array_equal(a, b))
+                for a, b in zip((self._kept_key[0], self._kept_key[2], self._kept_key[3]),
+                                (key[0], key[2], key[3]), strict=True))
             if self.grid.comm.size > 1:  # the pattern is collective: every rank or none
                 same = self.grid.comm.allreduce(bool(same), op=MPI.LAND)
             if same:
                 self.pattern_reuses += 1
                 return self._kept
         self._drop_kept()
-        if simple and self.reuse_pattern:
-            self._kept = StencilAssembler(self.grid, data.stencil, None, None, extra)
-            self._kept_key = (key[0].copy(), key[1])
-            return self._kept
-        coupled = None
-        for term in self.terms:
-            points = term.pattern_points(data)
-            coupled = points if points is not None else coupled
-        space = next(iter(self.fields.values()), None)
         if space is None:
-            return StencilAssembler(self.grid, data.stencil, None, None, extra, wide=wide)
-        return StencilAssembler(self.grid, data.stencil, space.space,
-                                data.field_data[space.name].dofs, extra,
-                                coupled_points=coupled, wide=wide)
+            asm = StencilAssembler(self.grid, data.stencil, None, None, extra, wide=wide)
+        else:
+            asm = StencilAssembler(self.grid, data.stencil, space.space, field_dofs, extra,
+                                   coupled_points=coupled, wide=wide)
+        if simple and self.reuse_pattern:
+            self._kept = asm
+            self._kept_key = tuple(None if a is None else np.array(a, copy=True)
+                                   if isinstance(a, np.ndarray) else a for a in key)
+        return asm
 
     def _unit_load(self, data: StepData) -> npt.NDArray[np.float64]:
         """The terms' external force at load factor 1, summed over the ranks."""
