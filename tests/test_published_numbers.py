@@ -1329,6 +1329,10 @@ CLAIMS = [
                  + demo('dp_band_40')['width_at_compare_by_grid']) + " and "
      + ", ".join(f"{v:.3f}" for v in demo('dp_band')['width_by_grid']
                  + demo('dp_band_40')['width_by_grid']) + " on the four grids)"),
+    ("docs/performance.md", lambda: "on 20 x 40 cells ({} points, fixed points, {} load steps, "
+     "{} Newton iterations), one thread, CPU time of the whole run, minima of three runs "
+     "alternating (`benchmarks/results/gradient_pattern_reuse.json`): {:.2f} s rebuilding, "
+     "{:.2f} s reusing, a ratio of {:.3f}".format(*gradient_reuse())),
     ("docs/demos.md", lambda: "Its width at u = 4e-3 falls under refinement, "
      f"{dp_band('width_at_compare_by_grid')}"),
 ]
@@ -1399,6 +1403,15 @@ def slope_ppc_row(label: str, name: str) -> str:
     return f"| {label} | " + " | ".join(
         f"{runs[n]['factor_of_safety']:.3f} ({100 * runs[n]['vs_bishop']:+.1f} %)"
         for n in ("n10", "n20")) + " |"
+
+
+def gradient_reuse() -> tuple:
+    """Points, steps, iterations, CPU minima and their ratio of
+    benchmarks/results/gradient_pattern_reuse.json."""
+    r = load("benchmarks/results/gradient_pattern_reuse.json")["results"]
+    return (r["reuse"]["points"], r["reuse"]["steps"], r["reuse"]["iterations"],
+            r["rebuild"]["cpu_s_min"], r["reuse"]["cpu_s_min"],
+            r["cpu_ratio_reuse_over_rebuild"])
 
 
 def percent_of(x: float) -> str:

@@ -591,7 +591,7 @@ class Solver:
         groups: no point crossed into another group) and, with an extra field, sit in the
         same cells of it with the same coupled points, reuses the last step's assembler,
         pattern and PETSc matrix (with a field, the pattern as the last step left it: its
-        coupled groups, grown where plastic points fell outside); the values are inserted
+        coupled groups, grown where coupled points fell outside); the values are inserted
         anew in every iteration. ``reuse_pattern = False`` turns that off.
         """
         extra = [b for b in (t.constant_blocks(data) for t in self.terms) if b is not None]
