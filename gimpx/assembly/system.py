@@ -262,6 +262,14 @@ class StencilAssembler:
         self.pairs.stiffness(gradients, tangent, volume, self.order, self.group_starts, head)
         return PairBlocks(head, self._pair_generation)
 
+    def point_groups(self) -> npt.NDArray[np.int64]:
+        """Each point's stencil group (N,), the index of its block in
+        :meth:`group_stiffness`'s group matrices."""
+        group = np.empty(self.order.size, dtype=np.int64)
+        group[self.order] = np.repeat(np.arange(self.group_starts.size - 1),
+                                      np.diff(self.group_starts))
+        return group
+
     def group_mean(self, values: npt.NDArray[np.float64],
                    weights: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
         """The weighted mean of ``values`` (N, ...) over each point's stencil group, per point."""

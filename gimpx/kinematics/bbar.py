@@ -281,7 +281,7 @@ class BBarOperator(StandardOperator):
         if "dilatancy_a" in trial.extras:
             dilatancy_stiffness(out, trial.gradients, trial.extras["mean_gradients"],
                                 trial.extras["dilatancy_a"], trial.extras["dilatancy_c"],
-                                trial.volume, patches(step), asm.order, asm.group_starts)
+                                trial.volume, patches(step), asm.point_groups())
         return out
 
     def wide_stiffness(self, step: StepData, trial):
@@ -326,12 +326,7 @@ def patches(step: StepData, patch: str = "group") -> npt.NDArray[np.int64]:
     (its stencil group, or the cell of its centre), split by material (each material its own
     mean)."""
     asm, points = step.assembler, step.points
-    if patch == "centre":
-        group = step.grid.flat_cell_of(points.x)
-    else:
-        group = np.empty(points.count, dtype=np.int64)
-        group[asm.order] = np.repeat(np.arange(asm.group_starts.size - 1),
-                                     np.diff(asm.group_starts))
+    group = step.grid.flat_cell_of(points.x) if patch == "centre" else asm.point_groups()
     material = np.asarray(points.material, dtype=np.int64)
     return group * (int(material.max()) + 1 if material.size else 1) + material
 
@@ -373,7 +368,7 @@ def _patch_update(material, strain, state, patch, volume, dim: int) -> LawRespon
                        extras={"dilatancy_a": a, "dilatancy_c": c})
 
 
-def dilatancy_stiffness(out, gradients, mean_gradients, a, c, volume, patch, order, starts,
+def dilatancy_stiffness(out, gradients, mean_gradients, a, c, volume, patch, group,
                         chunk: int = 16384) -> None:
     """Add each patch's rank-one block of the averaged dilatancy to its group's block,
     (sum_i v_i Bbar_i^T a_i) (x) (sum_j Bbar_j^T c_j) (module
@@ -385,11 +380,9 @@ def dilatancy_stiffness(out, gradients, mean_gradients, a, c, volume, patch, ord
         a, c: the coupling tensors (N, 3, 3).
         volume: (N,).
         patch: each point's patch (N,) int (:func:`patches`), within one group.
-        order, starts: the assembler's groups.
+        group: each point's stencil group (N,) (the assembler's ``point_groups()``).
     """
     n, nn, d = gradients.shape
-    group = np.empty(n, dtype=np.int64)
-    group[order] = np.repeat(np.arange(starts.size - 1), np.diff(starts))
     active = np.abs(c).reshape(n, -1).max(axis=1) > 0.0
     _, label = np.unique(patch, return_inverse=True)
     coupled = np.isin(label, label[active])
