@@ -252,10 +252,24 @@ def ppc_case(n: int, ppc: int, scheme: str, patch: str | None, mpm: bool,
     return Problem(scene, problem.parameters)
 
 
+def _run_case(problem: Problem, mpm: bool, key: str, n_c: float, phi: float,
+              width: int) -> dict:
+    """Run one case of a study (the MPM set-up or the fixed one), print its line and return
+    q per step, q and its error at the end, the largest q, the failure and the time."""
+    from gimpx.problems import run_penetrating_footing
+
+    _, rows = (run_penetrating_footing if mpm else run_footing)(problem)
+    q = [float(v) for v in rows["q"]]
+    print(f"{key:{width}s} q = {q[-1]:.3f} c at {LOADING[phi][0]:g} B "
+          f"({100 * (q[-1] / n_c - 1):+.1f} %), largest {max(q):.3f}"
+          + (f" (stopped: {rows['failure']})" if rows["failure"] else ""), flush=True)
+    return {"q": q, "q_end": q[-1], "error_end": q[-1] / n_c - 1.0, "q_max": max(q),
+            "failure": rows["failure"], "time": rows["time"]}
+
+
 def points_per_cell_study(out: str | Path = "results/footing_frictional_ppc",
                           grids=(4, 8)) -> dict:
     """Run :data:`PPC_CASES` on ``grids`` (cells per half-width); write result.json."""
-    from gimpx.problems import run_penetrating_footing
 
     out = prepare(out)
     started = provenance()
@@ -263,18 +277,11 @@ def points_per_cell_study(out: str | Path = "results/footing_frictional_ppc",
     runs: dict = {}
     for n in grids:
         for label, ppc, scheme, patch, mpm in PPC_CASES:
-            problem = ppc_case(n, ppc, scheme, patch, mpm)
-            _, rows = (run_penetrating_footing if mpm else run_footing)(problem)
-            q = [float(v) for v in rows["q"]]
             key = f"{label}, h = B/{2 * n}"
             runs[key] = {"case": label, "h_over_B": 0.5 / n, "points_per_cell": ppc ** 2,
-                         "scheme": scheme, "bbar_patch": patch, "mpm": mpm, "q": q,
-                         "q_end": q[-1], "error_end": q[-1] / n_c - 1.0,
-                         "q_max": max(q), "failure": rows["failure"],
-                         "time": rows["time"]}
-            print(f"{key:55s} q = {q[-1]:.3f} c at 0.016 B ({100 * (q[-1] / n_c - 1):+.1f} %), "
-                  f"largest {max(q):.3f}" + (f" (stopped: {rows['failure']})"
-                                             if rows["failure"] else ""), flush=True)
+                         "scheme": scheme, "bbar_patch": patch, "mpm": mpm,
+                         **_run_case(ppc_case(n, ppc, scheme, patch, mpm), mpm, key, n_c,
+                                     PPC_PHI, 55)}
     result = {"demo": "footing_frictional", "study": "points_per_cell", "phi": PPC_PHI,
               "N_c": n_c, "settlement_over_B": LOADING[PPC_PHI][0], "runs": runs}
     write_result(out, result, started)
@@ -324,7 +331,6 @@ def patch_dilatancy_study(out: str | Path = "results/footing_frictional_patch",
                           grids=(4, 8, 16), phi: float = PPC_PHI) -> dict:
     """Run :data:`PATCH_CASES` (:data:`PATCH_CASES_OTHER_ANGLE` for a ``phi`` other than
     :data:`PPC_PHI`) on ``grids`` (cells per half-width); write result.json."""
-    from gimpx.problems import run_penetrating_footing
 
     out = prepare(out)
     started = provenance()
@@ -333,21 +339,13 @@ def patch_dilatancy_study(out: str | Path = "results/footing_frictional_patch",
     runs: dict = {}
     for n in grids:
         for label, ppc, scheme, patch, mpm, dilatancy, move, face in cases:
-            problem = ppc_case(n, ppc, scheme, patch, mpm, dilatancy, move, face, phi)
-            _, rows = (run_penetrating_footing if mpm else run_footing)(problem)
-            q = [float(v) for v in rows["q"]]
             key = f"{label}, h = B/{2 * n}"
+            run = _run_case(ppc_case(n, ppc, scheme, patch, mpm, dilatancy, move, face, phi),
+                            mpm, key, n_c, phi, 75)
             runs[key] = {"case": label, "h_over_B": 0.5 / n, "points_per_cell": ppc ** 2,
                          "scheme": scheme, "bbar_patch": patch, "dilatancy": dilatancy,
-                         "mpm": mpm, "moving_points": move, "footing_face": face,
-                         "q": q, "q_end": q[-1],
-                         "error_end": q[-1] / n_c - 1.0, "q_max": max(q),
-                         "error_max": max(q) / n_c - 1.0, "failure": rows["failure"],
-                         "time": rows["time"]}
-            print(f"{key:75s} q = {q[-1]:.3f} c at {LOADING[phi][0]:g} B "
-                  f"({100 * (q[-1] / n_c - 1):+.1f} %), "
-                  f"largest {max(q):.3f}" + (f" (stopped: {rows['failure']})"
-                                             if rows["failure"] else ""), flush=True)
+                         "mpm": mpm, "moving_points": move, "footing_face": face, **run,
+                         "error_max": run["q_max"] / n_c - 1.0}
     result = {"demo": "footing_frictional", "study": "patch_dilatancy", "phi": phi,
               "N_c": n_c, "settlement_over_B": LOADING[phi][0], "runs": runs}
     write_result(out, result, started)
