@@ -97,7 +97,7 @@ if numba is not None:
                                 return False
         return True
 
-    @numba.njit(cache=True, fastmath=False)
+    @numba.njit(cache=True, fastmath=False, inline="always")
     def _active_nodes(gradients, order, lo, hi, flag, act):  # pragma: no cover - compiled
         """The stencil nodes where some point of order[lo:hi] has a nonzero basis gradient,
         in increasing order, into act[:m]; returns m. Only their node pairs get a nonzero
@@ -133,20 +133,6 @@ if numba is not None:
             for ib in range(m):
                 for l in range(d):
                     gt[l, ib] = gradients[p, act[ib], l]
-            if d == 2:  # the l terms of a row in one loop over b
-                for ia in range(m):
-                    a = act[ia]
-                    b0 = ia if sym else 0
-                    ga0, ga1 = v * gradients[p, a, 0], v * gradients[p, a, 1]
-                    g0, g1 = gt[0, b0:m], gt[1, b0:m]
-                    for i in range(2):
-                        for k in range(2):
-                            t0 = ga0 * tangent[p, i, 0, k, 0] + ga1 * tangent[p, i, 1, k, 0]
-                            t1 = ga0 * tangent[p, i, 0, k, 1] + ga1 * tangent[p, i, 1, k, 1]
-                            row = buf[ia, i, k, b0:m]
-                            for b in range(m - b0):
-                                row[b] += t0 * g0[b] + t1 * g1[b]
-                continue
             if d == 3:
                 for ia in range(m):
                     a = act[ia]
@@ -198,20 +184,6 @@ if numba is not None:
             for ib in range(m):
                 for l in range(d):
                     gt[l, ib] = gradients[p, act[ib], l]
-            if d == 2:  # the d x d rows of a in one loop over b
-                for ia in range(m):
-                    a = act[ia]
-                    b0 = ia if sym else 0
-                    s0, s1 = v * gradients[p, a, 0], v * gradients[p, a, 1]
-                    g0, g1 = gt[0, b0:m], gt[1, b0:m]
-                    m00, m01 = mom[ia, 0, 0, b0:m], mom[ia, 0, 1, b0:m]
-                    m10, m11 = mom[ia, 1, 0, b0:m], mom[ia, 1, 1, b0:m]
-                    for b in range(m - b0):
-                        m00[b] += s0 * g0[b]
-                        m01[b] += s0 * g1[b]
-                        m10[b] += s1 * g0[b]
-                        m11[b] += s1 * g1[b]
-                continue
             for ia in range(m):
                 a = act[ia]
                 b0 = ia if sym else 0
@@ -235,6 +207,90 @@ if numba is not None:
                 src = mom[ia, j, l, b0:m]
                 for b in range(m - b0):
                     row[b] += c * src[b]
+
+    @numba.njit(cache=True, fastmath=False, inline="always")
+    def _block_2d(gradients, tangent, volume, order, lo, hi, shared, sym, act, m,
+                  blk):  # pragma: no cover - compiled
+        """The 2D group stiffness in scalars: blk[ia, ib, 2 i + k] = sum_p v_p G_paj A_ijkl
+        G_pbl (eq 14) for the active nodes a = act[ia], b = act[ib] (with ``sym`` only
+        ib >= ia). A ``shared`` tangent (tangent[0]) is applied once to the moments
+        M_jl = sum_p v_p G_paj G_pbl; a per-point tangent per point through
+        T_ikl = v_p G_paj A_pijkl. Plain indexed loops: no array views in the loops over
+        the few nodes of a stencil (2-4x the view-based loops of :func:`_block_shared` at
+        1e6 points)."""
+        for ia in range(m):
+            for ib in range(m):
+                for c in range(4):
+                    blk[ia, ib, c] = 0.0
+        if shared:
+            for q in range(lo, hi):
+                p = order[q]
+                v = volume[p]
+                for ia in range(m):
+                    a = act[ia]
+                    s0, s1 = v * gradients[p, a, 0], v * gradients[p, a, 1]
+                    for ib in range(ia if sym else 0, m):
+                        b = act[ib]
+                        g0, g1 = gradients[p, b, 0], gradients[p, b, 1]
+                        blk[ia, ib, 0] += s0 * g0
+                        blk[ia, ib, 1] += s0 * g1
+                        blk[ia, ib, 2] += s1 * g0
+                        blk[ia, ib, 3] += s1 * g1
+            A = tangent[0]
+            for ia in range(m):
+                for ib in range(ia if sym else 0, m):
+                    m00, m01 = blk[ia, ib, 0], blk[ia, ib, 1]
+                    m10, m11 = blk[ia, ib, 2], blk[ia, ib, 3]
+                    for i in range(2):
+                        for k in range(2):
+                            blk[ia, ib, 2 * i + k] = (
+                                A[i, 0, k, 0] * m00 + A[i, 0, k, 1] * m01
+                                + A[i, 1, k, 0] * m10 + A[i, 1, k, 1] * m11)
+            return
+        for q in range(lo, hi):
+            p = order[q]
+            v = volume[p]
+            for ia in range(m):
+                a = act[ia]
+                s0, s1 = v * gradients[p, a, 0], v * gradients[p, a, 1]
+                t000 = s0 * tangent[p, 0, 0, 0, 0] + s1 * tangent[p, 0, 1, 0, 0]
+                t001 = s0 * tangent[p, 0, 0, 0, 1] + s1 * tangent[p, 0, 1, 0, 1]
+                t010 = s0 * tangent[p, 0, 0, 1, 0] + s1 * tangent[p, 0, 1, 1, 0]
+                t011 = s0 * tangent[p, 0, 0, 1, 1] + s1 * tangent[p, 0, 1, 1, 1]
+                t100 = s0 * tangent[p, 1, 0, 0, 0] + s1 * tangent[p, 1, 1, 0, 0]
+                t101 = s0 * tangent[p, 1, 0, 0, 1] + s1 * tangent[p, 1, 1, 0, 1]
+                t110 = s0 * tangent[p, 1, 0, 1, 0] + s1 * tangent[p, 1, 1, 1, 0]
+                t111 = s0 * tangent[p, 1, 0, 1, 1] + s1 * tangent[p, 1, 1, 1, 1]
+                for ib in range(ia if sym else 0, m):
+                    b = act[ib]
+                    g0, g1 = gradients[p, b, 0], gradients[p, b, 1]
+                    blk[ia, ib, 0] += t000 * g0 + t001 * g1
+                    blk[ia, ib, 1] += t010 * g0 + t011 * g1
+                    blk[ia, ib, 2] += t100 * g0 + t101 * g1
+                    blk[ia, ib, 3] += t110 * g0 + t111 * g1
+
+    @numba.njit(cache=True, fastmath=False, inline="always")
+    def _scatter_2d(position, g, blk, sym, act, m, base, row_length, csr,
+                    out):  # pragma: no cover - compiled
+        """Add the 2D group blocks of :func:`_block_2d` onto their pairs (as
+        :func:`_scatter_block`; with ``sym`` the block (b, a) as the transpose of (a, b))."""
+        for ia in range(m):
+            a = act[ia]
+            for ib in range(ia if sym else 0, m):
+                b = act[ib]
+                k00, k01 = blk[ia, ib, 0], blk[ia, ib, 1]
+                k10, k11 = blk[ia, ib, 2], blk[ia, ib, 3]
+                o, w = _place(position[g, a, b], 2, base, row_length, csr)
+                out[o] += k00
+                out[o + 1] += k01
+                out[o + w] += k10
+                out[o + w + 1] += k11
+                if sym and ib > ia:
+                    o, w = _place(position[g, b, a], 2, base, row_length, csr)
+                    out[o] += k00
+                    out[o + w] += k01
+                    out[o + 1] += k10
+                    out[o + w + 1] += k11
 
     @numba.njit(cache=True, fastmath=False, inline="always")
     def _place(r, d, base, row_length, csr):  # pragma: no cover - compiled
@@ -333,10 +389,17 @@ if numba is not None:
                 buf = np.empty((nn, d, d, nn))
                 flag = np.empty(nn, dtype=np.bool_)
                 act = np.empty(nn, dtype=np.int64)
+                blk = np.empty((nn, nn, 4))
                 for g in range(slabs[s, 0], slabs[s, 1]):
                     lo, hi = starts[g], starts[g + 1]
                     m = _active_nodes(gradients, order, lo, hi, flag, act)
-                    if shared:
+                    if d == 2:
+                        sym_g = sym and (shared or _symmetric_group(tangent, order, lo, hi))
+                        _block_2d(gradients, tangent, volume, order, lo, hi, shared, sym_g,
+                                  act, m, blk)
+                        _scatter_2d(position, g, blk, sym_g, act, m, base, row_length, csr,
+                                    out)
+                    elif shared:
                         _block_shared(gradients, volume, order, lo, hi, nz_index, nz_value,
                                       sym, act, m, gt, mom, buf)
                         _scatter_block(position, g, buf, sym, act, m, base, row_length, csr,
