@@ -4,7 +4,6 @@ import numpy as np
 import pytest
 
 import gimpx
-from gimpx._dolfinx import PETSc
 from gimpx.assembly import StencilAssembler, particle_stiffness
 from gimpx.assembly.kernels import grouped_stiffness_numpy
 
@@ -35,7 +34,7 @@ def test_grouped_pattern_equals_the_particle_sum(rng, cells, max_half_width):
     for local in (groups, asm.group_stiffness(stencil.gradients, tangent, points.volume)):
         matrix = asm.assemble_matrix(local, diagonal)
         matrix.assemble()
-        dense = matrix.convert("dense", PETSc.Mat()).getDenseArray()  # a copy, not in place
+        dense = asm.local_dense(matrix)  # a copy, in local dof order
         assert np.abs(dense - reference).max() < 1e-13 * np.abs(reference).max()
     blocks = asm.group_stiffness(stencil.gradients, tangent, points.volume)
     asm.group_stiffness(stencil.gradients, 2.0 * tangent, points.volume)

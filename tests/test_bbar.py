@@ -103,7 +103,7 @@ def test_bbar_tangent_against_central_differences(rng, case, patch):
     k = Tangent()
     term.tangent(data, it, k)
     K = asm.assemble_matrix(k.displacement, np.zeros(asm.n_owned_nodes * dim), wide=k.wide)
-    K = K.copy().convert("dense").getDenseArray()
+    K = asm.local_dense(K)
     v = rng.uniform(-1.0, 1.0, (asm.n_nodes, dim))
     h = 1e-7
     fd = ((force(du + h * v)[0] - force(du - h * v)[0]) / (2 * h)).ravel()
@@ -111,6 +111,6 @@ def test_bbar_tangent_against_central_differences(rng, case, patch):
     assert error < 1e-6, error
     if k.wide is not None:
         K0 = asm.assemble_matrix(k.displacement, np.zeros(asm.n_owned_nodes * dim))
-        K0 = K0.copy().convert("dense").getDenseArray()
+        K0 = asm.local_dense(K0)
         assert np.abs(K0 @ v.ravel() - fd).max() / np.abs(fd).max() > 1e-2
     asm.destroy()

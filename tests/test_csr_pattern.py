@@ -141,8 +141,42 @@ def test_serial_assembler_builds_the_csr_matrix_with_the_particle_sum(rng, monke
     for _ in range(2):  # values written again in place
         matrix = asm.assemble_matrix(asm.group_stiffness(stencil.gradients, tangent,
                                                          points.volume), diagonal)
-        dense = matrix.convert("dense", PETSc.Mat()).getDenseArray()
+        dense = asm.local_dense(matrix)
         assert np.abs(dense - reference).max() < 1e-13 * np.abs(reference).max()
     assert matrix.getType() == PETSc.Mat.Type.SEQAIJ and matrix.getBlockSize() == d
     assert matrix.getInfo()["nz_used"] == asm.pairs.size * d * d
+    asm.destroy()
+
+
+def test_serial_matrix_rows_follow_the_lattice(rng):
+    """The CSR matrix numbers node l of the lattice as its l-th node block: global_dofs is
+    that permutation of the local dofs, pack and unpack translate it both ways, the row of a
+    local dof holds that dof's coefficients, and the nodes in row order are the lattice's."""
+    grid, points, stencil = setup(rng, [5, 4], "ugimp", 0.3, n=150)
+    asm = StencilAssembler(grid, stencil)
+    d = grid.dim
+    assert asm.lattice_rows
+    lattice = np.empty(asm.n_nodes, dtype=np.int64)
+    lattice[grid.node_of_lattice] = np.arange(asm.n_nodes)
+    np.testing.assert_array_equal(asm.global_dofs,
+                                  (lattice[:, None] * d + np.arange(d)).ravel())
+    np.testing.assert_array_equal(asm.owned_nodes_in_row_order(), grid.node_of_lattice)
+    nodal = rng.standard_normal((asm.n_nodes, d))
+    vec = asm.create_vector()
+    asm.pack(vec, nodal)
+    np.testing.assert_array_equal(vec.getArray()[asm.global_dofs], nodal.ravel())
+    back, field = asm.unpack(vec)
+    np.testing.assert_array_equal(back, nodal)
+    assert field is None
+    tangent = rng.uniform(-1, 1, (points.count, d, d, d, d))
+    matrix = asm.assemble_matrix(asm.group_stiffness(stencil.gradients, tangent,
+                                                     points.volume),
+                                 rng.uniform(1, 2, asm.n_owned_nodes * d))
+    out = vec.duplicate()
+    matrix.mult(vec, out)  # K u in row order is (K u) in local order, permuted
+    local = asm.local_dense(matrix) @ nodal.ravel()
+    np.testing.assert_allclose(out.getArray()[asm.global_dofs], local, rtol=0,
+                               atol=1e-12 * np.abs(local).max())
+    for v in (vec, out):
+        v.destroy()
     asm.destroy()

@@ -62,7 +62,7 @@ def test_rigid_body_modes_span_the_kernel_of_the_free_stiffness(rng):
                                                          points.volume),
                                      np.zeros(asm.n_owned_nodes * dim))
         template = matrix.createVecRight()
-        coordinates = grid.space.tabulate_dof_coordinates()[: asm.n_owned_nodes]
+        coordinates = grid.space.tabulate_dof_coordinates()[asm.owned_nodes_in_row_order()]
         space = rigid_body_modes(coordinates, dim, template)
         vectors = space.getVecs()
         assert len(vectors) == dim * (dim + 1) // 2

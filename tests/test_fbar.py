@@ -220,7 +220,7 @@ def test_fbar_tangent_against_central_differences(rng, case, options):
     k = Tangent()
     term.tangent(data, it, k)
     K = asm.assemble_matrix(k.displacement, np.zeros(asm.n_owned_nodes * dim), wide=k.wide)
-    K = K.copy().convert("dense").getDenseArray()
+    K = asm.local_dense(K)
     v = rng.uniform(-1.0, 1.0, (asm.n_nodes, dim)).ravel()
     h = 1e-6
     fd = (force(du + h * v.reshape(-1, dim))[0] - force(du - h * v.reshape(-1, dim))[0]).ravel()
@@ -230,7 +230,7 @@ def test_fbar_tangent_against_central_differences(rng, case, options):
     # the coupling matters: the standard stiffness alone is far off
     blocks = asm.group_stiffness(it.trial.gradients, it.trial.tangent, it.trial.volume)
     K0 = asm.assemble_matrix(blocks, np.zeros(asm.n_owned_nodes * dim))
-    K0 = K0.copy().convert("dense").getDenseArray()
+    K0 = asm.local_dense(K0)
     assert np.abs(K0 @ v - fd).max() / np.abs(fd).max() > 1e-2
     asm.destroy()
 

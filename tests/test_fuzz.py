@@ -327,10 +327,13 @@ KNOWN_FAILURES = (
     # whole cell, centred in it, reaches only the cell's own nodes, and its weights and
     # gradients are those of the Q1 functions at the centre (the average of the hat over the
     # cell is its value at the centre). Whether the factorisation then reports the singular
-    # pivot depends on round-off (one machine's MUMPS factorises these scenes, another's not)
+    # pivot depends on round-off (one machine's MUMPS factorises these scenes, another's not,
+    # and the order of the matrix's rows decides it too); a singular pivot not reported
+    # leaves Newton without a useful correction, so it stops at its cap
     ("one point per cell: hourglass modes, singular tangent",
      lambda data, exc: data["body"][0]["points_per_cell"] == 1
-     and "linear solver failed" in str(exc)),
+     and ("linear solver failed" in str(exc)
+          or "iterations with relative residual" in str(exc))),
     # a scene's own Newton cap below 10 iterations on a von Mises body
     ("a Newton cap below 10 iterations on a plastic body",
      lambda data, exc: data["material"]["type"] == "von_mises"

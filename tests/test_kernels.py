@@ -6,7 +6,6 @@ import pytest
 
 import gimpx
 import gimpx.assembly.kernels as kernels
-from gimpx._dolfinx import PETSc
 from gimpx.assembly import StencilAssembler, particle_stiffness
 
 pytest.importorskip("numba")
@@ -116,7 +115,7 @@ def test_compiled_assembly_gives_the_particle_sum(rng, monkeypatch, dim, scheme)
         matrix = asm.assemble_matrix(asm.group_stiffness(stencil.gradients, tangent,
                                                          points.volume), diagonal)
         matrix.assemble()
-        dense = matrix.convert("dense", PETSc.Mat()).getDenseArray()
+        dense = asm.local_dense(matrix)
         assert np.abs(dense - reference).max() <= RTOL * np.abs(reference).max(), name
     stress = rng.standard_normal((n, 3, 3))
     f = kernels.particle_force_numpy(stencil.gradients, stress, points.volume)

@@ -151,7 +151,7 @@ def test_patch_dilatancy_stiffness_against_central_differences(rng, law, scheme,
     k = Tangent()
     term.tangent(data, it, k)
     K = asm.assemble_matrix(k.displacement, np.zeros(asm.n_owned_nodes * 2), wide=k.wide)
-    K = K.copy().convert("dense").getDenseArray()
+    K = asm.local_dense(K)
     v = rng.uniform(-1.0, 1.0, (asm.n_nodes, 2))
     h = 1e-7
     fd = ((force(du + h * v)[0] - force(du - h * v)[0]) / (2 * h)).ravel()
@@ -162,7 +162,7 @@ def test_patch_dilatancy_stiffness_against_central_differences(rng, law, scheme,
     k0 = Tangent()
     term.tangent(data, it, k0)
     K0 = asm.assemble_matrix(k0.displacement, np.zeros(asm.n_owned_nodes * 2), wide=k0.wide)
-    K0 = K0.copy().convert("dense").getDenseArray()
+    K0 = asm.local_dense(K0)
     assert np.abs(K0 @ v.ravel() - fd).max() / np.abs(fd).max() > 1e-2
     asm.destroy()
 

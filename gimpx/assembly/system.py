@@ -8,7 +8,11 @@ is given to PETSc once (``setPreallocationCOO``); each Newton iteration only ins
 On one process, with the displacement field alone and no constant blocks, the matrix is
 instead PETSc's AIJ on gimpx's own CSR arrays (``createAIJWithArrays``: the exact row lengths
 and column indices of the node pairs, :func:`gimpx.assembly.pattern.csr_pattern`, no sorting of
-COO entries); each Newton iteration writes the pair blocks into its values in place.
+COO entries); each Newton iteration writes the pair blocks into its values in place. Its rows
+follow the background lattice (``global_dofs``: the matrix row of each local dof), not
+DOLFINx's node order, so that the pairs of neighbouring stencil groups lie next to each other
+in its values; :meth:`StencilAssembler.pack` and :meth:`StencilAssembler.unpack` translate,
+and :meth:`StencilAssembler.local_dense` shows a small matrix in local dof order.
 """
 
 from __future__ import annotations
@@ -104,6 +108,17 @@ class StencilAssembler:
         numbering, self.n_local_rows, self.n_global_rows = combined_numbering(
             grid.comm, maps, sizes)
         self.global_dofs = numbering[0].astype(PETSc.IntType)
+        #: the CSR matrix numbers its rows in lattice order (node block l of lattice node l):
+        #: the pairs of neighbouring groups, which the kernels add one after the other, then
+        #: lie next to each other in its values (DOLFINx's own node order scatters them: the
+        #: matrix values and the pattern cost 1.5-2x as much at 1e6 points)
+        self.lattice_rows = bool(self.csr and self.n_nodes == grid.node_of_lattice.size
+                                 and np.all(grid.node_of_lattice >= 0))
+        if self.lattice_rows:
+            lattice_of_node = np.empty(self.n_nodes, dtype=np.int64)
+            lattice_of_node[grid.node_of_lattice] = np.arange(self.n_nodes)
+            self.global_dofs = (lattice_of_node[:, None] * d + np.arange(d)).ravel().astype(
+                PETSc.IntType)
         self.l_global = numbering[1].astype(PETSc.IntType) if hermite is not None else None
         self.vector = dolfinx.la.vector(imap, d)
         self._rhs = PETSc.Vec().createMPI((self.n_local_rows, self.n_global_rows),
@@ -225,11 +240,17 @@ class StencilAssembler:
         exact row lengths and column indices, values in ``self._csr_values`` (PETSc uses the
         arrays themselves, :func:`gimpx.assembly.pattern.csr_pattern`)."""
         d = self.dim
-        if not np.array_equal(self.global_dofs, np.arange(self.n_nodes * d)):
+        if self.lattice_rows:  # rows and columns in lattice order
+            row_of_lattice = np.arange(self.n_nodes)
+        elif np.array_equal(self.global_dofs, np.arange(self.n_nodes * d)):
+            row_of_lattice = self.node_of_lattice
+        else:  # pragma: no cover - one process numbers its dofs in one of these two ways
             raise GimpxError("the CSR matrix needs the serial numbering of the dofs.")
         (indptr, indices, self._csr_base, self._csr_row_length,
-         self._csr_diagonal) = csr_pattern(self.pairs.rows, self.pairs.cols,
-                                           self.node_of_lattice, d, self.n_nodes)
+         diagonal) = csr_pattern(self.pairs.rows, self.pairs.cols, row_of_lattice, d,
+                                 self.n_nodes)
+        #: the diagonal entry of each local dof
+        self._csr_diagonal = diagonal[self.global_dofs] if self.lattice_rows else diagonal
         self._csr_values = np.zeros(indices.size)
         self._csr_arrays = (indptr, indices, self._csr_values)  # PETSc holds no copy
         n = self.n_nodes * d
@@ -393,7 +414,10 @@ class StencilAssembler:
         """Owned values of the displacement (and multiplier) fields into a monolithic vector."""
         n_u = self.n_owned_nodes * self.dim
         arr = vec.getArray()
-        arr[:n_u] = nodal.ravel()[:n_u]
+        if self.lattice_rows:
+            arr[self.global_dofs] = nodal.ravel()
+        else:
+            arr[:n_u] = nodal.ravel()[:n_u]
         if self.hermite is not None:
             arr[n_u:] = 0.0 if multiplier is None else multiplier[: self.n_l_owned]
 
@@ -402,7 +426,7 @@ class StencilAssembler:
         (n_l,) (None without one), ghosts updated."""
         arr = vec.getArray(readonly=True)
         n_u = self.n_owned_nodes * self.dim
-        self.vector.array[:n_u] = arr[:n_u]
+        self.vector.array[:n_u] = arr[self.global_dofs] if self.lattice_rows else arr[:n_u]
         self.vector.scatter_forward()
         nodal = self.vector.array.reshape(self.n_nodes, self.dim).copy()
         if self.hermite is None:
@@ -410,6 +434,32 @@ class StencilAssembler:
         self.l_vector.array[: self.n_l_owned] = arr[n_u:]
         self.l_vector.scatter_forward()
         return nodal, self.l_vector.array.copy()
+
+    def local_dense(self, matrix: PETSc.Mat | None = None) -> npt.NDArray[np.float64]:
+        """A matrix of this layout (default: the assembled one) as a dense array with rows and
+        columns in local dof order (n d + i), on one process: for small problems, to inspect
+        or test it (the matrix's own rows follow :attr:`global_dofs`).
+
+        Args:
+            matrix: a matrix of this assembler's layout, or None for :attr:`matrix`.
+
+        Returns:
+            (n_rows, n_rows): the displacement dofs in local order, then any field's dofs.
+        """
+        m = self.matrix if matrix is None else matrix
+        copy = m.convert("dense", PETSc.Mat())
+        dense = copy.getDenseArray().copy()
+        copy.destroy()
+        if self.lattice_rows:
+            return dense[np.ix_(self.global_dofs, self.global_dofs)]
+        return dense
+
+    def owned_nodes_in_row_order(self) -> npt.NDArray[np.int64]:
+        """The local node of each node block of this rank's matrix rows, in row order (n_owned,):
+        the nodes themselves, or with :attr:`lattice_rows` the lattice's order."""
+        if self.lattice_rows:
+            return np.asarray(self.node_of_lattice, dtype=np.int64)
+        return np.arange(self.n_owned_nodes)
 
     def owned_norm(self, nodal: npt.NDArray[np.float64], comm) -> float:
         """Euclidean norm over owned dofs (all ranks)."""

@@ -91,7 +91,7 @@ class LinearSolver:
         if (asm.hermite is not None or self.ksp.getPC().getType() != "gamg"
                 or matrix.getAttr("gimpx_near_nullspace")):
             return
-        coordinates = asm.space.tabulate_dof_coordinates()[: asm.n_owned_nodes]
+        coordinates = asm.space.tabulate_dof_coordinates()[asm.owned_nodes_in_row_order()]
         space = rigid_body_modes(coordinates, asm.dim, template)
         matrix.setNearNullSpace(space)
         matrix.setAttr("gimpx_near_nullspace", space)

@@ -69,8 +69,8 @@ class Reduction:
         r0, r1 = template.getOwnershipRange()
         n_rows = r1 - r0
         owned = self.rows < n_u
-        mapped = np.full(n_rows, -1, dtype=np.int64)
-        mapped[self.rows[owned]] = np.flatnonzero(owned)
+        mapped = np.full(n_rows, -1, dtype=np.int64)  # the map of each row, in row order
+        mapped[asm.global_dofs[self.rows[owned]] - r0] = np.flatnonzero(owned)
         width = self.sources.shape[1]
         counts = np.where(mapped >= 0, width, 1)
         indptr = np.concatenate([[0], np.cumsum(counts)]).astype(PETSc.IntType)
@@ -79,7 +79,6 @@ class Reduction:
         identity = mapped < 0
         starts = indptr[:-1]
         global_rows = np.arange(r0, r1, dtype=PETSc.IntType)
-        global_rows[:n_u] = asm.global_dofs[:n_u]
         indices[starts[identity]] = global_rows[identity]
         values[starts[identity]] = 1.0
         k = np.flatnonzero(~identity)
