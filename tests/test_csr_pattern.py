@@ -8,7 +8,13 @@ import gimpx
 from gimpx._dolfinx import PETSc
 from gimpx.assembly import StencilAssembler, particle_stiffness
 from gimpx.assembly import pattern as pattern_module
-from gimpx.assembly.pattern import NodePairPattern, csr_pattern, mark_pairs, pairs_to_csr
+from gimpx.assembly.pattern import (
+    NodePairPattern,
+    csr_pattern,
+    group_order,
+    mark_pairs,
+    pairs_to_csr,
+)
 
 pytest.importorskip("numba")
 
@@ -180,3 +186,17 @@ def test_serial_matrix_rows_follow_the_lattice(rng):
     for v in (vec, out):
         v.destroy()
     asm.destroy()
+
+
+@pytest.mark.parametrize("n, n_keys", [(0, 5), (1, 3), (500, 40), (2000, 7)])
+def test_group_order_counting_sort_equals_the_stable_argsort(rng, n, n_keys):
+    """The compiled counting sort of the points by their first stencil node gives the stable
+    argsort's order and the same group starts."""
+    key = rng.integers(0, n_keys, n)
+    fast = group_order(key, n_keys, compiled=True)
+    slow = group_order(key, n_keys, compiled=False)
+    for a, b in zip(fast, slow, strict=True):
+        np.testing.assert_array_equal(a, b)
+    if n:
+        np.testing.assert_array_equal(slow[0], np.argsort(key, kind="stable"))
+        assert slow[1][-1] == n and np.all(np.diff(key[slow[0]][slow[1][:-1]]) > 0)

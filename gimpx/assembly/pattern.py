@@ -92,7 +92,6 @@ class NodePairPattern:
                  widths: list[int], diagonal: bool = False,
                  compiled: bool | None = None) -> None:
         nodes_per_axis = grid.nodes_per_axis
-        start_ijk = np.stack(np.unravel_index(starts, tuple(nodes_per_axis[::-1]))[::-1], -1)
         offsets = stencil_offsets(widths)  # (nn, d)
         nn = offsets.shape[0]
         deltas = offsets[None, :, :] - offsets[:, None, :]  # (a, b, d): o_b - o_a
@@ -103,7 +102,9 @@ class NodePairPattern:
         by_delta = np.argsort(flat_delta)  # a row's pairs in increasing column
         flat_delta = flat_delta[by_delta]
         pair_delta = np.argsort(by_delta)[pair_delta]
-        node_of = grid.lattice_flat(start_ijk[:, None, :] + offsets[None, :, :])  # (G, nn)
+        # (G, nn): the flat index is linear in the lattice position, and every stencil node
+        # lies in the lattice
+        node_of = np.asarray(starts, dtype=np.int64)[:, None] + offsets @ stride
         # mark[n, t]: lattice node first + n couples to lattice node first + n + flat_delta[t].
         # Pairs are numbered row by row in lattice order, so that the blocks of neighbouring
         # groups (the kernels' order) lie next to each other in memory. With ``diagonal``
@@ -125,10 +126,10 @@ class NodePairPattern:
             raise GimpxError("NodePairPattern needs the group start nodes in increasing order "
                              "(sort the groups by their first stencil node).")
         thick = max(widths[-1] - 1, 1)
-        slab_of_group = start_ijk[:, -1] // thick
         # (the pairs are in row order: the first pair of lattice layer L is the first whose
         # row is >= L * layer, found without dividing every row)
         layer = int(stride[-1])
+        slab_of_group = np.asarray(starts, dtype=np.int64) // layer // thick
         n_slabs = int(self.rows.max(initial=0)) // layer // thick + 2
         ids = np.arange(n_slabs + 1)
         group_ptr = np.searchsorted(slab_of_group, ids)
@@ -157,6 +158,41 @@ class NodePairPattern:
         out = np.empty((self.size, d, d)) if out is None else out
         return pair_stiffness(gradients, tangent, volume, order, starts, self.position,
                               self.slabs, out, compiled, csr)
+
+
+# -- the stencil groups ------------------------------------------------------------------------
+
+
+def group_order(key: npt.NDArray[np.int64], n_keys: int,
+                compiled: bool | None = None) -> tuple[npt.NDArray[np.int64],
+                                                       npt.NDArray[np.int64]]:
+    """The points in group order, stable, and the groups' starts: a group is the points whose
+    stencils start at the same lattice node (``key``, in [0, n_keys)); the numpy reference is
+    a stable argsort, the compiled kernel a counting sort (one pass to count, one to place).
+
+    Args:
+        key: the first stencil node of each point (N,).
+        n_keys: an upper bound of the keys (the lattice's node count).
+        compiled: True / False to force the compiled kernel / the numpy reference; None
+            chooses by size.
+
+    Returns:
+        ``order`` (N,): the points sorted by key, ties in point order; ``starts`` (G + 1,):
+        group g is order[starts[g]:starts[g + 1]] (``[0]`` without points).
+    """
+    key = np.ascontiguousarray(key, dtype=np.int64)
+    n = key.size
+    if n == 0:
+        return np.zeros(0, dtype=np.int64), np.zeros(1, dtype=np.int64)
+    if not use_compiled(n, compiled):
+        order = np.argsort(key, kind="stable")
+        sorted_key = key[order]
+        starts = np.r_[0, np.flatnonzero(np.diff(sorted_key)) + 1, n].astype(np.int64)
+        return order.astype(np.int64), starts
+    order = np.empty(n, dtype=np.int64)
+    starts = np.empty(n + 1, dtype=np.int64)
+    n_groups = _group_order(key, int(n_keys), order, starts)
+    return order, starts[: n_groups + 1].copy()
 
 
 # -- the pair pattern by lattice arithmetic, and its CSR matrix ----------------------------------
@@ -305,11 +341,16 @@ def csr_pattern(rows, cols, node_of_lattice, dim: int, n_nodes: int,
                          "numbers them).")
     indptr = np.empty(n_nodes * dim + 1, dtype=PETSc.IntType)
     indices = np.empty(dim * dim * rows.size, dtype=PETSc.IntType)
-    base = np.empty(rows.size, dtype=np.int64)
-    row_length = np.empty(rows.size, dtype=np.int64)
+    # (every place lies below the number of nonzeros, which PETSc's indices hold)
+    base = np.empty(rows.size, dtype=PETSc.IntType)
+    row_length = np.empty(rows.size, dtype=PETSc.IntType)
     diagonal = np.full(n_nodes * dim, -1, dtype=np.int64)
-    _csr_pattern(rows, cols, np.ascontiguousarray(node_of_lattice, dtype=np.int64), dim,
-                 n_nodes, indptr, indices, base, row_length, diagonal)
+    node_of_lattice = np.ascontiguousarray(node_of_lattice, dtype=np.int64)
+    # the rows in lattice order (the identity): each row's pairs are already in column order
+    identity = bool(node_of_lattice.size == n_nodes
+                    and np.array_equal(node_of_lattice, np.arange(n_nodes)))
+    _csr_pattern(rows, cols, node_of_lattice, identity, dim, n_nodes, indptr, indices, base,
+                 row_length, diagonal)
     if np.any(diagonal < 0):
         raise GimpxError("csr_pattern needs the diagonal pair of every node "
                          "(NodePairPattern(..., diagonal=True)).")
@@ -360,6 +401,26 @@ def pairs_to_csr(values, base, row_length, out, compiled: bool | None = None,
 if numba is not None:
 
     @numba.njit(cache=True)
+    def _group_order(key, n_keys, order, starts):  # pragma: no cover - compiled
+        """Counting sort of the points by key into ``order``; the group starts into
+        ``starts``; returns the number of groups (:func:`group_order`)."""
+        count = np.zeros(n_keys + 1, dtype=np.int64)
+        for p in range(key.size):
+            count[key[p] + 1] += 1
+        n_groups = 0
+        starts[0] = 0
+        for k in range(n_keys):
+            if count[k + 1] > 0:
+                n_groups += 1
+                starts[n_groups] = starts[n_groups - 1] + count[k + 1]
+            count[k + 1] += count[k]  # (count[k]: the first place of key k)
+        for p in range(key.size):
+            k = key[p]
+            order[count[k]] = p
+            count[k] += 1
+        return n_groups
+
+    @numba.njit(cache=True)
     def _mark_pairs(row_key, pair_delta, zero, number, position):  # pragma: no cover
         """number[r, t]: the pair of mark (r, t) (-1: none); position[g, a, b]; returns the
         number of pairs (:func:`mark_pairs_numpy`)."""
@@ -398,15 +459,17 @@ if numba is not None:
                     t_idx[p] = t
 
     @numba.njit(cache=True)
-    def _csr_pattern(rows, cols, node_of_lattice, d, n_nodes, indptr, indices, base,
-                     row_length, diagonal):  # pragma: no cover - compiled
+    def _csr_pattern(rows, cols, node_of_lattice, identity, d, n_nodes, indptr, indices,
+                     base, row_length, diagonal):  # pragma: no cover - compiled
         """:func:`csr_pattern_numpy` for pairs in row order (each lattice row's pairs
         contiguous): row lengths, then per row its column nodes sorted (insertion, a few
-        dozen) and its entries written in one contiguous piece."""
+        dozen; with ``identity`` the nodes are the lattice's and a row's pairs, in increasing
+        delta, are in column order already) and its entries written in one contiguous
+        piece."""
         n_pairs = rows.size
         count = np.zeros(n_nodes, dtype=np.int64)
         for p in range(n_pairs):
-            count[node_of_lattice[rows[p]]] += 1
+            count[rows[p] if identity else node_of_lattice[rows[p]]] += 1
         node_ptr = np.zeros(n_nodes + 1, dtype=np.int64)
         for n in range(n_nodes):
             node_ptr[n + 1] = node_ptr[n] + count[n]
@@ -424,16 +487,21 @@ if numba is not None:
             if m > column.size:
                 column = np.empty(2 * m, dtype=np.int64)
                 pair = np.empty(2 * m, dtype=np.int64)
-            for q in range(m):  # insertion by column node
-                c = node_of_lattice[cols[lo + q]]
-                k = q
-                while k > 0 and column[k - 1] > c:
-                    column[k] = column[k - 1]
-                    pair[k] = pair[k - 1]
-                    k -= 1
-                column[k] = c
-                pair[k] = lo + q
-            n = node_of_lattice[rows[lo]]
+            if identity:
+                for q in range(m):
+                    column[q] = cols[lo + q]
+                    pair[q] = lo + q
+            else:
+                for q in range(m):  # insertion by column node
+                    c = node_of_lattice[cols[lo + q]]
+                    k = q
+                    while k > 0 and column[k - 1] > c:
+                        column[k] = column[k - 1]
+                        pair[k] = pair[k - 1]
+                        k -= 1
+                    column[k] = c
+                    pair[k] = lo + q
+            n = rows[lo] if identity else node_of_lattice[rows[lo]]
             start = d * d * node_ptr[n]
             for k in range(m):
                 b = start + d * k

@@ -27,6 +27,7 @@ from gimpx.assembly.pattern import (
     PairBlocks,
     combined_numbering,
     csr_pattern,
+    group_order,
     pairs_to_csr,
 )
 from gimpx.errors import GimpxError
@@ -66,11 +67,8 @@ class StencilAssembler:
         self._local_dofs: npt.NDArray[np.int64] | None = None
         # particles whose stencils start at the same node share their dofs: one block each
         key = stencil.lattice[:, 0]
-        self.order = np.argsort(key, kind="stable")
-        sorted_key = key[self.order]
-        self.group_starts = np.r_[0, np.flatnonzero(np.diff(sorted_key)) + 1, n].astype(np.int64)
-        if n == 0:  # a rank that holds no particles (MPI): no groups
-            self.group_starts = np.zeros(1, dtype=np.int64)
+        # (a rank that holds no particles, under MPI: no groups)
+        self.order, self.group_starts = group_order(key, int(np.prod(grid.nodes_per_axis)))
         sets = [] if extra is None else [extra] if isinstance(extra, tuple) else list(extra)
         #: the matrix is the CSR of the node pairs (one process, displacement only, no
         #: constant blocks); otherwise PETSc's COO assembly
