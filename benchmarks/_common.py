@@ -184,6 +184,28 @@ def cpu_times(fn: Callable[[], Any], repeats: int) -> dict[str, Any]:
             "wall_best": min(walls), "wall_all": walls}
 
 
+def interleaved_cpu_times(fns: dict[str, Callable[[], Any]], repeats: int
+                          ) -> dict[str, dict[str, Any]]:
+    """:func:`cpu_times` of several functions, run in turn within each repeat (round r runs
+    every function once before round r + 1 starts), so that a slow spell of a shared machine
+    falls on all of them alike instead of on one side of a ratio.
+
+    Returns:
+        {name: the :func:`cpu_times` record of that function}.
+    """
+    times: dict[str, list[float]] = {k: [] for k in fns}
+    walls: dict[str, list[float]] = {k: [] for k in fns}
+    for _ in range(max(1, repeats)):
+        for name, fn in fns.items():
+            c0, t0 = time.process_time(), time.perf_counter()
+            fn()
+            times[name].append(max(time.process_time() - c0, 1e-9))
+            walls[name].append(time.perf_counter() - t0)
+    return {k: {"best": min(times[k]), "spread": max(times[k]) / min(times[k]),
+                "all": times[k], "wall_best": min(walls[k]), "wall_all": walls[k]}
+            for k in fns}
+
+
 def dolfinx_elastic_forms(V, lam: float, mu: float, quadrature_degree: int, u_values=None):
     """DOLFINx's compiled linear-elastic forms on the vector space ``V``: the bilinear form
     inner(sigma(u), eps(v)) dx and the residual inner(sigma(u_h), eps(v)) dx of a Function

@@ -12,8 +12,9 @@ inner(sigma(u_h), eps(v)) dx, whose kernel evaluates grad u_h and sigma itself, 
 rule of 2^d points per cell: as many quadrature points as gimpx has particles (2 per cell and
 axis). The linear solve is excluded on both sides.
 
-Each phase is repeated; the best process CPU time is kept, its spread (max / min) recorded,
-with the load average (a shared machine). Every case runs in a fresh process (its peak memory
+Each repeat runs every phase of both sides once, in turn (a slow spell of the shared machine
+then falls on both sides alike); the best process CPU time of each phase is kept, its spread
+(max / min) recorded, with the load average. Every case runs in a fresh process (its peak memory
 is its own; ``--quick``: in this process). The ratio is gimpx's step (the five phases) over
 DOLFINx's three, measured in the same process.
 """
@@ -30,9 +31,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import (  # noqa: E402
     block_scene,
     child_main,
-    cpu_times,
     dolfinx_elastic_forms,
     git_revision,
+    interleaved_cpu_times,
     machine_info,
     parser,
     run_measurement,
@@ -77,18 +78,13 @@ def measure(spec: dict) -> dict:
 
     # -- DOLFINx: the pattern and one assembly of matrix and residual --------------------------
     a_form, L_form, _ = dolfinx_elastic_forms(grid.space, lam, mu, 2 * PPC - 2, du.ravel())
-    d = out["dolfinx"]
-    d["create_matrix"] = cpu_times(
-        lambda: dolfinx.fem.petsc.create_matrix(a_form).destroy(), repeats)
     A = dolfinx.fem.petsc.create_matrix(a_form)
+    b = dolfinx.fem.petsc.create_vector(grid.space)
 
     def dolfinx_matrix():
         A.zeroEntries()
         dolfinx.fem.petsc.assemble_matrix(A, a_form)
         A.assemble()
-
-    d["matrix"] = cpu_times(dolfinx_matrix, repeats)
-    b = dolfinx.fem.petsc.create_vector(grid.space)
 
     def dolfinx_vector():
         with b.localForm() as local:
@@ -96,29 +92,21 @@ def measure(spec: dict) -> dict:
         dolfinx.fem.petsc.assemble_vector(b, L_form)
         b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
 
-    d["vector"] = cpu_times(dolfinx_vector, repeats)
-    out["dolfinx_nnz"] = int(A.getInfo()["nz_used"])
-    A.destroy()
-    b.destroy()
-
     # -- gimpx: the phases of one load step, as the solver calls them --------------------------
-    g = out["gimpx"]
     held: dict = {}
 
     def locate():
         held["stencil"] = gimpx.build_stencil(grid, points, scheme)
         held["active"] = held["stencil"].active_nodes(solver.scene.active_tolerance)
 
-    g["stencil"] = cpu_times(locate, repeats)
+    locate()
     stencil, active = held["stencil"], held["active"]
-    g["pattern"] = cpu_times(lambda: StencilAssembler(grid, stencil).destroy(), repeats)
     asm = StencilAssembler(grid, stencil)
     data = StepData(1, grid, points, stencil, active, material)
     data.assembler = asm
     for t in solver.terms:
         t.begin_step(data)
     it = Iterate(du)
-    g["material"] = cpu_times(lambda: term.evaluate(data, it), repeats)
     diagonal = np.zeros(asm.n_owned_nodes * dim)
 
     def matrix():
@@ -126,13 +114,28 @@ def measure(spec: dict) -> dict:
         term.tangent(data, it, k)
         asm.assemble_matrix(k.displacement, diagonal)
 
-    g["matrix"] = cpu_times(matrix, repeats)
-
     def norm(values):
         return asm.owned_norm(values, grid.comm)
 
-    g["residual"] = cpu_times(lambda: term.residual(data, it, Residual(asm.n_nodes, dim, norm)),
-                              repeats)
+    # every phase of both sides once per round, the rounds repeated (a slow spell of the
+    # shared machine then falls on both sides alike)
+    timed = interleaved_cpu_times({
+        "dolfinx:create_matrix": lambda: dolfinx.fem.petsc.create_matrix(a_form).destroy(),
+        "dolfinx:matrix": dolfinx_matrix,
+        "dolfinx:vector": dolfinx_vector,
+        "gimpx:stencil": locate,
+        "gimpx:pattern": lambda: StencilAssembler(grid, stencil).destroy(),
+        "gimpx:material": lambda: term.evaluate(data, it),
+        "gimpx:matrix": matrix,
+        "gimpx:residual": lambda: term.residual(data, it, Residual(asm.n_nodes, dim, norm)),
+    }, repeats)
+    d, g = out["dolfinx"], out["gimpx"]
+    for key, record in timed.items():
+        side, phase = key.split(":")
+        (d if side == "dolfinx" else g)[phase] = record
+    out["dolfinx_nnz"] = int(A.getInfo()["nz_used"])
+    A.destroy()
+    b.destroy()
     out["gimpx_nnz"] = int(asm.matrix.getInfo()["nz_used"])
     out["gimpx_csr"] = bool(asm.csr)
     asm.destroy()
