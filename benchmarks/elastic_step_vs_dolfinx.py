@@ -14,9 +14,11 @@ axis). The linear solve is excluded on both sides.
 
 Each repeat runs every phase of both sides once, in turn (a slow spell of the shared machine
 then falls on both sides alike); the best process CPU time of each phase is kept, its spread
-(max / min) recorded, with the load average. Every case runs in a fresh process (its peak memory
-is its own; ``--quick``: in this process). The ratio is gimpx's step (the five phases) over
-DOLFINx's three, measured in the same process.
+(max / min) recorded, with the load average. Every case runs in ``--processes`` fresh
+processes (its peak memory is its own; ``--quick``: once, in this process), the cases in
+turn: a process's memory layout moves every phase in it, by up to 2x here, so each phase's
+best over all processes is kept, and each process's own ratio is recorded beside it. The
+ratio is gimpx's step (the five phases) over DOLFINx's three.
 """
 
 from __future__ import annotations
@@ -141,6 +143,13 @@ def measure(spec: dict) -> dict:
     asm.destroy()
     solver.close()
 
+    out["load_average"]["end"] = list(os.getloadavg())
+    return derive(out)
+
+
+def derive(out: dict) -> dict:
+    """The steps, ratios and shares of a case from its phases' best times (in place)."""
+    g, d, scheme = out["gimpx"], out["dolfinx"], out["scheme"]
     gimpx_step = sum(g[k]["best"] for k in GIMPX_PHASES)
     dolfinx_step = sum(d[k]["best"] for k in DOLFINX_PHASES)
     # the elastic step as Newton runs it: two evaluations (at du = 0 and after the solve),
@@ -166,11 +175,39 @@ def measure(spec: dict) -> dict:
         k: g[k]["wall_best"] / d[v]["wall_best"]
         for k, v in (("pattern", "create_matrix"), ("matrix", "matrix"))}}
     out["ratio_per_phase"] = {k: g[k]["best"] / dolfinx_step for k in GIMPX_PHASES}
-    out["load_average"]["end"] = list(os.getloadavg())
     out["share_of_gimpx_step"] = {k: g[k]["best"] / gimpx_step for k in GIMPX_PHASES}
     out["target"] = TARGETS[scheme]
     out["met"] = out["ratio"]["step"] <= TARGETS[scheme]
     return out
+
+
+def merge_processes(runs: list[dict]) -> dict:
+    """One case measured in several fresh processes: each phase's best over all of them
+    (its times concatenated), the ratios of those bests, and each process's own step ratio
+    (``ratio_by_process``; their max / min is ``ratio_spread``). A process's memory layout
+    moves the time of every phase in it together, by up to 2x on this machine, so the best
+    over processes is the steadier estimate."""
+    ok = [r for r in runs if "error" not in r]
+    if not ok:
+        return runs[0]
+    out = json.loads(json.dumps(ok[0]))
+    for side in ("gimpx", "dolfinx"):
+        for phase in out[side]:
+            records = [r[side][phase] for r in ok]
+            times = [t for rec in records for t in rec["all"]]
+            walls = [t for rec in records for t in rec["wall_all"]]
+            out[side][phase] = {"best": min(times), "spread": max(times) / min(times),
+                                "all": times, "wall_best": min(walls), "wall_all": walls}
+    out["processes"] = len(ok)
+    out["ratio_by_process"] = [r["ratio"]["step"] for r in ok]
+    out["ratio_spread"] = max(out["ratio_by_process"]) / min(out["ratio_by_process"])
+    out["load_average"] = {"start": ok[0]["load_average"]["start"],
+                           "end": ok[-1]["load_average"]["end"],
+                           "by_process": [r["load_average"] for r in ok]}
+    out["peak_rss_mib"] = max(r["peak_rss_mib"] for r in ok)
+    if len(ok) < len(runs):
+        out["failed_processes"] = [r["error"] for r in runs if "error" in r]
+    return derive(out)
 
 
 def _key(row: dict) -> tuple:
@@ -185,6 +222,8 @@ def main(argv: list[str] | None = None) -> dict:
         return {}
     p = parser(__doc__.splitlines()[0])
     p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--processes", type=int, default=3,
+                   help="fresh processes per case (the phases' best over all of them)")
     p.add_argument("--only", default=None,
                    help="run only the cases of this scheme and/or dimension, e.g. 'ugimp', "
                         "'3', '2:mpm'")
@@ -198,11 +237,16 @@ def main(argv: list[str] | None = None) -> dict:
     if args.only:
         want = args.only.split(":")
         cases = [c for c in cases if all(w in (str(c[0]), c[2]) for w in want)]
+    runs: dict[tuple, list[dict]] = {c: [] for c in cases}
+    for _ in range(1 if args.quick else max(1, args.processes)):
+        for dim, cells, scheme in cases:  # (the cases in turn: a slow spell hits them alike)
+            spec = {"dim": dim, "cells": cells, "scheme": scheme, "repeats": args.repeats,
+                    "threads": args.threads}
+            runs[(dim, cells, scheme)].append(
+                run_measurement(Path(__file__), measure, spec, in_process=args.quick))
     rows = []
     for dim, cells, scheme in cases:
-        spec = {"dim": dim, "cells": cells, "scheme": scheme, "repeats": args.repeats,
-                "threads": args.threads}
-        row = run_measurement(Path(__file__), measure, spec, in_process=args.quick)
+        row = merge_processes(runs[(dim, cells, scheme)])
         row["gimpx_revision"] = git_revision()
         row["command"] = "python benchmarks/elastic_step_vs_dolfinx.py " + " ".join(argv)
         rows.append(row)
@@ -216,7 +260,9 @@ def main(argv: list[str] | None = None) -> dict:
               f"{row['dolfinx_step']:.3f} s (" + ", ".join(
                   f"{k} {d[k]['best']:.3f}" for k in DOLFINX_PHASES) + f"): {r['step']:.2f}x "
               f"(target <= {row['target']:.1f}x: {'met' if row['met'] else 'NOT met'}; "
-              f"two residuals {r['step_two_residuals']:.2f}x), peak "
+              f"two residuals {r['step_two_residuals']:.2f}x; per process "
+              + ", ".join(f"{x:.2f}x" for x in row.get("ratio_by_process", [r["step"]]))
+              + "), peak "
               f"{row['peak_rss_mib']:.0f} MiB", flush=True)
     if args.merge and (args.out / f"{NAME}.json").exists():
         ran = {_key(r) for r in rows}
@@ -235,7 +281,9 @@ def main(argv: list[str] | None = None) -> dict:
           "quadrature_degree": 2 * PPC - 2, "targets": TARGETS,
           "material": "LinearElastic(E = 1e6, nu = 0.3): a tangent shared by all points",
           "gimpx_phases": list(GIMPX_PHASES), "dolfinx_phases": list(DOLFINX_PHASES),
-          "measure": "best process CPU time of the repeats; spread = max / min",
+          "processes": 1 if args.quick else args.processes,
+          "measure": "best process CPU time of the repeats over all processes; spread = max"
+                     " / min",
           "command": "python benchmarks/elastic_step_vs_dolfinx.py " + " ".join(argv)},
          {"rows": rows, "summary": summary})
     return {"rows": rows, "summary": summary}
