@@ -389,6 +389,17 @@ def elastic_step_row(dim: int, scheme: str) -> str:
             f"{r['load_average']['start'][0]:.1f} |")
 
 
+def elastic_step_change(dim: int, scheme: str) -> str:
+    """The row of docs/performance.md 3b's before/after table of one case."""
+    r = elastic_step(dim, scheme)
+    rows = load("benchmarks/results/elastic_step_vs_dolfinx_5bdb3b9.json")["results"]["rows"]
+    q = next(x for x in rows if x["dim"] == dim and x["scheme"] == scheme)
+    return (f"| {dim}D {'MPM' if scheme == 'mpm' else 'uGIMP'} | "
+            f"{q['gimpx']['pattern']['best']:.3f} -> {r['gimpx']['pattern']['best']:.3f} | "
+            f"{q['gimpx']['matrix']['best']:.3f} -> {r['gimpx']['matrix']['best']:.3f} | "
+            f"{q['gimpx_step']:.3f} -> {r['gimpx_step']:.3f} |")
+
+
 LAYER_CASES = ("uniform", "strong_over_soft", "soft_over_strong")
 
 
@@ -940,6 +951,15 @@ CLAIMS = [
     # one elastic load step against DOLFINx (performance.md 3b and 5)
     *[("docs/performance.md", lambda dim=dim, scheme=scheme: elastic_step_row(dim, scheme))
       for dim in (2, 3) for scheme in ("mpm", "ugimp")],
+    *[("docs/performance.md", lambda dim=dim, scheme=scheme: elastic_step_change(dim, scheme))
+      for dim in (2, 3) for scheme in ("mpm", "ugimp")],
+    ("docs/performance.md", lambda: "| " + ", ".join(
+        f"{elastic_step(2, s)['ratio']['step']:.2f}x" for s in ("mpm", "ugimp"))
+     + " (2D MPM, uGIMP); " + ", ".join(
+        f"{elastic_step(3, s)['ratio']['step']:.2f}x" for s in ("mpm", "ugimp")) + " (3D) |"),
+    ("docs/performance.md", lambda: "the matrix values "
+     f"{elastic_step(2, 'mpm')['ratio']['matrix']:.2f}x / "
+     f"{elastic_step(2, 'ugimp')['ratio']['matrix']:.2f}x DOLFINx's matrix |"),
     ("docs/performance.md", lambda: "3D meets the targets (MPM "
      f"{elastic_step(3, 'mpm')['ratio']['step']:.2f}x, uGIMP "
      f"{elastic_step(3, 'ugimp')['ratio']['step']:.2f}x)"),
@@ -1509,7 +1529,8 @@ BENCHMARK_OF_COMPARISON = {"gradient_cost_c191ce9": "gradient_cost",
                            "gradient_cost_reduction_map": "gradient_cost",
                            "kernel_threads_run2": "kernel_threads",
                            "kernel_threads_run3": "kernel_threads",
-                           "default_step_0436cf7": "default_step"}
+                           "default_step_0436cf7": "default_step",
+                           "elastic_step_vs_dolfinx_5bdb3b9": "elastic_step_vs_dolfinx"}
 
 
 @pytest.mark.parametrize("name", ["accuracy_vs_time", "throughput_vs_dolfinx", "scaling",
@@ -1519,7 +1540,7 @@ BENCHMARK_OF_COMPARISON = {"gradient_cost_c191ce9": "gradient_cost",
                                   "gradient_cost_e5e5da1", "gradient_cost_reduction_map",
                                   "process_cost", "kernel_threads", "kernel_threads_run2",
                                   "kernel_threads_run3", "default_step",
-                                  "default_step_0436cf7"])
+                                  "default_step_0436cf7", "elastic_step_vs_dolfinx_5bdb3b9"])
 def test_benchmark_result_is_listed_with_its_command_and_revision(name):
     """docs/performance.md names each benchmark file with the command that regenerates it (the
     one the file records, if it does; its output folder aside) and the revision the file
