@@ -960,6 +960,9 @@ CLAIMS = [
     ("docs/performance.md", lambda: "the matrix values "
      f"{elastic_step(2, 'mpm')['ratio']['matrix']:.2f}x / "
      f"{elastic_step(2, 'ugimp')['ratio']['matrix']:.2f}x DOLFINx's matrix |"),
+    ("docs/performance.md", lambda: "| CSR (one process): " + ", ".join(
+        f"{elastic_step(dim, s)['ratio']['pattern']:.1f}x" for dim in (2, 3)
+        for s in ("mpm", "ugimp")) + " (2D MPM, 2D uGIMP, 3D MPM, 3D uGIMP; "),
     ("docs/performance.md", lambda: "3D meets the targets (MPM "
      f"{elastic_step(3, 'mpm')['ratio']['step']:.2f}x, uGIMP "
      f"{elastic_step(3, 'ugimp')['ratio']['step']:.2f}x)"),
