@@ -1218,7 +1218,19 @@ CLAIMS = [
          *[gradient_cost("gradient_cost_e5e5da1", "gradient")[i] for i in (0, 3)],
          gradient_cost("gradient_cost_e5e5da1", "local")[0],
          load("benchmarks/results/gradient_cost_e5e5da1.json")["results"]["ratios"]["cpu"],
-         load("benchmarks/results/gradient_cost.json")["results"]["ratios"]["cpu"])),
+         load("benchmarks/results/gradient_cost_4f1137d.json")["results"]["ratios"]["cpu"])),
+    ("docs/performance.md", lambda: "gave {:.1f}x per iteration and {:.1f}x per plastic\n"
+     "point-iteration".format(*[load("benchmarks/results/gradient_cost_4f1137d.json")[
+         "results"]["ratios"][k] for k in ("cpu_per_iteration",
+                                            "cpu_per_plastic_point_iteration")])),
+    ("docs/performance.md", lambda: "| {:.1f}x per plastic point-iteration, {:.1f}x per Newton "
+     "iteration, the same iterations ({:.2f}x) | no | the coupled assembly ({:.2f} s of {:.2f}), "
+     "the factorisation of the 3x larger system ({:.2f} s".format(
+         *[load("benchmarks/results/gradient_cost.json")["results"]["ratios"][k] for k in (
+             "cpu_per_plastic_point_iteration", "cpu_per_iteration", "iterations")],
+         gradient_cost("gradient_cost", "gradient")[3],
+         gradient_cost("gradient_cost", "gradient")[0],
+         gradient_cost("gradient_cost", "gradient")[5])),
     ("docs/performance.md", lambda: "the CPU ratio of the five pairs of runs {:.1f}-{:.1f}"
      .format(min(load("benchmarks/results/gradient_cost.json")["results"]["cpu_ratio_per_pair"]),
              max(load("benchmarks/results/gradient_cost.json")["results"]["cpu_ratio_per_pair"]))),
@@ -1533,7 +1545,8 @@ BENCHMARK_OF_COMPARISON = {"gradient_cost_c191ce9": "gradient_cost",
                            "kernel_threads_run2": "kernel_threads",
                            "kernel_threads_run3": "kernel_threads",
                            "default_step_0436cf7": "default_step",
-                           "elastic_step_vs_dolfinx_5bdb3b9": "elastic_step_vs_dolfinx"}
+                           "elastic_step_vs_dolfinx_5bdb3b9": "elastic_step_vs_dolfinx",
+                           "gradient_cost_4f1137d": "gradient_cost"}
 
 
 @pytest.mark.parametrize("name", ["accuracy_vs_time", "throughput_vs_dolfinx", "scaling",
@@ -1543,7 +1556,8 @@ BENCHMARK_OF_COMPARISON = {"gradient_cost_c191ce9": "gradient_cost",
                                   "gradient_cost_e5e5da1", "gradient_cost_reduction_map",
                                   "process_cost", "kernel_threads", "kernel_threads_run2",
                                   "kernel_threads_run3", "default_step",
-                                  "default_step_0436cf7", "elastic_step_vs_dolfinx_5bdb3b9"])
+                                  "default_step_0436cf7", "elastic_step_vs_dolfinx_5bdb3b9",
+                                  "gradient_cost_4f1137d"])
 def test_benchmark_result_is_listed_with_its_command_and_revision(name):
     """docs/performance.md names each benchmark file with the command that regenerates it (the
     one the file records, if it does; its output folder aside) and the revision the file
