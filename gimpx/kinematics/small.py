@@ -8,6 +8,8 @@ test which one runs.
 
 from __future__ import annotations
 
+from functools import partial
+
 import numpy as np
 import numpy.typing as npt
 
@@ -162,11 +164,12 @@ class SmallStrain:
         points = step.points
         grad = step.stencil.gradient(it.du)
         strain, law_dim, extras = operator.strain(step, grad)
-        F = deformation_update(grad, points.F)
         response = law(strain, points.state, law_dim, step, it)
+        # (F only for the commit: PointResponse.resolved_F forms it once)
         return PointResponse(response.stress, response.tangent, step.stencil.gradients,
-                             points.volume, response.state, strain, F, None,
-                             extras={**extras, **response.extras})
+                             points.volume, response.state, strain, None, None,
+                             extras={**extras, **response.extras},
+                             deformation=partial(deformation_update, grad, points.F))
 
 
 class FiniteStrain(Term):

@@ -650,23 +650,24 @@ class Solver:
         let every term keep its converged iterate."""
         points, dim, step, stencil = self.points, self.grid.dim, data.step, data.stencil
         du, trial = result.iterate.du, result.iterate.trial
+        F = trial.resolved_F()
         moving = self.scene.move_points
         if moving:
             x = points.x + stencil.interpolate(du)
-            J = np.linalg.det(trial.F)
+            J = np.linalg.det(F)
             inverted = self.grid.comm.allreduce(int(np.sum(J <= 0.0)))
             if inverted:
                 raise ConvergenceError(f"{inverted} points inverted (det F <= 0)")
             half_width = points.half_width
             if self.scene.scheme == "cpgimp":
-                half_width = points.half_width0 * right_stretch_diagonal(trial.F, dim)
+                half_width = points.half_width0 * right_stretch_diagonal(F, dim)
             moved = MaterialPoints(x=x, half_width=half_width, volume=points.volume0 * J,
                                    mass=points.mass, x0=points.x0, ids=points.ids)
             check_points_in_grid(self.grid, moved, step)
             points.x, points.half_width, points.volume = x, half_width, moved.volume
             if trial.be is not None:
                 points.be = trial.be
-        points.F, points.stress, points.strain = trial.F, trial.stress, trial.strain
+        points.F, points.stress, points.strain = F, trial.stress, trial.strain
         if trial.state:
             points.state = trial.state
         self.increment.x.array[:] = du.ravel()

@@ -53,11 +53,14 @@ advice of the error).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
+
+from gimpx.errors import GimpxError
 
 Array = npt.NDArray[np.float64]
 
@@ -123,9 +126,13 @@ class PointResponse:
         volume: point volumes the internal force uses (N,).
         state: trial internal state.
         strain: trial total (small) or elastic logarithmic (finite) strain (N, 3, 3).
-        F: trial deformation gradient (N, 3, 3).
+        F: trial deformation gradient (N, 3, 3), or None at small strain, where no Newton
+            iteration needs it: :meth:`resolved_F` forms it (once) from
+            ``deformation``.
         be: trial elastic left Cauchy-Green tensor (N, 3, 3), finite strain only.
         extras: data of the strain operator and of the law (e.g. group-mean gradients).
+        deformation: when ``F`` is None, the function that forms it (small strain:
+            F = (I + grad du) F_n).
     """
 
     stress: Array
@@ -134,9 +141,20 @@ class PointResponse:
     volume: Array
     state: dict[str, Array]
     strain: Array
-    F: Array
+    F: Array | None
     be: Array | None
     extras: dict[str, Any] = field(default_factory=dict)
+    deformation: Callable[[], Array] | None = None
+
+    def resolved_F(self) -> Array:
+        """The trial deformation gradient (N, 3, 3): ``F``, formed by ``deformation`` on
+        first use."""
+        if self.F is None:
+            if self.deformation is None:
+                raise GimpxError("this point response has neither F nor a way to form it "
+                                 "(PointResponse.deformation).")
+            self.F = self.deformation()
+        return self.F
 
 
 @dataclass
