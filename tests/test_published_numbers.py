@@ -400,6 +400,13 @@ def elastic_step_change(dim: int, scheme: str) -> str:
             f"{q['gimpx_step']:.3f} -> {r['gimpx_step']:.3f} |")
 
 
+def elastic_step_gain(dim: int, scheme: str, phase: str) -> float:
+    """A gimpx phase of the stored elastic step over the same phase at revision 5bdb3b9."""
+    rows = load("benchmarks/results/elastic_step_vs_dolfinx_5bdb3b9.json")["results"]["rows"]
+    q = next(x for x in rows if x["dim"] == dim and x["scheme"] == scheme)
+    return elastic_step(dim, scheme)["gimpx"][phase]["best"] / q["gimpx"][phase]["best"]
+
+
 LAYER_CASES = ("uniform", "strong_over_soft", "soft_over_strong")
 
 
@@ -963,6 +970,9 @@ CLAIMS = [
     ("docs/performance.md", lambda: "| CSR (one process): " + ", ".join(
         f"{elastic_step(dim, s)['ratio']['pattern']:.1f}x" for dim in (2, 3)
         for s in ("mpm", "ugimp")) + " (2D MPM, 2D uGIMP, 3D MPM, 3D uGIMP; "),
+    ("docs/design.md", lambda: "cost {:.2f}x / {:.2f}x and its\n  pattern {:.2f}x / {:.2f}x of "
+     "what they did".format(*[elastic_step_gain(2, s, phase) for phase in ("matrix", "pattern")
+                              for s in ("mpm", "ugimp")])),
     ("docs/performance.md", lambda: "3D meets the targets (MPM "
      f"{elastic_step(3, 'mpm')['ratio']['step']:.2f}x, uGIMP "
      f"{elastic_step(3, 'ugimp')['ratio']['step']:.2f}x)"),
