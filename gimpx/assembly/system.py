@@ -108,8 +108,8 @@ class StencilAssembler:
         self.global_dofs = numbering[0].astype(PETSc.IntType)
         #: the CSR matrix numbers its rows in lattice order (node block l of lattice node l):
         #: the pairs of neighbouring groups, which the kernels add one after the other, then
-        #: lie next to each other in its values (DOLFINx's own node order scatters them: the
-        #: matrix values and the pattern cost 1.5-2x as much at 1e6 points)
+        #: lie next to each other in its values (DOLFINx's own node order, chosen for a small
+        #: bandwidth, puts them a few hundred rows apart; docs/design.md)
         self.lattice_rows = bool(self.csr and self.n_nodes == grid.node_of_lattice.size
                                  and np.all(grid.node_of_lattice >= 0))
         if self.lattice_rows:
