@@ -400,6 +400,41 @@ def elastic_step_change(dim: int, scheme: str) -> str:
             f"{q['gimpx_step']:.3f} -> {r['gimpx_step']:.3f} |")
 
 
+THREAD_RUNS = ("kernel_threads", "kernel_threads_run2", "kernel_threads_run3")
+
+
+def threads_row(points: int) -> str:
+    """The row of docs/performance.md 3b's threads table of one size (three runs)."""
+    rows = [next(r for r in load(f"benchmarks/results/{name}.json")["results"]["rows"]
+                 if r["points"] == points) for name in THREAD_RUNS]
+
+    def cell(r, kernel):
+        return (f"{r[kernel + '_1'] * 1e3:.1f} / {r[kernel + '_2'] * 1e3:.1f} "
+                f"({r['speedup_' + kernel]:.2f}x)")
+
+    return (f"| {points:,}".replace(",", " ") + " | "
+            + " | ".join(cell(r, "pair_stiffness") for r in rows) + " | "
+            + " | ".join(cell(r, "force_vector") for r in rows) + " |")
+
+
+def triad_row(where: str, label: str) -> str:
+    """The STREAM triad row of docs/performance.md 3b's threads table."""
+    t = [next(x for x in load(f"benchmarks/results/{name}.json")["results"]["triad"]
+              if x["from"] == where) for name in THREAD_RUNS]
+    cells = [f"{t[0]['gb_per_s_1']:.1f} / {t[0]['gb_per_s_2']:.1f} GB/s ({t[0]['speedup']:.2f}x)"]
+    cells += [f"{x['gb_per_s_1']:.1f} / {x['gb_per_s_2']:.1f} ({x['speedup']:.2f}x)"
+              for x in t[1:]]
+    return f"| {label} | " + " | ".join(cells) + " | | | |"
+
+
+def threads_before(key: str, scale: float = 1.0) -> tuple[float, float]:
+    """The smallest and largest value of ``key`` at 1e6 points over the three thread runs at
+    revision b44fd8c."""
+    values = [scale * next(r for r in load(f"benchmarks/results/kernel_threads_b44fd8c{s}.json")[
+        "results"]["rows"] if r["points"] == 1000000)[key] for s in ("", "_run2", "_run3")]
+    return min(values), max(values)
+
+
 def elastic_step_gain(dim: int, scheme: str, phase: str) -> float:
     """A gimpx phase of the stored elastic step over the same phase at revision 5bdb3b9."""
     rows = load("benchmarks/results/elastic_step_vs_dolfinx_5bdb3b9.json")["results"]["rows"]
@@ -973,6 +1008,14 @@ CLAIMS = [
     ("docs/design.md", lambda: "cost {:.2f}x / {:.2f}x and its\n  pattern {:.2f}x / {:.2f}x of "
      "what they did".format(*[elastic_step_gain(2, s, phase) for phase in ("matrix", "pattern")
                               for s in ("mpm", "ugimp")])),
+    *[("docs/performance.md", lambda n=n: threads_row(n))
+      for n in (10000, 99856, 250000, 1000000)],
+    ("docs/performance.md", lambda: triad_row("cache", "STREAM triad in cache (12 MB)")),
+    ("docs/performance.md", lambda: triad_row("memory", "STREAM triad from memory (480 MB)")),
+    ("docs/performance.md", lambda: "({:.1f}-{:.1f}\nms then".format(
+        *threads_before("pair_stiffness_1", 1e3))),
+    ("docs/performance.md", lambda: "(there {:.2f}-{:.2f}x and {:.2f}-{:.2f}x)".format(
+        *threads_before("speedup_pair_stiffness"), *threads_before("speedup_force_vector"))),
     ("docs/performance.md", lambda: "3D meets the targets (MPM "
      f"{elastic_step(3, 'mpm')['ratio']['step']:.2f}x, uGIMP "
      f"{elastic_step(3, 'ugimp')['ratio']['step']:.2f}x)"),
@@ -1556,7 +1599,10 @@ BENCHMARK_OF_COMPARISON = {"gradient_cost_c191ce9": "gradient_cost",
                            "kernel_threads_run3": "kernel_threads",
                            "default_step_0436cf7": "default_step",
                            "elastic_step_vs_dolfinx_5bdb3b9": "elastic_step_vs_dolfinx",
-                           "gradient_cost_4f1137d": "gradient_cost"}
+                           "gradient_cost_4f1137d": "gradient_cost",
+                           "kernel_threads_b44fd8c": "kernel_threads",
+                           "kernel_threads_b44fd8c_run2": "kernel_threads",
+                           "kernel_threads_b44fd8c_run3": "kernel_threads"}
 
 
 @pytest.mark.parametrize("name", ["accuracy_vs_time", "throughput_vs_dolfinx", "scaling",
@@ -1567,7 +1613,8 @@ BENCHMARK_OF_COMPARISON = {"gradient_cost_c191ce9": "gradient_cost",
                                   "process_cost", "kernel_threads", "kernel_threads_run2",
                                   "kernel_threads_run3", "default_step",
                                   "default_step_0436cf7", "elastic_step_vs_dolfinx_5bdb3b9",
-                                  "gradient_cost_4f1137d"])
+                                  "gradient_cost_4f1137d", "kernel_threads_b44fd8c",
+                                  "kernel_threads_b44fd8c_run2", "kernel_threads_b44fd8c_run3"])
 def test_benchmark_result_is_listed_with_its_command_and_revision(name):
     """docs/performance.md names each benchmark file with the command that regenerates it (the
     one the file records, if it does; its output folder aside) and the revision the file
