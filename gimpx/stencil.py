@@ -281,7 +281,8 @@ def _compiled_stencil(grid: BackgroundGrid, points: MaterialPoints, scheme: str,
     lattice = np.empty((n, nn), dtype=np.int64)
     nodes = np.empty((n, nn), dtype=np.int64)
     node_volume = np.zeros(n_nodes)
-    missing = _weigh(np.ascontiguousarray(points.x, dtype=float),
+    weigh = _weigh_2d if d == 2 else _weigh_3d if d == 3 else _weigh
+    missing = weigh(np.ascontiguousarray(points.x, dtype=float),
                      np.ascontiguousarray(points.half_width, dtype=float),
                      np.asarray(grid.lower, dtype=float), scheme == "mpm",
                      np.asarray(widths, dtype=np.int64), np.asarray(grid.cells, dtype=np.int64),
@@ -335,6 +336,149 @@ if numba is not None:
                 if r > out:
                     out = r
         return out
+
+    @numba.njit(cache=True, inline="always")
+    def _axis_weights(sp, ap, mpm, w, n_cells, h, st, w1, g1):  # pragma: no cover
+        """The 1D weights and gradients of one point on one axis, from its stencil start st
+        (eqs 1-5, as :func:`_weigh`)."""
+        if mpm:
+            for k in range(w):
+                w1[k] = _hat(sp - (st + k))
+                g1[k] = (-1.0 if k == 0 else 1.0) / h
+            return
+        lo = max(sp - ap, 0.0)
+        hi = min(sp + ap, float(n_cells))
+        inv = 1.0 / (hi - lo)
+        for k in range(w):
+            node = st + k
+            t_lo, t_hi = lo - node, hi - node
+            w1[k] = (_antiderivative(t_hi) - _antiderivative(t_lo)) * inv
+            g1[k] = (_hat(t_hi) - _hat(t_lo)) * inv / h
+
+    @numba.njit(cache=True)
+    def _weigh_2d(x, half_width, lower, mpm, widths, cells, spacing, nodes_per_axis,
+                  node_of_lattice, volume, weights, gradients, lattice, nodes,
+                  node_volume):  # pragma: no cover - compiled
+        """:func:`_weigh` for d = 2 with the two axes written out (the generic loops over a
+        run-time dimension cost 1.5-1.8x as much at 1e6 points); the same values."""
+        n = x.shape[0]
+        if not mpm:
+            for p in range(n):
+                for axis in range(2):
+                    if half_width[p, axis] / spacing[axis] <= 0.0:
+                        return -1
+        wx, wy = widths[0], widths[1]
+        w1x, g1x = np.empty(wx), np.empty(wx)
+        w1y, g1y = np.empty(wy), np.empty(wy)
+        nx = nodes_per_axis[0]
+        missing = 0
+        for p in range(n):
+            # (each axis written out: through _axis_weights this loop costs 1.4x as much)
+            hx = spacing[0]
+            sp = (x[p, 0] - lower[0]) / hx
+            ap = half_width[p, 0] / hx
+            first = np.floor(sp) if mpm else np.floor(max(sp - ap, 0.0))
+            st0 = min(max(np.int64(first), 0), max(cells[0] + 1 - wx, 0))
+            if mpm:
+                for k in range(wx):
+                    w1x[k] = _hat(sp - (st0 + k))
+                    g1x[k] = (-1.0 if k == 0 else 1.0) / hx
+            else:
+                lo = max(sp - ap, 0.0)
+                hi = min(sp + ap, float(cells[0]))
+                inv = 1.0 / (hi - lo)
+                for k in range(wx):
+                    t_lo, t_hi = lo - (st0 + k), hi - (st0 + k)
+                    w1x[k] = (_antiderivative(t_hi) - _antiderivative(t_lo)) * inv
+                    g1x[k] = (_hat(t_hi) - _hat(t_lo)) * inv / hx
+            hy = spacing[1]
+            sp = (x[p, 1] - lower[1]) / hy
+            ap = half_width[p, 1] / hy
+            first = np.floor(sp) if mpm else np.floor(max(sp - ap, 0.0))
+            st1 = min(max(np.int64(first), 0), max(cells[1] + 1 - wy, 0))
+            if mpm:
+                for k in range(wy):
+                    w1y[k] = _hat(sp - (st1 + k))
+                    g1y[k] = (-1.0 if k == 0 else 1.0) / hy
+            else:
+                lo = max(sp - ap, 0.0)
+                hi = min(sp + ap, float(cells[1]))
+                inv = 1.0 / (hi - lo)
+                for k in range(wy):
+                    t_lo, t_hi = lo - (st1 + k), hi - (st1 + k)
+                    w1y[k] = (_antiderivative(t_hi) - _antiderivative(t_lo)) * inv
+                    g1y[k] = (_hat(t_hi) - _hat(t_lo)) * inv / hy
+            first_node = st0 + st1 * nx
+            v = volume[p]
+            k = 0
+            for j in range(wy):  # (axis 0 fastest, as tensor_weights)
+                for i in range(wx):
+                    weight = w1x[i] * w1y[j]
+                    weights[p, k] = weight
+                    gradients[p, k, 0] = g1x[i] * w1y[j]
+                    gradients[p, k, 1] = w1x[i] * g1y[j]
+                    flat = first_node + i + j * nx
+                    lattice[p, k] = flat
+                    node = node_of_lattice[flat]
+                    nodes[p, k] = node
+                    if node < 0:
+                        missing += 1
+                    else:
+                        node_volume[node] += weight * v
+                    k += 1
+        return missing
+
+    @numba.njit(cache=True)
+    def _weigh_3d(x, half_width, lower, mpm, widths, cells, spacing, nodes_per_axis,
+                  node_of_lattice, volume, weights, gradients, lattice, nodes,
+                  node_volume):  # pragma: no cover - compiled
+        """:func:`_weigh` for d = 3 with the three axes written out (as :func:`_weigh_2d`)."""
+        n = x.shape[0]
+        if not mpm:
+            for p in range(n):
+                for axis in range(3):
+                    if half_width[p, axis] / spacing[axis] <= 0.0:
+                        return -1
+        wx, wy, wz = widths[0], widths[1], widths[2]
+        w_max = max(wx, max(wy, wz))
+        w1 = np.empty((3, w_max))
+        g1 = np.empty((3, w_max))
+        st = np.empty(3, dtype=np.int64)
+        nx, nxy = nodes_per_axis[0], nodes_per_axis[0] * nodes_per_axis[1]
+        missing = 0
+        for p in range(n):
+            for axis in range(3):
+                w = widths[axis]
+                sp = (x[p, axis] - lower[axis]) / spacing[axis]
+                ap = half_width[p, axis] / spacing[axis]
+                first = np.floor(sp) if mpm else np.floor(max(sp - ap, 0.0))
+                st[axis] = min(max(np.int64(first), 0), max(cells[axis] + 1 - w, 0))
+                _axis_weights(sp, ap, mpm, w, cells[axis], spacing[axis], st[axis],
+                              w1[axis], g1[axis])
+            first_node = st[0] + st[1] * nx + st[2] * nxy
+            v = volume[p]
+            k = 0
+            for c in range(wz):  # (axis 0 fastest, as tensor_weights)
+                wc, gc = w1[2, c], g1[2, c]
+                for b in range(wy):
+                    wb, gb = w1[1, b], g1[1, b]
+                    for a in range(wx):
+                        wa = w1[0, a]
+                        weight = wa * wb * wc
+                        weights[p, k] = weight
+                        gradients[p, k, 0] = g1[0, a] * wb * wc
+                        gradients[p, k, 1] = wa * gb * wc
+                        gradients[p, k, 2] = wa * wb * gc
+                        flat = first_node + a + b * nx + c * nxy
+                        lattice[p, k] = flat
+                        node = node_of_lattice[flat]
+                        nodes[p, k] = node
+                        if node < 0:
+                            missing += 1
+                        else:
+                            node_volume[node] += weight * v
+                        k += 1
+        return missing
 
     @numba.njit(cache=True)
     def _weigh(x, half_width, lower, mpm, widths, cells, spacing, nodes_per_axis,
