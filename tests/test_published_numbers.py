@@ -385,7 +385,8 @@ def elastic_step_row(dim: int, scheme: str) -> str:
                         ("create_matrix", "matrix", "vector"))
     return (f"| {dim}D {'MPM' if scheme == 'mpm' else 'uGIMP'} | {r['points']} | {phases} | "
             f"{r['gimpx_step']:.3f} | {theirs} | {r['dolfinx_step']:.3f} | "
-            f"**{r['ratio']['step']:.2f}x** (<= {r['target']:.1f}x) | "
+            f"**{r['ratio']['step']:.2f}x** ({min(r['ratio_by_process']):.2f}-"
+            f"{max(r['ratio_by_process']):.2f}; <= {r['target']:.1f}x) | "
             f"{r['load_average']['start'][0]:.1f} |")
 
 
@@ -394,9 +395,9 @@ def elastic_step_change(dim: int, scheme: str) -> str:
     r = elastic_step(dim, scheme)
     rows = load("benchmarks/results/elastic_step_vs_dolfinx_5bdb3b9.json")["results"]["rows"]
     q = next(x for x in rows if x["dim"] == dim and x["scheme"] == scheme)
-    return (f"| {dim}D {'MPM' if scheme == 'mpm' else 'uGIMP'} | "
-            f"{q['gimpx']['pattern']['best']:.3f} -> {r['gimpx']['pattern']['best']:.3f} | "
-            f"{q['gimpx']['matrix']['best']:.3f} -> {r['gimpx']['matrix']['best']:.3f} | "
+    cells = " | ".join(f"{q['gimpx'][k]['best']:.3f} -> {r['gimpx'][k]['best']:.3f}"
+                       for k in ("stencil", "pattern", "material", "matrix"))
+    return (f"| {dim}D {'MPM' if scheme == 'mpm' else 'uGIMP'} | {cells} | "
             f"{q['gimpx_step']:.3f} -> {r['gimpx_step']:.3f} |")
 
 
