@@ -428,6 +428,13 @@ def triad_row(where: str, label: str) -> str:
     return f"| {label} | " + " | ".join(cells) + " | | | |"
 
 
+def pattern_ratio_range() -> tuple[float, float]:
+    """The smallest and largest pattern / create_matrix ratio of the stored elastic step."""
+    ratios = [elastic_step(dim, s)["ratio"]["pattern"] for dim in (2, 3)
+              for s in ("mpm", "ugimp")]
+    return min(ratios), max(ratios)
+
+
 def threads_before(key: str, scale: float = 1.0) -> tuple[float, float]:
     """The smallest and largest value of ``key`` at 1e6 points over the three thread runs at
     revision b44fd8c."""
@@ -1017,6 +1024,10 @@ CLAIMS = [
         *threads_before("pair_stiffness_1", 1e3))),
     ("docs/performance.md", lambda: "(there {:.2f}-{:.2f}x and {:.2f}-{:.2f}x)".format(
         *threads_before("speedup_pair_stiffness"), *threads_before("speedup_force_vector"))),
+    ("docs/performance.md", lambda: "is {:.1f}-{:.1f}x in the elastic\nstep below".format(
+        *pattern_ratio_range())),
+    ("docs/performance.md", lambda: "still\n   {:.1f}-{:.1f}x DOLFINx's `create_matrix` at "
+     "revision".format(*pattern_ratio_range())),
     ("docs/performance.md", lambda: "3D meets the targets (MPM "
      f"{elastic_step(3, 'mpm')['ratio']['step']:.2f}x, uGIMP "
      f"{elastic_step(3, 'ugimp')['ratio']['step']:.2f}x)"),
