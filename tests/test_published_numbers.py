@@ -740,6 +740,11 @@ def empty_cells_column(case: str, key: str) -> str:
 
 #: (page, the text it must contain, built from the stored value)
 CLAIMS = [
+    ("README.md", lambda: "{:.2f}x (MPM) and {:.2f}x (uGIMP) at 1e6 2D points, {:.2f}x and "
+     "{:.2f}x at 262 144 3D points".format(*[elastic_step(dim, s)["ratio"]["step"]
+                                             for dim in (2, 3) for s in ("mpm", "ugimp")])),
+    ("README.md", lambda: "measured later at revision "
+     f"{load('benchmarks/results/elastic_step_vs_dolfinx.json')['gimpx_revision']}"),
     ("README.md", lambda: f"{throughput(2, 'ugimp')['per_iteration_ratio']:.3f}x for uGIMP's"),
     ("README.md", lambda: f"{throughput(2, 'mpm')['per_iteration_ratio']:.3f}x DOLFINx's own"),
     ("README.md", lambda: f"{throughput(2, 'mpm')['pattern_ratio']:.0f}x DOLFINx's for MPM"),
