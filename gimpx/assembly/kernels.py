@@ -97,7 +97,7 @@ if numba is not None:
                                 return False
         return True
 
-    @numba.njit(cache=True, fastmath=False, inline="always")
+    @numba.njit(cache=True, fastmath=False)
     def _active_nodes(gradients, order, lo, hi, flag, act):  # pragma: no cover - compiled
         """The stencil nodes where some point of order[lo:hi] has a nonzero basis gradient,
         in increasing order, into act[:m]; returns m. Only their node pairs get a nonzero
@@ -216,8 +216,8 @@ if numba is not None:
         ib >= ia). A ``shared`` tangent (tangent[0]) is applied once to the moments
         M_jl = sum_p v_p G_paj G_pbl; a per-point tangent per point through
         T_ikl = v_p G_paj A_pijkl. Plain indexed loops: no array views in the loops over
-        the few nodes of a stencil (2-4x the view-based loops of :func:`_block_shared` at
-        1e6 points)."""
+        the few nodes of a stencil (the view-based loops of :func:`_block_shared` and
+        :func:`_block_per_point` took 1.4-1.8x as long at 1e6 points)."""
         for ia in range(m):
             for ib in range(m):
                 for c in range(4):
