@@ -12,6 +12,7 @@ from gimpx.assembly.pattern import (
     NodePairPattern,
     csr_pattern,
     group_order,
+    lattice_csr,
     mark_pairs,
     pairs_to_csr,
 )
@@ -56,6 +57,12 @@ def test_compiled_pattern_equals_the_numpy_reference(rng, cells, scheme, max_hal
     slow_csr = csr_pattern(slow.rows, slow.cols, grid.node_of_lattice, d, n_nodes, False)
     for a, b in zip(fast, slow_csr, strict=True):
         np.testing.assert_array_equal(a, b)
+    # with the lattice's own rows (the serial CSR matrix): from the pairs' deltas alone
+    identity = np.arange(n_nodes)
+    expect = csr_pattern(slow.rows, slow.cols, identity, d, n_nodes, False)
+    for compiled in (True, False):
+        for a, b in zip(lattice_csr(slow, d, compiled), expect, strict=True):
+            np.testing.assert_array_equal(a, b)
     values = rng.standard_normal((slow.size, d, d))
     out_fast = pairs_to_csr(values, fast[2], fast[3], np.zeros(fast[1].size), True)
     out_slow = pairs_to_csr(values, fast[2], fast[3], np.zeros(fast[1].size), False)
@@ -119,12 +126,13 @@ def test_mark_pairs_numbers_marks_row_by_row():
     row_key = np.array([[0, 2]])
     pair_delta = np.array([[0, 1], [1, 0]])
     for compiled in (True, False):
-        position, rows, deltas = mark_pairs(row_key, pair_delta, 3, 2, -1, compiled)
-        np.testing.assert_array_equal(rows, [0, 0, 2, 2])
+        position, row_start, deltas = mark_pairs(row_key, pair_delta, 3, 2, -1, compiled)
+        np.testing.assert_array_equal(row_start, [0, 2, 2, 4])  # rows 0, 0, 2, 2
         np.testing.assert_array_equal(deltas, [0, 1, 0, 1])
         np.testing.assert_array_equal(position, [[[0, 1], [3, 2]]])
-        position, rows, deltas = mark_pairs(row_key, pair_delta, 3, 2, 0, compiled)
-        np.testing.assert_array_equal(rows, [0, 0, 1, 2, 2])
+        position, row_start, deltas = mark_pairs(row_key, pair_delta, 3, 2, 0, compiled)
+        np.testing.assert_array_equal(row_start, [0, 2, 3, 5])  # rows 0, 0, 1, 2, 2
+        np.testing.assert_array_equal(deltas, [0, 1, 0, 0, 1])
         np.testing.assert_array_equal(position, [[[0, 1], [4, 3]]])
 
 

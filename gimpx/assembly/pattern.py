@@ -113,11 +113,12 @@ class NodePairPattern:
         first = 0 if diagonal else int(node_of.min(initial=0))
         n_rows = n_lattice if diagonal else int(node_of.max(initial=-1)) + 1 - first
         zero = int(np.searchsorted(flat_delta, 0)) if diagonal else -1
-        self.position, row_idx, t_idx = mark_pairs(node_of - first, pair_delta, n_rows,
-                                                   flat_delta.size, zero, compiled)
-        self.rows = row_idx + first
-        self.cols = self.rows + flat_delta[t_idx]
-        self.size = int(row_idx.size)
+        self.position, self.row_start, self.delta_index = mark_pairs(
+            node_of - first, pair_delta, n_rows, flat_delta.size, zero, compiled)
+        #: the lattice row of row_start[0], and the lattice offset of each delta index
+        self.first, self.flat_delta = first, flat_delta
+        self.size = int(self.delta_index.size)
+        self._rows: npt.NDArray[np.int64] | None = None
         # slabs of groups along the slowest lattice axis, ``widths[-1] - 1`` start layers thick:
         # two slabs of the same parity share no node, so each parity runs its slabs in parallel.
         # Slab s (even) also zeroes the pairs whose rows lie in lattice layers [s t, (s + 2) t),
@@ -130,15 +131,36 @@ class NodePairPattern:
         # row is >= L * layer, found without dividing every row)
         layer = int(stride[-1])
         slab_of_group = np.asarray(starts, dtype=np.int64) // layer // thick
-        n_slabs = int(self.rows.max(initial=0)) // layer // thick + 2
+        last_row = first + n_rows - 1 if self.size else 0  # (the last row holds a pair)
+        n_slabs = last_row // layer // thick + 2
         ids = np.arange(n_slabs + 1)
         group_ptr = np.searchsorted(slab_of_group, ids)
-        zero_ptr = np.searchsorted(self.rows,
-                                   np.minimum(ids + 2, n_slabs + 1) * thick * layer)
-        zero_lo = np.searchsorted(self.rows, ids[:-1] * thick * layer)
+        zero_ptr = self.pairs_before(np.minimum(ids + 2, n_slabs + 1) * thick * layer)
+        zero_lo = self.pairs_before(ids[:-1] * thick * layer)
         even = ids[:-1] % 2 == 0
         self.slabs = np.stack([group_ptr[:-1], group_ptr[1:], np.where(even, zero_lo, 0),
                                np.where(even, zero_ptr[:-1], 0)], axis=-1).astype(np.int64)
+
+    def pairs_before(self, rows: npt.NDArray[np.int64]) -> npt.NDArray[np.int64]:
+        """The number of pairs whose lattice row lies below each of ``rows`` (the first pair
+        of that row, as the pairs are numbered row by row)."""
+        local = np.clip(np.asarray(rows, dtype=np.int64) - self.first, 0,
+                        self.row_start.size - 1)
+        return self.row_start[local]
+
+    @property
+    def rows(self) -> npt.NDArray[np.int64]:
+        """The lattice row of each pair (P,), in increasing order (formed on first use: the
+        CSR matrix of lattice rows is built from ``row_start`` alone)."""
+        if self._rows is None:
+            self._rows = self.first + np.repeat(np.arange(self.row_start.size - 1),
+                                                np.diff(self.row_start))
+        return self._rows
+
+    @property
+    def cols(self) -> npt.NDArray[np.int64]:
+        """The lattice column of each pair (P,): its row plus its delta's offset."""
+        return self.rows + self.flat_delta[self.delta_index]
 
     def sum_blocks(self, k_groups: npt.NDArray[np.float64], dim: int,
                    out: npt.NDArray[np.float64] | None = None,
@@ -219,8 +241,9 @@ def mark_pairs_numpy(row_key, pair_delta, n_rows: int, n_delta: int, zero: int =
         zero: with zero >= 0, every row also couples through delta ``zero`` (its diagonal).
 
     Returns:
-        ``position`` (G, nn, nn) (int32 when the numbers fit), and per pair its row (P,) and
-        its delta (P,), in pair order.
+        ``position`` (G, nn, nn) (int32 when the numbers fit); ``row_start`` (n_rows + 1,):
+        the first pair of each row (row r's pairs are row_start[r]:row_start[r + 1]); and
+        each pair's delta (P,) (int32), in pair order.
     """
     mark = np.zeros((n_rows, n_delta), dtype=bool)
     mark[row_key[:, :, None], pair_delta[None, :, :]] = True
@@ -229,8 +252,9 @@ def mark_pairs_numpy(row_key, pair_delta, n_rows: int, n_delta: int, zero: int =
     number = np.cumsum(mark.ravel(), dtype=np.int64).reshape(mark.shape) - 1
     position = number[row_key[:, :, None], pair_delta[None, :, :]]
     position = position.astype(_position_type(n_rows, n_delta))
-    row_idx, t_idx = np.nonzero(mark)
-    return position, row_idx.astype(np.int64), t_idx.astype(np.int64)
+    row_start = np.r_[0, np.cumsum(mark.sum(axis=1))].astype(np.int64)
+    _, t_idx = np.nonzero(mark)
+    return position, row_start, t_idx.astype(np.int32)
 
 
 def mark_pairs(row_key, pair_delta, n_rows: int, n_delta: int, zero: int = -1,
@@ -243,20 +267,20 @@ def mark_pairs(row_key, pair_delta, n_rows: int, n_delta: int, zero: int = -1,
             chooses by size (:func:`gimpx.dispatch.use_compiled`).
 
     Returns:
-        ``position`` (G, nn, nn), the pairs' rows (P,) and deltas (P,).
+        ``position`` (G, nn, nn), the first pair of each row (n_rows + 1,) and each pair's
+        delta (P,).
     """
     row_key = np.ascontiguousarray(row_key, dtype=np.int64)
     pair_delta = np.ascontiguousarray(pair_delta, dtype=np.int64)
     if not use_compiled(row_key.shape[0] * 4, compiled):
         return mark_pairs_numpy(row_key, pair_delta, n_rows, n_delta, zero)
-    position = np.empty(row_key.shape + (pair_delta.shape[1],),
-                        dtype=_position_type(n_rows, n_delta))
-    number = np.empty((n_rows, n_delta), dtype=np.int64)
-    size = _mark_pairs(row_key, pair_delta, zero, number, position)
-    row_idx = np.empty(size, dtype=np.int64)
-    t_idx = np.empty(size, dtype=np.int64)
-    _pair_list(number, row_idx, t_idx)
-    return position, row_idx, t_idx
+    kind = _position_type(n_rows, n_delta)
+    position = np.empty(row_key.shape + (pair_delta.shape[1],), dtype=kind)
+    number = np.empty((n_rows, n_delta), dtype=kind)  # (every pair number fits ``kind``)
+    row_start = np.empty(n_rows + 1, dtype=np.int64)
+    delta = np.empty(n_rows * n_delta, dtype=np.int32)  # (only the first P pages touched)
+    size = _mark_pairs(row_key, pair_delta, zero, number, position, row_start, delta)
+    return position, row_start, delta[:size]
 
 
 def csr_pattern_numpy(rows, cols, node_of_lattice, dim: int, n_nodes: int):
@@ -357,6 +381,55 @@ def csr_pattern(rows, cols, node_of_lattice, dim: int, n_nodes: int,
     return indptr, indices, base, row_length, diagonal
 
 
+def lattice_csr(pairs: NodePairPattern, dim: int, compiled: bool | None = None):
+    """:func:`csr_pattern` of a pattern whose matrix rows are the lattice's own (node l's
+    block at rows l d .. l d + d - 1, every lattice node a node, ``diagonal=True``): from the
+    rows' first pairs and the pairs' deltas, in one pass, without the pairs' rows and columns.
+    Row r's pairs, in increasing delta, are then in increasing column already, and its
+    entries are the pairs' d^2 values in one contiguous piece (the values of the pairs
+    p0:p1 of consecutive rows are the CSR values d^2 p0 : d^2 p1).
+
+    Args:
+        pairs: a :class:`NodePairPattern` built with ``diagonal=True``.
+        dim: the components per node.
+        compiled: True / False to force the compiled kernel / the numpy reference
+            (:func:`csr_pattern_numpy` of the pairs' rows and columns); None chooses by size.
+
+    Returns:
+        ``indptr``, ``indices``, ``base``, ``row_length``, ``diagonal``, as
+        :func:`csr_pattern` with the identity ``node_of_lattice``.
+
+    Raises:
+        GimpxError: a pattern without the diagonal of every lattice row, or more nonzeros than
+            PETSc's indices hold.
+    """
+    from gimpx._dolfinx import PETSc
+
+    n_rows = pairs.row_start.size - 1
+    if pairs.first != 0:
+        raise GimpxError("lattice_csr needs a pattern over the whole lattice "
+                         "(NodePairPattern(..., diagonal=True)).")
+    if dim * dim * pairs.size >= np.iinfo(PETSc.IntType).max:
+        raise GimpxError(f"the matrix has {dim * dim * pairs.size} nonzeros, more than "
+                         f"PETSc's {np.dtype(PETSc.IntType).name} indices hold: build PETSc "
+                         "with 64-bit indices or run on more MPI processes.")
+    if not use_compiled(pairs.size, compiled):
+        out = csr_pattern_numpy(pairs.rows, pairs.cols, np.arange(n_rows), dim, n_rows)
+        return (out[0].astype(PETSc.IntType), out[1].astype(PETSc.IntType),
+                out[2].astype(PETSc.IntType), out[3].astype(PETSc.IntType), out[4])
+    indptr = np.empty(n_rows * dim + 1, dtype=PETSc.IntType)
+    indices = np.empty(dim * dim * pairs.size, dtype=PETSc.IntType)
+    base = np.empty(pairs.size, dtype=PETSc.IntType)
+    row_length = np.empty(pairs.size, dtype=PETSc.IntType)
+    diagonal = np.full(n_rows * dim, -1, dtype=np.int64)
+    _lattice_csr(pairs.row_start, pairs.delta_index, pairs.flat_delta.astype(np.int64), dim,
+                 indptr, indices, base, row_length, diagonal)
+    if np.any(diagonal < 0):
+        raise GimpxError("csr_pattern needs the diagonal pair of every node "
+                         "(NodePairPattern(..., diagonal=True)).")
+    return indptr, indices, base, row_length, diagonal
+
+
 def pairs_to_csr_numpy(values, base, row_length, out,
                        add: bool = False) -> npt.NDArray[np.float64]:
     """Pair blocks written (or added) into the CSR values (numpy reference).
@@ -421,8 +494,10 @@ if numba is not None:
         return n_groups
 
     @numba.njit(cache=True)
-    def _mark_pairs(row_key, pair_delta, zero, number, position):  # pragma: no cover
-        """number[r, t]: the pair of mark (r, t) (-1: none); position[g, a, b]; returns the
+    def _mark_pairs(row_key, pair_delta, zero, number, position, row_start,
+                    delta):  # pragma: no cover - compiled
+        """number[r, t]: the pair of mark (r, t) (-1: none); position[g, a, b]; the first
+        pair of each row and each pair's delta, numbered in the same pass; returns the
         number of pairs (:func:`mark_pairs_numpy`)."""
         n_rows, n_delta = number.shape
         g_count, nn = row_key.shape
@@ -437,26 +512,19 @@ if numba is not None:
                 number[r, zero] = 0
         size = 0
         for r in range(n_rows):
+            row_start[r] = size
             for t in range(n_delta):
                 if number[r, t] == 0:
                     number[r, t] = size
+                    delta[size] = t
                     size += 1
+        row_start[n_rows] = size
         for g in range(g_count):
             for a in range(nn):
                 r = row_key[g, a]
                 for b in range(nn):
                     position[g, a, b] = number[r, pair_delta[a, b]]
         return size
-
-    @numba.njit(cache=True)
-    def _pair_list(number, row_idx, t_idx):  # pragma: no cover - compiled
-        n_rows, n_delta = number.shape
-        for r in range(n_rows):
-            for t in range(n_delta):
-                p = number[r, t]
-                if p >= 0:
-                    row_idx[p] = r
-                    t_idx[p] = t
 
     @numba.njit(cache=True)
     def _csr_pattern(rows, cols, node_of_lattice, identity, d, n_nodes, indptr, indices,
@@ -514,6 +582,32 @@ if numba is not None:
                     for i in range(d):
                         diagonal[n * d + i] = b + i * (d * m + 1)
             lo = hi
+
+    @numba.njit(cache=True)
+    def _lattice_csr(row_start, delta_index, flat_delta, d, indptr, indices, base,
+                     row_length, diagonal):  # pragma: no cover - compiled
+        """:func:`lattice_csr`: per lattice row r its pairs row_start[r]:row_start[r + 1], in
+        column order; the d rows of its block written one after the other."""
+        n_rows = row_start.size - 1
+        for r in range(n_rows):
+            lo, hi = row_start[r], row_start[r + 1]
+            m = hi - lo
+            start = d * d * lo
+            for i in range(d):
+                indptr[r * d + i] = start + i * d * m
+                row = start + i * d * m
+                for k in range(m):
+                    c = (r + flat_delta[delta_index[lo + k]]) * d
+                    for j in range(d):
+                        indices[row + d * k + j] = c + j
+            for k in range(m):
+                p = lo + k
+                base[p] = start + d * k
+                row_length[p] = d * m
+                if flat_delta[delta_index[p]] == 0:
+                    for i in range(d):
+                        diagonal[r * d + i] = start + d * k + i * (d * m + 1)
+        indptr[n_rows * d] = d * d * row_start[n_rows]
 
     @numba.njit(cache=True)
     def _pairs_to_csr(values, base, row_length, out, add):  # pragma: no cover - compiled

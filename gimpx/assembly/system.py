@@ -28,6 +28,7 @@ from gimpx.assembly.pattern import (
     combined_numbering,
     csr_pattern,
     group_order,
+    lattice_csr,
     pairs_to_csr,
 )
 from gimpx.errors import GimpxError
@@ -238,15 +239,15 @@ class StencilAssembler:
         exact row lengths and column indices, values in ``self._csr_values`` (PETSc uses the
         arrays themselves, :func:`gimpx.assembly.pattern.csr_pattern`)."""
         d = self.dim
-        if self.lattice_rows:  # rows and columns in lattice order
-            row_of_lattice = np.arange(self.n_nodes)
+        if self.lattice_rows:  # rows and columns in lattice order: from the pairs' deltas
+            (indptr, indices, self._csr_base, self._csr_row_length,
+             diagonal) = lattice_csr(self.pairs, d)
         elif np.array_equal(self.global_dofs, np.arange(self.n_nodes * d)):
-            row_of_lattice = self.node_of_lattice
+            (indptr, indices, self._csr_base, self._csr_row_length,
+             diagonal) = csr_pattern(self.pairs.rows, self.pairs.cols, self.node_of_lattice, d,
+                                     self.n_nodes)
         else:  # pragma: no cover - one process numbers its dofs in one of these two ways
             raise GimpxError("the CSR matrix needs the serial numbering of the dofs.")
-        (indptr, indices, self._csr_base, self._csr_row_length,
-         diagonal) = csr_pattern(self.pairs.rows, self.pairs.cols, row_of_lattice, d,
-                                 self.n_nodes)
         #: the diagonal entry of each local dof
         self._csr_diagonal = diagonal[self.global_dofs] if self.lattice_rows else diagonal
         self._csr_values = np.zeros(indices.size)
