@@ -65,10 +65,35 @@ def grouped_stiffness_numpy(gradients, tangent, volume, order, starts, chunk: in
 # -- group sums scattered straight onto the unique node pairs ----------------------------------
 #
 # Groups are processed in slabs along the slowest lattice axis (two groups whose start nodes
-# lie in different slabs of the same parity share no node, so no node pair): each phase (even
-# slabs, which first zero the pairs they touch, then odd slabs) runs its slabs in parallel
-# without write conflicts. Per group the stiffness is formed in a small buffer laid out
-# (a, i, k, b), b contiguous, then added onto its pairs.
+# lie in slabs two or more apart share no node, so no node pair). :func:`_scatter_groups` runs
+# two phases (even slabs, which first zero the pairs they touch, then odd slabs), each with its
+# slabs in parallel, without write conflicts. :func:`pair_stiffness` runs the slabs in
+# ``SLAB_CHUNKS`` runs of consecutive slabs instead (:func:`slab_runs`): every run but its
+# first slab, the runs in parallel, then the first slabs. A run adds onto the pairs of one
+# slab after the other, as a serial loop over the groups would, while they are in cache (the
+# even / odd order touched every pair twice, half the matrix apart: 1.5x the time at 1e6
+# points, one thread), and the order of the additions depends on the slabs alone, not on the
+# thread count. Per group the stiffness is formed in a small buffer laid out (a, i, k, b),
+# b contiguous, then added onto its pairs.
+
+#: the runs of consecutive slabs :func:`pair_stiffness` splits the slabs into (at least two
+#: slabs each); a fixed number, so that the result does not depend on the thread count
+SLAB_CHUNKS = 16
+
+
+def slab_runs(n_slabs: int, chunks: int = SLAB_CHUNKS) -> tuple[int, int]:
+    """The length of the runs of consecutive slabs (at least 2, so that the runs' first slabs
+    lie two or more apart) and their number, for ``n_slabs`` slabs.
+
+    Args:
+        n_slabs: the number of slabs (:class:`gimpx.assembly.pattern.NodePairPattern`).
+        chunks: the wanted number of runs.
+
+    Returns:
+        (length, count) with length * count >= n_slabs.
+    """
+    length = max(2, -(-n_slabs // max(chunks, 1)))
+    return length, -(-n_slabs // length)
 
 
 def shared_tangent_entries(tangent) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.float64],
@@ -217,36 +242,36 @@ if numba is not None:
         M_jl = sum_p v_p G_paj G_pbl; a per-point tangent per point through
         T_ikl = v_p G_paj A_pijkl. Plain indexed loops: no array views in the loops over
         the few nodes of a stencil (the view-based loops of :func:`_block_shared` and
-        :func:`_block_per_point` took 1.4-1.8x as long at 1e6 points)."""
-        for ia in range(m):
-            for ib in range(m):
-                for c in range(4):
-                    blk[ia, ib, c] = 0.0
+        :func:`_block_per_point` took 1.4-1.8x as long at 1e6 points). The moments are
+        summed pair by pair over the group's points in four scalars (the points of a group,
+        a few hundred bytes, stay in cache), not point by point into ``blk``: 0.85-0.9x the
+        time at 1e6 points, with the same order of additions."""
         if shared:
-            for q in range(lo, hi):
-                p = order[q]
-                v = volume[p]
-                for ia in range(m):
-                    a = act[ia]
-                    s0, s1 = v * gradients[p, a, 0], v * gradients[p, a, 1]
-                    for ib in range(ia if sym else 0, m):
-                        b = act[ib]
-                        g0, g1 = gradients[p, b, 0], gradients[p, b, 1]
-                        blk[ia, ib, 0] += s0 * g0
-                        blk[ia, ib, 1] += s0 * g1
-                        blk[ia, ib, 2] += s1 * g0
-                        blk[ia, ib, 3] += s1 * g1
             A = tangent[0]
             for ia in range(m):
+                a = act[ia]
                 for ib in range(ia if sym else 0, m):
-                    m00, m01 = blk[ia, ib, 0], blk[ia, ib, 1]
-                    m10, m11 = blk[ia, ib, 2], blk[ia, ib, 3]
+                    b = act[ib]
+                    m00, m01, m10, m11 = 0.0, 0.0, 0.0, 0.0
+                    for q in range(lo, hi):
+                        p = order[q]
+                        v = volume[p]
+                        s0, s1 = v * gradients[p, a, 0], v * gradients[p, a, 1]
+                        g0, g1 = gradients[p, b, 0], gradients[p, b, 1]
+                        m00 += s0 * g0
+                        m01 += s0 * g1
+                        m10 += s1 * g0
+                        m11 += s1 * g1
                     for i in range(2):
                         for k in range(2):
                             blk[ia, ib, 2 * i + k] = (
                                 A[i, 0, k, 0] * m00 + A[i, 0, k, 1] * m01
                                 + A[i, 1, k, 0] * m10 + A[i, 1, k, 1] * m11)
             return
+        for ia in range(m):
+            for ib in range(m):
+                for c in range(4):
+                    blk[ia, ib, c] = 0.0
         for q in range(lo, hi):
             p = order[q]
             v = volume[p]
@@ -291,6 +316,22 @@ if numba is not None:
                     out[o + w] += k01
                     out[o + 1] += k10
                     out[o + w + 1] += k11
+
+    @numba.njit(cache=True, fastmath=False, inline="always")
+    def _groups_2d(g_lo, g_hi, gradients, tangent, volume, order, starts, position, shared,
+                   sym, base, row_length, csr, out, flag, act,
+                   blk):  # pragma: no cover - compiled
+        """The 2D groups g_lo:g_hi formed (:func:`_block_2d`) and added onto their pairs
+        (:func:`_scatter_2d`), one after the other. Inlined, so that flags passed as
+        constants fold their branches out of the loops over the nodes (a shared symmetric
+        tangent into the CSR values: 0.85-0.9x the time of the same loop with the flags as
+        values, 1e6 points)."""
+        for g in range(g_lo, g_hi):
+            lo, hi = starts[g], starts[g + 1]
+            m = _active_nodes(gradients, order, lo, hi, flag, act)
+            sym_g = sym and (shared or _symmetric_group(tangent, order, lo, hi))
+            _block_2d(gradients, tangent, volume, order, lo, hi, shared, sym_g, act, m, blk)
+            _scatter_2d(position, g, blk, sym_g, act, m, base, row_length, csr, out)
 
     @numba.njit(cache=True, fastmath=False, inline="always")
     def _place(r, d, base, row_length, csr):  # pragma: no cover - compiled
@@ -371,35 +412,46 @@ if numba is not None:
 
     @numba.njit(parallel=True, cache=True, fastmath=False)
     def _pair_stiffness(gradients, tangent, volume, order, starts, position, slabs,
-                        nz_index, nz_value, shared, sym, base, row_length, csr,
-                        out):  # pragma: no cover - compiled
+                        length, n_runs, nz_index, nz_value, shared, sym, base, row_length,
+                        csr, out):  # pragma: no cover - compiled
         """The group sums scattered onto the pairs, ``out`` flat (:func:`_scatter_block`): the
-        pair blocks, each even slab zeroing its pair range first, or (``csr``) the CSR
-        values, zeroed here whole."""
+        pair blocks or (``csr``) the CSR values, zeroed first; the slabs in runs of
+        ``length`` (:func:`slab_runs`): in parallel every run but its first slab, then the
+        runs' first slabs."""
         nn, d = gradients.shape[1], gradients.shape[2]
-        if csr:
-            out[:] = 0.0
+        out[:] = 0.0
+        n_slabs = slabs.shape[0]
         for phase in range(2):
-            for u in numba.prange((slabs.shape[0] - phase + 1) // 2):
-                s = 2 * u + phase
-                if not csr:
-                    out[slabs[s, 2] * d * d:slabs[s, 3] * d * d] = 0.0
+            for c in numba.prange(n_runs):
+                s_lo = c * length + (1 if phase == 0 else 0)
+                s_hi = min(c * length + (length if phase == 0 else 1), n_slabs)
+                if s_lo >= s_hi:
+                    continue
                 gt = np.empty((d, nn))
                 mom = np.empty((nn, d, d, nn))
                 buf = np.empty((nn, d, d, nn))
                 flag = np.empty(nn, dtype=np.bool_)
                 act = np.empty(nn, dtype=np.int64)
                 blk = np.empty((nn, nn, 4))
-                for g in range(slabs[s, 0], slabs[s, 1]):
+                g_lo, g_hi = slabs[s_lo, 0], slabs[s_hi - 1, 1]
+                if d == 2:  # (the usual flags as constants: their branches fold away)
+                    if shared and sym and csr:
+                        _groups_2d(g_lo, g_hi, gradients, tangent, volume, order, starts,
+                                   position, True, True, base, row_length, True, out, flag,
+                                   act, blk)
+                    elif csr:
+                        _groups_2d(g_lo, g_hi, gradients, tangent, volume, order, starts,
+                                   position, shared, sym, base, row_length, True, out, flag,
+                                   act, blk)
+                    else:
+                        _groups_2d(g_lo, g_hi, gradients, tangent, volume, order, starts,
+                                   position, shared, sym, base, row_length, False, out, flag,
+                                   act, blk)
+                    continue
+                for g in range(g_lo, g_hi):
                     lo, hi = starts[g], starts[g + 1]
                     m = _active_nodes(gradients, order, lo, hi, flag, act)
-                    if d == 2:
-                        sym_g = sym and (shared or _symmetric_group(tangent, order, lo, hi))
-                        _block_2d(gradients, tangent, volume, order, lo, hi, shared, sym_g,
-                                  act, m, blk)
-                        _scatter_2d(position, g, blk, sym_g, act, m, base, row_length, csr,
-                                    out)
-                    elif shared:
+                    if shared:
                         _block_shared(gradients, volume, order, lo, hi, nz_index, nz_value,
                                       sym, act, m, gt, mom, buf)
                         _scatter_block(position, g, buf, sym, act, m, base, row_length, csr,
@@ -515,8 +567,8 @@ def pair_stiffness(gradients, tangent, volume, order, starts, position, slabs, o
     written into ``out`` in one pass.
 
     ``position[g, a, b]`` is the pair of group g's node block (a, b); ``slabs`` (S, 4) holds
-    per slab its group range and the pair range it zeroes (:class:`NodePairPattern`): the even
-    slabs run in parallel, then the odd ones.
+    per slab its group range (:class:`NodePairPattern`): runs of consecutive slabs run in
+    parallel, each in order but its first slab, then the runs' first slabs (:func:`slab_runs`).
     A shared tangent (1, d, d, d, d) is contracted once per group with the group's
     moments sum_p v_p G_paj G_pbl, over its nonzero entries only; with A_ijkl = A_klij (per
     group, for a per-point tangent) only the blocks b >= a are formed and the rest mirrored.
@@ -564,9 +616,10 @@ def pair_stiffness(gradients, tangent, volume, order, starts, position, slabs, o
     if not np.shares_memory(flat, out):  # pragma: no cover - callers pass contiguous arrays
         raise ValueError("pair_stiffness needs a contiguous output array")
     with threads_for(gradients.shape[0], PARALLEL):
+        length, n_runs = slab_runs(slabs.shape[0])
         _pair_stiffness(np.ascontiguousarray(gradients), tangent, np.ascontiguousarray(volume),
-                        order, starts, position, slabs, nz_index, nz_value, shared, sym,
-                        base, row_length, csr is not None, flat)
+                        order, starts, position, slabs, length, n_runs, nz_index, nz_value,
+                        shared, sym, base, row_length, csr is not None, flat)
     return out
 
 
