@@ -37,7 +37,8 @@ def test_compiled_stencil_equals_the_numpy_reference(rng, cells, scheme, max_hal
     np.testing.assert_allclose(fast.weights.sum(axis=1), 1.0, rtol=0, atol=1e-14)
 
 
-@pytest.mark.parametrize("dim, nn, k", [(1, 3, 1), (2, 4, 2), (2, 9, 3), (3, 27, 3)])
+@pytest.mark.parametrize("dim, nn, k", [(1, 3, 1), (2, 4, 2), (2, 9, 2), (2, 9, 3),
+                                         (3, 8, 3), (3, 27, 3), (3, 27, 1)])
 def test_compiled_point_gradient_equals_the_numpy_reference(rng, dim, nn, k):
     """sum_a u[nodes[p, a], k] dS_a/dx_j: the compiled pass against the einsum reference,
     for repeated and scattered nodes, to 1e-15 of the largest entry."""
