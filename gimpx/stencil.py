@@ -564,9 +564,9 @@ if numba is not None:
 
     @numba.njit(cache=True)
     def _point_gradient(gradients, nodes, nodal, out):  # pragma: no cover - compiled
-        """out[p, k, j] = sum_a nodal[nodes[p, a], k] gradients[p, a, j]; a 2D vector field
-        summed in four scalars (0.6-0.7x the time of the loops through ``out``, 1e6
-        points), the same order of additions."""
+        """out[p, k, j] = sum_a nodal[nodes[p, a], k] gradients[p, a, j]; a 2D or 3D vector
+        field summed in local scalars, not through ``out`` (a quarter of the time at 1e6 2D
+        points, a third to two fifths at 262k 3D points), the same order of additions."""
         n, nn, d = gradients.shape
         m = nodal.shape[1]
         if d == 2 and m == 2:
