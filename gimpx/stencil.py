@@ -32,7 +32,10 @@ class Stencil:
     Attributes:
         scheme: "mpm", "ugimp" or "cpgimp".
         widths: stencil width (nodes) per axis.
-        lattice: flat lattice indices of each point's stencil nodes (N, nn).
+        first: the flat lattice index of each point's first stencil node (N,): the key of
+            its stencil group.
+        lattice_offsets: the flat lattice offset of each stencil node from the first (nn,)
+            (``lattice`` = first + lattice_offsets, formed on use).
         nodes: local node indices (N, nn).
         weights: S_vp (N, nn) (seed eqs 1-5).
         gradients: grad S_vp (N, nn, d).
@@ -42,12 +45,20 @@ class Stencil:
 
     scheme: str
     widths: list[int]
-    lattice: npt.NDArray[np.int64]
+    first: npt.NDArray[np.int64]
+    lattice_offsets: npt.NDArray[np.int64]
     nodes: npt.NDArray[np.int64]
     weights: npt.NDArray[np.float64]
     gradients: npt.NDArray[np.float64]
     node_volume: npt.NDArray[np.float64]  # sum_p S_vp v_p over all ranks
     comm: object = None
+
+    @property
+    def lattice(self) -> npt.NDArray[np.int64]:
+        """The flat lattice indices of each point's stencil nodes (N, nn), formed on use
+        (the solver needs only ``first``; storing them all would write N nn more integers
+        per load step)."""
+        return self.first[:, None] + self.lattice_offsets[None, :]
 
     @property
     def nodes_per_point(self) -> int:
@@ -249,7 +260,15 @@ def _local_stencil(grid: BackgroundGrid, points: MaterialPoints, scheme: str,
     node_volume = np.bincount(
         nodes.ravel(), weights=(weights * points.volume[:, None]).ravel(), minlength=n_nodes
     )
-    return Stencil(scheme, widths, lattice, nodes, weights, gradients, node_volume)
+    return Stencil(scheme, widths, lattice[:, 0].copy(), lattice_offsets(grid, widths), nodes,
+                   weights, gradients, node_volume)
+
+
+def lattice_offsets(grid: BackgroundGrid, widths: list[int]) -> npt.NDArray[np.int64]:
+    """The flat lattice offset of each stencil node from the stencil's first (nn,), axis 0
+    fastest (:func:`gimpx.basis.gimp.stencil_offsets`)."""
+    stride = np.cumprod(np.r_[1, grid.nodes_per_axis[:-1]]).astype(np.int64)
+    return stencil_offsets(widths).astype(np.int64) @ stride
 
 
 def _not_positive() -> GimpxError:
@@ -272,13 +291,14 @@ def _compiled_stencil(grid: BackgroundGrid, points: MaterialPoints, scheme: str,
                       widths: list[int]) -> Stencil:
     """The numpy path of :func:`_local_stencil` in one compiled pass over the points
     (:func:`_weigh`): the same grid units s = (x - lower) / h and a = half_width / h, starts,
-    weights (eqs 1, 3, 5), gradients (eqs 2, 4), lattice and local nodes, and node volumes."""
+    weights (eqs 1, 3, 5), gradients (eqs 2, 4), first lattice node and local nodes, and
+    node volumes."""
     n, d = points.x.shape
     nn = int(np.prod(widths))
     n_nodes = grid.space.dofmap.index_map.size_local + grid.space.dofmap.index_map.num_ghosts
     weights = np.empty((n, nn))
     gradients = np.empty((n, nn, d))
-    lattice = np.empty((n, nn), dtype=np.int64)
+    first = np.empty(n, dtype=np.int64)
     nodes = np.empty((n, nn), dtype=np.int64)
     node_volume = np.zeros(n_nodes)
     weigh = _weigh_2d if d == 2 else _weigh_3d if d == 3 else _weigh
@@ -290,12 +310,13 @@ def _compiled_stencil(grid: BackgroundGrid, points: MaterialPoints, scheme: str,
                      np.asarray(grid.nodes_per_axis, dtype=np.int64),
                      np.ascontiguousarray(grid.node_of_lattice, dtype=np.int64),
                      np.ascontiguousarray(points.volume, dtype=float),
-                     weights, gradients, lattice, nodes, node_volume)
+                     weights, gradients, first, nodes, node_volume)
     if missing < 0:
         raise _not_positive()
     if missing:
         raise _beyond_ghosts(grid)
-    return Stencil(scheme, widths, lattice, nodes, weights, gradients, node_volume)
+    return Stencil(scheme, widths, first, lattice_offsets(grid, widths), nodes, weights,
+                   gradients, node_volume)
 
 
 if numba is not None:
@@ -357,7 +378,7 @@ if numba is not None:
 
     @numba.njit(cache=True)
     def _weigh_2d(x, half_width, lower, mpm, widths, cells, spacing, nodes_per_axis,
-                  node_of_lattice, volume, weights, gradients, lattice, nodes,
+                  node_of_lattice, volume, weights, gradients, first_nodes, nodes,
                   node_volume):  # pragma: no cover - compiled
         """:func:`_weigh` for d = 2 with the two axes written out (the generic loops over a
         run-time dimension cost 1.5-1.8x as much at 1e6 points); the same values."""
@@ -409,6 +430,7 @@ if numba is not None:
                     w1y[k] = (_antiderivative(t_hi) - _antiderivative(t_lo)) * inv
                     g1y[k] = (_hat(t_hi) - _hat(t_lo)) * inv / hy
             first_node = st0 + st1 * nx
+            first_nodes[p] = first_node
             v = volume[p]
             k = 0
             for j in range(wy):  # (axis 0 fastest, as tensor_weights)
@@ -418,7 +440,6 @@ if numba is not None:
                     gradients[p, k, 0] = g1x[i] * w1y[j]
                     gradients[p, k, 1] = w1x[i] * g1y[j]
                     flat = first_node + i + j * nx
-                    lattice[p, k] = flat
                     node = node_of_lattice[flat]
                     nodes[p, k] = node
                     if node < 0:
@@ -430,7 +451,7 @@ if numba is not None:
 
     @numba.njit(cache=True)
     def _weigh_3d(x, half_width, lower, mpm, widths, cells, spacing, nodes_per_axis,
-                  node_of_lattice, volume, weights, gradients, lattice, nodes,
+                  node_of_lattice, volume, weights, gradients, first_nodes, nodes,
                   node_volume):  # pragma: no cover - compiled
         """:func:`_weigh` for d = 3 with the three axes written out (as :func:`_weigh_2d`)."""
         n = x.shape[0]
@@ -456,6 +477,7 @@ if numba is not None:
                 _axis_weights(sp, ap, mpm, w, cells[axis], spacing[axis], st[axis],
                               w1[axis], g1[axis])
             first_node = st[0] + st[1] * nx + st[2] * nxy
+            first_nodes[p] = first_node
             v = volume[p]
             k = 0
             for c in range(wz):  # (axis 0 fastest, as tensor_weights)
@@ -470,7 +492,6 @@ if numba is not None:
                         gradients[p, k, 1] = wa * gb * wc
                         gradients[p, k, 2] = wa * wb * gc
                         flat = first_node + a + b * nx + c * nxy
-                        lattice[p, k] = flat
                         node = node_of_lattice[flat]
                         nodes[p, k] = node
                         if node < 0:
@@ -482,13 +503,13 @@ if numba is not None:
 
     @numba.njit(cache=True)
     def _weigh(x, half_width, lower, mpm, widths, cells, spacing, nodes_per_axis,
-               node_of_lattice, volume, weights, gradients, lattice, nodes,
+               node_of_lattice, volume, weights, gradients, first_nodes, nodes,
                node_volume):  # pragma: no cover - compiled
         """Per point: its grid units s = (x - lower) / h and a = half_width / h, the stencil
         start per axis (:func:`stencil_start`), the 1D weights and
         gradients (:func:`gimp_weights_1d`, divided by the spacing), their tensor products
-        (:func:`tensor_weights`, axis 0 fastest), the lattice and local nodes and the node
-        volumes sum_p S_vp v_p. Returns the number of stencil nodes this rank does not
+        (:func:`tensor_weights`, axis 0 fastest), the first lattice node, the local nodes and
+        the node volumes sum_p S_vp v_p. Returns the number of stencil nodes this rank does not
         hold, or -1 (nothing computed) when a GIMP point has no positive half-width."""
         n, d = x.shape
         if not mpm:
@@ -541,6 +562,7 @@ if numba is not None:
             for axis in range(d):
                 first_node += start[axis] * stride
                 stride *= nodes_per_axis[axis]
+            first_nodes[p] = first_node
             for k in range(nn):
                 weight = 1.0
                 for axis in range(d):
@@ -553,7 +575,6 @@ if numba is not None:
                         value *= g1[axis, i] if axis == j else w1[axis, i]
                     gradients[p, k, j] = value
                 flat = first_node + offset[k]
-                lattice[p, k] = flat
                 node = node_of_lattice[flat]
                 nodes[p, k] = node
                 if node < 0:

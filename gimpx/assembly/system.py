@@ -67,7 +67,7 @@ class StencilAssembler:
         self.nodes = stencil.nodes
         self._local_dofs: npt.NDArray[np.int64] | None = None
         # particles whose stencils start at the same node share their dofs: one block each
-        key = stencil.lattice[:, 0]
+        key = stencil.first
         # (a rank that holds no particles, under MPI: no groups)
         self.order, self.group_starts = group_order(key, int(np.prod(grid.nodes_per_axis)))
         sets = [] if extra is None else [extra] if isinstance(extra, tuple) else list(extra)
@@ -125,7 +125,7 @@ class StencilAssembler:
         self.matrix = None
         self.coupled_pattern = np.zeros(0, dtype=np.int64)
         if hermite is not None:
-            self._coupled_groups(stencil.lattice[:, 0])
+            self._coupled_groups(stencil.first)
             if coupled_points is not None and coupled_points.size:
                 self.coupled_pattern = self._reserve(self.coupled_group_of[coupled_points])
         self._create_matrix(self.coupled_pattern)

@@ -158,7 +158,7 @@ class BBar(Term):
         ``patch = "centre"`` the cell of its centre."""
         if self.patch == "centre":
             return step.grid.flat_cell_of(step.points.x)
-        return step.stencil.lattice[:, 0]
+        return step.stencil.first
 
     def diagnose(self, step: StepData) -> str | None:
         """The points that entered other stencil groups between the last converged step and

@@ -609,7 +609,7 @@ class Solver:
             coupled = points if points is not None else coupled
         space = next(iter(self.fields.values()), None)
         field_dofs = None if space is None else data.field_data[space.name].dofs
-        key = (data.stencil.lattice[:, 0], tuple(data.stencil.widths), field_dofs, coupled)
+        key = (data.stencil.first, tuple(data.stencil.widths), field_dofs, coupled)
         if simple and self.reuse_pattern and self._kept is not None:
             same = self._kept_key[1] == key[1] and all(
                 (a is None and b is None) or (a is not None and b is not None
