@@ -36,6 +36,9 @@ class Stencil:
             its stencil group.
         lattice_offsets: the flat lattice offset of each stencil node from the first (nn,)
             (``lattice`` = first + lattice_offsets, formed on use).
+        active: each point's stencil nodes with a nonzero weight or gradient, bit k for node
+            k (N,); -1 (all) for more than 63 nodes. Only their pairs enter the matrix
+            pattern: a uGIMP domain inside one cell weighs 2 of its 3 nodes per axis.
         nodes: local node indices (N, nn).
         weights: S_vp (N, nn) (seed eqs 1-5).
         gradients: grad S_vp (N, nn, d).
@@ -47,6 +50,7 @@ class Stencil:
     widths: list[int]
     first: npt.NDArray[np.int64]
     lattice_offsets: npt.NDArray[np.int64]
+    active: npt.NDArray[np.int64]
     nodes: npt.NDArray[np.int64]
     weights: npt.NDArray[np.float64]
     gradients: npt.NDArray[np.float64]
@@ -260,8 +264,28 @@ def _local_stencil(grid: BackgroundGrid, points: MaterialPoints, scheme: str,
     node_volume = np.bincount(
         nodes.ravel(), weights=(weights * points.volume[:, None]).ravel(), minlength=n_nodes
     )
-    return Stencil(scheme, widths, lattice[:, 0].copy(), lattice_offsets(grid, widths), nodes,
-                   weights, gradients, node_volume)
+    return Stencil(scheme, widths, lattice[:, 0].copy(), lattice_offsets(grid, widths),
+                   active_mask(weights, gradients), nodes, weights, gradients, node_volume)
+
+
+def active_mask(weights: npt.NDArray[np.float64],
+                gradients: npt.NDArray[np.float64]) -> npt.NDArray[np.int64]:
+    """Each point's stencil nodes with a nonzero weight or gradient, as bits (N,): bit k for
+    node k; -1 (every node) for stencils of more than 63 nodes (numpy reference of the
+    compiled kernels' ``active``).
+
+    Args:
+        weights: S_vp (N, nn).
+        gradients: grad S_vp (N, nn, d).
+
+    Returns:
+        (N,) int64.
+    """
+    n, nn = weights.shape
+    if nn > 63:
+        return np.full(n, -1, dtype=np.int64)
+    nonzero = (weights != 0.0) | np.any(gradients != 0.0, axis=2)
+    return (nonzero.astype(np.int64) << np.arange(nn, dtype=np.int64)).sum(axis=1)
 
 
 def lattice_offsets(grid: BackgroundGrid, widths: list[int]) -> npt.NDArray[np.int64]:
@@ -299,6 +323,7 @@ def _compiled_stencil(grid: BackgroundGrid, points: MaterialPoints, scheme: str,
     weights = np.empty((n, nn))
     gradients = np.empty((n, nn, d))
     first = np.empty(n, dtype=np.int64)
+    active = np.empty(n, dtype=np.int64)
     nodes = np.empty((n, nn), dtype=np.int64)
     node_volume = np.zeros(n_nodes)
     weigh = _weigh_2d if d == 2 else _weigh_3d if d == 3 else _weigh
@@ -310,13 +335,13 @@ def _compiled_stencil(grid: BackgroundGrid, points: MaterialPoints, scheme: str,
                      np.asarray(grid.nodes_per_axis, dtype=np.int64),
                      np.ascontiguousarray(grid.node_of_lattice, dtype=np.int64),
                      np.ascontiguousarray(points.volume, dtype=float),
-                     weights, gradients, first, nodes, node_volume)
+                     weights, gradients, first, active, nodes, node_volume)
     if missing < 0:
         raise _not_positive()
     if missing:
         raise _beyond_ghosts(grid)
-    return Stencil(scheme, widths, first, lattice_offsets(grid, widths), nodes, weights,
-                   gradients, node_volume)
+    return Stencil(scheme, widths, first, lattice_offsets(grid, widths), active, nodes,
+                   weights, gradients, node_volume)
 
 
 if numba is not None:
@@ -378,7 +403,7 @@ if numba is not None:
 
     @numba.njit(cache=True)
     def _weigh_2d(x, half_width, lower, mpm, widths, cells, spacing, nodes_per_axis,
-                  node_of_lattice, volume, weights, gradients, first_nodes, nodes,
+                  node_of_lattice, volume, weights, gradients, first_nodes, active, nodes,
                   node_volume):  # pragma: no cover - compiled
         """:func:`_weigh` for d = 2 with the two axes written out (the generic loops over a
         run-time dimension cost 1.5-1.8x as much at 1e6 points); the same values."""
@@ -433,12 +458,16 @@ if numba is not None:
             first_nodes[p] = first_node
             v = volume[p]
             k = 0
+            mask = 0
             for j in range(wy):  # (axis 0 fastest, as tensor_weights)
                 for i in range(wx):
                     weight = w1x[i] * w1y[j]
+                    gx, gy = g1x[i] * w1y[j], w1x[i] * g1y[j]
                     weights[p, k] = weight
-                    gradients[p, k, 0] = g1x[i] * w1y[j]
-                    gradients[p, k, 1] = w1x[i] * g1y[j]
+                    gradients[p, k, 0] = gx
+                    gradients[p, k, 1] = gy
+                    if k < 63 and (weight != 0.0 or gx != 0.0 or gy != 0.0):
+                        mask |= 1 << k
                     flat = first_node + i + j * nx
                     node = node_of_lattice[flat]
                     nodes[p, k] = node
@@ -447,11 +476,12 @@ if numba is not None:
                     else:
                         node_volume[node] += weight * v
                     k += 1
+            active[p] = mask if k <= 63 else -1
         return missing
 
     @numba.njit(cache=True)
     def _weigh_3d(x, half_width, lower, mpm, widths, cells, spacing, nodes_per_axis,
-                  node_of_lattice, volume, weights, gradients, first_nodes, nodes,
+                  node_of_lattice, volume, weights, gradients, first_nodes, active, nodes,
                   node_volume):  # pragma: no cover - compiled
         """:func:`_weigh` for d = 3 with the three axes written out (as :func:`_weigh_2d`)."""
         n = x.shape[0]
@@ -480,6 +510,7 @@ if numba is not None:
             first_nodes[p] = first_node
             v = volume[p]
             k = 0
+            mask = 0
             for c in range(wz):  # (axis 0 fastest, as tensor_weights)
                 wc, gc = w1[2, c], g1[2, c]
                 for b in range(wy):
@@ -487,10 +518,14 @@ if numba is not None:
                     for a in range(wx):
                         wa = w1[0, a]
                         weight = wa * wb * wc
+                        gx, gy, gz = g1[0, a] * wb * wc, wa * gb * wc, wa * wb * gc
                         weights[p, k] = weight
-                        gradients[p, k, 0] = g1[0, a] * wb * wc
-                        gradients[p, k, 1] = wa * gb * wc
-                        gradients[p, k, 2] = wa * wb * gc
+                        gradients[p, k, 0] = gx
+                        gradients[p, k, 1] = gy
+                        gradients[p, k, 2] = gz
+                        if k < 63 and (weight != 0.0 or gx != 0.0 or gy != 0.0
+                                       or gz != 0.0):
+                            mask |= 1 << k
                         flat = first_node + a + b * nx + c * nxy
                         node = node_of_lattice[flat]
                         nodes[p, k] = node
@@ -499,11 +534,12 @@ if numba is not None:
                         else:
                             node_volume[node] += weight * v
                         k += 1
+            active[p] = mask if k <= 63 else -1
         return missing
 
     @numba.njit(cache=True)
     def _weigh(x, half_width, lower, mpm, widths, cells, spacing, nodes_per_axis,
-               node_of_lattice, volume, weights, gradients, first_nodes, nodes,
+               node_of_lattice, volume, weights, gradients, first_nodes, active, nodes,
                node_volume):  # pragma: no cover - compiled
         """Per point: its grid units s = (x - lower) / h and a = half_width / h, the stencil
         start per axis (:func:`stencil_start`), the 1D weights and
@@ -563,17 +599,22 @@ if numba is not None:
                 first_node += start[axis] * stride
                 stride *= nodes_per_axis[axis]
             first_nodes[p] = first_node
+            mask = 0
             for k in range(nn):
                 weight = 1.0
                 for axis in range(d):
                     weight *= w1[axis, digit[k, axis]]
                 weights[p, k] = weight
+                nonzero = weight != 0.0
                 for j in range(d):
                     value = 1.0
                     for axis in range(d):
                         i = digit[k, axis]
                         value *= g1[axis, i] if axis == j else w1[axis, i]
                     gradients[p, k, j] = value
+                    nonzero = nonzero or value != 0.0
+                if k < 63 and nonzero:
+                    mask |= 1 << k
                 flat = first_node + offset[k]
                 node = node_of_lattice[flat]
                 nodes[p, k] = node
@@ -581,6 +622,7 @@ if numba is not None:
                     missing += 1
                 else:
                     node_volume[node] += weight * volume[p]
+            active[p] = mask if nn <= 63 else -1
         return missing
 
     @numba.njit(cache=True)

@@ -121,6 +121,48 @@ def test_csr_pattern_holds_exactly_the_coupled_dof_pairs(rng, cells, scheme, max
                 assert np.all((at >= indptr[rn * d + i]) & (at < indptr[rn * d + i + 1]))
 
 
+@pytest.mark.parametrize("cells, scheme, max_half_width", CASES)
+def test_pattern_holds_the_pairs_of_the_weighed_nodes(rng, cells, scheme, max_half_width):
+    """Independent reference: per group (the points of one first stencil node) the nodes
+    some point of it weighs (a nonzero weight or gradient), every pair of them, plus every
+    diagonal: the assembler's CSR matrix holds exactly these dof pairs; the compiled and numpy
+    markings with the groups' bits agree, and a group matrix with a nonzero block on a pair
+    outside the pattern is refused."""
+    grid, _, stencil = setup(rng, cells, scheme, max_half_width)
+    d, n_nodes = grid.dim, grid.node_of_lattice.size
+    weighed = (stencil.weights != 0) | np.any(stencil.gradients != 0, axis=2)
+    groups: dict[int, set] = {}
+    for p in range(len(stencil.nodes)):
+        groups.setdefault(int(stencil.first[p]), set()).update(
+            int(n) for n in stencil.nodes[p][weighed[p]])
+    expected = {(n * d + i, c * d + j) for nodes in groups.values() for n in nodes
+                for c in nodes for i in range(d) for j in range(d)}
+    expected |= {(i, i) for i in range(n_nodes * d)}
+    asm = StencilAssembler(grid, stencil)
+    indptr, indices, _ = asm.matrix.getValuesCSR()
+    rows = np.repeat(np.arange(indptr.size - 1), np.diff(indptr))
+    local = np.argsort(asm.global_dofs)  # matrix row -> local dof
+    got = {(int(local[r]), int(local[c])) for r, c in zip(rows, indices, strict=True)}
+    assert got == expected
+    if scheme == "ugimp" and max_half_width < 0.5:  # domains inside one cell weigh 2 of 3
+        assert len(expected) < len({(int(r), int(c)) for nodes in stencil.nodes for r in nodes
+                                    for c in nodes}) * d * d
+    slow = NodePairPattern(grid, np.unique(stencil.first), stencil.widths, True, False,
+                           asm.group_active)  # (the same pattern by the numpy marking)
+    np.testing.assert_array_equal(asm.pairs.position, slow.position)
+    np.testing.assert_array_equal(asm.pairs.row_start, slow.row_start)
+    outside = np.argwhere(asm.pairs.position < 0)
+    if outside.size:
+        g, a, b = outside[0]
+        nn = stencil.nodes.shape[1]
+        k_groups = np.zeros((asm.pairs.position.shape[0], nn * d, nn * d))
+        k_groups[g, a * d, b * d] = 1.0
+        for compiled in (True, False):
+            with pytest.raises(gimpx.GimpxError, match="leaves out"):
+                asm.pairs.sum_blocks(k_groups, d, compiled=compiled)
+    asm.destroy()
+
+
 def test_mark_pairs_numbers_marks_row_by_row():
     """A hand-made case: rows 0 and 2 of three, deltas {0, 1}; row 1 only by its diagonal."""
     row_key = np.array([[0, 2]])

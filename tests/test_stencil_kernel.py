@@ -30,6 +30,12 @@ def test_compiled_stencil_equals_the_numpy_reference(rng, cells, scheme, max_hal
     assert fast.widths == slow.widths
     np.testing.assert_array_equal(fast.lattice, slow.lattice)
     np.testing.assert_array_equal(fast.nodes, slow.nodes)
+    # the weighed nodes' bits: each pass's from its own values, and the same in both
+    for stencil in (fast, slow):
+        nonzero = (stencil.weights != 0) | np.any(stencil.gradients != 0, axis=2)
+        bits = (stencil.active[:, None] >> np.arange(nonzero.shape[1])) & 1
+        np.testing.assert_array_equal(bits.astype(bool), nonzero)
+    np.testing.assert_array_equal(fast.active, slow.active)
     for name in ("weights", "gradients", "node_volume"):
         a, b = getattr(fast, name), getattr(slow, name)
         assert a.shape == b.shape

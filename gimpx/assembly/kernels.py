@@ -22,6 +22,7 @@ from gimpx.dispatch import (  # noqa: F401 - SMALL and PARALLEL re-exported
     threads_for,
     use_compiled,
 )
+from gimpx.errors import GimpxError
 
 CHUNK = 65536
 
@@ -465,8 +466,11 @@ if numba is not None:
 
     @numba.njit(parallel=True, cache=True, fastmath=False)
     def _scatter_groups(k_groups, position, slabs, out):  # pragma: no cover - compiled
-        """Group matrices (G, nn*d, nn*d) added onto the unique pairs (n_pairs, d, d)."""
+        """Group matrices (G, nn*d, nn*d) added onto the unique pairs (n_pairs, d, d); returns
+        the number of nonzero entries on pairs outside the pattern (position -1), which are
+        left out."""
         nn, d = position.shape[1], out.shape[1]
+        outside = 0
         for phase in range(2):
             for u in numba.prange((slabs.shape[0] - phase + 1) // 2):
                 s = 2 * u + phase
@@ -475,9 +479,16 @@ if numba is not None:
                     for a in range(nn):
                         for b in range(nn):
                             r = position[g, a, b]
+                            if r < 0:
+                                for i in range(d):
+                                    for k in range(d):
+                                        if k_groups[g, a * d + i, b * d + k] != 0.0:
+                                            outside += 1
+                                continue
                             for i in range(d):
                                 for k in range(d):
                                     out[r, i, k] += k_groups[g, a * d + i, b * d + k]
+        return outside
 
     @numba.njit(parallel=True, cache=True, fastmath=False)
     def _particle_force(gradients, stress, volume, out):  # pragma: no cover - compiled
@@ -536,28 +547,53 @@ if numba is not None:
             out[r] = s
 
 
+def _outside_pattern(count: int) -> GimpxError:
+    """The error of group matrices with nonzero blocks on node pairs outside the pattern."""
+    return GimpxError(
+        f"{count} nonzero entries of the group matrices couple stencil nodes where no point "
+        "of the group has a nonzero weight or gradient, which the matrix pattern leaves out "
+        "(Stencil.active): a term's group matrices must vanish there, as every product of "
+        "the points' weights and gradients does.")
+
+
 def sum_pairs_numpy(k_groups, position, out) -> npt.NDArray[np.float64]:
     """Group matrices (G, nn*d, nn*d) summed onto the unique pairs: out[position[g, a, b]]
-    (n_pairs, d, d) = sum of the (a, b) node blocks (one ``bincount`` per component)."""
+    (n_pairs, d, d) = sum of the (a, b) node blocks (one ``bincount`` per component); the
+    blocks of pairs outside the pattern (position -1) must be zero.
+
+    Raises:
+        GimpxError: a nonzero block outside the pattern.
+    """
     g, ne, _ = k_groups.shape
     nn = position.shape[1]
     d = ne // nn
     blocks = k_groups.reshape(g, nn, d, nn, d)
     where = position.ravel()
+    inside = where >= 0
+    outside = int(np.count_nonzero(blocks.transpose(0, 1, 3, 2, 4).reshape(-1, d * d)[~inside]))
+    if outside:
+        raise _outside_pattern(outside)
     for i in range(d):
         for k in range(d):
-            out[:, i, k] = np.bincount(where, weights=blocks[:, :, i, :, k].ravel(),
+            out[:, i, k] = np.bincount(where[inside],
+                                       weights=blocks[:, :, i, :, k].ravel()[inside],
                                        minlength=out.shape[0])
     return out
 
 
 def sum_pairs(k_groups, position, slabs, out,
               compiled: bool | None = None) -> npt.NDArray[np.float64]:
-    """:func:`sum_pairs_numpy`, compiled (slab-parallel) for large problems."""
+    """:func:`sum_pairs_numpy`, compiled (slab-parallel) for large problems.
+
+    Raises:
+        GimpxError: a nonzero block outside the pattern.
+    """
     if not use_compiled(k_groups.shape[0] * 4, compiled):
         return sum_pairs_numpy(k_groups, position, out)
     with threads_for(k_groups.shape[0] * 4, PARALLEL):
-        _scatter_groups(np.ascontiguousarray(k_groups), position, slabs, out)
+        outside = _scatter_groups(np.ascontiguousarray(k_groups), position, slabs, out)
+    if outside:
+        raise _outside_pattern(int(outside))
     return out
 
 

@@ -86,11 +86,15 @@ class NodePairPattern:
             not (the CSR matrix of :func:`csr_pattern` then needs no other entry).
         compiled: force the compiled marking (True) or its numpy reference (False);
             None chooses by size (:func:`mark_pairs`).
+        active: per group the stencil nodes some point of it weighs, as bits (G,)
+            (:attr:`gimpx.stencil.Stencil.active` or-ed over the group); only their pairs
+            are marked, the others get position -1. None: every node.
     """
 
     def __init__(self, grid: BackgroundGrid, starts: npt.NDArray[np.int64],
                  widths: list[int], diagonal: bool = False,
-                 compiled: bool | None = None) -> None:
+                 compiled: bool | None = None,
+                 active: npt.NDArray[np.int64] | None = None) -> None:
         nodes_per_axis = grid.nodes_per_axis
         offsets = stencil_offsets(widths)  # (nn, d)
         nn = offsets.shape[0]
@@ -114,7 +118,7 @@ class NodePairPattern:
         n_rows = n_lattice if diagonal else int(node_of.max(initial=-1)) + 1 - first
         zero = int(np.searchsorted(flat_delta, 0)) if diagonal else -1
         self.position, self.row_start, self.delta_index = mark_pairs(
-            node_of - first, pair_delta, n_rows, flat_delta.size, zero, compiled)
+            node_of - first, pair_delta, n_rows, flat_delta.size, zero, compiled, active)
         #: the lattice row of row_start[0], and the lattice offset of each delta index
         self.first, self.flat_delta = first, flat_delta
         self.size = int(self.delta_index.size)
@@ -225,7 +229,25 @@ def _position_type(n_rows: int, n_delta: int):
     return np.int32 if n_rows * n_delta < 2**31 else np.int64
 
 
-def mark_pairs_numpy(row_key, pair_delta, n_rows: int, n_delta: int, zero: int = -1):
+def group_masks(active: npt.NDArray[np.int64], order: npt.NDArray[np.int64],
+                starts: npt.NDArray[np.int64]) -> npt.NDArray[np.int64]:
+    """The stencil nodes each group weighs, as bits (G,): the points' ``active`` bits
+    (:attr:`gimpx.stencil.Stencil.active`) or-ed over the group (``order`` split at
+    ``starts``)."""
+    if starts.size < 2:
+        return np.zeros(0, dtype=np.int64)
+    return np.bitwise_or.reduceat(np.asarray(active, dtype=np.int64)[order], starts[:-1])
+
+
+def _node_masks(active, g_count: int, nn: int) -> npt.NDArray[np.bool_]:
+    """The bits of ``active`` (G,) as (G, nn) bools (every node when None or -1)."""
+    if active is None or nn > 63:
+        return np.ones((g_count, nn), dtype=bool)
+    return ((np.asarray(active, dtype=np.int64)[:, None] >> np.arange(nn)) & 1).astype(bool)
+
+
+def mark_pairs_numpy(row_key, pair_delta, n_rows: int, n_delta: int, zero: int = -1,
+                     active=None):
     """The unique node pairs of the groups, numbered row by row (numpy reference).
 
     Node ``row_key[g, a]`` (a lattice row, offset to the first) couples to the node
@@ -239,18 +261,24 @@ def mark_pairs_numpy(row_key, pair_delta, n_rows: int, n_delta: int, zero: int =
         n_rows: the number of rows (every row_key below it).
         n_delta: the number of distinct deltas.
         zero: with zero >= 0, every row also couples through delta ``zero`` (its diagonal).
+        active: per group the nodes a, b whose blocks are marked, as bits (G,); None: all.
+            The blocks of the other nodes get position -1.
 
     Returns:
         ``position`` (G, nn, nn) (int32 when the numbers fit); ``row_start`` (n_rows + 1,):
         the first pair of each row (row r's pairs are row_start[r]:row_start[r + 1]); and
         each pair's delta (P,) (int32), in pair order.
     """
+    nodes = _node_masks(active, row_key.shape[0], row_key.shape[1])
+    both = nodes[:, :, None] & nodes[:, None, :]  # (G, nn, nn)
+    rows = np.broadcast_to(row_key[:, :, None], both.shape)
+    deltas = np.broadcast_to(pair_delta[None, :, :], both.shape)
     mark = np.zeros((n_rows, n_delta), dtype=bool)
-    mark[row_key[:, :, None], pair_delta[None, :, :]] = True
+    mark[rows[both], deltas[both]] = True
     if zero >= 0:
         mark[:, zero] = True
     number = np.cumsum(mark.ravel(), dtype=np.int64).reshape(mark.shape) - 1
-    position = number[row_key[:, :, None], pair_delta[None, :, :]]
+    position = np.where(both, number[rows, deltas], -1)
     position = position.astype(_position_type(n_rows, n_delta))
     row_start = np.r_[0, np.cumsum(mark.sum(axis=1))].astype(np.int64)
     _, t_idx = np.nonzero(mark)
@@ -258,11 +286,11 @@ def mark_pairs_numpy(row_key, pair_delta, n_rows: int, n_delta: int, zero: int =
 
 
 def mark_pairs(row_key, pair_delta, n_rows: int, n_delta: int, zero: int = -1,
-               compiled: bool | None = None):
+               compiled: bool | None = None, active=None):
     """:func:`mark_pairs_numpy`, compiled for large problems (the same arrays).
 
     Args:
-        row_key, pair_delta, n_rows, n_delta, zero: as :func:`mark_pairs_numpy`.
+        row_key, pair_delta, n_rows, n_delta, zero, active: as :func:`mark_pairs_numpy`.
         compiled: True / False to force the compiled kernel / the numpy reference; None
             chooses by size (:func:`gimpx.dispatch.use_compiled`).
 
@@ -273,13 +301,17 @@ def mark_pairs(row_key, pair_delta, n_rows: int, n_delta: int, zero: int = -1,
     row_key = np.ascontiguousarray(row_key, dtype=np.int64)
     pair_delta = np.ascontiguousarray(pair_delta, dtype=np.int64)
     if not use_compiled(row_key.shape[0] * 4, compiled):
-        return mark_pairs_numpy(row_key, pair_delta, n_rows, n_delta, zero)
+        return mark_pairs_numpy(row_key, pair_delta, n_rows, n_delta, zero, active)
+    g_count, nn = row_key.shape
+    if active is None or nn > 63:
+        active = np.full(g_count, -1, dtype=np.int64)
+    active = np.ascontiguousarray(active, dtype=np.int64)
     kind = _position_type(n_rows, n_delta)
     position = np.empty(row_key.shape + (pair_delta.shape[1],), dtype=kind)
     number = np.empty((n_rows, n_delta), dtype=kind)  # (every pair number fits ``kind``)
     row_start = np.empty(n_rows + 1, dtype=np.int64)
     delta = np.empty(n_rows * n_delta, dtype=np.int32)  # (only the first P pages touched)
-    size = _mark_pairs(row_key, pair_delta, zero, number, position, row_start, delta)
+    size = _mark_pairs(row_key, pair_delta, zero, active, number, position, row_start, delta)
     return position, row_start, delta[:size]
 
 
@@ -494,7 +526,7 @@ if numba is not None:
         return n_groups
 
     @numba.njit(cache=True)
-    def _mark_pairs(row_key, pair_delta, zero, number, position, row_start,
+    def _mark_pairs(row_key, pair_delta, zero, active, number, position, row_start,
                     delta):  # pragma: no cover - compiled
         """number[r, t]: the pair of mark (r, t) (-1: none); position[g, a, b]; the first
         pair of each row and each pair's delta, numbered in the same pass; returns the
@@ -503,10 +535,14 @@ if numba is not None:
         g_count, nn = row_key.shape
         number[:] = -1
         for g in range(g_count):
+            mask = active[g]  # (-1: every node, also for more than 63)
             for a in range(nn):
+                if mask != -1 and (mask >> a) & 1 == 0:
+                    continue
                 r = row_key[g, a]
                 for b in range(nn):
-                    number[r, pair_delta[a, b]] = 0
+                    if mask == -1 or (mask >> b) & 1 == 1:
+                        number[r, pair_delta[a, b]] = 0
         if zero >= 0:
             for r in range(n_rows):
                 number[r, zero] = 0
@@ -520,10 +556,14 @@ if numba is not None:
                     size += 1
         row_start[n_rows] = size
         for g in range(g_count):
+            mask = active[g]
             for a in range(nn):
                 r = row_key[g, a]
                 for b in range(nn):
-                    position[g, a, b] = number[r, pair_delta[a, b]]
+                    if mask == -1 or ((mask >> a) & 1 == 1 and (mask >> b) & 1 == 1):
+                        position[g, a, b] = number[r, pair_delta[a, b]]
+                    else:
+                        position[g, a, b] = -1
         return size
 
     @numba.njit(cache=True)

@@ -27,6 +27,7 @@ from gimpx.assembly.pattern import (
     PairBlocks,
     combined_numbering,
     csr_pattern,
+    group_masks,
     group_order,
     lattice_csr,
     pairs_to_csr,
@@ -79,8 +80,11 @@ class StencilAssembler:
         #: term's tangent beyond the stencil pairs, :meth:`gimpx.terms.Term.tangent_pattern`)
         self.wide = None if wide is None else (np.asarray(wide[0], dtype=np.int64),
                                                np.asarray(wide[1], dtype=np.int64))
+        #: the stencil nodes each group weighs (bits): only their pairs enter the pattern
+        self.group_active = group_masks(stencil.active, self.order, self.group_starts)
         self.pairs = NodePairPattern(grid, key[self.order[self.group_starts[:-1]]],
-                                     stencil.widths, diagonal=self.csr)
+                                     stencil.widths, diagonal=self.csr,
+                                     active=self.group_active)
         self.node_of_lattice = grid.node_of_lattice
         # constant blocks of stabilising effects: (node blocks (M, m), matrices (M, md, md))
         # constant blocks (of stabilising or elastic-support terms): a list of (node blocks

@@ -609,13 +609,17 @@ class Solver:
             coupled = points if points is not None else coupled
         space = next(iter(self.fields.values()), None)
         field_dofs = None if space is None else data.field_data[space.name].dofs
-        key = (data.stencil.first, tuple(data.stencil.widths), field_dofs, coupled)
+        # (the pattern holds the pairs of the nodes each group weighs: the same groups and
+        # the same weighed nodes give the same pattern)
+        key = (data.stencil.first, tuple(data.stencil.widths), field_dofs, coupled,
+               data.stencil.active)
         if simple and self.reuse_pattern and self._kept is not None:
             same = self._kept_key[1] == key[1] and all(
                 (a is None and b is None) or (a is not None and b is not None
                                               and np.array_equal(a, b))
-                for a, b in zip((self._kept_key[0], self._kept_key[2], self._kept_key[3]),
-                                (key[0], key[2], key[3]), strict=True))
+                for a, b in zip((self._kept_key[0], self._kept_key[2], self._kept_key[3],
+                                 self._kept_key[4]),
+                                (key[0], key[2], key[3], key[4]), strict=True))
             if self.grid.comm.size > 1:  # the pattern is collective: every rank or none
                 same = self.grid.comm.allreduce(bool(same), op=MPI.LAND)
             if same:
