@@ -18,7 +18,9 @@ then falls on both sides alike); the best process CPU time of each phase is kept
 processes (its peak memory is its own; ``--quick``: once, in this process), the cases in
 turn: a process's memory layout moves every phase in it, by up to 2x here, so each phase's
 best over all processes is kept, and each process's own ratio is recorded beside it. The
-ratio is gimpx's step (the five phases) over DOLFINx's three.
+ratio is gimpx's step (the five phases) over DOLFINx's three. ``--keep-freed-memory`` runs
+both sides with glibc serving large arrays from its heap (:mod:`gimpx.memory`, as ``gimpx run``
+does), so that a phase's arrays reuse the pages of the last round's instead of fresh ones.
 """
 
 from __future__ import annotations
@@ -65,6 +67,11 @@ def measure(spec: dict) -> dict:
     from gimpx.terms.base import Iterate, Residual, StepData, Tangent
 
     set_threads(spec.get("threads"))
+    if spec.get("keep_freed_memory"):
+        from gimpx.memory import keep_freed_memory
+
+        if not keep_freed_memory():
+            raise RuntimeError("--keep-freed-memory needs glibc")
     warm_up()
     dim, cells, scheme, repeats = spec["dim"], spec["cells"], spec["scheme"], spec["repeats"]
     scene = block_scene(dim, cells, points_per_cell=PPC, scheme=scheme)
@@ -227,6 +234,10 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--only", default=None,
                    help="run only the cases of this scheme and/or dimension, e.g. 'ugimp', "
                         "'3', '2:mpm'")
+    p.add_argument("--keep-freed-memory", action="store_true",
+                   help="serve large arrays from glibc's heap and keep freed memory "
+                        "(gimpx.memory.keep_freed_memory, as `gimpx run` does); default: "
+                        "the allocator's defaults, as a library caller gets")
     p.add_argument("--merge", action="store_true",
                    help="keep the rows of the existing result file for the cases not run now "
                         "(to run the full sizes one case per invocation)")
@@ -241,7 +252,7 @@ def main(argv: list[str] | None = None) -> dict:
     for _ in range(1 if args.quick else max(1, args.processes)):
         for dim, cells, scheme in cases:  # (the cases in turn: a slow spell hits them alike)
             spec = {"dim": dim, "cells": cells, "scheme": scheme, "repeats": args.repeats,
-                    "threads": args.threads}
+                    "threads": args.threads, "keep_freed_memory": args.keep_freed_memory}
             runs[(dim, cells, scheme)].append(
                 run_measurement(Path(__file__), measure, spec, in_process=args.quick))
     rows = []
@@ -282,6 +293,8 @@ def main(argv: list[str] | None = None) -> dict:
           "material": "LinearElastic(E = 1e6, nu = 0.3): a tangent shared by all points",
           "gimpx_phases": list(GIMPX_PHASES), "dolfinx_phases": list(DOLFINX_PHASES),
           "processes": 1 if args.quick else args.processes,
+          "allocator": ("glibc keeping freed memory (gimpx.memory.keep_freed_memory)"
+                        if args.keep_freed_memory else "the C library's defaults"),
           "measure": "best process CPU time of the repeats over all processes; spread = max"
                      " / min",
           "command": "python benchmarks/elastic_step_vs_dolfinx.py " + " ".join(argv)},

@@ -731,6 +731,9 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help(sys.stderr)
         return EXIT_ERROR
     configure_logging(quiet=args.quiet)
+    from gimpx.memory import keep_freed_memory
+
+    keep_freed_memory()  # each load step's arrays reuse the last step's pages (gimpx.memory)
     from gimpx._dolfinx import PETSc
 
     options = PETSc.Options()
