@@ -370,9 +370,10 @@ def fbar_stops() -> str:
     return f"stop between {min(reached):.2f} and {max(reached):.2f} B"
 
 
-def elastic_step(dim: int, scheme: str) -> dict:
-    """One case of benchmarks/elastic_step_vs_dolfinx.py's stored run."""
-    rows = load("benchmarks/results/elastic_step_vs_dolfinx.json")["results"]["rows"]
+def elastic_step(dim: int, scheme: str, name: str = "elastic_step_vs_dolfinx") -> dict:
+    """One case of benchmarks/elastic_step_vs_dolfinx.py's stored run (``name``: the
+    current file, or one kept from an earlier revision)."""
+    rows = load(f"benchmarks/results/{name}.json")["results"]["rows"]
     return next(r for r in rows if r["dim"] == dim and r["scheme"] == scheme)
 
 
@@ -390,11 +391,10 @@ def elastic_step_row(dim: int, scheme: str) -> str:
             f"{r['load_average']['start'][0]:.1f} |")
 
 
-def elastic_step_change(dim: int, scheme: str) -> str:
-    """The row of docs/performance.md 3b's before/after table of one case."""
-    r = elastic_step(dim, scheme)
-    rows = load("benchmarks/results/elastic_step_vs_dolfinx_5bdb3b9.json")["results"]["rows"]
-    q = next(x for x in rows if x["dim"] == dim and x["scheme"] == scheme)
+def elastic_step_change(dim: int, scheme: str, before: str, after: str) -> str:
+    """The row of one case in a before/after table of docs/performance.md 3b: the gimpx
+    phases of the stored run ``before`` and ``after`` (file names)."""
+    q, r = elastic_step(dim, scheme, before), elastic_step(dim, scheme, after)
     cells = " | ".join(f"{q['gimpx'][k]['best']:.3f} -> {r['gimpx'][k]['best']:.3f}"
                        for k in ("stencil", "pattern", "material", "matrix"))
     return (f"| {dim}D {'MPM' if scheme == 'mpm' else 'uGIMP'} | {cells} | "
@@ -443,11 +443,13 @@ def threads_before(key: str, scale: float = 1.0) -> tuple[float, float]:
     return min(values), max(values)
 
 
-def elastic_step_gain(dim: int, scheme: str, phase: str) -> float:
-    """A gimpx phase of the stored elastic step over the same phase at revision 5bdb3b9."""
-    rows = load("benchmarks/results/elastic_step_vs_dolfinx_5bdb3b9.json")["results"]["rows"]
-    q = next(x for x in rows if x["dim"] == dim and x["scheme"] == scheme)
-    return elastic_step(dim, scheme)["gimpx"][phase]["best"] / q["gimpx"][phase]["best"]
+def elastic_step_gain(dim: int, scheme: str, phase: str, before: str = "_5bdb3b9",
+                      after: str = "_cea072c") -> float:
+    """A gimpx phase of the elastic step stored at one revision over the same phase at an
+    earlier one (the lattice rows and the 2D kernel: 5bdb3b9 -> cea072c)."""
+    name = "elastic_step_vs_dolfinx"
+    return (elastic_step(dim, scheme, name + after)["gimpx"][phase]["best"]
+            / elastic_step(dim, scheme, name + before)["gimpx"][phase]["best"])
 
 
 LAYER_CASES = ("uniform", "strong_over_soft", "soft_over_strong")
@@ -1006,8 +1008,31 @@ CLAIMS = [
     # one elastic load step against DOLFINx (performance.md 3b and 5)
     *[("docs/performance.md", lambda dim=dim, scheme=scheme: elastic_step_row(dim, scheme))
       for dim in (2, 3) for scheme in ("mpm", "ugimp")],
-    *[("docs/performance.md", lambda dim=dim, scheme=scheme: elastic_step_change(dim, scheme))
-      for dim in (2, 3) for scheme in ("mpm", "ugimp")],
+    *[("docs/performance.md", lambda dim=dim, scheme=scheme, runs=runs:
+       elastic_step_change(dim, scheme, *runs))
+      for dim in (2, 3) for scheme in ("mpm", "ugimp")
+      for runs in (("elastic_step_vs_dolfinx_5bdb3b9", "elastic_step_vs_dolfinx_cea072c"),
+                   ("elastic_step_vs_dolfinx_cea072c", "elastic_step_vs_dolfinx"))],
+    ("docs/performance.md", lambda: "`benchmarks/results/elastic_step_vs_dolfinx_cea072c.json`: "
+     "{:.2f}x, {:.2f}x, {:.2f}x and {:.2f}x)".format(
+         *[elastic_step(dim, s, "elastic_step_vs_dolfinx_cea072c")["ratio"]["step"]
+           for dim in (2, 3) for s in ("mpm", "ugimp")])),
+    ("docs/performance.md", lambda: "3D meets the targets (MPM "
+     f"{elastic_step(3, 'mpm')['ratio']['step']:.2f}x, uGIMP "
+     f"{elastic_step(3, 'ugimp')['ratio']['step']:.2f}x), and so does 2D MPM ("
+     f"{elastic_step(2, 'mpm')['ratio']['step']:.2f}x; its five\nprocesses gave "
+     f"{min(elastic_step(2, 'mpm')['ratio_by_process']):.2f}-"
+     f"{max(elastic_step(2, 'mpm')['ratio_by_process']):.2f}x). 2D uGIMP does not ("
+     f"{elastic_step(2, 'ugimp')['ratio']['step']:.2f}x against 1.5x)"),
+    ("docs/performance.md", lambda: "gimpx's pattern ("
+     f"{elastic_step(2, 'mpm')['ratio']['pattern']:.1f}x / "
+     f"{elastic_step(2, 'ugimp')['ratio']['pattern']:.1f}x `create_matrix`, MPM / uGIMP)"),
+    ("docs/performance.md", lambda: "The matrix\nvalues cost "
+     f"{elastic_step(2, 'mpm')['ratio']['matrix']:.2f}x / "
+     f"{elastic_step(2, 'ugimp')['ratio']['matrix']:.2f}x DOLFINx's matrix"),
+    ("docs/performance.md", lambda: "holds only the pairs of the nodes each group weighs: "
+     f"{elastic_step(2, 'ugimp')['gimpx_nnz'] / 1e6:.2f}e6 against DOLFINx's "
+     f"{elastic_step(2, 'ugimp')['dolfinx_nnz'] / 1e6:.2f}e6"),
     ("docs/performance.md", lambda: "| " + ", ".join(
         f"{elastic_step(2, s)['ratio']['step']:.2f}x" for s in ("mpm", "ugimp"))
      + " (2D MPM, uGIMP); " + ", ".join(
@@ -1015,6 +1040,8 @@ CLAIMS = [
     ("docs/performance.md", lambda: "the matrix values "
      f"{elastic_step(2, 'mpm')['ratio']['matrix']:.2f}x / "
      f"{elastic_step(2, 'ugimp')['ratio']['matrix']:.2f}x DOLFINx's matrix |"),
+    ("docs/performance.md", lambda: "2D uGIMP: the pattern and locate-and-weigh (together "
+     f"{elastic_step(2, 'ugimp')['ratio']['pattern_plus_stencil']:.1f}x DOLFINx's"),
     ("docs/performance.md", lambda: "| CSR (one process): " + ", ".join(
         f"{elastic_step(dim, s)['ratio']['pattern']:.1f}x" for dim in (2, 3)
         for s in ("mpm", "ugimp")) + " (2D MPM, 2D uGIMP, 3D MPM, 3D uGIMP; "),
@@ -1033,15 +1060,6 @@ CLAIMS = [
         *pattern_ratio_range())),
     ("docs/performance.md", lambda: "still\n   {:.1f}-{:.1f}x DOLFINx's `create_matrix` at "
      "revision".format(*pattern_ratio_range())),
-    ("docs/performance.md", lambda: "3D meets the targets (MPM "
-     f"{elastic_step(3, 'mpm')['ratio']['step']:.2f}x, uGIMP "
-     f"{elastic_step(3, 'ugimp')['ratio']['step']:.2f}x)"),
-    ("docs/performance.md", lambda: "2D does not (MPM "
-     f"{elastic_step(2, 'mpm')['ratio']['step']:.2f}x against 1.0x, uGIMP "
-     f"{elastic_step(2, 'ugimp')['ratio']['step']:.2f}x against 1.5x)"),
-    ("docs/performance.md", lambda: "gimpx's pattern ("
-     f"{elastic_step(2, 'mpm')['ratio']['pattern']:.1f}x / "
-     f"{elastic_step(2, 'ugimp')['ratio']['pattern']:.1f}x `create_matrix`)"),
     ("docs/performance.md", lambda: "(together "
      f"{elastic_step(2, 'mpm')['ratio']['pattern_plus_stencil']:.1f}x / "
      f"{elastic_step(2, 'ugimp')['ratio']['pattern_plus_stencil']:.1f}x DOLFINx's"),
@@ -1616,6 +1634,7 @@ BENCHMARK_OF_COMPARISON = {"gradient_cost_c191ce9": "gradient_cost",
                            "kernel_threads_run3": "kernel_threads",
                            "default_step_0436cf7": "default_step",
                            "elastic_step_vs_dolfinx_5bdb3b9": "elastic_step_vs_dolfinx",
+                           "elastic_step_vs_dolfinx_cea072c": "elastic_step_vs_dolfinx",
                            "gradient_cost_4f1137d": "gradient_cost",
                            "kernel_threads_b44fd8c": "kernel_threads",
                            "kernel_threads_b44fd8c_run2": "kernel_threads",
@@ -1630,6 +1649,7 @@ BENCHMARK_OF_COMPARISON = {"gradient_cost_c191ce9": "gradient_cost",
                                   "process_cost", "kernel_threads", "kernel_threads_run2",
                                   "kernel_threads_run3", "default_step",
                                   "default_step_0436cf7", "elastic_step_vs_dolfinx_5bdb3b9",
+                                  "elastic_step_vs_dolfinx_cea072c",
                                   "gradient_cost_4f1137d", "kernel_threads_b44fd8c",
                                   "kernel_threads_b44fd8c_run2", "kernel_threads_b44fd8c_run3"])
 def test_benchmark_result_is_listed_with_its_command_and_revision(name):
