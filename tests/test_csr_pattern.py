@@ -160,6 +160,15 @@ def test_pattern_holds_the_pairs_of_the_weighed_nodes(rng, cells, scheme, max_ha
         for compiled in (True, False):
             with pytest.raises(gimpx.GimpxError, match="leaves out"):
                 asm.pairs.sum_blocks(k_groups, d, compiled=compiled)
+        # gradients at a node the pattern leaves out (not the stencil's own) are refused
+        g, a = np.argwhere(np.diagonal(asm.pairs.position, axis1=1, axis2=2) < 0)[0]
+        gradients = stencil.gradients.copy()
+        gradients[asm.order[asm.group_starts[g]], a] = 1.0
+        tangent = np.ones((1, d, d, d, d))
+        for compiled in (True, False):
+            with pytest.raises(gimpx.GimpxError, match="outside the matrix pattern|leaves out"):
+                asm.pairs.stiffness(gradients, tangent, np.ones(len(gradients)), asm.order,
+                                    asm.group_starts, compiled=compiled)
     asm.destroy()
 
 

@@ -326,13 +326,28 @@ if numba is not None:
         (:func:`_scatter_2d`), one after the other. Inlined, so that flags passed as
         constants fold their branches out of the loops over the nodes (a shared symmetric
         tangent into the CSR values: 0.85-0.9x the time of the same loop with the flags as
-        values, 1e6 points)."""
+        values, 1e6 points). Returns the number of groups with a nonzero gradient at a node
+        outside the pattern (:func:`_outside`), which are left out."""
+        outside = 0
         for g in range(g_lo, g_hi):
             lo, hi = starts[g], starts[g + 1]
             m = _active_nodes(gradients, order, lo, hi, flag, act)
+            if _outside(position, g, act, m):
+                outside += 1
+                continue
             sym_g = sym and (shared or _symmetric_group(tangent, order, lo, hi))
             _block_2d(gradients, tangent, volume, order, lo, hi, shared, sym_g, act, m, blk)
             _scatter_2d(position, g, blk, sym_g, act, m, base, row_length, csr, out)
+        return outside
+
+    @numba.njit(cache=True, fastmath=False, inline="always")
+    def _outside(position, g, act, m):  # pragma: no cover - compiled
+        """Whether a node act[:m] of group g lies outside the pattern (its diagonal pair,
+        marked for every node the group weighs, has position -1)."""
+        for ia in range(m):
+            if position[g, act[ia], act[ia]] < 0:
+                return True
+        return False
 
     @numba.njit(cache=True, fastmath=False, inline="always")
     def _place(r, d, base, row_length, csr):  # pragma: no cover - compiled
@@ -418,10 +433,12 @@ if numba is not None:
         """The group sums scattered onto the pairs, ``out`` flat (:func:`_scatter_block`): the
         pair blocks or (``csr``) the CSR values, zeroed first; the slabs in runs of
         ``length`` (:func:`slab_runs`): in parallel every run but its first slab, then the
-        runs' first slabs."""
+        runs' first slabs. Returns the number of groups left out because a node where they
+        have a nonzero gradient lies outside the pattern."""
         nn, d = gradients.shape[1], gradients.shape[2]
         out[:] = 0.0
         n_slabs = slabs.shape[0]
+        outside = np.zeros(n_runs, dtype=np.int64)  # (per run: no reduction variable)
         for phase in range(2):
             for c in numba.prange(n_runs):
                 s_lo = c * length + (1 if phase == 0 else 0)
@@ -437,22 +454,27 @@ if numba is not None:
                 g_lo, g_hi = slabs[s_lo, 0], slabs[s_hi - 1, 1]
                 if d == 2:  # (the usual flags as constants: their branches fold away)
                     if shared and sym and csr:
-                        _groups_2d(g_lo, g_hi, gradients, tangent, volume, order, starts,
-                                   position, True, True, base, row_length, True, out, flag,
-                                   act, blk)
+                        outside[c] += _groups_2d(
+                            g_lo, g_hi, gradients, tangent, volume, order, starts,
+                            position, True, True, base, row_length, True, out, flag,
+                            act, blk)
                     elif csr:
-                        _groups_2d(g_lo, g_hi, gradients, tangent, volume, order, starts,
-                                   position, shared, sym, base, row_length, True, out, flag,
-                                   act, blk)
+                        outside[c] += _groups_2d(
+                            g_lo, g_hi, gradients, tangent, volume, order, starts,
+                            position, shared, sym, base, row_length, True, out, flag,
+                            act, blk)
                     else:
-                        _groups_2d(g_lo, g_hi, gradients, tangent, volume, order, starts,
-                                   position, shared, sym, base, row_length, False, out, flag,
-                                   act, blk)
+                        outside[c] += _groups_2d(
+                            g_lo, g_hi, gradients, tangent, volume, order, starts,
+                            position, shared, sym, base, row_length, False, out, flag,
+                            act, blk)
                     continue
                 for g in range(g_lo, g_hi):
                     lo, hi = starts[g], starts[g + 1]
                     m = _active_nodes(gradients, order, lo, hi, flag, act)
-                    if shared:
+                    if _outside(position, g, act, m):
+                        outside[c] += 1
+                    elif shared:
                         _block_shared(gradients, volume, order, lo, hi, nz_index, nz_value,
                                       sym, act, m, gt, mom, buf)
                         _scatter_block(position, g, buf, sym, act, m, base, row_length, csr,
@@ -463,6 +485,7 @@ if numba is not None:
                                          m, gt, buf)
                         _scatter_block(position, g, buf, sym_g, act, m, base, row_length, csr,
                                        out)
+        return outside.sum()
 
     @numba.njit(parallel=True, cache=True, fastmath=False)
     def _scatter_groups(k_groups, position, slabs, out):  # pragma: no cover - compiled
@@ -626,6 +649,10 @@ def pair_stiffness(gradients, tangent, volume, order, starts, position, slabs, o
 
     Returns:
         ``out``.
+
+    Raises:
+        GimpxError: a nonzero gradient at a node outside the pattern (the compiled kernel; the
+            numpy reference's group matrices are refused by :func:`sum_pairs_numpy`).
     """
     d = gradients.shape[2]
     if not use_compiled(gradients.shape[0], compiled):
@@ -653,9 +680,16 @@ def pair_stiffness(gradients, tangent, volume, order, starts, position, slabs, o
         raise ValueError("pair_stiffness needs a contiguous output array")
     with threads_for(gradients.shape[0], PARALLEL):
         length, n_runs = slab_runs(slabs.shape[0])
-        _pair_stiffness(np.ascontiguousarray(gradients), tangent, np.ascontiguousarray(volume),
-                        order, starts, position, slabs, length, n_runs, nz_index, nz_value,
-                        shared, sym, base, row_length, csr is not None, flat)
+        outside = _pair_stiffness(
+            np.ascontiguousarray(gradients), tangent, np.ascontiguousarray(volume), order,
+            starts, position, slabs, length, n_runs, nz_index, nz_value, shared, sym, base,
+            row_length, csr is not None, flat)
+    if outside:
+        raise GimpxError(
+            f"{outside} stencil group(s) have a nonzero basis gradient at a node outside the "
+            "matrix pattern, which holds the nodes the stencil's points weigh "
+            "(Stencil.active): assemble with the assembler of the stencil these gradients "
+            "come from.")
     return out
 
 
