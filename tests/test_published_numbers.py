@@ -401,6 +401,26 @@ def elastic_step_change(dim: int, scheme: str, before: str, after: str) -> str:
             f"{q['gimpx_step']:.3f} -> {r['gimpx_step']:.3f} |")
 
 
+def keep_freed_row(dim: int, scheme: str) -> str:
+    """The row of docs/performance.md 3b's table of the elastic step with freed memory kept,
+    beside the allocator's defaults."""
+    r = elastic_step(dim, scheme, "elastic_step_vs_dolfinx_keep_freed")
+    q = elastic_step(dim, scheme)
+    return (f"| {dim}D {'MPM' if scheme == 'mpm' else 'uGIMP'} | {q['ratio']['step']:.2f}x | "
+            f"**{r['ratio']['step']:.2f}x** ({min(r['ratio_by_process']):.2f}-"
+            f"{max(r['ratio_by_process']):.2f}) | {r['gimpx_step']:.3f} s | "
+            f"{r['dolfinx_step']:.3f} s | {q['peak_rss_mib']:.0f} / {r['peak_rss_mib']:.0f} MiB |")
+
+
+def peak_memory_change() -> tuple[float, float]:
+    """The smallest and largest change of the peak memory, freed memory kept against the
+    allocator's defaults, in percent."""
+    changes = [100.0 * (elastic_step(dim, s, "elastic_step_vs_dolfinx_keep_freed")["peak_rss_mib"]
+                        / elastic_step(dim, s)["peak_rss_mib"] - 1.0)
+               for dim in (2, 3) for s in ("mpm", "ugimp")]
+    return min(changes), max(changes)
+
+
 THREAD_RUNS = ("kernel_threads", "kernel_threads_run2", "kernel_threads_run3")
 
 
@@ -1036,7 +1056,7 @@ CLAIMS = [
     ("docs/performance.md", lambda: "| " + ", ".join(
         f"{elastic_step(2, s)['ratio']['step']:.2f}x" for s in ("mpm", "ugimp"))
      + " (2D MPM, uGIMP); " + ", ".join(
-        f"{elastic_step(3, s)['ratio']['step']:.2f}x" for s in ("mpm", "ugimp")) + " (3D) |"),
+        f"{elastic_step(3, s)['ratio']['step']:.2f}x" for s in ("mpm", "ugimp")) + " (3D);"),
     ("docs/performance.md", lambda: "the matrix values "
      f"{elastic_step(2, 'mpm')['ratio']['matrix']:.2f}x / "
      f"{elastic_step(2, 'ugimp')['ratio']['matrix']:.2f}x DOLFINx's matrix |"),
@@ -1048,6 +1068,18 @@ CLAIMS = [
     ("docs/design.md", lambda: "cost {:.2f}x / {:.2f}x and its\n  pattern {:.2f}x / {:.2f}x of "
      "what they did".format(*[elastic_step_gain(2, s, phase) for phase in ("matrix", "pattern")
                               for s in ("mpm", "ugimp")])),
+    *[("docs/performance.md", lambda dim=dim, scheme=scheme: keep_freed_row(dim, scheme))
+      for dim in (2, 3) for scheme in ("mpm", "ugimp")],
+    ("docs/performance.md", lambda: "moved\nby {:.0f} to +{:.0f} %".format(
+        *peak_memory_change())),
+    ("docs/performance.md", lambda: "(1.35x against 1.5x): its\nlocate and weigh fell from "
+     "{:.3f} to {:.3f} s and its material update from {:.3f} to {:.3f} s".format(
+         *[elastic_step(2, "ugimp", name)["gimpx"][phase]["best"] for phase in
+           ("stencil", "material")
+           for name in ("elastic_step_vs_dolfinx", "elastic_step_vs_dolfinx_keep_freed")])),
+    ("docs/performance.md", lambda: "with freed memory kept, as `gimpx run` does: " + "; ".join(
+        ", ".join("{:.2f}x".format(elastic_step(dim, s, "elastic_step_vs_dolfinx_keep_freed")[
+            "ratio"]["step"]) for s in ("mpm", "ugimp")) for dim in (2, 3)) + " |"),
     *[("docs/performance.md", lambda n=n: threads_row(n))
       for n in (10000, 99856, 250000, 1000000)],
     ("docs/performance.md", lambda: triad_row("cache", "STREAM triad in cache (12 MB)")),
@@ -1333,6 +1365,25 @@ CLAIMS = [
      "{:.2f} s | {:.2f} s | {:.2f} GiB |".format(*default_step(0))),
     ("docs/performance.md", lambda: "| 3D uGIMP | 97 336 | 41 472 | CG + GAMG | {} | "
      "{:.2f} s | {:.2f} s | {:.2f} GiB |".format(*default_step(1))),
+    ("docs/performance.md", lambda: "Wall time by phase (2D): locate {:.2f} s,\nmaterial "
+     "{:.2f} s, assembly {:.2f} s (pattern included), solve {:.2f} s; (3D): locate {:.2f} s,\n"
+     "material {:.2f} s, assembly {:.2f} s, solve {:.2f} s".format(
+         *default_step_phases(0), *default_step_phases(1))),
+    ("docs/performance.md", lambda: "step: {:.2f} s wall (2D, 1M)".format(
+        load("benchmarks/results/default_step.json")["results"]["rows"][0]["setup"])),
+    ("docs/performance.md", lambda: "took {:.2f} s and {:.2f} s and\npeaked at {:.2f} / {:.2f} "
+     "GiB: the solve took {:.2f} s and {:.2f} s of them, the assembly {:.2f} s and\n{:.2f} s"
+     .format(default_step(0, "default_step_b44fd8c")[1], default_step(1, "default_step_b44fd8c")[1],
+             default_step(0, "default_step_b44fd8c")[3], default_step(1, "default_step_b44fd8c")[3],
+             default_step_phases(0, "default_step_b44fd8c")[3],
+             default_step_phases(1, "default_step_b44fd8c")[3],
+             default_step_phases(0, "default_step_b44fd8c")[2],
+             default_step_phases(1, "default_step_b44fd8c")[2])),
+    ("docs/performance.md", lambda: f"CG + GAMG chosen: {default_step(0)[1]:.2f} s wall on an "
+     f"idle machine, {default_step(0)[3]:.2f} GiB | yes | the solve "
+     f"({default_step_phases(0)[3]:.2f} s) |"),
+    ("docs/performance.md", lambda: f"CG + GAMG chosen: {default_step(1)[1]:.2f} s wall on an "
+     f"idle machine | yes | the solve ({default_step_phases(1)[3]:.2f} s) |"),
     ("docs/performance.md", lambda: "which compiles all of them in {:.1f} s".format(
         load("benchmarks/results/process_cost.json")["results"]["installed"][
             "precompile_wall_s"])),
@@ -1607,11 +1658,17 @@ def far_step(u: float, key: str) -> tuple:
     return tuple(out)
 
 
-def default_step(i: int) -> tuple:
+def default_step(i: int, name: str = "default_step") -> tuple:
     """CG iterations, step wall and CPU seconds and peak GiB of benchmarks/results/
-    default_step.json's row ``i``."""
-    r = load("benchmarks/results/default_step.json")["results"]["rows"][i]
+    default_step.json's row ``i`` (``name``: or a run kept from an earlier revision)."""
+    r = load(f"benchmarks/results/{name}.json")["results"]["rows"][i]
     return (r["ksp_iterations"][0], r["step"], r["step_cpu"], r["peak_rss_mib"] / 1024.0)
+
+
+def default_step_phases(i: int, name: str = "default_step") -> tuple:
+    """Locate, material, assembly and solve wall seconds of a default_step row."""
+    r = load(f"benchmarks/results/{name}.json")["results"]["rows"][i]["phases"]
+    return r["locate_basis"], r["material"], r["assembly"], r["solve"]
 
 
 def process_row(kind: str, label: str, wall: str, times: str, run: str) -> str:
@@ -1633,8 +1690,10 @@ BENCHMARK_OF_COMPARISON = {"gradient_cost_c191ce9": "gradient_cost",
                            "kernel_threads_run2": "kernel_threads",
                            "kernel_threads_run3": "kernel_threads",
                            "default_step_0436cf7": "default_step",
+                           "default_step_b44fd8c": "default_step",
                            "elastic_step_vs_dolfinx_5bdb3b9": "elastic_step_vs_dolfinx",
                            "elastic_step_vs_dolfinx_cea072c": "elastic_step_vs_dolfinx",
+                           "elastic_step_vs_dolfinx_keep_freed": "elastic_step_vs_dolfinx",
                            "gradient_cost_4f1137d": "gradient_cost",
                            "kernel_threads_b44fd8c": "kernel_threads",
                            "kernel_threads_b44fd8c_run2": "kernel_threads",
@@ -1649,7 +1708,9 @@ BENCHMARK_OF_COMPARISON = {"gradient_cost_c191ce9": "gradient_cost",
                                   "process_cost", "kernel_threads", "kernel_threads_run2",
                                   "kernel_threads_run3", "default_step",
                                   "default_step_0436cf7", "elastic_step_vs_dolfinx_5bdb3b9",
+                                  "default_step_b44fd8c",
                                   "elastic_step_vs_dolfinx_cea072c",
+                                  "elastic_step_vs_dolfinx_keep_freed",
                                   "gradient_cost_4f1137d", "kernel_threads_b44fd8c",
                                   "kernel_threads_b44fd8c_run2", "kernel_threads_b44fd8c_run3"])
 def test_benchmark_result_is_listed_with_its_command_and_revision(name):
