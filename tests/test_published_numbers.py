@@ -765,6 +765,9 @@ CLAIMS = [
     ("README.md", lambda: "{:.2f}x (MPM) and {:.2f}x (uGIMP) at 1e6 2D points, {:.2f}x and "
      "{:.2f}x at 262 144 3D points".format(*[elastic_step(dim, s)["ratio"]["step"]
                                              for dim in (2, 3) for s in ("mpm", "ugimp")])),
+    ("README.md", lambda: "as `gimpx run` does: {:.2f}x, {:.2f}x,\n  {:.2f}x and {:.2f}x".format(
+        *[elastic_step(dim, s, "elastic_step_vs_dolfinx_keep_freed")["ratio"]["step"]
+          for dim in (2, 3) for s in ("mpm", "ugimp")])),
     ("README.md", lambda: "measured later at revision "
      f"{load('benchmarks/results/elastic_step_vs_dolfinx.json')['gimpx_revision']}"),
     ("README.md", lambda: f"{throughput(2, 'ugimp')['per_iteration_ratio']:.3f}x for uGIMP's"),
