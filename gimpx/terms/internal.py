@@ -67,7 +67,10 @@ class InternalForce(Term):
             logging.getLogger("gimpx").warning(message)
 
     def evaluate(self, step: StepData, it: Iterate) -> None:
-        trial = self.kinematics.evaluate(self.law, self.operator, step, it)
+        # (a diverging iterate can overflow in the update: the check below reports it once,
+        # as a failed iteration, instead of numpy warnings from the return map)
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            trial = self.kinematics.evaluate(self.law, self.operator, step, it)
         finite = np.all(np.isfinite(trial.stress)) and np.all(np.isfinite(trial.tangent))
         finite = finite and all(np.all(np.isfinite(v)) for v in trial.state.values())
         comm = step.grid.comm
