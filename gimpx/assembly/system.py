@@ -465,9 +465,11 @@ class StencilAssembler:
         return np.arange(self.n_owned_nodes)
 
     def owned_norm(self, nodal: npt.NDArray[np.float64], comm) -> float:
-        """Euclidean norm over owned dofs (all ranks)."""
+        """Euclidean norm over owned dofs (all ranks); inf when the squares overflow (a
+        diverging iterate, which Newton reports as an Inf residual)."""
         owned = nodal[: self.n_owned_nodes]
-        return float(np.sqrt(comm.allreduce(float(np.sum(owned * owned)))))
+        with np.errstate(over="ignore"):
+            return float(np.sqrt(comm.allreduce(float(np.sum(owned * owned)))))
 
     def owned_dot(self, a: npt.NDArray[np.float64], b: npt.NDArray[np.float64], comm) -> float:
         """Dot product of two nodal fields over owned dofs (all ranks)."""
