@@ -45,8 +45,8 @@ def _glibc():
 
 def keep_freed_memory(enable: bool = True) -> bool:
     """Serve large arrays from glibc's heap and keep freed memory in the process, or
-    (``enable=False``) restore glibc's defaults (mmap above its threshold, trimming at
-    128 KiB).
+    (``enable=False``) return to glibc's default limits (mmap for large blocks, trimming at
+    128 KiB; glibc's dynamic mmap threshold stays off, as after any ``mallopt``).
 
     Args:
         enable: keep (True) or return (False) freed memory.

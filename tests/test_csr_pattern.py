@@ -259,3 +259,19 @@ def test_group_order_counting_sort_equals_the_stable_argsort(rng, n, n_keys):
     if n:
         np.testing.assert_array_equal(slow[0], np.argsort(key, kind="stable"))
         assert slow[1][-1] == n and np.all(np.diff(key[slow[0]][slow[1][:-1]]) > 0)
+
+
+def test_stencils_of_more_than_63_nodes_keep_every_pair(rng):
+    """A 4 x 4 x 4 uGIMP stencil (wide domains) has no bit per node: every point's bits are -1
+    and the pattern holds every pair of each group's stencil, as without the bits."""
+    grid = gimpx.BackgroundGrid.box([0.0] * 3, [1.0] * 3, [5, 5, 5])
+    points = random_points(rng, grid, 200, 0.8)
+    points.half_width[:] = 0.8 * grid.spacing
+    stencil = gimpx.build_stencil(grid, points, "ugimp")
+    assert stencil.nodes.shape[1] == 64 and np.all(stencil.active == -1)
+    asm = StencilAssembler(grid, stencil)
+    for compiled in (True, False):
+        every = NodePairPattern(grid, starts_of(stencil), stencil.widths, True, compiled)
+        np.testing.assert_array_equal(asm.pairs.position, every.position)
+        np.testing.assert_array_equal(asm.pairs.row_start, every.row_start)
+    asm.destroy()
