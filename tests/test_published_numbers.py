@@ -448,6 +448,21 @@ def triad_row(where: str, label: str) -> str:
     return f"| {label} | " + " | ".join(cells) + " | | | |"
 
 
+def threads_range(key: str, points: int, prefix: str = "kernel_threads") -> tuple[float, float]:
+    """The smallest and largest ``key`` at ``points`` over three thread runs (the current ones,
+    or ``prefix`` = kernel_threads_<revision>)."""
+    values = [next(r for r in load(f"benchmarks/results/{prefix}{s}.json")["results"]["rows"]
+                   if r["points"] == points)[key] for s in ("", "_run2", "_run3")]
+    return min(values), max(values)
+
+
+def triad_range(where: str, prefix: str = "kernel_threads") -> tuple[float, float]:
+    """The smallest and largest STREAM triad speedup over three thread runs."""
+    values = [next(x for x in load(f"benchmarks/results/{prefix}{s}.json")["results"]["triad"]
+                   if x["from"] == where)["speedup"] for s in ("", "_run2", "_run3")]
+    return min(values), max(values)
+
+
 def pattern_ratio_range() -> tuple[float, float]:
     """The smallest and largest pattern / create_matrix ratio of the stored elastic step."""
     ratios = [elastic_step(dim, s)["ratio"]["pattern"] for dim in (2, 3)
@@ -1083,13 +1098,30 @@ CLAIMS = [
     ("docs/performance.md", lambda: "with freed memory kept, as `gimpx run` does: " + "; ".join(
         ", ".join("{:.2f}x".format(elastic_step(dim, s, "elastic_step_vs_dolfinx_keep_freed")[
             "ratio"]["step"]) for s in ("mpm", "ugimp")) for dim in (2, 3)) + " |"),
+    ("docs/performance.md", lambda: "At 1e6 points a second thread gave {:.2f}-{:.2f}x on the "
+     "stiffness".format(*threads_range("speedup_pair_stiffness", 1000000))),
+    ("docs/performance.md", lambda: "and {:.2f}-{:.2f}x on the\nresidual; at 250 000 points "
+     "{:.2f}-{:.2f}x and {:.2f}-{:.2f}x".format(
+         *threads_range("speedup_force_vector", 1000000),
+         *threads_range("speedup_pair_stiffness", 250000),
+         *threads_range("speedup_force_vector", 250000))),
+    ("docs/performance.md", lambda: "gave only {:.2f}-{:.2f}x and {:.2f}-{:.2f}x at 1e6 points, "
+     "but the machine's second\ncore then gave the STREAM triad only {:.2f}-{:.2f}x in cache and "
+     "{:.2f}-{:.2f}x from memory, against\n{:.2f}-{:.2f}x and {:.2f}-{:.2f}x".format(
+         *threads_range("speedup_pair_stiffness", 1000000, "kernel_threads_5d4c857"),
+         *threads_range("speedup_force_vector", 1000000, "kernel_threads_5d4c857"),
+         *triad_range("cache", "kernel_threads_5d4c857"),
+         *triad_range("memory", "kernel_threads_5d4c857"),
+         *triad_range("cache"), *triad_range("memory"))),
     *[("docs/performance.md", lambda n=n: threads_row(n))
       for n in (10000, 99856, 250000, 1000000)],
     ("docs/performance.md", lambda: triad_row("cache", "STREAM triad in cache (12 MB)")),
     ("docs/performance.md", lambda: triad_row("memory", "STREAM triad from memory (480 MB)")),
-    ("docs/performance.md", lambda: "({:.1f}-{:.1f}\nms then".format(
+    ("docs/performance.md", lambda: "stiffness kernel ({:.1f}-{:.1f} ms,".format(
         *threads_before("pair_stiffness_1", 1e3))),
-    ("docs/performance.md", lambda: "(there {:.2f}-{:.2f}x and {:.2f}-{:.2f}x)".format(
+    ("docs/performance.md", lambda: "the second thread gave {:.2f}-{:.2f}x. The threads".format(
+        *threads_before("speedup_pair_stiffness"))),
+    ("docs/performance.md", lambda: "at b44fd8c {:.2f}-{:.2f}x and {:.2f}-{:.2f}x)".format(
         *threads_before("speedup_pair_stiffness"), *threads_before("speedup_force_vector"))),
     ("docs/performance.md", lambda: "is {:.1f}-{:.1f}x in the elastic\nstep below".format(
         *pattern_ratio_range())),
@@ -1699,6 +1731,9 @@ BENCHMARK_OF_COMPARISON = {"gradient_cost_c191ce9": "gradient_cost",
                            "elastic_step_vs_dolfinx_keep_freed": "elastic_step_vs_dolfinx",
                            "gradient_cost_4f1137d": "gradient_cost",
                            "kernel_threads_b44fd8c": "kernel_threads",
+                           "kernel_threads_5d4c857": "kernel_threads",
+                           "kernel_threads_5d4c857_run2": "kernel_threads",
+                           "kernel_threads_5d4c857_run3": "kernel_threads",
                            "kernel_threads_b44fd8c_run2": "kernel_threads",
                            "kernel_threads_b44fd8c_run3": "kernel_threads"}
 
@@ -1715,7 +1750,9 @@ BENCHMARK_OF_COMPARISON = {"gradient_cost_c191ce9": "gradient_cost",
                                   "elastic_step_vs_dolfinx_cea072c",
                                   "elastic_step_vs_dolfinx_keep_freed",
                                   "gradient_cost_4f1137d", "kernel_threads_b44fd8c",
-                                  "kernel_threads_b44fd8c_run2", "kernel_threads_b44fd8c_run3"])
+                                  "kernel_threads_b44fd8c_run2", "kernel_threads_b44fd8c_run3",
+                                  "kernel_threads_5d4c857", "kernel_threads_5d4c857_run2",
+                                  "kernel_threads_5d4c857_run3"])
 def test_benchmark_result_is_listed_with_its_command_and_revision(name):
     """docs/performance.md names each benchmark file with the command that regenerates it (the
     one the file records, if it does; its output folder aside) and the revision the file
