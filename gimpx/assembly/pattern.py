@@ -135,7 +135,7 @@ class NodePairPattern:
         # row is >= L * layer, found without dividing every row)
         layer = int(stride[-1])
         slab_of_group = np.asarray(starts, dtype=np.int64) // layer // thick
-        last_row = first + n_rows - 1 if self.size else 0  # (the last row holds a pair)
+        last_row = first + n_rows - 1 if self.size else 0  # (the last stencil row: a bound)
         n_slabs = last_row // layer // thick + 2
         ids = np.arange(n_slabs + 1)
         group_ptr = np.searchsorted(slab_of_group, ids)
