@@ -66,15 +66,14 @@ def grouped_stiffness_numpy(gradients, tangent, volume, order, starts, chunk: in
 # -- group sums scattered straight onto the unique node pairs ----------------------------------
 #
 # Groups are processed in slabs along the slowest lattice axis (two groups whose start nodes
-# lie in slabs two or more apart share no node, so no node pair). :func:`_scatter_groups` runs
-# two phases (even slabs, which first zero the pairs they touch, then odd slabs), each with its
-# slabs in parallel, without write conflicts. :func:`pair_stiffness` runs the slabs in
-# ``SLAB_CHUNKS`` runs of consecutive slabs instead (:func:`slab_runs`): every run but its
-# first slab, the runs in parallel, then the first slabs. A run adds onto the pairs of one
-# slab after the other, as a serial loop over the groups would, while they are in cache (the
-# even / odd order touched every pair twice, half the matrix apart: 1.5x the time at 1e6
-# points, one thread), and the order of the additions depends on the slabs alone, not on the
-# thread count. Per group the stiffness is formed in a small buffer laid out (a, i, k, b),
+# lie in slabs two or more apart share no node, so no node pair). :func:`pair_stiffness` and
+# :func:`sum_pairs` zero their output, then run the slabs in ``SLAB_CHUNKS`` runs of
+# consecutive slabs (:func:`slab_runs`): every run but its first slab, the runs in parallel,
+# then the first slabs, without write conflicts. A run adds onto the pairs of one slab after
+# the other, as a serial loop over the groups would, while they are in cache (an order of all
+# even slabs, then all odd ones, touched every pair twice, half the matrix apart: 1.5x the time
+# at 1e6 points, one thread), and the order of the additions depends on the slabs alone, not
+# on the thread count. Per group the stiffness is formed in a small buffer laid out (a, i, k, b),
 # b contiguous, then added onto its pairs.
 
 #: the runs of consecutive slabs :func:`pair_stiffness` splits the slabs into (at least two
@@ -488,17 +487,22 @@ if numba is not None:
         return outside.sum()
 
     @numba.njit(parallel=True, cache=True, fastmath=False)
-    def _scatter_groups(k_groups, position, slabs, out):  # pragma: no cover - compiled
-        """Group matrices (G, nn*d, nn*d) added onto the unique pairs (n_pairs, d, d); returns
-        the number of nonzero entries on pairs outside the pattern (position -1), which are
-        left out."""
+    def _scatter_groups(k_groups, position, slabs, length, n_runs,
+                        out):  # pragma: no cover - compiled
+        """Group matrices (G, nn*d, nn*d) summed onto the unique pairs (n_pairs, d, d), the
+        slabs in runs as :func:`_pair_stiffness`; returns the number of nonzero entries on
+        pairs outside the pattern (position -1), which are left out."""
         nn, d = position.shape[1], out.shape[1]
-        outside = 0
+        out[:] = 0.0
+        n_slabs = slabs.shape[0]
+        outside = np.zeros(n_runs, dtype=np.int64)  # (per run: no reduction variable)
         for phase in range(2):
-            for u in numba.prange((slabs.shape[0] - phase + 1) // 2):
-                s = 2 * u + phase
-                out[slabs[s, 2]:slabs[s, 3]] = 0.0
-                for g in range(slabs[s, 0], slabs[s, 1]):
+            for c in numba.prange(n_runs):
+                s_lo = c * length + (1 if phase == 0 else 0)
+                s_hi = min(c * length + (length if phase == 0 else 1), n_slabs)
+                if s_lo >= s_hi:
+                    continue
+                for g in range(slabs[s_lo, 0], slabs[s_hi - 1, 1]):
                     for a in range(nn):
                         for b in range(nn):
                             r = position[g, a, b]
@@ -506,12 +510,12 @@ if numba is not None:
                                 for i in range(d):
                                     for k in range(d):
                                         if k_groups[g, a * d + i, b * d + k] != 0.0:
-                                            outside += 1
+                                            outside[c] += 1
                                 continue
                             for i in range(d):
                                 for k in range(d):
                                     out[r, i, k] += k_groups[g, a * d + i, b * d + k]
-        return outside
+        return outside.sum()
 
     @numba.njit(parallel=True, cache=True, fastmath=False)
     def _particle_force(gradients, stress, volume, out):  # pragma: no cover - compiled
@@ -614,7 +618,9 @@ def sum_pairs(k_groups, position, slabs, out,
     if not use_compiled(k_groups.shape[0] * 4, compiled):
         return sum_pairs_numpy(k_groups, position, out)
     with threads_for(k_groups.shape[0] * 4, PARALLEL):
-        outside = _scatter_groups(np.ascontiguousarray(k_groups), position, slabs, out)
+        length, n_runs = slab_runs(slabs.shape[0])
+        outside = _scatter_groups(np.ascontiguousarray(k_groups), position, slabs, length,
+                                  n_runs, out)
     if outside:
         raise _outside_pattern(int(outside))
     return out
@@ -625,7 +631,7 @@ def pair_stiffness(gradients, tangent, volume, order, starts, position, slabs, o
     """The particle stiffness (eq 14) summed over each group and onto the unique node pairs,
     written into ``out`` in one pass.
 
-    ``position[g, a, b]`` is the pair of group g's node block (a, b); ``slabs`` (S, 4) holds
+    ``position[g, a, b]`` is the pair of group g's node block (a, b); ``slabs`` (S, 2) holds
     per slab its group range (:class:`NodePairPattern`): runs of consecutive slabs run in
     parallel, each in order but its first slab, then the runs' first slabs (:func:`slab_runs`).
     A shared tangent (1, d, d, d, d) is contracted once per group with the group's

@@ -124,33 +124,20 @@ class NodePairPattern:
         self.size = int(self.delta_index.size)
         self._rows: npt.NDArray[np.int64] | None = None
         # slabs of groups along the slowest lattice axis, ``widths[-1] - 1`` start layers thick:
-        # two slabs of the same parity share no node, so each parity runs its slabs in parallel.
-        # Slab s (even) also zeroes the pairs whose rows lie in lattice layers [s t, (s + 2) t),
-        # which are all its groups touch; the even slabs' ranges cover every pair.
+        # the groups of slab s touch lattice layers [s t, (s + 2) t), so slabs two or more apart
+        # share no node (the kernels run them in parallel: gimpx.assembly.kernels.slab_runs).
         if starts.size > 1 and np.any(np.diff(starts) <= 0):
             raise GimpxError("NodePairPattern needs the group start nodes in increasing order "
                              "(sort the groups by their first stencil node).")
         thick = max(widths[-1] - 1, 1)
-        # (the pairs are in row order: the first pair of lattice layer L is the first whose
-        # row is >= L * layer, found without dividing every row)
         layer = int(stride[-1])
         slab_of_group = np.asarray(starts, dtype=np.int64) // layer // thick
         last_row = first + n_rows - 1 if self.size else 0  # (the last stencil row: a bound)
         n_slabs = last_row // layer // thick + 2
         ids = np.arange(n_slabs + 1)
         group_ptr = np.searchsorted(slab_of_group, ids)
-        zero_ptr = self.pairs_before(np.minimum(ids + 2, n_slabs + 1) * thick * layer)
-        zero_lo = self.pairs_before(ids[:-1] * thick * layer)
-        even = ids[:-1] % 2 == 0
-        self.slabs = np.stack([group_ptr[:-1], group_ptr[1:], np.where(even, zero_lo, 0),
-                               np.where(even, zero_ptr[:-1], 0)], axis=-1).astype(np.int64)
-
-    def pairs_before(self, rows: npt.NDArray[np.int64]) -> npt.NDArray[np.int64]:
-        """The number of pairs whose lattice row lies below each of ``rows`` (the first pair
-        of that row, as the pairs are numbered row by row)."""
-        local = np.clip(np.asarray(rows, dtype=np.int64) - self.first, 0,
-                        self.row_start.size - 1)
-        return self.row_start[local]
+        #: each slab's group range (S, 2)
+        self.slabs = np.stack([group_ptr[:-1], group_ptr[1:]], axis=-1).astype(np.int64)
 
     @property
     def rows(self) -> npt.NDArray[np.int64]:
@@ -362,6 +349,17 @@ def csr_pattern_numpy(rows, cols, node_of_lattice, dim: int, n_nodes: int):
     return indptr, indices, base, row_length, diagonal
 
 
+def _check_index_range(nonzeros: int) -> None:
+    """Raise a GimpxError when a CSR matrix of ``nonzeros`` entries does not fit PETSc's
+    indices."""
+    from gimpx._dolfinx import PETSc
+
+    if nonzeros >= np.iinfo(PETSc.IntType).max:
+        raise GimpxError(f"the matrix has {nonzeros} nonzeros, more than PETSc's "
+                         f"{np.dtype(PETSc.IntType).name} indices hold: build PETSc with 64-bit "
+                         "indices or run on more MPI processes.")
+
+
 def csr_pattern(rows, cols, node_of_lattice, dim: int, n_nodes: int,
                 compiled: bool | None = None):
     """:func:`csr_pattern_numpy`, compiled for large problems (the same arrays; ``indptr``
@@ -385,10 +383,7 @@ def csr_pattern(rows, cols, node_of_lattice, dim: int, n_nodes: int,
 
     rows = np.ascontiguousarray(rows, dtype=np.int64)
     cols = np.ascontiguousarray(cols, dtype=np.int64)
-    if dim * dim * rows.size >= np.iinfo(PETSc.IntType).max:
-        raise GimpxError(f"the matrix has {dim * dim * rows.size} nonzeros, more than PETSc's "
-                         f"{np.dtype(PETSc.IntType).name} indices hold: build PETSc with 64-bit "
-                         "indices or run on more MPI processes.")
+    _check_index_range(dim * dim * rows.size)
     if not use_compiled(rows.size, compiled):
         out = csr_pattern_numpy(rows, cols, node_of_lattice, dim, n_nodes)
         return (out[0].astype(PETSc.IntType), out[1].astype(PETSc.IntType), *out[2:])
@@ -441,10 +436,7 @@ def lattice_csr(pairs: NodePairPattern, dim: int, compiled: bool | None = None):
     if pairs.first != 0:
         raise GimpxError("lattice_csr needs a pattern over the whole lattice "
                          "(NodePairPattern(..., diagonal=True)).")
-    if dim * dim * pairs.size >= np.iinfo(PETSc.IntType).max:
-        raise GimpxError(f"the matrix has {dim * dim * pairs.size} nonzeros, more than "
-                         f"PETSc's {np.dtype(PETSc.IntType).name} indices hold: build PETSc "
-                         "with 64-bit indices or run on more MPI processes.")
+    _check_index_range(dim * dim * pairs.size)
     if not use_compiled(pairs.size, compiled):
         out = csr_pattern_numpy(pairs.rows, pairs.cols, np.arange(n_rows), dim, n_rows)
         return (out[0].astype(PETSc.IntType), out[1].astype(PETSc.IntType),
