@@ -4,6 +4,7 @@ the step, and the last converged state (in memory and on disk) is kept intact.""
 
 from __future__ import annotations
 
+import importlib
 import json
 import xml.etree.ElementTree as ET
 from pathlib import Path
@@ -102,6 +103,75 @@ def test_a_failure_in_the_plastic_range_keeps_the_last_converged_substep():
     assert solver.path == path and factors[8] <= path < factors[9]
     assert solver.step_index == 9 and len(solver.history) == 9
     assert_unchanged(solver.points, kept)
+
+
+class StiffTangent(LinearElastic):
+    """Linear elasticity whose tangent is five times too stiff: each Newton correction is a
+    fifth of the one needed, so the residual falls by 0.8 per iteration (relative to a force
+    scale that grows with the internal force: by a little more at first)."""
+
+    linear = False
+
+    def update_elastic(self, strain, state, dim):
+        r = super().update_elastic(strain, state, dim)
+        return MaterialResponse(r.stress, 5.0 * r.tangent, r.state)
+
+
+def stiff_tangent_run(**settings) -> list:
+    """The relative residuals of a stiff-tangent column's one attempt (max_cuts 0), and the
+    error (None when it converged)."""
+    scene = self_weight_column(2, 6, steps=1)
+    scene.material = StiffTangent(1e6, 0.0)
+    scene.solver.max_cuts = 0
+    for key, value in settings.items():
+        setattr(scene.solver, key, value)
+    solver = gimpx.Solver(scene.validate())
+    seen: list = []
+    newton_module = importlib.import_module("gimpx.solver.newton")
+    original = newton_module.stagnated
+
+    def watching(residuals, *args, **kwargs):
+        seen[:] = list(residuals)
+        return original(residuals, *args, **kwargs)
+
+    newton_module.stagnated = watching
+    try:
+        solver.run()
+        error = None
+    except gimpx.ConvergenceError as exc:
+        error = exc
+    finally:
+        newton_module.stagnated = original
+        solver.close()
+    return seen, error
+
+
+def test_a_stagnating_newton_is_given_up_after_the_stagnation_window():
+    # about 0.8 per iteration: 8 iterations gain 0.8^8 = 0.17, less than the tenth asked for,
+    # so the attempt ends at the first iteration k whose residual is above a tenth of that
+    # of iteration k - 8 (the residuals fall monotonically), well before max_iterations
+    seen, error = stiff_tangent_run()
+    rates = np.array(seen[1:]) / np.array(seen[:-1])
+    assert np.all(rates < 0.8 + 1e-9) and rates[-1] > 0.77
+    k = next(k for k in range(8, len(seen)) if seen[k] > 0.1 * seen[k - 8])
+    assert len(seen) == k + 1 < 26
+    # (under load control a stagnating Newton at every attempt reads as a lost equilibrium)
+    assert error is not None and error.kind == "collapse"
+    assert f"Newton stagnated: after {k} iterations" in str(error)
+    assert "solver stagnation = 8" in str(error) and "after 0 cuts" in str(error)
+    # 0.8^12 = 0.069 gains the tenth: a window of 12 lets it run on to max_iterations
+    seen, error = stiff_tangent_run(stagnation=12, max_iterations=20)
+    assert "Newton reached 20 iterations" in str(error) and len(seen) == 21
+    # without the test it converges, slowly: 0.8^n < rtol 1e-9 at n = 93
+    seen, error = stiff_tangent_run(stagnation=0, max_iterations=120)
+    assert error is None
+
+
+def test_solver_stagnation_must_be_a_whole_number_of_at_least_zero():
+    scene = self_weight_column(2, 6, steps=1)
+    scene.solver.stagnation = -1
+    with pytest.raises(gimpx.GimpxError, match="solver stagnation must be >= 0"):
+        scene.validate()
 
 
 # -- (b) a material that returns NaN ---------------------------------------------------------------

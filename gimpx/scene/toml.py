@@ -136,9 +136,9 @@ def scene_arguments(data: dict[str, Any]) -> dict[str, Any]:
         _check_keys("[loading] control", control, ("ids", "signs", "component", "total"),
                     required=("ids", "signs", "component", "total"))
         control = IndirectControl(**control)
-    solver = _section(data, "solver", ("rtol", "max_iterations", "max_cuts", "line_search",
-                                        "predictor", "adaptive", "easy", "growth",
-                                        "petsc_options"))
+    solver = _section(data, "solver", ("rtol", "max_iterations", "stagnation", "max_cuts",
+                                        "line_search", "predictor", "adaptive", "easy",
+                                        "growth", "petsc_options"))
     output = _section(data, "output", ("directory", "every", "grid_fields", "checkpoint"))
     return dict(
         grid=grid,

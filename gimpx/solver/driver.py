@@ -50,6 +50,10 @@ class SolverSettings:
     Attributes:
         rtol: Newton's relative tolerance on the free residual.
         max_iterations: Newton iterations before a step is cut.
+        stagnation: an attempt whose merit (the largest relative residual of the fields)
+            has not fallen below a tenth of its value this many iterations before is given
+            up there, and the step cut, instead of running on to ``max_iterations``
+            (:func:`gimpx.solver.newton.stagnated`); 0 waits for ``max_iterations``.
         max_cuts: halvings of a step's increment before the run stops.
         predictor: the first Newton iterate of a step: "zero" (no increment), or "secant"
             (the last converged (sub-)step's grid increment scaled by the ratio of the path
@@ -75,6 +79,7 @@ class SolverSettings:
 
     rtol: float = 1e-9
     max_iterations: int = 25
+    stagnation: int = 8
     max_cuts: int = 6
     line_search: int = 0
     predictor: str = "zero"
@@ -88,6 +93,7 @@ class SolverSettings:
         if not 0.0 < rtol < 1.0:
             raise GimpxError(f"solver rtol must lie in (0, 1) (got {self.rtol}).")
         self.max_iterations = as_int(self.max_iterations, "solver max_iterations", 1)
+        self.stagnation = as_int(self.stagnation, "solver stagnation", 0)
         self.max_cuts = as_int(self.max_cuts, "solver max_cuts", 0)
         self.line_search = as_int(self.line_search, "solver line_search", 0)
         if self.predictor not in ("zero", "secant"):
@@ -445,7 +451,8 @@ class Solver:
                    "; turn on the line search (solver line_search = 4), with which Newton "
                    "restores equilibrium from such a state")))
         advice = ("; ".join(causes) if causes else
-                  "try more load steps, a looser rtol or more max_iterations")
+                  "try more load steps, a looser rtol or more max_iterations (and a longer "
+                  "solver stagnation, or 0)")
         return ConvergenceError(
             f"load step {step} ({self._path_name} {start:g} -> {target:g}) did not "
             f"converge after {cuts} cuts of the increment: {exc}. The last "

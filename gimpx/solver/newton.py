@@ -196,7 +196,8 @@ def newton(terms, step: StepData, system: NewtonSystem, control, settings,
 
     Raises:
         ConvergenceError: no convergence within ``settings.max_iterations`` (with the reason),
-            a NaN residual, or a failed linear solve.
+            a merit that stagnates over ``settings.stagnation`` iterations
+            (:func:`stagnated`), a NaN residual, or a failed linear solve.
     """
     asm, dim = step.assembler, step.grid.dim
     fields = list(step.field_data)
@@ -244,6 +245,7 @@ def _iterate(terms, step, system, control, settings, linear, timer, lam, it, fie
     """The iterations of :func:`newton` (``reduction``: the dof map, or None)."""
     asm, comm = step.assembler, step.grid.comm
     residuals: list[float] = []
+    merits: list[float] = []  # the largest relative residual of the fields, per iteration
     lifting = 0.0  # the force scale of the prescribed increments (after the first matrix)
 
     def norm(values):
@@ -298,10 +300,19 @@ def _iterate(terms, step, system, control, settings, linear, timer, lam, it, fie
             residuals.append(r_norm / reference if reference > 0 else 0.0)
             if not np.isfinite(r_norm):
                 raise ConvergenceError("the residual is NaN or Inf")
+            merits.append(merit)
             converged = constraint_done and r_norm <= settings.rtol * reference
             pending = [why for why in (t.converged(step, it, converged) for t in terms) if why]
             if converged and not pending:
                 return NewtonResult(iteration, residuals, lam, it, r)
+            window = getattr(settings, "stagnation", 0)
+            if (window and iteration < settings.max_iterations and merit > settings.rtol
+                    and stagnated(merits, window)):
+                raise ConvergenceError(
+                    f"Newton stagnated: after {iteration} iterations the relative residual "
+                    f"{merit:.3e} is not a tenth of its value {window} iterations before "
+                    f"(solver stagnation = {window}; 0 runs on to max_iterations)",
+                    kind="stagnated")
             if iteration == settings.max_iterations:
                 why = (f"relative residual {residuals[-1]:.3e} > rtol {settings.rtol:g}"
                        if residuals[-1] > settings.rtol else
@@ -370,8 +381,17 @@ def stagnated(residuals: list[float], window: int = 5, factor: float = 10.0) -> 
     relative residual did not fall below 1/``factor`` of its value before them (a Newton
     iteration on a solvable step gains orders of magnitude in a few iterations).
 
+    With ``window`` = :attr:`gimpx.SolverSettings.stagnation` (8) Newton gives an attempt up
+    at the first such iteration; with the default 5 it classifies an attempt that ran out of
+    iterations (``kind="stagnated"``: under load control a lost equilibrium).
+
     Args:
         residuals: the relative residual of every iteration of the attempt.
+        window: the iterations looked back over.
+        factor: the gain they must make.
+
+    Returns:
+        True when the last ``window`` iterations gained less than ``factor``.
     """
     if len(residuals) <= window:
         return False
