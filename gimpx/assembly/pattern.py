@@ -454,6 +454,207 @@ def lattice_csr(pairs: NodePairPattern, dim: int, compiled: bool | None = None):
     return indptr, indices, base, row_length, diagonal
 
 
+@dataclass
+class CoupledPlaces:
+    """Where the node-pair blocks of the monolithic [u, multiplier] system of one process lie
+    in the values of its CSR matrix (:func:`coupled_csr`).
+
+    Lattice node n has d displacement rows (n d + i) and ``kinds`` multiplier rows (n_u +
+    n kinds + k, n_u = n_lattice d). Pair p = (m, n) of the stencil pattern has a u-u block
+    (d, d) at ``uu_base[p] + i uu_length[p] + j``, a u-l block (d, kinds) at ``ul_base[p] +
+    i uu_length[p] + k`` and an l-u block (kinds, d) at ``lu_base[p] + k lu_length[p] + j``;
+    pair q = (v, w) of the cell-vertex pattern has an l-l block (kinds, kinds) at
+    ``ll_base[q] + k ll_length[q] + k'``. ``u_diagonal`` (n_lattice d,) and ``l_diagonal``
+    (n_lattice kinds,) are the diagonal entries; ``field_rows`` is the first entry of the
+    multiplier rows and ``ul_entries`` the u-l entries of the displacement rows: together
+    every entry that a displacement block does not fill.
+    """
+
+    uu_base: npt.NDArray[np.int64]
+    uu_length: npt.NDArray[np.int64]
+    ul_base: npt.NDArray[np.int64]
+    lu_base: npt.NDArray[np.int64]
+    lu_length: npt.NDArray[np.int64]
+    ll_base: npt.NDArray[np.int64]
+    ll_length: npt.NDArray[np.int64]
+    u_diagonal: npt.NDArray[np.int64]
+    l_diagonal: npt.NDArray[np.int64]
+    field_rows: int
+    ul_entries: npt.NDArray[np.int64]
+
+
+def _block_places(base, length, n_rows: int, n_cols: int) -> npt.NDArray[np.int64]:
+    """The entries (P, n_rows, n_cols) of blocks at ``base`` with row strides ``length``."""
+    return (np.asarray(base, dtype=np.int64)[:, None, None]
+            + np.arange(n_rows)[:, None] * np.asarray(length, dtype=np.int64)[:, None, None]
+            + np.arange(n_cols))
+
+
+def coupled_csr(pairs: NodePairPattern, cell_pairs: NodePairPattern, dim: int, kinds: int):
+    """The CSR matrix of a displacement field (d per lattice node) and a multiplier field
+    (``kinds`` per lattice vertex) on one process, rows and columns in lattice order.
+
+    A displacement row of node m holds the displacements and the multipliers of every node
+    that m shares a stencil with (``pairs``); a multiplier row of vertex v the displacements
+    of those nodes and the multipliers of the vertices that share a cell with v
+    (``cell_pairs``). The displacements of a row come first (in increasing node), then its
+    multipliers: every row is in increasing column. The cell vertices of a point must be
+    stencil nodes of its group, so that the pairs hold every coupled block (the caller marks
+    them active). From the rows' first pairs and the pairs' deltas, in numpy (O(nnz)).
+
+    Args:
+        pairs: the stencil pairs, built with ``diagonal=True``.
+        cell_pairs: the cell-vertex pairs (:class:`NodePairPattern` of the cells with points,
+            widths 2), built with ``diagonal=True``.
+        dim: the displacement components per node.
+        kinds: the multiplier dofs per vertex (2^d for the BFS element).
+
+    Returns:
+        ``indptr`` and ``indices`` (PETSc's integer type) and the :class:`CoupledPlaces`.
+
+    Raises:
+        GimpxError: patterns not over the whole lattice (or without every diagonal), or more
+            nonzeros than PETSc's indices hold.
+    """
+    from gimpx._dolfinx import PETSc
+
+    n = pairs.row_start.size - 1
+    if pairs.first != 0 or cell_pairs.first != 0 or cell_pairs.row_start.size - 1 != n:
+        raise GimpxError("coupled_csr needs both patterns over the whole lattice "
+                         "(NodePairPattern(..., diagonal=True)).")
+    count_a, count_b = np.diff(pairs.row_start), np.diff(cell_pairs.row_start)
+    u_length = count_a * (dim + kinds)
+    l_length = count_a * dim + count_b * kinds
+    lengths = np.concatenate([np.repeat(u_length, dim), np.repeat(l_length, kinds)])
+    _check_index_range(int(lengths.sum()))
+    indptr = np.r_[0, np.cumsum(lengths)].astype(np.int64)
+    nnz, n_u = int(indptr[-1]), n * dim
+    start_u, start_l = indptr[np.arange(n) * dim], indptr[n_u + np.arange(n) * kinds]
+    ra, ca = pairs.rows, pairs.cols
+    ta = np.arange(ra.size) - pairs.row_start[ra]
+    rb, cb = cell_pairs.rows, cell_pairs.cols
+    tb = np.arange(rb.size) - cell_pairs.row_start[rb]
+    uu_base, uu_length = start_u[ra] + ta * dim, u_length[ra]
+    ul_base = start_u[ra] + count_a[ra] * dim + ta * kinds
+    lu_base, lu_length = start_l[ra] + ta * dim, l_length[ra]
+    ll_base, ll_length = start_l[rb] + count_a[rb] * dim + tb * kinds, l_length[rb]
+    indices = np.full(nnz, -1, dtype=np.int64)
+    comp, kind = np.arange(dim), np.arange(kinds)
+    u_cols = (ca[:, None] * dim + comp)[:, None, :]
+    indices[_block_places(uu_base, uu_length, dim, dim)] = u_cols
+    ul = _block_places(ul_base, uu_length, dim, kinds)
+    indices[ul] = (n_u + ca[:, None] * kinds + kind)[:, None, :]
+    indices[_block_places(lu_base, lu_length, kinds, dim)] = u_cols
+    indices[_block_places(ll_base, ll_length, kinds, kinds)] = (
+        n_u + cb[:, None] * kinds + kind)[:, None, :]
+    own_a, own_b = np.flatnonzero(ra == ca), np.flatnonzero(rb == cb)
+    if own_a.size != n or own_b.size != n or np.any(indices < 0):
+        raise GimpxError("coupled_csr needs the diagonal pair of every lattice node in both "
+                         "patterns (NodePairPattern(..., diagonal=True)).")
+    u_diagonal = np.empty(n_u, dtype=np.int64)
+    u_diagonal[(ra[own_a, None] * dim + comp).ravel()] = (
+        uu_base[own_a, None] + comp * (uu_length[own_a, None] + 1)).ravel()
+    l_diagonal = np.empty(n * kinds, dtype=np.int64)
+    l_diagonal[(rb[own_b, None] * kinds + kind).ravel()] = (
+        ll_base[own_b, None] + kind * (ll_length[own_b, None] + 1)).ravel()
+    places = CoupledPlaces(uu_base, uu_length, ul_base, lu_base, lu_length, ll_base,
+                           ll_length, u_diagonal, l_diagonal, int(indptr[n_u]), ul.ravel())
+    return indptr.astype(PETSc.IntType), indices.astype(PETSc.IntType), places
+
+
+def coupled_pairs(position, cell_position, stencil_group, cell_group, vertex_slot,
+                  cell_slot):
+    """The pairs of each coupled group's blocks (:func:`scatter_coupled`).
+
+    Args:
+        position: the stencil pattern's ``position`` (G_s, nn, nn).
+        cell_position: the cell-vertex pattern's ``position`` (G_c, nv, nv).
+        stencil_group, cell_group: each coupled group's stencil group and cell group (G,).
+        vertex_slot: the stencil node of each of its cell's vertices (G, nv).
+        cell_slot: the node of the cell pattern's stencil of each cell vertex (nv,).
+
+    Returns:
+        ``ul`` (G, nn, nv): the pair (stencil node a, vertex j); ``lu`` (G, nv, nn): the pair
+        (vertex j, node a); ``ll`` (G, nv, nv): the cell pair (vertex j, vertex j'); -1 where
+        the pattern holds none.
+    """
+    block = np.asarray(position)[stencil_group].astype(np.int64)  # (G, nn, nn)
+    ul = np.take_along_axis(block, vertex_slot[:, None, :], axis=2)
+    lu = np.take_along_axis(block, vertex_slot[:, :, None], axis=1)
+    cells = np.asarray(cell_position)[cell_group].astype(np.int64)
+    ll = cells[:, cell_slot][:, :, cell_slot]
+    return ul, lu, ll
+
+
+def scatter_coupled_numpy(values, places: CoupledPlaces, pairs, blocks, groups, dim: int,
+                          kinds: int) -> int:
+    """Add coupled group blocks into the CSR values (numpy reference of
+    :func:`scatter_coupled`).
+
+    Args:
+        values: the CSR values (nnz,), added to.
+        places: the matrix's :class:`CoupledPlaces`.
+        pairs: (ul, lu, ll) of :func:`coupled_pairs`.
+        blocks: K_ul (M, nn d, nv kinds), K_lu (M, nv kinds, nn d), K_ll (M, nv kinds,
+            nv kinds) of the groups ``groups`` (M,).
+        groups: the coupled group of each block.
+        dim, kinds: the displacement components and multiplier dofs per node.
+
+    Returns:
+        The number of nonzero entries on pairs the pattern does not hold (left out).
+    """
+    ul, lu, ll = (np.asarray(p)[groups] for p in pairs)
+    k_ul, k_lu, k_ll = blocks
+    m, nn, nv = ul.shape
+    outside = 0
+    for pair, base, length, rows, cols, block in (
+            (ul, places.ul_base, places.uu_length, dim, kinds,
+             k_ul.reshape(m, nn, dim, nv, kinds)),
+            (lu, places.lu_base, places.lu_length, kinds, dim,
+             k_lu.reshape(m, nv, kinds, nn, dim)),
+            (ll, places.ll_base, places.ll_length, kinds, kinds,
+             k_ll.reshape(m, nv, kinds, nv, kinds))):
+        r = np.arange(rows)[None, None, :, None, None]
+        c = np.arange(cols)[None, None, None, None, :]
+        p = pair[:, :, None, :, None]
+        where = np.where(p >= 0, base[np.maximum(p, 0)] + r * length[np.maximum(p, 0)] + c,
+                         -1)
+        where = np.broadcast_to(where, block.shape)
+        here = where >= 0
+        outside += int(np.count_nonzero(block[~here]))
+        np.add.at(values, where[here], block[here])
+    return outside
+
+
+def scatter_coupled(values, places: CoupledPlaces, pairs, blocks, groups, dim: int,
+                    kinds: int, compiled: bool | None = None) -> None:
+    """Add the coupled blocks of the groups ``groups`` into the CSR values: K_ul at the u-l
+    blocks of the pairs (stencil node, cell vertex), K_lu at the l-u blocks, K_ll at the l-l
+    blocks of the cell pairs (:class:`CoupledPlaces`), in one pass.
+
+    Args:
+        values, places, pairs, blocks, groups, dim, kinds: as :func:`scatter_coupled_numpy`.
+        compiled: True / False to force the compiled kernel / the numpy reference; None
+            chooses by size.
+
+    Raises:
+        GimpxError: a nonzero entry on a pair the pattern does not hold.
+    """
+    groups = np.ascontiguousarray(groups, dtype=np.int64)
+    if not use_compiled(groups.size * 4, compiled):
+        outside = scatter_coupled_numpy(values, places, pairs, blocks, groups, dim, kinds)
+    else:
+        outside = _scatter_coupled(
+            values, places.ul_base, places.uu_length, places.lu_base, places.lu_length,
+            places.ll_base, places.ll_length, pairs[0], pairs[1], pairs[2],
+            *(np.ascontiguousarray(b, dtype=float) for b in blocks), groups, dim, kinds)
+    if outside:
+        raise GimpxError(
+            f"{outside} coupled entries lie on node pairs outside the matrix pattern, which "
+            "holds the stencil nodes of each group and its cells' vertices: assemble with "
+            "the assembler of the stencil and the Hermite values these blocks come from.")
+
+
 def pairs_to_csr_numpy(values, base, row_length, out,
                        add: bool = False) -> npt.NDArray[np.float64]:
     """Pair blocks written (or added) into the CSR values (numpy reference).
@@ -496,6 +697,59 @@ def pairs_to_csr(values, base, row_length, out, compiled: bool | None = None,
 
 
 if numba is not None:
+
+    @numba.njit(cache=True)
+    def _scatter_coupled(values, ul_base, uu_length, lu_base, lu_length, ll_base, ll_length,
+                         ul, lu, ll, k_ul, k_lu, k_ll, groups, dim, kinds
+                         ):  # pragma: no cover - compiled
+        """:func:`scatter_coupled_numpy` in one pass, each block row's entries written one
+        after the other; returns the nonzero entries left out."""
+        nn, nv = ul.shape[1], ul.shape[2]
+        outside = 0
+        for r in range(groups.size):
+            g = groups[r]
+            for a in range(nn):
+                for j in range(nv):
+                    p = ul[g, a, j]
+                    if p < 0:
+                        for i in range(dim):
+                            for k in range(kinds):
+                                outside += k_ul[r, a * dim + i, j * kinds + k] != 0.0
+                        continue
+                    base, length = ul_base[p], uu_length[p]
+                    for i in range(dim):
+                        at = base + i * length
+                        row = a * dim + i
+                        for k in range(kinds):
+                            values[at + k] += k_ul[r, row, j * kinds + k]
+            for j in range(nv):
+                for a in range(nn):
+                    p = lu[g, j, a]
+                    if p < 0:
+                        for k in range(kinds):
+                            for i in range(dim):
+                                outside += k_lu[r, j * kinds + k, a * dim + i] != 0.0
+                        continue
+                    base, length = lu_base[p], lu_length[p]
+                    for k in range(kinds):
+                        at = base + k * length
+                        row = j * kinds + k
+                        for i in range(dim):
+                            values[at + i] += k_lu[r, row, a * dim + i]
+                for jj in range(nv):
+                    q = ll[g, j, jj]
+                    if q < 0:
+                        for k in range(kinds):
+                            for kk in range(kinds):
+                                outside += k_ll[r, j * kinds + k, jj * kinds + kk] != 0.0
+                        continue
+                    base, length = ll_base[q], ll_length[q]
+                    for k in range(kinds):
+                        at = base + k * length
+                        row = j * kinds + k
+                        for kk in range(kinds):
+                            values[at + kk] += k_ll[r, row, jj * kinds + kk]
+        return outside
 
     @numba.njit(cache=True)
     def _group_order(key, n_keys, order, starts):  # pragma: no cover - compiled

@@ -5,14 +5,18 @@ stabilising terms, the coupled blocks of a second field, and the diagonal of eve
 is given to PETSc once (``setPreallocationCOO``); each Newton iteration only inserts values
 (``setValuesCOO``), which PETSc sums, including rows owned by other ranks.
 
-On one process, with the displacement field alone and no constant blocks, the matrix is
-instead PETSc's AIJ on gimpx's own CSR arrays (``createAIJWithArrays``: the exact row lengths
-and column indices of the node pairs, :func:`gimpx.assembly.pattern.csr_pattern`, no sorting of
-COO entries); each Newton iteration writes the pair blocks into its values in place. Its rows
-follow the background lattice (``global_dofs``: the matrix row of each local dof), not
-DOLFINx's node order, so that the pairs of neighbouring stencil groups lie next to each other
-in its values; :meth:`StencilAssembler.pack` and :meth:`StencilAssembler.unpack` translate,
-and :meth:`StencilAssembler.local_dense` shows a small matrix in local dof order.
+On one process the matrix is instead PETSc's AIJ on gimpx's own CSR arrays
+(``createAIJWithArrays``: the exact row lengths and column indices of the node pairs,
+:func:`gimpx.assembly.pattern.lattice_csr`, no sorting of COO entries); each Newton iteration
+writes the pair blocks into its values in place. With the gradient model's multiplier field it
+is the CSR of the coupled node-pair blocks (:func:`gimpx.assembly.pattern.coupled_csr`);
+constant blocks on stencil pairs are added into it. Its rows follow the background lattice
+(``global_dofs``, ``l_global``: the matrix row of each local dof), not DOLFINx's node order, so
+that the pairs of neighbouring stencil groups lie next to each other in its values;
+:meth:`StencilAssembler.pack` and :meth:`StencilAssembler.unpack` translate, and
+:meth:`StencilAssembler.local_dense` shows a small matrix in local dof order. A term that
+reserves dof pairs beyond the stencils, or constant blocks on other node pairs, keep the COO
+assembly.
 """
 
 from __future__ import annotations
@@ -26,11 +30,14 @@ from gimpx.assembly.pattern import (
     NodePairPattern,
     PairBlocks,
     combined_numbering,
+    coupled_csr,
+    coupled_pairs,
     csr_pattern,
     group_masks,
     group_order,
     lattice_csr,
     pairs_to_csr,
+    scatter_coupled,
 )
 from gimpx.errors import GimpxError
 from gimpx.grid import BackgroundGrid
@@ -45,17 +52,29 @@ class StencilAssembler:
     monolithic PETSc layout (:func:`gimpx.assembly.pattern.combined_numbering`). Without a
     multiplier field nothing of it is built. With one, the coupled blocks are summed per group
     of points that share their stencil and their Hermite cell (:meth:`coupled_groups`,
-    :func:`gimpx.gradient.kernels.grouped_coupled`), and
-    the pattern holds the groups of ``coupled_points`` (the plastic points of the last
-    converged step) and of the cells around them; it is rebuilt, with the new groups and their
-    neighbours added, only when a plastic point falls outside it.
+    :func:`gimpx.gradient.kernels.grouped_coupled`). On one process the CSR matrix holds every
+    group's blocks (module docstring); the COO pattern holds the groups of ``coupled_points``
+    (the points the terms couple) and of the cells around them, and is rebuilt, with the new
+    groups and their neighbours added, only when a coupled point falls outside it.
+
+    Args:
+        grid: the background grid.
+        stencil: the step's stencils.
+        hermite: the multiplier's :class:`gimpx.basis.hermite.HermiteSpace`, or None.
+        hermite_dofs: the Hermite dofs of each point's cell (N, 4^d), with ``hermite``.
+        extra: constant blocks, (node blocks (M, m), matrices (M, m d, m d)) or a list.
+        coupled_points: the points whose coupled blocks the COO pattern starts with.
+        wide: dof pairs (rows, cols) a term's tangent fills beyond the stencil pairs.
+        csr: False to use PETSc's COO assembly also where the CSR matrix serves (a
+            reference for tests).
     """
 
     def __init__(self, grid: BackgroundGrid, stencil: Stencil, hermite=None,
                  hermite_dofs: npt.NDArray[np.int64] | None = None,
                  extra: tuple[npt.NDArray, npt.NDArray] | list | None = None,
                  coupled_points: npt.NDArray[np.int64] | None = None,
-                 wide: tuple[npt.NDArray, npt.NDArray] | None = None) -> None:
+                 wide: tuple[npt.NDArray, npt.NDArray] | None = None,
+                 csr: bool = True) -> None:
         imap = grid.space.dofmap.index_map
         d = grid.dim
         self.dim = d
@@ -72,20 +91,36 @@ class StencilAssembler:
         # (a rank that holds no particles, under MPI: no groups)
         self.order, self.group_starts = group_order(key, int(np.prod(grid.nodes_per_axis)))
         sets = [] if extra is None else [extra] if isinstance(extra, tuple) else list(extra)
-        #: the matrix is the CSR of the node pairs (one process, displacement only, no
-        #: constant blocks); otherwise PETSc's COO assembly
-        self.csr = (self.comm.size == 1 and hermite is None and wide is None
-                    and not any(nodes.size for nodes, _ in sets))
+        self.hermite = hermite
+        complete = bool(self.n_nodes == grid.node_of_lattice.size
+                        and np.all(grid.node_of_lattice >= 0))
+        #: the matrix is the CSR of the node pairs (one process, every node a lattice node,
+        #: no dof pairs reserved beyond the stencils, constant blocks on stencil pairs; with a
+        #: multiplier field its blocks too: :func:`gimpx.assembly.pattern.coupled_csr`);
+        #: otherwise PETSc's COO assembly
+        self.csr = bool(csr and self.comm.size == 1 and wide is None and complete)
+        active = stencil.active
+        if self.csr and hermite is not None:
+            self.csr = bool(np.all(hermite.dofs_of_lattice >= 0))
+            if self.csr:  # the cells' vertices join the weighed nodes: their pairs couple
+                active, self.csr = self._with_cell_vertices(grid, stencil, hermite,
+                                                            hermite_dofs)
         #: dof pairs (rows, cols) of local dofs whose values come with every matrix (a
         #: term's tangent beyond the stencil pairs, :meth:`gimpx.terms.Term.tangent_pattern`)
         self.wide = None if wide is None else (np.asarray(wide[0], dtype=np.int64),
                                                np.asarray(wide[1], dtype=np.int64))
         #: the stencil nodes each group weighs (bits): only their pairs enter the pattern
-        self.group_active = group_masks(stencil.active, self.order, self.group_starts)
+        self.group_active = group_masks(active, self.order, self.group_starts)
         self.pairs = NodePairPattern(grid, key[self.order[self.group_starts[:-1]]],
                                      stencil.widths, diagonal=self.csr,
                                      active=self.group_active)
         self.node_of_lattice = grid.node_of_lattice
+        self._grid = grid
+        self._extra_pairs = []  # (CSR) each constant block set's pairs (M, m, m)
+        if self.csr and any(nodes.size for nodes, _ in sets):
+            self._extra_pairs = self._pairs_of_blocks([n for n, _ in sets if n.size])
+            self.csr = self._extra_pairs is not None
+            self._extra_pairs = self._extra_pairs or []
         # constant blocks of stabilising effects: (node blocks (M, m), matrices (M, md, md))
         # constant blocks (of stabilising or elastic-support terms): a list of (node blocks
         # (M, m), matrices (M, m d, m d)), each set with its own m
@@ -99,7 +134,6 @@ class StencilAssembler:
         if self.comm.size > 1:
             self.any_extra = self.comm.allreduce(self.any_extra, op=MPI.LOR)
         maps, sizes = [imap], [d]
-        self.hermite = hermite
         if hermite is not None:
             self.l_map = hermite.index_map
             self.n_l_owned = self.l_map.size_local
@@ -115,14 +149,19 @@ class StencilAssembler:
         #: the pairs of neighbouring groups, which the kernels add one after the other, then
         #: lie next to each other in its values (DOLFINx's own node order, chosen for a small
         #: bandwidth, puts them a few hundred rows apart; docs/design.md)
-        self.lattice_rows = bool(self.csr and self.n_nodes == grid.node_of_lattice.size
-                                 and np.all(grid.node_of_lattice >= 0))
+        self.lattice_rows = bool(self.csr and complete)
         if self.lattice_rows:
             lattice_of_node = np.empty(self.n_nodes, dtype=np.int64)
             lattice_of_node[grid.node_of_lattice] = np.arange(self.n_nodes)
             self.global_dofs = (lattice_of_node[:, None] * d + np.arange(d)).ravel().astype(
                 PETSc.IntType)
         self.l_global = numbering[1].astype(PETSc.IntType) if hermite is not None else None
+        if hermite is not None and self.lattice_rows:
+            # the multiplier rows in lattice order too (vertex v's dofs at n_u + v kinds + k)
+            lattice = hermite.dofs_of_lattice
+            self.l_global = np.empty(self.n_l, dtype=PETSc.IntType)
+            self.l_global[lattice] = (self.n_nodes * d + np.arange(lattice.size)).reshape(
+                lattice.shape)
         self.vector = dolfinx.la.vector(imap, d)
         self._rhs = PETSc.Vec().createMPI((self.n_local_rows, self.n_global_rows),
                                           comm=grid.comm)
@@ -130,7 +169,7 @@ class StencilAssembler:
         self.coupled_pattern = np.zeros(0, dtype=np.int64)
         if hermite is not None:
             self._coupled_groups(stencil.first)
-            if coupled_points is not None and coupled_points.size:
+            if coupled_points is not None and coupled_points.size and not self.csr:
                 self.coupled_pattern = self._reserve(self.coupled_group_of[coupled_points])
         self._create_matrix(self.coupled_pattern)
 
@@ -144,6 +183,52 @@ class StencilAssembler:
             self._local_dofs = (self.nodes[:, :, None] * d + np.arange(d)).reshape(n, nn * d)
         return self._local_dofs
 
+    def _with_cell_vertices(self, grid: BackgroundGrid, stencil: Stencil, hermite,
+                            hermite_dofs) -> tuple[npt.NDArray[np.int64], bool]:
+        """The points' weighed stencil nodes (bits) with the vertices of their Hermite cells
+        added, and whether every such vertex is a node of the point's stencil (as it is for
+        GIMP stencils, which weigh the vertices of the cell holding the point); keeps each
+        point's stencil node of every cell vertex (N, 2^d) for the coupled blocks."""
+        d = grid.dim
+        nodes_per_axis = np.asarray(grid.nodes_per_axis, dtype=np.int64)
+        lattice = hermite.dofs_of_lattice
+        vertex_of_dof = np.empty(lattice.size, dtype=np.int64)
+        vertex_of_dof[lattice] = np.arange(lattice.shape[0])[:, None]
+        lower = vertex_of_dof[np.asarray(hermite_dofs)[:, 0]]  # each point's cell's corner
+        cell = np.stack(np.unravel_index(lower, tuple(nodes_per_axis), order="F"), axis=-1)
+        start = np.stack(np.unravel_index(stencil.first, tuple(nodes_per_axis), order="F"),
+                         axis=-1)
+        from gimpx.basis.hermite import cell_vertex_offsets
+
+        widths = np.asarray(stencil.widths, dtype=np.int64)
+        offset = (cell - start)[:, None, :] + cell_vertex_offsets(d)[None]  # (N, 2^d, d)
+        inside = bool(np.all((offset >= 0) & (offset < widths)))
+        stride = np.cumprod(np.r_[1, widths[:-1]])
+        self._vertex_slot = offset @ stride  # (N, 2^d)
+        nn = int(np.prod(widths))
+        if not inside or nn > 63:
+            return stencil.active, inside
+        bits = np.bitwise_or.reduce(np.left_shift(1, self._vertex_slot), axis=1)
+        active = np.asarray(stencil.active, dtype=np.int64)
+        return np.where(active == -1, -1, active | bits), inside
+
+    def _pairs_of_blocks(self, node_sets) -> list[npt.NDArray[np.int64]] | None:
+        """The stencil pairs of each node block (a list of (M, m, m)), or None when a pair of
+        some block is not one of them (the matrix then falls back to COO)."""
+        n_lattice = self.node_of_lattice.size
+        lattice_of_node = np.empty(n_lattice, dtype=np.int64)
+        lattice_of_node[self.node_of_lattice] = np.arange(n_lattice)
+        keys = self.pairs.rows * n_lattice + self.pairs.cols  # increasing (row by row)
+        out = []
+        for nodes in node_sets:
+            lat = lattice_of_node[nodes]
+            want = (lat[:, :, None] * n_lattice + lat[:, None, :]).ravel()
+            where = np.minimum(np.searchsorted(keys, want), keys.size - 1)
+            if keys.size == 0 or not np.array_equal(keys[where], want):
+                return None
+            out.append(where.reshape(lat.shape[0], lat.shape[1], lat.shape[1]))
+        return out
+
     # -- coupled blocks (gradient plasticity) ---------------------------------------------------
     def _coupled_groups(self, start: npt.NDArray[np.int64]) -> None:
         """Group the points that share their displacement stencil (its start node) and their
@@ -152,6 +237,7 @@ class StencilAssembler:
         key = start.astype(np.int64) * (int(cell.max(initial=0)) + 1) + cell
         _, first, self.coupled_group_of = np.unique(key, return_index=True, return_inverse=True)
         self.coupled_group_of = self.coupled_group_of.ravel()
+        self._coupled_first = first
         self.coupled_u = self.global_dofs[self.local_dofs[first]]  # (G, ne) global rows
         self.coupled_l_local = self.hermite_dofs[first]  # (G, nh) local multiplier dofs
         self.coupled_l = self.l_global[self.coupled_l_local]  # (G, nh) global rows
@@ -241,9 +327,14 @@ class StencilAssembler:
     def _create_csr_matrix(self) -> None:
         """The AIJ matrix on the CSR arrays of the node pairs (their diagonals included):
         exact row lengths and column indices, values in ``self._csr_values`` (PETSc uses the
-        arrays themselves, :func:`gimpx.assembly.pattern.csr_pattern`)."""
+        arrays themselves, :func:`gimpx.assembly.pattern.csr_pattern`); with a multiplier
+        field, of the coupled node-pair blocks (:func:`gimpx.assembly.pattern.coupled_csr`).
+        The constant blocks' entries are found once (``_csr_extras``)."""
         d = self.dim
-        if self.lattice_rows:  # rows and columns in lattice order: from the pairs' deltas
+        self._csr_finished = None  # the pair generation whose diagonal is in the values
+        if self.hermite is not None:
+            self._create_coupled_csr_matrix()
+        elif self.lattice_rows:  # rows and columns in lattice order: from the pairs' deltas
             (indptr, indices, self._csr_base, self._csr_row_length,
              diagonal) = lattice_csr(self.pairs, d)
         elif np.array_equal(self.global_dofs, np.arange(self.n_nodes * d)):
@@ -252,15 +343,62 @@ class StencilAssembler:
                                      self.n_nodes)
         else:  # pragma: no cover - one process numbers its dofs in one of these two ways
             raise GimpxError("the CSR matrix needs the serial numbering of the dofs.")
-        #: the diagonal entry of each local dof
-        self._csr_diagonal = diagonal[self.global_dofs] if self.lattice_rows else diagonal
-        self._csr_values = np.zeros(indices.size)
-        self._csr_arrays = (indptr, indices, self._csr_values)  # PETSc holds no copy
-        n = self.n_nodes * d
-        self.matrix = PETSc.Mat().createAIJWithArrays((n, n), self._csr_arrays, comm=self.comm)
-        self.matrix.setBlockSize(d)  # (createAIJWithArrays ignores its bsize): MUMPS, GAMG
+        if self.hermite is None:
+            #: the diagonal entry of each local dof
+            self._csr_diagonal = diagonal[self.global_dofs] if self.lattice_rows else diagonal
+            self._csr_values = np.zeros(indices.size)
+            self._csr_arrays = (indptr, indices, self._csr_values)  # PETSc holds no copy
+            n = self.n_nodes * d
+            self.matrix = PETSc.Mat().createAIJWithArrays((n, n), self._csr_arrays,
+                                                          comm=self.comm)
+            self.matrix.setBlockSize(d)  # (createAIJWithArrays ignores its bsize): MUMPS, GAMG
         self.matrix.setAttr("gimpx_new_pattern", True)  # (gimpx.solver.newton.LinearSolver)
         self._values = np.empty(self.pairs.size * d * d)
+        # the constant blocks' entries: pair (a, b)'s (i, j) of block (a i, b j)
+        where, values = [], []
+        comp = np.arange(d)
+        for pairs, (_, matrices) in zip(self._extra_pairs, self.extra_sets, strict=True):
+            m = pairs.shape[1]
+            base, length = self._csr_base[pairs], self._csr_row_length[pairs]  # (M, m, m)
+            entry = (base[:, :, None, :, None] + comp[:, None, None] * length[:, :, None, :,
+                                                                             None]
+                     + comp)  # (M, a, i, b, j)
+            where.append(entry.reshape(pairs.shape[0], m * d, m * d).ravel())
+            values.append(matrices.ravel())
+        self._csr_extras = ((np.concatenate(where), np.concatenate(values)) if where
+                            else None)
+        #: the entries restored before the diagonal is added again (displacement rows)
+        touched = self._csr_diagonal[: self.n_nodes * d]
+        if self._csr_extras is not None:
+            touched = np.union1d(touched, self._csr_extras[0])
+        self._csr_touched = touched
+
+    def _create_coupled_csr_matrix(self) -> None:
+        """The CSR matrix of the coupled [u, multiplier] system on one process: the stencil
+        pairs and the pairs of the vertices of the cells with points
+        (:func:`gimpx.assembly.pattern.coupled_csr`), and where each coupled group's blocks
+        go (:func:`gimpx.assembly.pattern.coupled_pairs`)."""
+        d, nk = self.dim, self.hermite.block_size
+        first = self._coupled_first
+        lattice_of_dof = np.empty(self.hermite.dofs_of_lattice.size, dtype=np.int64)
+        lattice_of_dof[self.hermite.dofs_of_lattice] = np.arange(
+            self.hermite.dofs_of_lattice.shape[0])[:, None]
+        cell = lattice_of_dof[self.hermite_dofs[first, 0]]  # each group's cell corner
+        cells, cell_group = np.unique(cell, return_inverse=True)
+        self.cell_pairs = NodePairPattern(self._grid, cells, [2] * d, diagonal=True)
+        indptr, indices, self._places = coupled_csr(self.pairs, self.cell_pairs, d, nk)
+        self._csr_base, self._csr_row_length = self._places.uu_base, self._places.uu_length
+        u_diag = self._places.u_diagonal[self.global_dofs]
+        l_diag = self._places.l_diagonal[self.l_global - self.n_nodes * d]
+        self._csr_diagonal = np.concatenate([u_diag, l_diag])
+        stencil_group = self.point_groups()[first]
+        self._coupled_pairs = coupled_pairs(
+            self.pairs.position, self.cell_pairs.position, stencil_group,
+            cell_group.ravel(), self._vertex_slot[first], np.arange(2**d))
+        self._csr_values = np.zeros(indices.size)
+        self._csr_arrays = (indptr, indices, self._csr_values)  # PETSc holds no copy
+        n = self.n_global_rows
+        self.matrix = PETSc.Mat().createAIJWithArrays((n, n), self._csr_arrays, comm=self.comm)
 
     def group_stiffness(self, gradients, tangent, volume) -> PairBlocks:
         """The displacement block (eq 14) summed per stencil group and onto the unique node
@@ -280,7 +418,7 @@ class StencilAssembler:
             places = (self._csr_base, self._csr_row_length)
             self.pairs.stiffness(gradients, tangent, volume, self.order, self.group_starts,
                                  self._csr_values, csr=places)
-            self._csr_diagonal_base = None  # (the values before the diagonal is added)
+            self._csr_finished = None  # (the diagonal is to be added to these values)
             return PairBlocks(None, self._pair_generation, (self._csr_values, *places))
         head = self._values[: size * d * d].reshape(size, d, d)
         self.pairs.stiffness(gradients, tangent, volume, self.order, self.group_starts, head)
@@ -319,7 +457,7 @@ class StencilAssembler:
         if wide is not None and self.wide is None:
             raise GimpxError("this matrix reserves no dof pairs beyond the stencil pairs: "
                              "build the assembler with wide=(rows, cols).")
-        if self.hermite is not None:
+        if self.hermite is not None and not self.csr:
             groups = np.zeros(0, np.int64) if groups is None else groups
             rebuild = bool(np.any(self.coupled_slot[groups] < 0))
             if self.comm.size > 1:  # the pattern is collective: rebuild on every rank or none
@@ -332,24 +470,15 @@ class StencilAssembler:
             if local.generation != getattr(self, "_pair_generation", 0):
                 raise GimpxError("these pair blocks were overwritten by a later "
                                  "group_stiffness call: assemble each one before the next.")
-            if local.csr is not None:  # already in the CSR values: add the diagonal
-                if self._csr_diagonal_base is None:  # (once: assembling again is the same)
-                    self._csr_diagonal_base = self._csr_values[self._csr_diagonal]
-                self._csr_values[self._csr_diagonal] = self._csr_diagonal_base + diagonal
-                self.matrix.stateIncrease()  # the values changed in place
-                return self.matrix
+            if local.csr is not None:  # already in the CSR values: the rest added
+                return self._finish_csr(diagonal, coupled, groups, fresh=False)
             if not np.may_share_memory(local.values, self._values):  # the pattern was rebuilt
                 head[...] = local.values
         else:
             self.pairs.sum_blocks(local, d, out=head)
         if self.csr:
             pairs_to_csr(head, self._csr_base, self._csr_row_length, self._csr_values)
-            # (pair blocks of group_stiffness assembled after this hold these values, as
-            # the pair blocks in the COO values are overwritten by these)
-            self._csr_diagonal_base = self._csr_values[self._csr_diagonal]
-            self._csr_values[self._csr_diagonal] += diagonal
-            self.matrix.stateIncrease()  # the values changed in place
-            return self.matrix
+            return self._finish_csr(diagonal, coupled, groups, fresh=True)
         parts = []
         for _, values in self.extra_sets:
             parts.append(values.ravel())
@@ -366,6 +495,31 @@ class StencilAssembler:
         parts.append(diagonal)
         np.concatenate(parts, out=self._values[size * d * d:])
         self.matrix.setValuesCOO(self._values, addv=PETSc.InsertMode.INSERT_VALUES)
+        return self.matrix
+
+    def _finish_csr(self, diagonal, coupled, groups, fresh: bool) -> PETSc.Mat:
+        """The CSR values after the displacement pair blocks: the multiplier entries zeroed
+        and the coupled blocks added, the diagonal and the constant blocks added. Assembling
+        the same pair blocks again gives the same matrix: the displacement entries they touch
+        are restored first (``fresh``: the pair blocks were just written)."""
+        values = self._csr_values
+        generation = getattr(self, "_pair_generation", 0)
+        if fresh or self._csr_finished != generation:
+            self._csr_touched_base = values[self._csr_touched]
+            self._csr_finished = None if fresh else generation
+        else:
+            values[self._csr_touched] = self._csr_touched_base
+        if self.hermite is not None:
+            values[self._places.ul_entries] = 0.0
+            values[self._places.field_rows:] = 0.0
+        values[self._csr_diagonal] += diagonal
+        if self._csr_extras is not None:
+            np.add.at(values, *self._csr_extras)
+        if self.hermite is not None and coupled is not None:
+            groups = np.arange(coupled[0].shape[0]) if groups is None else groups
+            scatter_coupled(values, self._places, self._coupled_pairs, coupled, groups,
+                            self.dim, self.hermite.block_size)
+        self.matrix.stateIncrease()  # the values changed in place
         return self.matrix
 
     # -- vectors ------------------------------------------------------------------------------
@@ -421,7 +575,9 @@ class StencilAssembler:
             arr[self.global_dofs] = nodal.ravel()
         else:
             arr[:n_u] = nodal.ravel()[:n_u]
-        if self.hermite is not None:
+        if self.hermite is not None and self.lattice_rows:
+            arr[self.l_global] = 0.0 if multiplier is None else multiplier
+        elif self.hermite is not None:
             arr[n_u:] = 0.0 if multiplier is None else multiplier[: self.n_l_owned]
 
     def unpack(self, vec: PETSc.Vec):
@@ -434,7 +590,8 @@ class StencilAssembler:
         nodal = self.vector.array.reshape(self.n_nodes, self.dim).copy()
         if self.hermite is None:
             return nodal, None
-        self.l_vector.array[: self.n_l_owned] = arr[n_u:]
+        self.l_vector.array[: self.n_l_owned] = (arr[self.l_global] if self.lattice_rows
+                                                 else arr[n_u:])
         self.l_vector.scatter_forward()
         return nodal, self.l_vector.array.copy()
 
@@ -454,7 +611,9 @@ class StencilAssembler:
         dense = copy.getDenseArray().copy()
         copy.destroy()
         if self.lattice_rows:
-            return dense[np.ix_(self.global_dofs, self.global_dofs)]
+            order = (self.global_dofs if self.hermite is None
+                     else np.concatenate([self.global_dofs, self.l_global]))
+            return dense[np.ix_(order, order)]
         return dense
 
     def owned_nodes_in_row_order(self) -> npt.NDArray[np.int64]:
