@@ -161,9 +161,11 @@ class ReducedPattern:
     For the pattern of K (CSR ``indptr``, ``indices``) every entry e = (i, j) contributes
     T_ip T_jq K_e to the reduced entry (p, q), for the nonzero T_ip (row i of T: itself for a
     dof that is not mapped, its sources for a mapped one) and T_jq. The reduced pattern is the
-    set of those (p, q) and of the mapped rows' diagonals, in CSR order; ``map`` (nnz_R,
-    nnz_K) holds the weights, so the reduced values are map @ K_values + 1 on the mapped
-    diagonals. The PETSc matrix works on this object's own CSR arrays.
+    set of those (p, q) and of the mapped rows' diagonals, in CSR order. An entry whose row
+    and column are not mapped is its own reduced entry (weight 1: ``plain_entry`` to
+    ``plain_slot``); ``map`` (nnz_R, nnz_K) holds the weights of the entries of mapped rows
+    or columns (the few that spread), so the reduced values are those plus map @ K_values
+    plus 1 on the mapped diagonals. The PETSc matrix works on this object's own CSR arrays.
 
     Args:
         indptr, indices: K's CSR pattern (global numbering, one process).
@@ -184,29 +186,52 @@ class ReducedPattern:
         t_col, t_val = t_col[keep].astype(np.int64), t_val[keep]
         rows = np.repeat(np.arange(n), np.diff(indptr))
         cols = np.asarray(indices, dtype=np.int64)
+        # an entry between two dofs that are not mapped (T's rows e_i, e_j) is its own
+        # reduced entry; only the entries of mapped rows or columns spread
+        first = t_col[np.minimum(t_ptr[:-1], t_col.size - 1)] if t_col.size else t_ptr[:-1]
+        identity = (counts == 1) & (first == np.arange(n))
+        identity[identity] &= t_val[t_ptr[:-1][identity]] == 1.0
+        plain = identity[rows] & identity[cols]
+        spread = np.flatnonzero(~plain)
 
         def expand(owner, dof):
-            """Each (owner, dof) pair repeated over row ``dof`` of T: (owner, col, weight)."""
+            """Each (owner, dof) pair repeated over row ``dof`` of T: (owner, which, col,
+            weight)."""
             length = counts[dof]
             which = np.repeat(np.arange(dof.size), length)
             offset = np.arange(which.size) - np.repeat(np.cumsum(length) - length, length)
             slot = t_ptr[dof[which]] + offset
             return owner[which], which, t_col[slot], t_val[slot]
 
-        entry, _, p, wp = expand(np.arange(rows.size), rows)
+        entry, _, p, wp = expand(spread, rows[spread])
         first, which, q, wq = expand(np.arange(entry.size), cols[entry])
         entry, p, weight = entry[first], p[first], wp[first] * wq
         mapped = np.asarray(mapped_rows, dtype=np.int64)
-        key = np.concatenate([p * n + q, mapped * n + mapped])
-        unique, slot = np.unique(key, return_inverse=True)
-        reduced_rows = unique // n
-        self.indptr = np.r_[0, np.cumsum(np.bincount(reduced_rows, minlength=n))].astype(
+        extra, inverse = np.unique(np.concatenate([p * n + q, mapped * n + mapped]),
+                                   return_inverse=True)
+        # merge the spread entries' keys into the plain ones (in CSR order already)
+        plain_entry = np.flatnonzero(plain)
+        plain_key = rows[plain_entry] * n + cols[plain_entry]
+        at = np.searchsorted(plain_key, extra)
+        old = (at < plain_key.size) & (plain_key[np.minimum(at, plain_key.size - 1)] == extra
+                                       if plain_key.size else np.zeros(extra.size, bool))
+        new = extra[~old]
+        plain_slot = np.arange(plain_key.size) + np.searchsorted(new, plain_key)
+        new_slot = np.arange(new.size) + np.searchsorted(plain_key, new)
+        slot_of_extra = np.empty(extra.size, dtype=np.int64)
+        slot_of_extra[old] = plain_slot[at[old]]
+        slot_of_extra[~old] = new_slot
+        keys = np.empty(plain_key.size + new.size, dtype=np.int64)
+        keys[plain_slot], keys[new_slot] = plain_key, new
+        slot = slot_of_extra[inverse.ravel()]
+        self.indptr = np.r_[0, np.cumsum(np.bincount(keys // n, minlength=n))].astype(
             PETSc.IntType)
-        self.indices = (unique % n).astype(PETSc.IntType)
-        self.values = np.zeros(unique.size)
+        self.indices = (keys % n).astype(PETSc.IntType)
+        self.values = np.zeros(keys.size)
+        self.plain_slot, self.plain_entry = plain_slot, plain_entry
         self.map = sparse.csr_matrix((weight, (slot[:entry.size], entry)),
-                                     shape=(unique.size, rows.size))
-        self.constant = np.zeros(unique.size)
+                                     shape=(keys.size, rows.size))
+        self.constant = np.zeros(keys.size)
         np.add.at(self.constant, slot[entry.size:], 1.0)
         self.matrix = PETSc.Mat().createAIJWithArrays(
             (n, n), (self.indptr, self.indices, self.values), comm=comm)
@@ -221,6 +246,7 @@ class ReducedPattern:
         """The reduced matrix of K's values ``k_values`` (nnz_K,), in place."""
         self.values[:] = self.map @ k_values
         self.values += self.constant
+        self.values[self.plain_slot] += k_values[self.plain_entry]
         self.matrix.stateIncrease()  # the values changed in place
         return self.matrix
 
