@@ -194,6 +194,7 @@ def test_grouped_coupled_blocks_are_the_sums_of_the_particle_blocks(rng, geometr
     """The compiled group sums of K_ul, K_lu, K_ll equal the numpy reference and the sums of
     coupled_blocks over the points of each group, to round-off."""
     args = random_blocks_input(rng, 40, 9, 2, 16, geometric)
+    args["stress_kbar"][::3] = 0.0  # points that do not flow: no K_ul (skipped)
     order = rng.permutation(40)[:30].astype(np.int64)
     starts = np.r_[0, np.cumsum(rng.multinomial(30, np.ones(8) / 8))].astype(np.int64)
     fast = grouped_coupled(**args, order=order, starts=starts, compiled=True)

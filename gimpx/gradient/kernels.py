@@ -105,17 +105,23 @@ if numba is not None:
             for q in range(starts[g], starts[g + 1]):
                 p = order[q]
                 v = volume[p]
-                for a in range(nn):
-                    for i in range(d):
-                        s = 0.0
-                        for j in range(d):
-                            s += gradients[p, a, j] * stress_kbar[p, i, j]
-                        gs[a, i] = s * v
-                for b in range(nh):
-                    hb = h[p, b]
+                coupled = False  # S = 0 at a point that does not flow: no K_ul
+                for i in range(d):
+                    for j in range(d):
+                        coupled = coupled or stress_kbar[p, i, j] != 0.0
+                if coupled:
                     for a in range(nn):
                         for i in range(d):
-                            k_ul[g, a * d + i, b] += gs[a, i] * hb
+                            s = 0.0
+                            for j in range(d):
+                                s += gradients[p, a, j] * stress_kbar[p, i, j]
+                            gs[a, i] = s * v
+                for b in range(nh):
+                    hb = h[p, b]
+                    if coupled:
+                        for a in range(nn):
+                            for i in range(d):
+                                k_ul[g, a * d + i, b] += gs[a, i] * hb
                     rb = 0.0
                     if geometric:
                         for j in range(d):
@@ -136,11 +142,14 @@ if numba is not None:
                             for l in range(d):
                                 s += m[k, l] * gradients[p, a, l]
                             k_lu[g, b, a * d + k] += v * s
-                    for e in range(nh):
+                    for e in range(b, nh):  # (symmetric: the lower part below)
                         s = 0.0
                         for j in range(d):
                             s += grad_h[p, b, j] * grad_h[p, e, j]
                         k_ll[g, b, e] += v * (c * s + kbar_kbar[p] * hb * h[p, e])
+            for b in range(nh):
+                for e in range(b):
+                    k_ll[g, b, e] = k_ll[g, e, b]
 
 
 def grouped_coupled(gradients, volume, h, grad_h, stress_kbar, kappa_strain, kbar_kbar, c,
