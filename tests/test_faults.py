@@ -150,7 +150,7 @@ def test_a_stagnating_newton_is_given_up_after_the_stagnation_window():
     # about 0.8 per iteration: 8 iterations gain 0.8^8 = 0.17, less than the tenth asked for,
     # so the attempt ends at the first iteration k whose residual is above a tenth of that
     # of iteration k - 8 (the residuals fall monotonically), well before max_iterations
-    seen, error = stiff_tangent_run()
+    seen, error = stiff_tangent_run(stagnation=8)
     rates = np.array(seen[1:]) / np.array(seen[:-1])
     assert np.all(rates < 0.8 + 1e-9) and rates[-1] > 0.77
     k = next(k for k in range(8, len(seen)) if seen[k] > 0.1 * seen[k - 8])
@@ -162,8 +162,8 @@ def test_a_stagnating_newton_is_given_up_after_the_stagnation_window():
     # 0.8^12 = 0.069 gains the tenth: a window of 12 lets it run on to max_iterations
     seen, error = stiff_tangent_run(stagnation=12, max_iterations=20)
     assert "Newton reached 20 iterations" in str(error) and len(seen) == 21
-    # without the test it converges, slowly: 0.8^n < rtol 1e-9 at n = 93
-    seen, error = stiff_tangent_run(stagnation=0, max_iterations=120)
+    # without the test (the default) it converges, slowly: 0.8^n < rtol 1e-9 at n = 93
+    seen, error = stiff_tangent_run(max_iterations=120)
     assert error is None
 
 

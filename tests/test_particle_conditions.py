@@ -68,7 +68,7 @@ def test_penalty_tangent_is_the_derivative_of_its_residual(face):
     ne = asm.local_dofs.shape[1]
     matrix = asm.assemble_matrix(np.zeros((asm.group_starts.size - 1, ne, ne)),
                                  np.zeros(asm.n_owned_nodes * 2))
-    K = matrix.convert("dense").getDenseArray()
+    K = asm.local_dense(matrix)  # (rows in local dof order: the CSR matrix's follow the lattice)
     rng = np.random.default_rng(3)
     du = rng.uniform(-1e-3, 1e-3, (asm.n_nodes, 2))
     v = rng.uniform(-1.0, 1.0, (asm.n_nodes, 2))

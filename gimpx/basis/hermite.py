@@ -202,17 +202,27 @@ class HermiteValues:
     def field(self, coefficients: npt.NDArray) -> tuple[npt.NDArray, npt.NDArray, npt.NDArray]:
         """Value (N,), gradient (N, d) and Laplacian (N,) of the field with local dof values
         ``coefficients`` (e.g. ``function.x.array``) at the points: h^T Lambda (eq 27)."""
+        value, gradient = self.value_and_gradient(coefficients)
+        c = np.asarray(coefficients)[self.dofs]
+        return value, gradient, np.einsum("nk,nk->n", self.laplacians, c)
+
+    def value_and_gradient(self, coefficients: npt.NDArray) -> tuple[npt.NDArray, npt.NDArray]:
+        """Value (N,) and gradient (N, d) of the field (:meth:`field` without the Laplacian).
+
+        Args:
+            coefficients: the local dof values.
+
+        Returns:
+            h^T Lambda (N,) and grad h^T Lambda (N, d).
+        """
         if np.any(self.dofs < 0):
             raise GimpxError(
                 "some points lie in cells whose vertices are not on this process: evaluate "
                 "the Hermite field only at points of the local part of the mesh."
             )
         c = np.asarray(coefficients)[self.dofs]
-        return (
-            np.einsum("nk,nk->n", self.values, c),
-            np.einsum("nkj,nk->nj", self.gradients, c),
-            np.einsum("nk,nk->n", self.laplacians, c),
-        )
+        return (np.einsum("nk,nk->n", self.values, c),
+                np.einsum("nkj,nk->nj", self.gradients, c))
 
 
 class HermiteSpace:

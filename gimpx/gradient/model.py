@@ -430,6 +430,8 @@ class GradientPlasticity(Term):
             step: the step's data (:class:`gimpx.terms.StepData`).
         """
         step.field_data[FIELD] = self.space.evaluate(step.points.x)
+        self._cell_first = self._first_in_cell(step.field_data[FIELD])
+        self._floor_of = None  # (the balance's least scale, :meth:`_floor`)
         self._free = None  # the step's free dofs, from its first residual
         self._kappa_start = np.array(step.points.state[self.material.hardening_variable])
         self._converged = True
@@ -463,7 +465,15 @@ class GradientPlasticity(Term):
         """
         hermite = step.field_data[FIELD]
         d = step.grid.dim
-        dk, grad_dk, _ = hermite.field(it.fields[FIELD])
+        coefficients = it.fields[FIELD]
+        cached = getattr(self, "_increment_of", None)  # (the material's input and the
+        # residual of one iterate evaluate the same field: once)
+        if (cached is not None and cached[0] is hermite
+                and np.array_equal(cached[1], coefficients)):
+            dk, grad_dk = cached[2], cached[3]
+        else:
+            dk, grad_dk = hermite.value_and_gradient(coefficients)
+            self._increment_of = (hermite, coefficients.copy(), dk, grad_dk)
         return state["kappa_nonlocal"] + dk, state["grad_kappa_nonlocal"][:, :d] + grad_dk
 
     def _current(self, step: StepData, it: Iterate):
@@ -489,7 +499,9 @@ class GradientPlasticity(Term):
 
     def residual(self, step: StepData, it: Iterate, r: Residual) -> None:
         """The micro-force balance R_l,b = sum_p v (c grad h_b . grad kappa_bar + h_b H_chi
-        (kappa_bar - kappa)) over all points; the dofs no point reaches are fixed.
+        (kappa_bar - kappa)) over all points; the dofs no point reaches are fixed. It has
+        converged when |R_l| <= rtol |S|, S_b the larger of the assembled magnitudes of its
+        terms (:func:`gimpx.gradient.kernels.micro_force`) and :meth:`_floor`.
 
         Args:
             step: the step's data (:class:`gimpx.terms.StepData`).
@@ -503,14 +515,14 @@ class GradientPlasticity(Term):
         kbar, grad, grad_h, volume = self._current(step, it)
         chi, c = self.modulus, self.c
         per_point, size = micro_force(hermite.values, grad_h, grad, kbar, kappa, volume, chi, c)
-        first = self._first_in_cell(hermite)
+        first = self._cell_first  # (begin_step)
         increments = it.fields[FIELD][hermite.dofs[first]]  # (cells, nh)
         per_point[first] += increments @ self._stabilisation().T
         r_l = asm.assemble_multiplier(per_point, hermite.dofs)
         if self._free is None:
             self._free = self._supported(step)
         free = self._free
-        scale = asm.assemble_multiplier(size, hermite.dofs)
+        scale = np.maximum(asm.assemble_multiplier(size, hermite.dofs), self._floor(step))
         r_l[~free] = 0.0
         owned = slice(0, asm.n_l_owned)
         r_norm = np.sqrt(comm.allreduce(float(np.sum(r_l[owned] ** 2))))
@@ -523,6 +535,21 @@ class GradientPlasticity(Term):
         r.relative[FIELD] = self._balance
         self._last = (trial, kbar)
         self._record_status(trial, kbar, comm, int(getattr(it, 'iteration', 0)))
+
+    def _floor(self, step: StepData) -> Array:
+        """The least scale of the micro-force balance at each Hermite dof: the micro-force of
+        a multiplier of the material's yield strain, sum_p v H_chi |h_b| sigma_y0 / E (once
+        per step, with the volumes at its start). Without it a step that starts to flow
+        (kappa of 1e-19, say, from round-off at the yield stress) measures its balance
+        against a scale of that size, which no iteration can meet; with it the balance is
+        met once kappa_bar is right to rtol times the yield strain."""
+        if self._floor_of is None:
+            hermite = step.field_data[FIELD]
+            strain = float(self.material.strength_scale) / float(self.material.E)
+            self._floor_of = step.assembler.assemble_multiplier(
+                step.points.volume[:, None] * np.abs(hermite.values) * self.modulus * strain,
+                hermite.dofs)
+        return self._floor_of
 
     def _supported(self, step: StepData) -> npt.NDArray[np.bool_]:
         """The step's free dofs: those of the vertices whose dofs the points hold (module

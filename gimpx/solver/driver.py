@@ -50,10 +50,12 @@ class SolverSettings:
     Attributes:
         rtol: Newton's relative tolerance on the free residual.
         max_iterations: Newton iterations before a step is cut.
-        stagnation: an attempt whose merit (the largest relative residual of the fields)
-            has not fallen below a tenth of its value this many iterations before is given
-            up there, and the step cut, instead of running on to ``max_iterations``
-            (:func:`gimpx.solver.newton.stagnated`); 0 waits for ``max_iterations``.
+        stagnation: with n > 0, an attempt whose merit (the largest relative residual of
+            the fields) has not fallen below a tenth of its value n iterations before is
+            given up there, and the step cut, instead of running on to ``max_iterations``
+            (:func:`gimpx.solver.newton.stagnated`); 0 (the default) waits for
+            ``max_iterations``. Plastic flows past a collapse load can converge after a
+            dozen slow iterations: a window of 8 cut such attempts in gimpx's tests.
         max_cuts: halvings of a step's increment before the run stops.
         predictor: the first Newton iterate of a step: "zero" (no increment), or "secant"
             (the last converged (sub-)step's grid increment scaled by the ratio of the path
@@ -79,7 +81,7 @@ class SolverSettings:
 
     rtol: float = 1e-9
     max_iterations: int = 25
-    stagnation: int = 8
+    stagnation: int = 0
     max_cuts: int = 6
     line_search: int = 0
     predictor: str = "zero"
@@ -451,8 +453,9 @@ class Solver:
                    "; turn on the line search (solver line_search = 4), with which Newton "
                    "restores equilibrium from such a state")))
         advice = ("; ".join(causes) if causes else
-                  "try more load steps, a looser rtol or more max_iterations (and a longer "
-                  "solver stagnation, or 0)")
+                  "try more load steps, a looser rtol or more max_iterations" + (
+                      " (and a longer solver stagnation, or 0)" if self.settings.stagnation
+                      else ""))
         return ConvergenceError(
             f"load step {step} ({self._path_name} {start:g} -> {target:g}) did not "
             f"converge after {cuts} cuts of the increment: {exc}. The last "

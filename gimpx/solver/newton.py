@@ -381,9 +381,9 @@ def stagnated(residuals: list[float], window: int = 5, factor: float = 10.0) -> 
     relative residual did not fall below 1/``factor`` of its value before them (a Newton
     iteration on a solvable step gains orders of magnitude in a few iterations).
 
-    With ``window`` = :attr:`gimpx.SolverSettings.stagnation` (8) Newton gives an attempt up
-    at the first such iteration; with the default 5 it classifies an attempt that ran out of
-    iterations (``kind="stagnated"``: under load control a lost equilibrium).
+    With ``window`` = :attr:`gimpx.SolverSettings.stagnation` (when set) Newton gives an
+    attempt up at the first such iteration; with the default 5 it classifies an attempt that
+    ran out of iterations (``kind="stagnated"``: under load control a lost equilibrium).
 
     Args:
         residuals: the relative residual of every iteration of the attempt.
