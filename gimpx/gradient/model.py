@@ -500,8 +500,8 @@ class GradientPlasticity(Term):
     def residual(self, step: StepData, it: Iterate, r: Residual) -> None:
         """The micro-force balance R_l,b = sum_p v (c grad h_b . grad kappa_bar + h_b H_chi
         (kappa_bar - kappa)) over all points; the dofs no point reaches are fixed. It has
-        converged when |R_l| <= rtol |S|, S_b the larger of the assembled magnitudes of its
-        terms (:func:`gimpx.gradient.kernels.micro_force`) and :meth:`_floor`.
+        converged when norm(R_l) <= rtol norm(S), S_b the larger of the assembled magnitudes
+        of its terms (:func:`gimpx.gradient.kernels.micro_force`) and :meth:`_floor`.
 
         Args:
             step: the step's data (:class:`gimpx.terms.StepData`).

@@ -54,8 +54,9 @@ class SolverSettings:
             the fields) has not fallen below a tenth of its value n iterations before is
             given up there, and the step cut, instead of running on to ``max_iterations``
             (:func:`gimpx.solver.newton.stagnated`); 0 (the default) waits for
-            ``max_iterations``. Plastic flows past a collapse load can converge after a
-            dozen slow iterations: a window of 8 cut such attempts in gimpx's tests.
+            ``max_iterations``. Some paths (a flow past a limit load with the line search)
+            converge after a dozen slow iterations: a window of 8 cut such attempts in
+            gimpx's tests.
         max_cuts: halvings of a step's increment before the run stops.
         predictor: the first Newton iterate of a step: "zero" (no increment), or "secant"
             (the last converged (sub-)step's grid increment scaled by the ratio of the path

@@ -378,8 +378,9 @@ def damp(it: Iterate, last, alpha: float, system: NewtonSystem) -> float:
 
 def stagnated(residuals: list[float], window: int = 5, factor: float = 10.0) -> bool:
     """Whether Newton stopped making progress: over the last ``window`` iterations the
-    relative residual did not fall below 1/``factor`` of its value before them (a Newton
-    iteration on a solvable step gains orders of magnitude in a few iterations).
+    relative residual did not fall below 1/``factor`` of the least value before them (a Newton
+    iteration on a solvable step gains orders of magnitude in a few iterations; one that has
+    lost equilibrium wanders, and may dip below its last value without coming near its best).
 
     With ``window`` = :attr:`gimpx.SolverSettings.stagnation` (when set) Newton gives an
     attempt up at the first such iteration; with the default 5 it classifies an attempt that
@@ -395,7 +396,7 @@ def stagnated(residuals: list[float], window: int = 5, factor: float = 10.0) -> 
     """
     if len(residuals) <= window:
         return False
-    return min(residuals[-window:]) > residuals[-window - 1] / factor
+    return min(residuals[-window:]) > min(residuals[:-window]) / factor
 
 
 def lifting_scale(asm, matrix, system: NewtonSystem, x_bc, norm) -> float:
