@@ -490,17 +490,20 @@ def _block_places(base, length, n_rows: int, n_cols: int) -> npt.NDArray[np.int6
             + np.arange(n_cols))
 
 
-def coupled_csr(pairs: NodePairPattern, cell_pairs: NodePairPattern, dim: int, kinds: int):
+def coupled_csr(pairs: NodePairPattern, cell_pairs: NodePairPattern, dim: int, kinds: int,
+                coupled: tuple[npt.NDArray[np.int64], npt.NDArray[np.int64]] | None = None):
     """The CSR matrix of a displacement field (d per lattice node) and a multiplier field
     (``kinds`` per lattice vertex) on one process, rows and columns in lattice order.
 
-    A displacement row of node m holds the displacements and the multipliers of every node
-    that m shares a stencil with (``pairs``); a multiplier row of vertex v the displacements
-    of those nodes and the multipliers of the vertices that share a cell with v
-    (``cell_pairs``). The displacements of a row come first (in increasing node), then its
-    multipliers: every row is in increasing column. The cell vertices of a point must be
-    stencil nodes of its group, so that the pairs hold every coupled block (the caller marks
-    them active). From the rows' first pairs and the pairs' deltas, in numpy (O(nnz)).
+    A displacement row of node m holds the displacements of every node that m shares a
+    stencil with (``pairs``) and the multipliers of those that are the cell vertices of a point
+    whose stencil holds m (``coupled``); a multiplier row of vertex v the displacements of the
+    nodes in the stencils of the points of its cells and the multipliers of the vertices that
+    share a cell with v (``cell_pairs``). The displacements of a row come first (in
+    increasing node), then its multipliers: every row is in increasing column. The cell
+    vertices of a point must be stencil nodes of its group, so that the pairs hold every
+    coupled block (the caller marks them active). From the rows' first pairs and the pairs'
+    deltas, in numpy (O(nnz)).
 
     Args:
         pairs: the stencil pairs, built with ``diagonal=True``.
@@ -508,9 +511,13 @@ def coupled_csr(pairs: NodePairPattern, cell_pairs: NodePairPattern, dim: int, k
             widths 2), built with ``diagonal=True``.
         dim: the displacement components per node.
         kinds: the multiplier dofs per vertex (2^d for the BFS element).
+        coupled: the stencil pairs (node, vertex) with a u-l block and those (vertex, node)
+            with an l-u block (each an array of pair indices, repeats allowed: the ``ul`` and
+            ``lu`` of :func:`coupled_pairs`, -1 ignored); None: every stencil pair has both.
 
     Returns:
-        ``indptr`` and ``indices`` (PETSc's integer type) and the :class:`CoupledPlaces`.
+        ``indptr`` and ``indices`` (PETSc's integer type) and the :class:`CoupledPlaces`
+        (``ul_base`` and ``lu_base`` -1 on pairs without that block).
 
     Raises:
         GimpxError: patterns not over the whole lattice (or without every diagonal), or more
@@ -523,28 +530,46 @@ def coupled_csr(pairs: NodePairPattern, cell_pairs: NodePairPattern, dim: int, k
         raise GimpxError("coupled_csr needs both patterns over the whole lattice "
                          "(NodePairPattern(..., diagonal=True)).")
     count_a, count_b = np.diff(pairs.row_start), np.diff(cell_pairs.row_start)
-    u_length = count_a * (dim + kinds)
-    l_length = count_a * dim + count_b * kinds
+    ra, ca = pairs.rows, pairs.cols
+    has = []
+    for which in ((None, None) if coupled is None else coupled):
+        mask = np.ones(ra.size, dtype=bool)
+        if which is not None:
+            which = np.asarray(which, dtype=np.int64).ravel()
+            mask[:] = False
+            mask[which[which >= 0]] = True
+        has.append(mask)
+    has_ul, has_lu = has
+
+    def rank_in_row(mask):
+        """Each pair's place among the pairs of its row with ``mask``, and their count."""
+        before = np.r_[0, np.cumsum(mask)]
+        return before[:-1] - before[pairs.row_start[ra]], np.diff(before[pairs.row_start])
+
+    t_ul, count_ul = rank_in_row(has_ul)
+    t_lu, count_lu = rank_in_row(has_lu)
+    u_length = count_a * dim + count_ul * kinds
+    l_length = count_lu * dim + count_b * kinds
     lengths = np.concatenate([np.repeat(u_length, dim), np.repeat(l_length, kinds)])
     _check_index_range(int(lengths.sum()))
     indptr = np.r_[0, np.cumsum(lengths)].astype(np.int64)
     nnz, n_u = int(indptr[-1]), n * dim
     start_u, start_l = indptr[np.arange(n) * dim], indptr[n_u + np.arange(n) * kinds]
-    ra, ca = pairs.rows, pairs.cols
     ta = np.arange(ra.size) - pairs.row_start[ra]
     rb, cb = cell_pairs.rows, cell_pairs.cols
     tb = np.arange(rb.size) - cell_pairs.row_start[rb]
     uu_base, uu_length = start_u[ra] + ta * dim, u_length[ra]
-    ul_base = start_u[ra] + count_a[ra] * dim + ta * kinds
-    lu_base, lu_length = start_l[ra] + ta * dim, l_length[ra]
-    ll_base, ll_length = start_l[rb] + count_a[rb] * dim + tb * kinds, l_length[rb]
+    ul_base = np.where(has_ul, start_u[ra] + count_a[ra] * dim + t_ul * kinds, -1)
+    lu_base = np.where(has_lu, start_l[ra] + t_lu * dim, -1)
+    lu_length = l_length[ra]
+    ll_base, ll_length = start_l[rb] + count_lu[rb] * dim + tb * kinds, l_length[rb]
     indices = np.full(nnz, -1, dtype=np.int64)
     comp, kind = np.arange(dim), np.arange(kinds)
     u_cols = (ca[:, None] * dim + comp)[:, None, :]
     indices[_block_places(uu_base, uu_length, dim, dim)] = u_cols
-    ul = _block_places(ul_base, uu_length, dim, kinds)
-    indices[ul] = (n_u + ca[:, None] * kinds + kind)[:, None, :]
-    indices[_block_places(lu_base, lu_length, kinds, dim)] = u_cols
+    ul = _block_places(ul_base[has_ul], uu_length[has_ul], dim, kinds)
+    indices[ul] = (n_u + ca[has_ul, None] * kinds + kind)[:, None, :]
+    indices[_block_places(lu_base[has_lu], lu_length[has_lu], kinds, dim)] = u_cols[has_lu]
     indices[_block_places(ll_base, ll_length, kinds, kinds)] = (
         n_u + cb[:, None] * kinds + kind)[:, None, :]
     own_a, own_b = np.flatnonzero(ra == ca), np.flatnonzero(rb == cb)

@@ -386,15 +386,16 @@ class StencilAssembler:
         cell = lattice_of_dof[self.hermite_dofs[first, 0]]  # each group's cell corner
         cells, cell_group = np.unique(cell, return_inverse=True)
         self.cell_pairs = NodePairPattern(self._grid, cells, [2] * d, diagonal=True)
-        indptr, indices, self._places = coupled_csr(self.pairs, self.cell_pairs, d, nk)
-        self._csr_base, self._csr_row_length = self._places.uu_base, self._places.uu_length
-        u_diag = self._places.u_diagonal[self.global_dofs]
-        l_diag = self._places.l_diagonal[self.l_global - self.n_nodes * d]
-        self._csr_diagonal = np.concatenate([u_diag, l_diag])
         stencil_group = self.point_groups()[first]
         self._coupled_pairs = coupled_pairs(
             self.pairs.position, self.cell_pairs.position, stencil_group,
             cell_group.ravel(), self._vertex_slot[first], np.arange(2**d))
+        indptr, indices, self._places = coupled_csr(
+            self.pairs, self.cell_pairs, d, nk, self._coupled_pairs[:2])
+        self._csr_base, self._csr_row_length = self._places.uu_base, self._places.uu_length
+        u_diag = self._places.u_diagonal[self.global_dofs]
+        l_diag = self._places.l_diagonal[self.l_global - self.n_nodes * d]
+        self._csr_diagonal = np.concatenate([u_diag, l_diag])
         self._csr_values = np.zeros(indices.size)
         self._csr_arrays = (indptr, indices, self._csr_values)  # PETSc holds no copy
         n = self.n_global_rows
