@@ -243,6 +243,11 @@ def gradient_cost(name: str, model: str) -> tuple:
             phases["material"], phases["solve"])
 
 
+def gradient_solve(model: str) -> dict:
+    """One model's entry of benchmarks/results/gradient_solve.json."""
+    return load("benchmarks/results/gradient_solve.json")["results"][model]
+
+
 def dp_band_one(name: str, key: str, fmt: str = ".3f") -> str:
     """The one grid's value of a variant of docs/results/dp_band.json."""
     return f"{demo(name)[key][0]:{fmt}}"
@@ -1374,18 +1379,60 @@ CLAIMS = [
          gradient_cost("gradient_cost_e5e5da1", "local")[0],
          load("benchmarks/results/gradient_cost_e5e5da1.json")["results"]["ratios"]["cpu"],
          load("benchmarks/results/gradient_cost_4f1137d.json")["results"]["ratios"]["cpu"])),
-    ("docs/performance.md", lambda: "gave {:.1f}x per iteration and {:.1f}x per plastic\n"
-     "point-iteration".format(*[load("benchmarks/results/gradient_cost_4f1137d.json")[
-         "results"]["ratios"][k] for k in ("cpu_per_iteration",
-                                            "cpu_per_plastic_point_iteration")])),
     ("docs/performance.md", lambda: "| {:.1f}x per plastic point-iteration, {:.1f}x per Newton "
-     "iteration, the same iterations ({:.2f}x) | no | the coupled assembly ({:.2f} s of {:.2f}), "
-     "the factorisation of the 3x larger system ({:.2f} s".format(
+     "iteration, the same iterations ({:.2f}x) | no | the factorisation of the 3x larger system "
+     "({:.2f} s of {:.2f}, more than twice the whole local run; `gradient_solve.json`: {:.1f}x "
+     "the local system's per factorisation), the coupled assembly ({:.2f} s) |".format(
          *[load("benchmarks/results/gradient_cost.json")["results"]["ratios"][k] for k in (
              "cpu_per_plastic_point_iteration", "cpu_per_iteration", "iterations")],
-         gradient_cost("gradient_cost", "gradient")[3],
+         gradient_cost("gradient_cost", "gradient")[5],
          gradient_cost("gradient_cost", "gradient")[0],
-         gradient_cost("gradient_cost", "gradient")[5])),
+         gradient_solve("gradient")["mumps"]["seconds"]
+         / gradient_solve("local")["mumps"]["seconds"],
+         gradient_cost("gradient_cost", "gradient")[3])),
+    ("docs/performance.md", lambda: "`benchmarks/results/gradient_cost_54b1638.json`) gave the "
+     "gradient run {:.2f} s (assembly {:.2f} s) and the local one {:.2f} s".format(
+         *[gradient_cost("gradient_cost_54b1638", "gradient")[i] for i in (0, 3)],
+         gradient_cost("gradient_cost_54b1638", "local")[0])),
+    ("docs/performance.md", lambda: "the ratio went from {:.1f}x to {:.1f}x".format(
+        load("benchmarks/results/gradient_cost_54b1638.json")["results"]["ratios"]["cpu"],
+        load("benchmarks/results/gradient_cost.json")["results"]["ratios"]["cpu"])),
+    ("docs/performance.md", lambda: "the gradient run's assembly is {:.2f} s cheaper, and the "
+     "local run {:.2f} s cheaper as a whole".format(
+         gradient_cost("gradient_cost_54b1638", "gradient")[3]
+         - gradient_cost("gradient_cost", "gradient")[3],
+         gradient_cost("gradient_cost_54b1638", "local")[0]
+         - gradient_cost("gradient_cost", "local")[0])),
+    ("docs/performance.md", lambda: "(17b6bef, `benchmarks/results/gradient_cost_17b6bef.json`) "
+     "gave {:.2f} s and {:.2f} s".format(gradient_cost("gradient_cost_17b6bef", "gradient")[0],
+                                        gradient_cost("gradient_cost_17b6bef", "local")[0])),
+    ("docs/performance.md", lambda: "of 9, the fifth load step's assembler): {:.1f} ms, against "
+     "{:.1f} ms for PETSc's COO preallocation of the same pattern, which sorts {} entries into "
+     "{}. The CSR matrix holds {} nonzeros".format(
+         1e3 * gradient_solve("gradient")["pattern"]["csr"]["seconds"],
+         1e3 * gradient_solve("gradient")["pattern"]["coo"]["seconds"],
+         gradient_solve("gradient")["pattern"]["coo"]["coo_entries"],
+         gradient_solve("gradient")["pattern"]["coo"]["nonzeros"],
+         gradient_solve("gradient")["nonzeros"])),
+    ("docs/performance.md", lambda: "{} rows and {} nonzeros against the local model's {} and {}"
+     .format(gradient_solve("gradient")["rows"], gradient_solve("gradient")["nonzeros"],
+             gradient_solve("local")["rows"], gradient_solve("local")["nonzeros"])),
+    ("docs/performance.md", lambda: "MUMPS factorises and solves it in {:.2f} ms against {:.2f} "
+     "ms, {:.1f}x. The solve is {:.2f} s of the {:.2f} s run".format(
+         1e3 * gradient_solve("gradient")["mumps"]["seconds"],
+         1e3 * gradient_solve("local")["mumps"]["seconds"],
+         gradient_solve("gradient")["mumps"]["seconds"]
+         / gradient_solve("local")["mumps"]["seconds"],
+         gradient_cost("gradient_cost", "gradient")[5],
+         gradient_cost("gradient_cost", "gradient")[0])),
+    ("docs/performance.md", lambda: "need {}-{} Krylov iterations and take {:.1f}-{:.1f} ms".format(
+        min(r["iterations"] for r in gradient_solve("gradient")["fieldsplit"].values()),
+        max(r["iterations"] for r in gradient_solve("gradient")["fieldsplit"].values()),
+        1e3 * min(r["seconds"] for r in gradient_solve("gradient")["fieldsplit"].values()),
+        1e3 * max(r["seconds"] for r in gradient_solve("gradient")["fieldsplit"].values()))),
+    ("docs/performance.md", lambda: "(`mat_mumps_icntl_8 = 4`) takes {:.2f} ms ({:.2f} ms for "
+     "the local system)".format(1e3 * gradient_solve("gradient")["mumps_icntl_8_4"]["seconds"],
+                                1e3 * gradient_solve("local")["mumps_icntl_8_4"]["seconds"])),
     ("docs/performance.md", lambda: "the CPU ratio of the five pairs of runs {:.1f}-{:.1f}"
      .format(min(load("benchmarks/results/gradient_cost.json")["results"]["cpu_ratio_per_pair"]),
              max(load("benchmarks/results/gradient_cost.json")["results"]["cpu_ratio_per_pair"]))),
@@ -1730,6 +1777,8 @@ BENCHMARK_OF_COMPARISON = {"gradient_cost_c191ce9": "gradient_cost",
                            "elastic_step_vs_dolfinx_cea072c": "elastic_step_vs_dolfinx",
                            "elastic_step_vs_dolfinx_keep_freed": "elastic_step_vs_dolfinx",
                            "gradient_cost_4f1137d": "gradient_cost",
+                           "gradient_cost_54b1638": "gradient_cost",
+                           "gradient_cost_17b6bef": "gradient_cost",
                            "kernel_threads_b44fd8c": "kernel_threads",
                            "kernel_threads_5d4c857": "kernel_threads",
                            "kernel_threads_5d4c857_run2": "kernel_threads",
@@ -1749,7 +1798,9 @@ BENCHMARK_OF_COMPARISON = {"gradient_cost_c191ce9": "gradient_cost",
                                   "default_step_b44fd8c",
                                   "elastic_step_vs_dolfinx_cea072c",
                                   "elastic_step_vs_dolfinx_keep_freed",
-                                  "gradient_cost_4f1137d", "kernel_threads_b44fd8c",
+                                  "gradient_cost_4f1137d", "gradient_cost_54b1638",
+                                  "gradient_cost_17b6bef", "gradient_solve",
+                                  "kernel_threads_b44fd8c",
                                   "kernel_threads_b44fd8c_run2", "kernel_threads_b44fd8c_run3",
                                   "kernel_threads_5d4c857", "kernel_threads_5d4c857_run2",
                                   "kernel_threads_5d4c857_run3"])

@@ -539,9 +539,9 @@ class GradientPlasticity(Term):
     def _floor(self, step: StepData) -> Array:
         """The least scale of the micro-force balance at each Hermite dof: the micro-force of
         a multiplier of the material's yield strain, sum_p v H_chi |h_b| sigma_y0 / E (once
-        per step, with the volumes at its start). Without it a step that starts to flow
-        (kappa of 1e-19, say, from round-off at the yield stress) measures its balance
-        against a scale of that size, which no iteration can meet; with it the balance is
+        per step, with the volumes at its start). Without it a step that starts to flow by
+        round-off (a point exactly at its yield stress) measures its balance against a scale
+        of round-off size, which no iteration can meet; with it the balance is
         met once kappa_bar is right to rtol times the yield strain."""
         if self._floor_of is None:
             hermite = step.field_data[FIELD]
