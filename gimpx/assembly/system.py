@@ -219,12 +219,14 @@ class StencilAssembler:
         lattice_of_node = np.empty(n_lattice, dtype=np.int64)
         lattice_of_node[self.node_of_lattice] = np.arange(n_lattice)
         keys = self.pairs.rows * n_lattice + self.pairs.cols  # increasing (row by row)
+        if keys.size == 0:
+            return None
         out = []
         for nodes in node_sets:
             lat = lattice_of_node[nodes]
             want = (lat[:, :, None] * n_lattice + lat[:, None, :]).ravel()
             where = np.minimum(np.searchsorted(keys, want), keys.size - 1)
-            if keys.size == 0 or not np.array_equal(keys[where], want):
+            if not np.array_equal(keys[where], want):
                 return None
             out.append(where.reshape(lat.shape[0], lat.shape[1], lat.shape[1]))
         return out

@@ -51,12 +51,12 @@ class SolverSettings:
         rtol: Newton's relative tolerance on the free residual.
         max_iterations: Newton iterations before a step is cut.
         stagnation: with n > 0, an attempt whose merit (the largest relative residual of
-            the fields) has not fallen below a tenth of its value n iterations before is
-            given up there, and the step cut, instead of running on to ``max_iterations``
-            (:func:`gimpx.solver.newton.stagnated`); 0 (the default) waits for
-            ``max_iterations``. Some paths (a flow past a limit load with the line search)
-            converge after a dozen slow iterations: a window of 8 cut such attempts in
-            gimpx's tests.
+            the fields) has not fallen in n iterations below a tenth of its least value
+            before them is given up there, and the step cut, instead of running on to
+            ``max_iterations`` (:func:`gimpx.solver.newton.stagnated`); 0 (the default)
+            waits for ``max_iterations``. Some paths (a flow past a limit load with the
+            line search) converge after a dozen slow iterations: a window of 8 cut such
+            attempts in gimpx's tests.
         max_cuts: halvings of a step's increment before the run stops.
         predictor: the first Newton iterate of a step: "zero" (no increment), or "secant"
             (the last converged (sub-)step's grid increment scaled by the ratio of the path

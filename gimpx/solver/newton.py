@@ -310,8 +310,9 @@ def _iterate(terms, step, system, control, settings, linear, timer, lam, it, fie
                     and stagnated(merits, window)):
                 raise ConvergenceError(
                     f"Newton stagnated: after {iteration} iterations the relative residual "
-                    f"{merit:.3e} is not a tenth of its value {window} iterations before "
-                    f"(solver stagnation = {window}; 0 runs on to max_iterations)",
+                    f"{merit:.3e} has not fallen in {window} iterations below a tenth of its "
+                    f"least value before them (solver stagnation = {window}; 0 runs on to "
+                    "max_iterations)",
                     kind="stagnated")
             if iteration == settings.max_iterations:
                 why = (f"relative residual {residuals[-1]:.3e} > rtol {settings.rtol:g}"
