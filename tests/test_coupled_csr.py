@@ -118,14 +118,21 @@ def test_coupled_csr_matrix_is_the_sum_of_the_point_blocks(rng, cells, scheme):
         asm.destroy()
 
 
-def test_scatter_coupled_compiled_equals_numpy_and_refuses_entries_outside(rng):
-    grid = gimpx.BackgroundGrid.box([0.0, 0.0], [1.0, 1.0], [5, 4])
-    points = random_points(rng, grid, 200)
+def ugimp_with_field(rng, cells, n):
+    """A 2D uGIMP step with the Hermite field: (points, stencil, space, Hermite values, the
+    coupled CSR assembler)."""
+    grid = gimpx.BackgroundGrid.box([0.0, 0.0], [1.0, 1.0], cells)
+    points = random_points(rng, grid, n)
     stencil = gimpx.build_stencil(grid, points, "ugimp")
     space = HermiteSpace(grid)
     hermite = space.evaluate(points.x)
     asm = StencilAssembler(grid, stencil, space, hermite.dofs)
     assert asm.csr
+    return points, stencil, space, hermite, asm
+
+
+def test_scatter_coupled_compiled_equals_numpy_and_refuses_entries_outside(rng):
+    points, _, _, _, asm = ugimp_with_field(rng, [5, 4], 200)
     groups, order, starts = asm.coupled_groups(np.arange(points.count))
     m = groups.size
     blocks = tuple(rng.standard_normal(shape) for shape in
@@ -157,12 +164,7 @@ def test_scatter_coupled_compiled_equals_numpy_and_refuses_entries_outside(rng):
 
 
 def test_coupled_pairs_name_the_stencil_nodes_of_the_cell_vertices(rng):
-    grid = gimpx.BackgroundGrid.box([0.0, 0.0], [1.0, 1.0], [4, 4])
-    points = random_points(rng, grid, 80)
-    stencil = gimpx.build_stencil(grid, points, "ugimp")
-    space = HermiteSpace(grid)
-    hermite = space.evaluate(points.x)
-    asm = StencilAssembler(grid, stencil, space, hermite.dofs)
+    _, stencil, space, hermite, asm = ugimp_with_field(rng, [4, 4], 80)
     ul, lu, ll = asm._coupled_pairs
     rows, cols = asm.pairs.rows, asm.pairs.cols
     vertex_of_dof = np.empty(space.dofs_of_lattice.size, dtype=np.int64)
