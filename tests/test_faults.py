@@ -326,3 +326,13 @@ def test_particle_leaving_the_grid_names_step_and_count_and_keeps_state():
     assert solver.step_index == 1 and len(commits) == 1
     assert_unchanged(solver.points, commits[0][1])
     assert np.all(solver.points.x[:, 1] <= 10.0)
+
+
+def test_solver_stagnation_is_read_from_toml(tmp_path):
+    """``[solver] stagnation`` reaches the solver settings (0, off, without it)."""
+    base = (Path(__file__).resolve().parents[1] / "demos" / "scenes" / "column_2d.toml").read_text()
+    toml = tmp_path / "scene.toml"
+    toml.write_text(base)
+    assert gimpx.Scene.from_toml(toml).solver.stagnation == 0
+    toml.write_text(base + "\n[solver]\nstagnation = 8\n")
+    assert gimpx.Scene.from_toml(toml).solver.stagnation == 8
