@@ -603,11 +603,17 @@ def coupled_pairs(position, cell_position, stencil_group, cell_group, vertex_slo
         (vertex j, node a); ``ll`` (G, nv, nv): the cell pair (vertex j, vertex j'); -1 where
         the pattern holds none.
     """
-    block = np.asarray(position)[stencil_group].astype(np.int64)  # (G, nn, nn)
-    ul = np.take_along_axis(block, vertex_slot[:, None, :], axis=2)
-    lu = np.take_along_axis(block, vertex_slot[:, :, None], axis=1)
-    cells = np.asarray(cell_position)[cell_group].astype(np.int64)
-    ll = cells[:, cell_slot][:, :, cell_slot]
+    position = np.asarray(position)
+    group = np.asarray(stencil_group, dtype=np.int64)[:, None, None]
+    nodes = np.arange(position.shape[1])
+    slot = np.asarray(vertex_slot, dtype=np.int64)
+    # (indexed straight from the pattern: no (G, nn, nn) copy of its positions)
+    ul = position[group, nodes[None, :, None], slot[:, None, :]].astype(np.int64)
+    lu = position[group, slot[:, :, None], nodes[None, None, :]].astype(np.int64)
+    cells = np.asarray(cell_group, dtype=np.int64)[:, None, None]
+    slots = np.asarray(cell_slot, dtype=np.int64)
+    ll = np.asarray(cell_position)[cells, slots[None, :, None], slots[None, None, :]].astype(
+        np.int64)
     return ul, lu, ll
 
 
