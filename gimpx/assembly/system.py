@@ -195,6 +195,7 @@ class StencilAssembler:
         vertex_of_dof = np.empty(lattice.size, dtype=np.int64)
         vertex_of_dof[lattice] = np.arange(lattice.shape[0])[:, None]
         lower = vertex_of_dof[np.asarray(hermite_dofs)[:, 0]]  # each point's cell's corner
+        self._cell_corner = lower  # (the coupled groups' cells, _create_coupled_csr_matrix)
         cell = np.stack(np.unravel_index(lower, tuple(nodes_per_axis), order="F"), axis=-1)
         start = np.stack(np.unravel_index(stencil.first, tuple(nodes_per_axis), order="F"),
                          axis=-1)
@@ -382,11 +383,7 @@ class StencilAssembler:
         go (:func:`gimpx.assembly.pattern.coupled_pairs`)."""
         d, nk = self.dim, self.hermite.block_size
         first = self._coupled_first
-        lattice_of_dof = np.empty(self.hermite.dofs_of_lattice.size, dtype=np.int64)
-        lattice_of_dof[self.hermite.dofs_of_lattice] = np.arange(
-            self.hermite.dofs_of_lattice.shape[0])[:, None]
-        cell = lattice_of_dof[self.hermite_dofs[first, 0]]  # each group's cell corner
-        cells, cell_group = np.unique(cell, return_inverse=True)
+        cells, cell_group = np.unique(self._cell_corner[first], return_inverse=True)
         self.cell_pairs = NodePairPattern(self._grid, cells, [2] * d, diagonal=True)
         stencil_group = self.point_groups()[first]
         self._coupled_pairs = coupled_pairs(

@@ -188,9 +188,9 @@ class ReducedPattern:
         cols = np.asarray(indices, dtype=np.int64)
         # an entry between two dofs that are not mapped (T's rows e_i, e_j) is its own
         # reduced entry; only the entries of mapped rows or columns spread
-        first = t_col[np.minimum(t_ptr[:-1], t_col.size - 1)] if t_col.size else t_ptr[:-1]
-        identity = (counts == 1) & (first == np.arange(n))
-        identity[identity] &= t_val[t_ptr[:-1][identity]] == 1.0
+        mapped = np.asarray(mapped_rows, dtype=np.int64)
+        identity = np.ones(n, dtype=bool)
+        identity[mapped] = False
         plain = identity[rows] & identity[cols]
         spread = np.flatnonzero(~plain)
 
@@ -206,7 +206,6 @@ class ReducedPattern:
         entry, _, p, wp = expand(spread, rows[spread])
         first, which, q, wq = expand(np.arange(entry.size), cols[entry])
         entry, p, weight = entry[first], p[first], wp[first] * wq
-        mapped = np.asarray(mapped_rows, dtype=np.int64)
         extra, inverse = np.unique(np.concatenate([p * n + q, mapped * n + mapped]),
                                    return_inverse=True)
         # merge the spread entries' keys into the plain ones (in CSR order already)
