@@ -32,7 +32,6 @@ from gimpx.assembly.pattern import (
     combined_numbering,
     coupled_csr,
     coupled_pairs,
-    csr_pattern,
     group_masks,
     group_order,
     lattice_csr,
@@ -330,25 +329,19 @@ class StencilAssembler:
     def _create_csr_matrix(self) -> None:
         """The AIJ matrix on the CSR arrays of the node pairs (their diagonals included):
         exact row lengths and column indices, values in ``self._csr_values`` (PETSc uses the
-        arrays themselves, :func:`gimpx.assembly.pattern.csr_pattern`); with a multiplier
+        arrays themselves, :func:`gimpx.assembly.pattern.lattice_csr`); with a multiplier
         field, of the coupled node-pair blocks (:func:`gimpx.assembly.pattern.coupled_csr`).
         The constant blocks' entries are found once (``_csr_extras``)."""
         d = self.dim
         self._csr_finished = None  # the pair generation whose diagonal is in the values
         if self.hermite is not None:
             self._create_coupled_csr_matrix()
-        elif self.lattice_rows:  # rows and columns in lattice order: from the pairs' deltas
+        else:  # rows and columns in lattice order (the CSR matrix needs every lattice node)
             (indptr, indices, self._csr_base, self._csr_row_length,
              diagonal) = lattice_csr(self.pairs, d)
-        elif np.array_equal(self.global_dofs, np.arange(self.n_nodes * d)):
-            (indptr, indices, self._csr_base, self._csr_row_length,
-             diagonal) = csr_pattern(self.pairs.rows, self.pairs.cols, self.node_of_lattice, d,
-                                     self.n_nodes)
-        else:  # pragma: no cover - one process numbers its dofs in one of these two ways
-            raise GimpxError("the CSR matrix needs the serial numbering of the dofs.")
         if self.hermite is None:
             #: the diagonal entry of each local dof
-            self._csr_diagonal = diagonal[self.global_dofs] if self.lattice_rows else diagonal
+            self._csr_diagonal = diagonal[self.global_dofs]
             self._csr_values = np.zeros(indices.size)
             self._csr_arrays = (indptr, indices, self._csr_values)  # PETSc holds no copy
             n = self.n_nodes * d
