@@ -1,16 +1,17 @@
 """One linear-elastic load step of gimpx against DOLFINx's pattern and one assembly, by phase.
 
 gimpx, as its solver runs a load step (the same calls, on the scene's own terms): locate and
-weigh (``build_stencil`` and the active nodes), the pattern (``StencilAssembler``: the node
-pairs and, on one process, the PETSc AIJ matrix on gimpx's CSR arrays), the material update
-(the internal-force term's ``evaluate``: the increment's gradient at the points, the strain,
-the linear-elastic stress and tangent), the matrix values (``tangent`` + ``assemble_matrix``)
-and the residual (``residual``: the fused internal force). DOLFINx, on the grid's own vector
-Q1 space: ``create_matrix`` of the linear-elastic form, one ``assemble_matrix`` (with
-``zeroEntries`` and ``Mat.assemble``) and one ``assemble_vector`` of the residual form
-inner(sigma(u_h), eps(v)) dx, whose kernel evaluates grad u_h and sigma itself, at the Gauss
-rule of 2^d points per cell: as many quadrature points as gimpx has particles (2 per cell and
-axis). The linear solve is excluded on both sides.
+weigh (``build_stencil`` into the arrays of the last round's stencil, as the solver builds a
+load step's into the last step's, and the active nodes), the pattern (``StencilAssembler``:
+the node pairs and, on one process, the PETSc AIJ matrix on gimpx's CSR arrays), the
+material update (the internal-force term's ``evaluate``: the increment's gradient at the
+points, the strain, the linear-elastic stress and tangent), the matrix values (``tangent`` +
+``assemble_matrix``) and the residual (``residual``: the fused internal force). DOLFINx, on
+the grid's own vector Q1 space: ``create_matrix`` of the linear-elastic form, one
+``assemble_matrix`` (with ``zeroEntries`` and ``Mat.assemble``) and one ``assemble_vector``
+of the residual form inner(sigma(u_h), eps(v)) dx, whose kernel evaluates grad u_h and sigma
+itself, at the Gauss rule of 2^d points per cell: as many quadrature points as gimpx has
+particles (2 per cell and axis). The linear solve is excluded on both sides.
 
 Each repeat runs every phase of both sides once, in turn (a slow spell of the shared machine
 then falls on both sides alike); the best process CPU time of each phase is kept, its spread
@@ -104,12 +105,14 @@ def measure(spec: dict) -> dict:
     # -- gimpx: the phases of one load step, as the solver calls them --------------------------
     held: dict = {}
 
-    def locate():
-        held["stencil"] = gimpx.build_stencil(grid, points, scheme)
+    def locate():  # (into the arrays of the last round's stencil, as the solver does with
+        # the last load step's: gimpx.build_stencil's ``recycle``)
+        held["stencil"] = gimpx.build_stencil(grid, points, scheme,
+                                              recycle=held.get("stencil"))
         held["active"] = held["stencil"].active_nodes(solver.scene.active_tolerance)
 
     locate()
-    stencil, active = held["stencil"], held["active"]
+    stencil, active = held.pop("stencil"), held["active"]  # (the step's own, kept)
     asm = StencilAssembler(grid, stencil)
     data = StepData(1, grid, points, stencil, active, material)
     data.assembler = asm

@@ -180,7 +180,8 @@ def _check_points_in_grid(grid: BackgroundGrid, points: MaterialPoints, step: in
         )
 
 
-def build_stencil(grid: BackgroundGrid, points: MaterialPoints, scheme: str) -> Stencil:
+def build_stencil(grid: BackgroundGrid, points: MaterialPoints, scheme: str,
+                  recycle: Stencil | None = None) -> Stencil:
     """Locate the points and compute their weights and gradients (seed eqs 1-5). Collective
     in parallel (the node volumes are summed over the ranks).
 
@@ -188,6 +189,12 @@ def build_stencil(grid: BackgroundGrid, points: MaterialPoints, scheme: str) -> 
         grid: the background grid.
         points: the particles (their centres and domain half-widths).
         scheme: "mpm", "ugimp" or "cpgimp".
+        recycle: a stencil that is no longer needed (the last load step's): its arrays of
+            the right shapes are handed over and written anew (:func:`_recycled`), so that
+            a load step reuses the last step's memory instead of fresh pages, which the
+            system faults and zeroes on their first write (a fifth of a 1e6-point 2D uGIMP
+            load step, docs/performance.md 3b). ``recycle`` keeps empty arrays in their
+            place. None: new arrays.
 
     Returns:
         The :class:`Stencil` of every point.
@@ -204,7 +211,7 @@ def build_stencil(grid: BackgroundGrid, points: MaterialPoints, scheme: str) -> 
 
         a_max = grid.comm.allreduce(a_max, op=MPI.MAX)
     with collectively(grid.comm):  # no collective calls inside
-        stencil = _local_stencil(grid, points, scheme, a_max)
+        stencil = _local_stencil(grid, points, scheme, a_max, recycle=recycle)
     stencil.node_volume = grid.node_sum(stencil.node_volume)
     stencil.comm = grid.comm
     return stencil
@@ -229,16 +236,19 @@ def largest_half_width(half_width: npt.NDArray[np.float64], spacing: npt.NDArray
 
 
 def _local_stencil(grid: BackgroundGrid, points: MaterialPoints, scheme: str,
-                   a_max: float, compiled: bool | None = None) -> Stencil:
+                   a_max: float, compiled: bool | None = None,
+                   recycle: Stencil | None = None) -> Stencil:
     """The stencils of this rank's points; ``a_max``: the largest domain half-width in cells
     over all ranks (it sets the stencil width). ``compiled``: the compiled kernel
-    (:func:`_weigh`, one pass over the points) or the numpy reference; None: by size."""
+    (:func:`_weigh`, one pass over the points) or the numpy reference; None: by size.
+    ``recycle``: a stencil whose arrays the compiled pass may write into
+    (:func:`build_stencil`)."""
     if scheme not in SCHEMES:
         raise GimpxError(f"unknown scheme '{scheme}'; use one of {', '.join(SCHEMES)}.")
     width = stencil_width(scheme, a_max)
     widths = [min(width, int(n) + 1) for n in grid.cells]
     if use_compiled(points.count, compiled):
-        return _compiled_stencil(grid, points, scheme, widths)
+        return _compiled_stencil(grid, points, scheme, widths, recycle)
     s = grid.to_grid_units(points.x)
     a = points.half_width / grid.spacing
     if scheme != "mpm" and np.any(a <= 0.0):
@@ -311,20 +321,44 @@ def _beyond_ghosts(grid: BackgroundGrid) -> GimpxError:
     )
 
 
+def _recycled(recycle: Stencil | None, name: str, shape: tuple[int, ...],
+              dtype) -> npt.NDArray:
+    """An array for a new stencil: ``recycle``'s array ``name`` when it has this shape and
+    dtype and owns its memory (not a view, which would write through to another array),
+    handed over (``recycle`` keeps an empty array of the same trailing shape, so that a
+    late read of it fails instead of seeing the new values); else a new empty one.
+
+    Args:
+        recycle: the stencil no longer needed, or None.
+        name: the attribute (``weights``, ``gradients``, ``nodes``, ``first``, ``active``).
+        shape: the new array's shape.
+        dtype: its dtype.
+
+    Returns:
+        The array, its contents undefined.
+    """
+    old = None if recycle is None else getattr(recycle, name, None)
+    if (isinstance(old, np.ndarray) and old.shape == shape and old.dtype == dtype
+            and old.base is None and old.flags.c_contiguous and old.flags.writeable):
+        setattr(recycle, name, np.empty((0,) + shape[1:], dtype=dtype))
+        return old
+    return np.empty(shape, dtype=dtype)
+
+
 def _compiled_stencil(grid: BackgroundGrid, points: MaterialPoints, scheme: str,
-                      widths: list[int]) -> Stencil:
+                      widths: list[int], recycle: Stencil | None = None) -> Stencil:
     """The numpy path of :func:`_local_stencil` in one compiled pass over the points
     (:func:`_weigh`): the same grid units s = (x - lower) / h and a = half_width / h, starts,
     weights (eqs 1, 3, 5), gradients (eqs 2, 4), first lattice node and local nodes, and
-    node volumes."""
+    node volumes; into ``recycle``'s arrays where they fit (:func:`_recycled`)."""
     n, d = points.x.shape
     nn = int(np.prod(widths))
     n_nodes = grid.space.dofmap.index_map.size_local + grid.space.dofmap.index_map.num_ghosts
-    weights = np.empty((n, nn))
-    gradients = np.empty((n, nn, d))
-    first = np.empty(n, dtype=np.int64)
-    active = np.empty(n, dtype=np.int64)
-    nodes = np.empty((n, nn), dtype=np.int64)
+    weights = _recycled(recycle, "weights", (n, nn), np.float64)
+    gradients = _recycled(recycle, "gradients", (n, nn, d), np.float64)
+    first = _recycled(recycle, "first", (n,), np.int64)
+    active = _recycled(recycle, "active", (n,), np.int64)
+    nodes = _recycled(recycle, "nodes", (n, nn), np.int64)
     node_volume = np.zeros(n_nodes)
     weigh = _weigh_2d if d == 2 else _weigh_3d if d == 3 else _weigh
     missing = weigh(np.ascontiguousarray(points.x, dtype=float),

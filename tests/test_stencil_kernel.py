@@ -93,3 +93,87 @@ def test_compiled_point_scans_equal_the_numpy_checks(rng):
     h = hw.copy()
     h[5, 0] = np.nan
     assert np.isnan(largest_half_width(h, grid.spacing, True))
+
+
+def _random_points(rng, grid, n, max_half_width):
+    dim = grid.dim
+    x = grid.lower + rng.uniform(0, 1, (n, dim)) * (grid.upper - grid.lower)
+    hw = rng.uniform(0.01, max_half_width, (n, dim)) * grid.spacing
+    return gimpx.MaterialPoints(x=x, half_width=hw, volume=rng.uniform(0.5, 1, n), mass=1.0)
+
+
+@pytest.mark.parametrize("cells, scheme", [([7, 6], "ugimp"), ([4, 3, 4], "mpm")])
+def test_a_recycled_stencil_hands_over_its_arrays_and_gives_a_fresh_build(rng, cells,
+                                                                            scheme):
+    """build_stencil(recycle=old) writes the new stencil into old's arrays of the right
+    shapes: the result equals a fresh build bit for bit, the arrays are old's own objects,
+    and old keeps empty ones (a late read fails instead of seeing the new values). Arrays of
+    another shape, or views of other arrays, are not taken."""
+    from gimpx.dispatch import compiled_at_every_size
+
+    dim = len(cells)
+    grid = gimpx.BackgroundGrid.box([0.0] * dim, [1.0] * dim, cells)
+    names = ("weights", "gradients", "nodes", "first", "active")
+    with compiled_at_every_size():
+        old = gimpx.build_stencil(grid, _random_points(rng, grid, 300, 0.4), scheme)
+        memory = {name: getattr(old, name) for name in names}
+        points = _random_points(rng, grid, 300, 0.4)
+        new = gimpx.build_stencil(grid, points, scheme, recycle=old)
+        fresh = gimpx.build_stencil(grid, points, scheme)
+        for name in names:
+            assert getattr(new, name) is memory[name], name
+            assert getattr(old, name).shape[0] == 0, name
+            np.testing.assert_array_equal(getattr(new, name), getattr(fresh, name))
+        np.testing.assert_array_equal(new.node_volume, fresh.node_volume)
+        # another point count: nothing is taken and the recycled stencil is left as it was
+        other = gimpx.build_stencil(grid, _random_points(rng, grid, 200, 0.4), scheme,
+                                    recycle=fresh)
+        for name in names:
+            assert getattr(other, name) is not getattr(fresh, name)
+            assert getattr(fresh, name).shape[0] == 300
+        # a view (a stencil of a subset) writes through to its base: not taken
+        whole = gimpx.build_stencil(grid, _random_points(rng, grid, 400, 0.4), scheme)
+        whole.weights = whole.weights[:300]
+        view = whole.weights
+        again = gimpx.build_stencil(grid, points, scheme, recycle=whole)
+        assert again.weights is not view and whole.weights is view
+        np.testing.assert_array_equal(again.weights, fresh.weights)
+
+
+def test_runs_that_recycle_the_last_steps_stencil_equal_runs_that_do_not(monkeypatch):
+    """The solver builds each load step's stencil into the last attempt's arrays. With the
+    compiled passes at every size (where recycling happens), a moving-point uGIMP column that
+    keeps its pattern (stiff) and one whose points change groups in every step (soft, with
+    the pattern rebuilt) give bit for bit the positions, stresses and iterations of runs
+    that build every stencil anew."""
+    import gimpx.solver.driver as driver
+    from gimpx.dispatch import compiled_at_every_size
+    from gimpx.problems import self_weight_column
+
+    fresh_build = driver.build_stencil
+    taken = []
+
+    def counting(grid, points, scheme, recycle=None):
+        taken.append(recycle is not None)
+        return fresh_build(grid, points, scheme, recycle=recycle)
+
+    def run(E: float, recycle: bool):
+        build = counting if recycle else (
+            lambda grid, points, scheme, recycle=None: fresh_build(grid, points, scheme))
+        monkeypatch.setattr(driver, "build_stencil", build)
+        solver = gimpx.Solver(self_weight_column(2, 12, E=E, steps=6,
+                                                 scheme="ugimp").validate())
+        solver.run()
+        solver.close()
+        return solver
+
+    with compiled_at_every_size():
+        for E in (1e6, 3e4):
+            taken.clear()
+            kept, anew = run(E, True), run(E, False)
+            assert sum(taken) >= len(kept.history) - 1 > 0
+            assert kept.pattern_reuses == anew.pattern_reuses
+            np.testing.assert_array_equal(kept.points.x, anew.points.x)
+            np.testing.assert_array_equal(kept.points.stress, anew.points.stress)
+            for a, b in zip(kept.history, anew.history, strict=True):
+                assert a.iterations == b.iterations and a.reactions == b.reactions

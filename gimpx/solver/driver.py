@@ -35,7 +35,7 @@ from gimpx.solver.newton import (
     newton,
     reactions,
 )
-from gimpx.stencil import build_stencil, check_points_in_grid
+from gimpx.stencil import Stencil, build_stencil, check_points_in_grid
 from gimpx.terms.base import Iterate, StepData
 
 #: the start imbalance (:meth:`Solver.start_imbalance`) above which a failed step names it as
@@ -531,7 +531,9 @@ class Solver:
         grid, comm = self.grid, self.grid.comm
         self.linear.iterations = []
         with self.timer("locate_basis"):
-            data = self._attempt = self._step_data(step)
+            # (the last attempt is over: its stencil's arrays are written anew)
+            last = None if self._attempt is None else self._attempt.stencil
+            data = self._attempt = self._step_data(step, recycle=last)
         active = data.active
         with self.timer("assembly"):
             data.assembler = self._assembler(data)
@@ -557,10 +559,12 @@ class Solver:
         self.path = path
         return result.iterations, result.residuals, n_active, self.linear.iterations
 
-    def _step_data(self, step: int) -> StepData:
-        """The data of a step on the points as they are: their stencils, the active nodes,
-        the terms' :meth:`begin_step` done (no assembler yet)."""
-        stencil = build_stencil(self.grid, self.points, self.scene.scheme)
+    def _step_data(self, step: int, recycle: Stencil | None = None) -> StepData:
+        """The data of a step on the points as they are: their stencils (into the arrays of
+        ``recycle``, a stencil no longer needed, where they fit:
+        :func:`gimpx.stencil.build_stencil`), the active nodes, the terms'
+        :meth:`begin_step` done (no assembler yet)."""
+        stencil = build_stencil(self.grid, self.points, self.scene.scheme, recycle=recycle)
         active = stencil.active_nodes(self.scene.active_tolerance)
         data = StepData(step, self.grid, self.points, stencil, active, self.material,
                         rtol=self.settings.rtol)
