@@ -1,14 +1,15 @@
 """Keep the memory of freed arrays in the process for the next load step (glibc's malloc).
 
-Every load step builds arrays of the same large sizes again: the stencil's weights and
-gradients, the pattern's CSR arrays, the points' strains and stresses. glibc serves each block
-above 32 MiB by ``mmap`` and returns it to the system when it is freed, so the next step's
-arrays of the same size arrive as fresh pages: the kernel faults and zeroes every page on its
-first write. On the virtual machines gimpx is measured on, that costs a quarter of a 1e6-point
-2D uGIMP load step (docs/performance.md 3b). :func:`keep_freed_memory` tells glibc to serve
-large blocks from its heap and to keep freed memory there (``mallopt``), so the next step
-reuses pages it already holds. The process then keeps its peak memory until it ends, which a
-simulation process does anyway.
+Every load step builds arrays of the same large sizes again: the pattern's CSR arrays, the
+points' strains and stresses (the stencil's weights and gradients are written into the last
+step's arrays: :func:`gimpx.build_stencil`'s ``recycle``). glibc serves each block above 32
+MiB by ``mmap`` and returns it to the system when it is freed, so the next step's arrays of
+the same size arrive as fresh pages: the kernel faults and zeroes every page on its first
+write. On the virtual machines gimpx is measured on, that cost a fifth of a 1e6-point 2D
+uGIMP load step before the stencil's arrays were reused, and less since (docs/performance.md
+3b). :func:`keep_freed_memory` tells glibc to serve large blocks from its heap and to keep
+freed memory there (``mallopt``), so the next step reuses pages it already holds. The
+process then keeps its peak memory until it ends, which a simulation process does anyway.
 
 ``gimpx run`` (the command line) turns this on; ``GIMPX_KEEP_FREED_MEMORY=0`` leaves the
 allocator alone. From one's own code, call :func:`keep_freed_memory` once before the run. On a

@@ -192,9 +192,9 @@ def build_stencil(grid: BackgroundGrid, points: MaterialPoints, scheme: str,
         recycle: a stencil that is no longer needed (the last load step's): its arrays of
             the right shapes are handed over and written anew (:func:`_recycled`), so that
             a load step reuses the last step's memory instead of fresh pages, which the
-            system faults and zeroes on their first write (a fifth of a 1e6-point 2D uGIMP
-            load step, docs/performance.md 3b). ``recycle`` keeps empty arrays in their
-            place. None: new arrays.
+            system faults and zeroes on their first write (1e6 2D uGIMP points: 0.126 s
+            for a fresh stencil against 0.095 s recycled, docs/performance.md 3b).
+            ``recycle`` keeps empty arrays in their place. None: new arrays.
 
     Returns:
         The :class:`Stencil` of every point.

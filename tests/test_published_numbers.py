@@ -410,7 +410,7 @@ def keep_freed_row(dim: int, scheme: str) -> str:
     """The row of docs/performance.md 3b's table of the elastic step with freed memory kept,
     beside the allocator's defaults."""
     r = elastic_step(dim, scheme, "elastic_step_vs_dolfinx_keep_freed")
-    q = elastic_step(dim, scheme)
+    q = elastic_step(dim, scheme, "elastic_step_vs_dolfinx_f0b081e")  # (the table's defaults)
     return (f"| {dim}D {'MPM' if scheme == 'mpm' else 'uGIMP'} | {q['ratio']['step']:.2f}x | "
             f"**{r['ratio']['step']:.2f}x** ({min(r['ratio_by_process']):.2f}-"
             f"{max(r['ratio_by_process']):.2f}) | {r['gimpx_step']:.3f} s | "
@@ -421,7 +421,8 @@ def peak_memory_change() -> tuple[float, float]:
     """The smallest and largest change of the peak memory, freed memory kept against the
     allocator's defaults, in percent."""
     changes = [100.0 * (elastic_step(dim, s, "elastic_step_vs_dolfinx_keep_freed")["peak_rss_mib"]
-                        / elastic_step(dim, s)["peak_rss_mib"] - 1.0)
+                        / elastic_step(dim, s, "elastic_step_vs_dolfinx_f0b081e")["peak_rss_mib"]
+                        - 1.0)
                for dim in (2, 3) for s in ("mpm", "ugimp")]
     return min(changes), max(changes)
 
@@ -1055,24 +1056,51 @@ CLAIMS = [
        elastic_step_change(dim, scheme, *runs))
       for dim in (2, 3) for scheme in ("mpm", "ugimp")
       for runs in (("elastic_step_vs_dolfinx_5bdb3b9", "elastic_step_vs_dolfinx_cea072c"),
-                   ("elastic_step_vs_dolfinx_cea072c", "elastic_step_vs_dolfinx"))],
+                   ("elastic_step_vs_dolfinx_cea072c", "elastic_step_vs_dolfinx_f0b081e"),
+                   ("elastic_step_vs_dolfinx_f0b081e", "elastic_step_vs_dolfinx"))],
     ("docs/performance.md", lambda: "`benchmarks/results/elastic_step_vs_dolfinx_cea072c.json`: "
      "{:.2f}x, {:.2f}x, {:.2f}x and {:.2f}x)".format(
          *[elastic_step(dim, s, "elastic_step_vs_dolfinx_cea072c")["ratio"]["step"]
            for dim in (2, 3) for s in ("mpm", "ugimp")])),
-    ("docs/performance.md", lambda: "3D meets the targets (MPM "
-     f"{elastic_step(3, 'mpm')['ratio']['step']:.2f}x, uGIMP "
-     f"{elastic_step(3, 'ugimp')['ratio']['step']:.2f}x), and so does 2D MPM ("
-     f"{elastic_step(2, 'mpm')['ratio']['step']:.2f}x; its five\nprocesses gave "
+    ("docs/performance.md", lambda: "default" "s, as a library caller runs it: 3D\nMPM "
+     f"{elastic_step(3, 'mpm')['ratio']['step']:.2f}x and uGIMP "
+     f"{elastic_step(3, 'ugimp')['ratio']['step']:.2f}x, 2D MPM "
+     f"{elastic_step(2, 'mpm')['ratio']['step']:.2f}x (its five processes "
      f"{min(elastic_step(2, 'mpm')['ratio_by_process']):.2f}-"
-     f"{max(elastic_step(2, 'mpm')['ratio_by_process']):.2f}x). 2D uGIMP does not ("
-     f"{elastic_step(2, 'ugimp')['ratio']['step']:.2f}x against 1.5x)"),
+     f"{max(elastic_step(2, 'mpm')['ratio_by_process']):.2f}x) and 2D uGIMP "
+     f"{elastic_step(2, 'ugimp')['ratio']['step']:.2f}x\nagainst 1.5x (its five processes "
+     f"{min(elastic_step(2, 'ugimp')['ratio_by_process']):.2f}-"
+     f"{max(elastic_step(2, 'ugimp')['ratio_by_process']):.2f}x: "
+     + ["none", "one", "two", "three", "four", "five"][
+         sum(r <= 1.5 for r in elastic_step(2, 'ugimp')['ratio_by_process'])]
+     + " of them at or below 1.5x)"),
     ("docs/performance.md", lambda: "gimpx's pattern ("
      f"{elastic_step(2, 'mpm')['ratio']['pattern']:.1f}x / "
-     f"{elastic_step(2, 'ugimp')['ratio']['pattern']:.1f}x `create_matrix`, MPM / uGIMP)"),
-    ("docs/performance.md", lambda: "The matrix\nvalues cost "
+     f"{elastic_step(2, 'ugimp')['ratio']['pattern']:.1f}x\n`create_matrix`, MPM / uGIMP) and "
+     "locate and weigh (together "
+     f"{elastic_step(2, 'mpm')['ratio']['pattern_plus_stencil']:.1f}x / "
+     f"{elastic_step(2, 'ugimp')['ratio']['pattern_plus_stencil']:.1f}x DOLFINx's"),
+    ("docs/performance.md", lambda: "The matrix values cost "
      f"{elastic_step(2, 'mpm')['ratio']['matrix']:.2f}x / "
-     f"{elastic_step(2, 'ugimp')['ratio']['matrix']:.2f}x DOLFINx's matrix"),
+     f"{elastic_step(2, 'ugimp')['ratio']['matrix']:.2f}x DOLFINx's\nmatrix"),
+    ("docs/performance.md", lambda: "(its 2D step "
+     f"{elastic_step(2, 'ugimp', 'elastic_step_vs_dolfinx_f0b081e')['dolfinx_step']:.3f} -> "
+     f"{elastic_step(2, 'ugimp')['dolfinx_step']:.3f} s, the same code)"),
+    ("docs/performance.md", lambda: "`benchmarks/results/elastic_step_vs_dolfinx_f0b081e.json`: "
+     + ", ".join(f"{elastic_step(d, s, 'elastic_step_vs_dolfinx_f0b081e')['ratio']['step']:.2f}x"
+                 for d in (2, 3) for s in ("mpm", "ugimp")) + "),"),
+    ("docs/performance.md", lambda: "2D uGIMP's locate and weigh fell from {:.3f} to {:.3f} s "
+     "and 2D MPM's from {:.3f} to\n{:.3f} s".format(
+         *[elastic_step(2, s, n)["gimpx"]["stencil"]["best"] for s in ("ugimp", "mpm")
+           for n in ("elastic_step_vs_dolfinx_f0b081e", "elastic_step_vs_dolfinx")])),
+    ("docs/performance.md", lambda: "The peak memory fell too (" + ", ".join(
+        f"{elastic_step(d, s, 'elastic_step_vs_dolfinx_f0b081e')['peak_rss_mib']:.0f} -> "
+        f"{elastic_step(d, s)['peak_rss_mib']:.0f}" for d in (2, 3)
+        for s in ("mpm", "ugimp")) + " MiB"),
+    ("docs/performance.md", lambda: "allocator's defaults (2D uGIMP {:.3f} s against {:.3f} s "
+     "here)".format(elastic_step(2, "ugimp")["gimpx"]["stencil"]["best"],
+                    elastic_step(2, "ugimp", "elastic_step_vs_dolfinx_keep_freed")["gimpx"][
+                        "stencil"]["best"])),
     ("docs/performance.md", lambda: "holds only the pairs of the nodes each group weighs: "
      f"{elastic_step(2, 'ugimp')['gimpx_nnz'] / 1e6:.2f}e6 against DOLFINx's "
      f"{elastic_step(2, 'ugimp')['dolfinx_nnz'] / 1e6:.2f}e6"),
@@ -1099,7 +1127,8 @@ CLAIMS = [
      "{:.3f} to {:.3f} s and its material update from {:.3f} to {:.3f} s".format(
          *[elastic_step(2, "ugimp", name)["gimpx"][phase]["best"] for phase in
            ("stencil", "material")
-           for name in ("elastic_step_vs_dolfinx", "elastic_step_vs_dolfinx_keep_freed")])),
+           for name in ("elastic_step_vs_dolfinx_f0b081e",
+                        "elastic_step_vs_dolfinx_keep_freed")])),
     ("docs/performance.md", lambda: "with freed memory kept, as `gimpx run` does: " + "; ".join(
         ", ".join("{:.2f}x".format(elastic_step(dim, s, "elastic_step_vs_dolfinx_keep_freed")[
             "ratio"]["step"]) for s in ("mpm", "ugimp")) for dim in (2, 3)) + " |"),
@@ -1776,6 +1805,7 @@ BENCHMARK_OF_COMPARISON = {"gradient_cost_c191ce9": "gradient_cost",
                            "elastic_step_vs_dolfinx_5bdb3b9": "elastic_step_vs_dolfinx",
                            "elastic_step_vs_dolfinx_cea072c": "elastic_step_vs_dolfinx",
                            "elastic_step_vs_dolfinx_keep_freed": "elastic_step_vs_dolfinx",
+                           "elastic_step_vs_dolfinx_f0b081e": "elastic_step_vs_dolfinx",
                            "gradient_cost_4f1137d": "gradient_cost",
                            "gradient_cost_54b1638": "gradient_cost",
                            "gradient_cost_17b6bef": "gradient_cost",
@@ -1798,6 +1828,7 @@ BENCHMARK_OF_COMPARISON = {"gradient_cost_c191ce9": "gradient_cost",
                                   "default_step_b44fd8c",
                                   "elastic_step_vs_dolfinx_cea072c",
                                   "elastic_step_vs_dolfinx_keep_freed",
+                                  "elastic_step_vs_dolfinx_f0b081e",
                                   "gradient_cost_4f1137d", "gradient_cost_54b1638",
                                   "gradient_cost_17b6bef", "gradient_solve",
                                   "kernel_threads_b44fd8c",
