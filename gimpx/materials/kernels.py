@@ -457,7 +457,7 @@ if numba is not None:
                         if plastic:
                             d_ac -= 2.0 * mu * tb * x[0, a] * x[0, c]
                         ahat[a, c] = d_ac / J - dac * tv[a] / J
-                nan = 0.0 * (tv[0] + tv[1] + tv[2])
+                finite = abs(tv[0] + tv[1] + tv[2]) < np.inf
                 # A_(ij)(kl) = sum over the 9 pairs (a, b) of U^ab_ij W^ab_kl, U^ab_ij = v_ia v_jb,
                 # W^aa = sum_c A^_aacc U^cc, W^ab = A^_abab U^ab + A^_abba U^ba (a != b)
                 d2 = dim * dim
@@ -490,7 +490,9 @@ if numba is not None:
                         for pr in range(9):
                             acc += ut[pr] * wt[pr, kl]
                         A[p, ij * d2 + kl] = acc
-                        nan += 0.0 * acc  # stays 0 unless an entry is NaN or Inf
+                        if not abs(acc) < np.inf:  # NaN or Inf (a test and a rare
+                            finite = False  # branch: no chain of additions through
+                            # the 81 entries, which took 0.13 us of a 3D point's 1.0)
                 # current gradients G = G_n dF^-1 (adjugate / det)
                 inv[0, 0] = (dF[1, 1] * dF[2, 2] - dF[1, 2] * dF[2, 1]) / det_df
                 inv[0, 1] = (dF[0, 2] * dF[2, 1] - dF[0, 1] * dF[2, 2]) / det_df
@@ -507,7 +509,7 @@ if numba is not None:
                         for k in range(dim):
                             s += gradients_n[p, node, k] * inv[k, j]
                         G[p, node, j] = s
-                status[p] = OK if nan == 0.0 else NOT_FINITE
+                status[p] = OK if finite else NOT_FINITE
 
 
 def _c(a: Array) -> Array:
