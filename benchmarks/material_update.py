@@ -18,7 +18,11 @@ The compiled path runs on 1 and on 2 numba threads (``--threads 1``: on one); be
 policy users get), which the results record as ``threads_used``.
 
 Times are the best wall time of at least 3 repeats (one for a numpy run over 5 s), with the
-process CPU time beside it; per point in microseconds.
+process CPU time beside it; per point in microseconds. Each update allocates its outputs
+(about 1.8 kB per point in 3D Hencky): with the allocator's defaults those above 32 MiB
+arrive as fresh pages, which the system faults and zeroes on their first write, a part of
+every repeat; ``--keep-freed-memory`` keeps freed memory in the process, as ``gimpx run``
+does, so that each repeat reuses the last one's pages.
 """
 
 from __future__ import annotations
@@ -140,10 +144,22 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--material", choices=sorted(CASES), default="vm",
                    help="vm: the von Mises cases (material_update.json, the default); dp: the "
                         "Drucker-Prager cases (material_update_dp.json)")
+    p.add_argument("--keep-freed-memory", action="store_true",
+                   help="serve large arrays from glibc's heap and keep freed memory "
+                        "(gimpx.memory.keep_freed_memory, as `gimpx run` does), so that each "
+                        "update's outputs reuse the pages of the last one; results in "
+                        "NAME_keep_freed.json. Default: the allocator's defaults, where "
+                        "outputs of more than 32 MiB arrive as fresh pages")
     argv = sys.argv[1:] if argv is None else list(argv)
     args = p.parse_args(argv)
     set_threads(args.threads)
     import numba
+
+    if args.keep_freed_memory:
+        from gimpx.memory import keep_freed_memory
+
+        if not keep_freed_memory():
+            raise RuntimeError("--keep-freed-memory needs glibc")
 
     machine = machine_info()
     sizes = QUICK if args.quick else FULL
@@ -172,9 +188,12 @@ def main(argv: list[str] | None = None) -> dict:
                              if isinstance(v, dict) and "wall_us_per_point" in v)
             print(f"{case:13s} n = {n:>8d}: us/point {line}; numpy / compiled_1 "
                   f"{row['speedup']['compiled_1']:.1f}x", flush=True)
-    save(args.out, NAMES[args.material], machine,
+    name = NAMES[args.material] + ("_keep_freed" if args.keep_freed_memory else "")
+    save(args.out, name, machine,
          {"sizes": list(sizes), "cases": list(cases), "material": MATERIALS[args.material],
           "max_threads": max_threads,
+          "allocator": ("freed memory kept (gimpx.memory.keep_freed_memory)"
+                        if args.keep_freed_memory else "the C library's defaults"),
           "command": "python benchmarks/material_update.py " + " ".join(argv)}, results)
     return results
 
