@@ -194,7 +194,7 @@ def main(argv: list[str] | None = None) -> dict:
           "max_threads": max_threads,
           "allocator": ("freed memory kept (gimpx.memory.keep_freed_memory)"
                         if args.keep_freed_memory else "the C library's defaults"),
-          "command": "python benchmarks/material_update.py " + " ".join(argv)}, results)
+          "command": " ".join(["python benchmarks/material_update.py", *argv])}, results)
     return results
 
 

@@ -777,6 +777,60 @@ def dp_update_row(case: str, n: str) -> str:
             f"{row['speedup']['compiled_1']:.1f}x |")
 
 
+MATERIAL_LABELS = {"small_vm_2d": "small strain VM, plane strain", "small_vm_3d":
+                   "small strain VM, 3D", "hencky_vm_2d": "Hencky + VM, plane strain (9 nodes)",
+                   "hencky_vm_3d": "Hencky + VM, 3D (27 nodes)"}
+
+
+def material_update(name: str, case: str, n: str) -> dict:
+    """One case and size of a stored benchmarks/material_update.py run."""
+    return load(f"benchmarks/results/{name}.json")["results"][case][n]
+
+
+def material_row(case: str, n: str) -> str:
+    """The row of docs/performance.md 4c's von Mises table of one case and size: run 1 with
+    the allocator's defaults, run 2's one-thread time, and the two runs with freed memory
+    kept."""
+    r = material_update("material_update", case, n)
+    r2 = material_update("material_update_run2", case, n)
+    k = [material_update(name, case, n)["compiled_1"]["wall_us_per_point"]
+         for name in ("material_update_keep_freed", "material_update_keep_freed_run2")]
+    two = r["compiled_2"]
+    used = " (1 used)" if two["threads_used"] == 1 else ""
+    label = MATERIAL_LABELS[case] if n == "10000" else ""
+    return (f"| {label} | 1e{len(n) - 1} | {r['numpy']['wall_us_per_point']:.2f} | "
+            f"{r['compiled_1']['wall_us_per_point']:.2f} / "
+            f"{r2['compiled_1']['wall_us_per_point']:.2f} | "
+            f"{two['wall_us_per_point']:.2f}{used} | {k[0]:.2f} / {k[1]:.2f} | "
+            f"{r['speedup']['compiled_1']:.1f}x |")
+
+
+def material_range(cases, sizes, key: str = "compiled_1") -> tuple[float, float]:
+    """The smallest and largest one-thread time (us per point; or ``two_threads_over_one``)
+    of ``cases`` at ``sizes`` over the four stored runs of benchmarks/material_update.py."""
+    cases = (cases,) if isinstance(cases, str) else cases
+    values = []
+    for name in ("material_update", "material_update_run2", "material_update_keep_freed",
+                 "material_update_keep_freed_run2"):
+        for case in cases:
+            for n in sizes:
+                row = material_update(name, case, n)
+                values.append(row[key] if key == "two_threads_over_one"
+                              else row[key]["wall_us_per_point"])
+    return min(values), max(values)
+
+
+def hencky_3d_range() -> tuple[float, float, float]:
+    """The smallest and largest one-thread time of the 3D Hencky update over the four stored
+    runs and sizes, and the largest over sizes of each size's best (us per point)."""
+    names = ("material_update", "material_update_run2", "material_update_keep_freed",
+             "material_update_keep_freed_run2")
+    by_size = {n: [material_update(name, "hencky_vm_3d", n)["compiled_1"]["wall_us_per_point"]
+                   for name in names] for n in ("10000", "100000", "1000000")}
+    values = [v for vs in by_size.values() for v in vs]
+    return min(values), max(values), max(min(vs) for vs in by_size.values())
+
+
 def empty_cells_column(case: str, key: str) -> str:
     return sci(load("benchmarks/results/empty_cells.json")[f"column_E2e4_{case}"][key], 7)
 
@@ -1046,6 +1100,23 @@ CLAIMS = [
     # the shear band
     *[("docs/gradient_plasticity.md", lambda label=label, cell=cell: band_row(label, cell))
       for label, cell in BAND_ROWS],
+    # the von Mises material update, numpy against compiled (performance.md 4c)
+    *[("docs/performance.md", lambda case=case, n=n: material_row(case, n))
+      for case in MATERIAL_LABELS for n in ("10000", "100000", "1000000")],
+    ("docs/performance.md", lambda: "| plane strain {:.2f}-{:.2f} us; 3D {:.2f}-{:.2f} us, each "
+     "size's best at most {:.2f} us |".format(
+         *material_range("hencky_vm_2d", ("10000", "100000", "1000000")),
+         *hencky_3d_range())),
+    ("docs/performance.md", lambda: "A second thread gave {:.2f}-{:.2f}x at 1e5 and 1e6 points "
+     "in 3D in these runs".format(*material_range("hencky_vm_3d", ("100000", "1000000"),
+                                                  "two_threads_over_one"))),
+    ("docs/performance.md", lambda: "memory-bound at 1e6 points ({:.2f}-{:.2f} us per point".format(
+        *material_range(("small_vm_2d", "small_vm_3d"), ("1000000",)))),
+    ("docs/performance.md", lambda: "met in plane strain ({:.2f}-{:.2f} us in every\nrun)".format(
+        *material_range("hencky_vm_2d", ("10000", "100000", "1000000")))),
+    ("docs/performance.md", lambda: "3D Hencky update took {:.2f}-{:.2f} us per point on one "
+     "thread over the four runs, and each size's best is at most {:.2f} us".format(
+         *hencky_3d_range())),
     # the Drucker-Prager return, numpy against compiled (performance.md 4c)
     *[("docs/performance.md", lambda case=case, n=n: dp_update_row(case, n))
       for case in ("small_dp_2d", "small_dp_3d") for n in ("10000", "100000", "1000000")],
@@ -1807,6 +1878,10 @@ BENCHMARK_OF_COMPARISON = {"gradient_cost_c191ce9": "gradient_cost",
                            "elastic_step_vs_dolfinx_keep_freed": "elastic_step_vs_dolfinx",
                            "elastic_step_vs_dolfinx_f0b081e": "elastic_step_vs_dolfinx",
                            "gradient_cost_4f1137d": "gradient_cost",
+                           "material_update_run2": "material_update",
+                           "material_update_keep_freed": "material_update",
+                           "material_update_keep_freed_run2": "material_update",
+                           "material_update_4bf3a50": "material_update",
                            "gradient_cost_54b1638": "gradient_cost",
                            "gradient_cost_17b6bef": "gradient_cost",
                            "kernel_threads_b44fd8c": "kernel_threads",
@@ -1819,7 +1894,9 @@ BENCHMARK_OF_COMPARISON = {"gradient_cost_c191ce9": "gradient_cost",
 
 @pytest.mark.parametrize("name", ["accuracy_vs_time", "throughput_vs_dolfinx", "scaling",
                                   "physics_cost", "strong_scaling", "elastic_step_vs_dolfinx",
-                                  "material_update_dp", "gradient_cost",
+                                  "material_update_dp", "gradient_cost", "material_update",
+                                  "material_update_run2", "material_update_keep_freed",
+                                  "material_update_keep_freed_run2", "material_update_4bf3a50",
                                   "gradient_cost_c191ce9", "gradient_cost_938ba47",
                                   "gradient_cost_e5e5da1", "gradient_cost_reduction_map",
                                   "process_cost", "kernel_threads", "kernel_threads_run2",
@@ -1846,6 +1923,7 @@ def test_benchmark_result_is_listed_with_its_command_and_revision(name):
     assert row is not None, f"docs/performance.md lists no row for {name}.json"
     command = data["parameters"].get("command") if isinstance(data.get("parameters"),
                                                               dict) else None
+    command = command.strip() if command else command  # (a trailing space of no arguments)
     script = (command.split()[1] if command
               else f"benchmarks/{BENCHMARK_OF_COMPARISON.get(name, name)}.py")
     assert f"python {script}" in row
