@@ -492,7 +492,7 @@ if numba is not None:
                         A[p, ij * d2 + kl] = acc
                         if not abs(acc) < np.inf:  # NaN or Inf (a test and a rare
                             finite = False  # branch: no chain of additions through
-                            # the 81 entries, which took 0.13 us of a 3D point's 1.0)
+                            # the 81 entries, which held the loop back)
                 # current gradients G = G_n dF^-1 (adjugate / det)
                 inv[0, 0] = (dF[1, 1] * dF[2, 2] - dF[1, 2] * dF[2, 1]) / det_df
                 inv[0, 1] = (dF[0, 2] * dF[2, 1] - dF[0, 1] * dF[2, 2]) / det_df
