@@ -154,8 +154,10 @@ def test_runs_that_recycle_the_last_steps_stencil_equal_runs_that_do_not(monkeyp
     taken = []
 
     def counting(grid, points, scheme, recycle=None):
-        taken.append(recycle is not None)
-        return fresh_build(grid, points, scheme, recycle=recycle)
+        before = None if recycle is None else recycle.weights
+        stencil = fresh_build(grid, points, scheme, recycle=recycle)
+        taken.append(before is not None and stencil.weights is before)  # really handed over
+        return stencil
 
     def run(E: float, recycle: bool):
         build = counting if recycle else (
