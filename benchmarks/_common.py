@@ -46,6 +46,18 @@ def parser(description: str) -> argparse.ArgumentParser:
     return p
 
 
+def keep_freed_memory_or_fail(enable: bool) -> None:
+    """With ``enable``, keep freed memory in this process (:func:`gimpx.memory.
+    keep_freed_memory`, as ``gimpx run`` does) for a benchmark's ``--keep-freed-memory``;
+    raise where the C library is not glibc."""
+    if not enable:
+        return
+    from gimpx.memory import keep_freed_memory
+
+    if not keep_freed_memory():
+        raise RuntimeError("--keep-freed-memory needs glibc")
+
+
 def set_threads(threads: int | None) -> None:
     """Set the numba thread count here and (NUMBA_NUM_THREADS) in child processes."""
     if threads is None:

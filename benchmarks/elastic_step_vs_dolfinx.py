@@ -39,6 +39,7 @@ from _common import (  # noqa: E402
     dolfinx_elastic_forms,
     git_revision,
     interleaved_cpu_times,
+    keep_freed_memory_or_fail,
     machine_info,
     parser,
     run_measurement,
@@ -68,11 +69,7 @@ def measure(spec: dict) -> dict:
     from gimpx.terms.base import Iterate, Residual, StepData, Tangent
 
     set_threads(spec.get("threads"))
-    if spec.get("keep_freed_memory"):
-        from gimpx.memory import keep_freed_memory
-
-        if not keep_freed_memory():
-            raise RuntimeError("--keep-freed-memory needs glibc")
+    keep_freed_memory_or_fail(bool(spec.get("keep_freed_memory")))
     warm_up()
     dim, cells, scheme, repeats = spec["dim"], spec["cells"], spec["scheme"], spec["repeats"]
     scene = block_scene(dim, cells, points_per_cell=PPC, scheme=scheme)

@@ -34,7 +34,14 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import best_wall_cpu, machine_info, parser, save, set_threads  # noqa: E402
+from _common import (  # noqa: E402
+    best_wall_cpu,
+    keep_freed_memory_or_fail,
+    machine_info,
+    parser,
+    save,
+    set_threads,
+)
 
 NAME = "material_update"
 FULL = (10_000, 100_000, 1_000_000)
@@ -155,11 +162,7 @@ def main(argv: list[str] | None = None) -> dict:
     set_threads(args.threads)
     import numba
 
-    if args.keep_freed_memory:
-        from gimpx.memory import keep_freed_memory
-
-        if not keep_freed_memory():
-            raise RuntimeError("--keep-freed-memory needs glibc")
+    keep_freed_memory_or_fail(args.keep_freed_memory)
 
     machine = machine_info()
     sizes = QUICK if args.quick else FULL

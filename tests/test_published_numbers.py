@@ -782,6 +782,12 @@ MATERIAL_LABELS = {"small_vm_2d": "small strain VM, plane strain", "small_vm_3d"
                    "hencky_vm_3d": "Hencky + VM, 3D (27 nodes)"}
 
 
+#: the four stored runs of benchmarks/material_update.py (two with the allocator's defaults,
+#: two with freed memory kept)
+MATERIAL_RUNS = ("material_update", "material_update_run2", "material_update_keep_freed",
+                 "material_update_keep_freed_run2")
+
+
 def material_update(name: str, case: str, n: str) -> dict:
     """One case and size of a stored benchmarks/material_update.py run."""
     return load(f"benchmarks/results/{name}.json")["results"][case][n]
@@ -810,8 +816,7 @@ def material_range(cases, sizes, key: str = "compiled_1") -> tuple[float, float]
     of ``cases`` at ``sizes`` over the four stored runs of benchmarks/material_update.py."""
     cases = (cases,) if isinstance(cases, str) else cases
     values = []
-    for name in ("material_update", "material_update_run2", "material_update_keep_freed",
-                 "material_update_keep_freed_run2"):
+    for name in MATERIAL_RUNS:
         for case in cases:
             for n in sizes:
                 row = material_update(name, case, n)
@@ -823,10 +828,8 @@ def material_range(cases, sizes, key: str = "compiled_1") -> tuple[float, float]
 def hencky_3d_range() -> tuple[float, float, float]:
     """The smallest and largest one-thread time of the 3D Hencky update over the four stored
     runs and sizes, and the largest over sizes of each size's best (us per point)."""
-    names = ("material_update", "material_update_run2", "material_update_keep_freed",
-             "material_update_keep_freed_run2")
     by_size = {n: [material_update(name, "hencky_vm_3d", n)["compiled_1"]["wall_us_per_point"]
-                   for name in names] for n in ("10000", "100000", "1000000")}
+                   for name in MATERIAL_RUNS] for n in ("10000", "100000", "1000000")}
     values = [v for vs in by_size.values() for v in vs]
     return min(values), max(values), max(min(vs) for vs in by_size.values())
 
